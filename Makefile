@@ -1,0 +1,35 @@
+# Set-up and the main jobs; every target creates and uses the local venv.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+BIN    := $(VENV)/bin
+DEMO   ?= demo_out
+
+.PHONY: demo test schema schema-check lint bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e .
+	touch $@
+
+$(VENV)/.installed-test: $(VENV)/.installed
+	$(PY) -m pip install -q -e ".[test,bench]"
+	touch $@
+
+demo: $(VENV)/.installed
+	$(BIN)/usdinteract demo -o $(DEMO)
+
+test: $(VENV)/.installed-test
+	$(BIN)/ruff check usdinteract tests benchmarks examples
+	$(PY) -m pytest -n 2 -q
+
+# Regenerate schemas/generatedSchema.usda and plugInfo.json with usd-core's own usdGenSchema.
+schema: $(VENV)/.installed-test
+	cd schemas && ../$(PY) -m pxr.Usd.usdGenSchema -q schema.usda .
+
+bench: $(VENV)/.installed-test
+	$(PY) benchmarks/run.py
+
+clean:
+	rm -rf $(VENV) $(DEMO) .pytest_cache
