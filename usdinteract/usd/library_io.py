@@ -1,0 +1,319 @@
+"""The library stage: a root layer sublayering one layer per pipeline stage.
+
+``LIB.usda`` (defaultPrim /Library) sublayers, strongest first,
+``LIB_connectivity.usda``, ``LIB_patches.usda``, ``LIB_actions.usda`` and
+``LIB_motion.usdc`` (whichever exist; paths relative to the root). The motion
+layer is binary crate (heavy arrays), the others text. Regenerating one
+stage's layer (:func:`replace_sublayer`) leaves the others untouched.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd, UsdSkel, Vt
+
+from ..actions.library import MotionLibrary
+from ..actions.unit import ActionUnit, LaunchParams, StandardPose
+from ..atomic import atomic_dir_outputs
+from ..errors import SchemaError, UsdInteractError
+from ..motion.clip import MotionClip
+from . import schema as S
+from .skel_io import author_clip, read_own_clip
+from .stage import NS, attr, define_prim, rel, save_layer_as, set_layer_metadata, unique_names
+
+VT = Sdf.ValueTypeNames
+
+LIBRARY = "/Library"
+ACTIONS = "/Library/Actions"
+MOTION = "/Library/Motion"
+# Sublayer kinds, strongest first, and their file extension.
+LAYER_KINDS: dict[str, str] = {"connectivity": "usda", "patches": "usda", "actions": "usda", "motion": "usdc"}
+
+
+def layer_path(root_path: str | Path, kind: str) -> Path:
+    """File of one stage layer next to the root: ``LIB.usda`` -> ``LIB_<kind>.<ext>``."""
+    if kind not in LAYER_KINDS:
+        raise ValueError(f"unknown layer kind {kind!r}; one of {', '.join(LAYER_KINDS)}")
+    root_path = Path(root_path)
+    return root_path.with_name(f"{root_path.stem}_{kind}.{LAYER_KINDS[kind]}")
+
+
+def clip_prim_path(clip_name: str, names: dict[str, str]) -> str:
+    return f"{MOTION}/{names[clip_name]}"
+
+
+def anim_path(clip_name: str, names: dict[str, str]) -> str:
+    """The SkelAnimation of a clip in the motion layer."""
+    return f"{clip_prim_path(clip_name, names)}/Skel/Anim"
+
+
+def _frame_range(library: MotionLibrary) -> tuple[float, float]:
+    n = max((c.num_frames for c in library.clips.values()), default=1)
+    return 0.0, float(max(n - 1, 0))
+
+
+def build_motion_layer(library: MotionLibrary) -> Sdf.Layer:
+    """One SkelRoot > Skeleton > SkelAnimation per clip under /Library/Motion, metres, Y up."""
+    layer = Sdf.Layer.CreateAnonymous(".usdc")
+    start, end = _frame_range(library)
+    set_layer_metadata(layer, library.fps, default_prim="Library", start=start, end=end,
+                       doc="usdinteract library: source motion (UsdSkel)")
+    names = dict(zip(library.clips, unique_names(list(library.clips)), strict=True))
+    with Sdf.ChangeBlock():
+        define_prim(layer, LIBRARY, "Scope")
+        define_prim(layer, MOTION, "Scope")
+        for cname, clip in library.clips.items():
+            if abs(clip.fps - library.fps) > 1e-9:
+                raise UsdInteractError(f"clip {cname!r} is at {clip.fps} fps, library at {library.fps}")
+            author_clip(layer, clip_prim_path(cname, names), clip)
+    return layer
+
+
+def build_actions_layer(library: MotionLibrary) -> Sdf.Layer:
+    """/Library/Actions (ActionGraph) with StandardPose and ActionUnit children."""
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    start, end = _frame_range(library)
+    set_layer_metadata(layer, library.fps, default_prim="Library", start=start, end=end,
+                       doc="usdinteract library: action units and standard poses")
+    clip_names = dict(zip(library.clips, unique_names(list(library.clips)), strict=True))
+    pose_list = list(library.poses.values())
+    prim_names = unique_names([p.name for p in pose_list] + [u.name for u in library.units])
+    pose_paths = {p.name: f"{ACTIONS}/{n}" for p, n in zip(pose_list, prim_names, strict=False)}
+    unit_paths = [f"{ACTIONS}/{n}" for n in prim_names[len(pose_list):]]
+    with Sdf.ChangeBlock():
+        define_prim(layer, LIBRARY, "Scope")
+        graph = define_prim(layer, ACTIONS, S.ACTION_GRAPH)
+        attr(graph, "framesPerSecond", VT.Double, float(library.fps))
+        attr(graph, NS + "libraryName", VT.String, library.name, custom=True, uniform=True)
+        rel(graph, "standardPoses", pose_paths.values())
+        rel(graph, "actionUnits", unit_paths)
+        for pose in pose_list:
+            spec = define_prim(layer, pose_paths[pose.name], S.STANDARD_POSE)
+            attr(spec, NS + "name", VT.String, pose.name, custom=True, uniform=True)
+            attr(spec, "feature", VT.FloatArray,
+                 Vt.FloatArray.FromNumpy(np.asarray(pose.feature, dtype=np.float32).ravel()))
+            attr(spec, "members", VT.StringArray, Vt.StringArray([f"{c}:{f}" for c, f in pose.members]))
+        for unit, upath in zip(library.units, unit_paths, strict=True):
+            if unit.clip not in library.clips:
+                raise UsdInteractError(f"action unit {unit.name!r} uses unknown clip {unit.clip!r}")
+            _author_unit(layer, upath, unit, anim_path(unit.clip, clip_names), pose_paths)
+    return layer
+
+
+def _author_unit(layer: Sdf.Layer, path: str, u: ActionUnit, anim: str, pose_paths: dict[str, str]) -> None:
+    spec = define_prim(layer, path, S.ACTION_UNIT)
+    attr(spec, NS + "name", VT.String, u.name, custom=True, uniform=True)
+    attr(spec, "label", VT.Token, u.label)
+    attr(spec, "kind", VT.Token, u.kind)
+    attr(spec, "clip", VT.String, u.clip)
+    attr(spec, "startFrame", VT.Int, int(u.start))
+    attr(spec, "endFrame", VT.Int, int(u.end))
+    attr(spec, "keyFrame", VT.Int, -1 if u.key_frame is None else int(u.key_frame))
+    if u.effector is not None:
+        attr(spec, "effector", VT.Token, u.effector)
+    if u.launch is not None:
+        lp = u.launch
+        attr(spec, "reach", VT.Float, float(lp.reach))
+        attr(spec, "direction", VT.Float, float(lp.direction))
+        attr(spec, "height", VT.Float, float(lp.height))
+        attr(spec, "effectorOffset", VT.Float3, tuple(float(x) for x in np.asarray(lp.effector_offset).ravel()[:3]))
+        # Only where they differ from the unit's own fields, to stay lossless.
+        if lp.effector != u.effector:
+            attr(spec, NS + "launchEffector", VT.String, lp.effector, custom=True, uniform=True)
+        if lp.key_frame != u.key_frame:
+            attr(spec, NS + "launchKeyFrame", VT.Int, int(lp.key_frame), custom=True, uniform=True)
+    rel(spec, "animation", [anim])
+    rel(spec, "startPose", [pose_paths[u.start_pose]] if u.start_pose in pose_paths else [])
+    rel(spec, "endPose", [pose_paths[u.end_pose]] if u.end_pose in pose_paths else [])
+    if u.start_pose and u.start_pose not in pose_paths:
+        attr(spec, NS + "startPoseName", VT.String, u.start_pose, custom=True, uniform=True)
+    if u.end_pose and u.end_pose not in pose_paths:
+        attr(spec, NS + "endPoseName", VT.String, u.end_pose, custom=True, uniform=True)
+
+
+def _root_layer(root_path: Path, fps: float, kinds: list[str], start: float | None, end: float | None) -> Sdf.Layer:
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    set_layer_metadata(layer, fps, default_prim="Library", start=start, end=end, root=True,
+                       doc="usdinteract library stage")
+    layer.subLayerPaths = [f"./{layer_path(root_path, k).name}" for k in LAYER_KINDS if k in kinds]
+    spec = define_prim(layer, LIBRARY, "Scope")
+    spec.SetInfo("kind", "assembly")
+    return layer
+
+
+def write_library(library: MotionLibrary, path: str | Path) -> Path:
+    """Write the library stage (root + actions + motion layers) atomically; returns the root path.
+
+    Existing patches/connectivity layers are dropped from the root: they
+    describe units of the previous library.
+    """
+    root = Path(path)
+    if root.suffix != ".usda":
+        raise UsdInteractError("the library root layer must be a .usda file", where=root)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    motion = build_motion_layer(library)
+    actions = build_actions_layer(library)
+    start, end = _frame_range(library)
+    top = _root_layer(root, library.fps, ["actions", "motion"], start, end)
+    targets = [root, layer_path(root, "actions"), layer_path(root, "motion")]
+    with atomic_dir_outputs(targets) as tmp:
+        save_layer_as(motion, tmp[targets[2]])
+        save_layer_as(actions, tmp[targets[1]])
+        save_layer_as(top, tmp[root])
+    return root
+
+
+def replace_sublayer(root_path: str | Path, kind: str, layer: Sdf.Layer) -> Path:
+    """Write one stage layer (``kind`` in LAYER_KINDS) and list it in the root, atomically.
+
+    The other layers stay untouched; the root keeps its metadata. Returns the
+    written layer's path.
+    """
+    root = Path(root_path)
+    if not root.is_file():
+        raise UsdInteractError("no such library stage", where=root)
+    target = layer_path(root, kind)
+    old = Sdf.Layer.OpenAsAnonymous(str(root))
+    if old is None:
+        raise SchemaError("cannot open the library root layer", where=root)
+    fps = old.timeCodesPerSecond if old.HasTimeCodesPerSecond() else 30.0
+    if not layer.HasTimeCodesPerSecond() or not layer.defaultPrim:
+        set_layer_metadata(layer, fps, default_prim=layer.defaultPrim or "Library")
+    present = {Path(p).name for p in old.subLayerPaths}
+    kinds = [k for k in LAYER_KINDS if k == kind or layer_path(root, k).name in present]
+    new_root = Sdf.Layer.CreateAnonymous(".usda")
+    new_root.TransferContent(old)
+    new_root.subLayerPaths = [f"./{layer_path(root, k).name}" for k in kinds]
+    with atomic_dir_outputs([target, root]) as tmp:
+        save_layer_as(layer, tmp[target])
+        save_layer_as(new_root, tmp[root])
+    return target
+
+
+# --- reading -------------------------------------------------------------
+def _get(prim: Usd.Prim, name: str, default=None):
+    a = prim.GetAttribute(name)
+    if not a or not a.HasAuthoredValue():
+        return default
+    return a.Get()
+
+
+def _typed_prim(stage: Usd.Stage, path: str, type_name: str, where: str) -> Usd.Prim:
+    prim = stage.GetPrimAtPath(path)
+    if not prim:
+        raise SchemaError(f"missing {type_name} prim", where=where, prim=path)
+    if prim.GetTypeName() != type_name:
+        raise SchemaError(f"prim is {prim.GetTypeName() or 'untyped'}, expected {type_name}", where=where,
+                          prim=path)
+    if not S.schema_registered() or not prim.GetPrimDefinition().GetPropertyNames():
+        raise SchemaError(f"the usdinteract schema is not registered ({type_name} unknown)", where=where,
+                          prim=path)
+    return prim
+
+
+def _targets(prim: Usd.Prim, name: str) -> list[str]:
+    r = prim.GetRelationship(name)
+    return [str(p) for p in r.GetTargets()] if r else []
+
+
+def open_library_stage(path: str | Path) -> Usd.Stage:
+    """Open a library stage, raising UsdInteractError naming the file when it cannot be read."""
+    where = str(path)
+    if not Path(path).is_file():
+        raise UsdInteractError("no such file", where=where)
+    try:
+        stage = Usd.Stage.Open(where, Usd.Stage.LoadAll)
+    except Exception as err:  # pxr raises Tf.ErrorException with a multi-line text
+        raise UsdInteractError(f"cannot open stage: {str(err).strip().splitlines()[-1]}", where=where) from None
+    if stage is None:
+        raise UsdInteractError("cannot open stage", where=where)
+    return stage
+
+
+def read_library(path: str | Path) -> MotionLibrary:
+    """Read a library stage written by :func:`write_library` back into a MotionLibrary."""
+    where = str(path)
+    stage = open_library_stage(path)
+    graph = _typed_prim(stage, ACTIONS, S.ACTION_GRAPH, where)
+    fps = float(_get(graph, "framesPerSecond", 30.0))
+
+    poses: dict[str, StandardPose] = {}
+    pose_by_path: dict[str, str] = {}
+    for p in _targets(graph, "standardPoses"):
+        prim = _typed_prim(stage, p, S.STANDARD_POSE, where)
+        name = str(_get(prim, NS + "name", prim.GetName()))
+        members = []
+        for m in _get(prim, "members", []) or []:
+            clip, _, frame = str(m).rpartition(":")
+            try:
+                members.append((clip, int(frame)))
+            except ValueError:
+                raise SchemaError(f"bad member {m!r} (expected 'clip:frame')", where=where, prim=p) from None
+        feature = _get(prim, "feature")
+        poses[name] = StandardPose(name=name, feature=np.array(feature if feature is not None else [], float),
+                                   members=members)
+        pose_by_path[p] = name
+
+    clips: dict[str, MotionClip] = {}
+    motion = stage.GetPrimAtPath(MOTION)
+    if motion:
+        for child in motion.GetChildren():
+            skel = child.GetChild("Skel")
+            anim = skel.GetChild("Anim") if skel else None
+            if not skel or not anim or not skel.IsA(UsdSkel.Skeleton) or not anim.IsA(UsdSkel.Animation):
+                raise SchemaError("expected SkelRoot > Skeleton 'Skel' > SkelAnimation 'Anim'", where=where,
+                                  prim=str(child.GetPath()))
+            clip = read_own_clip(skel, anim, where)
+            clips[clip.name] = clip
+
+    units = []
+    for p in _targets(graph, "actionUnits"):
+        u = _read_unit(stage, p, pose_by_path, where)
+        if u.clip not in clips:
+            raise SchemaError(f"unit uses clip {u.clip!r}, not in {MOTION}", where=where, prim=p)
+        units.append(u)
+    return MotionLibrary(clips=clips, units=units, poses=poses, fps=fps,
+                         name=str(_get(graph, NS + "libraryName", "Library")))
+
+
+def _read_unit(stage: Usd.Stage, path: str, pose_by_path: dict[str, str], where: str) -> ActionUnit:
+    prim = _typed_prim(stage, path, S.ACTION_UNIT, where)
+    label = _get(prim, "label")
+    if not label:
+        raise SchemaError("ActionUnit without a label", where=where, prim=path)
+    key = int(_get(prim, "keyFrame", -1))
+    effector = _get(prim, "effector")
+    launch = None
+    if _get(prim, "reach") is not None:
+        launch = LaunchParams(
+            effector=str(_get(prim, NS + "launchEffector", effector or "")),
+            key_frame=int(_get(prim, NS + "launchKeyFrame", key)),
+            reach=float(_get(prim, "reach")),
+            direction=float(_get(prim, "direction", 0.0)),
+            height=float(_get(prim, "height", 0.0)),
+            effector_offset=np.array(_get(prim, "effectorOffset", (0.0, 0.0, 0.0)), dtype=float),
+        )
+
+    def pose(rel_name: str, fallback_attr: str) -> str:
+        t = _targets(prim, rel_name)
+        if t:
+            if t[0] not in pose_by_path:
+                raise SchemaError(f"{rel_name} targets {t[0]}, not a StandardPose of the graph", where=where,
+                                  prim=path)
+            return pose_by_path[t[0]]
+        return str(_get(prim, fallback_attr, ""))
+
+    return ActionUnit(
+        name=str(_get(prim, NS + "name", prim.GetName())),
+        label=str(label),
+        clip=str(_get(prim, "clip", "")),
+        start=int(_get(prim, "startFrame", 0)),
+        end=int(_get(prim, "endFrame", 0)),
+        key_frame=None if key < 0 else key,
+        effector=None if effector is None else str(effector),
+        start_pose=pose("startPose", NS + "startPoseName"),
+        end_pose=pose("endPose", NS + "endPoseName"),
+        launch=launch,
+    )
