@@ -1,0 +1,139 @@
+"""Assemble a MotionLibrary: validate units, cluster standard poses, compute launch parameters.
+
+Three entry points share :func:`build_library`: annotated or auto-segmented
+BVH files (:func:`library_from_bvh`) and the keyframed built-in repertoire
+(:func:`library_from_builtin`).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Iterable
+from pathlib import Path
+
+from ..errors import UsdInteractError
+from ..motion.clip import MotionClip
+from .annotations import identifier, load_annotated_clips, read_annotations
+from .launch import compute_launch_params
+from .library import MotionLibrary
+from .poses import DEFAULT_POSE_THRESHOLD, cluster_standard_poses
+from .segment import classify_segment, propose_units
+from .unit import ActionUnit
+
+
+def validate_units(clips: dict[str, MotionClip], units: list[ActionUnit], fps: float) -> None:
+    """Raise UsdInteractError naming the unit (and its clip's file) on any inconsistency."""
+    names: set[str] = set()
+    for u in units:
+        if u.name in names:
+            raise UsdInteractError(f"duplicate action unit name {u.name!r}")
+        names.add(u.name)
+        clip = clips.get(u.clip)
+        if clip is None:
+            raise UsdInteractError(f"unit {u.name!r}: no clip {u.clip!r} in the library")
+        where = clip.source or None
+        if abs(clip.fps - fps) > 1e-6:
+            raise UsdInteractError(f"unit {u.name!r}: clip {u.clip!r} is {clip.fps} fps, library is {fps}", where)
+        if not 0 <= u.start < u.end < clip.num_frames:
+            raise UsdInteractError(
+                f"unit {u.name!r}: frames [{u.start}, {u.end}] not inside clip {u.clip!r} (0..{clip.num_frames - 1})",
+                where,
+            )
+        if u.key_frame is not None and not u.start <= u.key_frame <= u.end:
+            raise UsdInteractError(f"unit {u.name!r}: key frame {u.key_frame} outside [{u.start}, {u.end}]", where)
+        if u.effector is not None:
+            try:
+                clip.skeleton.index(u.effector)
+            except KeyError:
+                raise UsdInteractError(f"unit {u.name!r}: unknown effector {u.effector!r}", where) from None
+
+
+def build_library(
+    clips: dict[str, MotionClip],
+    units: list[ActionUnit],
+    *,
+    fps: float = 30.0,
+    pose_threshold: float = DEFAULT_POSE_THRESHOLD,
+    velocity_weight: float = 0.0,
+    name: str = "Library",
+) -> MotionLibrary:
+    """Validate, cluster boundary poses into standard poses and fill launch parameters.
+
+    Attacks without an effector get the one the segmenter's limb analysis
+    finds. Units are updated in place and returned inside the library.
+    """
+    validate_units(clips, units, fps)
+    for u in units:
+        if u.effector is None and u.kind == "attack":
+            _, eff, _ = classify_segment(clips[u.clip], u.start, u.end)
+            u.effector = eff
+    poses = cluster_standard_poses(clips, units, threshold=pose_threshold, velocity_weight=velocity_weight)
+    compute_launch_params(clips, units)
+    return MotionLibrary(clips=clips, units=units, poses=poses, fps=fps, name=name)
+
+
+def library_from_bvh(
+    paths: Iterable[str | Path] = (),
+    annotations: str | Path | None = None,
+    auto: bool = False,
+    fps: float = 30.0,
+    units: str | float = "auto",
+    *,
+    pose_threshold: float | None = None,
+    name: str = "Library",
+) -> MotionLibrary:
+    """A library from BVH files.
+
+    With ``annotations`` the clips and units come from the annotation file;
+    ``paths``, when given, select which annotated clips to use, and a path
+    that is not annotated is auto-segmented if ``auto`` else rejected.
+    Without annotations every path is auto-segmented. ``pose_threshold``
+    defaults to the annotation file's, else DEFAULT_POSE_THRESHOLD.
+    """
+    from ..motion.bvh import read_bvh
+
+    paths = [Path(p) for p in paths]
+    clips: dict[str, MotionClip] = {}
+    all_units: list[ActionUnit] = []
+    to_segment: list[Path] = []
+    thr = pose_threshold
+    if annotations is not None:
+        ann = read_annotations(annotations)
+        if thr is None:
+            thr = ann.pose_threshold
+        if paths:
+            wanted = {p.resolve() for p in paths}
+            ann.clips = [c for c in ann.clips if c.file in wanted]
+            annotated = {c.file for c in ann.clips}
+            for p in paths:
+                if p.resolve() not in annotated:
+                    if not auto:
+                        raise UsdInteractError(
+                            f"{p} is not in the annotation file (pass auto=True / --auto to segment it)",
+                            where=annotations,
+                        )
+                    to_segment.append(p)
+        if ann.clips:
+            clips, all_units = load_annotated_clips(annotations, fps, annotations=ann)
+    else:
+        to_segment = paths
+    for p in to_segment:
+        cname = identifier(p.stem)
+        if cname in clips:
+            raise UsdInteractError(f"clip name {cname!r} used twice", where=p)
+        clip = read_bvh(p, fps=fps, units=units, name=cname)
+        clips[cname] = clip
+        all_units.extend(propose_units(clip))
+    if not clips:
+        raise UsdInteractError("no clips: give BVH paths or an annotation file")
+    return build_library(clips, all_units, fps=fps, pose_threshold=thr or DEFAULT_POSE_THRESHOLD, name=name)
+
+
+def library_from_builtin(fps: float = 30.0, *, pose_threshold: float = DEFAULT_POSE_THRESHOLD) -> MotionLibrary:
+    """The keyframed built-in repertoire as a clustered library."""
+    from .builtin import builtin_library
+
+    kwargs = {"fps": fps} if "fps" in inspect.signature(builtin_library).parameters else {}
+    lib = builtin_library(**kwargs)
+    clips, units = (lib.clips, lib.units) if isinstance(lib, MotionLibrary) else lib
+    return build_library(clips, list(units), fps=fps, pose_threshold=pose_threshold, name="Builtin")
