@@ -1,0 +1,14 @@
+"""Preview graphics through OpenImageIO: capsule characters, image sequences, GIFs, contact sheets."""
+
+from __future__ import annotations
+
+from .camera import Camera, shot_cameras
+from .render import character_colors, render_frame
+from .scene import SceneTracks, read_scene
+from .sheets import contact_sheet, sheet_layout
+from .shot import FrameStats, PreviewResult, library_sheets, render_preview
+
+__all__ = [
+    "Camera", "FrameStats", "PreviewResult", "SceneTracks", "character_colors", "contact_sheet",
+    "library_sheets", "read_scene", "render_frame", "render_preview", "sheet_layout", "shot_cameras",
+]
