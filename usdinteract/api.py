@@ -93,3 +93,100 @@ def check(path: str | Path) -> list:
     from .usd.validate import check_stage
 
     return check_stage(Path(path))
+
+
+def build_patches(
+    library_path: str | Path,
+    patterns: str | Path,
+    *,
+    top_k: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> list:
+    """Find the best patches for every pattern and write the library's patches layer.
+
+    The patterns file is fully validated against the library's labels before
+    any search starts; on any error the library is left untouched.
+    """
+    from .patches import generate_patches, read_patterns
+    from .usd.library_io import read_library
+    from .usd.patches_io import write_patches
+
+    library_path = Path(library_path)
+    library = read_library(library_path)
+    pats = read_patterns(patterns, set(library.labels()))
+    found = generate_patches(library, pats, top_k=top_k, workers=workers, scheduler=scheduler, progress=progress)
+    if not found:
+        raise UsdInteractError("no pattern produced a patch (all candidates broke a hard constraint)", where=patterns)
+    write_patches(library_path, library, found)
+    return found
+
+
+def export_patch(library_path: str | Path, name: str, output: str | Path) -> Path:
+    """A standalone two-character stage of one patch, playable in any USD tool."""
+    from .usd.patches_io import export_patch as _export
+
+    return _export(Path(library_path), name, Path(output))
+
+
+def preview(
+    path: str | Path,
+    output: str | Path,
+    *,
+    frames: tuple[int, int] | None = None,
+    size: tuple[int, int] = (1280, 720),
+    gif: bool = False,
+    sheet: bool = False,
+    camera: str = "auto",
+    fmt: str = "png",
+    library_sheets: bool = False,
+    progress: bool = True,
+) -> list[Path]:
+    """Preview frames (and optionally a GIF and a contact sheet) of any UsdSkel stage."""
+    from . import preview as pv
+
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    if library_sheets:
+        return pv.library_sheets(Path(path), output, progress=progress)
+    res = pv.render_preview(Path(path), output, frames=frames, size=size, gif=gif, sheet=sheet, camera=camera,
+                            fmt=fmt, progress=progress)
+    return [*res.frames, *([res.gif] if res.gif else []), *([res.sheet] if res.sheet else [])]
+
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def demo(output: str | Path = "demo_out", *, echo=print) -> dict[str, Any]:
+    """The whole pipeline on the built-in library, writing stages and previews under ``output``."""
+    import json
+
+    from .usd.validate import format_issues
+
+    out = Path(output)
+    out.mkdir(parents=True, exist_ok=True)
+    lib_path = out / "library" / "LIB.usda"
+    echo(f"== library build --builtin -o {lib_path}")
+    build_library(lib_path, builtin=True)
+    data = info(lib_path)
+    (out / "library_info.json").write_text(json.dumps(data, indent=2))
+    echo(f"{data['units']} units, {len(data['standard_poses'])} standard poses, "
+         f"{len(data['graph']['edges'])} graph edges; labels: {', '.join(data['units_by_label'])}")
+    summary: dict[str, Any] = {"library": str(lib_path), "info": data}
+
+    echo(f"== check {lib_path}")
+    issues = check(lib_path)
+    errors = [i for i in issues if i.is_error]
+    if issues:
+        echo(format_issues(issues))
+    echo(f"{len(errors)} errors")
+    if errors:
+        raise UsdInteractError(f"the demo library failed validation with {len(errors)} errors", where=lib_path)
+
+    echo(f"== preview {lib_path} --library-sheets")
+    sheets = preview(lib_path, out / "preview", library_sheets=True)
+    for p in sheets:
+        echo(f"wrote {p}")
+    summary["sheets"] = [str(p) for p in sheets]
+    return summary

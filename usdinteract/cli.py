@@ -119,5 +119,88 @@ def check_cmd(file: Path) -> None:
         sys.exit(1)
 
 
+@main.group()
+def patches() -> None:
+    """Interaction patches: PatternLists searched into ranked two-character patches."""
+
+
+@patches.command("build")
+@click.argument("library_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--patterns", required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="TOML patterns file.")
+@click.option("--top", "top_k", type=click.IntRange(min=1), default=None, help="Best K patches per pattern.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Local worker processes (default: all cores; 1 runs in this process).")
+@click.option("--scheduler", default=None, help="Dask distributed scheduler address (tcp://host:port).")
+@_user_errors
+def patches_build(library_file: Path, patterns: Path, top_k, workers, scheduler) -> None:
+    """Search every pattern and write the library's patches layer (replacing only that layer)."""
+    if workers and scheduler:
+        raise click.UsageError("--workers and --scheduler are exclusive")
+    found = api.build_patches(library_file, patterns, top_k=top_k, workers=workers, scheduler=scheduler)
+    n_pat = len({p.pattern for p in found})
+    click.echo(f"wrote {len(found)} patches for {n_pat} patterns into {library_file}")
+
+
+@patches.command("export")
+@click.argument("library_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("patch_name")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@_user_errors
+def patches_export(library_file: Path, patch_name: str, output: Path) -> None:
+    """Write one patch as a standalone two-character stage."""
+    out = api.export_patch(library_file, patch_name, output)
+    click.echo(f"wrote {out}")
+
+
+def _frames_option(value: str | None) -> tuple[int, int] | None:
+    if value is None:
+        return None
+    try:
+        a, b = (int(v) for v in value.split(":"))
+    except ValueError:
+        raise click.BadParameter(f"expected A:B frame numbers, got {value!r}") from None
+    if b < a:
+        raise click.BadParameter(f"end frame {b} is before start frame {a}")
+    return a, b
+
+
+def _size_option(value: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected WxH, got {value!r}") from None
+    if w < 16 or h < 16:
+        raise click.BadParameter("the image must be at least 16x16")
+    return w, h
+
+
+@main.command("preview")
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(file_okay=False, path_type=Path))
+@click.option("--frames", default=None, help="Frame range A:B (time codes, inclusive).")
+@click.option("--size", default="1280x720", show_default=True, help="Image size WxH.")
+@click.option("--gif", is_flag=True, help="Also write an animated GIF.")
+@click.option("--sheet", is_flag=True, help="Also write a contact sheet.")
+@click.option("--camera", type=click.Choice(["auto", "top", "orbit"]), default="auto", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(["png", "exr"]), default="png", show_default=True)
+@click.option("--library-sheets", is_flag=True, help="For a library: a sheet of every action unit at its key frame.")
+@_user_errors
+def preview_cmd(file: Path, output: Path, frames, size, gif, sheet, camera, fmt, library_sheets) -> None:
+    """Render preview frames of any UsdSkel stage (and sheets of a library) with OpenImageIO."""
+    written = api.preview(file, output, frames=_frames_option(frames), size=_size_option(size), gif=gif,
+                          sheet=sheet, camera=camera, fmt=fmt, library_sheets=library_sheets)
+    for p in written:
+        click.echo(f"wrote {p}")
+
+
+@main.command("demo")
+@click.option("-o", "--output", default="demo_out", show_default=True, type=click.Path(file_okay=False, path_type=Path))
+@_user_errors
+def demo_cmd(output: Path) -> None:
+    """The whole pipeline on the built-in library: build, info, check, preview."""
+    api.demo(output, echo=click.echo)
+
+
 if __name__ == "__main__":
     main()

@@ -38,6 +38,10 @@ class Issue:
     message: str
     site: str = ""
 
+    @property
+    def is_error(self) -> bool:
+        return self.severity == "error"
+
     def __str__(self) -> str:
         where = f" <{self.site}>" if self.site else ""
         return f"{self.severity.upper():7s} {self.validator}{where}: {self.message}"
@@ -269,4 +273,4 @@ def format_issues(issues: list[Issue]) -> str:
 
 
 def has_errors(issues: list[Issue]) -> bool:
-    return any(i.severity == "error" for i in issues)
+    return any(i.is_error for i in issues)
