@@ -1,0 +1,62 @@
+"""Scene: what the composer produces and the scene writer writes — characters as timelines of placed units."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Segment:
+    """One action unit played by one character.
+
+    The unit's first used frame plays at scene frame ``start``; the unit is
+    placed rigidly on the ground so that its start root (ground projection of
+    the hips at unit frame ``first``) is at (``x``, ``z``) facing ``yaw``
+    (radians, 0 = +Z) — the same placement as ``patches.bake.place_clip``.
+    ``count`` unit frames are used (None: to the unit's end). ``patch`` names
+    the patch the segment belongs to (None for locomotion and waiting).
+    """
+
+    unit: str
+    start: int
+    x: float
+    z: float
+    yaw: float
+    first: int = 0
+    count: int | None = None
+    patch: str | None = None
+
+
+@dataclass
+class SceneCharacter:
+    """A character's timeline: segments in time order; between them it holds its last pose."""
+
+    name: str
+    segments: list[Segment] = field(default_factory=list)
+    enter: int = 0      # first scene frame it is in the scene
+    exit: int | None = None  # last frame (None: to the end)
+
+
+@dataclass
+class SceneEvent:
+    """One use of a patch: which patch, which scene characters (in the patch's order), when."""
+
+    patch: str
+    characters: tuple[str, str]
+    start: int
+    end: int
+    join: str = "new"   # "new", "temporal" or "spatial"
+
+
+@dataclass
+class Scene:
+    """A composed scene at ``fps`` over frames 0..frames-1 on an arena of ``arena`` (width, depth) metres."""
+
+    fps: float
+    frames: int
+    characters: list[SceneCharacter]
+    events: list[SceneEvent]
+    arena: tuple[float, float] = (20.0, 20.0)
+    seed: int = 0
+    library: str = ""
+    meta: dict = field(default_factory=dict)
