@@ -14,7 +14,11 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(PY) -m pip install -q -e ".[test,bench]"
+	$(PY) -m pip install -q -e ".[test]"
+	touch $@
+
+$(VENV)/.installed-bench: $(VENV)/.installed-bench
+	$(PY) -m pip install -q -e ".[bench]"
 	touch $@
 
 demo: $(VENV)/.installed
@@ -28,7 +32,7 @@ test: $(VENV)/.installed-test
 schema: $(VENV)/.installed-test
 	cd schemas && ../$(PY) -m pxr.Usd.usdGenSchema -q schema.usda .
 
-bench: $(VENV)/.installed-test
+bench: $(VENV)/.installed-bench
 	$(PY) benchmarks/run.py
 
 clean:

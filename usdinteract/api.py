@@ -44,12 +44,23 @@ def build_library(
         if annotations is None and not auto:
             raise UsdInteractError("BVH input needs --annotations FILE or --auto to cut it into action units")
         library = build.library_from_bvh(
-            [Path(p) for p in bvh], annotations=annotations, auto=auto, fps=fps, units=units,
-            write_annotations=write_annotations, progress=progress,
+            [Path(p) for p in bvh], annotations=annotations, auto=auto, fps=fps, units=units, progress=progress,
         )
+        if write_annotations is not None:
+            _write_proposal(library, Path(write_annotations), fps)
     output.parent.mkdir(parents=True, exist_ok=True)
     write_library(library, output)
     return library
+
+
+def _write_proposal(library: MotionLibrary, path: Path, fps: float) -> None:
+    """The library's units as an annotation file a person can correct and feed back."""
+    from .actions.annotations import write_annotations
+    from .actions.segment import annotations_from_proposals
+
+    files = {name: c.source for name, c in library.clips.items()}
+    src = {name: float(c.meta.get("source_fps", fps)) for name, c in library.clips.items()}
+    write_annotations(annotations_from_proposals(files, library.units, fps=fps, source_fps=src), path)
 
 
 def library_info(library: MotionLibrary) -> dict[str, Any]:

@@ -28,11 +28,12 @@ from __future__ import annotations
 
 import os
 import re
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import tomli_w
-import tomllib
+from tqdm import tqdm
 
 from ..errors import AnnotationError, UsdInteractError
 from ..motion.clip import MotionClip
@@ -293,7 +294,7 @@ def bvh_timing(path: str | Path) -> tuple[int, float]:
 
 
 def load_annotated_clips(
-    path: str | Path, fps: float | None = None, *, annotations: Annotations | None = None
+    path: str | Path, fps: float | None = None, *, annotations: Annotations | None = None, progress: bool = False
 ) -> tuple[dict[str, MotionClip], list[ActionUnit]]:
     """Read the annotated BVHs (resampled to ``fps``) and their units in library frames.
 
@@ -309,7 +310,7 @@ def load_annotated_clips(
     clips: dict[str, MotionClip] = {}
     units: list[ActionUnit] = []
     used: set[str] = set()
-    for cs in ann.clips:
+    for cs in tqdm(ann.clips, desc="reading BVH", unit="clip", disable=not progress or len(ann.clips) < 4):
         name = cs.clip_name
         try:
             clip = read_bvh(cs.file, fps=fps, units=cs.length_units or ann.length_units or "auto", name=name)

@@ -11,6 +11,8 @@ import inspect
 from collections.abc import Iterable
 from pathlib import Path
 
+from tqdm import tqdm
+
 from ..errors import UsdInteractError
 from ..motion.clip import MotionClip
 from .annotations import identifier, load_annotated_clips, read_annotations
@@ -81,6 +83,7 @@ def library_from_bvh(
     *,
     pose_threshold: float | None = None,
     name: str = "Library",
+    progress: bool = False,
 ) -> MotionLibrary:
     """A library from BVH files.
 
@@ -114,10 +117,10 @@ def library_from_bvh(
                         )
                     to_segment.append(p)
         if ann.clips:
-            clips, all_units = load_annotated_clips(annotations, fps, annotations=ann)
+            clips, all_units = load_annotated_clips(annotations, fps, annotations=ann, progress=progress)
     else:
         to_segment = paths
-    for p in to_segment:
+    for p in tqdm(to_segment, desc="segmenting BVH", unit="clip", disable=not progress or len(to_segment) < 4):
         cname = identifier(p.stem)
         if cname in clips:
             raise UsdInteractError(f"clip name {cname!r} used twice", where=p)

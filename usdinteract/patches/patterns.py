@@ -19,16 +19,11 @@ Format::
 from __future__ import annotations
 
 import re
-import sys
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import AnnotationError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 MAX_ENTRIES = 10
 WEIGHT_TERMS = ("contact", "distance", "orientation", "timing")
