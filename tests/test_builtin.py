@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from usdinteract.actions.builtin import BUILTIN_LABELS, builtin_clips, builtin_library, builtin_skeleton
+from usdinteract.motion.clip import heading_angles
 from usdinteract.motion.fk import forward_kinematics
 from usdinteract.motion.ik import two_bone_ik
 from usdinteract.motion.skeleton import ROLES
@@ -127,8 +128,8 @@ def test_kicks(lib):
     clip, u = _key(lib, "high_kick")
     foot = clip.positions[:, clip.skeleton.index("Foot_R")]
     assert foot[u.key_frame, 1] > 1.3 and foot[u.key_frame, 2] > 0.4
-    # roundhouse: the hips turn through more than 90 degrees toward the lead side
-    h = clip.headings()
+    # roundhouse: the hips and shoulders turn through more than 90 degrees toward the lead side
+    h = heading_angles(clip.skeleton, clip.positions)
     assert np.degrees(h[u.key_frame] - h[0]) > 90
     clip, u = _key(lib, "low_kick")
     foot = clip.positions[:, clip.skeleton.index("Foot_R")]

@@ -50,6 +50,28 @@ def validate_units(clips: dict[str, MotionClip], units: list[ActionUnit], fps: f
                 raise UsdInteractError(f"unit {u.name!r}: unknown effector {u.effector!r}", where) from None
 
 
+def share_rest_poses(clips: dict[str, MotionClip]) -> None:
+    """Give every clip of one skeleton the same rest pose: the first clip's, by name.
+
+    Importers choose a rest pose per take; one skeleton must have one rest
+    (and bind) pose, or the same motion would read differently from take to
+    take (facing, for one, is measured against it).
+    """
+    refs: list = []
+    for name in sorted(clips):
+        skel = clips[name].skeleton
+        ref = next((r for r in refs if r.same_topology(skel)), None)
+        if ref is None:
+            refs.append(skel)
+            continue
+        if ref is skel:
+            continue
+        skel.rest_rotations = ref.rest_rotations.copy()
+        skel.rest_translations = ref.rest_translations.copy()
+        skel.__dict__.pop("_head_forward", None)
+        clips[name].__dict__.pop("world", None)
+
+
 def build_library(
     clips: dict[str, MotionClip],
     units: list[ActionUnit],
@@ -65,6 +87,7 @@ def build_library(
     finds. Units are updated in place and returned inside the library.
     """
     validate_units(clips, units, fps)
+    share_rest_poses(clips)
     for u in units:
         if u.effector is None and u.kind == "attack":
             _, eff, _ = classify_segment(clips[u.clip], u.start, u.end)

@@ -76,12 +76,12 @@ class MotionClip:
         return p
 
     def headings(self) -> np.ndarray:
-        """Facing angle (F,) on the ground, radians, 0 = +Z, positive toward +X."""
-        return heading_angles(self.skeleton, self.positions)
+        """Facing angle (F,) on the ground, radians, 0 = +Z, positive toward +X (see facing_angles)."""
+        return facing_angles(self.skeleton, *self.world)
 
 
 def heading_angles(skeleton: Skeleton, positions: np.ndarray) -> np.ndarray:
-    """Facing direction from the left-right axis of hips and shoulders.
+    """Torso heading from the left-right axis of hips and shoulders.
 
     Facing +Z with Y up puts the character's left at +X (right-handed), so
     forward = left x up.
@@ -94,6 +94,49 @@ def heading_angles(skeleton: Skeleton, positions: np.ndarray) -> np.ndarray:
         across += positions[..., r["l_shoulder"], :] - positions[..., r["r_shoulder"], :]
     fwd = np.cross(across, UP)
     return np.arctan2(fwd[..., 0], fwd[..., 2])
+
+
+def head_forward_axis(skeleton: Skeleton) -> np.ndarray | None:
+    """The head joint's forward axis in its own frame, from the rest pose (None without a head).
+
+    The rest pose's torso heading says where the rest pose faces; the head's
+    rest rotation maps that direction into the head's frame.
+    """
+    cached = getattr(skeleton, "_head_forward", "unset")
+    if not isinstance(cached, str):
+        return cached
+    axis = None
+    h = skeleton.roles.get("head")
+    if h is not None:
+        rq, rp = forward_kinematics(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
+        face = float(heading_angles(skeleton, rp)[0])
+        fwd = np.array([np.sin(face), 0.0, np.cos(face)])
+        axis = Rotation.from_quat(rq[0, h]).inv().apply(fwd)
+    skeleton._head_forward = axis
+    return axis
+
+
+def facing_angles(skeleton: Skeleton, world_rotations: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Where the character faces: the head's look direction on the ground, blended with the torso heading.
+
+    A boxer's bladed guard turns hips and shoulders 20-45 degrees away from
+    the opponent while the head looks at him; the head is what a viewer reads
+    as facing. Where the head looks up or down (lying, ducking) its ground
+    projection is unreliable, so the torso heading takes over smoothly.
+    """
+    torso = heading_angles(skeleton, positions)
+    axis = head_forward_axis(skeleton)
+    if axis is None:
+        return torso
+    lead = world_rotations.shape[:-2]
+    f = Rotation.from_quat(world_rotations[..., skeleton.roles["head"], :].reshape(-1, 4)).apply(axis)
+    f = f.reshape(lead + (3,))
+    w = np.clip((0.8 - np.abs(f[..., 1])) / 0.4, 0.0, 1.0)
+    g = np.hypot(f[..., 0], f[..., 2])
+    g = np.where(g > 1e-9, g, 1.0)
+    x = w * f[..., 0] / g + (1 - w) * np.sin(torso)
+    z = w * f[..., 2] / g + (1 - w) * np.cos(torso)
+    return np.arctan2(x, z)
 
 
 def yaw_rotation(angles: np.ndarray | float) -> Rotation:

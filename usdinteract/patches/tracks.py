@@ -12,7 +12,7 @@ import numpy as np
 
 from ..actions.library import MotionLibrary
 from ..actions.unit import ActionUnit
-from ..motion.clip import heading_angles, wrap_angle
+from ..motion.clip import wrap_angle
 
 TRACK_POINTS = ("root", "hips", "neck", "head", "chest", "l_hand", "r_hand", "l_foot", "r_foot", "l_knee", "r_knee")
 P = {name: i for i, name in enumerate(TRACK_POINTS)}
@@ -80,7 +80,7 @@ def unit_track(library: MotionLibrary, unit: ActionUnit) -> UnitTrack:
         cols.append(pos[:, j])
     pts = np.stack(cols, axis=1).copy()
     pts[:, P["root"], 1] = 0.0
-    head = heading_angles(skel, pos)
+    head = clip.headings()[unit.start: unit.end + 1]
     origin = pts[0, P["root"]].copy()
     h0 = head[0]
     c, s = np.cos(-h0), np.sin(-h0)
