@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from .quat import qmul, qrotate
 from .skeleton import Skeleton
 
 
@@ -20,20 +20,17 @@ def forward_kinematics(
     rotations = np.asarray(rotations, dtype=np.float64)
     translations = np.asarray(translations, dtype=np.float64)
     nf, nj = rotations.shape[:2]
-    world_rot: list[Rotation | None] = [None] * nj
+    local = rotations / np.linalg.norm(rotations, axis=-1, keepdims=True)
     gq = np.empty((nf, nj, 4))
     gp = np.empty((nf, nj, 3))
     for j in range(nj):
-        local = Rotation.from_quat(rotations[:, j])
         p = skeleton.parents[j]
         if p < 0:
-            world_rot[j] = local
+            gq[:, j] = local[:, j]
             gp[:, j] = translations[:, j]
         else:
-            parent = world_rot[p]
-            world_rot[j] = parent * local
-            gp[:, j] = gp[:, p] + parent.apply(translations[:, j])
-        gq[:, j] = world_rot[j].as_quat()
+            gq[:, j] = qmul(gq[:, p], local[:, j])
+            gp[:, j] = gp[:, p] + qrotate(gq[:, p], translations[:, j])
     return gq, gp
 
 
@@ -43,5 +40,5 @@ def end_site_positions(
     """World positions (F, 3) of each End Site, keyed by its parent joint."""
     out: dict[int, np.ndarray] = {}
     for j, off in skeleton.end_sites.items():
-        out[j] = world_positions[:, j] + Rotation.from_quat(world_rotations[:, j]).apply(off)
+        out[j] = world_positions[:, j] + qrotate(world_rotations[:, j], np.broadcast_to(off, world_positions[:, j].shape))
     return out
