@@ -263,6 +263,7 @@ def evaluate_pair(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: flo
     h2 = wrap_angle(T1 + np.pi - T2)                                 # (G,)
 
     starts_g, total, idx = _timeline(pattern, path1, path2, delays)
+    paths_len = {1: path1.units[-1].frames, 2: path2.units[-1].frames}
     i1, i2 = idx[1], idx[2]
     a = path1.points[i1]                                             # (D, T, P, 3)
     b_loc = path2.points[i2]                                         # (D, T, P, 3)
@@ -284,7 +285,10 @@ def evaluate_pair(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: flo
     ta = a[:, None, :, [P["hips"], P["neck"]]]                       # (D, 1, T, 2, 3)
     tb = place_b([P["hips"], P["neck"]])                             # (D, G, T, 2, 3)
     dist = segment_distance(ta[..., 0, :], ta[..., 1, :], tb[..., 0, :], tb[..., 1, :])
-    pen_free = np.all(dist >= 2 * TORSO_RADIUS, axis=-1)             # (D, G)
+    # the timeline spans the longest delay: frames past a candidate's own end are not part of it
+    n_live = np.maximum(*(starts_g[c][:, -1] + paths_len[c] for c in (1, 2)))   # (D,)
+    live = (np.arange(total)[None, :] < n_live[:, None])[:, None, :]            # (D, 1, T)
+    pen_free = np.all((dist >= 2 * TORSO_RADIUS) | ~live, axis=-1)             # (D, G)
 
     # hard: start order of the pattern's entries
     occ = _occurrence_index(pattern)
@@ -324,11 +328,13 @@ def evaluate_pair(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: flo
     rb = place_b([P["root"]])[..., 0, :]                             # (D, G, T, 3)
     dx, dz = rb[..., 0] - ra[..., 0], rb[..., 2] - ra[..., 2]
     rd = np.hypot(dx, dz)
-    distance = np.mean(np.maximum(0, DISTANCE_BAND[0] - rd) + np.maximum(0, rd - DISTANCE_BAND[1]), axis=-1)
+    n_frames = n_live[:, None]
+    band = np.maximum(0, DISTANCE_BAND[0] - rd) + np.maximum(0, rd - DISTANCE_BAND[1])
+    distance = np.sum(band * live, axis=-1) / n_frames
     bearing12 = np.arctan2(dx, dz)
     th1 = wrap_angle(bearing12 - ha[:, None, :])
     th2 = wrap_angle(bearing12 + np.pi - hb)
-    orientation = np.mean(np.abs(th1) + np.abs(th2), axis=-1) / 2
+    orientation = np.sum((np.abs(th1) + np.abs(th2)) * live, axis=-1) / n_frames / 2
 
     w = pattern.weights
     costs = {"contact": contact, "distance": distance, "orientation": orientation,

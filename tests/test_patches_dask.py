@@ -1,0 +1,31 @@
+"""The same patterns on a Dask LocalCluster, a local process pool and in process give the same patches."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from usdinteract.actions.build import library_from_builtin
+from usdinteract.patches import generate_patches, read_patterns
+
+distributed = pytest.importorskip("distributed")
+PATTERNS = Path(__file__).resolve().parents[1] / "examples" / "builtin" / "patterns.toml"
+NAMES = ("jab_hit_head", "jab_avoid", "straight_knockdown", "walk_in_jab", "exchange", "double_jab")
+
+
+def _key(patches):
+    return [(p.name, [a.units for a in p.actors], [a.start_times for a in p.actors], p.r, p.theta1, p.theta2,
+             p.delay, p.score, p.terms) for p in patches]
+
+
+def test_dask_matches_pool_and_in_process():
+    library = library_from_builtin()
+    pats = [p for p in read_patterns(PATTERNS, set(library.labels())) if p.name in NAMES]
+    local = generate_patches(library, pats, top_k=2, workers=1, progress=False)
+    pool = generate_patches(library, pats, top_k=2, workers=2, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  host="127.0.0.1") as cluster:
+        dask = generate_patches(library, pats, top_k=2, scheduler=cluster.scheduler_address, progress=False)
+    assert len(local) == 2 * len(NAMES)
+    assert _key(local) == _key(pool) == _key(dask)

@@ -1,0 +1,397 @@
+"""The library's patches layers and standalone patch export.
+
+``LIB_patches.usda`` (small, readable) holds ``/Library/Patches`` with one
+``UsdInteractInteractionPatch`` per patch and its two ``UsdInteractPatchActor``
+children; each actor also holds a playable character ``Character`` (SkelRoot)
+whose ``Skel`` (Skeleton) is bound to the ``Anim`` (SkelAnimation) baked by
+:func:`bake_patch`. The heavy Skeleton/SkelAnimation specs live in the binary
+``LIB_patches_anim.usdc``, which the patches layer sublayers. Rebuilding
+patches rewrites exactly these two files (and the root's sublayer list).
+
+In the library stage every patch sits in its own patch frame, so they would
+all overlap at the origin: each patch's characters get a grid translate
+(``GRID_SPACING``) on their SkelRoot, recorded as ``usdinteract:layoutOffset``
+on the patch prim. :func:`export_patch` writes the patch without it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, Vt
+
+from ..actions.library import MotionLibrary
+from ..atomic import atomic_dir_outputs
+from ..errors import SchemaError, UsdInteractError
+from ..patches.bake import bake_patch
+from ..patches.patch import InteractionPatch, PatchActor
+from . import schema as S
+from .library_io import LIBRARY, open_library_stage, replace_sublayer
+from .skel_io import author_animation, author_skeleton
+from .stage import NS, attr, define_prim, rel, save_layer_as, set_layer_metadata, unique_names
+
+VT = Sdf.ValueTypeNames
+
+PATCHES = f"{LIBRARY}/Patches"
+GRID_SPACING = 4.0  # m between neighbouring patches in the library stage
+LAYOUT_OFFSET = NS + "layoutOffset"
+UNIT_ORDER = NS + "unitOrder"
+
+
+def anim_layer_path(root_path: str | Path) -> Path:
+    """``LIB.usda`` -> ``LIB_patches_anim.usdc``: the baked patch animation."""
+    root = Path(root_path)
+    return root.with_name(f"{root.stem}_patches_anim.usdc")
+
+
+def grid_offsets(n: int, spacing: float = GRID_SPACING) -> np.ndarray:
+    """(n, 3) translations laying ``n`` patches on a square grid on the ground."""
+    cols = max(1, math.ceil(math.sqrt(n)))
+    i = np.arange(n)
+    return np.stack([(i % cols) * spacing, np.zeros(n), (i // cols) * spacing], axis=1).astype(float)
+
+
+# --- authoring ----------------------------------------------------------------
+def _prim_names(stage: Usd.Stage, type_name: str) -> dict[str, str]:
+    """usdinteract:name -> prim path for every prim of ``type_name`` (units, poses) in the stage."""
+    out: dict[str, str] = {}
+    for prim in stage.Traverse():
+        if prim.GetTypeName() == type_name:
+            a = prim.GetAttribute(NS + "name")
+            out[str(a.Get()) if a and a.HasAuthoredValue() else prim.GetName()] = str(prim.GetPath())
+    return out
+
+
+def _author_patch(layer: Sdf.Layer, path: str, patch: InteractionPatch, unit_paths: dict[int, list[str]],
+                  pose_paths: dict[str, str], offset: np.ndarray | None) -> None:
+    """The InteractionPatch prim, its two PatchActors and their SkelRoots (not the skeleton specs)."""
+    spec = define_prim(layer, path, S.INTERACTION_PATCH)
+    attr(spec, "pattern", VT.StringArray, Vt.StringArray([f"{c}:{lab}" for c, lab in patch.entries]))
+    for name in ("r", "theta1", "theta2", "delay"):
+        attr(spec, name, VT.Float, float(getattr(patch, name)))
+    attr(spec, "startConfig", VT.Float3, Gf.Vec3f(*(float(x) for x in patch.start_config)))
+    attr(spec, "endConfig", VT.Float3, Gf.Vec3f(*(float(x) for x in patch.end_config)))
+    attr(spec, "duration", VT.Double, float(patch.duration))
+    attr(spec, "score", VT.Float, float(patch.score))
+    terms = list(patch.terms)
+    attr(spec, "scoreTerms", VT.TokenArray, Vt.TokenArray(terms))
+    attr(spec, "scoreValues", VT.FloatArray, Vt.FloatArray([float(patch.terms[k]) for k in terms]))
+    attr(spec, NS + "name", VT.String, patch.name, custom=True, uniform=True)
+    attr(spec, NS + "patternName", VT.String, patch.pattern, custom=True, uniform=True)
+    attr(spec, NS + "fps", VT.Double, float(patch.fps), custom=True, uniform=True)
+    if offset is not None:
+        attr(spec, LAYOUT_OFFSET, VT.Double3, Gf.Vec3d(*(float(x) for x in offset)), custom=True, uniform=True)
+    for actor in patch.actors:
+        apath = f"{path}/Actor{actor.char}"
+        a = define_prim(layer, apath, S.PATCH_ACTOR)
+        attr(a, "characterId", VT.Int, int(actor.char))
+        # A relationship cannot list a target twice (a character may jab twice): the rel holds each
+        # unit once, in first-use order, and unitOrder indexes it per played unit.
+        distinct = list(dict.fromkeys(unit_paths[actor.char]))
+        rel(a, "units", distinct)
+        attr(a, UNIT_ORDER, VT.IntArray, Vt.IntArray([distinct.index(u) for u in unit_paths[actor.char]]),
+             custom=True, uniform=True)
+        attr(a, "unitStartTimes", VT.DoubleArray, Vt.DoubleArray([float(t) for t in actor.start_times]))
+        for rel_name, pose, fallback in (("startPose", actor.start_pose, NS + "startPoseName"),
+                                         ("endPose", actor.end_pose, NS + "endPoseName")):
+            rel(a, rel_name, [pose_paths[pose]] if pose in pose_paths else [])
+            if pose and pose not in pose_paths:
+                attr(a, fallback, VT.String, pose, custom=True, uniform=True)
+        root = define_prim(layer, f"{apath}/Character", "SkelRoot")
+        if offset is not None:
+            attr(root, "xformOp:translate", VT.Double3, Gf.Vec3d(*(float(x) for x in offset)))
+            attr(root, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate"]), uniform=True)
+
+
+def _author_character(layer: Sdf.Layer, actor_path: str, clip) -> None:
+    """Skeleton ``Skel`` bound to SkelAnimation ``Anim`` under the actor's ``Character`` SkelRoot."""
+    skel = f"{actor_path}/Character/Skel"
+    author_skeleton(layer, skel, clip.skeleton, anim_path=f"{skel}/Anim")
+    author_animation(layer, f"{skel}/Anim", clip)
+
+
+def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatch],
+                       unit_paths: dict[str, str], pose_paths: dict[str, str],
+                       anim_name: str) -> tuple[Sdf.Layer, Sdf.Layer]:
+    """(patches .usda layer, baked animation .usdc layer) for ``patches`` laid out on a grid."""
+    names = [p.name for p in patches]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise UsdInteractError(f"duplicate patch names: {', '.join(dup)}")
+    prim_names = unique_names(names)
+    offsets = grid_offsets(len(patches))
+    fps = float(library.fps)
+    end = max((round(p.duration * fps) for p in patches), default=0)
+    top = Sdf.Layer.CreateAnonymous(".usda")
+    anim = Sdf.Layer.CreateAnonymous(".usdc")
+    set_layer_metadata(top, fps, default_prim="Library", doc="usdinteract library: interaction patches")
+    set_layer_metadata(anim, fps, default_prim="Library", start=0.0, end=float(end),
+                       doc="usdinteract library: baked interaction patch animation (UsdSkel)")
+    top.subLayerPaths = [f"./{anim_name}"]
+    baked = [bake_patch(library, p) for p in patches]
+    with Sdf.ChangeBlock():
+        define_prim(top, LIBRARY, "Scope")
+        define_prim(top, PATCHES, "Scope")
+        for patch, pname, off, clips in zip(patches, prim_names, offsets, baked, strict=True):
+            path = f"{PATCHES}/{pname}"
+            try:
+                upaths = {a.char: [unit_paths[u] for u in a.units] for a in patch.actors}
+            except KeyError as err:
+                raise UsdInteractError(f"patch {patch.name!r} uses unit {err.args[0]!r}, not in the library") \
+                    from None
+            _author_patch(top, path, patch, upaths, pose_paths, off)
+            for actor, clip in zip(patch.actors, clips, strict=True):
+                _author_character(anim, f"{path}/Actor{actor.char}", clip)
+    return top, anim
+
+
+def write_patches(root_path: str | Path, library: MotionLibrary, patches: Sequence[InteractionPatch]) -> Path:
+    """Write the library's patches layer and its baked animation layer atomically; returns the patches layer.
+
+    The motion and actions layers are not touched; the root only gains (or
+    keeps) the patches sublayer.
+    """
+    root = Path(root_path)
+    stage = open_library_stage(root)
+    unit_paths = _prim_names(stage, S.ACTION_UNIT)
+    pose_paths = _prim_names(stage, S.STANDARD_POSE)
+    del stage
+    anim_target = anim_layer_path(root)
+    top, anim = build_patch_layers(library, patches, unit_paths, pose_paths, anim_target.name)
+    # The anim file is renamed into place only after the patches layer and root are.
+    with atomic_dir_outputs([anim_target]) as tmp:
+        save_layer_as(anim, tmp[anim_target])
+        target = replace_sublayer(root, "patches", top)
+    return target
+
+
+# --- reading --------------------------------------------------------------------
+def _get(prim: Usd.Prim, name: str, where: str, required: bool = True, default=None):
+    a = prim.GetAttribute(name)
+    if not a or not a.HasAuthoredValue():
+        if required:
+            raise SchemaError(f"missing attribute {name!r}", where=where, prim=str(prim.GetPath()))
+        return default
+    return a.Get()
+
+
+def _target_names(stage: Usd.Stage, prim: Usd.Prim, rel_name: str, type_name: str, where: str) -> list[str]:
+    r = prim.GetRelationship(rel_name)
+    out = []
+    for t in (r.GetTargets() if r else []):
+        p = stage.GetPrimAtPath(t)
+        if not p or p.GetTypeName() != type_name:
+            raise SchemaError(f"{rel_name} targets {t}, not a {type_name}", where=where, prim=str(prim.GetPath()))
+        a = p.GetAttribute(NS + "name")
+        out.append(str(a.Get()) if a and a.HasAuthoredValue() else p.GetName())
+    return out
+
+
+def _read_actor(stage: Usd.Stage, prim: Usd.Prim, where: str) -> PatchActor:
+    path = str(prim.GetPath())
+    if prim.GetTypeName() != S.PATCH_ACTOR:
+        raise SchemaError(f"expected a {S.PATCH_ACTOR}, found {prim.GetTypeName() or 'untyped'}", where=where,
+                          prim=path)
+    char = int(_get(prim, "characterId", where))
+    targets = _target_names(stage, prim, "units", S.ACTION_UNIT, where)
+    times = [float(t) for t in _get(prim, "unitStartTimes", where)]
+    order = [int(i) for i in _get(prim, UNIT_ORDER, where, required=False, default=range(len(targets)))]
+    if len(times) != len(order) or not order or min(order) < 0 or max(order) >= len(targets):
+        raise SchemaError(f"{len(targets)} units, {len(order)} unit indices and {len(times)} unitStartTimes "
+                          "do not match", where=where, prim=path)
+    units = [targets[i] for i in order]
+
+    def pose(rel_name: str, fallback: str) -> str:
+        names = _target_names(stage, prim, rel_name, S.STANDARD_POSE, where)
+        return names[0] if names else str(_get(prim, fallback, where, required=False, default=""))
+
+    return PatchActor(char=char, units=units, start_times=times, start_pose=pose("startPose", NS + "startPoseName"),
+                      end_pose=pose("endPose", NS + "endPoseName"))
+
+
+def read_patch_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> InteractionPatch:
+    """One InteractionPatch prim (library or exported stage) as an InteractionPatch."""
+    path = str(prim.GetPath())
+    entries = []
+    for e in _get(prim, "pattern", where):
+        c, _, label = str(e).partition(":")
+        if not c.strip().isdigit() or not label:
+            raise SchemaError(f"bad pattern entry {e!r} (expected 'char:label')", where=where, prim=path)
+        entries.append((int(c), label))
+    actors = []
+    for c in (1, 2):
+        child = prim.GetChild(f"Actor{c}")
+        if not child:
+            raise SchemaError(f"missing PatchActor 'Actor{c}'", where=where, prim=path)
+        actors.append(_read_actor(stage, child, where))
+    terms = [str(t) for t in _get(prim, "scoreTerms", where)]
+    values = [float(v) for v in _get(prim, "scoreValues", where)]
+    if len(terms) != len(values):
+        raise SchemaError("scoreTerms and scoreValues differ in length", where=where, prim=path)
+    return InteractionPatch(
+        name=str(_get(prim, NS + "name", where, required=False, default=prim.GetName())),
+        pattern=str(_get(prim, NS + "patternName", where)),
+        entries=entries,
+        actors=(actors[0], actors[1]),
+        r=float(_get(prim, "r", where)),
+        theta1=float(_get(prim, "theta1", where)),
+        theta2=float(_get(prim, "theta2", where)),
+        delay=float(_get(prim, "delay", where)),
+        start_config=np.array(_get(prim, "startConfig", where), dtype=np.float64),
+        end_config=np.array(_get(prim, "endConfig", where), dtype=np.float64),
+        duration=float(_get(prim, "duration", where)),
+        score=float(_get(prim, "score", where)),
+        terms=dict(zip(terms, values, strict=True)),
+        fps=float(_get(prim, NS + "fps", where, required=False, default=stage.GetTimeCodesPerSecond())),
+    )
+
+
+def _patch_prims(stage: Usd.Stage) -> list[Usd.Prim]:
+    return [p for p in stage.Traverse() if p.GetTypeName() == S.INTERACTION_PATCH]
+
+
+def read_patches(root_path: str | Path) -> list[InteractionPatch]:
+    """Every InteractionPatch of a library (or exported patch) stage, in stage order."""
+    where = str(root_path)
+    stage = open_library_stage(root_path)
+    return [read_patch_prim(stage, p, where) for p in _patch_prims(stage)]
+
+
+# --- export -----------------------------------------------------------------------
+def _copy_unit(src: Usd.Prim, layer: Sdf.Layer, path: str, start: int, anim: str, clip_name: str,
+               pose_paths: dict[str, str], pose_names: tuple[str, str]) -> None:
+    """A copy of a library ActionUnit re-expressed on the patch's baked animation (patch frames)."""
+    spec = define_prim(layer, path, S.ACTION_UNIT)
+    s0, s1 = int(src.GetAttribute("startFrame").Get()), int(src.GetAttribute("endFrame").Get())
+    key = src.GetAttribute("keyFrame").Get()
+    for a in src.GetAuthoredAttributes():
+        name = a.GetName()
+        if name in ("startFrame", "endFrame", "keyFrame", "clip"):
+            continue
+        attr(spec, name, a.GetTypeName(), a.Get(), custom=a.IsCustom(),
+             uniform=a.GetVariability() == Sdf.VariabilityUniform)
+    attr(spec, "clip", VT.String, clip_name)
+    attr(spec, "startFrame", VT.Int, start)
+    attr(spec, "endFrame", VT.Int, start + s1 - s0)
+    attr(spec, "keyFrame", VT.Int, -1 if key is None or key < 0 else start + int(key) - s0)
+    attr(spec, NS + "sourceUnit", VT.String, str(src.GetPath()), custom=True, uniform=True)
+    attr(spec, NS + "sourceClip", VT.String, str(src.GetAttribute("clip").Get()), custom=True, uniform=True)
+    attr(spec, NS + "sourceStartFrame", VT.Int, s0, custom=True, uniform=True)
+    rel(spec, "animation", [anim])
+    for rel_name, pose in zip(("startPose", "endPose"), pose_names, strict=True):
+        rel(spec, rel_name, [pose_paths[pose]] if pose in pose_paths else [])
+
+
+def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path:
+    """A standalone two-character stage of patch ``name``, in the patch frame at the origin.
+
+    Holds the InteractionPatch with its PatchActors, both characters (SkelRoot >
+    Skeleton bound to the baked SkelAnimation), and copies of the used action
+    units re-expressed in patch frames on each character's animation (and
+    their standard poses), so it is self-contained and passes ``check``.
+    """
+    root = Path(root_path)
+    out = Path(out_path)
+    where = str(root)
+    if out.suffix not in (".usda", ".usdc", ".usd"):
+        raise UsdInteractError("the exported patch must be a .usda/.usdc/.usd file", where=out)
+    stage = open_library_stage(root)
+    prims = _patch_prims(stage)
+    found = {}
+    for p in prims:
+        a = p.GetAttribute(NS + "name")
+        found[str(a.Get()) if a and a.HasAuthoredValue() else p.GetName()] = p
+    if name not in found:
+        avail = ", ".join(sorted(found)) or "none (run 'usdinteract patches build')"
+        raise UsdInteractError(f"no patch named {name!r}; available: {avail}", where=where)
+    src = found[name]
+    patch = read_patch_prim(stage, src, where)
+    fps = float(patch.fps)
+    total = int(round(patch.duration * fps)) + 1
+    pname = unique_names([name])[0]
+    ppath = f"/{pname}"
+
+    layer = Sdf.Layer.CreateAnonymous(out.suffix)
+    set_layer_metadata(layer, fps, default_prim=pname, start=0.0, end=float(total - 1), root=True,
+                       doc=f"usdinteract interaction patch {name!r} (pattern {patch.pattern})")
+    pose_prims: dict[str, Usd.Prim] = {}
+    actor_units: dict[int, list[tuple[Usd.Prim, int]]] = {}
+    for actor in patch.actors:
+        actor_prim = src.GetChild(f"Actor{actor.char}")
+        distinct = actor_prim.GetRelationship("units").GetTargets()
+        order = actor_prim.GetAttribute(UNIT_ORDER).Get() if actor_prim.GetAttribute(UNIT_ORDER) else None
+        targets = [distinct[i] for i in (order if order is not None else range(len(distinct)))]
+        actor_units[actor.char] = [(stage.GetPrimAtPath(t), int(round(st * fps)))
+                                   for t, st in zip(targets, actor.start_times, strict=True)]
+        for u, _ in actor_units[actor.char]:
+            for r in ("startPose", "endPose"):
+                for t in u.GetRelationship(r).GetTargets():
+                    pp = stage.GetPrimAtPath(t)
+                    pose_prims[str(pp.GetAttribute(NS + "name").Get() or pp.GetName())] = pp
+    pose_names = sorted(pose_prims)
+    pose_paths = {n: f"{ppath}/Poses/{pn}" for n, pn in zip(pose_names, unique_names(pose_names), strict=True)}
+
+    with Sdf.ChangeBlock():
+        unit_paths: dict[int, list[str]] = {}
+        for actor in patch.actors:
+            names = unique_names([u.GetName() for u, _ in actor_units[actor.char]])
+            unit_paths[actor.char] = [f"{ppath}/Actor{actor.char}/Units/{n}" for n in names]
+        _author_patch(layer, ppath, patch, unit_paths, pose_paths, offset=None)
+        define_prim(layer, f"{ppath}/Poses", "Scope")
+        for n in pose_names:
+            sp = pose_prims[n]
+            spec = define_prim(layer, pose_paths[n], S.STANDARD_POSE)
+            for a in sp.GetAuthoredAttributes():
+                attr(spec, a.GetName(), a.GetTypeName(), a.Get(), custom=a.IsCustom(),
+                     uniform=a.GetVariability() == Sdf.VariabilityUniform)
+        for actor in patch.actors:
+            apath = f"{ppath}/Actor{actor.char}"
+            skel_src = src.GetChild(f"Actor{actor.char}").GetChild("Character").GetChild("Skel")
+            if not skel_src or not skel_src.GetChild("Anim"):
+                raise SchemaError("actor has no baked Character/Skel/Anim", where=where,
+                                  prim=str(src.GetPath()) + f"/Actor{actor.char}")
+            _copy_prim(skel_src, layer, f"{apath}/Character/Skel")
+            rel(layer.GetPrimAtPath(f"{apath}/Character/Skel"), "skel:animationSource", [f"{apath}/Character/Skel/Anim"])
+            anim_spec = layer.GetPrimAtPath(f"{apath}/Character/Skel/Anim")
+            clip_name = str(anim_spec.attributes[NS + "clipName"].default) if NS + "clipName" in anim_spec.attributes \
+                else f"{name}_actor{actor.char}"
+            define_prim(layer, f"{apath}/Units", "Scope")
+            for (u, start), upath in zip(actor_units[actor.char], unit_paths[actor.char], strict=True):
+                poses = (_pose_name(stage, u, "startPose"), _pose_name(stage, u, "endPose"))
+                _copy_unit(u, layer, upath, start, f"{apath}/Character/Skel/Anim", clip_name, pose_paths, poses)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_dir_outputs([out]) as tmp:
+        save_layer_as(layer, tmp[out])
+    return out
+
+
+def _pose_name(stage: Usd.Stage, unit: Usd.Prim, rel_name: str) -> str:
+    t = unit.GetRelationship(rel_name).GetTargets()
+    if not t:
+        return ""
+    p = stage.GetPrimAtPath(t[0])
+    return str(p.GetAttribute(NS + "name").Get() or p.GetName())
+
+
+def _copy_prim(src: Usd.Prim, layer: Sdf.Layer, path: str) -> None:
+    """Copy a composed prim subtree (attributes with defaults and time samples, relationships) as specs."""
+    spec = define_prim(layer, path, src.GetTypeName())
+    schemas = src.GetAppliedSchemas()
+    if schemas:
+        spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=list(schemas)))
+    for a in src.GetAuthoredAttributes():
+        a_spec = attr(spec, a.GetName(), a.GetTypeName(), None, custom=a.IsCustom(),
+                      uniform=a.GetVariability() == Sdf.VariabilityUniform)
+        times = a.GetTimeSamples()
+        if times:
+            for t in times:
+                layer.SetTimeSample(a_spec.path, t, a.Get(t))
+        elif a.HasAuthoredValue():
+            a_spec.default = a.Get()
+    for r in src.GetAuthoredRelationships():
+        rel(spec, r.GetName(), r.GetTargets(), custom=r.IsCustom())
+    for child in src.GetChildren():
+        _copy_prim(child, layer, f"{path}/{child.GetName()}")
