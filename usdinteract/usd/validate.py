@@ -24,6 +24,7 @@ KEYWORD = "UsdInteractValidators"
 LAYER_METADATA = PREFIX + "LayerMetadata"
 SCHEMA_TYPES = PREFIX + "SchemaTypes"
 LIBRARY = PREFIX + "LibraryInvariants"
+PATCHES = PREFIX + "PatchInvariants"
 
 _SEVERITY = {V.ValidationErrorType.Error: "error", V.ValidationErrorType.Warn: "warning",
              V.ValidationErrorType.Info: "info"}
@@ -178,6 +179,92 @@ def library_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     return out
 
 
+def actor_errors(stage: Usd.Stage, actor: Usd.Prim) -> tuple[list[V.ValidationError], list[tuple[str, float]]]:
+    """One PatchActor's invariants; also returns its played (label, start time) list for the order check."""
+    out: list[V.ValidationError] = []
+    path = actor.GetPath()
+    targets = _targets(actor, "units")
+    labels: list[str | None] = []
+    for t in targets:
+        p = stage.GetPrimAtPath(t)
+        if not p or p.GetTypeName() != S.ACTION_UNIT:
+            out.append(_err("WrongTargetType", stage, path, f"units targets {t}, "
+                            f"{'a ' + (p.GetTypeName() or 'untyped') + ' prim' if p else 'a missing prim'}, "
+                            f"expected {S.ACTION_UNIT}"))
+            labels.append(None)
+        else:
+            labels.append(p.GetAttribute("label").Get())
+    if not targets:
+        out.append(_err("BadRelationship", stage, path, "units targets no ActionUnit"))
+    times_attr = actor.GetAttribute("unitStartTimes")
+    times = list(times_attr.Get() or []) if times_attr else []
+    order_attr = actor.GetAttribute("usdinteract:unitOrder")
+    order = list(order_attr.Get()) if order_attr and order_attr.HasAuthoredValue() else list(range(len(targets)))
+    played: list[tuple[str, float]] = []
+    if len(times) != len(order) or any(i < 0 or i >= len(targets) for i in order):
+        out.append(_err("UnitTimesMismatch", stage, path, f"unitStartTimes has {len(times)} values for "
+                        f"{len(order)} played units ({len(targets)} unit targets)"))
+    else:
+        if any(b < a for a, b in zip(times, times[1:], strict=False)):
+            out.append(_err("UnitTimesOrder", stage, path, f"unitStartTimes decrease: {list(times)}"))
+        played = [(labels[i], float(t)) for i, t in zip(order, times, strict=True)]
+    for r in ("startPose", "endPose"):
+        if _targets(actor, r):
+            _check_target(stage, actor, r, S.STANDARD_POSE, "StandardPose", out)
+    skels = [p for p in Usd.PrimRange(actor) if p.IsA(UsdSkel.Skeleton)]
+    if not skels:
+        out.append(_err("MissingCharacter", stage, path, "PatchActor holds no Skeleton"))
+    for sk in skels:
+        _check_target(stage, sk, "skel:animationSource", UsdSkel.Animation, "SkelAnimation", out)
+    return out, played
+
+
+def patch_errors(stage: Usd.Stage) -> list[V.ValidationError]:
+    """InteractionPatch invariants: actors valid, units are ActionUnits, the pattern's start order holds."""
+    out: list[V.ValidationError] = []
+    for patch in stage.Traverse():
+        if patch.GetTypeName() != S.INTERACTION_PATCH:
+            continue
+        path = patch.GetPath()
+        played: dict[int, list[tuple[str, float]]] = {}
+        for c in (1, 2):
+            actor = patch.GetChild(f"Actor{c}")
+            if not actor or actor.GetTypeName() != S.PATCH_ACTOR:
+                out.append(_err("MissingActor", stage, path, f"no {S.PATCH_ACTOR} child 'Actor{c}'"))
+                continue
+            cid = actor.GetAttribute("characterId").Get()
+            if cid != c:
+                out.append(_err("BadCharacterId", stage, actor.GetPath(), f"characterId is {cid}, expected {c}"))
+            errs, played[c] = actor_errors(stage, actor)
+            out.extend(errs)
+        entries = list(patch.GetAttribute("pattern").Get() or [])
+        if not entries:
+            out.append(_err("MissingPattern", stage, path, "pattern has no entries"))
+        if len(played) < 2 or not all(played.values()):
+            continue
+        count = {1: 0, 2: 0}
+        prev = None
+        for e in entries:
+            c_s, _, label = str(e).partition(":")
+            c = int(c_s) if c_s.strip().isdigit() else -1
+            if c not in played or count[c] >= len(played[c]):
+                out.append(_err("PatternMismatch", stage, path, f"entry {e!r} has no matching unit"))
+                break
+            got, t = played[c][count[c]]
+            count[c] += 1
+            if got != label:
+                out.append(_err("PatternMismatch", stage, path, f"entry {e!r} is played by a {got!r} unit"))
+            if prev is not None and t < prev[1] - 1e-6:
+                out.append(_err("PatternOrder", stage, path, f"entry {e!r} starts at {t:g} s, before "
+                                f"{prev[0]!r} at {prev[1]:g} s"))
+            prev = (e, t)
+        for c in (1, 2):
+            if c in count and count[c] != len(played[c]):
+                out.append(_err("PatternMismatch", stage, path, f"character {c} plays {len(played[c])} units, "
+                                f"the pattern names {count[c]}"))
+    return out
+
+
 def _guard(name: str, fn):
     """Wrap a check so a Python bug surfaces as one validation error, never a crash inside USD."""
 
@@ -196,6 +283,8 @@ _PROJECT = (
      "defaultPrim.", layer_metadata_errors),
     (SCHEMA_TYPES, "The usdinteract schema is registered and its prim types resolve.", schema_type_errors),
     (LIBRARY, "Action graph, units and poses of a usdinteract library are consistent.", library_errors),
+    (PATCHES, "Interaction patches: actors, their units and start times follow the pattern; characters are "
+     "bound to animations.", patch_errors),
 )
 
 
@@ -274,3 +363,253 @@ def format_issues(issues: list[Issue]) -> str:
 
 def has_errors(issues: list[Issue]) -> bool:
     return any(i.is_error for i in issues)
+
+
+# --- connectivity invariants (usdinteract.connect) ---------------------------
+# Kept in its own block: re-checks every stored entry of each ConnectivityTable
+# against the rules the builder applied (indices, kinds, cases, character
+# maps, pose continuity, shared action units) and names the entry index.
+CONNECTIVITY = PREFIX + "ConnectivityInvariants"
+MAX_ENTRY_ERRORS = 20  # per table and rule; the rest are summarised in one error
+
+
+def _actor_info(stage: Usd.Stage, patch: Usd.Prim, char: int) -> tuple[str, str, list[str]]:
+    """(start pose, end pose, ordered unit names) of a patch's actor, as authored."""
+    actor = patch.GetChild(f"Actor{char}")
+    if not actor:
+        return "", "", []
+
+    def pose(rel_name: str, fallback: str) -> str:
+        t = _targets(actor, rel_name)
+        if t:
+            return str(t[0])
+        a = actor.GetAttribute(fallback)
+        return str(a.Get()) if a and a.HasAuthoredValue() else ""
+
+    names = []
+    for t in _targets(actor, "units"):
+        p = stage.GetPrimAtPath(t)
+        a = p.GetAttribute("usdinteract:name") if p else None
+        names.append(str(a.Get()) if a and a.HasAuthoredValue() else t.name)
+    order_attr = actor.GetAttribute("usdinteract:unitOrder")
+    if order_attr and order_attr.HasAuthoredValue():
+        names = [names[i] for i in order_attr.Get() if 0 <= i < len(names)]
+    return pose("startPose", "usdinteract:startPoseName"), pose("endPose", "usdinteract:endPoseName"), names
+
+
+def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.ValidationError]:
+    """One ConnectivityTable's entries re-checked; each error names the prim and the entry index."""
+    import numpy as np
+
+    from ..connect.logic import SPATIAL_SHARED, TEMPORAL_MAP, spatial_map
+    from .connectivity_io import table_from_prim
+
+    path = prim.GetPath()
+    try:
+        t = table_from_prim(stage, prim, str(stage.GetRootLayer().identifier))
+    except UsdInteractError as err:
+        return [_err("BadConnectivityTable", stage, path, err.message)]
+    out: list[V.ValidationError] = []
+    targets = _targets(prim, "patches")
+    n = len(targets)
+    patches = []
+    for tp in targets:
+        p = stage.GetPrimAtPath(tp)
+        if not p or p.GetTypeName() != S.INTERACTION_PATCH:
+            out.append(_err("MissingTarget", stage, path, f"patches targets {tp}, not an InteractionPatch"))
+            patches.append(None)
+        else:
+            patches.append(p)
+    info = [None if p is None else (_actor_info(stage, p, 1), _actor_info(stage, p, 2)) for p in patches]
+
+    def report(rule: str, bad: np.ndarray, why) -> None:
+        idx = np.nonzero(bad)[0]
+        for e in idx[:MAX_ENTRY_ERRORS]:
+            out.append(_err(rule, stage, path, f"entry {int(e)}: {why(int(e))}"))
+        if idx.size > MAX_ENTRY_ERRORS:
+            out.append(_err(rule, stage, path, f"{idx.size - MAX_ENTRY_ERRORS} more entries break this rule"))
+
+    src, tgt, kind, case, cmap = t.source, t.target, t.kind, t.case, t.character_map
+    bad_idx = (src < 0) | (src >= n) | (tgt < 0) | (tgt >= n)
+    report("EntryIndexOutOfRange", bad_idx, lambda e: f"source {src[e]} / target {tgt[e]} outside 0..{n - 1}")
+    bad_kind = (kind > 1) | ((kind == 0) & (case > 5)) | ((kind == 1) & (case > 4))
+    report("BadEntryCase", bad_kind, lambda e: f"kind {kind[e]} case {case[e]} is not a seed disjunct")
+    ok = ~(bad_idx | bad_kind)
+    expected = np.zeros((len(t), 2), np.int32)
+    tm = ok & (kind == 0)
+    expected[tm] = np.array(TEMPORAL_MAP)[case[tm]]
+    sm = ok & (kind == 1) & (case < 4)
+    expected[sm] = np.array([spatial_map(*s) for s in SPATIAL_SHARED])[case[sm]]
+    sub = ok & (kind == 1) & (case == 4)
+    sub_ok = ((cmap[:, 0] == 0) ^ (cmap[:, 1] == 0)) & np.all((cmap >= 0) & (cmap <= 2), axis=1)
+    bad_map = (ok & ~sub & np.any(cmap != expected, axis=1)) | (sub & ~sub_ok)
+    report("BadCharacterMap", bad_map, lambda e: f"characterMap {tuple(cmap[e])} does not fit "
+           f"{'temporal' if kind[e] == 0 else 'spatial'} case {case[e]}")
+    ok &= ~bad_map
+
+    def continuity(e: int) -> str | None:
+        ia, ib = info[src[e]], info[tgt[e]]
+        if ia is None or ib is None:
+            return "a patch it names is missing"
+        for j in (1, 2):
+            i = int(cmap[e, j - 1])
+            if not i:
+                continue
+            if kind[e] == 0 and ia[i - 1][1] != ib[j - 1][0]:
+                return f"A(char {i}) ends in {ia[i - 1][1] or '?'} but B(char {j}) starts in {ib[j - 1][0] or '?'}"
+            if kind[e] == 1:
+                ua, ub = ia[i - 1][2], ib[j - 1][2]
+                if case[e] == 4:
+                    hit = any(ua[p:p + len(ub)] == ub for p in range(len(ua) - len(ub) + 1))
+                else:
+                    hit = any(ua[-k:] == ub[:k] for k in range(1, min(len(ua), len(ub)) + 1))
+                if not hit:
+                    return (f"A(char {i}) units {ua} and B(char {j}) units {ub} share no "
+                            f"{'contained run' if case[e] == 4 else 'end/start units'}")
+        return None
+
+    reasons = {}
+    for e in np.nonzero(ok)[0]:
+        why = continuity(int(e))
+        if why:
+            reasons[int(e)] = why
+    bad_cont = np.zeros(len(t), bool)
+    bad_cont[list(reasons)] = True
+    report("BrokenContinuity", bad_cont, lambda e: f"{t.patches[src[e]]} -> {t.patches[tgt[e]]}: {reasons[e]}")
+    return out
+
+
+def connectivity_errors(stage: Usd.Stage) -> list[V.ValidationError]:
+    """Every ConnectivityTable prim of the stage re-checked."""
+    out: list[V.ValidationError] = []
+    for prim in stage.Traverse():
+        if prim.GetTypeName() == S.CONNECTIVITY_TABLE:
+            out.extend(connectivity_table_errors(stage, prim))
+    return out
+
+
+_PROJECT = (*_PROJECT, (CONNECTIVITY, "Stored connectivity entries obey the seed's temporal/spatial rules.",
+                        connectivity_errors))
+
+
+# --- scene invariants (usdinteract.usd.scene_io) ------------------------------
+# A scene stage is recognised by /Scene/Characters; other stages pass untouched.
+SCENE = PREFIX + "SceneInvariants"
+_SCENE_CHARACTERS = "/Scene/Characters"
+
+
+def _warn(name: str, stage: Usd.Stage, path: str | Sdf.Path, msg: str) -> V.ValidationError:
+    site = V.ValidationErrorSite(stage, Sdf.Path(str(path)))
+    return V.ValidationError(name, V.ValidationErrorType.Warn, [site], msg)
+
+
+def _uniform(prim: Usd.Prim, name: str, default=None):
+    a = prim.GetAttribute(name) if prim else None
+    return a.Get() if a and a.HasAuthoredValue() else default
+
+
+def scene_character_errors(stage: Usd.Stage, prim: Usd.Prim, cache: UsdSkel.Cache) -> list[V.ValidationError]:
+    """A scene character is a SkelRoot whose Skeleton is bound to exactly one SkelAnimation."""
+    out: list[V.ValidationError] = []
+    path = prim.GetPath()
+    if not prim.IsA(UsdSkel.Root):
+        return [_err("CharacterNotSkelRoot", stage, path, f"is {prim.GetTypeName() or 'untyped'}, expected SkelRoot")]
+    srcs = list(UsdSkel.BindingAPI(prim).GetAnimationSourceRel().GetTargets())
+    if len(srcs) != 1:
+        out.append(_err("UnboundCharacter", stage, path, f"skel:animationSource must target one SkelAnimation, "
+                        f"has {len(srcs)}"))
+    elif not stage.GetPrimAtPath(srcs[0]) or not stage.GetPrimAtPath(srcs[0]).IsA(UsdSkel.Animation):
+        out.append(_err("UnboundCharacter", stage, path, f"skel:animationSource target {srcs[0]} is not a "
+                        "SkelAnimation"))
+    pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
+    cache.Populate(UsdSkel.Root(prim), pred)
+    skels = [p for p in Usd.PrimRange(prim, pred) if p.IsA(UsdSkel.Skeleton)]
+    if not skels:
+        out.append(_err("CharacterWithoutSkeleton", stage, path, "SkelRoot holds no Skeleton"))
+    else:
+        q = cache.GetSkelQuery(UsdSkel.Skeleton(skels[0]))
+        if not q or not q.GetAnimQuery():
+            out.append(_err("UnboundCharacter", stage, path, f"Skeleton {skels[0].GetPath()} resolves no animation"))
+        else:
+            parents = list(q.GetTopology().GetParentIndices())
+            if any(p >= j for j, p in enumerate(parents)):
+                out.append(_err("JointOrder", stage, path, "joints must be listed parents first"))
+    if len(srcs) == 1 and stage.GetPrimAtPath(srcs[0]):
+        anim = stage.GetPrimAtPath(srcs[0])
+        samples = {n: list(anim.GetAttribute(n).GetTimeSamples()) for n in ("translations", "rotations", "scales")
+                   if anim.GetAttribute(n)}
+        if len(samples) != 3 or len({tuple(v) for v in samples.values()}) != 1:
+            out.append(_err("AnimationSamples", stage, srcs[0], "translations, rotations and scales must all be "
+                            "authored with the same time samples"))
+    return out
+
+
+def scene_event_errors(stage: Usd.Stage, event: Usd.Prim) -> list[V.ValidationError]:
+    """An InteractionEvent's rels resolve, its two characters exist and play its patch within its times."""
+    out: list[V.ValidationError] = []
+    path = event.GetPath()
+    patch_targets = _targets(event, "patch")
+    if not patch_targets:
+        out.append(_warn("UnlinkedEvent", stage, path, "patch has no target (the scene references no library)"))
+    elif len(patch_targets) != 1:
+        out.append(_err("BadRelationship", stage, path, f"patch must target one InteractionPatch, has "
+                        f"{len(patch_targets)}"))
+    else:
+        p = stage.GetPrimAtPath(patch_targets[0])
+        if not p:
+            out.append(_err("MissingTarget", stage, path, f"patch targets missing prim {patch_targets[0]}"))
+        elif p.GetTypeName() != S.INTERACTION_PATCH:
+            out.append(_err("WrongTargetType", stage, path, f"patch targets {p.GetPath()} of type "
+                            f"{p.GetTypeName() or 'none'}, expected {S.INTERACTION_PATCH}"))
+    t0, t1 = _uniform(event, "startTime"), _uniform(event, "endTime")
+    lo, hi = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    if t0 is None or t1 is None or t0 > t1:
+        out.append(_err("BadEventTimes", stage, path, f"startTime {t0} / endTime {t1} unset or reversed"))
+        t0 = t1 = None
+    elif t0 < lo or t1 > hi:
+        out.append(_err("BadEventTimes", stage, path, f"times [{t0:g}, {t1:g}] outside the stage's [{lo:g}, {hi:g}]"))
+    chars = _targets(event, "characters")
+    if len(chars) != 2:
+        out.append(_err("BadRelationship", stage, path, f"characters must target two characters, has {len(chars)}"))
+    patch_name = _uniform(event, NS_SCENE + "patchName")
+    for c in chars:
+        cp = stage.GetPrimAtPath(c)
+        if not cp or cp.GetParent().GetPath() != Sdf.Path(_SCENE_CHARACTERS) or not cp.IsA(UsdSkel.Root):
+            out.append(_err("MissingTarget", stage, path, f"characters targets {c}, not a SkelRoot under "
+                            f"{_SCENE_CHARACTERS}"))
+            continue
+        if patch_name is None or t0 is None:
+            continue
+        srcs = list(UsdSkel.BindingAPI(cp).GetAnimationSourceRel().GetTargets())
+        anim = stage.GetPrimAtPath(srcs[0]) if srcs else None
+        patches = _uniform(anim, NS_SCENE + "segmentPatches")
+        starts = _uniform(anim, NS_SCENE + "segmentStarts")
+        if patches is None or starts is None:
+            continue  # a foreign scene without the writer's timeline: nothing to compare
+        mine = [int(s) for p, s in zip(patches, starts, strict=False) if p == patch_name]
+        if not mine:
+            out.append(_err("EventNotPlayed", stage, path, f"character {c} plays no segment of patch {patch_name!r}"))
+        elif min(mine) < t0 or max(mine) > t1:
+            out.append(_err("EventNotPlayed", stage, path, f"character {c} starts segments of patch {patch_name!r} "
+                            f"at frames {min(mine)}..{max(mine)}, outside [{t0:g}, {t1:g}]"))
+    return out
+
+
+def scene_errors(stage: Usd.Stage) -> list[V.ValidationError]:
+    """Scene stage invariants: every character bound, every event consistent with the characters' timelines."""
+    root = stage.GetPrimAtPath(_SCENE_CHARACTERS)
+    if not root:
+        return []
+    out: list[V.ValidationError] = []
+    cache = UsdSkel.Cache()
+    for prim in root.GetChildren():
+        out.extend(scene_character_errors(stage, prim, cache))
+    for prim in stage.Traverse():
+        if prim.GetTypeName() == S.INTERACTION_EVENT:
+            out.extend(scene_event_errors(stage, prim))
+    return out
+
+
+NS_SCENE = "usdinteract:"
+_PROJECT = (*_PROJECT, (SCENE, "Scene stage: characters are bound SkelRoots; events' patch and characters resolve "
+                        "and their times agree with the animation.", scene_errors))
