@@ -113,9 +113,16 @@ def open_stage(stage_path: str | Path) -> Usd.Stage:
 
 
 def _skel_queries(stage: Usd.Stage, cache: UsdSkel.Cache, under: Sdf.Path | None) -> list[UsdSkel.SkeletonQuery]:
+    return [q for _, q in _skel_prims_and_queries(stage, cache, under)]
+
+
+def _skel_prims_and_queries(
+    stage: Usd.Stage, cache: UsdSkel.Cache, under: Sdf.Path | None
+) -> list[tuple[Usd.Prim, UsdSkel.SkeletonQuery]]:
+    """(Skeleton prim as traversed — an instance proxy under instancing —, its query) pairs."""
     pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
     root = stage.GetPrimAtPath(under) if under is not None else stage.GetPseudoRoot()
-    queries = []
+    out = []
     for prim in Usd.PrimRange(root, pred):
         if prim.IsA(UsdSkel.Root):
             cache.Populate(UsdSkel.Root(prim), pred)
@@ -123,8 +130,8 @@ def _skel_queries(stage: Usd.Stage, cache: UsdSkel.Cache, under: Sdf.Path | None
         if prim.IsA(UsdSkel.Skeleton):
             q = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
             if q:
-                queries.append(q)
-    return queries
+                out.append((prim, q))
+    return out
 
 
 def _default_frames(stage: Usd.Stage, queries: list[UsdSkel.SkeletonQuery]) -> np.ndarray:
@@ -156,7 +163,8 @@ def read_scene(
         stage = open_stage(stage)
     where = stage.GetRootLayer().identifier
     cache = UsdSkel.Cache()
-    queries = _skel_queries(stage, cache, Sdf.Path(under) if under else None)
+    pairs = _skel_prims_and_queries(stage, cache, Sdf.Path(under) if under else None)
+    queries = [q for _, q in pairs]
     if frames is None:
         times = _default_frames(stage, queries)
     elif isinstance(frames, tuple):
@@ -170,14 +178,17 @@ def read_scene(
     rot = _up_to_y(stage) * mpu
     xf = UsdGeom.XformCache()
     chars: list[CharacterTrack] = []
-    for q in queries:
+    for skel_prim, q in pairs:
         topo = q.GetTopology()
         parents = np.asarray(topo.GetParentIndices(), dtype=np.int64)
         names = [str(t) for t in q.GetJointOrder()]
         pos = np.empty((len(times), len(names), 3))
         for i, t in enumerate(times):
-            xf.SetTime(Usd.TimeCode(float(t)))
-            m = np.asarray(q.ComputeJointWorldTransforms(xf, False))
+            tc = Usd.TimeCode(float(t))
+            xf.SetTime(tc)
+            # An instanced skeleton's query belongs to the prototype, whose ComputeJointWorldTransforms
+            # drops the instance's own transform: compose with the traversed (proxy) prim's instead.
+            m = np.asarray(q.ComputeJointSkelTransforms(tc)) @ np.asarray(xf.GetLocalToWorldTransform(skel_prim))
             pos[i] = m[:, 3, :3]
         pos = pos @ rot
         # Scale capsule radii with the skeleton: a child-sized rig gets thinner limbs.
@@ -185,7 +196,7 @@ def read_scene(
         scale = float(np.clip(height / 1.7, 0.3, 3.0)) if height > 1e-6 else 1.0
         bones, radii, head = _bones(names, parents, scale)
         chars.append(CharacterTrack(
-            path=str(q.GetSkeleton().GetPrim().GetPath()), joint_names=names, parents=parents,
+            path=str(skel_prim.GetPath()), joint_names=names, parents=parents,
             positions=pos, bones=bones, radii=radii, head=head, head_radius=_HEAD_RADIUS * scale,
         ))
     return SceneTracks(stage_path=where, frames=times, fps=float(stage.GetTimeCodesPerSecond()), characters=chars)

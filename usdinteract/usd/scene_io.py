@@ -1,0 +1,854 @@
+"""The layered scene stage: every character of a composed Scene as UsdSkel, events as InteractionEvents.
+
+``SCENE.usda`` (defaultPrim /Scene) sublayers, strongest first:
+
+- ``SCENE_events.usda``: one ``UsdInteractInteractionEvent`` per used patch
+  under /Scene/Events (rels ``patch``, ``characters``; ``startTime``,
+  ``endTime``), and /Scene/Library, a ``class`` prim referencing the
+  library's /Library. A class is abstract: the default traversal (renderers,
+  validators, the preview) skips it, so the library's own SkelRoots never
+  show up as scene characters, yet the events' ``patch`` targets resolve and
+  keep their rels into the library's units intact (a reference of
+  /Library/Patches alone would cut the patches' rels to /Library/Actions).
+- ``SCENE_layout.usda``: /Scene/Characters/<name>, an *instanceable* SkelRoot
+  referencing a body asset in ``SCENE_character.usda`` (Skeleton + a box-limb
+  Mesh rigidly skinned one joint per vertex). The per-character binding
+  ``skel:animationSource`` sits on the instance root (SkelBindingAPI) and is
+  inherited by the prototype's Skeleton, so the bind state (skeleton, mesh,
+  primvars) is shared by every character while each one plays its own
+  SkelAnimation — UsdSkel's documented crowd pattern. The root transform
+  (xformOp translate + rotateY) carries each segment's ground placement.
+- ``SCENE_anim.usdc``: /Scene/Animations/<name> SkelAnimation per character.
+
+With ``reuse=True`` (default) no joint sample is baked per character: each
+used unit's motion, normalized to start at the origin facing +Z, is stored
+once in ``SCENE_units.usdc`` (all units concatenated along time in one
+SkelAnimation per skeleton, /Units/Anim_<k>), and every character's
+SkelAnimation sequences it with value clips (one asset; ``clipTimes`` maps
+scene frames to the unit's frames, holds are flat runs, unit changes are
+jump discontinuities so sub-frame samples never pass through other units).
+``joints`` stays on the anchoring SkelAnimation; the clips carry only the
+translations/rotations/scales samples (``SCENE_units_manifest.usda`` says so).
+Junctions whose pose jump exceeds ``blend_tolerance`` (real mocap; the
+built-in units meet in identical poses) get a short baked blend clip: the
+next unit's first frames plus a smoothstep-decaying offset to the previous
+pose, appended to the same units timeline. ``reuse=False`` writes the same
+motion fully baked (joint samples per frame, identity root transform).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+from scipy.spatial.transform import Rotation
+
+from ..actions.library import MotionLibrary
+from ..atomic import atomic_dir_outputs
+from ..compose.scene import Scene, SceneCharacter
+from ..errors import UsdInteractError
+from ..motion.clip import yaw_rotation
+from ..motion.fk import forward_kinematics
+from ..motion.skeleton import Skeleton
+from ..patches.bake import place_clip
+from . import schema as S
+from .skel_io import author_skeleton, joint_tokens, rest_world_matrices
+from .stage import (
+    NS,
+    attr,
+    define_prim,
+    rel,
+    relative_asset_path,
+    save_layer_as,
+    set_layer_metadata,
+    unique_names,
+)
+
+VT = Sdf.ValueTypeNames
+
+SCENE = "/Scene"
+CHARACTERS = "/Scene/Characters"
+ANIMATIONS = "/Scene/Animations"
+EVENTS = "/Scene/Events"
+LIBRARY_REF = "/Scene/Library"
+UNITS = "/Units"
+ASSET_PREFIX = "CharacterAsset_"
+LAYER_KINDS = {"events": "usda", "layout": "usda", "anim": "usdc", "character": "usda",
+               "units": "usdc", "units_manifest": "usda"}
+_SUBLAYERS = ("events", "layout", "anim")  # strongest first
+_BAKED_AUTO_LIMIT = 200_000  # character-frames above which the baked size is extrapolated
+
+
+def scene_layer_path(root: str | Path, kind: str) -> Path:
+    """``SCENE.usda`` -> ``SCENE_<kind>.<ext>``."""
+    root = Path(root)
+    return root.with_name(f"{root.stem}_{kind}.{LAYER_KINDS[kind]}")
+
+
+@dataclass
+class SceneWriteReport:
+    """What :func:`write_scene` wrote and what the other form would weigh.
+
+    ``bytes_reused`` / ``bytes_baked`` are the total bytes of every layer of
+    each form; ``baked_size_method`` says how the baked figure was obtained
+    ("written" or "extrapolated from k characters": the baked animation layer
+    of the first k characters written to a temp dir, scaled by N/k, plus the
+    other baked layers written in full). Junction jumps are the largest joint
+    world displacement across a unit change before / after blending (m).
+    ``seconds`` is planning + writing this form, ``seconds_other_form`` the
+    size measurement of the other one.
+    """
+
+    root: Path
+    layers: dict[str, Path]
+    reuse: bool
+    characters: int
+    frames: int
+    segments: int
+    units: int
+    blends: int
+    events: int
+    bytes_reused: int
+    bytes_baked: int
+    baked_size_method: str
+    max_junction_jump: float
+    max_junction_jump_blended: float
+    seconds: float
+    seconds_other_form: float = 0.0
+    layer_bytes: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def size_ratio(self) -> float:
+        """Baked bytes over reused bytes."""
+        return self.bytes_baked / max(self.bytes_reused, 1)
+
+
+# --- planning: the per-character timeline as pieces of one units timeline ----
+@dataclass
+class _Source:
+    """A run of normalized local joint arrays in a skeleton's units timeline."""
+
+    name: str
+    rot: np.ndarray   # (n, J, 4)
+    tr: np.ndarray    # (n, J, 3)
+    offset: int = 0
+
+
+@dataclass
+class _Piece:
+    """Scene frames ``start``..``until`` play source frames ``t0``..``t0+n-1`` (then hold), placed by (yaw, off)."""
+
+    start: int
+    t0: int
+    n: int
+    until: int
+    yaw: float
+    off: np.ndarray
+
+
+@dataclass
+class _CharPlan:
+    name: str
+    prim: str
+    asset: int
+    pieces: list[_Piece]
+    seg_units: list[str]
+    seg_starts: list[int]
+    seg_ends: list[int]
+    seg_patches: list[str]
+    jumps: list[float]
+    jumps_after: list[float]
+
+
+@dataclass
+class _Asset:
+    skeleton: Skeleton
+    sources: list[_Source] = field(default_factory=list)
+    by_name: dict[str, _Source] = field(default_factory=dict)
+    length: int = 0
+
+    def add(self, src: _Source) -> _Source:
+        src.offset = self.length
+        self.length += src.rot.shape[0]
+        self.sources.append(src)
+        self.by_name[src.name] = src
+        return src
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return (np.concatenate([s.rot for s in self.sources]), np.concatenate([s.tr for s in self.sources]))
+
+
+@dataclass
+class _Plan:
+    assets: list[_Asset]
+    chars: list[_CharPlan]
+    unit_world: dict[str, np.ndarray]
+
+
+def _skeleton_key(sk: Skeleton) -> tuple:
+    return (tuple(sk.joint_names), tuple(int(p) for p in sk.parents),
+            np.round(np.asarray(sk.offsets, float), 5).tobytes())
+
+
+def _roots(sk: Skeleton) -> np.ndarray:
+    return np.nonzero(np.asarray(sk.parents) < 0)[0]
+
+
+def _place_world(pos: np.ndarray, yaw: float, off: np.ndarray) -> np.ndarray:
+    """Normalized world positions (..., 3) moved by the ground placement."""
+    return yaw_rotation(yaw).apply(pos.reshape(-1, 3)).reshape(pos.shape) + off
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _blend_source(sk: Skeleton, src: _Source, t0: int, m: int, prev: tuple[np.ndarray, np.ndarray],
+                  prev_place: tuple[float, np.ndarray], place: tuple[float, np.ndarray], name: str) -> _Source:
+    """``m`` frames of ``src`` from ``t0`` plus an offset to ``prev`` (local pose) decaying to zero.
+
+    The previous pose is re-expressed in this segment's normalized frame first
+    (only root joints carry the placement), so the offset is a pure pose delta.
+    """
+    pq, pt = prev[0].copy(), prev[1].copy()
+    rel_yaw = prev_place[0] - place[0]
+    ry_rel = yaw_rotation(rel_yaw)
+    ry_inv = yaw_rotation(-place[0])
+    for r in _roots(sk):
+        pq[r] = (ry_rel * Rotation.from_quat(pq[r][None])).as_quat()[0]
+        pt[r] = ry_inv.apply(yaw_rotation(prev_place[0]).apply(pt[r][None]) + prev_place[1] - place[1])[0]
+    rot = src.rot[t0:t0 + m].copy()
+    tr = src.tr[t0:t0 + m].copy()
+    delta = (Rotation.from_quat(pq) * Rotation.from_quat(rot[0]).inv()).as_rotvec()  # (J, 3)
+    dt = pt - tr[0]
+    # Weight just below 1 on the first frame: the previous pose is not repeated.
+    fade = 1.0 - _smoothstep((np.arange(m) + 1.0) / (m + 1.0))
+    off = Rotation.from_rotvec((fade[:, None, None] * delta[None]).reshape(-1, 3))
+    rot = (off * Rotation.from_quat(rot.reshape(-1, 4))).as_quat().reshape(rot.shape)
+    tr = tr + fade[:, None, None] * dt[None]
+    return _Source(name, rot, tr)
+
+
+def _plan(scene: Scene, library: MotionLibrary, blend_frames: int, tol: float) -> _Plan:
+    used = sorted({sg.unit for c in scene.characters for sg in c.segments})
+    assets: list[_Asset] = []
+    asset_of_key: dict[tuple, int] = {}
+    unit_asset: dict[str, int] = {}
+    ground: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    world: dict[str, np.ndarray] = {}
+    for name in used:
+        try:
+            u = library.unit(name)
+        except KeyError:
+            raise UsdInteractError(f"scene uses unit {name!r}, not in library {library.name!r}") from None
+        clip = place_clip(library.unit_motion(u), 0.0, 0.0, 0.0)
+        key = _skeleton_key(clip.skeleton)
+        if key not in asset_of_key:
+            asset_of_key[key] = len(assets)
+            assets.append(_Asset(clip.skeleton))
+        unit_asset[name] = asset_of_key[key]
+        assets[unit_asset[name]].add(_Source(name, clip.rotations, clip.translations))
+        ground[name] = (clip.root_positions(), clip.headings())
+        world[name] = clip.positions
+
+    prim_names = unique_names([c.name for c in scene.characters])
+    if len(set(c.name for c in scene.characters)) != len(scene.characters):
+        raise UsdInteractError("scene character names must be unique")
+    frames = int(scene.frames)
+    chars: list[_CharPlan] = []
+    for ch, pname in zip(scene.characters, prim_names, strict=True):
+        chars.append(_plan_character(ch, pname, frames, assets, unit_asset, ground, world, blend_frames, tol))
+    return _Plan(assets, chars, world)
+
+
+def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_Asset], unit_asset: dict[str, int],
+                    ground: dict, world: dict, blend_frames: int, tol: float) -> _CharPlan:
+    if not ch.segments:
+        raise UsdInteractError(f"character {ch.name!r} has no segments")
+    segs = sorted(ch.segments, key=lambda s: s.start)  # stable: equal starts keep their order
+    aidx = {unit_asset[s.unit] for s in segs}
+    if len(aidx) != 1:
+        raise UsdInteractError(f"character {ch.name!r} plays units of different skeletons")
+    a = assets[aidx.pop()]
+    sk = a.skeleton
+    pieces: list[_Piece] = []
+    plan = _CharPlan(ch.name, f"{CHARACTERS}/{pname}", assets.index(a), pieces, [], [], [], [], [], [])
+    rows = []
+    for k, sg in enumerate(segs):
+        src = a.by_name[sg.unit]
+        n_unit = src.rot.shape[0]
+        s, f = int(sg.start), int(sg.first)
+        if not 0 <= f < n_unit:
+            raise UsdInteractError(f"character {ch.name!r}: segment {sg.unit!r} first frame {f} outside 0..{n_unit - 1}")
+        c = n_unit - f if sg.count is None else int(sg.count)
+        if c < 1 or f + c > n_unit:
+            raise UsdInteractError(f"character {ch.name!r}: segment {sg.unit!r} uses frames {f}..{f + c - 1} "
+                                   f"of 0..{n_unit - 1}")
+        if s < 0:  # already in progress at frame 0
+            skip = min(-s, c - 1)
+            f, c, s = f + skip, c - skip, s + skip
+        until = (int(segs[k + 1].start) - 1) if k + 1 < len(segs) else frames - 1
+        until = min(until, frames - 1)
+        if until < s or s > frames - 1:
+            continue  # fully overridden by the next segment, or after the end
+        g, h = ground[sg.unit]
+        yaw = float(sg.yaw) - float(h[f])
+        off = np.array([sg.x, 0.0, sg.z]) - yaw_rotation(yaw).apply(g[f][None])[0]
+        rows.append((sg, src, s, f, min(c, until - s + 1), until, yaw, off))
+    if not rows:
+        raise UsdInteractError(f"character {ch.name!r} has no segment inside frames 0..{frames - 1}")
+    prev = None
+    for sg, src, s, f, n, until, yaw, off in rows:
+        t0 = src.offset + f
+        if prev is not None:
+            p_src, p_local, p_yaw, p_off = prev
+            p_world = _place_world(world[p_src.name][p_local], p_yaw, p_off)
+            n_world = _place_world(world[src.name][f], yaw, off)
+            jump = float(np.linalg.norm(n_world - p_world, axis=-1).max())
+            plan.jumps.append(jump)
+            after = jump
+            if blend_frames > 0 and jump > tol:
+                m = min(int(blend_frames), n)
+                prev_pose = (p_src.rot[p_local], p_src.tr[p_local])
+                b = a.add(_blend_source(sk, src, f, m, prev_pose, (p_yaw, p_off), (yaw, off),
+                                        f"blend_{pname}_{len(plan.jumps)}"))
+                _, bw = forward_kinematics(sk, b.rot[:1], b.tr[:1])
+                after = float(np.linalg.norm(_place_world(bw[0], yaw, off) - p_world, axis=-1).max())
+                pieces.append(_Piece(s, b.offset, m, until if m == n else s + m - 1, yaw, off))
+                if n > m:
+                    pieces.append(_Piece(s + m, t0 + m, n - m, until, yaw, off))
+            else:
+                pieces.append(_Piece(s, t0, n, until, yaw, off))
+            plan.jumps_after.append(after)
+        else:
+            pieces.append(_Piece(s, t0, n, until, yaw, off))
+        prev = (src, f + n - 1, yaw, off)
+        plan.seg_units.append(sg.unit)
+        plan.seg_starts.append(s)
+        plan.seg_ends.append(until)
+        plan.seg_patches.append(sg.patch or "")
+    return plan
+
+
+def _clip_times(pieces: list[_Piece]) -> np.ndarray:
+    """(K, 2) clipTimes: linear runs while playing, flat runs while holding, jumps at unit changes."""
+    out: list[tuple[float, float]] = []
+    first = pieces[0]
+    if first.start > 0:
+        out.append((0.0, float(first.t0)))
+    last = None
+    for p in pieces:
+        if last is not None:
+            out.append((float(p.start), float(last)))  # left limit: the held pose up to the jump
+        out.append((float(p.start), float(p.t0)))
+        end = p.start + p.n - 1
+        last = p.t0 + p.n - 1
+        if p.n > 1:
+            out.append((float(end), float(last)))
+        if p.until > end:
+            out.append((float(p.until), float(last)))
+    return np.array(out, dtype=np.float64)
+
+
+def _frame_map(pieces: list[_Piece], frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Source frame and piece index shown at each scene frame (holds included)."""
+    idx = np.empty(frames, dtype=np.int64)
+    which = np.empty(frames, dtype=np.int64)
+    idx[: pieces[0].start] = pieces[0].t0
+    which[: pieces[0].start] = 0
+    for i, p in enumerate(pieces):
+        t = np.arange(p.start, p.until + 1)
+        idx[p.start:p.until + 1] = p.t0 + np.minimum(t - p.start, p.n - 1)
+        which[p.start:p.until + 1] = i
+    return idx, which
+
+
+def bake_character(plan: _CharPlan, asset: _Asset, frames: int,
+                   arrays: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Local (rotations (F, J, 4), translations (F, J, 3)) of a planned character, placement in the roots."""
+    rot_all, tr_all = arrays if arrays is not None else asset.arrays()
+    idx, which = _frame_map(plan.pieces, frames)
+    rot, tr = rot_all[idx].copy(), tr_all[idx].copy()
+    yaws = np.array([p.yaw for p in plan.pieces])[which]
+    offs = np.array([p.off for p in plan.pieces])[which]
+    ry = yaw_rotation(yaws)
+    for r in _roots(asset.skeleton):
+        rot[:, r] = (ry * Rotation.from_quat(rot[:, r])).as_quat()
+        tr[:, r] = ry.apply(tr[:, r]) + offs
+    return rot, tr
+
+
+def bake_scene(scene: Scene, library: MotionLibrary, blend_frames: int = 6,
+               blend_tolerance: float = 0.01) -> dict[str, tuple[Skeleton, np.ndarray, np.ndarray]]:
+    """Every character's fully baked local motion: name -> (skeleton, rotations, translations)."""
+    plan = _plan(scene, library, blend_frames, blend_tolerance)
+    arrays = [a.arrays() for a in plan.assets]
+    return {c.name: (plan.assets[c.asset].skeleton,
+                     *bake_character(c, plan.assets[c.asset], scene.frames, arrays[c.asset])) for c in plan.chars}
+
+
+# --- the body asset -------------------------------------------------------------
+def _half_width(name: str) -> float:
+    n = name.lower()
+    for keys, w in ((("head",), 0.09), (("neck",), 0.045), (("hip", "pelvis", "spine", "chest", "torso"), 0.1),
+                    (("upleg", "upperleg", "thigh"), 0.065), (("leg", "shin", "knee"), 0.05),
+                    (("foot", "toe", "ankle"), 0.04), (("hand", "wrist", "finger"), 0.035),
+                    (("arm", "elbow", "shoulder", "clav"), 0.04)):
+        if any(k in n for k in keys):
+            return w
+    return 0.04
+
+
+def body_mesh(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Box limbs in the bind pose: (points (V, 3), faceVertexCounts, faceVertexIndices, jointIndices (V,)).
+
+    One box per bone (parent -> child, bound rigidly to the parent) and per
+    end site (bound to its joint), so every renderer shows a body.
+    """
+    bind = rest_world_matrices(skeleton)
+    pos = bind[:, 3, :3]
+    segs: list[tuple[np.ndarray, np.ndarray, int, float]] = []
+    for j, p in enumerate(skeleton.parents):
+        if p >= 0 and np.linalg.norm(pos[j] - pos[p]) > 1e-4:
+            segs.append((pos[p], pos[j], int(p), _half_width(skeleton.joint_names[j])))
+    for j, off in sorted(skeleton.end_sites.items()):
+        tip = np.asarray(off, float) @ bind[j, :3, :3] + pos[j]
+        if np.linalg.norm(tip - pos[j]) > 1e-4:
+            segs.append((pos[j], tip, int(j), _half_width(skeleton.joint_names[j])))
+    if not segs:
+        raise UsdInteractError(f"skeleton {skeleton.name!r} has no bones to build a body from")
+    a = np.array([s[0] for s in segs])
+    b = np.array([s[1] for s in segs])
+    w = np.array([s[3] for s in segs])[:, None]
+    u = b - a
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    ref = np.where(np.abs(u[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    v = np.cross(u, ref)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    x = np.cross(u, v)
+    corners = np.array([(-1, -1), (1, -1), (1, 1), (-1, 1)], dtype=float)
+    ring = (corners[None, :, 0:1] * v[:, None] + corners[None, :, 1:2] * x[:, None]) * w[:, None]
+    pts = np.concatenate([a[:, None] + ring, b[:, None] + ring], axis=1).reshape(-1, 3)
+    box = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
+    faces = (box[None] + 8 * np.arange(len(segs))[:, None, None]).reshape(-1)
+    counts = np.full(6 * len(segs), 4, dtype=np.int32)
+    joints = np.repeat(np.array([s[2] for s in segs], dtype=np.int32), 8)
+    return pts, counts, faces.astype(np.int32), joints
+
+
+def _author_asset(layer: Sdf.Layer, path: str, skeleton: Skeleton) -> None:
+    root = define_prim(layer, path, "SkelRoot")
+    root.SetInfo("kind", "component")
+    skel_path = f"{path}/Skel"
+    author_skeleton(layer, skel_path, skeleton)
+    pts, counts, faces, joints = body_mesh(skeleton)
+    mesh = define_prim(layer, f"{path}/Body", "Mesh", apis=["SkelBindingAPI"])
+    attr(mesh, "points", VT.Point3fArray, Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
+    attr(mesh, "faceVertexCounts", VT.IntArray, Vt.IntArray.FromNumpy(counts))
+    attr(mesh, "faceVertexIndices", VT.IntArray, Vt.IntArray.FromNumpy(faces))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    attr(mesh, "extent", VT.Float3Array, Vt.Vec3fArray.FromNumpy(np.array([lo, hi], dtype=np.float32)))
+    attr(mesh, "subdivisionScheme", VT.Token, "none", uniform=True)
+    attr(mesh, "doubleSided", VT.Bool, True, uniform=True)
+    ji = attr(mesh, "primvars:skel:jointIndices", VT.IntArray, Vt.IntArray.FromNumpy(joints))
+    jw = attr(mesh, "primvars:skel:jointWeights", VT.FloatArray,
+              Vt.FloatArray.FromNumpy(np.ones(len(joints), dtype=np.float32)))
+    for spec in (ji, jw):
+        spec.SetInfo("interpolation", "vertex")
+        spec.SetInfo("elementSize", 1)
+    attr(mesh, "primvars:skel:geomBindTransform", VT.Matrix4d, Gf.Matrix4d(1.0))
+    col = attr(mesh, "primvars:displayColor", VT.Color3fArray, Vt.Vec3fArray([Gf.Vec3f(0.72, 0.62, 0.5)]))
+    col.SetInfo("interpolation", "constant")
+    rel(mesh, "skel:skeleton", [skel_path])
+
+
+# --- layers ---------------------------------------------------------------------
+def _new_layer(ext: str, fps: float, default_prim: str, frames: int, doc: str, root: bool = False) -> Sdf.Layer:
+    layer = Sdf.Layer.CreateAnonymous(f".{ext}")
+    set_layer_metadata(layer, fps, default_prim=default_prim, start=0.0, end=float(max(frames - 1, 0)),
+                       root=root, doc=doc)
+    return layer
+
+
+def _root_layer(root: Path, scene: Scene) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene stage", root=True)
+    layer.subLayerPaths = [f"./{scene_layer_path(root, k).name}" for k in _SUBLAYERS]
+    spec = define_prim(layer, SCENE, "Xform")
+    spec.SetInfo("kind", "assembly")
+    attr(spec, NS + "seed", VT.Int, int(scene.seed), custom=True, uniform=True)
+    attr(spec, NS + "arena", VT.Float2, Gf.Vec2f(*(float(v) for v in scene.arena)), custom=True, uniform=True)
+    return layer
+
+
+def _character_layer(root: Path, scene: Scene, plan: _Plan) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, f"{ASSET_PREFIX}0", scene.frames,
+                       "usdinteract scene: character body assets (SkelRoot > Skeleton + skinned Mesh)")
+    with Sdf.ChangeBlock():
+        for i, a in enumerate(plan.assets):
+            _author_asset(layer, f"/{ASSET_PREFIX}{i}", a.skeleton)
+    return layer
+
+
+def _layout_layer(root: Path, scene: Scene, plan: _Plan, reuse: bool) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, "Scene", scene.frames,
+                       "usdinteract scene: characters, placement, asset references")
+    asset_file = f"./{scene_layer_path(root, 'character').name}"
+    by_name = {c.name: c for c in scene.characters}
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        grp = define_prim(layer, CHARACTERS, "Xform")
+        grp.SetInfo("kind", "group")
+        for cp in plan.chars:
+            spec = define_prim(layer, cp.prim, "SkelRoot", apis=["SkelBindingAPI"])
+            spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
+            spec.SetInfo("instanceable", True)
+            rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.prim.rsplit('/', 1)[1]}"])
+            attr(spec, NS + "characterName", VT.String, cp.name, custom=True, uniform=True)
+            if reuse:
+                _author_placement(layer, spec, cp)
+            ch = by_name[cp.name]
+            vis = []
+            if ch.enter > 0:
+                vis += [(0.0, UsdGeom.Tokens.invisible), (float(ch.enter), UsdGeom.Tokens.inherited)]
+            if ch.exit is not None and ch.exit < scene.frames - 1:
+                if not vis:
+                    vis.append((0.0, UsdGeom.Tokens.inherited))
+                vis.append((float(ch.exit + 1), UsdGeom.Tokens.invisible))
+            if vis:
+                v = attr(spec, "visibility", VT.Token)
+                for t, val in vis:
+                    layer.SetTimeSample(v.path, t, val)
+    return layer
+
+
+def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, cp: _CharPlan) -> None:
+    """Translate + rotateY samples: each piece's placement held over the frames it owns."""
+    # Runs of pieces with one placement (a unit split by its blend clip, or a composer that keeps
+    # placing at the same spot) need only their first and last frame.
+    runs: list[list] = []
+    for i, p in enumerate(cp.pieces):
+        if runs and runs[-1][2] == p.yaw and np.array_equal(runs[-1][3], p.off):
+            runs[-1][1] = p.until
+        else:
+            runs.append([0 if i == 0 else p.start, p.until, p.yaw, p.off])
+    times: list[float] = []
+    vals: list[tuple[float, np.ndarray]] = []
+    for start, until, yaw_r, off in runs:
+        for t in (start, until) if until > start else (start,):
+            times.append(float(t))
+            vals.append((yaw_r, off))
+    yaw = np.degrees(np.unwrap(np.array([v[0] for v in vals])))
+    t_spec = attr(spec, "xformOp:translate", VT.Double3)
+    r_spec = attr(spec, "xformOp:rotateY", VT.Double)
+    for t, (_, off), deg in zip(times, vals, yaw, strict=True):
+        layer.SetTimeSample(t_spec.path, t, Gf.Vec3d(*(float(x) for x in off)))
+        layer.SetTimeSample(r_spec.path, t, float(deg))
+    attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate", "xformOp:rotateY"]), uniform=True)
+
+
+def _anim_spec(layer: Sdf.Layer, cp: _CharPlan, tokens: Vt.TokenArray) -> Sdf.PrimSpec:
+    spec = define_prim(layer, f"{ANIMATIONS}/{cp.prim.rsplit('/', 1)[1]}", "SkelAnimation")
+    attr(spec, "joints", VT.TokenArray, tokens, uniform=True)
+    attr(spec, NS + "segmentUnits", VT.StringArray, Vt.StringArray(cp.seg_units), custom=True, uniform=True)
+    attr(spec, NS + "segmentStarts", VT.IntArray, Vt.IntArray(cp.seg_starts), custom=True, uniform=True)
+    attr(spec, NS + "segmentEnds", VT.IntArray, Vt.IntArray(cp.seg_ends), custom=True, uniform=True)
+    attr(spec, NS + "segmentPatches", VT.StringArray, Vt.StringArray(cp.seg_patches), custom=True, uniform=True)
+    return spec
+
+
+def _anim_layer_reused(root: Path, scene: Scene, plan: _Plan) -> Sdf.Layer:
+    layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
+                       "usdinteract scene: SkelAnimation per character, sequenced from shared unit clips")
+    units = Sdf.AssetPathArray([Sdf.AssetPath(f"./{scene_layer_path(root, 'units').name}")])
+    manifest = Sdf.AssetPath(f"./{scene_layer_path(root, 'units_manifest').name}")
+    tokens = [Vt.TokenArray(joint_tokens(a.skeleton)) for a in plan.assets]
+    active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        define_prim(layer, ANIMATIONS, "Scope")
+        for cp in plan.chars:
+            spec = _anim_spec(layer, cp, tokens[cp.asset])
+            spec.SetInfo("clips", {"default": {
+                "assetPaths": units, "primPath": f"{UNITS}/Anim_{cp.asset}", "active": active,
+                "times": Vt.Vec2dArray.FromNumpy(_clip_times(cp.pieces)), "manifestAssetPath": manifest,
+            }})
+    return layer
+
+
+def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: np.ndarray, start: int = 0) -> None:
+    t_spec = attr(spec, "translations", VT.Float3Array)
+    r_spec = attr(spec, "rotations", VT.QuatfArray)
+    s_spec = attr(spec, "scales", VT.Half3Array)
+    trans = np.ascontiguousarray(tr, dtype=np.float32)
+    rots = np.ascontiguousarray(rot, dtype=np.float32)
+    ones = Vt.Vec3hArray.FromNumpy(np.ones((rot.shape[1], 3), dtype=np.float16))
+    tp, rp, sp = t_spec.path, r_spec.path, s_spec.path
+    # One sample per frame is inherent to USD time samples; each one is a bulk numpy copy.
+    for f in range(rot.shape[0]):
+        t = float(start + f)
+        layer.SetTimeSample(tp, t, Vt.Vec3fArray.FromNumpy(trans[f]))
+        layer.SetTimeSample(rp, t, Vt.QuatfArray.FromNumpy(rots[f]))
+        layer.SetTimeSample(sp, t, ones)
+
+
+def _anim_layer_baked(root: Path, scene: Scene, plan: _Plan, chars: list[_CharPlan] | None = None) -> Sdf.Layer:
+    layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
+                       "usdinteract scene: SkelAnimation per character, fully baked")
+    tokens = [Vt.TokenArray(joint_tokens(a.skeleton)) for a in plan.assets]
+    arrays = [a.arrays() for a in plan.assets]
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        define_prim(layer, ANIMATIONS, "Scope")
+        for cp in plan.chars if chars is None else chars:
+            spec = _anim_spec(layer, cp, tokens[cp.asset])
+            rot, tr = bake_character(cp, plan.assets[cp.asset], scene.frames, arrays[cp.asset])
+            _author_samples(layer, spec, rot, tr)
+    return layer
+
+
+def _units_layers(root: Path, scene: Scene, plan: _Plan) -> tuple[Sdf.Layer, Sdf.Layer]:
+    end = max(a.length for a in plan.assets) - 1
+    layer = _new_layer("usdc", scene.fps, "Units", end + 1,
+                       "usdinteract scene: each used unit's motion once, normalized (value clip asset)")
+    manifest = _new_layer("usda", scene.fps, "Units", end + 1, "usdinteract scene: value clip manifest")
+    with Sdf.ChangeBlock():
+        define_prim(layer, UNITS, "Scope")
+        define_prim(manifest, UNITS, "Scope")
+        for i, a in enumerate(plan.assets):
+            path = f"{UNITS}/Anim_{i}"
+            spec = define_prim(layer, path, "SkelAnimation")
+            attr(spec, "joints", VT.TokenArray, Vt.TokenArray(joint_tokens(a.skeleton)), uniform=True)
+            rot, tr = a.arrays()
+            _author_samples(layer, spec, rot, tr)
+            attr(spec, NS + "sourceNames", VT.StringArray, Vt.StringArray([s.name for s in a.sources]),
+                 custom=True, uniform=True)
+            attr(spec, NS + "sourceOffsets", VT.IntArray, Vt.IntArray([s.offset for s in a.sources]),
+                 custom=True, uniform=True)
+            attr(spec, NS + "sourceLengths", VT.IntArray, Vt.IntArray([s.rot.shape[0] for s in a.sources]),
+                 custom=True, uniform=True)
+            m = define_prim(manifest, path, "SkelAnimation")
+            attr(m, "translations", VT.Float3Array)
+            attr(m, "rotations", VT.QuatfArray)
+            attr(m, "scales", VT.Half3Array)
+    return layer, manifest
+
+
+def _library_patch_prims(library_file: Path) -> dict[str, str]:
+    """Patch name -> prim name under /Library/Patches, read from the patches layer (Sdf only, no composition)."""
+    from .library_io import layer_path
+
+    out: dict[str, str] = {}
+    layer = Sdf.Layer.FindOrOpen(str(layer_path(library_file, "patches")))
+    spec = layer.GetPrimAtPath("/Library/Patches") if layer else None
+    if spec is None:
+        return out
+    for child in spec.nameChildren:
+        a = child.attributes.get(NS + "name")
+        out[str(a.default) if a is not None and a.default else child.name] = child.name
+    return out
+
+
+def _events_layer(root: Path, scene: Scene, plan: _Plan, library_file: Path | None) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene: interaction events")
+    char_prim = {c.name: c.prim for c in plan.chars}
+    patch_prims = _library_patch_prims(library_file) if library_file is not None else {}
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        if library_file is not None:
+            lib = Sdf.CreatePrimInLayer(layer, LIBRARY_REF)
+            lib.specifier = Sdf.SpecifierClass
+            lib.referenceList.prependedItems = [
+                Sdf.Reference(relative_asset_path(library_file, root.parent), Sdf.Path("/Library"))]
+        define_prim(layer, EVENTS, "Scope")
+        names = unique_names([f"Event_{i:04d}_{e.patch}" for i, e in enumerate(scene.events)])
+        for e, n in zip(scene.events, names, strict=True):
+            spec = define_prim(layer, f"{EVENTS}/{n}", S.INTERACTION_EVENT)
+            if library_file is not None:
+                pname = patch_prims.get(e.patch)
+                if pname is None:
+                    raise UsdInteractError(f"event uses patch {e.patch!r}, not in the library", where=library_file)
+                rel(spec, "patch", [f"{LIBRARY_REF}/Patches/{pname}"])
+            try:
+                rel(spec, "characters", [char_prim[c] for c in e.characters])
+            except KeyError as err:
+                raise UsdInteractError(f"event {e.patch!r} names unknown character {err.args[0]!r}") from None
+            attr(spec, "startTime", VT.Double, float(e.start))
+            attr(spec, "endTime", VT.Double, float(e.end))
+            attr(spec, NS + "patchName", VT.String, e.patch, custom=True, uniform=True)
+            attr(spec, NS + "join", VT.Token, e.join, custom=True, uniform=True)
+    return layer
+
+
+def _build(root: Path, scene: Scene, plan: _Plan, reuse: bool, library_file: Path | None) -> dict[str, Sdf.Layer]:
+    layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, plan),
+              "layout": _layout_layer(root, scene, plan, reuse),
+              "events": _events_layer(root, scene, plan, library_file)}
+    if reuse:
+        layers["anim"] = _anim_layer_reused(root, scene, plan)
+        layers["units"], layers["units_manifest"] = _units_layers(root, scene, plan)
+    else:
+        layers["anim"] = _anim_layer_baked(root, scene, plan)
+    return layers
+
+
+def _target(root: Path, kind: str) -> Path:
+    return root if kind == "root" else scene_layer_path(root, kind)
+
+
+def _export_sizes(layers: dict[str, Sdf.Layer], root: Path, folder: Path) -> dict[str, int]:
+    sizes = {}
+    for kind, layer in layers.items():
+        p = folder / _target(root, kind).name
+        save_layer_as(layer, p)
+        sizes[kind] = p.stat().st_size
+    return sizes
+
+
+def _other_form_bytes(root: Path, scene: Scene, plan: _Plan, reuse_written: bool, library_file: Path | None,
+                      baked_size: str) -> tuple[int, str]:
+    """Bytes of the form not written (to a temp dir), and how they were obtained."""
+    with tempfile.TemporaryDirectory(prefix=".usdinteract-size-", dir=root.parent) as d:
+        folder = Path(d)
+        if not reuse_written:
+            return sum(_export_sizes(_build(root, scene, plan, True, library_file), root, folder).values()), "written"
+        n = len(plan.chars)
+        mode = baked_size
+        if mode == "auto":
+            mode = "write" if n * scene.frames <= _BAKED_AUTO_LIMIT else "extrapolate"
+        if mode == "write":
+            layers = _build(root, scene, plan, False, library_file)
+            return sum(_export_sizes(layers, root, folder).values()), "written"
+        k = max(1, min(n, _BAKED_AUTO_LIMIT // max(scene.frames, 1)))
+        layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, plan),
+                  "layout": _layout_layer(root, scene, plan, False),
+                  "events": _events_layer(root, scene, plan, library_file)}
+        fixed = sum(_export_sizes(layers, root, folder).values())
+        empty = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=[])}, root, folder)["anim"]
+        part = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=plan.chars[:k])}, root, folder)["anim"]
+        anim = empty + (part - empty) * n / k
+        return int(round(fixed + anim)), f"extrapolated from {k} characters"
+
+
+def write_scene(
+    scene: Scene,
+    library: MotionLibrary,
+    path: str | Path,
+    *,
+    reuse: bool = True,
+    library_path: str | Path | None = None,
+    blend_frames: int = 6,
+    blend_tolerance: float = 0.01,
+    baked_size: str = "auto",
+) -> SceneWriteReport:
+    """Write ``scene`` as a layered USD stage rooted at ``path`` (``SCENE.usda``), atomically.
+
+    ``library_path`` (default ``scene.library`` when that file exists) is the
+    library stage whose patches the events target. ``baked_size`` is "auto",
+    "write" or "extrapolate" (how the baked form's size is measured when
+    writing the reused form). Same inputs give byte-identical layers.
+    """
+    t_start = time.perf_counter()
+    root = Path(path)
+    if root.suffix != ".usda":
+        raise UsdInteractError("the scene root layer must be a .usda file", where=root)
+    if baked_size not in ("auto", "write", "extrapolate"):
+        raise UsdInteractError(f"unknown baked_size {baked_size!r}", where=root)
+    if abs(float(scene.fps) - float(library.fps)) > 1e-6:
+        raise UsdInteractError(f"scene is at {scene.fps} fps, library at {library.fps}", where=root)
+    if scene.frames < 1:
+        raise UsdInteractError("scene has no frames", where=root)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    lib_file = library_path if library_path is not None else (scene.library or None)
+    if lib_file is not None:
+        lib_file = Path(lib_file)
+        if not lib_file.is_file():
+            if library_path is not None:
+                raise UsdInteractError("no such library stage", where=lib_file)
+            lib_file = None
+    plan = _plan(scene, library, blend_frames, blend_tolerance)
+    layers = _build(root, scene, plan, reuse, lib_file)
+    targets = {kind: _target(root, kind) for kind in layers}
+    with atomic_dir_outputs(list(targets.values())) as tmp:
+        for kind, layer in layers.items():
+            save_layer_as(layer, tmp[targets[kind]])
+    if not reuse:
+        for kind in ("units", "units_manifest"):  # a previous reused write's clip assets are stale now
+            stale = scene_layer_path(root, kind)
+            if stale.exists():
+                os.remove(stale)
+    sizes = {kind: p.stat().st_size for kind, p in targets.items()}
+    t_written = time.perf_counter() - t_start
+    other, method = _other_form_bytes(root, scene, plan, reuse, lib_file, baked_size)
+    written = sum(sizes.values())
+    jumps = [j for c in plan.chars for j in c.jumps]
+    after = [j for c in plan.chars for j in c.jumps_after]
+    return SceneWriteReport(
+        root=root, layers=targets, reuse=reuse, characters=len(plan.chars), frames=int(scene.frames),
+        segments=sum(len(c.seg_units) for c in plan.chars),
+        units=sum(sum(not s.name.startswith("blend_") for s in a.sources) for a in plan.assets),
+        blends=sum(sum(s.name.startswith("blend_") for s in a.sources) for a in plan.assets),
+        events=len(scene.events),
+        bytes_reused=written if reuse else other, bytes_baked=other if reuse else written,
+        baked_size_method=method if reuse else "written",
+        max_junction_jump=max(jumps, default=0.0), max_junction_jump_blended=max(after, default=0.0),
+        seconds=t_written, seconds_other_form=time.perf_counter() - t_start - t_written, layer_bytes=sizes,
+    )
+
+
+# --- reading (tests, tools) --------------------------------------------------------
+def read_scene_characters(path: str | Path, frames: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Character name -> joint world positions (F, J, 3) over the stage's frames, through UsdSkel only."""
+    where = str(path)
+    if not Path(path).is_file():
+        raise UsdInteractError("no such file", where=where)
+    stage = Usd.Stage.Open(where)
+    if stage is None:
+        raise UsdInteractError("cannot open stage", where=where)
+    if frames is None:
+        frames = np.arange(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
+    chars = stage.GetPrimAtPath(CHARACTERS)
+    if not chars:
+        raise UsdInteractError(f"no {CHARACTERS} prim", where=where)
+    pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
+    cache = UsdSkel.Cache()
+    xf = UsdGeom.XformCache()
+    out: dict[str, np.ndarray] = {}
+    for prim in chars.GetChildren():
+        if not prim.IsA(UsdSkel.Root):
+            continue
+        cache.Populate(UsdSkel.Root(prim), pred)
+        skels = [p for p in Usd.PrimRange(prim, pred) if p.IsA(UsdSkel.Skeleton)]
+        if not skels:
+            raise UsdInteractError("SkelRoot without a Skeleton", where=where, prim=str(prim.GetPath()))
+        q = cache.GetSkelQuery(UsdSkel.Skeleton(skels[0]))
+        if not q or not q.GetAnimQuery():
+            raise UsdInteractError("Skeleton has no bound animation", where=where, prim=str(skels[0].GetPath()))
+        name_attr = prim.GetAttribute(NS + "characterName")
+        name = str(name_attr.Get()) if name_attr and name_attr.HasAuthoredValue() else prim.GetName()
+        pos = np.empty((len(frames), len(q.GetJointOrder()), 3))
+        for i, t in enumerate(frames):
+            tc = Usd.TimeCode(float(t))
+            xf.SetTime(tc)
+            # The query of an instanced skeleton belongs to the prototype: take the placement from
+            # the instance proxy, not q.ComputeJointWorldTransforms (which would drop the instance's xform).
+            l2w = np.asarray(xf.GetLocalToWorldTransform(skels[0]))
+            m = np.asarray(q.ComputeJointSkelTransforms(tc)) @ l2w
+            pos[i] = m[:, 3, :3]
+        out[name] = pos * UsdGeom.GetStageMetersPerUnit(stage)
+    return out
+
+
+def layer_files(root: str | Path) -> list[Path]:
+    """The scene's layer files that exist on disk, root first."""
+    root = Path(root)
+    return [root] + [p for k in LAYER_KINDS if (p := scene_layer_path(root, k)).exists()]
+
+
+__all__ = ["SceneWriteReport", "bake_scene", "body_mesh", "layer_files", "read_scene_characters",
+           "scene_layer_path", "write_scene"]
