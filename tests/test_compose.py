@@ -51,7 +51,7 @@ def test_no_torso_penetration_and_speed(world, scene):
 def test_events_agree_with_segments(scene):
     by_name = {ch.name: ch for ch in scene.characters}
     for ev in scene.events:
-        assert ev.end > ev.start
+        assert ev.end >= ev.start          # an event launched on the last frame is clipped to it
         for name in ev.characters:
             segs = [s for s in by_name[name].segments if s.patch == ev.patch and ev.start <= s.start <= ev.end]
             assert segs, (ev, name)

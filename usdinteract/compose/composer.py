@@ -47,8 +47,8 @@ TORSO = (P["hips"], P["neck"])
 DENSITY_RADIUS = 3.0      # m around a patch's centre counted as its density
 MOVER_RADIUS = 6.0        # m: free characters this close can be brought to a patch
 MAX_MOVERS = 3            # nearest free characters tried per partner slot
-WAIT_WEIGHT = 200.0       # score lost per second a candidate waits for its movers (not in the seed's Eq. 1)
-MAX_ROWS = 16             # table rows per decision considered in full (pre-ranked by Eq. 1)
+WAIT_WEIGHT = 1000.0      # score lost per second a candidate waits for its movers (not in the seed's Eq. 1)
+MAX_ROWS = 24             # table rows per decision considered in full (pre-ranked by Eq. 1)
 MAX_CHECKS = 10           # candidates fully planned and collision-tested per decision
 NEW_PATCHES = 12          # patches tried (nearest configurations, Eq. 3) for a new pair
 RETRY_FRAMES = 8          # a character with nothing to do looks again after this long
@@ -149,6 +149,7 @@ class Composer:
         self.tracks = tracks if tracks is not None else library_tracks(library)
         self.moves: dict[str, Moves] = locomotion_moves(self.tracks)
         self._paths: dict[tuple[str, ...], object] = {}
+        self._recovery: dict[str, list[str] | None] = {}
         index = {name: i for i, name in enumerate(table.patches)}
         if [p.name for p in self.patches] != list(table.patches):
             self.patches = [next(p for p in patches if p.name == n) for n in table.patches if n in
@@ -188,7 +189,7 @@ class Composer:
         self._queue: list[tuple[int, int, int, int, int]] = []   # (frame, priority, seq, char, token)
         self._seq = 0
         self.stats = {"decisions": 0, "checks": 0, "rejected_collision": 0, "rejected_arena": 0,
-                      "rejected_plan": 0, "commits": {"new": 0, "temporal": 0, "spatial": 0}}
+                      "rejected_plan": 0, "recoveries": 0, "commits": {"new": 0, "temporal": 0, "spatial": 0}}
         self._populate(float(entering))
 
     # --- setup ----------------------------------------------------------------
@@ -213,24 +214,39 @@ class Composer:
         inside = n - n_enter
         pose = self._default_pose()
         placed = np.zeros((0, 2))
-        for c in range(inside):
+        # characters start in pairs, each pair at the start configuration of a patch, so the first
+        # interactions launch at once instead of after a walk across the arena
+        openers = [i for i, dd in enumerate(self.data) if dd.start_pose == (pose, pose)]
+        c = 0
+        while c < inside:
+            pair = c + 1 < inside and bool(openers)
             for _attempt in range(60):
                 if self.hero and c == 0:
                     p = np.array([w / 2, d / 2])
                 else:
                     p = self.rng.uniform([0.8, 0.8], [w - 0.8, d - 0.8])
-                if len(placed) == 0 or np.min(np.linalg.norm(placed - p, axis=1)) > 1.2:
+                p3 = np.array([p[0], p[1], float(self.rng.uniform(-np.pi, np.pi))])
+                spots = [p3]
+                if pair:
+                    b = openers[int(self.rng.integers(len(openers)))]
+                    spots.append(self._role_slot(b, _align(p3, self.data[b].root[0, 0]), 2))
+                xy = np.array([q[:2] for q in spots])
+                inside_ok = np.all((xy > 0.8) & (xy < np.array([w, d]) - 0.8))
+                if inside_ok and (len(placed) == 0 or np.min(np.linalg.norm(
+                        placed[:, None] - xy[None], axis=-1)) > 1.2):
                     break
             else:
-                n_enter += 1
-                continue
-            placed = np.vstack([placed, p])
-            h = float(self.rng.uniform(-np.pi, np.pi))
-            self.pose[c] = pose
-            self._hold(c, 0, np.array([p[0], p[1], h]), pose)
-            self._push(c, 0)
+                n_enter += inside - c
+                break
+            placed = np.vstack([placed, xy])
+            for k, q in enumerate(spots):
+                self.pose[c + k] = pose
+                self._hold(c + k, 0, q, pose)
+                self._push(c + k, 0)
+            c += len(spots)
+        inside = c
         # newcomers: staggered entries from the arena edge
-        first = inside if len(placed) == inside else n - n_enter
+        first = inside
         span = max(1, int(self.frames * ENTRY_SPREAD))
         for k, c in enumerate(range(first, n)):
             self.pose[c] = pose
@@ -347,10 +363,13 @@ class Composer:
             other = last.chars[2 - role_c]
             rows = self._succ.get((last.patch, TEMPORAL), np.zeros(0, np.int64))
             rows = rows[np.any(self.table.character_map[rows] == role_c, axis=1)]
-            if len(rows) > MAX_ROWS:
-                # Eq. 1 without the density term (weight 10 against 1000 and 10000) ranks the rows first
-                pre = self.scorer.score(self.table.target[rows], np.zeros(len(rows)), t / self.fps)
-                rows = rows[np.argsort(-pre, kind="stable")[:MAX_ROWS]]
+            both = np.all(self.table.character_map[rows] != NEWCOMER, axis=1)
+            if np.count_nonzero(~both) > MAX_ROWS:
+                # rows where both carry on need no walking and are cheap to test, so all of them stay; the
+                # newcomer rows are pre-ranked by Eq. 1 without the density term (10 against 1000 and 10000)
+                new = rows[~both]
+                pre = self.scorer.score(self.table.target[new], np.zeros(len(new)), t / self.fps)
+                rows = np.concatenate([rows[both], new[np.argsort(-pre, kind="stable")[:MAX_ROWS]]])
             for row in rows:
                 cmap = self.table.character_map[row]
                 if role_c not in cmap:
@@ -363,9 +382,12 @@ class Composer:
                     if hero_c or not self._free(other, t) or (self.hero and other == 0):
                         continue
                     roles = {1: last.chars[cmap[0] - 1], 2: last.chars[cmap[1] - 1]}
+                    m = self._fit(b, roles, last.end)
                     out.append(_Candidate(b, start, m, roles, {}, "temporal"))
                     continue
                 j = 1 if cmap[0] == NEWCOMER else 2
+                # the one who carries on continues exactly from where A left it
+                m = _align(self._pose_at(c, last.end), self.data[b].root[0, 2 - j])
                 slot = self._role_slot(b, m, j)
                 excl = {c} | ({other} if hero_c else set())
                 for mv in self._free_near(slot, t, excl):
@@ -391,7 +413,8 @@ class Composer:
                 shared = inst.chars[int(cmap[2 - j]) - 1]
                 if self.busy_until[shared] != inst.end:
                     continue
-                m = _compose_pose(inst.m, self.table.placement[row].astype(np.float64))
+                # the shared character takes over exactly from where its ongoing patch has it at the launch
+                m = _align(self._pose_at(shared, start), self.data[b].root[0, 2 - j])
                 slot = self._role_slot(b, m, j)
                 if travel_estimate(p, slot) * self.fps > start - t + self.fps:
                     continue
@@ -421,6 +444,20 @@ class Composer:
                     m = _align(p, self.data[b].root[0, role - 1])
                     out.append(_Candidate(int(b), t, m, {role: c, 3 - role: mv}, {mv: 3 - role}, "new"))
         return out
+
+    def _fit(self, b: int, roles: dict[int, int], t: int) -> np.ndarray:
+        """Placement of patch ``b`` closest to where both its characters stand at ``t`` (2-D Procrustes).
+
+        Temporal matches agree only within the table's tolerances; splitting the
+        residual between the two characters halves the step either one takes.
+        """
+        local = self.data[b].root[0]                                   # (2, 3)
+        world = np.array([self._pose_at(roles[r], t) for r in (1, 2)])
+        dyaw = wrap_angle(world[:, 2] - local[:, 2])
+        yaw = float(np.arctan2(np.sin(dyaw).sum(), np.cos(dyaw).sum()))
+        x, z = _rot_xz(local[:, 0], local[:, 1], yaw)
+        off = world[:, :2] - np.stack([x, z], axis=-1)
+        return np.array([*off.mean(axis=0), yaw])
 
     def _density(self, cand: _Candidate) -> float:
         d = self.data[cand.patch]
@@ -454,8 +491,66 @@ class Composer:
                 cands[i].score = float(scores[i])
                 if self._try(cands[i], t):
                     return
+        if self.moves.get(self.pose[c]) is None and self._recover(c, t):
+            return
         self.token[c] += 1
         self._push(c, t + RETRY_FRAMES)
+
+    def _recovery_units(self, pose: str) -> list[str] | None:
+        """Shortest unit chain (breadth first, by name) from ``pose`` to a pose the locomotion planner can walk from."""
+        if pose in self._recovery:
+            return self._recovery[pose]
+        by_start: dict[str, list] = {}
+        for tr in sorted(self.tracks.values(), key=lambda u: u.name):
+            if tr.start_pose != tr.end_pose and tr.frames > 1:
+                by_start.setdefault(tr.start_pose, []).append(tr)
+        frontier, seen, found = [(pose, [])], {pose}, None
+        while frontier and found is None:
+            nxt = []
+            for p, chain in frontier:
+                for tr in by_start.get(p, ()):
+                    if tr.end_pose in seen:
+                        continue
+                    if tr.end_pose in self.moves:
+                        found = chain + [tr.name]
+                        break
+                    seen.add(tr.end_pose)
+                    nxt.append((tr.end_pose, chain + [tr.name]))
+                if found is not None:
+                    break
+            frontier = nxt
+        self._recovery[pose] = found
+        return found
+
+    def _recover(self, c: int, t: int) -> bool:
+        """A character no patch takes in a pose it cannot walk from (knocked down) gets back up on its own."""
+        names = self._recovery_units(self.pose[c])
+        if not names:
+            return False
+        root, tor, segs = self._loco_points(names, self._pose_at(c, t))
+        end = t + root.shape[0] - 1
+        if end >= self.len or self._collides({c: root}, {c: tor}, {c: t}, end, {}):
+            return False
+        self._occupy(c, t, root, tor, segs, self.tracks[names[-1]].end_pose)
+        self.stats["recoveries"] += 1
+        return True
+
+    def _occupy(self, c: int, t: int, root: np.ndarray, tor: np.ndarray, segs: list, pose: str) -> None:
+        """Commit a solo (non-interaction) motion of ``c`` from frame ``t``."""
+        end = min(self.len - 1, t + root.shape[0] - 1)
+        n = end - t + 1
+        self.root[c, t:end + 1] = root[:n]
+        self.torso[c, t:end + 1] = tor[:n]
+        self.root[c, end + 1:] = root[n - 1]
+        self.torso[c, end + 1:] = tor[n - 1]
+        for unit, rel, r, count in segs:
+            self.segments[c].append(Segment(unit, t + rel, float(r[0]), float(r[1]), float(r[2]), 0, count, None))
+        self.busy_until[c] = end
+        self.pose[c] = pose
+        self.last[c] = None
+        self.token[c] += 1
+        self._register(c, t)
+        self._push(c, end)
 
     # --- planning a candidate ---------------------------------------------------------
     def _loco_points(self, names: list[str], start3: np.ndarray,
@@ -673,17 +768,7 @@ class Composer:
             if self._collides({c: root[:n]}, {c: tor[:n]}, {c: t}, end, {}):
                 continue
             self.enter[c] = t
-            self.root[c, t:end + 1] = root[:n]
-            self.torso[c, t:end + 1] = tor[:n]
-            self.root[c, end + 1:] = root[n - 1]
-            self.torso[c, end + 1:] = tor[n - 1]
-            for unit, rel, r, count in segs:
-                self.segments[c].append(Segment(unit, t + rel, float(r[0]), float(r[1]), float(r[2]), 0, count, None))
-            self.busy_until[c] = end
-            self.pose[c] = pose
-            self.token[c] += 1
-            self._register(c, t)
-            self._push(c, end)
+            self._occupy(c, t, root[:n], tor[:n], segs, pose)
             return
         self.token[c] += 1
         self._push(c, t + 2 * RETRY_FRAMES, priority=2)
