@@ -1,8 +1,10 @@
-"""The Python API: the same verbs as the CLI (``library build``, ``info``, ``check``, ``preview``, ``demo``)."""
+"""The Python API: the same verbs as the CLI (``library build``, ``info``, ``check``, ``patches build/export``,
+``connect``, ``compose``, ``preview``, ``demo``)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -93,10 +95,77 @@ def library_info(library: MotionLibrary) -> dict[str, Any]:
 
 
 def info(path: str | Path) -> dict[str, Any]:
-    """What a library (or, later, a scene) stage holds."""
+    """What a library stage (with its patches and connectivity) or a composed scene stage holds."""
+    from pxr import Usd
+
     from .usd.library_io import read_library
 
-    return library_info(read_library(Path(path)))
+    path = Path(path)
+    stage = Usd.Stage.Open(str(path))
+    if stage is not None and stage.GetPrimAtPath("/Scene/Characters"):
+        return scene_info(stage, path)
+    data = library_info(read_library(path))
+    data["patches"] = _patches_info(path)
+    data["connectivity"] = _connectivity_info(path)
+    return data
+
+
+def _patches_info(path: Path) -> dict[str, Any] | None:
+    from .usd.patches_io import read_patches
+
+    found = read_patches(path)
+    if not found:
+        return None
+    by_pattern: dict[str, int] = {}
+    for p in found:
+        by_pattern[p.pattern] = by_pattern.get(p.pattern, 0) + 1
+    return {"count": len(found), "by_pattern": by_pattern}
+
+
+def _connectivity_info(path: Path) -> dict[str, Any] | None:
+    from pxr import Usd
+
+    from .connect import analyze
+    from .usd.connectivity_io import CONNECTIVITY, read_connectivity
+
+    stage = Usd.Stage.Open(str(path))
+    if not stage.GetPrimAtPath(CONNECTIVITY):
+        return None
+    return analyze(read_connectivity(path))
+
+
+def scene_info(stage, path: Path) -> dict[str, Any]:
+    """Characters, frame range, events by join kind and patch, and the share of character-time in events."""
+    import numpy as np
+
+    chars = [p for p in stage.GetPrimAtPath("/Scene/Characters").GetChildren()]
+    events = []
+    ev_root = stage.GetPrimAtPath("/Scene/Events")
+    for e in (ev_root.GetChildren() if ev_root else []):
+        who = [str(t.name) for t in e.GetRelationship("characters").GetTargets()]
+        events.append((str(e.GetAttribute("usdinteract:patchName").Get()), str(e.GetAttribute("usdinteract:join").Get()),
+                       who, float(e.GetAttribute("startTime").Get()), float(e.GetAttribute("endTime").Get())))
+    t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    frames = int(round(t1 - t0)) + 1
+    inside = {c.GetName(): np.zeros(frames, bool) for c in chars}
+    for _p, _j, who, a, b in events:
+        for w in who:
+            if w in inside:
+                inside[w][int(a - t0): int(b - t0) + 1] = True
+    by_join: dict[str, int] = {}
+    by_patch: dict[str, int] = {}
+    for p, j, *_ in events:
+        by_join[j] = by_join.get(j, 0) + 1
+        by_patch[p] = by_patch.get(p, 0) + 1
+    share = float(np.mean([v.mean() for v in inside.values()])) if inside else 0.0
+    return {
+        "kind": "scene", "file": str(path), "fps": stage.GetTimeCodesPerSecond(),
+        "start": t0, "end": t1, "frames": frames, "characters": len(chars), "events": len(events),
+        "events_by_join": by_join, "patches_used": len(by_patch),
+        "events_by_patch": dict(sorted(by_patch.items(), key=lambda kv: (-kv[1], kv[0]))),
+        "interaction_share": share,
+        "layers": [lay.identifier for lay in stage.GetLayerStack(includeSessionLayers=False)],
+    }
 
 
 def check(path: str | Path) -> list:
@@ -134,6 +203,138 @@ def build_patches(
     return found
 
 
+def connect(
+    library_path: str | Path,
+    *,
+    r_tolerance: float = 0.15,
+    angle_tolerance: float = 15.0,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Build the connectivity table of a library's patches and write (only) its connectivity layer.
+
+    ``r_tolerance`` (m) and ``angle_tolerance`` (degrees) bound how far two
+    characters' relative configuration may differ and still MATCH. Returns the
+    table's analysis (entries by kind and case, dead ends, largest SCC).
+    """
+    from .connect import analyze
+    from .connect import connect as _connect
+
+    if r_tolerance < 0 or angle_tolerance < 0:
+        raise UsdInteractError("tolerances must not be negative", where=library_path)
+    table = _connect(Path(library_path), r_tolerance=r_tolerance, angle_tolerance_deg=angle_tolerance,
+                     progress=progress)
+    return analyze(table)
+
+
+def default_arena(characters: int) -> tuple[float, float]:
+    """A square arena giving each character about 4 m² (at least 8 m across)."""
+    side = max(8.0, round((4.0 * max(int(characters), 1)) ** 0.5, 1))
+    return side, side
+
+
+def parse_preferences(items: Sequence[str], labels: Sequence[str]) -> dict[str, float] | list:
+    """``ACTION=W`` (from the start) or ``T:ACTION=W`` (from T seconds on) -> a composer preference schedule."""
+    steps: dict[float, dict[str, float]] = {}
+    known = set(labels)
+    for item in items:
+        text = item
+        t = 0.0
+        if ":" in text.split("=", 1)[0]:
+            ts, text = text.split(":", 1)
+            try:
+                t = float(ts)
+            except ValueError:
+                raise UsdInteractError(f"--prefer {item!r}: time {ts!r} is not a number of seconds") from None
+        if "=" not in text:
+            raise UsdInteractError(f"--prefer {item!r}: expected ACTION=WEIGHT or T:ACTION=WEIGHT")
+        action, w = text.split("=", 1)
+        if action not in known:
+            raise UsdInteractError(f"--prefer {item!r}: unknown action {action!r}; the library has: "
+                                   + ", ".join(sorted(known)))
+        try:
+            weight = float(w)
+        except ValueError:
+            raise UsdInteractError(f"--prefer {item!r}: weight {w!r} is not a number") from None
+        steps.setdefault(t, {})[action] = weight
+    if not steps:
+        return {}
+    if list(steps) == [0.0]:
+        return steps[0.0]
+    return sorted(steps.items())
+
+
+@dataclass
+class ComposeResult:
+    """What :func:`compose` made: the scene (characters, events, composer stats) and the writer's report."""
+
+    scene: Any
+    report: Any
+
+
+def compose(
+    library_path: str | Path,
+    output: str | Path,
+    *,
+    characters: int = 50,
+    seconds: float = 20.0,
+    seed: int = 0,
+    prefer: dict[str, float] | list | Sequence[str] | None = None,
+    hero: bool = False,
+    arena: tuple[float, float] | None = None,
+    weights: Sequence[float] | None = None,
+    reuse: bool = True,
+    progress: bool = True,
+):
+    """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
+
+    ``prefer`` is {action: weight}, a [(time_s, {action: weight})] schedule,
+    or CLI-style strings ("high_kick=2", "10:jab=1"). Returns the scene and
+    the writer's report (layers, sizes reused against baked).
+    """
+    from tqdm import tqdm
+
+    from .compose.composer import Composer
+    from .compose.scoring import DEFAULT_WEIGHTS
+    from .usd.connectivity_io import read_connectivity
+    from .usd.library_io import read_library
+    from .usd.patches_io import read_patches
+    from .usd.scene_io import write_scene
+
+    library_path, output = Path(library_path), Path(output)
+    if output.suffix != ".usda":
+        raise UsdInteractError("the scene root layer must be a .usda file", where=output)
+    if characters < 2:
+        raise UsdInteractError(f"a scene needs at least 2 characters, got {characters}")
+    if seconds <= 0:
+        raise UsdInteractError(f"--seconds must be positive, got {seconds}")
+    library = read_library(library_path)
+    found = read_patches(library_path)
+    if not found:
+        raise UsdInteractError("library has no interaction patches (run `usdinteract patches build`)",
+                               where=library_path)
+    table = read_connectivity(library_path)
+    if prefer and not isinstance(prefer, dict) and all(isinstance(p, str) for p in prefer):
+        prefer = parse_preferences(list(prefer), library.labels())
+    arena = tuple(float(v) for v in arena) if arena is not None else default_arena(characters)
+    if len(arena) != 2 or min(arena) <= 0:
+        raise UsdInteractError(f"--arena needs two positive sizes W,D in metres, got {arena}")
+    comp = Composer(library, found, table, characters=characters, seconds=seconds, arena=arena, seed=seed,
+                    weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
+                    hero=hero)
+    with tqdm(total=round(seconds, 3), unit="s", desc="compose", disable=not progress,
+              bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s scene time [{elapsed}<{remaining}]") as bar:
+        done = 0.0
+        while done < seconds:
+            dt = min(1.0, seconds - done)
+            comp.step(dt)
+            done += dt
+            bar.update(dt)
+        comp.step(1.0)  # rounding of the chunks must not leave the last frame undecided
+    scene = comp.scene()
+    report = write_scene(scene, library, output, reuse=reuse, library_path=library_path)
+    return ComposeResult(scene, report)
+
+
 def export_patch(library_path: str | Path, name: str, output: str | Path) -> Path:
     """A standalone two-character stage of one patch, playable in any USD tool."""
     from .usd.patches_io import export_patch as _export
@@ -169,11 +370,26 @@ def preview(
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
-def demo(output: str | Path = "demo_out", *, echo=print) -> dict[str, Any]:
-    """The whole pipeline on the built-in library, writing stages and previews under ``output``."""
+def demo(output: str | Path = "demo_out", *, characters: int = 50, seconds: float = 20.0, seed: int = 0,
+         echo=print) -> dict[str, Any]:
+    """The whole pipeline on the built-in library, writing stages and previews under ``output``.
+
+    library build -> info -> check -> patches build (examples/builtin/patterns.toml) -> connect ->
+    compose (``characters`` x ``seconds``) -> check -> preview (library sheets, scene GIF and sheet).
+    """
     import json
 
     from .usd.validate import format_issues
+
+    def _check(path: Path) -> None:
+        echo(f"== check {path}")
+        issues = check(path)
+        errors = [i for i in issues if i.is_error]
+        if issues:
+            echo(format_issues(issues))
+        echo(f"{len(errors)} errors")
+        if errors:
+            raise UsdInteractError(f"the demo stage failed validation with {len(errors)} errors", where=path)
 
     out = Path(output)
     out.mkdir(parents=True, exist_ok=True)
@@ -185,19 +401,37 @@ def demo(output: str | Path = "demo_out", *, echo=print) -> dict[str, Any]:
     echo(f"{data['units']} units, {len(data['standard_poses'])} standard poses, "
          f"{len(data['graph']['edges'])} graph edges; labels: {', '.join(data['units_by_label'])}")
     summary: dict[str, Any] = {"library": str(lib_path), "info": data}
+    _check(lib_path)
 
-    echo(f"== check {lib_path}")
-    issues = check(lib_path)
-    errors = [i for i in issues if i.is_error]
-    if issues:
-        echo(format_issues(issues))
-    echo(f"{len(errors)} errors")
-    if errors:
-        raise UsdInteractError(f"the demo library failed validation with {len(errors)} errors", where=lib_path)
+    patterns = EXAMPLES / "builtin" / "patterns.toml"
+    echo(f"== patches build {lib_path} --patterns {patterns}")
+    found = build_patches(lib_path, patterns)
+    echo(f"{len(found)} patches from {len({p.pattern for p in found})} patterns")
+
+    echo(f"== connect {lib_path}")
+    con = connect(lib_path)
+    echo(f"{con['entries']} entries ({', '.join(f'{k} {n}' for k, n in con['by_kind'].items())}); "
+         f"{len(con['dead_ends'])} dead ends; largest strongly connected component {con['largest_scc_size']}"
+         f" of {con['patches']}")
+    _check(lib_path)
+
+    scene_path = out / "scene" / "SCENE.usda"
+    echo(f"== compose {lib_path} -o {scene_path} --characters {characters} --seconds {seconds:g} --seed {seed}")
+    res = compose(lib_path, scene_path, characters=characters, seconds=seconds, seed=seed)
+    sdata = info(scene_path)
+    (out / "scene_info.json").write_text(json.dumps(sdata, indent=2))
+    echo(f"{sdata['characters']} characters, {sdata['events']} events, "
+         f"{100 * sdata['interaction_share']:.1f} % of character-time in interactions; "
+         f"{res.report.bytes_reused / 1e6:.2f} MB (baked form {res.report.bytes_baked / 1e6:.2f} MB)")
+    summary["scene"] = str(scene_path)
+    _check(scene_path)
 
     echo(f"== preview {lib_path} --library-sheets")
-    sheets = preview(lib_path, out / "preview", library_sheets=True)
-    for p in sheets:
+    sheets = preview(lib_path, out / "preview" / "library", library_sheets=True)
+    echo(f"== preview {scene_path} --gif --sheet --size 640x360")
+    shots = preview(scene_path, out / "preview" / "scene", size=(640, 360), gif=True, sheet=True)
+    written = [*sheets, *[p for p in shots if p.suffix in (".gif",) or "sheet" in p.name]]
+    for p in written:
         echo(f"wrote {p}")
-    summary["sheets"] = [str(p) for p in sheets]
+    summary["previews"] = [str(p) for p in written]
     return summary

@@ -90,17 +90,50 @@ def _print_library_info(data: dict) -> None:
         click.echo(f"  {e['from']} -> {e['to']}  {e['label']}  ({e['unit']})")
 
 
+def _print_patches_info(data: dict) -> None:
+    pat = data.get("patches")
+    if pat:
+        click.echo(f"patches: {pat['count']} from {len(pat['by_pattern'])} patterns")
+        for name, n in pat["by_pattern"].items():
+            click.echo(f"  {name:<32} {n}")
+    con = data.get("connectivity")
+    if con:
+        kinds = ", ".join(f"{k} {n}" for k, n in con["by_kind"].items())
+        click.echo(f"connectivity: {con['entries']} entries ({kinds})")
+        for kind, cases in con["by_case"].items():
+            click.echo(f"  {kind:<9} by case: " + "  ".join(f"{c}:{n}" for c, n in cases.items()))
+        click.echo(f"  dead ends (no temporal successor): {len(con['dead_ends'])}"
+                   + (f"  {', '.join(con['dead_ends'][:8])}{' ...' if len(con['dead_ends']) > 8 else ''}"
+                      if con["dead_ends"] else ""))
+        click.echo(f"  largest strongly connected component: {con['largest_scc_size']} of {con['patches']} patches"
+                   f" ({con['scc_count']} components)")
+
+
+def _print_scene_info(data: dict) -> None:
+    click.echo(f"scene {data['file']}  ({data['fps']:g} fps, frames {data['start']:g}..{data['end']:g})")
+    click.echo(f"characters: {data['characters']}")
+    joins = ", ".join(f"{k} {n}" for k, n in sorted(data["events_by_join"].items()))
+    click.echo(f"events: {data['events']} ({joins}) using {data['patches_used']} patches")
+    click.echo(f"character-time inside an interaction: {100 * data['interaction_share']:.1f} %")
+    for name, n in list(data["events_by_patch"].items())[:10]:
+        click.echo(f"  {name:<32} {n}")
+    click.echo("layers: " + ", ".join(Path(p).name for p in data["layers"]))
+
+
 @main.command("info")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
 @_user_errors
 def info_cmd(file: Path, as_json: bool) -> None:
-    """What a library stage holds: clips, frames, units by label, standard poses, graph edges."""
+    """What a stage holds: a library's clips, units, poses, graph, patches and connectivity; or a scene's."""
     data = api.info(file)
     if as_json:
         click.echo(json.dumps(data, indent=2))
+    elif data.get("kind") == "scene":
+        _print_scene_info(data)
     else:
         _print_library_info(data)
+        _print_patches_info(data)
 
 
 @main.command("check")
@@ -151,6 +184,78 @@ def patches_export(library_file: Path, patch_name: str, output: Path) -> None:
     """Write one patch as a standalone two-character stage."""
     out = api.export_patch(library_file, patch_name, output)
     click.echo(f"wrote {out}")
+
+
+@main.command("connect")
+@click.argument("library_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--r-tolerance", type=click.FloatRange(min=0), default=0.15, show_default=True,
+              help="Relative distance tolerance (m) for a MATCH.")
+@click.option("--angle-tolerance", type=click.FloatRange(min=0), default=15.0, show_default=True,
+              help="Relative orientation tolerance (degrees) for a MATCH.")
+@_user_errors
+def connect_cmd(library_file: Path, r_tolerance: float, angle_tolerance: float) -> None:
+    """Build the patches' connectivity table (replacing only the connectivity layer)."""
+    data = api.connect(library_file, r_tolerance=r_tolerance, angle_tolerance=angle_tolerance)
+    kinds = ", ".join(f"{k} {n}" for k, n in data["by_kind"].items())
+    click.echo(f"wrote {data['entries']} entries ({kinds}) for {data['patches']} patches into {library_file}; "
+               f"{len(data['dead_ends'])} dead ends, largest strongly connected component {data['largest_scc_size']}")
+
+
+def _arena_option(value: str | None) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    try:
+        w, d = (float(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"expected W,D in metres, got {value!r}") from None
+    if w <= 0 or d <= 0:
+        raise click.BadParameter(f"arena sizes must be positive, got {value!r}")
+    return w, d
+
+
+def _weights_option(value: str | None) -> tuple[float, float, float] | None:
+    if value is None:
+        return None
+    try:
+        w = tuple(float(v) for v in value.split(","))
+    except ValueError:
+        w = ()
+    if len(w) != 3:
+        raise click.BadParameter(f"expected DENSITY,USAGE,PREFERENCE weights, got {value!r}")
+    return w
+
+
+@main.command("compose")
+@click.argument("library_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Scene root layer (.usda); its layers are written beside it.")
+@click.option("--characters", type=click.IntRange(min=2), default=50, show_default=True)
+@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=20.0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--prefer", multiple=True, metavar="[T:]ACTION=W",
+              help="Prefer patches with ACTION (weight W), from T seconds on; repeatable.")
+@click.option("--hero", is_flag=True, help="One character fights successive opponents.")
+@click.option("--arena", default=None, metavar="W,D", help="Arena size in metres (default: ~4 m² per character).")
+@click.option("--weights", default=None, metavar="WD,WF,WU",
+              help="Eq. 1 weights of density, usage, preference (default 10,1000,10000).")
+@click.option("--baked", is_flag=True, help="Bake every joint sample instead of reusing unit motion (value clips).")
+@_user_errors
+def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, prefer, hero, arena, weights,
+                baked) -> None:
+    """Compose a crowd of interacting characters and write it as a layered USD scene."""
+    res = api.compose(library_file, output, characters=characters, seconds=seconds, seed=seed, prefer=list(prefer),
+                      hero=hero, arena=_arena_option(arena), weights=_weights_option(weights), reuse=not baked)
+    r, sc = res.report, res.scene
+    joins: dict[str, int] = {}
+    for e in sc.events:
+        joins[e.join] = joins.get(e.join, 0) + 1
+    click.echo(f"composed {len(sc.characters)} characters x {sc.frames} frames: {len(sc.events)} events ("
+               + ", ".join(f"{k} {n}" for k, n in sorted(joins.items())) + ")")
+    form = "reused (value clips)" if r.reuse else "baked"
+    click.echo(f"wrote {r.root} [{form}]: {r.bytes_reused / 1e6:.2f} MB reused vs {r.bytes_baked / 1e6:.2f} MB "
+               f"baked ({r.baked_size_method})")
+    for kind, path in r.layers.items():
+        click.echo(f"  {kind:<15} {path}")
 
 
 def _frames_option(value: str | None) -> tuple[int, int] | None:
