@@ -5,21 +5,38 @@ candidate (one path pair and one initial condition) at a time with plain
 Python loops over frames, as one would first write the method. The
 vectorized ``evaluate_pair`` scores a whole grid of initial conditions at
 once; the ratio is what vectorization buys (aim: >= 50x). Also: wall time of
-the whole built-in patterns file with workers=1 and workers=2.
+the whole built-in patterns file with workers=1 and workers=2, and of a larger
+workload (the file twice over with a wider sampling grid: ~3x the work).
+
+Wall times are the best of ``REPS`` interleaved runs (1, 2, 1, 2, ...): on a
+shared machine other jobs steal cores at random, and the minimum is the least
+disturbed run. The CPU seconds of the parent plus its pool workers are
+reported next to the wall times, with the CPU other processes used meanwhile
+(from /proc/stat), so a contended measurement shows itself. Contention matters
+more than it seems: with the kernel's autogroup scheduling each session gets
+an equal share of the CPUs, so while another session keeps a core busy a
+second worker process gets no core of its own and workers=2 only adds the
+pool's overhead. The pool's own cost is measured alone: start the workers
+(each receives the unit tracks once, through the pool initializer), run one
+empty task per worker, shut down.
 
     .venv/bin/python benchmarks/bench_patches.py
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 import usdinteract  # noqa: F401
 from usdinteract.motion.clip import wrap_angle
+from usdinteract.patches import generate as G
 from usdinteract.patches import search as S
 from usdinteract.patches.patterns import Pattern
 from usdinteract.patches.search import PathTrack
@@ -27,6 +44,9 @@ from usdinteract.patches.tracks import P
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILTIN_PATTERNS = ROOT / "examples" / "builtin" / "patterns.toml"
+REPS = 3
+# the larger workload: every pattern twice, on a grid of 7 x 7 x 7 x 13 = 4,459 coarse candidates (default 2,275)
+WIDE = {"r": (-0.4, 0.4, 7), "theta1": (-0.5, 0.5, 7), "theta2": (-0.5, 0.5, 7), "delay": (-0.4, 0.4, 13)}
 
 
 # --- the straightforward evaluator (baseline and test oracle) ---------------------
@@ -165,9 +185,10 @@ def _pairs(library, patterns, tracks, n: int):
 
 def main() -> dict:
     from usdinteract.actions.build import library_from_builtin
-    from usdinteract.patches import generate_patches, read_patterns
+    from usdinteract.patches import read_patterns
     from usdinteract.patches.tracks import library_tracks
 
+    load0 = os.getloadavg()[0]
     library = library_from_builtin()
     tracks = library_tracks(library)
     fps = library.fps
@@ -198,30 +219,102 @@ def main() -> dict:
     t_naive -= t_vec / reps
     vec_rate, naive_rate = n_vec / t_vec, n_naive / max(t_naive, 1e-9)
 
-    walls = {}
-    for w in (1, 2):
-        t0 = time.perf_counter()
-        found = generate_patches(library, patterns, workers=w, progress=False)
-        walls[w] = time.perf_counter() - t0
+    walls, cpu, other, found = _walls(library, patterns)
+    pool_s = _pool_start(tracks, 2)
+    wide = [dataclasses.replace(p, name=f"{p.name}_{k}", ranges=WIDE) for k in range(2) for p in patterns]
+    wide_walls, wide_cpu, wide_other, wide_found = _walls(library, wide)
+    per_pattern = cpu[1] / len(patterns)
     result = {
         "vectorized_candidates_per_s": vec_rate,
         "naive_candidates_per_s": naive_rate,
         "speedup": vec_rate / naive_rate,
+        "load_average_1min": os.getloadavg()[0],
         "patterns": len(patterns),
         "patches": len(found),
         "wall_s_workers_1": walls[1],
         "wall_s_workers_2": walls[2],
+        "cpu_s_workers_1": cpu[1],
+        "cpu_s_workers_2": cpu[2],
+        "other_jobs_cpu_s_workers_1": other[1],
+        "other_jobs_cpu_s_workers_2": other[2],
         "parallel_ratio": walls[1] / walls[2],
+        "cpu_s_per_pattern": per_pattern,
+        "pool_start_s": pool_s,
+        "wide_patterns": len(wide),
+        "wide_wall_s_workers_1": wide_walls[1],
+        "wide_wall_s_workers_2": wide_walls[2],
+        "wide_cpu_s_workers_1": wide_cpu[1],
+        "wide_cpu_s_workers_2": wide_cpu[2],
+        "wide_other_jobs_cpu_s_workers_1": wide_other[1],
+        "wide_other_jobs_cpu_s_workers_2": wide_other[2],
+        "wide_parallel_ratio": wide_walls[1] / wide_walls[2],
     }
     print(f"{'measure':<34}{'value':>14}")
     print(f"{'vectorized candidates/s':<34}{vec_rate:>14,.0f}")
     print(f"{'naive candidates/s (baseline)':<34}{naive_rate:>14,.0f}")
     print(f"{'speedup (vectorized / naive)':<34}{vec_rate / naive_rate:>13.0f}x")
-    print(f"{'builtin patterns, workers=1 (s)':<34}{walls[1]:>14.2f}")
-    print(f"{'builtin patterns, workers=2 (s)':<34}{walls[2]:>14.2f}")
+    print(f"{'load average before the runs':<34}{load0:>14.2f}")
+    print(f"{'builtin patterns, workers=1 (s)':<34}{walls[1]:>14.2f}   cpu {cpu[1]:.2f} s, other jobs {other[1]:.2f} s")
+    print(f"{'builtin patterns, workers=2 (s)':<34}{walls[2]:>14.2f}   cpu {cpu[2]:.2f} s, other jobs {other[2]:.2f} s")
     print(f"{'workers=1 / workers=2':<34}{walls[1] / walls[2]:>13.2f}x")
+    print(f"{'cpu per pattern (s)':<34}{per_pattern:>14.3f}")
+    print(f"{'pool start + 1 task/worker + stop':<34}{pool_s:>14.3f}")
     print(f"({len(patterns)} patterns -> {len(found)} patches)")
+    print(f"{'wide workload, workers=1 (s)':<34}{wide_walls[1]:>14.2f}   cpu {wide_cpu[1]:.2f} s, "
+          f"other jobs {wide_other[1]:.2f} s")
+    print(f"{'wide workload, workers=2 (s)':<34}{wide_walls[2]:>14.2f}   cpu {wide_cpu[2]:.2f} s, "
+          f"other jobs {wide_other[2]:.2f} s")
+    print(f"{'workers=1 / workers=2':<34}{wide_walls[1] / wide_walls[2]:>13.2f}x")
+    print(f"({len(wide)} patterns -> {len(wide_found)} patches)")
+    n_cpu = os.cpu_count() or 1
+    if n_cpu < 2 or other[2] > 0.25 * walls[2] or wide_other[2] > 0.25 * wide_walls[2]:
+        print(f"note: other jobs used CPU during the workers=2 runs ({n_cpu} CPUs): the second worker had no free "
+              "core, so workers=2 cannot beat workers=1 here; re-run on an idle machine")
     return result
+
+
+def _cpu() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def _machine_busy() -> float:
+    """CPU seconds all processes on the machine have used since boot (Linux /proc/stat; 0 elsewhere)."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return 0.0
+    return (sum(v) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def _walls(library, patterns) -> tuple[dict[int, float], dict[int, float], dict[int, float], list]:
+    """Per worker count, over REPS interleaved runs: the best wall time, that run's CPU seconds (workers
+    included) and the CPU seconds other processes on the machine used meanwhile."""
+    from usdinteract.patches import generate_patches
+
+    runs: dict[int, list[tuple[float, float, float]]] = {1: [], 2: []}
+    found: list = []
+    for _ in range(REPS):
+        for w in (1, 2):
+            c0, b0, t0 = _cpu(), _machine_busy(), time.perf_counter()
+            found = generate_patches(library, patterns, workers=w, progress=False)
+            wall, cpu = time.perf_counter() - t0, _cpu() - c0
+            runs[w].append((wall, cpu, max(0.0, _machine_busy() - b0 - cpu)))
+    best = {w: min(r) for w, r in runs.items()}
+    return ({w: b[0] for w, b in best.items()}, {w: b[1] for w, b in best.items()},
+            {w: b[2] for w, b in best.items()}, found)
+
+
+def _pool_start(tracks, n: int) -> float:
+    """Seconds to start an n-worker pool with the tracks installed, run one task per worker and stop it."""
+    best = math.inf
+    for _ in range(REPS):
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=n, initializer=G._init_worker, initargs=(tracks,)) as ex:
+            [f.result() for f in [ex.submit(os.getpid) for _ in range(n)]]
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def evaluate_count(pattern: Pattern, p1: PathTrack, p2: PathTrack, fps: float) -> int:

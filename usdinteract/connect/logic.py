@@ -52,6 +52,13 @@ def spatial_case(a_char: int, b_char: int) -> int:
     return SPATIAL_SHARED.index((a_char, b_char))
 
 
+# Slack on the (inclusive) tolerances. Patches of one path pair sit on one sampling grid, so
+# configuration differences of exactly a tolerance (0.15 m = 1.5 grid steps) are common, and
+# the float32 the library stores them in lands such ties on either side: without the slack a
+# table built from the read-back library differs from the in-memory one by those ties.
+TOLERANCE_SLACK = 1e-6
+
+
 def config_agrees(end_config: np.ndarray, start_config: np.ndarray, crossed: np.ndarray | bool,
                   r_tolerance: float, angle_tolerance: float) -> np.ndarray:
     """A's end (r, theta1, theta2) vs B's start configuration, per row; ``crossed`` swaps B's angles."""
@@ -60,9 +67,11 @@ def config_agrees(end_config: np.ndarray, start_config: np.ndarray, crossed: np.
     crossed = np.asarray(crossed, bool)
     t1 = np.where(crossed, s[..., 2], s[..., 1])
     t2 = np.where(crossed, s[..., 1], s[..., 2])
-    return ((np.abs(e[..., 0] - s[..., 0]) <= r_tolerance)
-            & (np.abs(wrap_angle(e[..., 1] - t1)) <= angle_tolerance)
-            & (np.abs(wrap_angle(e[..., 2] - t2)) <= angle_tolerance))
+    r_tol = r_tolerance + TOLERANCE_SLACK
+    a_tol = angle_tolerance + TOLERANCE_SLACK
+    return ((np.abs(e[..., 0] - s[..., 0]) <= r_tol)
+            & (np.abs(wrap_angle(e[..., 1] - t1)) <= a_tol)
+            & (np.abs(wrap_angle(e[..., 2] - t2)) <= a_tol))
 
 
 def temporal_concatenation(

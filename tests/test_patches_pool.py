@@ -1,0 +1,53 @@
+"""The local process pool: tracks installed once per worker, patterns in balanced chunks, same patches."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import pytest
+
+from usdinteract.actions.build import library_from_builtin
+from usdinteract.patches import generate as G
+from usdinteract.patches import generate_patches, read_patterns
+from usdinteract.patches.tracks import library_tracks
+
+PATTERNS = Path(__file__).resolve().parents[1] / "examples" / "builtin" / "patterns.toml"
+
+
+@pytest.fixture(scope="module")
+def setup():
+    lib = library_from_builtin()
+    return lib, read_patterns(PATTERNS, set(lib.labels())), library_tracks(lib)
+
+
+def test_chunks_cover_every_pattern_once_and_balance(setup):
+    _lib, pats, tracks = setup
+    for workers in (1, 2, 3, 8, 64):
+        chunks = G._chunks(pats, tracks, workers)
+        assert len(chunks) <= max(1, workers * G.CHUNKS_PER_WORKER)
+        assert sorted(i for c in chunks for i, _ in c) == list(range(len(pats)))
+        assert all(pats[i] is p for c in chunks for i, p in c)
+        loads = [sum(G._cost_estimate(p, tracks) for _, p in c) for c in chunks]
+        assert loads == sorted(loads, reverse=True)           # the longest chunk is handed out first
+        if len(chunks) > 1:
+            biggest = max(G._cost_estimate(p, tracks) for p in pats)
+            assert max(loads) - min(loads) <= biggest        # greedy: within one pattern of each other
+
+
+def test_tasks_do_not_carry_the_tracks(setup):
+    _lib, pats, tracks = setup
+    chunk = G._chunks(pats, tracks, 2)[0]
+    task = pickle.dumps((G._run_chunk, chunk, 30.0, None, None))
+    assert len(task) * 10 < len(pickle.dumps(tracks))
+
+
+def test_pool_equals_in_process(setup):
+    lib, pats, _tracks = setup
+    pats = pats[:12]
+    local = generate_patches(lib, pats, top_k=1, workers=1, progress=False)
+    pool = generate_patches(lib, pats, top_k=1, workers=2, progress=False)
+    assert [p.name for p in pool] == [p.name for p in local] == [f"{p.name}_0" for p in pats]
+    for a, b in zip(local, pool, strict=True):
+        assert (a.actors, a.r, a.theta1, a.theta2, a.delay, a.score, a.terms) == \
+            (b.actors, b.r, b.theta1, b.theta2, b.delay, b.score, b.terms)
