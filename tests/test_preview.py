@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -26,19 +27,63 @@ def _read(path: Path) -> np.ndarray:
     return px
 
 
-def _pxr_joints(stage_path: Path, time: float) -> list[np.ndarray]:
-    """World joint positions per skeleton straight from UsdSkel (independent of the preview's reader)."""
+def _pxr_joint_map(stage_path: Path, time: float) -> dict[str, np.ndarray]:
+    """Skeleton path -> world joint positions straight from UsdSkel (independent of the preview's reader).
+
+    Joint-local transforms chained down the topology onto the Skeleton prim's
+    local-to-world transform (through instance proxies, so an instanced
+    character keeps its own placement).
+    """
     stage = Usd.Stage.Open(str(stage_path))
+    pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
     cache = UsdSkel.Cache()
-    for prim in stage.Traverse():
+    for prim in Usd.PrimRange(stage.GetPseudoRoot(), pred):
         if prim.IsA(UsdSkel.Root):
-            cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
-    xf = UsdGeom.XformCache(Usd.TimeCode(time))
-    out = []
-    for prim in stage.Traverse():
+            cache.Populate(UsdSkel.Root(prim), pred)
+    tc = Usd.TimeCode(time)
+    xf = UsdGeom.XformCache(tc)
+    out = {}
+    for prim in Usd.PrimRange(stage.GetPseudoRoot(), pred):
         if prim.IsA(UsdSkel.Skeleton):
             q = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
-            out.append(np.array([[m[3][0], m[3][1], m[3][2]] for m in q.ComputeJointWorldTransforms(xf)]))
+            local = np.asarray(q.ComputeJointLocalTransforms(tc))
+            parents = np.asarray(q.GetTopology().GetParentIndices())
+            world = np.empty_like(local)
+            l2w = np.asarray(xf.GetLocalToWorldTransform(prim))
+            for j, p in enumerate(parents):  # parents first (UsdSkel rule)
+                world[j] = local[j] @ (world[p] if p >= 0 else l2w)
+            out[str(prim.GetPath())] = world[:, 3, :3] * UsdGeom.GetStageMetersPerUnit(stage)
+    return out
+
+
+def _pxr_joints(stage_path: Path, time: float) -> list[np.ndarray]:
+    return list(_pxr_joint_map(stage_path, time).values())
+
+
+def _srgb_encode(c: np.ndarray) -> np.ndarray:
+    c = np.clip(c, 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def _classify_shaded(img: np.ndarray, colors_srgb: np.ndarray, tol: float = 5 / 255) -> np.ndarray:
+    """Character index per pixel: the colour whose shaded versions sRGB(k * linear colour) pass closest.
+
+    Stricter than ``_classify`` (which compares hue directions): with a dozen
+    palette colours some hues are within a couple of degrees, but their
+    shading curves stay apart. -1 where no curve passes within ``tol``.
+    """
+    lin = np.where(colors_srgb <= 0.04045, colors_srgb / 12.92, ((colors_srgb + 0.055) / 1.055) ** 2.4)
+    k = np.linspace(0.1, 1.35, 160)
+    curves = _srgb_encode(lin[:, None, :] * k[None, :, None])  # (C, K, 3)
+    rgb = img[..., :3]
+    cand = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 0.06
+    px = rgb[cand]
+    d = np.full((len(px), len(colors_srgb)), np.inf)
+    for c in range(len(colors_srgb)):
+        d[:, c] = (np.abs(px[:, None, :] - curves[c][None]).max(axis=-1)).min(axis=1)
+    best = d.argmin(axis=1)
+    out = np.full(rgb.shape[:2], -1)
+    out[cand] = np.where(d.min(axis=1) < tol, best, -1)
     return out
 
 
@@ -216,3 +261,187 @@ def test_bad_inputs_fail_with_the_file_named(tmp_path: Path) -> None:
         render_preview(empty, tmp_path / "o", progress=False)
     with pytest.raises(UsdInteractError, match="camera"):
         render_preview(empty, tmp_path / "o", camera="side", progress=False)
+
+
+def test_bad_range_and_output_folder_fail_with_the_file_named(crowd: Path, tmp_path: Path) -> None:
+    for rng in ((3, 9), (-2, 1), (7, 8)):  # the crowd has frames 0..5
+        with pytest.raises(UsdInteractError, match=rf"crowd.usda: frames {rng[0]}:{rng[1]} are outside.*0:5"):
+            render_preview(crowd, tmp_path / "o", frames=rng, progress=False)
+    a_file = tmp_path / "taken"
+    a_file.write_text("x")
+    with pytest.raises(UsdInteractError, match="taken: output folder is a file"):
+        render_preview(crowd, a_file, frames=(0, 1), size=SIZE, progress=False)
+    with pytest.raises(UsdInteractError, match="taken/sub: cannot write the output folder"):
+        render_preview(crowd, a_file / "sub", frames=(0, 1), size=SIZE, progress=False)
+    with pytest.raises(UsdInteractError, match="taken: output folder is a file"):
+        library_sheets(_library_stage(tmp_path / "lib.usda"), a_file, progress=False)
+    if os.geteuid() != 0:  # root writes anywhere
+        ro = tmp_path / "readonly"
+        ro.mkdir()
+        ro.chmod(0o500)
+        try:
+            with pytest.raises(UsdInteractError, match="readonly: cannot write the output folder"):
+                render_preview(crowd, ro, frames=(0, 1), size=SIZE, progress=False)
+        finally:
+            ro.chmod(0o700)
+    assert not list(tmp_path.glob("o")), "a failed preview created its output folder"
+
+
+@pytest.mark.parametrize("case", ["no skeletons", "range", "output is a file", "no such stage"])
+def test_cli_preview_errors_are_one_line_exit_1(crowd: Path, tmp_path: Path, case: str) -> None:
+    from click.testing import CliRunner
+
+    from usdinteract.cli import main
+
+    empty = tmp_path / "empty.usda"
+    empty_stage = Usd.Stage.CreateNew(str(empty))
+    empty_stage.GetRootLayer().Save()
+    (tmp_path / "taken").write_text("x")
+    args, named = {
+        "no skeletons": ([str(empty), "-o", str(tmp_path / "o")], "empty.usda"),
+        "range": ([str(crowd), "-o", str(tmp_path / "o"), "--frames", "2:40"], "crowd.usda"),
+        "output is a file": ([str(crowd), "-o", str(tmp_path / "taken"), "--frames", "0:1"], "taken"),
+        "no such stage": ([str(tmp_path / "nope.usda"), "-o", str(tmp_path / "o")], "nope.usda"),
+    }[case]
+    res = CliRunner().invoke(main, ["preview", *args])
+    assert res.exit_code == 1, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("usdinteract: error: ") and named in lines[0], res.stderr
+    assert "Traceback" not in res.output
+
+
+# --- the project's own stages: a library with patches, a composed scene ------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+PATTERNS = ("jab_hit_head", "straight_hit_head", "jab_avoid", "jab_avoid_straight_hit", "low_kick_dodge",
+            "dodge_counter")
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    """Built-in library + a few patterns' patches (LIB.usda) and a composed 12-character 4 s scene."""
+    from usdinteract.actions.build import library_from_builtin
+    from usdinteract.compose.composer import compose
+    from usdinteract.connect.build import build_connectivity
+    from usdinteract.patches import generate_patches, read_patterns
+    from usdinteract.usd.library_io import write_library
+    from usdinteract.usd.patches_io import write_patches
+    from usdinteract.usd.scene_io import write_scene
+
+    lib = library_from_builtin()
+    pats = [p for p in read_patterns(ROOT / "examples" / "builtin" / "patterns.toml", set(lib.labels()))
+            if p.name in PATTERNS]
+    patches = generate_patches(lib, pats, top_k=1, workers=1, progress=False)
+    table = build_connectivity(lib, patches, progress=False)
+    scene = compose(lib, patches, table, characters=12, seconds=4.0, arena=(10.0, 10.0), seed=0)
+    d = tmp_path_factory.mktemp("pipeline")
+    write_library(lib, d / "LIB.usda")
+    write_patches(d / "LIB.usda", lib, patches)
+    write_scene(scene, lib, d / "SCENE.usda", library_path=d / "LIB.usda", baked_size="extrapolate")
+    return {"lib": lib, "patches": patches, "library": d / "LIB.usda", "scene": d / "SCENE.usda",
+            "characters": len(scene.characters), "frames": int(scene.frames)}
+
+
+def test_patch_key_frame_is_the_first_strikes_impact(pipeline) -> None:
+    from usdinteract.preview.shot import _patch_prims, patch_key_frame
+
+    lib = pipeline["lib"]
+    stage = Usd.Stage.Open(str(pipeline["library"]))
+    keys = {k.name: k for k in (patch_key_frame(stage, p, "LIB") for p in _patch_prims(stage))}
+    assert sorted(keys) == sorted(p.name for p in pipeline["patches"])
+    for patch in pipeline["patches"]:
+        # from the Python patch and library, not the stage: each attack's key frame in patch time
+        hits = [round(t * lib.fps) + lib.unit(u).key_frame - lib.unit(u).start
+                for a in patch.actors for u, t in zip(a.units, a.start_times, strict=True)
+                if lib.unit(u).kind == "attack" and lib.unit(u).key_frame is not None]
+        assert hits, f"{patch.name} has no strike"
+        assert keys[patch.name].frame == min(hits), patch.name
+        assert keys[patch.name].reason.endswith("impact")
+
+
+def test_library_sheets_show_every_unit_and_every_patch_with_both_actors(pipeline, tmp_path: Path) -> None:
+    lib, patches = pipeline["lib"], pipeline["patches"]
+    tile = (120, 120)
+    paths = library_sheets(pipeline["library"], tmp_path, tile=tile, progress=False)
+    assert [p.name for p in paths] == ["library_01.png", "patches_01.png"]
+    n = len(patches)
+    img = _read(paths[1])
+    lay = sheet_layout(n, 8, tile)
+    assert img.shape[:2] == (lay.size[1], lay.size[0]), "one tile per patch"
+    colors = character_colors(2)
+    for i in range(lay.rows * lay.columns):
+        x, y = lay.origin(i)
+        cls = _classify(img[y:y + tile[1], x:x + tile[0]], colors)
+        if i >= n:
+            assert (cls >= 0).sum() == 0, f"cell {i} past the last patch is not empty"
+            continue
+        a, b = (cls == 0).sum(), (cls == 1).sum()
+        assert a > 150 and b > 150, f"patch {patches[i].name}: actor pixels {a}, {b}"
+        ys, xs = np.nonzero(cls >= 0)
+        assert np.ptp(ys) > 0.45 * tile[1], f"patch {i} not framed: pair only {np.ptp(ys)} px tall"
+        # the label strip under the tile carries text
+        assert img[y + tile[1]:y + tile[1] + lay.label_height, x:x + tile[0]].max() > 0.5
+    units = _read(paths[0])
+    assert units.shape[:2] == sheet_layout(len(lib.units), 8, tile).size[::-1]
+    # without a patches layer, only the units sheet
+    only = library_sheets(_library_stage(tmp_path / "plain.usda"), tmp_path / "plain", tile=tile, progress=False)
+    assert [p.name for p in only] == ["library_01.png"]
+
+
+def test_composed_scene_preview_puts_each_character_where_usdskel_does(pipeline, tmp_path: Path) -> None:
+    size = (480, 270)
+    n_chars = pipeline["characters"]
+    last = pipeline["frames"] - 1
+    res = render_preview(pipeline["scene"], tmp_path, frames=(0, last), size=size, gif=True, sheet=True,
+                         progress=False)
+    assert len(res.characters) == n_chars == 12
+    assert not any(c.startswith("/Scene/Library") for c in res.characters), "the library class was drawn"
+    assert len(res.frames) == last + 1
+    from usdinteract.preview.write import count_subimages
+
+    assert count_subimages(res.gif) == res.gif_frames == last + 1, "--frames keeps every frame in the GIF"
+    colors = character_colors(n_chars)
+    for k in (0, last // 2, last):
+        img = _read(res.frames[k])
+        cls = _classify_shaded(img, colors)
+        joints = _pxr_joint_map(pipeline["scene"], float(k))
+        checked = 0
+        for c, path in enumerate(res.characters):
+            ys, xs = np.nonzero(cls == c)
+            if res.stats[k].pixels[c] < 60:  # hidden behind others or off-frame
+                continue
+            checked += 1
+            assert abs(len(xs) - res.stats[k].pixels[c]) <= 0.3 * res.stats[k].pixels[c], (path, k)
+            u0, v0, u1, v1 = _project_box(res.stats[k].camera, joints[path], 0.25)
+            inside = (xs + 0.5 >= u0) & (xs + 0.5 <= u1) & (ys + 0.5 >= v0) & (ys + 0.5 <= v1)
+            assert inside.mean() >= 0.97, f"{path}: {inside.mean():.2f} inside at frame {k}"
+        assert checked >= 8, f"only {checked} characters visible enough at frame {k}"
+        # each instance plays at its own place (not all at the shared prototype's)
+        hips = np.array([joints[p][0] for p in res.characters])
+        gaps = np.linalg.norm(hips[:, None, [0, 2]] - hips[None, :, [0, 2]], axis=-1)
+        assert gaps[np.triu_indices(n_chars, 1)].min() > 0.3
+
+
+def test_long_shot_gif_is_subsampled_unless_frames_are_given(tmp_path: Path) -> None:
+    from usdinteract.preview.write import GIF_MAX_FRAMES, count_subimages, gif_plan
+
+    idx, gsize, step = gif_plan(600, (1280, 720))
+    assert (len(idx), gsize, step) == (150, (426, 240), 4)
+    idx, gsize, step = gif_plan(600, (1280, 720), exact=True)
+    assert (len(idx), gsize, step) == (600, (426, 240), 1)
+    assert gif_plan(100, (1280, 720))[1:] == ((640, 360), 1)
+
+    n = 400
+    stage = write_crowd(tmp_path / "long.usda", PLACES, n_frames=n)
+    small = (64, 36)
+    a = render_preview(stage, tmp_path / "a", size=small, gif=True, progress=False, workers=2)
+    assert a.workers == 2 and len(a.frames) == n
+    assert count_subimages(a.gif) == a.gif_frames == -(-n // 3) <= GIF_MAX_FRAMES
+    inp = oiio.ImageInput.open(str(a.gif))
+    fps = inp.spec().getattribute("FramesPerSecond")
+    inp.close()
+    assert abs(fps[0] / fps[1] - 10.0) < 1.0, "a subsampled GIF still plays at the shot's speed"
+    b = render_preview(stage, tmp_path / "b", frames=(0, n - 1), size=small, gif=True, progress=False, workers=1)
+    assert count_subimages(b.gif) == n
+    for i in (0, n // 2, n - 1):  # worker processes render the very same frames
+        assert a.frames[i].read_bytes() == b.frames[i].read_bytes()
+    np.testing.assert_array_equal(np.array([s.pixels for s in a.stats]), np.array([s.pixels for s in b.stats]))

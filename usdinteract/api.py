@@ -353,17 +353,24 @@ def preview(
     camera: str = "auto",
     fmt: str = "png",
     library_sheets: bool = False,
+    workers: int | None = None,
     progress: bool = True,
 ) -> list[Path]:
-    """Preview frames (and optionally a GIF and a contact sheet) of any UsdSkel stage."""
+    """Preview frames (and optionally a GIF and a contact sheet) of any UsdSkel stage.
+
+    With ``library_sheets`` (a library stage), instead: ``library_NN.png``, every
+    action unit at its key frame, and, when the library has a patches layer,
+    ``patches_NN.png``, every interaction patch at its key frame (its first
+    strike's impact), both actors in their own colours. ``workers`` processes
+    render a long shot (default: all CPUs for 48 frames or more).
+    """
     from . import preview as pv
 
     output = Path(output)
-    output.mkdir(parents=True, exist_ok=True)
     if library_sheets:
         return pv.library_sheets(Path(path), output, progress=progress)
     res = pv.render_preview(Path(path), output, frames=frames, size=size, gif=gif, sheet=sheet, camera=camera,
-                            fmt=fmt, progress=progress)
+                            fmt=fmt, workers=workers, progress=progress)
     return [*res.frames, *([res.gif] if res.gif else []), *([res.sheet] if res.sheet else [])]
 
 

@@ -281,22 +281,34 @@ def _size_option(value: str) -> tuple[int, int]:
 
 
 @main.command("preview")
-@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(file_okay=False, path_type=Path))
-@click.option("--frames", default=None, help="Frame range A:B (time codes, inclusive).")
+# FILE and -o are checked by the preview itself: a one-line error naming the file, exit 1
+@click.argument("file", type=click.Path(path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="Output folder.")
+@click.option("--frames", default=None, help="Frame range A:B (time codes, inclusive, within the stage's).")
 @click.option("--size", default="1280x720", show_default=True, help="Image size WxH.")
-@click.option("--gif", is_flag=True, help="Also write an animated GIF.")
-@click.option("--sheet", is_flag=True, help="Also write a contact sheet.")
+@click.option("--gif", is_flag=True,
+              help="Also write preview.gif, the frame size divided by a whole factor to at most 640 px wide. A shot "
+                   "over 150 frames is at most 480 px wide and, without --frames, keeps every k-th frame (at most "
+                   "150, played at the shot's speed); with --frames every frame is kept.")
+@click.option("--sheet", is_flag=True, help="Also write sheet.png, a contact sheet of up to 24 evenly spaced frames.")
 @click.option("--camera", type=click.Choice(["auto", "top", "orbit"]), default="auto", show_default=True)
 @click.option("--format", "fmt", type=click.Choice(["png", "exr"]), default="png", show_default=True)
-@click.option("--library-sheets", is_flag=True, help="For a library: a sheet of every action unit at its key frame.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Processes rendering the frames (default: all CPUs for 48 frames or more, else 1).")
+@click.option("--library-sheets", is_flag=True,
+              help="For a library, instead of frames: library_NN.png, every action unit at its key frame, and "
+                   "(with a patches layer) patches_NN.png, every patch at its first strike's impact, both actors.")
 @_user_errors
-def preview_cmd(file: Path, output: Path, frames, size, gif, sheet, camera, fmt, library_sheets) -> None:
+def preview_cmd(file: Path, output: Path, frames, size, gif, sheet, camera, fmt, workers, library_sheets) -> None:
     """Render preview frames of any UsdSkel stage (and sheets of a library) with OpenImageIO."""
     written = api.preview(file, output, frames=_frames_option(frames), size=_size_option(size), gif=gif,
-                          sheet=sheet, camera=camera, fmt=fmt, library_sheets=library_sheets)
+                          sheet=sheet, camera=camera, fmt=fmt, library_sheets=library_sheets, workers=workers)
+    seq = [p for p in written if p.name.startswith("frame_")]
+    if seq:
+        click.echo(f"wrote {len(seq)} frames {seq[0]}" + (f" .. {seq[-1].name}" if len(seq) > 1 else ""))
     for p in written:
-        click.echo(f"wrote {p}")
+        if not p.name.startswith("frame_"):
+            click.echo(f"wrote {p}")
 
 
 @main.command("demo")

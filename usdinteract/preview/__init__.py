@@ -6,9 +6,10 @@ from .camera import Camera, shot_cameras
 from .render import character_colors, render_frame
 from .scene import SceneTracks, read_scene
 from .sheets import contact_sheet, sheet_layout
-from .shot import FrameStats, PreviewResult, library_sheets, render_preview
+from .shot import FrameStats, PatchKey, PreviewResult, library_sheets, patch_key_frame, render_preview
 
 __all__ = [
-    "Camera", "FrameStats", "PreviewResult", "SceneTracks", "character_colors", "contact_sheet",
-    "library_sheets", "read_scene", "render_frame", "render_preview", "sheet_layout", "shot_cameras",
+    "Camera", "FrameStats", "PatchKey", "PreviewResult", "SceneTracks", "character_colors", "contact_sheet",
+    "library_sheets", "patch_key_frame", "read_scene", "render_frame", "render_preview", "sheet_layout",
+    "shot_cameras",
 ]

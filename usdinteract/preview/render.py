@@ -32,6 +32,7 @@ GROUND = np.array([0.30, 0.30, 0.30])
 GRID_MINOR = np.array([0.42, 0.42, 0.42])
 GRID_MAJOR = np.array([0.55, 0.55, 0.55])
 _SIZES = np.array([4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048, 4096])
+SHADOW_REACH = 1.6  # a blob's extent, in radii (its falloff matches a Gaussian of that radius)
 _CHUNK = 1 << 19  # elements per batch array: keeps temporaries in cache-friendly sizes
 
 
@@ -81,25 +82,15 @@ class Shadows:
 
 @dataclass
 class FrameBuffers:
-    """Render result: linear RGB (H, W, 3), owner id per pixel (-1 = none), distance (inf = none)."""
+    """Render result: linear RGB (H, W, 3), owner id per pixel (-1 = none), distance (inf = none).
+
+    ``counts`` (C,) is the number of visible pixels of each owner.
+    """
 
     rgb: np.ndarray
     owner: np.ndarray
     depth: np.ndarray
-
-
-def _pixel_rays(cam: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-space ray origin and unit direction per pixel, (H, W, 3) each."""
-    cols = (np.arange(cam.width) + 0.5 - cam.width / 2) / cam.scale
-    rows = (cam.height / 2 - (np.arange(cam.height) + 0.5)) / cam.scale
-    x, y = np.meshgrid(cols, rows)
-    if cam.ortho:
-        ro = np.stack([x, y, np.zeros_like(x)], axis=-1)
-        rd = np.broadcast_to(np.array([0.0, 0.0, -1.0]), ro.shape)
-        return ro, rd
-    rd = np.stack([x, y, -np.ones_like(x)], axis=-1)
-    rd /= np.linalg.norm(rd, axis=-1, keepdims=True)
-    return np.zeros_like(rd), rd
+    counts: np.ndarray
 
 
 class GroundCache:
@@ -118,60 +109,95 @@ class GroundCache:
 
 
 def _ground(cam: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Background RGB (H, W, 3) float32, ground hit x, z and distance (H, W) (nan off the ground)."""
-    ro, rd = _pixel_rays(cam)
-    rw = rd @ cam.rotation  # camera -> world directions
-    ow = ro @ cam.rotation + cam.eye
+    """Background RGB (H, W, 3) float32, ground hit x, z (1e9 off the ground) and metres per pixel (H, W).
+
+    float32 on (H, W) planes built from a row and a column vector: it runs for
+    every frame of an orbiting camera and every tile of a sheet.
+    """
+    f32 = np.float32
+    H, W = cam.height, cam.width
+    xs = ((np.arange(W) + 0.5 - W / 2) / cam.scale).astype(f32)[None, :]
+    ys = ((H / 2 - (np.arange(H) + 0.5)) / cam.scale).astype(f32)[:, None]
+    R = cam.rotation.astype(f32)  # rows: right, up, back in world space
+    eye = cam.eye.astype(f32)
+    if cam.ortho:
+        ox, oy, oz = (eye[k] + xs * R[0, k] + ys * R[1, k] for k in range(3))
+        dx, dy, dz = (np.full((H, W), -R[2, k], dtype=f32) for k in range(3))
+        norm = np.ones((H, W), dtype=f32)
+    else:
+        ox = oy = oz = None
+        dx, dy, dz = (xs * R[0, k] + ys * R[1, k] - R[2, k] for k in range(3))
+        norm = np.sqrt(dx * dx + dy * dy + dz * dz)
+    dyn = dy / norm  # the view ray's world Y component (unit ray)
+    on = dyn < -1e-6
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(rw[..., 1] < -1e-6, -ow[..., 1] / rw[..., 1], np.nan)
-    gx = ow[..., 0] + t * rw[..., 0]
-    gz = ow[..., 2] + t * rw[..., 2]
-    on = np.isfinite(t)
+        tp = np.where(on, -(oy if oy is not None else eye[1]) / np.where(on, dy, f32(-1.0)), f32(0.0))
+    gx = (ox if ox is not None else eye[0]) + tp * dx
+    gz = (oz if oz is not None else eye[2]) + tp * dz
+    dist = tp * norm  # distance along the ray to the ground
     # metres covered by one pixel there, to keep grid lines about a pixel wide at any distance
-    foot = np.where(on, (t / cam.scale if not cam.ortho else 1.0 / cam.scale) / np.maximum(-rw[..., 1], 0.15), 1.0)
+    per_px = (dist / f32(cam.scale)) if not cam.ortho else np.full((H, W), 1.0 / cam.scale, dtype=f32)
+    foot = np.where(on, per_px / np.maximum(-dyn, f32(0.15)), f32(1.0))
+    inv_foot = f32(1.0) / foot
 
     def lines(step: float, width_px: float) -> np.ndarray:
-        dx = np.abs((gx / step + 0.5) % 1.0 - 0.5) * step
-        dz = np.abs((gz / step + 0.5) % 1.0 - 0.5) * step
-        d = np.minimum(dx, dz) / foot
-        return np.clip(1.0 - d / width_px, 0.0, 1.0)
+        u = gx * f32(1.0 / step) + f32(0.5)
+        dxl = np.abs(u - np.floor(u) - f32(0.5))
+        u = gz * f32(1.0 / step) + f32(0.5)
+        dzl = np.abs(u - np.floor(u) - f32(0.5))
+        d = np.minimum(dxl, dzl) * f32(step) * inv_foot
+        return np.clip(f32(1.0) - d * f32(1.0 / width_px), f32(0.0), f32(1.0))
 
-    with np.errstate(invalid="ignore"):
-        minor = np.nan_to_num(lines(1.0, 0.9))
-        major = np.nan_to_num(lines(5.0, 1.4))
     # fade the grid where it is too fine to read, towards the horizon
-    fade = np.clip(1.5 - foot / 0.04, 0.0, 1.0)
-    col = GROUND + (minor * fade)[..., None] * (GRID_MINOR - GROUND)
-    col = col + (major * fade)[..., None] * (GRID_MAJOR - col)
-    horizon = np.clip(1.0 - np.exp(-np.nan_to_num(t, nan=0.0) / 60.0), 0.0, 1.0)[..., None]
-    col = col * (1 - horizon) + SKY * horizon
-    sky = SKY * (0.8 + 0.4 * np.clip(rw[..., 1:2], 0, 1))
-    rgb = np.where(on[..., None], col, sky).astype(np.float32)
-    return rgb, gx.astype(np.float32), gz.astype(np.float32), foot.astype(np.float32)
+    fade = np.clip(f32(1.5) - foot * f32(1 / 0.04), f32(0.0), f32(1.0))
+    minor = lines(1.0, 0.9) * fade
+    major = lines(5.0, 1.4) * fade
+    horizon = np.clip(f32(1.0) - np.exp(-dist * f32(1 / 60.0)), f32(0.0), f32(1.0))
+    g0, gm, gM, sky = (np.asarray(c, dtype=f32) for c in (GROUND, GRID_MINOR, GRID_MAJOR, SKY))
+    col = g0 + minor[..., None] * (gm - g0)
+    col += major[..., None] * (gM - col)
+    col += horizon[..., None] * (sky - col)
+    sky_col = sky * (f32(0.8) + f32(0.4) * np.clip(dyn, f32(0.0), f32(1.0)))[..., None]
+    rgb = np.where(on[..., None], col, sky_col)
+    far = f32(1e9)  # sky: no ground hit; far away, so no shadow blob reaches it
+    return rgb, np.where(on, gx, far), np.where(on, gz, far), foot
 
 
 def _apply_shadows(rgb: np.ndarray, cam: Camera, gx: np.ndarray, gz: np.ndarray, shadows: Shadows) -> None:
-    """Darken the ground under each blob, only within its projected box."""
+    """Darken the ground under each blob, only within its projected box.
+
+    A blob darkens by ``strength * (1 - d^2 / R^2)^2`` within ``R = SHADOW_REACH
+    * radius`` of its centre: the shape of a Gaussian of width ``radius`` near
+    the centre, but compact, so the box cut is invisible and the boxes stay
+    small. Overlapping blobs multiply. ``gx``/``gz`` are the ground hits
+    (``GroundCache`` puts sky pixels far away, so they are never darkened).
+    """
     if len(shadows.radius) == 0:
         return
-    ext = 2.0 * shadows.radius
+    reach = SHADOW_REACH * np.asarray(shadows.radius, dtype=np.float64)
     cx, cz = shadows.xz[:, 0], shadows.xz[:, 1]
     corners = np.stack([
-        np.stack([cx + sx * ext, np.zeros_like(cx), cz + sz * ext], axis=-1)
+        np.stack([cx + sx * reach, np.zeros_like(cx), cz + sz * reach], axis=-1)
         for sx in (-1, 1) for sz in (-1, 1)
     ], axis=1)  # (M, 4, 3)
     uv, depth = cam.project(corners)
-    lo = np.floor(uv.min(axis=1)).astype(np.int64)
-    hi = np.ceil(uv.max(axis=1)).astype(np.int64) + 1
-    lo = np.clip(lo, 0, [cam.width, cam.height])
-    hi = np.clip(hi, 0, [cam.width, cam.height])
+    H, W = rgb.shape[:2]
+    lo = np.clip(np.floor(uv.min(axis=1)).astype(np.int64), 0, [W, H])
+    hi = np.clip(np.ceil(uv.max(axis=1)).astype(np.int64) + 1, 0, [W, H])
     ok = (depth > 0).all(axis=1) & (hi[:, 0] > lo[:, 0]) & (hi[:, 1] > lo[:, 1])
-    inv_r2 = 1.0 / shadows.radius**2
-    for m in np.flatnonzero(ok):
-        (x0, y0), (x1, y1) = lo[m], hi[m]
-        d2 = (gx[y0:y1, x0:x1] - cx[m]) ** 2 + (gz[y0:y1, x0:x1] - cz[m]) ** 2
-        k = 1.0 - shadows.strength[m] * np.exp(-d2 * inv_r2[m])
-        rgb[y0:y1, x0:x1] *= np.nan_to_num(k, nan=1.0)[..., None].astype(np.float32)
+    f32 = np.float32
+    inv = (1.0 / reach**2).astype(f32).tolist()
+    cxs, czs = cx.astype(f32).tolist(), cz.astype(f32).tolist()
+    st = np.asarray(shadows.strength, dtype=f32).tolist()
+    for m in np.flatnonzero(ok).tolist():
+        (x0, y0), (x1, y1) = lo[m].tolist(), hi[m].tolist()
+        dx = gx[y0:y1, x0:x1] - f32(cxs[m])
+        dz = gz[y0:y1, x0:x1] - f32(czs[m])
+        q = np.maximum(f32(1.0) - (dx * dx + dz * dz) * f32(inv[m]), f32(0.0))
+        q *= q
+        q *= f32(-st[m])
+        q += f32(1.0)
+        rgb[y0:y1, x0:x1] *= q[..., None]
 
 
 def _screen_boxes(cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -265,8 +291,9 @@ def render_frame(cam: Camera, caps: Capsules, colors: np.ndarray, shadows: Shado
         _apply_shadows(rgb, cam, gx, gz, shadows)
     H, W = cam.height, cam.width
     depth = np.full(H * W, np.inf, dtype=np.float32)
-    owner = np.full(H * W, -1, dtype=np.int64)
+    owner = np.full(H * W, -1, dtype=np.int32)
     n = len(caps.radius)
+    counts = np.zeros(len(colors), dtype=np.int64)
     if n:
         a = cam.to_camera(caps.a)
         b = cam.to_camera(caps.b)
@@ -297,53 +324,65 @@ def render_frame(cam: Camera, caps: Capsules, colors: np.ndarray, shadows: Shado
             cap = np.concatenate(cap_l)
             np.minimum.at(depth, pix, t)
             win = t <= depth[pix]
-            capbuf = np.full(H * W, -1, dtype=np.int64)
+            capbuf = np.full(H * W, -1, dtype=np.int32)
             capbuf[pix[win]] = cap[win]
             vis = np.flatnonzero(capbuf >= 0)
             _shade(rgb.reshape(-1, 3), cam, vis, depth[vis], capbuf[vis], a, b, r, caps.owner, colors)
-            owner[vis] = caps.owner[capbuf[vis]]
+            vis_owner = caps.owner[capbuf[vis]]
+            owner[vis] = vis_owner
+            counts = np.bincount(vis_owner, minlength=len(colors))
             if outline:
-                _outline(rgb, capbuf.reshape(H, W), depth.reshape(H, W))
-    return FrameBuffers(rgb=rgb, owner=owner.reshape(H, W), depth=depth.reshape(H, W))
+                _outline(rgb, vis, depth, W, H)
+    return FrameBuffers(rgb=rgb, owner=owner.reshape(H, W), depth=depth.reshape(H, W), counts=counts)
 
 
 def _shade(flat: np.ndarray, cam: Camera, vis: np.ndarray, t: np.ndarray, cap: np.ndarray, a: np.ndarray,
            b: np.ndarray, r: np.ndarray, owner: np.ndarray, colors: np.ndarray) -> None:
-    """Lambert + ambient from the capsule surface normal at each visible pixel."""
+    """Lambert + ambient from the capsule surface normal at each visible pixel (camera space, float32).
+
+    Per-pixel work on separate x, y, z planes (1-D gathers of per-capsule
+    values), not (N, 3) rows: several times faster in numpy.
+    """
     f32 = np.float32
     row, colm = np.divmod(vis, cam.width)
-    x = ((colm + 0.5 - cam.width / 2) / cam.scale).astype(f32)
-    y = ((cam.height / 2 - (row + 0.5)) / cam.scale).astype(f32)
+    x = (colm.astype(f32) + f32(0.5 - cam.width / 2)) * f32(1.0 / cam.scale)
+    y = (f32(cam.height / 2 - 0.5) - row.astype(f32)) * f32(1.0 / cam.scale)
     if cam.ortho:
-        p = np.stack([x, y, -t], axis=-1)
+        px, py, pz = x, y, -t
     else:
-        rd = np.stack([x, y, -np.ones_like(x)], axis=-1)
-        rd /= np.linalg.norm(rd, axis=-1, keepdims=True)
-        p = rd * t[:, None]
-    A = a[cap].astype(f32)
-    ba = (b[cap] - a[cap]).astype(f32)
-    pa = p - A
-    hcl = np.clip((pa * ba).sum(axis=1) / np.maximum((ba * ba).sum(axis=1), 1e-12), 0, 1)
-    nrm = pa - hcl[:, None] * ba
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9)
-    light = (cam.rotation @ LIGHT_DIR).astype(f32)
-    lam = np.maximum(nrm @ light, 0)
+        s = t / np.sqrt(x * x + y * y + f32(1.0))
+        px, py, pz = x * s, y * s, -s
+    A = a.astype(f32)
+    BA = (b - a).astype(f32)
+    inv_baba = (f32(1.0) / np.maximum((BA * BA).sum(axis=1), f32(1e-12))).astype(f32)
+    bx, by, bz = BA[:, 0][cap], BA[:, 1][cap], BA[:, 2][cap]
+    pax, pay, paz = px - A[:, 0][cap], py - A[:, 1][cap], pz - A[:, 2][cap]
+    h = np.clip((pax * bx + pay * by + paz * bz) * inv_baba[cap], f32(0.0), f32(1.0))
+    nx, ny, nz = pax - h * bx, pay - h * by, paz - h * bz
+    inv_n = f32(1.0) / np.sqrt(np.maximum(nx * nx + ny * ny + nz * nz, f32(1e-18)))
+    lx, ly, lz = (cam.rotation @ LIGHT_DIR).astype(f32)
+    ux, uy, uz = cam.rotation[:, 1].astype(f32)
+    lam = np.maximum((nx * lx + ny * ly + nz * lz) * inv_n, f32(0.0))
     # a touch of sky fill from above keeps shadowed sides from going flat
-    up = cam.rotation[:, 1].astype(f32)
-    fill = 0.12 * (0.5 + 0.5 * (nrm @ up))
-    k = AMBIENT + DIFFUSE * lam + fill
-    flat[vis] = (colors[owner[cap]].astype(f32) * k[:, None]).astype(f32)
+    fill = f32(0.06) + f32(0.06) * ((nx * ux + ny * uy + nz * uz) * inv_n)
+    k = f32(AMBIENT) + f32(DIFFUSE) * lam + fill
+    flat[vis] = colors.astype(f32)[owner[cap]] * k[:, None]
 
 
-def _outline(rgb: np.ndarray, capbuf: np.ndarray, depth: np.ndarray) -> None:
-    """Darken silhouette edges: where the neighbour is background or much farther away."""
-    d = np.where(capbuf >= 0, depth, np.inf)
-    edge = np.zeros(capbuf.shape, dtype=bool)
-    tol = 0.08 + 0.01 * np.where(np.isfinite(d), d, 0)
-    for sl_a, sl_b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
-                       ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
-        da, db = d[sl_a], d[sl_b]
-        # the nearer pixel of a depth jump gets the line
-        edge[sl_a] |= (capbuf[sl_a] >= 0) & (db > da + tol[sl_a])
-        edge[sl_b] |= (capbuf[sl_b] >= 0) & (da > db + tol[sl_b])
-    rgb[edge] *= 0.45
+def _outline(rgb: np.ndarray, vis: np.ndarray, depth: np.ndarray, width: int, height: int) -> None:
+    """Darken silhouette edges: visible pixels whose 4-neighbour is background or much farther away.
+
+    Works on the visible pixels only (``vis``: flat indices, ``depth``: flat,
+    inf on background), not the whole frame.
+    """
+    if not len(vis):
+        return
+    d = depth[vis]
+    tol = np.float32(0.08) + np.float32(0.01) * d
+    row, col = np.divmod(vis, width)
+    edge = np.zeros(len(vis), dtype=bool)
+    for ok, off in ((col > 0, -1), (col < width - 1, 1), (row > 0, -width), (row < height - 1, width)):
+        nb = depth[np.where(ok, vis + off, vis)]
+        edge |= ok & (nb > d + tol)
+    flat = rgb.reshape(-1, 3)
+    flat[vis[edge]] *= np.float32(0.45)

@@ -134,18 +134,31 @@ def _skel_prims_and_queries(
     return out
 
 
-def _default_frames(stage: Usd.Stage, queries: list[UsdSkel.SkeletonQuery]) -> np.ndarray:
+def stage_frame_range(stage: Usd.Stage, queries: list[UsdSkel.SkeletonQuery]) -> tuple[int, int] | None:
+    """(first, last) whole frames of the stage: its start..end time codes, else the animations' sample span.
+
+    None when neither is known (an unanimated stage: every frame looks the same).
+    """
     if stage.HasAuthoredTimeCodeRange():
         a, b = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-        return np.arange(int(np.floor(a)), int(np.floor(b)) + 1)
-    times: set[float] = set()
+        return int(np.floor(a)), int(np.floor(b))
+    lo, hi = np.inf, -np.inf
     for q in queries:
         aq = q.GetAnimQuery()
         if aq:
-            times.update(aq.GetJointTransformTimeSamples())
-    if not times:
+            times = aq.GetJointTransformTimeSamples()
+            if times:
+                lo, hi = min(lo, min(times)), max(hi, max(times))
+    if not np.isfinite(lo):
+        return None
+    return int(np.floor(lo)), int(np.floor(hi))
+
+
+def _default_frames(stage: Usd.Stage, queries: list[UsdSkel.SkeletonQuery]) -> np.ndarray:
+    rng = stage_frame_range(stage, queries)
+    if rng is None:
         return np.array([0])
-    return np.arange(int(np.floor(min(times))), int(np.floor(max(times))) + 1)
+    return np.arange(rng[0], rng[1] + 1)
 
 
 def read_scene(
@@ -155,9 +168,10 @@ def read_scene(
 ) -> SceneTracks:
     """Joint world positions of every Skeleton on ``stage`` (or below prim ``under``).
 
-    ``frames`` is an inclusive (first, last) time-code range or an explicit
-    array of time codes; by default the stage's start..end time codes (or the
-    span of the animations' samples).
+    ``frames`` is an inclusive (first, last) time-code range, which must lie
+    within the stage's (``stage_frame_range``), or an explicit array of time
+    codes; by default the stage's start..end time codes (or the span of the
+    animations' samples).
     """
     if not isinstance(stage, Usd.Stage):
         stage = open_stage(stage)
@@ -171,6 +185,9 @@ def read_scene(
         a, b = frames
         if b < a:
             raise UsdInteractError(f"empty frame range {a}:{b}", where=where)
+        rng = stage_frame_range(stage, queries) if queries else None
+        if rng is not None and (a < rng[0] or b > rng[1]):
+            raise UsdInteractError(f"frames {a}:{b} are outside the stage's frames {rng[0]}:{rng[1]}", where=where)
         times = np.arange(int(a), int(b) + 1)
     else:
         times = np.asarray(frames)

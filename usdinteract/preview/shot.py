@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,11 +14,13 @@ from pxr import Usd, UsdSkel
 from ..atomic import atomic_dir_outputs
 from ..errors import UsdInteractError
 from ..usd import schema as S
+from ..usd.stage import NS
 from .camera import CAMERA_MODES, Camera, shot_cameras
-from .render import Capsules, FrameBuffers, GroundCache, Shadows, character_colors, render_frame
+from .frames import FrameJob, default_workers, render_frames
+from .render import Capsules, Shadows, character_colors, render_frame
 from .scene import SceneTracks, open_stage, read_scene
 from .sheets import contact_sheet
-from .write import FORMATS, GifWriter, draw_label, resize, write_image
+from .write import FORMATS, GifWriter, gif_plan, resize, write_image
 
 SHEET_TILES = 24  # frames on a shot's contact sheet, evenly spaced
 _FOOT = re.compile(r"foot|ankle|toe|ball", re.IGNORECASE)
@@ -45,6 +48,8 @@ class PreviewResult:
     stats: list[FrameStats] = field(default_factory=list)
     colors: np.ndarray | None = None
     characters: list[str] = field(default_factory=list)
+    gif_frames: int = 0
+    workers: int = 1
 
 
 class ShotGeometry:
@@ -124,6 +129,31 @@ def _progress(total: int, enabled: bool, desc: str):
     return tqdm(total=total, disable=not enabled or total < 2, desc=desc, unit="frame", leave=False)
 
 
+def _prepare_output(out: Path) -> None:
+    """Create the output folder or raise a one-line error naming it (a file there, no permission ...)."""
+    try:
+        if out.exists() and not out.is_dir():
+            raise UsdInteractError("output folder is a file", where=out)
+        out.mkdir(parents=True, exist_ok=True)
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise PermissionError(13, "Permission denied", str(out))
+    except UsdInteractError:
+        raise
+    except OSError as err:
+        raise UsdInteractError(f"cannot write the output folder: {err.strerror or err}", where=out) from None
+
+
+@contextlib.contextmanager
+def _writing(out: Path, targets: list[Path]):
+    """``atomic_dir_outputs`` with OS errors (full disk, permissions) as one-line errors naming ``out``."""
+    try:
+        with atomic_dir_outputs(targets) as tmp:
+            yield tmp
+    except OSError as err:
+        name = err.filename or out
+        raise UsdInteractError(f"cannot write preview: {err.strerror or err}", where=name) from None
+
+
 def render_preview(
     stage_path: str | Path,
     out_dir: str | Path,
@@ -134,14 +164,22 @@ def render_preview(
     sheet: bool = False,
     camera: str = "auto",
     fmt: str = "png",
+    workers: int | None = None,
     progress: bool = True,
 ) -> PreviewResult:
     """Render every Skeleton of a UsdSkel stage to ``out_dir/frame_0001.<fmt>`` ...
 
-    Optional ``preview.gif`` (animated, at the stage's rate) and ``sheet.png``
-    (a contact sheet of up to 24 evenly spaced frames). ``frames`` is an
-    inclusive time-code range. All files appear at once (temp names, then
-    rename) when rendering succeeds.
+    Optional ``preview.gif`` (animated, at the stage's rate; see
+    ``write.gif_plan`` for how a long shot is subsampled and scaled unless
+    ``frames`` is given) and ``sheet.png`` (a contact sheet of up to 24 evenly
+    spaced frames). ``frames`` is an inclusive time-code range inside the
+    stage's. ``workers`` processes render the frames (default: 1 for short
+    shots, the available CPUs for 48 frames or more; they are spawned, so a
+    script calling this at top level needs ``if __name__ == "__main__":`` to
+    use them, see ``frames.spawn_safe``). All files appear at once (temp
+    names, then rename) when rendering succeeds; errors (no skeletons, a
+    range outside the stage, an unwritable folder) are one-line
+    ``UsdInteractError``s naming the file.
     """
     if camera not in CAMERA_MODES:
         raise UsdInteractError(f"unknown camera {camera!r}; one of {', '.join(CAMERA_MODES)}", where=stage_path)
@@ -154,7 +192,7 @@ def render_preview(
     if not tracks.characters:
         raise UsdInteractError("no UsdSkel Skeleton with joints found on the stage", where=stage_path)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    _prepare_output(out)
     n = len(tracks.frames)
     geo = ShotGeometry(tracks)
     cams = shot_cameras(geo.positions.reshape(-1, 3), n, (width, height), camera, tracks.fps)
@@ -163,30 +201,31 @@ def render_preview(
     gif_path = out / "preview.gif" if gif else None
     sheet_path = out / "sheet.png" if sheet else None
     targets = paths + [p for p in (gif_path, sheet_path) if p is not None]
-    sheet_idx = set(np.unique(np.linspace(0, n - 1, min(n, SHEET_TILES)).round().astype(int)).tolist())
-    thumbs: list[tuple[np.ndarray, str]] = []
-    stats: list[FrameStats] = []
-    ground = GroundCache()
+    gif_idx, gif_size, gif_step = gif_plan(n, (width, height), exact=frames is not None)
+    sheet_idx = np.unique(np.linspace(0, n - 1, min(n, SHEET_TILES)).round().astype(int))
+    tw = min(320, width)
     first, last = int(tracks.frames[0]), int(tracks.frames[-1])
-    label_size = max(10, height // 36)
-    with atomic_dir_outputs(targets) as tmp:
-        gw = GifWriter(gif_path, (width, height), tracks.fps, tmp[gif_path]) if gif_path else None
+    n_workers = default_workers(n) if workers is None else max(1, int(workers))
+    stats: list[FrameStats] = []
+    thumbs: list[tuple[np.ndarray, str]] = []
+    with _writing(out, targets) as tmp:
+        job = FrameJob(
+            geometry=geo, cameras=cams, colors=colors,
+            labels=[_frame_label(int(fr), first, last, tracks.fps) for fr in tracks.frames],
+            label_size=max(10, height // 36), fmt=fmt, paths=paths, write_to=[tmp[p] for p in paths],
+            gif_frames=frozenset(gif_idx.tolist()) if gif else frozenset(), gif_size=gif_size if gif else None,
+            sheet_frames=frozenset(sheet_idx.tolist()) if sheet else frozenset(),
+            thumb_size=(tw, max(1, round(tw * height / width))) if sheet else None,
+        )
+        gw = GifWriter(gif_path, gif_size, tracks.fps, tmp[gif_path], step=gif_step) if gif_path else None
         with _progress(n, progress, "preview") as bar:
-            for i, fr in enumerate(tracks.frames):
-                t0 = time.perf_counter()
-                buf: FrameBuffers = render_frame(cams[i], geo.capsules(i), colors, geo.shadows(i), ground)
-                secs = time.perf_counter() - t0
-                img = buf.rgb
-                draw_label(img, _frame_label(int(fr), first, last, tracks.fps), label_size // 2, label_size // 2,
-                           label_size)
-                write_image(paths[i], img, fmt, tmp[paths[i]])
-                if gw is not None:
-                    gw.append(img)
-                if i in sheet_idx and sheet_path is not None:
-                    tw = min(320, width)
-                    thumbs.append((resize(img, tw, max(1, round(tw * height / width))), f"frame {int(fr)}"))
-                pix = np.bincount(buf.owner[buf.owner >= 0], minlength=len(colors))
-                stats.append(FrameStats(int(fr), paths[i], cams[i], pix, len(geo.radius), secs))
+            for fo in render_frames(job, n_workers):
+                fr = int(tracks.frames[fo.index])
+                if gw is not None and fo.gif is not None:
+                    gw.append(fo.gif)
+                if fo.thumb is not None:
+                    thumbs.append((fo.thumb, f"frame {fr}"))
+                stats.append(FrameStats(fr, paths[fo.index], cams[fo.index], fo.pixels, fo.capsules, fo.seconds))
                 bar.update(1)
         if gw is not None:
             gw.close()
@@ -195,7 +234,8 @@ def render_preview(
             write_image(sheet_path, contact_sheet([t for t, _ in thumbs], [s for _, s in thumbs], cols,
                                                   tile_width=thumbs[0][0].shape[1]), "png", tmp[sheet_path])
     return PreviewResult(frames=paths, gif=gif_path, sheet=sheet_path, stats=stats, colors=colors,
-                         characters=[c.path for c in tracks.characters])
+                         characters=[c.path for c in tracks.characters], gif_frames=gw.frames if gw else 0,
+                         workers=n_workers)
 
 
 # --- library sheets -------------------------------------------------------
@@ -208,19 +248,19 @@ class _Unit:
     root: str
 
 
+def _get(prim: Usd.Prim, name: str, default=None):
+    a = prim.GetAttribute(name)
+    return a.Get() if a and a.HasAuthoredValue() else default
+
+
 def _library_units(stage: Usd.Stage, where: str) -> list[_Unit]:
     units = []
     for prim in stage.Traverse():
         if prim.GetTypeName() != S.ACTION_UNIT:
             continue
         path = str(prim.GetPath())
-
-        def get(name: str, default=None, prim=prim):
-            a = prim.GetAttribute(name)
-            return a.Get() if a and a.HasAuthoredValue() else default
-
-        label, clip = get("label"), get("clip")
-        start, end, key = get("startFrame"), get("endFrame"), get("keyFrame", -1)
+        label, clip = _get(prim, "label"), _get(prim, "clip")
+        start, end, key = _get(prim, "startFrame"), _get(prim, "endFrame"), _get(prim, "keyFrame", -1)
         if label is None or start is None or end is None:
             raise UsdInteractError("ActionUnit needs label, startFrame and endFrame", where=where, prim=path)
         frame = int(key) if key is not None and int(key) >= 0 else (int(start) + int(end)) // 2
@@ -241,39 +281,126 @@ def _library_units(stage: Usd.Stage, where: str) -> list[_Unit]:
     return units
 
 
-def library_sheets(lib_path: str | Path, out_dir: str | Path, *, columns: int = 8, rows: int = 6,
-                   tile: tuple[int, int] = (240, 240), progress: bool = True) -> list[Path]:
-    """Contact sheets of every action unit at its key frame (or middle frame), labelled with its label.
+@dataclass
+class PatchKey:
+    """A patch's key frame: ``frame`` (patch time code) and what happens then."""
 
-    ``columns`` x ``rows`` units per sheet: ``library_01.png``, ``library_02.png`` ...
-    Each tile is rendered at twice the size and filtered down (antialiasing).
+    path: str
+    name: str
+    frame: int
+    reason: str
+
+
+def patch_key_frame(stage: Usd.Stage, prim: Usd.Prim, where: str) -> PatchKey:
+    """The frame that shows what a patch is about: the impact of its first strike.
+
+    From the patch's own data: each PatchActor's played units (``units`` in
+    ``usdinteract:unitOrder``) start at ``unitStartTimes``; a unit with a key
+    frame reaches it ``keyFrame - startFrame`` frames after its start. The
+    key frame is the earliest such frame of an ``attack`` unit (the first
+    strike's impact, the instant the search scores the contact and times the
+    reaction to); without one, the earliest key frame of any unit (a
+    reaction's receive frame); without any, the middle of the patch.
+    """
+    path = str(prim.GetPath())
+    name = str(_get(prim, NS + "name", prim.GetName()))
+    fps = float(_get(prim, NS + "fps", stage.GetTimeCodesPerSecond()))
+    last = int(round(float(_get(prim, "duration", 0.0)) * fps))
+    found: list[tuple[int, int, str]] = []  # (priority, frame, reason)
+    for actor in prim.GetChildren():
+        if actor.GetTypeName() != S.PATCH_ACTOR:
+            continue
+        rel = actor.GetRelationship("units")
+        distinct = rel.GetTargets() if rel else []
+        order = list(_get(actor, NS + "unitOrder", range(len(distinct))))
+        times = list(_get(actor, "unitStartTimes", []))
+        if len(order) != len(times) or any(not 0 <= int(i) < len(distinct) for i in order):
+            raise UsdInteractError("PatchActor's units, unitOrder and unitStartTimes do not match", where=where,
+                                   prim=str(actor.GetPath()))
+        for i, t in zip(order, times, strict=True):
+            unit = stage.GetPrimAtPath(distinct[int(i)])
+            if not unit or unit.GetTypeName() != S.ACTION_UNIT:
+                raise UsdInteractError(f"units targets {distinct[int(i)]}, not an ActionUnit", where=where,
+                                       prim=str(actor.GetPath()))
+            key, start = _get(unit, "keyFrame", -1), _get(unit, "startFrame", 0)
+            if key is None or int(key) < 0:
+                continue
+            frame = int(round(float(t) * fps)) + int(key) - int(start)
+            attack = _get(unit, "kind") == "attack"
+            label = str(_get(unit, "label", unit.GetName()))
+            found.append((0 if attack else 1, frame, f"{label} {'impact' if attack else 'key frame'}"))
+    if found:
+        _, frame, reason = min(found)
+    else:
+        frame, reason = last // 2, "middle"
+    return PatchKey(path, name, int(np.clip(frame, 0, max(last, 0))), reason)
+
+
+def _patch_prims(stage: Usd.Stage) -> list[Usd.Prim]:
+    return [p for p in stage.Traverse() if p.GetTypeName() == S.INTERACTION_PATCH]
+
+
+def _tile(stage: Usd.Stage, frame: int, under: str, n_chars: int, tile: tuple[int, int], where: str) -> np.ndarray:
+    """One sheet tile: the first ``n_chars`` skeletons below ``under`` at ``frame``, framed on them.
+
+    Rendered at twice the size and filtered down (antialiasing).
+    """
+    tracks = read_scene(stage, np.array([frame]), under=under)
+    tracks.characters.sort(key=lambda c: c.path)
+    if len(tracks.characters) < n_chars:
+        raise UsdInteractError(f"{len(tracks.characters)} Skeletons below the prim, expected {n_chars}",
+                               where=where, prim=under)
+    tracks.characters = tracks.characters[:n_chars]
+    geo = ShotGeometry(tracks)
+    tw, th = tile
+    cam = shot_cameras(geo.positions.reshape(-1, 3), 1, (2 * tw, 2 * th), "auto", tracks.fps)[0]
+    buf = render_frame(cam, geo.capsules(0), character_colors(n_chars, linear=True), geo.shadows(0))
+    return resize(buf.rgb, tw, th)
+
+
+def _sheet_files(out: Path, prefix: str, images: list[np.ndarray], labels: list[str], columns: int, rows: int,
+                 tile_width: int) -> list[tuple[Path, np.ndarray]]:
+    per = columns * rows
+    return [(out / f"{prefix}_{k + 1:02d}.png",
+             contact_sheet(images[k * per:(k + 1) * per], labels[k * per:(k + 1) * per], columns,
+                           tile_width=tile_width))
+            for k in range(-(-len(images) // per))]
+
+
+def library_sheets(lib_path: str | Path, out_dir: str | Path, *, columns: int = 8, rows: int = 6,
+                   tile: tuple[int, int] = (240, 240), patches: bool = True, progress: bool = True) -> list[Path]:
+    """Contact sheets of a library: every action unit, and every interaction patch, at its key frame.
+
+    ``library_01.png`` ...: each unit at its key frame (or middle frame),
+    labelled ``label @frame``, one character. ``patches_01.png`` ... (when
+    ``patches`` and the stage has a patches layer): each patch at its key
+    frame (``patch_key_frame``: its first strike's impact), both actors in
+    their own colours (actor 1 the first palette colour, actor 2 the
+    second), framed on the pair, labelled ``name @frame``. ``columns`` x
+    ``rows`` tiles per sheet. All files appear at once.
     """
     where = str(lib_path)
     stage = open_stage(lib_path)
     units = _library_units(stage, where)
     if not units:
         raise UsdInteractError("no UsdInteractActionUnit prims on the stage", where=where)
+    keys = [patch_key_frame(stage, p, where) for p in _patch_prims(stage)] if patches else []
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    tw, th = tile
-    colors = character_colors(1, linear=True)
-    images, labels = [], []
-    with _progress(len(units), progress, "library sheet") as bar:
+    _prepare_output(out)
+    images, labels, p_images, p_labels = [], [], [], []
+    with _progress(len(units) + len(keys), progress, "library sheets") as bar:
         for u in units:
-            tracks = read_scene(stage, np.array([u.frame]), under=u.root)
-            if not tracks.characters:
-                raise UsdInteractError("no Skeleton under the unit's SkelRoot", where=where, prim=u.root)
-            tracks.characters = tracks.characters[:1]
-            geo = ShotGeometry(tracks)
-            cam = shot_cameras(geo.positions.reshape(-1, 3), 1, (2 * tw, 2 * th), "auto", tracks.fps)[0]
-            buf = render_frame(cam, geo.capsules(0), colors, geo.shadows(0))
-            images.append(resize(buf.rgb, tw, th))
+            images.append(_tile(stage, u.frame, u.root, 1, tile, where))
             labels.append(f"{u.label} @{u.frame}")
             bar.update(1)
-    per = columns * rows
-    paths = [out / f"library_{k + 1:02d}.png" for k in range(-(-len(units) // per))]
-    with atomic_dir_outputs(paths) as tmp:
-        for k, p in enumerate(paths):
-            sl = slice(k * per, (k + 1) * per)
-            write_image(p, contact_sheet(images[sl], labels[sl], columns, tile_width=tw), "png", tmp[p])
-    return paths
+        for k in keys:
+            p_images.append(_tile(stage, k.frame, k.path, 2, tile, where))
+            p_labels.append(f"{k.name} @{k.frame}")
+            bar.update(1)
+    sheets = _sheet_files(out, "library", images, labels, columns, rows, tile[0])
+    if p_images:
+        sheets += _sheet_files(out, "patches", p_images, p_labels, columns, rows, tile[0])
+    with _writing(out, [p for p, _ in sheets]) as tmp:
+        for p, img in sheets:
+            write_image(p, img, "png", tmp[p])
+    return [p for p, _ in sheets]
