@@ -1,21 +1,32 @@
-"""Scene writer at crowd scale: N characters x 60 s at 30 fps of random built-in unit sequences.
+"""Composing and writing crowd scenes: N characters x 60 s at 30 fps from the real composer.
 
-Run: ``.venv/bin/python benchmarks/bench_scene_write.py`` (or ``make bench``).
+Run: ``.venv/bin/python benchmarks/bench_scene_write.py`` (``--quick``, or
+``USDINTERACT_BENCH_QUICK=1`` under ``benchmarks/run.py``, for a small run).
 
-For each N (100, 300, 1,000), in a fresh subprocess (so peak RSS is per size):
-write time of the reused (value clip) form, peak RSS, bytes of the reused
-form and of the baked form (``write_scene`` writes the baked form for small
-scenes and extrapolates it from a written subset above 200,000
-character-frames; the method is reported), and the floor: the same baked
-joint samples written with a bare loop of ``layer.SetTimeSample`` on one
-SkelAnimation per character (measured on up to 100 characters and scaled
-linearly to N), in the same run. The ratio write/floor says what writing a
-whole crowd costs against merely baking it.
+For each N (100, 300, 1,000), in a fresh subprocess so that peak RSS is per
+size: the built-in library, its patches (examples/builtin/patterns.toml) and
+connectivity table (``prep_s``); ``compose`` on a square arena of about
+4 m^2 per character (``api.default_arena``: the density stays constant as N
+grows), seed 0; then ``write_scene`` of the reused (value clip) form. Reported:
+wall time of compose and of write (``write_s``: planning + authoring + saving
+the reused form; ``baked_size_s``: measuring the baked form, which
+``write_scene`` writes in full up to 200,000 character-frames and
+extrapolates above from a written subset, ``baked_size_method``), peak RSS
+after composing, after writing and at the end (the floor bakes
+its characters in memory), the bytes of both forms, and the floor.
+
+The floor is the same baked joint samples written with bare Sdf calls (one
+SkelAnimation spec per character, one ``layer.SetTimeSample`` per attribute
+and frame, then ``Export`` to a .usdc), measured in the same run on up to 100
+characters and scaled linearly to N: the least it costs to get the crowd's
+baked motion on disk through Sdf. ``write_over_floor`` < 1 means writing the
+whole reused stage is cheaper than merely dumping the baked samples.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -23,47 +34,47 @@ import tempfile
 import time
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
 SIZES = (100, 300, 1000)
 SECONDS = 60.0
-FPS = 30.0
+QUICK_SIZES = (20, 50)
+QUICK_SECONDS = 10.0
 FLOOR_CHARS = 100
+SEED = 0
 
 
-def synthetic_scene(n: int, seconds: float = SECONDS, seed: int = 0):
-    """N characters on a grid, each chaining random units (each continues where the last ended)."""
-    import numpy as np
+def _rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
+
+def prepare():
+    """The built-in library, its patches and connectivity table (what ``usdinteract demo`` composes from)."""
     from usdinteract.actions.build import library_from_builtin
-    from usdinteract.compose.scene import Scene, SceneCharacter, Segment
-    from usdinteract.motion.clip import yaw_rotation
-    from usdinteract.patches.bake import place_clip
+    from usdinteract.connect.build import build_connectivity
+    from usdinteract.patches import generate_patches, read_patterns
 
     lib = library_from_builtin()
-    names = [u.name for u in lib.units if u.start_pose == u.end_pose == "pose_0"]
-    ends = {}
-    for u in names:
-        c = place_clip(lib.unit_motion(lib.unit(u)), 0.0, 0.0, 0.0)
-        ends[u] = (c.root_positions()[-1], float(c.headings()[-1]), c.num_frames)
-    rng = np.random.default_rng(seed)
-    frames = int(round(seconds * FPS))
-    cols = int(np.ceil(np.sqrt(n)))
-    chars = []
-    for i in range(n):
-        x, z, yaw = 4.0 * (i % cols), 4.0 * (i // cols), float(rng.uniform(-np.pi, np.pi))
-        t, segs = 0, []
-        while t < frames:
-            u = names[int(rng.integers(len(names)))]
-            segs.append(Segment(u, t, x, z, yaw))
-            g, h, nf = ends[u]
-            d = yaw_rotation(yaw).apply(g[None])[0]
-            x, z, yaw = x + float(d[0]), z + float(d[2]), yaw + h
-            t += nf
-        chars.append(SceneCharacter(f"c{i:04d}", segs))
-    return lib, Scene(fps=FPS, frames=frames, characters=chars, events=[], seed=seed)
+    pats = read_patterns(ROOT / "examples" / "builtin" / "patterns.toml", set(lib.labels()))
+    patches = generate_patches(lib, pats, workers=1, progress=False)
+    table = build_connectivity(lib, patches, progress=False)
+    return lib, patches, table
 
 
-def floor_seconds(lib, scene, n_chars: int) -> float:
-    """Bare Sdf: the same baked samples, one SetTimeSample per attribute and frame."""
+def interaction_share(scene) -> float:
+    """Character-frames inside an event over character-frames present (from entry to the end)."""
+    import numpy as np
+
+    busy = {c.name: np.zeros(scene.frames, bool) for c in scene.characters}
+    for e in scene.events:
+        for n in e.characters:
+            busy[n][e.start:e.end + 1] = True
+    present = sum(scene.frames - c.enter for c in scene.characters)
+    inside = sum(int(busy[c.name][c.enter:].sum()) for c in scene.characters)
+    return inside / max(present, 1)
+
+
+def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]:
+    """Bare Sdf on the first ``n_chars`` characters: (authoring s, saving s) of their baked samples."""
     import numpy as np
     from pxr import Sdf, Vt
 
@@ -87,49 +98,79 @@ def floor_seconds(lib, scene, n_chars: int) -> float:
                 layer.SetTimeSample(a_t.path, float(f), Vt.Vec3fArray.FromNumpy(tr32[f]))
                 layer.SetTimeSample(a_r.path, float(f), Vt.QuatfArray.FromNumpy(rot32[f]))
                 layer.SetTimeSample(a_s.path, float(f), ones)
-    return time.perf_counter() - t0
+    t_author = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    layer.Export(str(folder / "floor.usdc"))
+    return t_author, time.perf_counter() - t0
 
 
-def run_one(n: int) -> dict:
+def run_one(n: int, seconds: float) -> dict:
     import usdinteract  # noqa: F401
+    from usdinteract.api import default_arena
+    from usdinteract.compose.composer import compose
+    from usdinteract.patches.tracks import library_tracks
     from usdinteract.usd.scene_io import write_scene
 
     t0 = time.perf_counter()
-    lib, scene = synthetic_scene(n)
-    t_scene = time.perf_counter() - t0
+    lib, patches, table = prepare()
+    t_prep = time.perf_counter() - t0
+    arena = default_arena(n)
+    t0 = time.perf_counter()
+    scene = compose(lib, patches, table, characters=n, seconds=seconds, arena=arena, seed=SEED,
+                    tracks=library_tracks(lib))
+    t_compose = time.perf_counter() - t0
+    rss_compose = _rss_mib()
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         rep = write_scene(scene, lib, Path(d) / "SCENE.usda")
-        t_write = time.perf_counter() - t0
-    k = min(n, FLOOR_CHARS)
-    floor = floor_seconds(lib, scene, k) * n / k
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+        t_write_call = time.perf_counter() - t0
+        rss_write = _rss_mib()
+        k = min(len(scene.characters), FLOOR_CHARS)
+        f_author, f_save = floor_seconds(lib, scene, k, Path(d))
+    scale = len(scene.characters) / k
+    floor = (f_author + f_save) * scale
     return {
-        "characters": n, "frames": scene.frames, "segments": rep.segments,
-        "synthetic_scene_s": round(t_scene, 3), "write_s": round(t_write, 3),
-        "write_form_s": round(rep.seconds, 3), "baked_size_s": round(rep.seconds_other_form, 3), "floor_baked_sdf_s": round(floor, 3),
-        "floor_measured_on": k, "write_over_floor": round(rep.seconds / floor, 3),
-        "peak_rss_mib": round(peak, 1), "bytes_reused": rep.bytes_reused, "bytes_baked": rep.bytes_baked,
+        "characters": len(scene.characters), "requested": n, "frames": scene.frames, "arena_m": list(arena),
+        "events": len(scene.events), "segments": rep.segments, "interaction_share": round(interaction_share(scene), 3),
+        "blends": rep.blends, "prep_s": round(t_prep, 2), "compose_s": round(t_compose, 2),
+        "write_s": round(rep.seconds, 2), "baked_size_s": round(rep.seconds_other_form, 2),
+        "write_call_s": round(t_write_call, 2),
+        "floor_baked_sdf_s": round(floor, 2), "floor_author_s": round(f_author * scale, 2),
+        "floor_save_s": round(f_save * scale, 2), "floor_measured_on": k,
+        "write_over_floor": round(rep.seconds / floor, 3),
+        "peak_rss_compose_mib": round(rss_compose, 1), "peak_rss_write_mib": round(rss_write, 1),
+        "peak_rss_mib": round(_rss_mib(), 1),
+        "bytes_reused": rep.bytes_reused, "bytes_baked": rep.bytes_baked,
         "baked_size_method": rep.baked_size_method, "size_ratio": round(rep.size_ratio, 1),
         "layer_bytes": rep.layer_bytes,
     }
 
 
-def main() -> dict:
+def main(quick: bool | None = None) -> dict:
+    if quick is None:
+        quick = os.environ.get("USDINTERACT_BENCH_QUICK", "") not in ("", "0")
+    sizes, seconds = (QUICK_SIZES, QUICK_SECONDS) if quick else (SIZES, SECONDS)
     out = {}
-    for n in SIZES:
-        res = subprocess.run([sys.executable, __file__, "--one", str(n)], capture_output=True, text=True, check=True)
+    for n in sizes:
+        res = subprocess.run([sys.executable, __file__, "--one", str(n), str(seconds)], capture_output=True,
+                             text=True, cwd=ROOT)
+        if res.returncode:
+            raise RuntimeError(f"{n} characters failed:\n{res.stderr[-3000:]}")
         r = json.loads(res.stdout.strip().splitlines()[-1])
         out[str(n)] = r
-        print(f"{n:5d} chars x {r['frames']} frames: write {r['write_form_s']:.2f} s (+{r['baked_size_s']:.2f} s sizing) (floor {r['floor_baked_sdf_s']:.2f} s, "
-              f"ratio {r['write_over_floor']:.3f}), peak {r['peak_rss_mib']:.0f} MiB, "
-              f"reused {r['bytes_reused'] / 2**20:.2f} MiB vs baked {r['bytes_baked'] / 2**20:.1f} MiB "
-              f"(x{r['size_ratio']}, {r['baked_size_method']})", flush=True)
+        mib = 2 ** 20
+        print(f"{r['characters']:5d} chars x {r['frames']} frames on {r['arena_m'][0]:g} m square: "
+              f"compose {r['compose_s']:.1f} s ({r['events']} events, share {r['interaction_share']:.0%}), "
+              f"write {r['write_s']:.2f} s (+{r['baked_size_s']:.2f} s sizing the baked form) vs floor "
+              f"{r['floor_baked_sdf_s']:.2f} s (x{r['write_over_floor']:.2f}); peak RSS "
+              f"{r['peak_rss_compose_mib']:.0f} MiB after compose, {r['peak_rss_write_mib']:.0f} after write, "
+              f"{r['peak_rss_mib']:.0f} with the floor; reused {r['bytes_reused'] / mib:.2f} MiB vs baked "
+              f"{r['bytes_baked'] / mib:.1f} MiB (x{r['size_ratio']}, {r['baked_size_method']})", flush=True)
     return out
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "--one":
-        print(json.dumps(run_one(int(sys.argv[2]))))
+    if len(sys.argv) == 4 and sys.argv[1] == "--one":
+        print(json.dumps(run_one(int(sys.argv[2]), float(sys.argv[3]))))
     else:
-        main()
+        main(quick="--quick" in sys.argv[1:] or None)

@@ -23,7 +23,9 @@
 With ``reuse=True`` (default) no joint sample is baked per character: each
 used unit's motion, normalized to start at the origin facing +Z, is stored
 once in ``SCENE_units.usdc`` (all units concatenated along time in one
-SkelAnimation per skeleton, /Units/Anim_<k>), and every character's
+SkelAnimation per skeleton topology, /Units/Anim_<k>: clips of one mocap set
+whose rest offsets differ still share an asset, each unit keeping its own
+bone offsets in its joint translations), and every character's
 SkelAnimation sequences it with value clips (one asset; ``clipTimes`` maps
 scene frames to the unit's frames, holds are flat runs, unit changes are
 jump discontinuities so sub-frame samples never pass through other units).
@@ -191,8 +193,14 @@ class _Plan:
 
 
 def _skeleton_key(sk: Skeleton) -> tuple:
-    return (tuple(sk.joint_names), tuple(int(p) for p in sk.parents),
-            np.round(np.asarray(sk.offsets, float), 5).tobytes())
+    """Units share a body asset when their skeletons share a topology.
+
+    Rest offsets may differ between the clips of one mocap set (each BVH file
+    stores its own root offset and bone lengths): the joint translations are
+    animated, so each unit still plays its own clip's offsets exactly; the
+    asset's bind pose (and body mesh) is the first used unit's skeleton.
+    """
+    return (tuple(sk.joint_names), tuple(int(p) for p in sk.parents))
 
 
 def _roots(sk: Skeleton) -> np.ndarray:
@@ -200,8 +208,10 @@ def _roots(sk: Skeleton) -> np.ndarray:
 
 
 def _place_world(pos: np.ndarray, yaw: float, off: np.ndarray) -> np.ndarray:
-    """Normalized world positions (..., 3) moved by the ground placement."""
-    return yaw_rotation(yaw).apply(pos.reshape(-1, 3)).reshape(pos.shape) + off
+    """Normalized world positions (..., 3) moved by the ground placement (a turn about +Y, as yaw_rotation)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, z = pos[..., 0], pos[..., 2]
+    return np.stack([c * x + s * z, pos[..., 1], c * z - s * x], axis=-1) + off
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -209,12 +219,15 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def _blend_source(sk: Skeleton, src: _Source, t0: int, m: int, prev: tuple[np.ndarray, np.ndarray],
+def _blend_source(sk: Skeleton, src: _Source, t0: int, n: int, m: int, prev: tuple[np.ndarray, np.ndarray],
                   prev_place: tuple[float, np.ndarray], place: tuple[float, np.ndarray], name: str) -> _Source:
-    """``m`` frames of ``src`` from ``t0`` plus an offset to ``prev`` (local pose) decaying to zero.
+    """``m`` frames of what the segment shows (``n`` frames of ``src`` from ``t0``, then its last one held)
+    plus an offset to ``prev`` (local pose) decaying to zero.
 
     The previous pose is re-expressed in this segment's normalized frame first
     (only root joints carry the placement), so the offset is a pure pose delta.
+    A segment shorter than the blend (a unit cut to a few frames, then held)
+    still gets the whole blend: the offset decays over the held frames too.
     """
     pq, pt = prev[0].copy(), prev[1].copy()
     rel_yaw = prev_place[0] - place[0]
@@ -223,8 +236,9 @@ def _blend_source(sk: Skeleton, src: _Source, t0: int, m: int, prev: tuple[np.nd
     for r in _roots(sk):
         pq[r] = (ry_rel * Rotation.from_quat(pq[r][None])).as_quat()[0]
         pt[r] = ry_inv.apply(yaw_rotation(prev_place[0]).apply(pt[r][None]) + prev_place[1] - place[1])[0]
-    rot = src.rot[t0:t0 + m].copy()
-    tr = src.tr[t0:t0 + m].copy()
+    idx = t0 + np.minimum(np.arange(m), n - 1)
+    rot = src.rot[idx]
+    tr = src.tr[idx]
     delta = (Rotation.from_quat(pq) * Rotation.from_quat(rot[0]).inv()).as_rotvec()  # (J, 3)
     dt = pt - tr[0]
     # Weight just below 1 on the first frame: the previous pose is not repeated.
@@ -275,10 +289,11 @@ def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_A
     aidx = {unit_asset[s.unit] for s in segs}
     if len(aidx) != 1:
         raise UsdInteractError(f"character {ch.name!r} plays units of different skeletons")
-    a = assets[aidx.pop()]
+    ai = aidx.pop()
+    a = assets[ai]
     sk = a.skeleton
     pieces: list[_Piece] = []
-    plan = _CharPlan(ch.name, f"{CHARACTERS}/{pname}", assets.index(a), pieces, [], [], [], [], [], [])
+    plan = _CharPlan(ch.name, f"{CHARACTERS}/{pname}", ai, pieces, [], [], [], [], [], [])
     rows = []
     for k, sg in enumerate(segs):
         src = a.by_name[sg.unit]
@@ -304,6 +319,7 @@ def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_A
     if not rows:
         raise UsdInteractError(f"character {ch.name!r} has no segment inside frames 0..{frames - 1}")
     prev = None
+    blended: list[tuple[int, _Source, float, np.ndarray, np.ndarray]] = []  # (jump index, blend, yaw, off, prev)
     for sg, src, s, f, n, until, yaw, off in rows:
         t0 = src.offset + f
         if prev is not None:
@@ -312,20 +328,18 @@ def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_A
             n_world = _place_world(world[src.name][f], yaw, off)
             jump = float(np.linalg.norm(n_world - p_world, axis=-1).max())
             plan.jumps.append(jump)
-            after = jump
+            plan.jumps_after.append(jump)
             if blend_frames > 0 and jump > tol:
-                m = min(int(blend_frames), n)
+                m = min(int(blend_frames), until - s + 1)  # over the frames shown: played, then held
                 prev_pose = (p_src.rot[p_local], p_src.tr[p_local])
-                b = a.add(_blend_source(sk, src, f, m, prev_pose, (p_yaw, p_off), (yaw, off),
+                b = a.add(_blend_source(sk, src, f, n, m, prev_pose, (p_yaw, p_off), (yaw, off),
                                         f"blend_{pname}_{len(plan.jumps)}"))
-                _, bw = forward_kinematics(sk, b.rot[:1], b.tr[:1])
-                after = float(np.linalg.norm(_place_world(bw[0], yaw, off) - p_world, axis=-1).max())
-                pieces.append(_Piece(s, b.offset, m, until if m == n else s + m - 1, yaw, off))
+                blended.append((len(plan.jumps) - 1, b, yaw, off, p_world))
+                pieces.append(_Piece(s, b.offset, m, until if m >= n else s + m - 1, yaw, off))
                 if n > m:
                     pieces.append(_Piece(s + m, t0 + m, n - m, until, yaw, off))
             else:
                 pieces.append(_Piece(s, t0, n, until, yaw, off))
-            plan.jumps_after.append(after)
         else:
             pieces.append(_Piece(s, t0, n, until, yaw, off))
         prev = (src, f + n - 1, yaw, off)
@@ -333,6 +347,11 @@ def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_A
         plan.seg_starts.append(s)
         plan.seg_ends.append(until)
         plan.seg_patches.append(sg.patch or "")
+    if blended:  # the jump left after blending: every blend's first frame in one FK pass
+        _, bw = forward_kinematics(sk, np.stack([b.rot[0] for _, b, *_ in blended]),
+                                   np.stack([b.tr[0] for _, b, *_ in blended]))
+        for (i, _, yaw, off, p_world), w in zip(blended, bw, strict=True):
+            plan.jumps_after[i] = float(np.linalg.norm(_place_world(w, yaw, off) - p_world, axis=-1).max())
     return plan
 
 
@@ -783,6 +802,7 @@ def write_scene(
             if stale.exists():
                 os.remove(stale)
     sizes = {kind: p.stat().st_size for kind, p in targets.items()}
+    del layers  # saved: free them before the other form is built for its size
     t_written = time.perf_counter() - t_start
     other, method = _other_form_bytes(root, scene, plan, reuse, lib_file, baked_size)
     written = sum(sizes.values())

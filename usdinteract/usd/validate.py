@@ -494,8 +494,17 @@ _PROJECT = (*_PROJECT, (CONNECTIVITY, "Stored connectivity entries obey the seed
 
 # --- scene invariants (usdinteract.usd.scene_io) ------------------------------
 # A scene stage is recognised by /Scene/Characters; other stages pass untouched.
+# Events are checked against the timeline the writer records on each character's
+# SkelAnimation (usdinteract:segmentUnits / segmentStarts / segmentPatches): the
+# k-th character of an event starts its patch's actor-k units at the event start
+# plus each unit's start time, until the stage ends or a later event of that
+# character takes it over (a spatial join replaces its remaining units). Units
+# are matched by name and frame, not by the patch label: one segment can serve
+# two patches (a spatial join relabels the shared character's ongoing unit).
 SCENE = PREFIX + "SceneInvariants"
 _SCENE_CHARACTERS = "/Scene/Characters"
+NS_SCENE = "usdinteract:"
+_SAMPLED = ("translations", "rotations", "scales")
 
 
 def _warn(name: str, stage: Usd.Stage, path: str | Sdf.Path, msg: str) -> V.ValidationError:
@@ -508,7 +517,42 @@ def _uniform(prim: Usd.Prim, name: str, default=None):
     return a.Get() if a and a.HasAuthoredValue() else default
 
 
-def scene_character_errors(stage: Usd.Stage, prim: Usd.Prim, cache: UsdSkel.Cache) -> list[V.ValidationError]:
+def _sample_sites(anim: Usd.Prim, clip_layers: dict) -> list[tuple[str, dict[str, tuple] | None]]:
+    """(where, {attr: sample times}) for every layer that can hold ``anim``'s joint samples.
+
+    The anchoring prim stack plus, when the prim is sequenced by value clips,
+    each clip asset at its clip prim path (opened once per asset and path, so
+    a crowd sharing one units layer costs one read). Comparing per layer is
+    what the rule means ("authored with the same time samples") and avoids
+    ``UsdAttribute.GetTimeSamples``, which expands every clip's samples into
+    scene time (seconds per character on long shots). ``None``: a clip asset
+    that does not open.
+    """
+    out: list[tuple[str, dict[str, tuple] | None]] = []
+    for spec in anim.GetPrimStack():
+        layer = spec.layer
+        times = {n: tuple(layer.ListTimeSamplesForPath(spec.path.AppendProperty(n))) for n in _SAMPLED}
+        if any(times.values()):
+            out.append((f"{layer.identifier}<{spec.path}>", times))
+    clips = Usd.ClipsAPI(anim).GetClips()  # NB: ClipsAPI.GetClipSets() aborts usd-core 26.11 on some prims
+    api = Usd.ClipsAPI(anim)
+    for set_name in sorted(clips):
+        prim_path = api.GetClipPrimPath(set_name)
+        if not prim_path:
+            continue
+        path = Sdf.Path(prim_path)
+        for asset in api.ComputeClipAssetPaths(set_name):
+            key = (asset.resolvedPath or asset.path, str(path))
+            if key not in clip_layers:
+                layer = Sdf.Layer.FindOrOpen(asset.resolvedPath) if asset.resolvedPath else None
+                clip_layers[key] = None if layer is None else {
+                    n: tuple(layer.ListTimeSamplesForPath(path.AppendProperty(n))) for n in _SAMPLED}
+            out.append((f"{asset.path}<{path}>", clip_layers[key]))
+    return out
+
+
+def scene_character_errors(stage: Usd.Stage, prim: Usd.Prim, cache: UsdSkel.Cache,
+                           clip_layers: dict | None = None) -> list[V.ValidationError]:
     """A scene character is a SkelRoot whose Skeleton is bound to exactly one SkelAnimation."""
     out: list[V.ValidationError] = []
     path = prim.GetPath()
@@ -536,19 +580,115 @@ def scene_character_errors(stage: Usd.Stage, prim: Usd.Prim, cache: UsdSkel.Cach
                 out.append(_err("JointOrder", stage, path, "joints must be listed parents first"))
     if len(srcs) == 1 and stage.GetPrimAtPath(srcs[0]):
         anim = stage.GetPrimAtPath(srcs[0])
-        samples = {n: list(anim.GetAttribute(n).GetTimeSamples()) for n in ("translations", "rotations", "scales")
-                   if anim.GetAttribute(n)}
-        if len(samples) != 3 or len({tuple(v) for v in samples.values()}) != 1:
-            out.append(_err("AnimationSamples", stage, srcs[0], "translations, rotations and scales must all be "
-                            "authored with the same time samples"))
+        sites = _sample_sites(anim, {} if clip_layers is None else clip_layers)
+        if not sites:
+            out.append(_err("AnimationSamples", stage, srcs[0], "no joint time samples (translations, rotations, "
+                            "scales) in any layer or value clip"))
+        for where, times in sites:
+            if times is None:
+                out.append(_err("AnimationSamples", stage, srcs[0], f"value clip {where} cannot be opened"))
+            elif len(set(times.values())) != 1:
+                out.append(_err("AnimationSamples", stage, srcs[0], f"translations, rotations and scales must all "
+                                f"be authored with the same time samples (they differ in {where})"))
     return out
 
 
-def scene_event_errors(stage: Usd.Stage, event: Usd.Prim) -> list[V.ValidationError]:
+class _SceneIndex:
+    """What the event checks share: each character's written timeline, each patch's actor plans, events."""
+
+    def __init__(self, stage: Usd.Stage, events: list[Usd.Prim]) -> None:
+        self.stage = stage
+        self.fps = stage.GetTimeCodesPerSecond()
+        self._timelines: dict[Sdf.Path, tuple | None] = {}
+        self._actors: dict[tuple[Sdf.Path, int], list[tuple[str, float]] | None] = {}
+        self.windows: dict[Sdf.Path, list[tuple[float, float, str, Sdf.Path]]] = {}
+        for ev in events:
+            t0, t1 = _uniform(ev, "startTime"), _uniform(ev, "endTime")
+            name = _uniform(ev, NS_SCENE + "patchName")
+            if t0 is None or t1 is None:
+                continue
+            for c in _targets(ev, "characters"):
+                self.windows.setdefault(c, []).append((float(t0), float(t1), name, ev.GetPath()))
+
+    def timeline(self, char: Sdf.Path) -> tuple[list[str], list[int], list[str]] | None:
+        """(units, start frames, patch names) of the segments the writer recorded for a character."""
+        if char not in self._timelines:
+            cp = self.stage.GetPrimAtPath(char)
+            srcs = list(UsdSkel.BindingAPI(cp).GetAnimationSourceRel().GetTargets()) if cp else []
+            anim = self.stage.GetPrimAtPath(srcs[0]) if srcs else None
+            units = _uniform(anim, NS_SCENE + "segmentUnits")
+            starts = _uniform(anim, NS_SCENE + "segmentStarts")
+            patches = _uniform(anim, NS_SCENE + "segmentPatches")
+            ok = units is not None and starts is not None and patches is not None
+            self._timelines[char] = (list(units), [int(s) for s in starts], list(patches)) if ok else None
+        return self._timelines[char]
+
+    def actor(self, patch: Usd.Prim, k: int) -> list[tuple[str, float]] | None:
+        """(unit name, start s) in play order of the patch's actor ``k`` (None: no such actor)."""
+        key = (patch.GetPath(), k)
+        if key not in self._actors:
+            actor = patch.GetChild(f"Actor{k}")
+            plan = None
+            if actor:
+                names = []
+                for t in _targets(actor, "units"):
+                    p = self.stage.GetPrimAtPath(t)
+                    a = p.GetAttribute(NS_SCENE + "name") if p else None
+                    names.append(str(a.Get()) if a and a.HasAuthoredValue() else t.name)
+                times = list(_uniform(actor, "unitStartTimes", []))
+                order = list(_uniform(actor, NS_SCENE + "unitOrder", range(len(names))))
+                if len(order) == len(times) and all(0 <= i < len(names) for i in order):
+                    plan = [(names[i], float(t)) for i, t in zip(order, times, strict=True)]
+            self._actors[key] = plan
+        return self._actors[key]
+
+
+def _event_character_errors(ix: _SceneIndex, event: Usd.Prim, k: int, char: Sdf.Path, patch: Usd.Prim | None,
+                            patch_name: str, t0: float, t1: float, hi: float) -> list[V.ValidationError]:
+    """Character ``k`` of an event plays its patch actor's units, each at its frame, until the stage ends
+    or a later event of that character takes it over (a spatial join replaces its units from there on)."""
+    stage, path = ix.stage, event.GetPath()
+    tl = ix.timeline(char)
+    if tl is None:
+        return []  # a foreign scene without the writer's timeline: nothing to compare
+    units, starts, labels = tl
+    mine = sorted(s for s, p in zip(starts, labels, strict=False) if p == patch_name)
+    told = (f"it starts segments of patch {patch_name!r} at frames {mine[:8]}{' ...' if len(mine) > 8 else ''}"
+            if mine else f"it starts no segment of patch {patch_name!r}")
+    plan = ix.actor(patch, k) if patch is not None else None
+    if plan is None:
+        # No library to read the patch from: the character's segments labelled with it must start in the window
+        # (an event cut by the stage end may not have reached this character's first unit yet).
+        if not any(t0 <= s <= t1 for s in mine) and t1 < hi:
+            return [_err("EventNotPlayed", stage, path, f"character {char} plays no segment of patch "
+                         f"{patch_name!r} in [{t0:g}, {t1:g}]; {told}")]
+        return []
+    played = set(zip(units, starts, strict=False))
+    want = [(u, int(t0 + round(st * ix.fps))) for u, st in plan]
+    want = [(u, f) for u, f in want if f <= hi]  # the stage's end clips the rest of the event
+    for i, (u, f) in enumerate(want):
+        if (u, f) in played:
+            continue
+        takeover = [w for w in ix.windows.get(char, []) if w[3] != path and t0 <= w[0] <= f]
+        if takeover:
+            break
+        there = [units[j] for j, s in enumerate(starts) if s == f]
+        now = f"plays {there[0]} there" if there else "starts nothing there"
+        if i == 0:
+            return [_err("EventNotPlayed", stage, path, f"character {char} should start {u} at frame {f} (patch "
+                         f"{patch_name!r}, actor {k}) but {now}; {told}")]
+        return [_err("EventNotPlayed", stage, path, f"character {char} leaves patch {patch_name!r} at frame {f}: "
+                     f"{now} instead of {u} (actor {k}), and no other event of it starts in [{t0:g}, {f}]; {told}")]
+    return []
+
+
+def scene_event_errors(stage: Usd.Stage, event: Usd.Prim, index: _SceneIndex | None = None) -> list[V.ValidationError]:
     """An InteractionEvent's rels resolve, its two characters exist and play its patch within its times."""
+    ix = index if index is not None else _SceneIndex(stage, [event])
     out: list[V.ValidationError] = []
     path = event.GetPath()
     patch_targets = _targets(event, "patch")
+    patch = None
     if not patch_targets:
         out.append(_warn("UnlinkedEvent", stage, path, "patch has no target (the scene references no library)"))
     elif len(patch_targets) != 1:
@@ -561,6 +701,8 @@ def scene_event_errors(stage: Usd.Stage, event: Usd.Prim) -> list[V.ValidationEr
         elif p.GetTypeName() != S.INTERACTION_PATCH:
             out.append(_err("WrongTargetType", stage, path, f"patch targets {p.GetPath()} of type "
                             f"{p.GetTypeName() or 'none'}, expected {S.INTERACTION_PATCH}"))
+        else:
+            patch = p
     t0, t1 = _uniform(event, "startTime"), _uniform(event, "endTime")
     lo, hi = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if t0 is None or t1 is None or t0 > t1:
@@ -572,26 +714,33 @@ def scene_event_errors(stage: Usd.Stage, event: Usd.Prim) -> list[V.ValidationEr
     if len(chars) != 2:
         out.append(_err("BadRelationship", stage, path, f"characters must target two characters, has {len(chars)}"))
     patch_name = _uniform(event, NS_SCENE + "patchName")
-    for c in chars:
+    for k, c in enumerate(chars, start=1):
         cp = stage.GetPrimAtPath(c)
         if not cp or cp.GetParent().GetPath() != Sdf.Path(_SCENE_CHARACTERS) or not cp.IsA(UsdSkel.Root):
             out.append(_err("MissingTarget", stage, path, f"characters targets {c}, not a SkelRoot under "
                             f"{_SCENE_CHARACTERS}"))
             continue
-        if patch_name is None or t0 is None:
+        if patch_name is None or t0 is None or len(chars) != 2:
             continue
-        srcs = list(UsdSkel.BindingAPI(cp).GetAnimationSourceRel().GetTargets())
-        anim = stage.GetPrimAtPath(srcs[0]) if srcs else None
-        patches = _uniform(anim, NS_SCENE + "segmentPatches")
-        starts = _uniform(anim, NS_SCENE + "segmentStarts")
-        if patches is None or starts is None:
-            continue  # a foreign scene without the writer's timeline: nothing to compare
-        mine = [int(s) for p, s in zip(patches, starts, strict=False) if p == patch_name]
-        if not mine:
-            out.append(_err("EventNotPlayed", stage, path, f"character {c} plays no segment of patch {patch_name!r}"))
-        elif min(mine) < t0 or max(mine) > t1:
-            out.append(_err("EventNotPlayed", stage, path, f"character {c} starts segments of patch {patch_name!r} "
-                            f"at frames {min(mine)}..{max(mine)}, outside [{t0:g}, {t1:g}]"))
+        out.extend(_event_character_errors(ix, event, k, c, patch, patch_name, float(t0), float(t1), hi))
+    return out
+
+
+def _unclaimed_segment_errors(ix: _SceneIndex, chars: list[Usd.Prim]) -> list[V.ValidationError]:
+    """Every segment the writer labelled with a patch starts inside an event of that patch naming the character."""
+    out: list[V.ValidationError] = []
+    for prim in chars:
+        tl = ix.timeline(prim.GetPath())
+        if tl is None:
+            continue
+        wins = ix.windows.get(prim.GetPath(), [])
+        bad = [(u, s, p) for u, s, p in zip(*tl, strict=False)
+               if p and not any(w[2] == p and w[0] <= s <= w[1] for w in wins)]
+        if bad:
+            u, s, p = bad[0]
+            out.append(_err("SegmentWithoutEvent", stage=ix.stage, path=prim.GetPath(),
+                            msg=f"{len(bad)} segment(s) labelled with a patch start outside every event of that "
+                            f"patch naming this character (first: {u} at frame {s}, patch {p!r})"))
     return out
 
 
@@ -602,14 +751,17 @@ def scene_errors(stage: Usd.Stage) -> list[V.ValidationError]:
         return []
     out: list[V.ValidationError] = []
     cache = UsdSkel.Cache()
-    for prim in root.GetChildren():
-        out.extend(scene_character_errors(stage, prim, cache))
-    for prim in stage.Traverse():
-        if prim.GetTypeName() == S.INTERACTION_EVENT:
-            out.extend(scene_event_errors(stage, prim))
+    clip_layers: dict = {}
+    chars = list(root.GetChildren())
+    for prim in chars:
+        out.extend(scene_character_errors(stage, prim, cache, clip_layers))
+    events = [p for p in stage.Traverse() if p.GetTypeName() == S.INTERACTION_EVENT]
+    ix = _SceneIndex(stage, events)
+    for prim in events:
+        out.extend(scene_event_errors(stage, prim, ix))
+    out.extend(_unclaimed_segment_errors(ix, [c for c in chars if c.IsA(UsdSkel.Root)]))
     return out
 
 
-NS_SCENE = "usdinteract:"
 _PROJECT = (*_PROJECT, (SCENE, "Scene stage: characters are bound SkelRoots; events' patch and characters resolve "
                         "and their times agree with the animation.", scene_errors))
