@@ -1,4 +1,4 @@
-"""Scene composer: collisions, speeds, events vs segments, determinism, preferences, hero, Eq. 1 usage decay."""
+"""Scene composer: collisions, speeds, events vs segments, determinism, preferences, hero, share, Eq. 1-3, planner."""
 
 from __future__ import annotations
 
@@ -6,10 +6,20 @@ import numpy as np
 import pytest
 
 from usdinteract.actions.build import library_from_builtin
-from usdinteract.compose.composer import Composer, _Candidate, compose, segment_points
-from usdinteract.compose.locomotion import configuration_distance, nearest_configuration
+from usdinteract.actions.unit import LOCOMOTION_LABELS
+from usdinteract.compose.composer import Composer, _Candidate, compose, default_arena, segment_points
+from usdinteract.compose.locomotion import (
+    HEADING_TOLERANCE,
+    POSITION_TOLERANCE,
+    configuration_distance,
+    locomotion_moves,
+    nearest_configuration,
+    plan_path,
+)
 from usdinteract.compose.scoring import Scorer
+from usdinteract.compose.spatial import any_contact, capsules_collide, torso_discs
 from usdinteract.connect.build import build_connectivity
+from usdinteract.motion.clip import wrap_angle
 from usdinteract.patches import generate_patches, read_patterns
 from usdinteract.patches.search import segment_distance
 from usdinteract.patches.tracks import P, library_tracks
@@ -35,7 +45,8 @@ def _points(world, scene):
     return np.stack([segment_points(tracks, ch, scene.frames) for ch in scene.characters])  # (C, F, P, 3)
 
 
-def test_no_torso_penetration_and_speed(world, scene):
+def _assert_physical(world, scene):
+    """No torso penetration, roots at human speed, everyone inside the arena (entries come from just outside)."""
     pts = _points(world, scene)
     hips, neck = pts[:, :, P["hips"]], pts[:, :, P["neck"]]
     c = len(scene.characters)
@@ -45,6 +56,27 @@ def test_no_torso_penetration_and_speed(world, scene):
     root = pts[:, :, P["root"]][..., [0, 2]]
     step = np.linalg.norm(np.diff(root, axis=1), axis=-1) * scene.fps
     assert np.nanmax(step) < 8.0
+    w, dd = scene.arena
+    assert np.nanmin(root) >= -0.5 and np.nanmax(root[..., 0]) <= w + 0.5 and np.nanmax(root[..., 1]) <= dd + 0.5
+    index = {ch.name: k for k, ch in enumerate(scene.characters)}
+    for ev in scene.events:
+        for name in ev.characters:
+            r = root[index[name], ev.start:ev.end + 1]
+            assert r.min() >= 0.0 and r[:, 0].max() <= w and r[:, 1].max() <= dd, (ev, name)
+
+
+def _share(scene) -> float:
+    """Character-time inside an interaction event (its start to its end), counted from each one's entry."""
+    busy = {ch.name: np.zeros(scene.frames, bool) for ch in scene.characters}
+    for ev in scene.events:
+        for name in ev.characters:
+            busy[name][ev.start:ev.end + 1] = True
+    inside = sum(int(busy[ch.name][ch.enter:].sum()) for ch in scene.characters)
+    return inside / sum(scene.frames - ch.enter for ch in scene.characters)
+
+
+def test_no_torso_penetration_and_speed(world, scene):
+    _assert_physical(world, scene)
     assert len(scene.events) > 10
 
 
@@ -55,7 +87,8 @@ def test_events_agree_with_segments(scene):
         for name in ev.characters:
             segs = [s for s in by_name[name].segments if s.patch == ev.patch and ev.start <= s.start <= ev.end]
             assert segs, (ev, name)
-            assert min(s.start for s in segs) >= ev.start
+            # both play from the event's first frame (an actor whose first unit starts late shows its first frame)
+            assert min(s.start for s in segs) == ev.start
             assert max(s.start + s.count - 1 for s in segs) <= ev.end
 
 
@@ -63,6 +96,7 @@ def test_inside_arena_and_share(scene):
     share = sum(s.count for ch in scene.characters for s in ch.segments if s.patch) / sum(
         scene.frames - ch.enter for ch in scene.characters)
     assert share > 0.15
+    assert _share(scene) > 0.5
     for ch in scene.characters:
         for s in ch.segments:
             if s.patch:
@@ -101,12 +135,100 @@ def test_preferences_steer(world):
     assert steered > base + 0.2
 
 
-def test_hero_meets_opponents(world):
+@pytest.mark.parametrize("seed", range(5))
+def test_hero_meets_opponents(world, seed):
     lib, pats, table, tracks = world
-    sc = compose(lib, pats, table, characters=14, seconds=30.0, arena=(10.0, 10.0), seed=0, tracks=tracks,
+    sc = compose(lib, pats, table, characters=14, seconds=30.0, arena=(10.0, 10.0), seed=seed, tracks=tracks,
                  hero=True)
-    opp = {n for e in sc.events if "hero" in e.characters for n in e.characters if n != "hero"}
-    assert len(opp) >= 5
+    mine = [e for e in sc.events if "hero" in e.characters]
+    opp = {n for e in mine for n in e.characters if n != "hero"}
+    assert len(opp) >= 5, (seed, len(opp))
+    # one after another: never the same opponent twice running
+    seq = [next(n for n in e.characters if n != "hero") for e in sorted(mine, key=lambda e: e.start)]
+    assert all(a != b for a, b in zip(seq, seq[1:], strict=False)), seq
+    # the hero waits for its opponents: it never walks (getting up after a knockdown is not a walk)
+    hero = next(ch for ch in sc.characters if ch.name == "hero")
+    assert not [s for s in hero.segments if s.patch is None and tracks[s.unit].label in LOCOMOTION_LABELS]
+    if seed == 0:
+        _assert_physical(world, sc)
+
+
+def test_hero_mode_deterministic(world):
+    lib, pats, table, tracks = world
+    kw = dict(characters=14, seconds=10.0, arena=(10.0, 10.0), seed=2, tracks=tracks, hero=True)
+    a, b = compose(lib, pats, table, **kw), compose(lib, pats, table, **kw)
+    assert a.events == b.events and [c.segments for c in a.characters] == [c.segments for c in b.characters]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_crowd_interaction_share(world, seed):
+    """Most character-time is spent inside an interaction (the 100 x 60 s check runs on the written stage)."""
+    lib, pats, table, tracks = world
+    sc = compose(lib, pats, table, characters=60, seconds=30.0, arena=None, seed=seed, tracks=tracks)
+    assert sc.arena == default_arena(60)
+    assert _share(sc) >= 0.65, _share(sc)
+
+
+def test_partners_walk_over_while_a_patch_still_plays(world):
+    """The lookahead: some patches are committed before their characters' current ones end."""
+    lib, pats, table, tracks = world
+    comp = Composer(lib, pats, table, characters=24, seconds=12.0, arena=(10.0, 10.0), seed=3, tracks=tracks)
+    committed_at = {}
+    for k in range(48):
+        for ev in comp.step(0.25):
+            committed_at[id(ev)] = (k + 1) * 0.25 * comp.fps
+    early = 0
+    last_end: dict[int, int] = {}
+    for ev in sorted(comp.events, key=lambda e: e.start):
+        if any(last_end.get(c, -1) > committed_at[id(ev)] for c in ev.characters):
+            early += 1
+        for c in ev.characters:
+            last_end[c] = ev.end
+    assert early > len(comp.events) // 4
+
+
+def test_default_arena_scales_with_the_crowd():
+    assert default_arena(100) == (20.0, 20.0)
+    assert default_arena(1000) == (63.2, 63.2)
+    assert default_arena(3) == (8.0, 8.0)
+
+
+def test_plan_path_arrives_and_keeps_clear(world):
+    """The locomotion planner reaches targets within tolerance and walks around what stands in its way."""
+    lib, pats, table, tracks = world
+    moves = locomotion_moves(tracks)["pose_0"]
+    comp = Composer(lib, pats, table, characters=2, seconds=1.0, tracks=tracks)
+    rng = np.random.default_rng(0)
+    start = np.zeros(3)
+    for _ in range(40):
+        d, a = rng.uniform(0.3, 4.0), rng.uniform(-np.pi, np.pi)
+        target = np.array([d * np.sin(a), d * np.cos(a), rng.uniform(-np.pi, np.pi)])
+        seq = plan_path(start, target, moves)
+        assert seq is not None
+        root, _, _ = comp._loco_points([moves.names[i] for i in seq], start, [float(moves.yaw[i]) for i in seq])
+        assert np.hypot(*(root[-1, :2] - target[:2])) <= POSITION_TOLERANCE + 1e-9
+        assert abs(float(wrap_angle(root[-1, 2] - target[2]))) <= HEADING_TOLERANCE + 1e-9
+    # someone stands half way along the straight line: the walk goes round
+    target, obstacle = np.array([0.0, 3.0, 0.0]), np.array([[0.0, 1.5]])
+    straight = plan_path(start, target, moves)
+    seq = plan_path(start, target, moves, obstacles=obstacle)
+    path = [comp._loco_points([moves.names[i] for i in q], start, [float(moves.yaw[i]) for i in q])[0]
+            for q in (straight, seq)]
+    gap = [np.hypot(*(p[:, :2] - obstacle[0]).T).min() for p in path]
+    assert gap[0] < 0.2 and gap[1] > 0.35, gap
+
+
+def test_disc_broad_phase_matches_exact_capsules():
+    """any_contact (ground discs, then exact distances) agrees with the all-pairs capsule test."""
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        a = rng.normal(size=(30, 2, 2, 3)).astype(np.float32) * [0.6, 0.3, 0.6]
+        b = rng.normal(size=(30, 5, 2, 3)).astype(np.float32) * [0.6, 0.3, 0.6]
+        a[:, :, 1, 1] += 0.5
+        b[:, :, 1, 1] += 0.5
+        b[rng.random(30) < 0.2] = np.nan
+        exact = bool(np.any(capsules_collide(a, b)))
+        assert any_contact(a, torso_discs(a), b, torso_discs(b)) == exact
 
 
 def test_usage_decay_eq1():

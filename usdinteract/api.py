@@ -226,12 +226,6 @@ def connect(
     return analyze(table)
 
 
-def default_arena(characters: int) -> tuple[float, float]:
-    """A square arena giving each character about 4 m² (at least 8 m across)."""
-    side = max(8.0, round((4.0 * max(int(characters), 1)) ** 0.5, 1))
-    return side, side
-
-
 def parse_preferences(items: Sequence[str], labels: Sequence[str]) -> dict[str, float] | list:
     """``ACTION=W`` (from the start) or ``T:ACTION=W`` (from T seconds on) -> a composer preference schedule."""
     steps: dict[float, dict[str, float]] = {}
@@ -293,7 +287,7 @@ def compose(
     """
     from tqdm import tqdm
 
-    from .compose.composer import Composer
+    from .compose.composer import Composer, default_arena
     from .compose.scoring import DEFAULT_WEIGHTS
     from .usd.connectivity_io import read_connectivity
     from .usd.library_io import read_library

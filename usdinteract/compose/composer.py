@@ -1,24 +1,40 @@
 """The scene composer: an event-driven simulation that grows a crowd fight from connectable patches.
 
 Every character's committed future is kept as per-frame arrays (ground root
-x, z, heading and the two torso-capsule points), extended past its last
-commitment by holding the last pose, so any new commitment is tested against
-everything already decided: the committed set is collision-free by
-construction. Broad phase through a grid hash of each character's future
-bounding box, narrow phase torso capsules over the exact frames.
+x, z, heading, the two torso-capsule points and their ground disc), extended
+past its last commitment by holding the last pose, so any new commitment is
+tested against everything already decided: the committed set is
+collision-free by construction. Broad phase through a grid hash of each
+character's future bounding box, then ground discs per frame, then exact
+torso capsules on the few (frame, pair) entries left.
 
-Decisions happen when characters become free (their patch or walk ends):
-temporal joins from the table (both carry on, or one carries on and a free
-character is brought by the locomotion planner), spatial joins onto ongoing
-patches nearby (a third character joins through a shared one), and new pairs
-of free characters (the patch with the nearest standard configuration, Eq. 2
-and 3). Survivors are scored with Eq. 1, best first; ties go to the earlier
-launch, then to a seeded random draw.
+Decisions happen shortly before a character's patch ends (``LOOKAHEAD_SECONDS``,
+so whoever joins it can walk over while it still plays) and whenever a
+character is free: temporal joins from the table (both carry on, or one
+carries on and a free or soon-free character is brought by the locomotion
+planner, getting up first if it is down), spatial joins onto ongoing patches
+nearby (a third character joins through a shared one), and new pairs of free
+characters (the patch with the nearest standard configuration, Eq. 2 and 3).
+Candidates are generated and scored as arrays: Eq. 1 (density, usage,
+preference) minus a wait term, and those that would keep a character waiting
+longer than ``MAX_WAIT`` are left out (it stays free for someone nearer; a
+character left alone grows more patient). The best are planned and
+collision-tested in order, and the first that passes is committed. Ties go to
+the earlier launch, then to a seeded random draw.
+
+Hero mode (the seed's main character): character 0, the hero, stands in the
+arena centre and never walks; ``HERO_CHALLENGERS`` others queue on an arc in
+front of it and take it on one by one, each brought over (temporal join from
+the hero's last patch, or a new pair when the hero had to get up) while the
+hero waits; its last ``HERO_REST`` opponents sit out, and one it has not met
+scores ``HERO_NEW_WEIGHT`` more. The rest of the crowd fights as usual (and
+may join the hero's patches spatially).
 """
 
 from __future__ import annotations
 
 import heapq
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,7 +44,7 @@ from ..actions.library import MotionLibrary
 from ..connect.table import NEWCOMER, SPATIAL, TEMPORAL, ConnectivityTable
 from ..motion.clip import wrap_angle
 from ..patches.patch import InteractionPatch
-from ..patches.search import _rot_xz
+from ..patches.search import _rot_xz, segment_distance
 from ..patches.tracks import P, UnitTrack, library_tracks
 from ..patches.trajectory import patch_points
 from .locomotion import (
@@ -41,37 +57,108 @@ from .locomotion import (
 )
 from .scene import Scene, SceneCharacter, SceneEvent, Segment
 from .scoring import DEFAULT_WEIGHTS, Preferences, Scorer
-from .spatial import GridHash, capsules_collide
+from .spatial import REACH, GridHash, any_contact, torso_discs
 
 TORSO = (P["hips"], P["neck"])
 DENSITY_RADIUS = 3.0      # m around a patch's centre counted as its density
-MOVER_RADIUS = 6.0        # m: free characters this close can be brought to a patch
-MAX_MOVERS = 3            # nearest free characters tried per partner slot
-WAIT_WEIGHT = 1000.0      # score lost per second a candidate waits for its movers (not in the seed's Eq. 1)
-MAX_ROWS = 24             # table rows per decision considered in full (pre-ranked by Eq. 1)
-MAX_CHECKS = 10           # candidates fully planned and collision-tested per decision
-NEW_PATCHES = 12          # patches tried (nearest configurations, Eq. 3) for a new pair
-RETRY_FRAMES = 8          # a character with nothing to do looks again after this long
+ARENA_AREA = 4.0          # m² per character of the default arena (arena=None)
 PAD_SECONDS = 12.0        # commitments may run past the end of the scene by this much
 ENTRY_SPREAD = 0.35       # newcomers enter over this fraction of the scene
 
+# candidates per decision
+MAX_ROWS = 24             # table rows per decision considered in full (pre-ranked by Eq. 1)
+MAX_MOVERS = 3            # nearest free characters tried per partner slot
+NEW_PATCHES = 12          # patches tried (nearest configurations, Eq. 3) for a new pair
+MAX_CHECKS = 10           # candidates fully planned and collision-tested per decision
+MOVER_RADIUS = 6.0        # m: free characters this close can be brought to a patch
+
+# timing (not in the seed's Eq. 1, which ignores time)
+WAIT_WEIGHT = 1000.0      # score lost per second a candidate waits for its movers
+MAX_WAIT = 4.0            # s a character waits at most for its partner to walk over (then it stays free)
+LOOKAHEAD_SECONDS = 1.5   # a character looks for its next patch this long before its current one ends
+MOVER_SLACK_SECONDS = 0.5  # a character still busy this long after a patch could launch may still be brought
+RETRY_FRAMES = 8          # a character with nothing to do looks again after this long (times its failures so far)
+MAX_RETRY_FRAMES = 24     # ... but at least this often
+
+# hero mode
+HERO_CHALLENGERS = 8      # characters that queue around the hero and take it on one by one
+HERO_RING = (1.6, 2.6)    # m from the hero its challengers wait at
+HERO_FRONT = np.radians(35.0)  # half-angle of the arc in front of the hero its challengers wait on
+HERO_REST = 3             # the hero's last opponents sit this many turns out
+HERO_NEW_WEIGHT = 8000.0  # score for an opponent the hero has not met yet
+HERO_RADIUS = 14.0        # m: the hero's opponents come from this far
+HERO_LOOKAHEAD_SECONDS = 3.0  # the hero picks its next opponent this long before it is free
+HERO_WAIT_SECONDS = 3.0   # challengers commit to the hero this long before it is free
+HERO_MAX_WAIT = 4.0       # s the hero waits at most for an opponent to arrive
+
+_JOINS = ("new", "temporal", "spatial")
+
+
+def default_arena(characters: int) -> tuple[float, float]:
+    """The arena ``arena=None`` gives: square, ``ARENA_AREA`` m² per character, at least 8 m across."""
+    side = max(8.0, round((ARENA_AREA * max(int(characters), 1)) ** 0.5, 1))
+    return side, side
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    """wrap_angle without its conversion (hot paths pass float arrays)."""
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
 
 def _compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """World (x, z, h) of local pose(s) ``local`` (..., 3) under placement ``m`` (x, z, yaw)."""
-    x, z = _rot_xz(local[..., 0], local[..., 1], m[2])
-    return np.stack([x + m[0], z + m[1], wrap_angle(local[..., 2] + m[2])], axis=-1)
+    """World (x, z, h) of local pose(s) ``local`` (..., 3) under placement(s) ``m`` (..., 3); broadcasts."""
+    m = np.asarray(m, float)
+    local = np.asarray(local, float)
+    if m.ndim == 1:
+        # one placement (the common case): scalar trigonometry, no temporaries for the rotation
+        c, s = math.cos(m[2]), math.sin(m[2])
+        lx, lz = local[..., 0], local[..., 1]
+        out = np.empty(local.shape)
+        out[..., 0] = c * lx + s * lz + m[0]
+        out[..., 1] = c * lz - s * lx + m[1]
+        out[..., 2] = _wrap(local[..., 2] + m[2])
+        return out
+    x, z = _rot_xz(local[..., 0], local[..., 1], m[..., 2])
+    return np.stack([x + m[..., 0], z + m[..., 1], _wrap(local[..., 2] + m[..., 2])], axis=-1)
 
 
 def _align(world: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """Placement putting local pose ``local`` onto world pose ``world``."""
-    yaw = float(wrap_angle(world[2] - local[2]))
-    x, z = _rot_xz(local[0], local[1], yaw)
-    return np.array([world[0] - x, world[1] - z, yaw])
+    """Placement(s) putting local pose(s) ``local`` onto world pose(s) ``world`` (..., 3)."""
+    world, local = np.asarray(world, float), np.asarray(local, float)
+    yaw = wrap_angle(world[..., 2] - local[..., 2])
+    x, z = _rot_xz(local[..., 0], local[..., 1], yaw)
+    return np.stack([world[..., 0] - x, world[..., 1] - z, yaw], axis=-1)
+
+
+def _fit_many(world: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Placements (..., 3) closest to putting two local poses (..., 2, 3) on two world poses (2-D Procrustes).
+
+    Temporal matches agree only within the table's tolerances; splitting the
+    residual between the two characters halves the step either one takes.
+    """
+    dyaw = wrap_angle(world[..., 2] - local[..., 2])
+    yaw = np.arctan2(np.sin(dyaw).sum(-1), np.cos(dyaw).sum(-1))
+    x, z = _rot_xz(local[..., 0], local[..., 1], yaw[..., None])
+    off = world[..., :2] - np.stack([x, z], axis=-1)
+    return np.concatenate([off.mean(axis=-2), yaw[..., None]], axis=-1)
 
 
 def _place_points(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    x, z = _rot_xz(pts[..., 0], pts[..., 2], m[2])
-    return np.stack([x + m[0], pts[..., 1], z + m[1]], axis=-1)
+    c, s = math.cos(m[2]), math.sin(m[2])
+    out = np.empty(pts.shape, np.result_type(pts.dtype, np.float64))
+    out[..., 0] = c * pts[..., 0] + s * pts[..., 2] + m[0]
+    out[..., 1] = pts[..., 1]
+    out[..., 2] = c * pts[..., 2] - s * pts[..., 0] + m[1]
+    return out
+
+
+def _place_discs(m: np.ndarray, disc: np.ndarray) -> np.ndarray:
+    c, s = math.cos(m[2]), math.sin(m[2])
+    out = np.empty(disc.shape, np.float32)
+    out[..., 0] = c * disc[..., 0] + s * disc[..., 1] + m[0]
+    out[..., 1] = c * disc[..., 1] - s * disc[..., 0] + m[1]
+    out[..., 2] = disc[..., 2]
+    return out
 
 
 @dataclass
@@ -84,6 +171,9 @@ class _PatchData:
     actions: frozenset[str]
     start_pose: tuple[str, str]
     end_pose: tuple[str, str]
+    disc: np.ndarray | None = None   # (T, 2, 3) torso ground discs
+    centre: np.ndarray | None = None  # (3,) middle of the start configuration (density is counted around it)
+    seg_local: tuple | None = None    # per actor, its segments' local placements stacked (k, 3)
 
 
 @dataclass
@@ -109,8 +199,32 @@ class _Candidate:
     score: float = 0.0
 
 
+class _Block:
+    """Candidates of one kind as parallel arrays (materialised as _Candidate only when tried)."""
+
+    def __init__(self, join: int, b, start, m, r1, r2, mover, delay, source: _Instance | None = None, shared=-1,
+                 walk=None):
+        k = len(b)
+        self.join = np.full(k, join, np.int64)
+        self.b = np.asarray(b, np.int64)
+        self.start = np.asarray(start, np.int64)
+        self.m = np.asarray(m, float).reshape(k, 3)
+        self.r1 = np.asarray(r1, np.int64)
+        self.r2 = np.asarray(r2, np.int64)
+        self.mover = np.asarray(mover, np.int64)
+        self.delay = np.asarray(delay, float)
+        self.walk = np.zeros(k) if walk is None else np.asarray(walk, float)   # the mover's part of the delay
+        self.shared = np.broadcast_to(np.asarray(shared, np.int64), (k,))
+        self.source = [source] * k
+
+
 def _actor_segments(patch: InteractionPatch, tracks: dict[str, UnitTrack], total: int) -> list:
-    """Per unit (name, rel_start, local placement, count): the chaining of patches.schedule.frame_index."""
+    """Per unit (name, rel_start, local placement, count): the chaining of patches.schedule.frame_index.
+
+    An actor whose first unit starts late shows that unit's first frame from
+    the patch start (as patch_points has it), so a one-frame lead-in segment
+    marks the patch start.
+    """
     out = []
     for actor in patch.actors:
         x0, z0, h0 = patch.placement(actor.char)
@@ -122,8 +236,10 @@ def _actor_segments(patch: InteractionPatch, tracks: dict[str, UnitTrack], total
             px, pz = _rot_xz(np.float64(tx), np.float64(tz), h0)
             nxt = starts[k + 1] if k + 1 < len(starts) else total
             count = int(max(1, min(u.frames, nxt - starts[k])))
-            segs.append((name, int(starts[k]), np.array([float(px) + x0, float(pz) + z0, float(wrap_angle(th + h0))]),
-                         count))
+            local = np.array([float(px) + x0, float(pz) + z0, float(wrap_angle(th + h0))])
+            if k == 0 and starts[0] > 0:
+                segs.append((name, 0, local, 1))
+            segs.append((name, int(starts[k]), local, count))
             ex, ez = _rot_xz(np.float64(u.end[0]), np.float64(u.end[1]), th)
             tx, tz, th = tx + float(ex), tz + float(ez), th + float(u.end[2])
         out.append(segs)
@@ -131,10 +247,19 @@ def _actor_segments(patch: InteractionPatch, tracks: dict[str, UnitTrack], total
 
 
 class Composer:
-    """A steppable scene composition (see the module doc); ``scene()`` gives the result at any time."""
+    """A steppable scene composition (see the module doc); ``scene()`` gives the result at any time.
+
+    ``characters`` over ``seconds`` on ``arena`` (width, depth) metres —
+    ``None`` sizes a square one to the crowd, ``ARENA_AREA`` m² each
+    (:func:`default_arena`, the same as the CLI's default); ``entering`` is the
+    fraction that walks in from the edges over the first ``ENTRY_SPREAD`` of
+    the scene; ``weights`` and ``prefer`` (a dict, or a (time_s, dict)
+    schedule) feed Eq. 1; ``hero`` turns on hero mode; ``seed`` fixes every
+    random choice.
+    """
 
     def __init__(self, library: MotionLibrary, patches: Sequence[InteractionPatch], table: ConnectivityTable, *,
-                 characters: int = 50, seconds: float = 20.0, arena: tuple[float, float] = (20.0, 20.0),
+                 characters: int = 50, seconds: float = 20.0, arena: tuple[float, float] | None = None,
                  seed: int = 0, weights: Sequence[float] = DEFAULT_WEIGHTS, prefer: Preferences | None = None,
                  hero: bool = False, tracks: dict[str, UnitTrack] | None = None, entering: float = 0.2) -> None:
         self.library = library
@@ -142,31 +267,32 @@ class Composer:
         self.table = table
         self.fps = float(library.fps)
         self.frames = int(round(seconds * self.fps)) + 1
+        arena = default_arena(characters) if arena is None else arena
         self.arena = (float(arena[0]), float(arena[1]))
         self.seed = int(seed)
         self.rng = np.random.default_rng(seed)
         self.hero = bool(hero)
         self.tracks = tracks if tracks is not None else library_tracks(library)
         self.moves: dict[str, Moves] = locomotion_moves(self.tracks)
-        self._paths: dict[tuple[str, ...], object] = {}
         self._recovery: dict[str, list[str] | None] = {}
-        index = {name: i for i, name in enumerate(table.patches)}
         if [p.name for p in self.patches] != list(table.patches):
-            self.patches = [next(p for p in patches if p.name == n) for n in table.patches if n in
-                            {q.name for q in patches}]
-            index = {p.name: i for i, p in enumerate(self.patches)}
-        self._index = index
+            have = {q.name: q for q in patches}
+            self.patches = [have[n] for n in table.patches if n in have]
         self.data = [self._prepare(p) for p in self.patches]
         self.scorer = Scorer([d.actions for d in self.data], weights, prefer)
         self.start_configs = np.array([p.start_config for p in self.patches], float).reshape(-1, 3)
-        # successors per source patch, split by kind, once
-        self._succ: dict[tuple[int, int], np.ndarray] = {}
-        order = np.lexsort((np.arange(len(table)), table.kind, table.source))
-        keys = np.stack([table.source[order], table.kind[order]], 1) if len(table) else np.zeros((0, 2), int)
-        if len(order):
-            cuts = np.nonzero(np.any(np.diff(keys, axis=0) != 0, axis=1))[0] + 1
-            for chunk in np.split(order, cuts):
-                self._succ[(int(table.source[chunk[0]]), int(table.kind[chunk[0]]))] = chunk
+        self._start_pose = np.array([d.start_pose for d in self.data], object).reshape(-1, 2)
+        self._centres = np.array([d.centre for d in self.data]).reshape(-1, 3)
+        self._lookahead = int(round(LOOKAHEAD_SECONDS * self.fps))
+        self._hero_lookahead = int(round(HERO_LOOKAHEAD_SECONDS * self.fps))
+        self._slack = int(round(MOVER_SLACK_SECONDS * self.fps))
+        self._hero_wait = int(round(HERO_WAIT_SECONDS * self.fps))
+        unit_frames = [int(f) for mv in self.moves.values() for f in mv.frames]
+        self._unit_seconds = float(np.median(unit_frames)) / self.fps if unit_frames else 1.0
+        self._start_local = np.array([d.root[0] for d in self.data]).reshape(-1, 2, 3)
+        self._prepare_rows()
+        self._still: dict[str, np.ndarray] = {}
+        self._loco_cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
         n = int(characters)
         pad = int(round(PAD_SECONDS * self.fps))
@@ -174,14 +300,24 @@ class Composer:
         self.len = self.frames + pad
         self.root = np.full((n, self.len, 3), np.nan)
         self.torso = np.full((n, self.len, 2, 3), np.nan, np.float32)
+        self.disc = np.full((n, self.len, 3), np.nan, np.float32)
         self.segments: list[list[Segment]] = [[] for _ in range(n)]
-        self.enter = [-1] * n
+        self.enter = np.full(n, -1, np.int64)
         self.busy_until = np.zeros(n, np.int64)
         self.pose = [""] * n
+        self.walkable = np.zeros(n, bool)        # the pose it is in has locomotion units
+        self.movable = np.zeros(n, bool)         # ... or it can get up (or the like) into one that has
+        self.ready_pose = [""] * n               # the pose it walks in (after getting up)
+        self.ready_frames = np.zeros(n, np.int64)  # frames getting up takes
         self.last: list[_Instance | None] = [None] * n
-        self.prev_opponent = [-1] * n
+        self._joinable = np.full(n, -1, np.int64)  # the latest frame a spatial join onto last[c] could start
         self.opponents: list[set[int]] = [set() for _ in range(n)]
+        self._hero_recent: list[int] = []
+        self.challenger = np.zeros(n + 1, bool)
+        if self.hero:
+            self.challenger[1:min(n, HERO_CHALLENGERS + 1)] = True
         self.token = np.zeros(n, np.int64)
+        self._fails = np.zeros(n, np.int64)      # failed decisions since its last commitment
         self.events: list[SceneEvent] = []
         self.instances: list[_Instance] = []
         self.grid = GridHash(3.0)
@@ -198,9 +334,85 @@ class Composer:
         root = np.stack([pts[:, :, P["root"], 0], pts[:, :, P["root"], 2], heads], axis=-1)
         total = pts.shape[0]
         acts = frozenset(self.tracks[u].label for a in patch.actors for u in a.units)
-        return _PatchData(root, pts[:, :, TORSO].astype(np.float32), tuple(_actor_segments(patch, self.tracks, total)),
+        torso = pts[:, :, TORSO].astype(np.float32)
+        data = _PatchData(root, torso, tuple(_actor_segments(patch, self.tracks, total)),
                           acts, (patch.actors[0].start_pose, patch.actors[1].start_pose),
-                          (patch.actors[0].end_pose, patch.actors[1].end_pose))
+                          (patch.actors[0].end_pose, patch.actors[1].end_pose), torso_discs(torso),
+                          root[0].mean(axis=0))
+        data.seg_local = tuple(np.array([s[2] for s in segs]).reshape(-1, 3) for segs in data.segments)
+        return data
+
+    def _prepare_rows(self) -> None:
+        """Per table row, B's placement and its newcomer's slot in A's patch frame, and successor lists.
+
+        The one who carries on continues exactly from where A left it (temporal:
+        A's end; spatial: the frame B starts at), so each row's placement is a
+        fixed transform of A's placement, computed here once for all rows.
+        """
+        tab = self.table
+        n = len(tab)
+        self._row_start = np.round(np.asarray(tab.time_offset, float) * self.fps).astype(np.int64)
+        self._row_m = np.full((n, 3), np.nan)
+        self._row_slot = np.full((n, 3), np.nan)
+        cmap = np.asarray(tab.character_map, np.int64).reshape(-1, 2)
+        src = np.asarray(tab.source, np.int64)
+        tgt = np.asarray(tab.target, np.int64)
+        kind = np.asarray(tab.kind, np.int64)
+        new = np.where(cmap[:, 0] == NEWCOMER, 1, np.where(cmap[:, 1] == NEWCOMER, 2, 0))
+        self._row_new = new                                        # B's role of the newcomer (0: both carry on)
+        self._row_stay = np.where(new == 1, cmap[:, 1], cmap[:, 0])  # A's role of the (first) one who carries on
+        a_end = np.array([d.root[-1] for d in self.data]).reshape(-1, 2, 3)
+        b_start = np.array([d.root[0] for d in self.data]).reshape(-1, 2, 3)
+        t_len = np.array([d.root.shape[0] for d in self.data], np.int64)
+        rows = np.arange(n)
+        # both carry on: B's role k is A's role cmap[k]
+        both = rows[(new == 0) & (kind == TEMPORAL)]
+        if both.size:
+            world = a_end[src[both][:, None], cmap[both] - 1]              # (R, 2, 3)
+            self._row_m[both] = _fit_many(world, b_start[tgt[both]])
+        one = rows[new > 0]
+        if one.size:
+            j = new[one]
+            stay_b = 3 - j
+            stay_a = self._row_stay[one]
+            k = np.where(kind[one] == SPATIAL, np.clip(self._row_start[one], 0, t_len[src[one]] - 1),
+                         t_len[src[one]] - 1)
+            flat = np.concatenate([d.root for d in self.data])                       # all patches' frames
+            offset = np.concatenate([[0], np.cumsum(t_len)[:-1]])
+            carried = flat[offset[src[one]] + k, stay_a - 1]
+            m = _align(carried, b_start[tgt[one], stay_b - 1])
+            self._row_m[one] = m
+            self._row_slot[one] = _compose_pose(m, b_start[tgt[one], j - 1])
+        # successor lists keyed (A, kind, who carries on): -1/-2 both carry on (listed for either of A's
+        # characters), 1/2 that character of A with a newcomer, 0 spatial; rows in table order
+        temporal = kind == TEMPORAL
+        parts = [(both, -1), (both, -2), (rows[temporal & (new > 0)], None), (rows[~temporal], 0)]
+        r_all = np.concatenate([r for r, _ in parts])
+        key = np.concatenate([np.full(r.size, k) if k is not None else self._row_stay[r] for r, k in parts])
+        self._succ: dict[tuple[int, int, int], np.ndarray] = {}
+        if r_all.size:
+            order = np.lexsort((r_all, key, kind[r_all], src[r_all]))
+            r_all, key = r_all[order], key[order]
+            group = np.stack([src[r_all], kind[r_all], key], axis=1)
+            cuts = np.nonzero(np.any(np.diff(group, axis=0) != 0, axis=1))[0] + 1
+            for chunk, g in zip(np.split(r_all, cuts), group[np.concatenate([[0], cuts])], strict=True):
+                self._succ[(int(g[0]), int(g[1]), int(g[2]))] = chunk
+        self._none = np.zeros(0, np.int64)
+        spatial = rows[kind == SPATIAL]
+        reach = [np.hypot(*(self.data[a].root[:, :, :2] - self._row_slot[r, :2]).reshape(-1, 2).T).max()
+                 for a, r in zip(src[spatial], spatial, strict=True)]
+        self._slot_reach = float(max(reach, default=0.0)) + 0.1      # m: newcomer slot to its patch's characters
+        self._spat_last = np.array([int(self._row_start[self._rows(i, SPATIAL, 0)[:MAX_ROWS]].max(initial=-10**9))
+                                    for i in range(len(self.data))], np.int64)
+
+    def _rows(self, patch: int, kind: int, key: int) -> np.ndarray:
+        return self._succ.get((patch, kind, key), self._none)
+
+    def _walk_pose(self) -> str:
+        """The commonest patch start pose a character can walk in (else the commonest start pose)."""
+        starts = [p for d in self.data for p in d.start_pose]
+        walk = [p for p in starts if p in self.moves]
+        return max(sorted(set(walk)), key=walk.count) if walk else self._default_pose()
 
     def _default_pose(self) -> str:
         starts = [d.start_pose[0] for d in self.data] + [d.start_pose[1] for d in self.data]
@@ -212,20 +424,30 @@ class Composer:
         n = self.n
         n_enter = int(round(n * min(max(entering, 0.0), 1.0))) if n > 1 else 0
         inside = n - n_enter
-        pose = self._default_pose()
+        # characters start in pairs, each pair at the start configuration (and standard poses) of a patch,
+        # so the first interactions launch at once instead of after a walk across the arena; the ones that
+        # start alone or walk in later stand in the commonest start pose they can walk in
+        pairs = [dd.start_pose for dd in self.data]
+        opening = max(sorted(set(pairs)), key=pairs.count) if pairs else ("", "")
+        openers = [i for i, dd in enumerate(self.data) if dd.start_pose == opening]
+        pose = self._walk_pose()
         placed = np.zeros((0, 2))
-        # characters start in pairs, each pair at the start configuration of a patch, so the first
-        # interactions launch at once instead of after a walk across the arena
-        openers = [i for i, dd in enumerate(self.data) if dd.start_pose == (pose, pose)]
         c = 0
         while c < inside:
-            pair = c + 1 < inside and bool(openers)
+            # hero mode: the hero's challengers wait on a ring around it, facing it
+            ring = self.hero and 0 < c and self.challenger[c] and c != 1
+            pair = c + 1 < inside and bool(openers) and not ring and not (self.hero and self.challenger[c + 1]
+                                                                          and c != 0)
             for _attempt in range(60):
                 if self.hero and c == 0:
                     p = np.array([w / 2, d / 2])
+                elif ring:
+                    a, r = self.rng.uniform(-np.pi, np.pi), self.rng.uniform(HERO_RING[0], HERO_RING[1])
+                    p = np.array([w / 2 + r * np.sin(a), d / 2 + r * np.cos(a)])
                 else:
                     p = self.rng.uniform([0.8, 0.8], [w - 0.8, d - 0.8])
-                p3 = np.array([p[0], p[1], float(self.rng.uniform(-np.pi, np.pi))])
+                yaw = float(np.arctan2(w / 2 - p[0], d / 2 - p[1])) if ring else float(self.rng.uniform(-np.pi, np.pi))
+                p3 = np.array([p[0], p[1], yaw])
                 spots = [p3]
                 if pair:
                     b = openers[int(self.rng.integers(len(openers)))]
@@ -240,8 +462,7 @@ class Composer:
                 break
             placed = np.vstack([placed, xy])
             for k, q in enumerate(spots):
-                self.pose[c + k] = pose
-                self._hold(c + k, 0, q, pose)
+                self._hold(c + k, 0, q, opening[k] if pair else pose)
                 self._push(c + k, 0)
             c += len(spots)
         inside = c
@@ -252,39 +473,56 @@ class Composer:
             self.pose[c] = pose
             self._push(c, int(k * span / max(1, n - first)), priority=2)
 
+    def _set_pose(self, c: int, pose: str) -> None:
+        self.pose[c] = pose
+        self.walkable[c] = pose in self.moves
+        rec = [] if self.walkable[c] else self._recovery_units(pose)
+        self.movable[c] = rec is not None
+        self.ready_pose[c] = self.tracks[rec[-1]].end_pose if rec else pose if rec is not None else ""
+        self.ready_frames[c] = sum(self.tracks[u].frames - 1 for u in rec) if rec else 0
+
     def _hold(self, c: int, t: int, pose3: np.ndarray, pose: str) -> None:
         """Character ``c`` appears at ``t`` standing at ``pose3`` (standard pose ``pose``)."""
         self.enter[c] = t
-        self.pose[c] = pose
+        self._set_pose(c, pose)
         pts = self._still_points(pose3, pose)
         self.root[c, t:] = pose3
         self.torso[c, t:] = pts
+        self.disc[c, t:] = torso_discs(pts)
         self.busy_until[c] = t
         self._register(c, t)
 
     def _still_points(self, pose3: np.ndarray, pose: str) -> np.ndarray:
         """Torso points of a character standing in ``pose`` at ground pose ``pose3``."""
-        for d in self.data:
-            for k in range(2):
-                if d.start_pose[k] == pose:
-                    m = _align(pose3, d.root[0, k])
-                    return _place_points(m, d.torso[0, k].astype(np.float64)).astype(np.float32)
-        p = np.array([[0.0, 0.95, 0.0], [0.0, 1.45, 0.0]])
-        return _place_points(np.array(pose3, float), p).astype(np.float32)
+        local = self._still.get(pose)
+        if local is None:
+            local = np.array([[0.0, 0.95, 0.0], [0.0, 1.45, 0.0]])
+            for d in self.data:
+                k = 0 if d.start_pose[0] == pose else 1 if d.start_pose[1] == pose else -1
+                if k >= 0:
+                    m = _align(np.zeros(3), d.root[0, k])
+                    local = _place_points(m, d.torso[0, k].astype(np.float64))
+                    break
+            self._still[pose] = local
+        return _place_points(np.asarray(pose3, float), local).astype(np.float32)
 
     def _push(self, c: int, frame: int, priority: int = 1) -> None:
+        """Schedule ``c``'s next decision (only its latest one stays live)."""
         pr = 0 if (self.hero and c == 0) else priority
+        self.token[c] += 1
         heapq.heappush(self._queue, (int(frame), pr, self._seq, c, int(self.token[c])))
         self._seq += 1
 
     def _register(self, c: int, t: int) -> None:
-        r = self.root[c, t:]
-        xz = r[:, :2]
-        xz = xz[~np.isnan(xz[:, 0])]
-        if len(xz) == 0:
+        """Grid-register ``c`` by the box of its future from ``t`` (after busy_until it holds one pose)."""
+        hi = min(self.len, max(int(self.busy_until[c]), t) + 1)
+        xz = self.root[c, t:hi, :2]
+        lo_xy = np.nanmin(xz, axis=0) if xz.size else np.array([np.nan, np.nan])
+        if np.isnan(lo_xy[0]):
             self.grid.remove(c)
             return
-        self.grid.update(c, xz.min(axis=0) - 0.6, xz.max(axis=0) + 0.6)
+        hi_xy = np.nanmax(xz, axis=0)
+        self.grid.update(c, lo_xy - 0.6, hi_xy + 0.6)
 
     # --- public API -------------------------------------------------------------
     def step(self, seconds: float) -> list[SceneEvent]:
@@ -293,7 +531,7 @@ class Composer:
         n0 = len(self.events)
         while self._queue and self._queue[0][0] <= stop:
             frame, _pr, _seq, c, tok = heapq.heappop(self._queue)
-            if tok != self.token[c] or self.busy_until[c] > frame:
+            if tok != self.token[c]:
                 continue
             self.now = frame
             self._decide(c, frame)
@@ -308,6 +546,9 @@ class Composer:
         """Change the action preferences from the current time on (a dict or a (time_s, dict) schedule)."""
         self.scorer.set_preferences(prefer, now=self.now / self.fps)
 
+    def _name(self, c: int) -> str:
+        return "hero" if (self.hero and c == 0) else f"char_{c:04d}"
+
     def scene(self) -> Scene:
         """The composed scene so far (commitments that run past the end are clipped)."""
         chars = []
@@ -319,182 +560,372 @@ class Composer:
                 cnt = s.count if s.count is not None else self.tracks[s.unit].frames - s.first
                 cnt = min(cnt, self.frames - s.start)
                 segs.append(Segment(s.unit, s.start, s.x, s.z, s.yaw, s.first, cnt, s.patch))
-            name = "hero" if (self.hero and c == 0) else f"char_{c:04d}"
-            if self.enter[c] >= 0 and self.enter[c] < self.frames:
-                chars.append(SceneCharacter(name, segs, enter=self.enter[c]))
-        names = {c: ("hero" if (self.hero and c == 0) else f"char_{c:04d}") for c in range(self.n)}
-        events = [SceneEvent(e.patch, tuple(names[int(x)] for x in e.characters), e.start, min(e.end, self.frames - 1),
-                             e.join) for e in self.events if e.start < self.frames]
+            if 0 <= self.enter[c] < self.frames:
+                chars.append(SceneCharacter(self._name(c), segs, enter=int(self.enter[c])))
+        events = [SceneEvent(e.patch, tuple(self._name(int(x)) for x in e.characters), e.start,
+                             min(e.end, self.frames - 1), e.join) for e in self.events if e.start < self.frames]
         meta = {"stats": {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.stats.items()},
                 "weights": list(self.scorer.weights), "hero": self.hero}
         return Scene(self.fps, self.frames, chars, events, self.arena, self.seed, self.library.name, meta)
 
     # --- decisions ----------------------------------------------------------------
-    def _free(self, c: int, t: int) -> bool:
-        return self.enter[c] >= 0 and self.busy_until[c] <= t
-
     def _pose_at(self, c: int, t: int) -> np.ndarray:
         return self.root[c, min(t, self.len - 1)]
-
-    def _free_near(self, p: np.ndarray, t: int, exclude: set[int], radius: float = MOVER_RADIUS) -> list[int]:
-        near = self.grid.query(p[:2] - radius, p[:2] + radius)
-        out = []
-        for m in sorted(near):
-            if m in exclude or not self._free(m, t) or self.moves.get(self.pose[m]) is None:
-                continue
-            if self.hero and m == 0:
-                continue
-            q = self._pose_at(m, t)
-            dist = float(np.hypot(q[0] - p[0], q[1] - p[1]))
-            if dist <= radius:
-                out.append((dist, m))
-        out.sort()
-        return [m for _, m in out[:MAX_MOVERS]]
 
     def _role_slot(self, cand_patch: int, m: np.ndarray, role: int) -> np.ndarray:
         return _compose_pose(m, self.data[cand_patch].root[0, role - 1])
 
-    def _candidates(self, c: int, t: int) -> list[_Candidate]:
-        out: list[_Candidate] = []
+    def _pool(self, lo: np.ndarray, hi: np.ndarray, until: int, exclude: Sequence[int],
+              only: int | None = None) -> np.ndarray:
+        """Characters that can be brought somewhere in box [lo, hi]: entered, able to walk, free by ``until``.
+
+        Nobody brings the hero over; the hero's own opponents (``exclude`` has
+        the hero) come from its challengers.
+        """
+        if only is not None:
+            idx = np.array([only], np.int64)
+        else:
+            near = self.grid.query(lo, hi)
+            if not near:
+                return self._none
+            idx = np.fromiter(sorted(near), np.int64, len(near))
+        ok = (self.enter[idx] >= 0) & self.movable[idx] & (self.busy_until[idx] <= until)
+        for x in exclude:
+            ok &= idx != x
+        if self.hero:
+            ok &= self.challenger[idx] if 0 in exclude else idx != 0
+        return idx[ok]
+
+    def _nearest(self, slots: np.ndarray, pool: np.ndarray, t: int, radius: float, k: int):
+        """Per slot (S, 3), up to ``k`` nearest of ``pool`` within ``radius``: (slot index, mover, free frame, pose)."""
+        free = np.maximum(self.busy_until[pool], t)
+        q = self.root[pool, np.minimum(free, self.len - 1)]                         # (M, 3)
+        d = np.hypot(slots[:, None, 0] - q[None, :, 0], slots[:, None, 1] - q[None, :, 1])   # (S, M)
+        k = min(k, pool.size)
+        nearest = np.argsort(d, axis=1, kind="stable")[:, :k] if k < pool.size else \
+            np.broadcast_to(np.arange(pool.size), d.shape)
+        si = np.repeat(np.arange(slots.shape[0]), k)
+        mi = nearest.ravel()
+        ok = d[si, mi] <= radius
+        return si[ok], pool[mi[ok]], free[mi[ok]], q[mi[ok]]
+
+    def _travel(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Seconds a planned walk from ``start`` to ``target`` (..., 3) takes, about.
+
+        The rough turn-walk-turn estimate, corrected for walks coming in whole
+        units (fitted on the planner's walks: about two units more, and the
+        trims make turns a little cheaper).
+        """
+        est = travel_estimate(start, target)
+        return np.where(est > 0.3, 0.8 * est + 2.0 * self._unit_seconds, est)
+
+    def _patience(self, c: int, t: int) -> float:
+        """Seconds ``c`` (free) will wait for a new partner to walk over: the longer it stood, the longer."""
+        return max(MAX_WAIT, (t - float(self.busy_until[c])) / self.fps)
+
+    def _ready(self, mv: np.ndarray) -> np.ndarray:
+        return np.array([self.ready_pose[x] for x in mv], object)
+
+    def _temporal_block(self, c: int, t: int, last: _Instance, only: int | None = None) -> list[_Block]:
+        """Successors of ``last`` (temporal rows) in which ``c`` carries on (``only``: with that newcomer)."""
         hero_c = self.hero and c == 0
-        last = self.last[c]
-        if last is not None and last.end == t and not last.extended:
-            role_c = 1 if last.chars[0] == c else 2
-            other = last.chars[2 - role_c]
-            rows = self._succ.get((last.patch, TEMPORAL), np.zeros(0, np.int64))
-            rows = rows[np.any(self.table.character_map[rows] == role_c, axis=1)]
-            both = np.all(self.table.character_map[rows] != NEWCOMER, axis=1)
-            if np.count_nonzero(~both) > MAX_ROWS:
-                # rows where both carry on need no walking and are cheap to test, so all of them stay; the
-                # newcomer rows are pre-ranked by Eq. 1 without the density term (10 against 1000 and 10000)
-                new = rows[~both]
-                pre = self.scorer.score(self.table.target[new], np.zeros(len(new)), t / self.fps)
-                rows = np.concatenate([rows[both], new[np.argsort(-pre, kind="stable")[:MAX_ROWS]]])
-            for row in rows:
-                cmap = self.table.character_map[row]
-                if role_c not in cmap:
-                    continue
-                b = int(self.table.target[row])
-                m = _compose_pose(last.m, self.table.placement[row].astype(np.float64))
-                start = last.start + int(round(float(self.table.time_offset[row]) * self.fps))
-                start = max(start, t)
-                if cmap[0] != NEWCOMER and cmap[1] != NEWCOMER:
-                    if hero_c or not self._free(other, t) or (self.hero and other == 0):
-                        continue
-                    roles = {1: last.chars[cmap[0] - 1], 2: last.chars[cmap[1] - 1]}
-                    m = self._fit(b, roles, last.end)
-                    out.append(_Candidate(b, start, m, roles, {}, "temporal"))
-                    continue
-                j = 1 if cmap[0] == NEWCOMER else 2
-                # the one who carries on continues exactly from where A left it
-                m = _align(self._pose_at(c, last.end), self.data[b].root[0, 2 - j])
-                slot = self._role_slot(b, m, j)
-                excl = {c} | ({other} if hero_c else set())
-                for mv in self._free_near(slot, t, excl):
-                    if self.pose[mv] != self.data[b].start_pose[j - 1] and self.pose[mv] not in self.moves:
-                        continue
-                    out.append(_Candidate(b, start, m, {3 - j: c, j: mv}, {mv: j}, "temporal"))
-        # spatial: join an ongoing patch nearby through one of its characters
-        p = self._pose_at(c, t)
+        role_c = 1 if last.chars[0] == c else 2
+        other = last.chars[2 - role_c]
+        end = last.end
+        out = []
+        # both carry on: no walking, the other must still be free to (it plays A to its end)
+        if only is None and not (self.hero and (c == 0 or other == 0)) and self.busy_until[other] == end \
+                and self.last[other] is last:
+            rows = self._rows(last.patch, TEMPORAL, -role_c)
+            if rows.size:
+                cm = self.table.character_map[rows]
+                chars = np.asarray(last.chars, np.int64)
+                start = np.maximum(last.start + self._row_start[rows], max(t, end))
+                out.append(_Block(1, self.table.target[rows], start, _compose_pose(last.m, self._row_m[rows]),
+                                  chars[cm[:, 0] - 1], chars[cm[:, 1] - 1], np.full(rows.size, -1),
+                                  (start - max(t, end)) / self.fps))
+        rows = self._rows(last.patch, TEMPORAL, role_c)
+        if rows.size > MAX_ROWS:
+            # pre-ranked by Eq. 1 without the density term (10 against 1000 and 10000)
+            pre = self.scorer.score(self.table.target[rows], np.zeros(rows.size), t / self.fps)
+            rows = rows[np.argsort(-pre, kind="stable")[:MAX_ROWS]]
+        if not rows.size:
+            return out
+        b = self.table.target[rows]
+        j = self._row_new[rows]
+        slots = _compose_pose(last.m, self._row_slot[rows])
+        base = np.maximum(last.start + self._row_start[rows], max(t, end))
+        radius = HERO_RADIUS if hero_c else MOVER_RADIUS
+        excl = (c, other, *self._resting()) if hero_c else (c,)
+        slack = self._hero_wait if self.hero and (hero_c or only is not None) else self._slack
+        pool = self._pool(slots[:, :2].min(0) - radius, slots[:, :2].max(0) + radius, int(base.max()) + slack,
+                          excl, only)
+        if not pool.size:
+            return out
+        si, mv, free, q = self._nearest(slots, pool, t, radius, MAX_MOVERS)
+        ok = (free <= base[si] + slack) & (self._start_pose[b[si], j[si] - 1] == self._ready(mv))
+        si, mv, free, q = si[ok], mv[ok], free[ok], q[ok]
+        if si.size:
+            walk = self._travel(q, slots[si]) + self.ready_frames[mv] / self.fps
+            launch = np.maximum(base[si], free + np.round(walk * self.fps))
+            delay = (launch - base[si]) / self.fps + walk
+            r1 = np.where(j[si] == 1, mv, c)
+            r2 = np.where(j[si] == 1, c, mv)
+            m = _compose_pose(last.m, self._row_m[rows[si]])
+            out.append(_Block(1, b[si], base[si], m, r1, r2, mv, delay, walk=walk))
+        return out
+
+    def _spatial_blocks(self, c: int, t: int, free_c: int, p: np.ndarray) -> list[_Block]:
+        """Join an ongoing patch nearby through one of its characters (c walks to the newcomer's slot)."""
+        out = []
+        if not self.walkable[c] or (self.hero and c == 0):
+            return out
         near = self.grid.query(p[:2] - MOVER_RADIUS, p[:2] + MOVER_RADIUS)
+        if not near:
+            return out
+        idx = np.fromiter(near, np.int64, len(near))
+        latest = self._joinable[idx]
+        # a patch's newcomer slots lie within _slot_reach of its characters at any of its frames: skip the
+        # patches c cannot reach in time even walking straight there (a lower bound of _travel)
+        q = self.root[idx, min(free_c, self.len - 1)]
+        d = np.maximum(np.hypot(q[:, 0] - p[0], q[:, 1] - p[1]) - self._slot_reach, 0.0)
+        least = (0.8 * d / 0.6 + 2.0 * self._unit_seconds) * self.fps
+        ok = (latest > free_c) & (least <= latest - free_c + self.fps)
+        if not ok.any():
+            return out
         seen: set[int] = set()
-        for o in sorted(near):
+        for o in np.sort(idx[ok]):
             inst = self.last[o]
-            if inst is None or id(inst) in seen or inst.extended or c in inst.chars or inst.end <= t:
+            if inst is None or id(inst) in seen or inst.extended or c in inst.chars or inst.end <= free_c:
                 continue
             seen.add(id(inst))
-            for row in self._succ.get((inst.patch, SPATIAL), ())[:MAX_ROWS]:
-                cmap = self.table.character_map[row]
-                b = int(self.table.target[row])
-                start = inst.start + int(round(float(self.table.time_offset[row]) * self.fps))
-                if start <= t:
-                    continue
-                j = 1 if cmap[0] == NEWCOMER else 2
-                shared = inst.chars[int(cmap[2 - j]) - 1]
-                if self.busy_until[shared] != inst.end:
-                    continue
-                # the shared character takes over exactly from where its ongoing patch has it at the launch
-                m = _align(self._pose_at(shared, start), self.data[b].root[0, 2 - j])
-                slot = self._role_slot(b, m, j)
-                if travel_estimate(p, slot) * self.fps > start - t + self.fps:
-                    continue
-                if self.data[b].start_pose[j - 1] != self.pose[c] and self.pose[c] not in self.moves:
-                    continue
-                out.append(_Candidate(b, start, m, {3 - j: shared, j: c}, {c: j}, "spatial", shared, inst))
-        if not out or (last is None or last.end != t):
-            out += self._new_pairs(c, t, p)
+            if self.hero and 0 in inst.chars and c in self._resting():
+                continue
+            rows = self._rows(inst.patch, SPATIAL, 0)[:MAX_ROWS]
+            start = inst.start + self._row_start[rows]
+            shared = np.asarray(inst.chars, np.int64)[self._row_stay[rows] - 1]
+            j = self._row_new[rows]
+            b = self.table.target[rows]
+            ok = (start > free_c) & (self.busy_until[shared] == inst.end)
+            ok &= self._start_pose[b, j - 1] == self.pose[c]
+            if not ok.any():
+                continue
+            rows, start, shared, j, b = rows[ok], start[ok], shared[ok], j[ok], b[ok]
+            slots = _compose_pose(inst.m, self._row_slot[rows])
+            walk = self._travel(p, slots)
+            ok = walk * self.fps <= start - free_c + self.fps
+            if not ok.any():
+                continue
+            rows, start, shared, j, b, walk = rows[ok], start[ok], shared[ok], j[ok], b[ok], walk[ok]
+            r1 = np.where(j == 1, c, shared)
+            r2 = np.where(j == 1, shared, c)
+            out.append(_Block(2, b, start, _compose_pose(inst.m, self._row_m[rows]), r1, r2, np.full(rows.size, c),
+                              walk, inst, shared, walk))
         return out
 
-    def _new_pairs(self, c: int, t: int, p: np.ndarray) -> list[_Candidate]:
+    def _new_block(self, c: int, t: int, p: np.ndarray, only: int | None = None) -> list[_Block]:
         """c stays, a free character nearby is brought to the patch whose start configuration is nearest (Eq. 3)."""
+        hero_c = self.hero and c == 0
+        excl = [c]
+        if hero_c:
+            excl += self._resting()
+        radius = HERO_RADIUS if hero_c else MOVER_RADIUS
+        start = max(t, int(self.busy_until[c]))
+        slack = self._hero_wait if self.hero and (hero_c or only is not None) else self._slack
+        pool = self._pool(p[:2] - radius, p[:2] + radius, start + slack, excl, only)
+        if not pool.size:
+            return []
+        _si, mv, free, q = self._nearest(p[None], pool, t, radius, MAX_MOVERS)
+        if not mv.size:
+            return []
         out = []
-        excl = {c}
-        if self.hero and c == 0 and self.prev_opponent[0] >= 0:
-            excl.add(self.prev_opponent[0])
-        for mv in self._free_near(p, t, excl):
-            q = self._pose_at(mv, t)
-            for role in (1, 2):
-                cur = relative_configuration(p, q) if role == 1 else relative_configuration(q, p)
-                ok = np.array([d.start_pose[role - 1] == self.pose[c] for d in self.data])
-                idx = np.nonzero(ok)[0]
-                if not idx.size:
-                    continue
-                f = configuration_distance(cur, self.start_configs[idx])
-                for b in idx[np.argsort(f, kind="stable")[:NEW_PATCHES // 2]]:
-                    m = _align(p, self.data[b].root[0, role - 1])
-                    out.append(_Candidate(int(b), t, m, {role: c, 3 - role: mv}, {mv: 3 - role}, "new"))
+        k = NEW_PATCHES // 2
+        ready = self._ready(mv)
+        for role in (1, 2):
+            cur = relative_configuration(p, q) if role == 1 else relative_configuration(q, p)   # (M, 3)
+            ok_c = self._start_pose[:, role - 1] == self.pose[c]
+            if not ok_c.any():
+                continue
+            f = configuration_distance(cur[:, None, :], self.start_configs[None, :, :])          # (M, P)
+            valid = ok_c[None, :] & (self._start_pose[None, :, 2 - role] == ready[:, None])
+            f = np.where(valid, f, np.inf)
+            best = np.argsort(f, axis=1, kind="stable")[:, :k]
+            mi = np.repeat(np.arange(mv.size), best.shape[1])
+            b = best.ravel()
+            ok = np.isfinite(f[mi, b])
+            mi, b = mi[ok], b[ok]
+            if not b.size:
+                continue
+            local = self._start_local[b]                                                       # (K, 2, 3)
+            m = _align(p, local[:, role - 1])
+            slots = _compose_pose(m, local[:, 2 - role])
+            walk = self._travel(q[mi], slots) + self.ready_frames[mv[mi]] / self.fps
+            launch = np.maximum(start, free[mi] + np.round(walk * self.fps))
+            delay = (launch - start) / self.fps + walk
+            r1 = np.full(b.size, c) if role == 1 else mv[mi]
+            r2 = mv[mi] if role == 1 else np.full(b.size, c)
+            out.append(_Block(0, b, np.full(b.size, start), m, r1, r2, mv[mi], delay, walk=walk))
         return out
 
-    def _fit(self, b: int, roles: dict[int, int], t: int) -> np.ndarray:
-        """Placement of patch ``b`` closest to where both its characters stand at ``t`` (2-D Procrustes).
+    def _candidates(self, c: int, t: int) -> list[_Block]:
+        free_c = max(t, int(self.busy_until[c]))
+        ahead = t < free_c
+        last = self.last[c]
+        p = self._pose_at(c, free_c)
+        if self.challenger[c]:
+            return self._challenge(c, t, free_c, p)
+        out: list[_Block] = []
+        # c has not moved since its last patch ended (it may have waited), so that patch's successors apply
+        cont = last is not None and last.end == self.busy_until[c] and not last.extended
+        if cont:
+            out += self._temporal_block(c, t, last)
+        out += self._spatial_blocks(c, t, free_c, p)
+        if not ahead and (not out or not cont or last.end < t):
+            out += self._new_block(c, t, p)
+        return out
 
-        Temporal matches agree only within the table's tolerances; splitting the
-        residual between the two characters halves the step either one takes.
+    def _resting(self) -> list[int]:
+        """Hero mode: the hero's last opponents, who wait for others to have their turn first."""
+        k = min(HERO_REST, int(self.challenger.sum()) // 2)      # a lone challenger takes the hero on again
+        return self._hero_recent[-k:] if k else []
+
+    def _challenge(self, c: int, t: int, free_c: int, p: np.ndarray) -> list[_Block]:
+        """Hero mode, ``c`` near the hero: it only takes the hero on (who waits for it), next or joining in."""
+        out: list[_Block] = []
+        if not self.movable[c] or c in self._resting():
+            return out
+        h, fh = self.last[0], int(self.busy_until[0])
+        if fh <= free_c + self._hero_wait:
+            if h is not None and h.end == fh and not h.extended and c not in h.chars:
+                out += self._temporal_block(0, t, h, only=c)
+            elif h is None and self.walkable[0]:
+                out += self._new_block(0, t, self._pose_at(0, max(t, fh)), only=c)
+        out += [k for k in self._spatial_blocks(c, t, free_c, p) if 0 in k.source[0].chars]
+        return out
+
+    def _rank(self, blocks: list[_Block], c: int, t: int) -> tuple[np.ndarray, dict]:
+        """Eq. 1 minus the wait term (plus hero mode's new-opponent term) for all candidates, best first.
+
+        Candidates whose estimated wait for their mover is over the cap are
+        dropped before anything is planned (``_try`` applies the cap exactly).
         """
-        local = self.data[b].root[0]                                   # (2, 3)
-        world = np.array([self._pose_at(roles[r], t) for r in (1, 2)])
-        dyaw = wrap_angle(world[:, 2] - local[:, 2])
-        yaw = float(np.arctan2(np.sin(dyaw).sum(), np.cos(dyaw).sum()))
-        x, z = _rot_xz(local[:, 0], local[:, 1], yaw)
-        off = world[:, :2] - np.stack([x, z], axis=-1)
-        return np.array([*off.mean(axis=0), yaw])
-
-    def _density(self, cand: _Candidate) -> float:
-        d = self.data[cand.patch]
-        centre = _compose_pose(cand.m, d.root[0].mean(axis=0))
-        near = self.grid.query(centre[:2] - DENSITY_RADIUS, centre[:2] + DENSITY_RADIUS)
-        near -= set(cand.roles.values())
-        if not near:
-            return 0.0
-        idx = np.array(sorted(near))
-        q = self.root[idx, min(cand.start, self.len - 1), :2]
-        dist = np.hypot(q[:, 0] - centre[0], q[:, 1] - centre[1])
-        return float(np.sum(dist <= DENSITY_RADIUS))
+        cat = {f: np.concatenate([getattr(k, f) for k in blocks]) for f in
+               ("join", "b", "start", "r1", "r2", "mover", "delay", "walk", "shared")}
+        cat["m"] = np.concatenate([k.m for k in blocks])
+        cat["source"] = [s for k in blocks for s in k.source]
+        hero = (cat["r1"] == 0) | (cat["r2"] == 0) if self.hero else np.zeros(cat["b"].size, bool)
+        cap = np.where(hero, HERO_MAX_WAIT, np.where(cat["join"] == 0, self._patience(c, t), MAX_WAIT))
+        keep = np.nonzero(cat["delay"] - cat["walk"] <= cap + 1e-9)[0]
+        if keep.size < cat["b"].size:
+            cat = {k: (v[keep] if isinstance(v, np.ndarray) else [v[i] for i in keep]) for k, v in cat.items()}
+            hero = hero[keep]
+        b, m = cat["b"], cat["m"]
+        if not b.size:
+            return np.zeros(0, np.int64), cat | {"score": np.zeros(0)}
+        centres = _compose_pose(m, self._centres[b])
+        # density: characters (other than the candidate's own) within DENSITY_RADIUS of where it plays
+        lo = centres[:, :2].min(0) - DENSITY_RADIUS
+        hi = centres[:, :2].max(0) + DENSITY_RADIUS
+        near = self.grid.query(lo, hi)
+        if near:
+            idx = np.fromiter(sorted(near), np.int64, len(near))
+            q = self.root[idx[None, :], np.minimum(cat["start"], self.len - 1)[:, None], :2]        # (K, M, 2)
+            dd = np.hypot(q[..., 0] - centres[:, None, 0], q[..., 1] - centres[:, None, 1])
+            own = (idx[None, :] == cat["r1"][:, None]) | (idx[None, :] == cat["r2"][:, None])
+            dens = np.sum((dd <= DENSITY_RADIUS) & ~own, axis=1).astype(float)
+        else:
+            dens = np.zeros(b.size)
+        bonus = 0.0
+        if self.hero:
+            # an opponent the hero has not met scores more
+            opp = np.where(cat["r1"] == 0, cat["r2"], np.where(cat["r2"] == 0, cat["r1"], -1))
+            new = np.array([o >= 0 and o not in self.opponents[0] for o in opp], bool)
+            bonus = HERO_NEW_WEIGHT * new
+        # preferences as they stand when c's next patch can launch (a lookahead decides ahead of that)
+        when = max(t, int(self.busy_until[c])) / self.fps
+        scores = self.scorer.score(b, dens, when) - WAIT_WEIGHT * cat["delay"] + bonus
+        tie = self.rng.random(b.size)
+        order = np.lexsort((tie, cat["start"], -np.round(scores, 6)))
+        return order, cat | {"score": scores}
 
     def _decide(self, c: int, t: int) -> None:
         self.stats["decisions"] += 1
         if self.enter[c] < 0:
             self._enter(c, t)
             return
-        cands = self._candidates(c, t)
-        if cands:
-            dens = np.array([self._density(k) for k in cands])
-            scores = self.scorer.score(np.array([k.patch for k in cands]), dens, t / self.fps)
-            # Eq. 1 ignores time; a small wait term keeps crowds fighting rather than walking
-            delay = np.array([max(k.start - t, 0) / self.fps + max(
-                (travel_estimate(self._pose_at(mv, t), self._role_slot(k.patch, k.m, r)) for mv, r in k.movers.items()),
-                default=0.0) for k in cands])
-            scores = scores - WAIT_WEIGHT * delay
-            tie = self.rng.random(len(cands))
-            order = np.lexsort((tie, [k.start for k in cands], -np.round(scores, 6)))
+        ahead = t < self.busy_until[c]
+        blocks = self._candidates(c, t)
+        if blocks and sum(len(k.b) for k in blocks):
+            order, cat = self._rank(blocks, c, t)
             for i in order[:MAX_CHECKS]:
-                cands[i].score = float(scores[i])
-                if self._try(cands[i], t):
+                roles = {1: int(cat["r1"][i]), 2: int(cat["r2"][i])}
+                mv = int(cat["mover"][i])
+                movers = {mv: 1 if roles[1] == mv else 2} if mv >= 0 else {}
+                cand = _Candidate(int(cat["b"][i]), int(cat["start"][i]), cat["m"][i], roles, movers,
+                                  _JOINS[int(cat["join"][i])], int(cat["shared"][i]), cat["source"][i],
+                                  float(cat["score"][i]))
+                if self._try(cand, t):
                     return
-        if self.moves.get(self.pose[c]) is None and self._recover(c, t):
+        if ahead:
+            # nothing to join yet: look again once the current patch ends
+            self._push(c, int(self.busy_until[c]))
             return
-        self.token[c] += 1
-        self._push(c, t + RETRY_FRAMES)
+        if not self.walkable[c] and self._recover(c, t):
+            return
+        if self.challenger[c] and self._approach(c, t):
+            return
+        # back off while nothing works out here: the neighbourhood changes at the pace of patches
+        self._fails[c] += 1
+        self._push(c, t + min(RETRY_FRAMES * self._fails[c], MAX_RETRY_FRAMES))
+
+    def _approach(self, c: int, t: int) -> bool:
+        """Hero mode: a free challenger takes its place around the hero.
+
+        The next patch's newcomer slot is in front of the hero (about where its
+        last opponent stood), so challengers wait on an arc in front of it,
+        facing it; the ones that just had their turn step out of that arc.
+        """
+        if not self.walkable[c] or self.enter[0] < 0:
+            return False
+        p = self._pose_at(c, t)
+        h = self._pose_at(0, max(t, int(self.busy_until[0])))
+        dx, dz = p[0] - h[0], p[1] - h[1]
+        r = float(np.hypot(dx, dz))
+        rel = float(wrap_angle(np.arctan2(dx, dz) - h[2]))
+        facing = abs(float(wrap_angle(np.arctan2(-dx, -dz) - p[2]))) <= np.radians(40.0)
+        resting = c in self._resting()
+        lo, hi = HERO_RING
+        if resting:
+            ok = r >= lo and abs(rel) >= HERO_FRONT
+            angles = np.sign(rel or 1.0) * np.radians([100.0, 130.0, 160.0])
+        else:
+            ok = lo <= r <= hi and abs(rel) <= HERO_FRONT and facing
+            angles = np.clip(rel, -HERO_FRONT, HERO_FRONT) + np.radians([0.0, -20.0, 20.0, -40.0, 40.0])
+            angles = np.unique(np.clip(angles, -HERO_FRONT, HERO_FRONT))
+            angles = angles[np.argsort(np.abs(angles - rel), kind="stable")]     # nearest spots first
+        if ok:
+            return False
+        w, d = self.arena
+        rr = float(np.clip(r, lo, 0.5 * (lo + hi)))
+        for a in angles:
+            x = float(np.clip(h[0] + rr * np.sin(h[2] + a), 0.5, w - 0.5))
+            z = float(np.clip(h[1] + rr * np.cos(h[2] + a), 0.5, d - 0.5))
+            target = np.array([x, z, float(np.arctan2(h[0] - x, h[1] - z))])
+            eta = t + int(self._travel(p, target) * self.fps)
+            plan = self._mover_plan(c, p, target, t, eta)
+            if plan is None or not plan[0]:
+                continue
+            root, tor, segs = self._loco_points(plan[0], p, plan[1])
+            end = t + root.shape[0] - 1
+            if end >= self.len:
+                return False
+            disc = torso_discs(tor)
+            if self._collides([c], {c: t}, {c: tor}, {c: disc}, end, {c: root}):
+                self.stats["rejected_collision"] += 1
+                continue
+            self._occupy(c, t, root, tor, segs, self.pose[c], disc)
+            return True
+        return False
 
     def _recovery_units(self, pose: str) -> list[str] | None:
         """Shortest unit chain (breadth first, by name) from ``pose`` to a pose the locomotion planner can walk from."""
@@ -529,30 +960,53 @@ class Composer:
             return False
         root, tor, segs = self._loco_points(names, self._pose_at(c, t))
         end = t + root.shape[0] - 1
-        if end >= self.len or self._collides({c: root}, {c: tor}, {c: t}, end, {}):
+        if end >= self.len:
             return False
-        self._occupy(c, t, root, tor, segs, self.tracks[names[-1]].end_pose)
+        disc = torso_discs(tor)
+        if self._collides([c], {c: t}, {c: tor}, {c: disc}, end):
+            self.stats["rejected_collision"] += 1
+            return False
+        self._occupy(c, t, root, tor, segs, self.tracks[names[-1]].end_pose, disc)
         self.stats["recoveries"] += 1
         return True
 
-    def _occupy(self, c: int, t: int, root: np.ndarray, tor: np.ndarray, segs: list, pose: str) -> None:
+    def _occupy(self, c: int, t: int, root: np.ndarray, tor: np.ndarray, segs: list, pose: str,
+                disc: np.ndarray | None = None) -> None:
         """Commit a solo (non-interaction) motion of ``c`` from frame ``t``."""
         end = min(self.len - 1, t + root.shape[0] - 1)
         n = end - t + 1
-        self.root[c, t:end + 1] = root[:n]
-        self.torso[c, t:end + 1] = tor[:n]
-        self.root[c, end + 1:] = root[n - 1]
-        self.torso[c, end + 1:] = tor[n - 1]
+        disc = torso_discs(tor) if disc is None else disc
+        self._write(c, t, end, root[:n], tor[:n], disc[:n])
         for unit, rel, r, count in segs:
             self.segments[c].append(Segment(unit, t + rel, float(r[0]), float(r[1]), float(r[2]), 0, count, None))
         self.busy_until[c] = end
-        self.pose[c] = pose
+        self._fails[c] = 0
+        self._set_pose(c, pose)
         self.last[c] = None
-        self.token[c] += 1
+        self._joinable[c] = -1
         self._register(c, t)
         self._push(c, end)
 
+    def _write(self, c: int, f0: int, end: int, root: np.ndarray, tor: np.ndarray, disc: np.ndarray) -> None:
+        """c's timeline from f0 to end, then its last pose held to the end of the arrays."""
+        self.root[c, f0:end + 1] = root
+        self.torso[c, f0:end + 1] = tor
+        self.disc[c, f0:end + 1] = disc
+        self.root[c, end + 1:] = root[-1]
+        self.torso[c, end + 1:] = tor[-1]
+        self.disc[c, end + 1:] = disc[-1]
+
     # --- planning a candidate ---------------------------------------------------------
+    def _unit_local(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A unit's root (F, 3: x, z, heading) and torso points (F, 2, 3) in its start frame, cached."""
+        got = self._loco_cache.get(name)
+        if got is None:
+            tr = self.tracks[name]
+            root = np.stack([tr.points[:, P["root"], 0], tr.points[:, P["root"], 2], tr.heading], -1)
+            got = (root, tr.points[:, TORSO].astype(np.float64), tr.end)
+            self._loco_cache[name] = got
+        return got
+
     def _loco_points(self, names: list[str], start3: np.ndarray,
                      yaws: list[float] | None = None) -> tuple[np.ndarray, np.ndarray, list]:
         """Root (n, 3) and torso (n, 2, 3) of a chain of locomotion units from ``start3``, and its segments.
@@ -564,142 +1018,218 @@ class Composer:
         roots, tors, segs = [], [], []
         rel = 0
         for k, (name, dy) in enumerate(zip(names, yaws, strict=True)):
-            tr = self.tracks[name]
+            lroot, ltor, _ = self._unit_local(name)
             pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2] + dy))])
-            pts = _place_points(pose, tr.points)
-            root = np.stack([pts[:, P["root"], 0], pts[:, P["root"], 2], wrap_angle(tr.heading + pose[2])], -1)
-            segs.append((name, rel, pose.copy(), tr.frames))
+            c, s = np.cos(pose[2]), np.sin(pose[2])
             sl = slice(1 if k else 0, None)
-            roots.append(root[sl])
-            tors.append(pts[sl][:, TORSO])
-            rel += tr.frames - 1
+            r = lroot[sl]
+            q = ltor[sl]
+            root = np.stack([c * r[:, 0] + s * r[:, 1] + pose[0], -s * r[:, 0] + c * r[:, 1] + pose[1],
+                             wrap_angle(r[:, 2] + pose[2])], -1)
+            tor = np.stack([c * q[..., 0] + s * q[..., 2] + pose[0], q[..., 1],
+                            -s * q[..., 0] + c * q[..., 2] + pose[1]], -1)
+            segs.append((name, rel, pose.copy(), lroot.shape[0]))
+            roots.append(root)
+            tors.append(tor)
+            rel += lroot.shape[0] - 1
             pose = root[-1]
         return np.concatenate(roots), np.concatenate(tors).astype(np.float32), segs
+
+    def _mover_plan(self, mv: int, src: np.ndarray, target: np.ndarray, t0: int,
+                    t1: int) -> tuple[list[str], list[float], int] | None:
+        """The seed's locomotion planner for a character brought to ``target``: to the nearest standard pose
+        it can walk in (getting up first when it is down), then unit by unit to the target.
+
+        The walk keeps clear of where the characters near its way are between
+        ``t0`` (it sets off) and ``t1`` (about when it arrives). (units, their
+        junction yaws, frames it takes) — no units when it is already there — or None.
+        """
+        rec = [] if self.walkable[mv] else (self._recovery_units(self.pose[mv]) or [])
+        start = src
+        if rec:
+            start = self._loco_points(rec, src)[0][-1]
+        moves = self.moves.get(self.ready_pose[mv])
+        if moves is None:
+            return None
+        lo = np.minimum(start[:2], target[:2]) - 1.0
+        hi = np.maximum(start[:2], target[:2]) + 1.0
+        near = self.grid.query(lo, hi)
+        near.discard(mv)
+        obstacles = None
+        if near:
+            idx = np.fromiter(sorted(near), np.int64, len(near))
+            times = np.minimum(np.array([t0, (t0 + t1) // 2, t1]), self.len - 1)
+            obstacles = self.disc[idx[:, None], times[None, :], :2].reshape(-1, 2)
+            obstacles = obstacles[~np.isnan(obstacles[:, 0])]
+        seq = plan_path(start, target, moves, obstacles=obstacles)
+        if seq is None:
+            return None
+        names = rec + [moves.names[i] for i in seq]
+        frames = sum(self.tracks[u].frames - 1 for u in names)
+        return names, [0.0] * len(rec) + [float(moves.yaw[i]) for i in seq], frames
 
     def _try(self, cand: _Candidate, t: int) -> bool:
         self.stats["checks"] += 1
         d = self.data[cand.patch]
-        plans: dict[int, tuple] = {}
+        w, dd = self.arena
+        world_root = _compose_pose(cand.m, d.root)                           # (T, 2, 3)
+        xz = world_root[..., :2]
+        if xz[..., 0].min() < 0 or xz[..., 0].max() > w or xz[..., 1].min() < 0 or xz[..., 1].max() > dd:
+            self.stats["rejected_arena"] += 1
+            return False
+        if cand.start >= self.frames:
+            return False
+        chars = [cand.roles[1], cand.roles[2]]
+        free = {ch: max(t, int(self.busy_until[ch])) for ch in chars}
         launch = cand.start
+        for ch in chars:
+            if ch not in cand.movers and ch != cand.shared:
+                launch = max(launch, free[ch])
+        plans: dict[int, tuple] = {}
         for mv, role in cand.movers.items():
-            src = self._pose_at(mv, t)
+            src = self._pose_at(mv, free[mv])
             target = self._role_slot(cand.patch, cand.m, role)
-            moves = self.moves.get(self.pose[mv])
-            seq = plan_path(src, target, moves) if moves is not None else None
-            if seq is None:
+            if self.ready_pose[mv] != d.start_pose[role - 1]:
                 self.stats["rejected_plan"] += 1
                 return False
-            names = [moves.names[i] for i in seq]
-            if names:
-                root, tor, segs = self._loco_points(names, src, [float(moves.yaw[i]) for i in seq])
-                plans[mv] = (root, tor, segs)
-                arrive = t + root.shape[0] - 1
-            else:
-                arrive = t
-            if cand.join == "spatial" and arrive > cand.start:
+            eta = free[mv] + int(self._travel(src, target) * self.fps) + int(self.ready_frames[mv])
+            plan = self._mover_plan(mv, src, target, free[mv], max(cand.start, eta))
+            if plan is None:
                 self.stats["rejected_plan"] += 1
                 return False
-            launch = max(launch, arrive)
+            if plan[0]:
+                plans[mv] = plan
+            launch = max(launch, free[mv] + plan[2])
+        if cand.join == "spatial" and launch > cand.start:
+            self.stats["rejected_plan"] += 1
+            return False
+        stayers = [ch for ch in chars if ch not in cand.movers and ch != cand.shared]
+        wait = launch - max([cand.start] + [free[ch] for ch in stayers])
+        if self.hero and 0 in free:
+            cap = HERO_MAX_WAIT
+        elif cand.join == "new" and stayers:
+            cap = self._patience(stayers[0], t)
+        else:
+            cap = MAX_WAIT
+        if wait > cap * self.fps:
+            # rather than stand that long, stay free: someone nearer may come (or take this one) soon
+            self.stats["rejected_plan"] += 1
+            return False
         total = d.root.shape[0]
         end = launch + total - 1
         if end >= self.len or launch >= self.frames:
             return False
-        # timelines from the decision frame on, per involved character
-        chars = sorted(set(cand.roles.values()))
-        from_frame = {ch: t for ch in chars}
-        if cand.join == "spatial":
-            from_frame[cand.shared] = launch
-        w_root = {}
-        w_tor = {}
-        world_root = _compose_pose(cand.m, d.root)                           # (T, 2, 3)
-        world_tor = _place_points(cand.m, d.torso.astype(np.float64))        # (T, 2, 2, 3)
+        for mv, (names, yaws, _) in plans.items():
+            plans[mv] = self._loco_points(names, self._pose_at(mv, free[mv]), yaws)
+            lr = plans[mv][0][:, :2]
+            if lr[:, 0].min() < 0 or lr[:, 0].max() > w or lr[:, 1].min() < 0 or lr[:, 1].max() > dd:
+                self.stats["rejected_arena"] += 1
+                return False
+        # each character's new timeline starts where it first differs from its committed one: movers walk
+        # just in time to arrive at the launch, the one carried through a spatial join switches at the launch
+        from_frame = {}
+        for ch in chars:
+            if ch == cand.shared:
+                from_frame[ch] = launch
+            elif ch in plans:
+                from_frame[ch] = max(free[ch], launch - (plans[ch][0].shape[0] - 1))
+            else:
+                from_frame[ch] = free[ch]
+        world_tor = _place_points(cand.m, d.torso)                           # (T, 2, 2, 3)
+        world_disc = _place_discs(cand.m, d.disc)                            # (T, 2, 3)
+        w_root, w_tor, w_disc = {}, {}, {}
         for role, ch in cand.roles.items():
             f0 = from_frame[ch]
             n = end - f0 + 1
+            k0 = launch - f0
             r = np.empty((n, 3))
             q = np.empty((n, 2, 3), np.float32)
-            r[:] = self._pose_at(ch, f0)
-            q[:] = self.torso[ch, f0]
             if ch in plans:
                 lr, lt, _ = plans[ch]
                 r[: lr.shape[0]] = lr
                 q[: lr.shape[0]] = lt
-                r[lr.shape[0]:] = lr[-1]
-                q[lr.shape[0]:] = lt[-1]
-            r[launch - f0:] = world_root[:, role - 1]
-            q[launch - f0:] = world_tor[:, role - 1]
-            w_root[ch] = r
-            w_tor[ch] = q
-        w, dd = self.arena
-        for ch in chars:
-            seg = w_root[ch][launch - from_frame[ch]:]
-            if seg[:, 0].min() < 0 or seg[:, 0].max() > w or seg[:, 1].min() < 0 or seg[:, 1].max() > dd:
-                self.stats["rejected_arena"] += 1
-                return False
-        skip = {}
-        if cand.join == "spatial":
-            a_other = [x for x in cand.source.chars if x != cand.shared][0]
-            skip[(cand.shared, a_other)] = cand.source.end
+                r[lr.shape[0]:k0] = lr[-1]
+                q[lr.shape[0]:k0] = lt[-1]
+            else:
+                r[:k0] = self.root[ch, f0]
+                q[:k0] = self.torso[ch, f0]
+            r[k0:] = world_root[:, role - 1]
+            q[k0:] = world_tor[:, role - 1]
+            disc = np.empty((n, 3), np.float32)
+            disc[k0:] = world_disc[:, role - 1]
+            if k0:
+                disc[:k0] = torso_discs(q[:k0])
+            w_root[ch], w_tor[ch], w_disc[ch] = r, q, disc
         # the candidate's own characters are only exempt once the patch plays (the search checked that part)
-        if launch > t and len(chars) == 2:
-            def before(ch: int) -> np.ndarray:
-                q = self.torso[ch, t:launch].copy()
+        lo = min(from_frame.values())
+        if launch > lo:
+            def before(ch: int) -> tuple[np.ndarray, np.ndarray]:
+                q = self.torso[ch, lo:launch].copy()
+                dq = self.disc[ch, lo:launch].copy()
                 f0 = from_frame[ch]
                 if f0 < launch:
-                    q[f0 - t:] = w_tor[ch][: launch - f0]
-                return q[:, None]
-            if np.any(capsules_collide(before(chars[0]), before(chars[1]))):
+                    q[f0 - lo:] = w_tor[ch][: launch - f0]
+                    dq[f0 - lo:] = w_disc[ch][: launch - f0]
+                return q[:, None], dq[:, None]
+            (qa, da), (qb, db) = before(chars[0]), before(chars[1])
+            if any_contact(qa, da, qb, db):
                 self.stats["rejected_collision"] += 1
                 return False
-        if self._collides(w_root, w_tor, from_frame, end, skip):
+        if self._collides(chars, from_frame, w_tor, w_disc, end, w_root):
             self.stats["rejected_collision"] += 1
             return False
-        self._commit(cand, t, launch, end, plans, w_root, w_tor, from_frame)
+        self._commit(cand, t, launch, end, plans, w_root, w_tor, w_disc, from_frame)
         return True
 
-    def _collides(self, w_root: dict, w_tor: dict, from_frame: dict, end: int, skip: dict) -> bool:
-        chars = list(w_root)
+    def _collides(self, chars: list[int], from_frame: dict, w_tor: dict, w_disc: dict, end: int,
+                  w_root: dict | None = None) -> bool:
+        """Do the new timelines (from each one's ``from_frame`` to ``end``, then held) touch anyone else's?
+
+        Frames before a character's ``from_frame`` are unchanged and were
+        checked when they were committed.
+        """
         lo = min(from_frame.values())
-        allxz = np.concatenate([w_root[ch][:, :2] for ch in chars])
-        near = self.grid.query(allxz.min(axis=0) - 0.8, allxz.max(axis=0) + 0.8) - set(chars)
-        others = np.array(sorted(near), np.int64)
-        if others.size:
-            # others that are still moving after ``end`` must be checked against our held end pose
-            hi = end + 1
-            tail = self.root[others, end:, :2]
-            moving = np.any(np.abs(tail - tail[:, :1]) > 1e-9, axis=(2,))
-            last_move = np.where(moving.any(axis=1), moving.shape[1] - np.argmax(moving[:, ::-1], axis=1), 0)
-            hi = min(self.len, end + 1 + int(last_move.max()) if last_move.size else end + 1)
-            theirs = self.torso[others, lo:hi].transpose(1, 0, 2, 3)             # (T, m, 2, 3)
-            mine = np.full((hi - lo, len(chars), 2, 3), np.nan, np.float32)
-            for k, ch in enumerate(chars):
-                f0 = from_frame[ch]
-                mine[f0 - lo: end - lo + 1, k] = w_tor[ch]
-                mine[end - lo + 1:, k] = w_tor[ch][-1]
-                mine[: f0 - lo, k] = self.torso[ch, lo:f0]
-            if np.any(capsules_collide(mine, theirs)):
-                return True
-        for (a, b), until in skip.items():
-            if a in w_tor:
-                f0 = max(from_frame[a], until + 1)
-                if f0 <= end:
-                    theirs = self.torso[b, f0:end + 1][:, None]
-                    mine = w_tor[a][f0 - from_frame[a]:][:, None]
-                    if np.any(capsules_collide(mine, theirs)):
-                        return True
-        return False
+        if w_root is not None:
+            allxz = np.concatenate([w_root[ch][:, :2] for ch in chars])
+        else:
+            allxz = np.concatenate([w_disc[ch][:, :2] for ch in chars])
+        near = self.grid.query(allxz.min(axis=0) - 0.8, allxz.max(axis=0) + 0.8)
+        near.difference_update(chars)
+        if not near:
+            return False
+        others = np.fromiter(sorted(near), np.int64, len(near))
+        # others that still move after ``end`` are checked against our held end pose, until they too hold
+        hi = min(self.len, max(end, int(self.busy_until[others].max())) + 2)
+        theirs_d = self.disc[others, lo:hi].transpose(1, 0, 2)                   # (T, m, 3)
+        mine_d = np.full((hi - lo, len(chars), 3), np.nan, np.float32)
+        for k, ch in enumerate(chars):
+            f0 = from_frame[ch]
+            mine_d[f0 - lo: end - lo + 1, k] = w_disc[ch]
+            mine_d[end - lo + 1:, k] = w_disc[ch][-1]
+        dx = mine_d[:, :, None, 0] - theirs_d[:, None, :, 0]
+        dz = mine_d[:, :, None, 1] - theirs_d[:, None, :, 1]
+        reach = mine_d[:, :, None, 2] + theirs_d[:, None, :, 2] + REACH
+        ti, ki, oi = np.nonzero(dx * dx + dz * dz < reach * reach)
+        if not ti.size:
+            return False
+        mine = np.empty((ti.size, 2, 3), np.float32)
+        for k, ch in enumerate(chars):
+            sel = ki == k
+            if sel.any():
+                f = ti[sel] + lo - from_frame[ch]
+                mine[sel] = w_tor[ch][np.minimum(f, w_tor[ch].shape[0] - 1)]
+        theirs = self.torso[others[oi], ti + lo]
+        dist = segment_distance(mine[:, 0], mine[:, 1], theirs[:, 0], theirs[:, 1])
+        return bool(np.any(dist < REACH))
 
     def _commit(self, cand: _Candidate, t: int, launch: int, end: int, plans: dict, w_root: dict, w_tor: dict,
-                from_frame: dict) -> None:
+                w_disc: dict, from_frame: dict) -> None:
         d = self.data[cand.patch]
         name = self.patches[cand.patch].name
         inst = _Instance(cand.patch, (cand.roles[1], cand.roles[2]), launch, end, cand.m)
         for role, ch in cand.roles.items():
             f0 = from_frame[ch]
-            self.root[ch, f0:end + 1] = w_root[ch]
-            self.torso[ch, f0:end + 1] = w_tor[ch]
-            self.root[ch, end + 1:] = w_root[ch][-1]
-            self.torso[ch, end + 1:] = w_tor[ch][-1]
+            self._write(ch, f0, end, w_root[ch], w_tor[ch], w_disc[ch])
             segs = self.segments[ch]
             if cand.join == "spatial" and ch == cand.shared:
                 # its old patch's units from the launch on are replaced by the new patch's
@@ -713,20 +1243,27 @@ class Composer:
                     kept.append(s)
                 segs[:] = kept
                 cand.source.extended = True
+                self._joinable[list(cand.source.chars)] = -1
             if ch in plans:
                 for unit, rel, r, count in plans[ch][2]:
-                    segs.append(Segment(unit, t + rel, float(r[0]), float(r[1]), float(r[2]), 0, count, None))
-            for unit, rel, local, count in d.segments[role - 1]:
-                pl = _compose_pose(cand.m, local)
-                segs.append(Segment(unit, launch + rel, float(pl[0]), float(pl[1]), float(pl[2]), 0, count, name))
+                    segs.append(Segment(unit, f0 + rel, float(r[0]), float(r[1]), float(r[2]), 0, count, None))
+            placed = _compose_pose(cand.m, d.seg_local[role - 1]).tolist()
+            for (unit, rel, _local, count), (x, z, yaw) in zip(d.segments[role - 1], placed, strict=True):
+                segs.append(Segment(unit, launch + rel, x, z, yaw, 0, count, name))
             self.busy_until[ch] = end
-            self.pose[ch] = d.end_pose[role - 1]
+            self._fails[ch] = 0
+            self._set_pose(ch, d.end_pose[role - 1])
             self.last[ch] = inst
-            self.token[ch] += 1
+            self._joinable[ch] = launch + self._spat_last[cand.patch]
             self._register(ch, self.now)
-            self._push(ch, end)
+            # look for the next patch while this one still plays, unless only getting up can follow
+            lead = self._hero_lookahead if (self.hero and ch == 0) else self._lookahead
+            ahead = end - lead if self.walkable[ch] or self._rows(cand.patch, TEMPORAL, role).size \
+                or self._rows(cand.patch, TEMPORAL, -role).size else end
+            self._push(ch, max(t, ahead))
         a, b = inst.chars
-        self.prev_opponent[a], self.prev_opponent[b] = b, a
+        if self.hero and 0 in inst.chars:
+            self._hero_recent.append(a + b)
         self.opponents[a].add(b)
         self.opponents[b].add(a)
         self.instances.append(inst)
@@ -738,7 +1275,7 @@ class Composer:
     def _enter(self, c: int, t: int) -> None:
         """Walk ``c`` in from outside a random arena edge; retry later when the way in is blocked."""
         w, d = self.arena
-        pose = self.pose[c] or self._default_pose()
+        pose = self.pose[c] or self._walk_pose()
         moves = self.moves.get(pose)
         walk = None
         if moves is not None:
@@ -749,7 +1286,8 @@ class Composer:
             side = int(self.rng.integers(4))
             u = float(self.rng.uniform(1.0, (w if side < 2 else d) - 1.0))
             inward = [0.0, np.pi, np.pi / 2, -np.pi / 2][side]        # heading pointing into the arena
-            pos = [(u, -0.4), (u, d + 0.4), (-0.4, u), (w + 0.4, u)][side]
+            edge = -0.4 if walk is not None else 0.4       # one that cannot walk in appears at the edge
+            pos = [(u, edge), (u, d - edge), (edge, u), (w - edge, u)][side]
             if walk is None:
                 start3 = np.array([pos[0], pos[1], inward])
                 root = start3[None]
@@ -765,12 +1303,12 @@ class Composer:
                 continue
             end = min(self.len - 1, t + root.shape[0] - 1)
             n = end - t + 1
-            if self._collides({c: root[:n]}, {c: tor[:n]}, {c: t}, end, {}):
+            disc = torso_discs(tor[:n])
+            if self._collides([c], {c: t}, {c: tor[:n]}, {c: disc}, end):
                 continue
             self.enter[c] = t
-            self._occupy(c, t, root[:n], tor[:n], segs, pose)
+            self._occupy(c, t, root[:n], tor[:n], segs, pose, disc)
             return
-        self.token[c] += 1
         self._push(c, t + 2 * RETRY_FRAMES, priority=2)
 
 

@@ -1,4 +1,10 @@
-"""The seed's locomotion planner: nearest standard configuration (Eq. 2, 3) and unit-by-unit travel."""
+"""The seed's locomotion planner: nearest standard configuration (Eq. 2, 3) and unit-by-unit travel.
+
+Travel is an A*-ranked beam search over chains of the library's locomotion
+units (walk, step back, sidestep, turns, each also with a small junction
+trim), vectorized over beam x units, that keeps clear of given obstacle
+points and merges states that come within a few cm and degrees of each other.
+"""
 
 from __future__ import annotations
 
@@ -30,10 +36,11 @@ def nearest_configuration(current: np.ndarray, standards: np.ndarray) -> int:
 
 
 def relative_configuration(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(r, theta1, theta2) of two ground poses (x, z, heading), as the patches define it."""
-    dx, dz = b[0] - a[0], b[1] - a[1]
+    """(r, theta1, theta2) of two ground poses (x, z, heading), as the patches define it; broadcasts over (..., 3)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    dx, dz = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
     line = np.arctan2(dx, dz)
-    return np.array([np.hypot(dx, dz), float(wrap_angle(line - a[2])), float(wrap_angle(line + np.pi - b[2]))])
+    return np.stack([np.hypot(dx, dz), wrap_angle(line - a[..., 2]), wrap_angle(line + np.pi - b[..., 2])], axis=-1)
 
 
 @dataclass
@@ -46,12 +53,20 @@ class Moves:
     dh: np.ndarray
     frames: np.ndarray   # frames each unit adds to the timeline (junction frame shared)
     yaw: np.ndarray      # extra yaw the unit is placed with (a small snap at its junction)
+    samples: np.ndarray | None = None   # (U, S, 2) root x, z at a few frames along each unit (for clearance)
+    speed: float = 0.02        # m per frame walking forward (the search's estimate of what is left)
+    step_speed: float = 0.015  # m per frame stepping sideways or back
+    turn_rate: float = 0.035   # rad per frame turning in place
 
     def __len__(self) -> int:
         return len(self.names)
 
 
 TRIM_YAW = np.radians(10.0)   # per-junction heading trim: turns come in fixed steps, targets do not
+SAMPLES = 3                   # root samples per unit tested for clearance
+STALL_UNITS = 8               # the search gives up after this many units without getting closer
+BLOCKED_FRAMES = 300.0        # the search's price (in frames) of a unit that comes too close to an obstacle
+CLEARANCE = 0.45              # m a walking root keeps from obstacles (two torso radii and sway)
 
 
 def locomotion_moves(tracks: dict[str, UnitTrack], trim: float = TRIM_YAW) -> dict[str, Moves]:
@@ -69,49 +84,143 @@ def locomotion_moves(tracks: dict[str, UnitTrack], trim: float = TRIM_YAW) -> di
         us = [u for u in units.values() for _ in range(3)]
         yaw = np.tile([0.0, trim, -trim], len(units))
         ex, ez = _rot_xz(np.array([u.end[0] for u in us]), np.array([u.end[1] for u in us]), yaw)
-        out[pose] = Moves([u.name for u in us], ex, ez, np.array([u.end[2] for u in us]) + yaw,
-                          np.array([u.frames - 1 for u in us], np.int64), yaw)
+        at = [np.round(np.linspace(0, u.frames - 1, SAMPLES + 1)[1:]).astype(int) for u in us]
+        sx = np.array([u.points[k, 0, 0] for u, k in zip(us, at, strict=True)])     # point 0 is the root
+        sz = np.array([u.points[k, 0, 2] for u, k in zip(us, at, strict=True)])
+        sx, sz = _rot_xz(sx, sz, yaw[:, None])
+        frames = np.array([u.frames - 1 for u in us], np.int64)
+        dh = np.array([u.end[2] for u in us])
+        # rates for the heuristic: the best forward, sideways/back and turning progress per frame
+        fwd = np.where(ez > 0, ez, 0.0) / frames
+        lateral = np.hypot(ex, ez) / frames
+        turn = np.abs(dh) / frames
+        out[pose] = Moves([u.name for u in us], ex, ez, dh + yaw, frames, yaw, np.stack([sx, sz], axis=-1),
+                          float(max(fwd.max(), 1e-3)), float(max(lateral[fwd < 0.5 * fwd.max()].max(initial=0.0),
+                                                                   1e-3)),
+                          float(max(turn.max(), 1e-3)))
     return out
 
 
+def _wrap(a: np.ndarray) -> np.ndarray:
+    """wrap_angle without its conversion (the search passes float arrays)."""
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def _to_go(x, z, h, tx, tz, th, moves: Moves) -> np.ndarray:
+    """Estimated frames from states (x, z, h) to the target: turn to it, walk, turn to its heading;
+    close to it, a side or back step and a turn in place may do instead (the search's A* heuristic)."""
+    dx, dz = tx - x, tz - z
+    d = np.hypot(dx, dz)
+    bearing = np.arctan2(dx, dz)
+    w = moves.turn_rate
+    walk = (np.abs(_wrap(bearing - h)) + np.abs(_wrap(th - bearing))) / w + d / moves.speed
+    near = np.abs(_wrap(th - h)) / w + d / moves.step_speed
+    return np.where(d < 0.6, np.minimum(walk, near), walk)
+
+
 def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: float = POSITION_TOLERANCE,
-              tol_heading: float = HEADING_TOLERANCE, beam: int = 24, max_units: int = 24) -> list[int] | None:
+              tol_heading: float = HEADING_TOLERANCE, beam: int = 24, max_units: int = 24,
+              obstacles: np.ndarray | None = None, clearance: float = CLEARANCE) -> list[int] | None:
     """Unit indices of ``moves`` taking ground pose ``start`` (x, z, h) to within tolerance of ``target``.
 
-    A beam search over unit sequences (vectorized over beam x units): far from
-    the target only distance counts, close to it heading too, and fewer frames
-    win among states that arrive. None when no sequence arrives in ``max_units``.
+    A beam search over unit sequences (vectorized over beam x units), ranked
+    A*-style by frames so far plus estimated frames to go; states that come
+    within a few cm and degrees of one another are merged, and the fewest
+    frames win among states that arrive. ``obstacles`` (K, 2) are ground
+    points the walk keeps ``clearance`` from (sampled along each unit); paths
+    that do not are kept only when nothing else is left. None when no
+    sequence arrives in ``max_units`` or the target is out of reach.
     """
     sx, sz, sh = (float(v) for v in start)
     tx, tz, th = (float(v) for v in target)
-    if np.hypot(tx - sx, tz - sz) <= tol_pos and abs(float(wrap_angle(th - sh))) <= tol_heading:
+    dist0 = np.hypot(tx - sx, tz - sz)
+    if dist0 <= tol_pos and abs(float(wrap_angle(th - sh))) <= tol_heading:
         return []
     if len(moves) == 0:
         return None
+    step = float(np.max(np.hypot(moves.dx, moves.dz)))
+    if dist0 > step * max_units:
+        return None
+    obs = None
+    if obstacles is not None and moves.samples is not None and len(obstacles):
+        obs = np.asarray(obstacles, float).reshape(-1, 2)
+        # obstacles the walk starts next to (or the target is next to) cannot be kept clear of; those off
+        # the way (further from both ends than the two are apart) never come into play
+        ds = np.hypot(obs[:, 0] - sx, obs[:, 1] - sz)
+        dt = np.hypot(obs[:, 0] - tx, obs[:, 1] - tz)
+        keep = (ds > clearance) & (dt > clearance) & (np.minimum(ds, dt) < dist0 + step)
+        obs = obs[keep] if keep.any() else None
+    reach = float(np.max(np.hypot(moves.samples[..., 0], moves.samples[..., 1]))) + clearance if obs is not None \
+        else 0.0
     x, z, h = np.array([sx]), np.array([sz]), np.array([sh])
     frames = np.zeros(1)
-    seqs: list[list[int]] = [[]]
+    pen = np.zeros(1)              # units of the path so far that came too close to an obstacle
+    parents: list[np.ndarray] = []  # per depth, the (beam index, unit) each kept state came from
     u = len(moves)
-    for _ in range(max_units):
-        ex, ez = _rot_xz(moves.dx[None, :], moves.dz[None, :], h[:, None])
-        nx, nz = (x[:, None] + ex).ravel(), (z[:, None] + ez).ravel()
-        nh = wrap_angle(h[:, None] + moves.dh[None, :]).ravel()
-        nf = (frames[:, None] + moves.frames[None, :]).ravel()
+    c2 = clearance * clearance
+    best_to_go, stalled = np.inf, 0
+    for it in range(max_units):
+        c, s = np.cos(h)[:, None], np.sin(h)[:, None]
+        nx = (x[:, None] + c * moves.dx + s * moves.dz).ravel()
+        nz = (z[:, None] - s * moves.dx + c * moves.dz).ravel()
+        nh = _wrap(h[:, None] + moves.dh).ravel()
+        nf = (frames[:, None] + moves.frames).ravel()
         dist = np.hypot(tx - nx, tz - nz)
-        herr = np.abs(wrap_angle(th - nh))
-        done = np.nonzero((dist <= tol_pos) & (herr <= tol_heading))[0]
+        blocked = np.repeat(pen, u)
+        arrive = dist <= tol_pos
+        if arrive.any():
+            arrive &= np.abs(_wrap(th - nh)) <= tol_heading
+        done = np.nonzero(arrive)[0]
+        if dist.min() > step * (max_units - it - 1) + tol_pos:
+            return None
+        to_go = _to_go(nx, nz, nh, tx, tz, th, moves)
+        # no unit brings the target any closer for a while: it is out of this unit set's reach
+        best = float(to_go.min())
+        if best < best_to_go - 0.5:
+            best_to_go, stalled = best, 0
+        else:
+            stalled += 1
+            if stalled >= STALL_UNITS:
+                return None
+        cost = nf + to_go + BLOCKED_FRAMES * blocked
+        # clearance is only tested on the states that could make the beam (and those that arrive)
+        pre = np.argsort(cost, kind="stable")[:3 * beam]
+        if obs is not None:
+            test = np.concatenate([pre, done]) if done.size else pre
+            par, unit = test // u, test % u
+            near = (np.abs(obs[:, 0, None] - x[par]) < reach) & (np.abs(obs[:, 1, None] - z[par]) < reach)
+            o = obs[near.any(axis=1)]
+            if len(o):
+                cp, sp = c[par], s[par]                                                     # (P, 1)
+                px = x[par, None] + cp * moves.samples[unit, :, 0] + sp * moves.samples[unit, :, 1]
+                pz = z[par, None] - sp * moves.samples[unit, :, 0] + cp * moves.samples[unit, :, 1]
+                d2 = (px[..., None] - o[:, 0]) ** 2 + (pz[..., None] - o[:, 1]) ** 2      # (P, S, K)
+                hit = (d2 < c2).any(axis=(1, 2))
+                blocked[test] += hit
+                cost[test] += BLOCKED_FRAMES * hit
         if done.size:
-            best = done[np.argmin(nf[done])]
-            return seqs[best // u] + [int(best % u)]
-        cost = dist + np.where(dist < 0.6, 0.25 * herr, 0.0) + 1e-4 * nf
-        keep = np.argsort(cost, kind="stable")[:beam]
-        x, z, h, frames = nx[keep], nz[keep], nh[keep], nf[keep]
-        seqs = [seqs[k // u] + [int(k % u)] for k in keep]
+            best = int(done[np.lexsort((nf[done], blocked[done]))[0]])
+            seq = [best % u]
+            k = best // u
+            for back in reversed(parents):
+                seq.append(int(back[k] % u))
+                k = int(back[k] // u)
+            return seq[::-1]
+        order = pre[np.argsort(cost[pre], kind="stable")]
+        # one state per cell (a few cm, a few degrees): the cheapest path there
+        key = (np.round(nx[order] * 20.0).astype(np.int64) * 100003 + np.round(nz[order] * 20.0).astype(np.int64)) \
+            * 97 + np.round(nh[order] / 0.09).astype(np.int64)
+        _, first = np.unique(key, return_index=True)
+        keep = order[np.sort(first)[:beam]]
+        x, z, h, frames, pen = nx[keep], nz[keep], nh[keep], nf[keep], blocked[keep]
+        parents.append(keep)
     return None
 
 
-def travel_estimate(start: np.ndarray, target: np.ndarray, speed: float = 0.6, turn_rate: float = 1.0) -> float:
-    """Rough seconds to walk from ``start`` to ``target`` (for ranking before planning)."""
-    d = float(np.hypot(target[0] - start[0], target[1] - start[1]))
-    turn = abs(float(wrap_angle(np.arctan2(target[0] - start[0], target[1] - start[1]) - start[2]))) if d > 0.3 else 0.0
-    return d / speed + (turn + abs(float(wrap_angle(target[2] - start[2])))) / turn_rate
+def travel_estimate(start: np.ndarray, target: np.ndarray, speed: float = 0.6, turn_rate: float = 1.0) -> np.ndarray:
+    """Rough seconds to walk from ground pose(s) ``start`` to ``target`` (..., 3), for ranking before planning."""
+    s, g = np.asarray(start, float), np.asarray(target, float)
+    dx, dz = g[..., 0] - s[..., 0], g[..., 1] - s[..., 1]
+    d = np.hypot(dx, dz)
+    turn = np.where(d > 0.3, np.abs(wrap_angle(np.arctan2(dx, dz) - s[..., 2])), 0.0)
+    return d / speed + (turn + np.abs(wrap_angle(g[..., 2] - s[..., 2]))) / turn_rate
