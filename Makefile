@@ -21,8 +21,14 @@ $(VENV)/.installed-bench: $(VENV)/.installed
 	$(PY) -m pip install -q -e ".[bench]"
 	touch $@
 
+# The README's pictures are the demo's own output, refreshed by every run (deterministic: same bytes).
 demo: $(VENV)/.installed
 	$(BIN)/usdinteract demo -o $(DEMO)
+	mkdir -p docs/images
+	cp $(DEMO)/preview/scene/preview.gif docs/images/demo_scene.gif
+	cp $(DEMO)/preview/scene/sheet.png docs/images/demo_sheet.png
+	cp $(DEMO)/preview/library/library_01.png docs/images/demo_units.png
+	cp $(DEMO)/preview/library/patches_01.png docs/images/demo_patches.png
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check usdinteract tests benchmarks examples
