@@ -48,17 +48,6 @@ def _prepare():
     return lib, patches, build_connectivity(lib, patches, progress=False), library_tracks(lib)
 
 
-def _share(scene) -> float:
-    import numpy as np
-
-    busy = {c.name: np.zeros(scene.frames, bool) for c in scene.characters}
-    for e in scene.events:
-        for n in e.characters:
-            busy[n][e.start:e.end + 1] = True
-    present = sum(scene.frames - c.enter for c in scene.characters)
-    return sum(int(busy[c.name][c.enter:].sum()) for c in scene.characters) / max(present, 1)
-
-
 def _child(n: int, seconds: float) -> dict:
     from usdinteract.compose.composer import compose
 
@@ -72,7 +61,7 @@ def _child(n: int, seconds: float) -> dict:
     return {"characters": n, "seconds": seconds, "arena": list(scene.arena), "prep_s": round(prep, 2),
             "compose_s": round(wall, 2), "compose_cpu_s": round(cpu, 2),
             "ms_per_event": round(1000 * wall / max(len(scene.events), 1), 3), "events": len(scene.events),
-            "share": round(_share(scene), 4), "rss_before_mib": round(rss0), "peak_rss_mib": round(_rss_mib()),
+            "share": round(scene.interaction_share(), 4), "rss_before_mib": round(rss0), "peak_rss_mib": round(_rss_mib()),
             "stats": scene.meta["stats"]}
 
 

@@ -60,19 +60,6 @@ def prepare():
     return lib, patches, table
 
 
-def interaction_share(scene) -> float:
-    """Character-frames inside an event over character-frames present (from entry to the end)."""
-    import numpy as np
-
-    busy = {c.name: np.zeros(scene.frames, bool) for c in scene.characters}
-    for e in scene.events:
-        for n in e.characters:
-            busy[n][e.start:e.end + 1] = True
-    present = sum(scene.frames - c.enter for c in scene.characters)
-    inside = sum(int(busy[c.name][c.enter:].sum()) for c in scene.characters)
-    return inside / max(present, 1)
-
-
 def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]:
     """Bare Sdf on the first ``n_chars`` characters: (authoring s, saving s) of their baked samples."""
     import numpy as np
@@ -131,7 +118,7 @@ def run_one(n: int, seconds: float) -> dict:
     floor = (f_author + f_save) * scale
     return {
         "characters": len(scene.characters), "requested": n, "frames": scene.frames, "arena_m": list(arena),
-        "events": len(scene.events), "segments": rep.segments, "interaction_share": round(interaction_share(scene), 3),
+        "events": len(scene.events), "segments": rep.segments, "interaction_share": round(scene.interaction_share(), 3),
         "blends": rep.blends, "prep_s": round(t_prep, 2), "compose_s": round(t_compose, 2),
         "write_s": round(rep.seconds, 2), "baked_size_s": round(rep.seconds_other_form, 2),
         "write_call_s": round(t_write_call, 2),

@@ -65,16 +65,6 @@ def _assert_physical(world, scene):
             assert r.min() >= 0.0 and r[:, 0].max() <= w and r[:, 1].max() <= dd, (ev, name)
 
 
-def _share(scene) -> float:
-    """Character-time inside an interaction event (its start to its end), counted from each one's entry."""
-    busy = {ch.name: np.zeros(scene.frames, bool) for ch in scene.characters}
-    for ev in scene.events:
-        for name in ev.characters:
-            busy[name][ev.start:ev.end + 1] = True
-    inside = sum(int(busy[ch.name][ch.enter:].sum()) for ch in scene.characters)
-    return inside / sum(scene.frames - ch.enter for ch in scene.characters)
-
-
 def test_no_torso_penetration_and_speed(world, scene):
     _assert_physical(world, scene)
     assert len(scene.events) > 10
@@ -96,7 +86,7 @@ def test_inside_arena_and_share(scene):
     share = sum(s.count for ch in scene.characters for s in ch.segments if s.patch) / sum(
         scene.frames - ch.enter for ch in scene.characters)
     assert share > 0.15
-    assert _share(scene) > 0.5
+    assert scene.interaction_share() > 0.5
     for ch in scene.characters:
         for s in ch.segments:
             if s.patch:
@@ -166,7 +156,7 @@ def test_crowd_interaction_share(world, seed):
     lib, pats, table, tracks = world
     sc = compose(lib, pats, table, characters=60, seconds=30.0, arena=None, seed=seed, tracks=tracks)
     assert sc.arena == default_arena(60)
-    assert _share(sc) >= 0.65, _share(sc)
+    assert sc.interaction_share() >= 0.65, sc.interaction_share()
 
 
 def test_partners_walk_over_while_a_patch_still_plays(world):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 
 @dataclass
 class Segment:
@@ -60,3 +62,13 @@ class Scene:
     seed: int = 0
     library: str = ""
     meta: dict = field(default_factory=dict)
+
+    def interaction_share(self) -> float:
+        """Character-frames inside an event (its start to its end) over character-frames present (from entry on)."""
+        busy = {c.name: np.zeros(self.frames, bool) for c in self.characters}
+        for e in self.events:
+            for n in e.characters:
+                busy[n][e.start:e.end + 1] = True
+        present = sum(self.frames - c.enter for c in self.characters)
+        inside = sum(int(busy[c.name][c.enter:].sum()) for c in self.characters)
+        return inside / max(present, 1)
