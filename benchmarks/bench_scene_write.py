@@ -6,7 +6,7 @@ Run: ``.venv/bin/python benchmarks/bench_scene_write.py`` (``--quick``, or
 For each N (100, 300, 1,000), in a fresh subprocess so that peak RSS is per
 size: the built-in library, its patches (examples/builtin/patterns.toml) and
 connectivity table (``prep_s``); ``compose`` on a square arena of about
-4 m^2 per character (``api.default_arena``: the density stays constant as N
+4 m^2 per character (``compose.composer.default_arena``: the density stays constant as N
 grows), seed 0; then ``write_scene`` of the reused (value clip) form. Reported:
 wall time of compose and of write (``write_s``: planning + authoring + saving
 the reused form; ``baked_size_s``: measuring the baked form, which
@@ -93,8 +93,7 @@ def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]
 
 def run_one(n: int, seconds: float) -> dict:
     import usdinteract  # noqa: F401
-    from usdinteract.api import default_arena
-    from usdinteract.compose.composer import compose
+    from usdinteract.compose.composer import compose, default_arena
     from usdinteract.patches.tracks import library_tracks
     from usdinteract.usd.scene_io import write_scene
 
