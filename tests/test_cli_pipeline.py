@@ -118,3 +118,14 @@ def test_compose_output_must_be_usda(connected: Path, tmp_path: Path) -> None:
     code, _out, err = _run("compose", connected, "-o", tmp_path / "scene.usdc")
     assert code == 1 and ".usda" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_scene_info_reads_back_what_was_composed(connected: Path, tmp_path: Path) -> None:
+    from usdinteract.usd.scene_io import read_scene_timeline
+
+    res = api.compose(connected, tmp_path / "S.usda", characters=10, seconds=5, seed=1, progress=False)
+    back = read_scene_timeline(tmp_path / "S.usda")
+    assert [(c.name, c.enter) for c in back.characters] == [(c.name, c.enter) for c in res.scene.characters]
+    assert back.events == res.scene.events
+    assert any(c.enter > 0 for c in back.characters)         # newcomers: entry read from the visibility samples
+    assert api.info(tmp_path / "S.usda")["interaction_share"] == res.scene.interaction_share()

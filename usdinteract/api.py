@@ -136,34 +136,21 @@ def _connectivity_info(path: Path) -> dict[str, Any] | None:
 
 def scene_info(stage, path: Path) -> dict[str, Any]:
     """Characters, frame range, events by join kind and patch, and the share of character-time in events."""
-    import numpy as np
+    from .usd.scene_io import read_scene_timeline
 
-    chars = [p for p in stage.GetPrimAtPath("/Scene/Characters").GetChildren()]
-    events = []
-    ev_root = stage.GetPrimAtPath("/Scene/Events")
-    for e in (ev_root.GetChildren() if ev_root else []):
-        who = [str(t.name) for t in e.GetRelationship("characters").GetTargets()]
-        events.append((str(e.GetAttribute("usdinteract:patchName").Get()), str(e.GetAttribute("usdinteract:join").Get()),
-                       who, float(e.GetAttribute("startTime").Get()), float(e.GetAttribute("endTime").Get())))
-    t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    frames = int(round(t1 - t0)) + 1
-    inside = {c.GetName(): np.zeros(frames, bool) for c in chars}
-    for _p, _j, who, a, b in events:
-        for w in who:
-            if w in inside:
-                inside[w][int(a - t0): int(b - t0) + 1] = True
+    scene = read_scene_timeline(path)
     by_join: dict[str, int] = {}
     by_patch: dict[str, int] = {}
-    for p, j, *_ in events:
-        by_join[j] = by_join.get(j, 0) + 1
-        by_patch[p] = by_patch.get(p, 0) + 1
-    share = float(np.mean([v.mean() for v in inside.values()])) if inside else 0.0
+    for e in scene.events:
+        by_join[e.join] = by_join.get(e.join, 0) + 1
+        by_patch[e.patch] = by_patch.get(e.patch, 0) + 1
     return {
-        "kind": "scene", "file": str(path), "fps": stage.GetTimeCodesPerSecond(),
-        "start": t0, "end": t1, "frames": frames, "characters": len(chars), "events": len(events),
+        "kind": "scene", "file": str(path), "fps": scene.fps,
+        "start": stage.GetStartTimeCode(), "end": stage.GetEndTimeCode(), "frames": scene.frames,
+        "characters": len(scene.characters), "events": len(scene.events),
         "events_by_join": by_join, "patches_used": len(by_patch),
         "events_by_patch": dict(sorted(by_patch.items(), key=lambda kv: (-kv[1], kv[0]))),
-        "interaction_share": share,
+        "interaction_share": scene.interaction_share(),
         "layers": [lay.identifier for lay in stage.GetLayerStack(includeSessionLayers=False)],
     }
 

@@ -52,7 +52,7 @@ from scipy.spatial.transform import Rotation
 
 from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
-from ..compose.scene import Scene, SceneCharacter
+from ..compose.scene import Scene, SceneCharacter, SceneEvent
 from ..errors import UsdInteractError
 from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
@@ -864,6 +864,45 @@ def read_scene_characters(path: str | Path, frames: np.ndarray | None = None) ->
     return out
 
 
+def _visible_range(prim: Usd.Prim, frames: int) -> tuple[int, int | None]:
+    """(enter, exit) of a character from the visibility samples the layout writes (exit None: to the end)."""
+    vis = prim.GetAttribute("visibility")
+    enter, leave = 0, None
+    for t in (vis.GetTimeSamples() if vis else []):
+        if vis.Get(t) == UsdGeom.Tokens.inherited:
+            enter = int(round(t)) if leave is None else enter
+        elif t > 0:
+            leave = int(round(t)) - 1
+    return enter, (leave if leave is not None and leave < frames - 1 else None)
+
+
+def read_scene_timeline(path: str | Path) -> Scene:
+    """The scene's characters (name, enter, exit; no segments) and events, as written in its layers."""
+    where = str(path)
+    stage = Usd.Stage.Open(where) if Path(path).is_file() else None
+    if stage is None or not stage.GetPrimAtPath(CHARACTERS):
+        raise UsdInteractError(f"not a scene stage (no {CHARACTERS})", where=where)
+    t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    frames = int(round(t1 - t0)) + 1
+    chars, name_of = [], {}
+    for prim in stage.GetPrimAtPath(CHARACTERS).GetChildren():
+        name_attr = prim.GetAttribute(NS + "characterName")
+        name = str(name_attr.Get()) if name_attr and name_attr.HasAuthoredValue() else prim.GetName()
+        name_of[prim.GetPath()] = name
+        enter, leave = _visible_range(prim, frames)
+        chars.append(SceneCharacter(name, [], enter=enter, exit=leave))
+    events = []
+    ev_root = stage.GetPrimAtPath(EVENTS)
+    for e in (ev_root.GetChildren() if ev_root else []):
+        who = tuple(name_of.get(t, t.name) for t in e.GetRelationship("characters").GetTargets())
+        join = e.GetAttribute(NS + "join")
+        events.append(SceneEvent(str(e.GetAttribute(NS + "patchName").Get()), who,
+                                 int(round(e.GetAttribute("startTime").Get() - t0)),
+                                 int(round(e.GetAttribute("endTime").Get() - t0)),
+                                 str(join.Get()) if join and join.HasAuthoredValue() else "new"))
+    return Scene(stage.GetTimeCodesPerSecond(), frames, chars, events)
+
+
 def layer_files(root: str | Path) -> list[Path]:
     """The scene's layer files that exist on disk, root first."""
     root = Path(root)
@@ -871,4 +910,4 @@ def layer_files(root: str | Path) -> list[Path]:
 
 
 __all__ = ["SceneWriteReport", "bake_scene", "body_mesh", "layer_files", "read_scene_characters",
-           "scene_layer_path", "write_scene"]
+           "read_scene_timeline", "scene_layer_path", "write_scene"]
