@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 import usdinteract  # noqa: F401
-from usdinteract.motion.clip import wrap_angle
+from usdinteract.ground import wrap_angle
 from usdinteract.patches import generate as G
 from usdinteract.patches import search as S
 from usdinteract.patches.patterns import Pattern

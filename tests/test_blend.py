@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from usdinteract.actions.blend import concatenate
 from usdinteract.actions.build import library_from_bvh
-from usdinteract.motion.clip import MotionClip, wrap_angle
+from usdinteract.ground import wrap_angle
+from usdinteract.motion.clip import MotionClip
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "bandai" / "annotations.toml"
 pytest.importorskip("usdinteract.motion.bvh")

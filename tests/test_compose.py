@@ -19,9 +19,8 @@ from usdinteract.compose.locomotion import (
 from usdinteract.compose.scoring import Scorer
 from usdinteract.compose.spatial import any_contact, capsules_collide, torso_discs
 from usdinteract.connect.build import build_connectivity
-from usdinteract.motion.clip import wrap_angle
+from usdinteract.ground import segment_distance, wrap_angle
 from usdinteract.patches import generate_patches, read_patterns
-from usdinteract.patches.search import segment_distance
 from usdinteract.patches.tracks import P, library_tracks
 
 

@@ -29,8 +29,8 @@ from scipy.spatial.transform import Rotation
 from usdinteract.actions.build import library_from_builtin, library_from_bvh
 from usdinteract.compose.composer import compose
 from usdinteract.connect.build import build_connectivity
+from usdinteract.ground import TORSO_RADIUS
 from usdinteract.patches import generate_patches, read_patterns
-from usdinteract.patches.search import TORSO_RADIUS
 from usdinteract.patches.tracks import library_tracks
 from usdinteract.usd.connectivity_io import write_connectivity
 from usdinteract.usd.library_io import write_library

@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..motion.clip import MotionClip, wrap_angle, yaw_rotation
+from ..ground import wrap_angle
+from ..motion.clip import MotionClip, yaw_rotation
 from .library import MotionLibrary
 from .unit import ActionUnit
 

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 from scipy.spatial.transform import Rotation
 
+from ..ground import rotate_xz
 from ..motion.ik import two_bone_ik
 from ..motion.skeleton import Skeleton
 
@@ -82,8 +83,8 @@ DEG = np.pi / 180.0
 
 
 def _yaw_apply(v: np.ndarray, a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([c * v[0] + s * v[2], v[1], -s * v[0] + c * v[2]])
+    x, z = rotate_xz(v[0], v[2], a)
+    return np.array([x, v[1], z])
 
 
 @dataclass

@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from ..motion.clip import MotionClip, wrap_angle, yaw_rotation
+from ..ground import wrap_angle
+from ..motion.clip import MotionClip, yaw_rotation
 from .annotations import Annotations, ClipSpec, UnitSpec
 from .annotations import identifier as _ident
 from .launch import effector_displacement

@@ -34,7 +34,6 @@ may join the hero's patches spatially).
 from __future__ import annotations
 
 import heapq
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -42,9 +41,17 @@ import numpy as np
 
 from ..actions.library import MotionLibrary
 from ..connect.table import NEWCOMER, SPATIAL, TEMPORAL, ConnectivityTable
-from ..motion.clip import wrap_angle
+from ..ground import (
+    align_pose,
+    compose_pose,
+    fit_pose_pair,
+    place_discs,
+    place_points,
+    rotate_xz,
+    segment_distance,
+    wrap_angle,
+)
 from ..patches.patch import InteractionPatch
-from ..patches.search import _rot_xz, segment_distance
 from ..patches.tracks import P, UnitTrack, library_tracks
 from ..patches.trajectory import patch_points
 from .locomotion import (
@@ -98,67 +105,6 @@ def default_arena(characters: int) -> tuple[float, float]:
     """The arena ``arena=None`` gives: square, ``ARENA_AREA`` m² per character, at least 8 m across."""
     side = max(8.0, round((ARENA_AREA * max(int(characters), 1)) ** 0.5, 1))
     return side, side
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """wrap_angle without its conversion (hot paths pass float arrays)."""
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
-
-
-def _compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """World (x, z, h) of local pose(s) ``local`` (..., 3) under placement(s) ``m`` (..., 3); broadcasts."""
-    m = np.asarray(m, float)
-    local = np.asarray(local, float)
-    if m.ndim == 1:
-        # one placement (the common case): scalar trigonometry, no temporaries for the rotation
-        c, s = math.cos(m[2]), math.sin(m[2])
-        lx, lz = local[..., 0], local[..., 1]
-        out = np.empty(local.shape)
-        out[..., 0] = c * lx + s * lz + m[0]
-        out[..., 1] = c * lz - s * lx + m[1]
-        out[..., 2] = _wrap(local[..., 2] + m[2])
-        return out
-    x, z = _rot_xz(local[..., 0], local[..., 1], m[..., 2])
-    return np.stack([x + m[..., 0], z + m[..., 1], _wrap(local[..., 2] + m[..., 2])], axis=-1)
-
-
-def _align(world: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """Placement(s) putting local pose(s) ``local`` onto world pose(s) ``world`` (..., 3)."""
-    world, local = np.asarray(world, float), np.asarray(local, float)
-    yaw = wrap_angle(world[..., 2] - local[..., 2])
-    x, z = _rot_xz(local[..., 0], local[..., 1], yaw)
-    return np.stack([world[..., 0] - x, world[..., 1] - z, yaw], axis=-1)
-
-
-def _fit_many(world: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """Placements (..., 3) closest to putting two local poses (..., 2, 3) on two world poses (2-D Procrustes).
-
-    Temporal matches agree only within the table's tolerances; splitting the
-    residual between the two characters halves the step either one takes.
-    """
-    dyaw = wrap_angle(world[..., 2] - local[..., 2])
-    yaw = np.arctan2(np.sin(dyaw).sum(-1), np.cos(dyaw).sum(-1))
-    x, z = _rot_xz(local[..., 0], local[..., 1], yaw[..., None])
-    off = world[..., :2] - np.stack([x, z], axis=-1)
-    return np.concatenate([off.mean(axis=-2), yaw[..., None]], axis=-1)
-
-
-def _place_points(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    c, s = math.cos(m[2]), math.sin(m[2])
-    out = np.empty(pts.shape, np.result_type(pts.dtype, np.float64))
-    out[..., 0] = c * pts[..., 0] + s * pts[..., 2] + m[0]
-    out[..., 1] = pts[..., 1]
-    out[..., 2] = c * pts[..., 2] - s * pts[..., 0] + m[1]
-    return out
-
-
-def _place_discs(m: np.ndarray, disc: np.ndarray) -> np.ndarray:
-    c, s = math.cos(m[2]), math.sin(m[2])
-    out = np.empty(disc.shape, np.float32)
-    out[..., 0] = c * disc[..., 0] + s * disc[..., 1] + m[0]
-    out[..., 1] = c * disc[..., 1] - s * disc[..., 0] + m[1]
-    out[..., 2] = disc[..., 2]
-    return out
 
 
 @dataclass
@@ -233,14 +179,14 @@ def _actor_segments(patch: InteractionPatch, tracks: dict[str, UnitTrack], total
         segs = []
         for k, name in enumerate(actor.units):
             u = tracks[name]
-            px, pz = _rot_xz(np.float64(tx), np.float64(tz), h0)
+            px, pz = rotate_xz(np.float64(tx), np.float64(tz), h0)
             nxt = starts[k + 1] if k + 1 < len(starts) else total
             count = int(max(1, min(u.frames, nxt - starts[k])))
             local = np.array([float(px) + x0, float(pz) + z0, float(wrap_angle(th + h0))])
             if k == 0 and starts[0] > 0:
                 segs.append((name, 0, local, 1))
             segs.append((name, int(starts[k]), local, count))
-            ex, ez = _rot_xz(np.float64(u.end[0]), np.float64(u.end[1]), th)
+            ex, ez = rotate_xz(np.float64(u.end[0]), np.float64(u.end[1]), th)
             tx, tz, th = tx + float(ex), tz + float(ez), th + float(u.end[2])
         out.append(segs)
     return out
@@ -369,7 +315,7 @@ class Composer:
         both = rows[(new == 0) & (kind == TEMPORAL)]
         if both.size:
             world = a_end[src[both][:, None], cmap[both] - 1]              # (R, 2, 3)
-            self._row_m[both] = _fit_many(world, b_start[tgt[both]])
+            self._row_m[both] = fit_pose_pair(world, b_start[tgt[both]])
         one = rows[new > 0]
         if one.size:
             j = new[one]
@@ -380,9 +326,9 @@ class Composer:
             flat = np.concatenate([d.root for d in self.data])                       # all patches' frames
             offset = np.concatenate([[0], np.cumsum(t_len)[:-1]])
             carried = flat[offset[src[one]] + k, stay_a - 1]
-            m = _align(carried, b_start[tgt[one], stay_b - 1])
+            m = align_pose(carried, b_start[tgt[one], stay_b - 1])
             self._row_m[one] = m
-            self._row_slot[one] = _compose_pose(m, b_start[tgt[one], j - 1])
+            self._row_slot[one] = compose_pose(m, b_start[tgt[one], j - 1])
         # successor lists keyed (A, kind, who carries on): -1/-2 both carry on (listed for either of A's
         # characters), 1/2 that character of A with a newcomer, 0 spatial; rows in table order
         temporal = kind == TEMPORAL
@@ -451,7 +397,7 @@ class Composer:
                 spots = [p3]
                 if pair:
                     b = openers[int(self.rng.integers(len(openers)))]
-                    spots.append(self._role_slot(b, _align(p3, self.data[b].root[0, 0]), 2))
+                    spots.append(self._role_slot(b, align_pose(p3, self.data[b].root[0, 0]), 2))
                 xy = np.array([q[:2] for q in spots])
                 inside_ok = np.all((xy > 0.8) & (xy < np.array([w, d]) - 0.8))
                 if inside_ok and (len(placed) == 0 or np.min(np.linalg.norm(
@@ -500,11 +446,11 @@ class Composer:
             for d in self.data:
                 k = 0 if d.start_pose[0] == pose else 1 if d.start_pose[1] == pose else -1
                 if k >= 0:
-                    m = _align(np.zeros(3), d.root[0, k])
-                    local = _place_points(m, d.torso[0, k].astype(np.float64))
+                    m = align_pose(np.zeros(3), d.root[0, k])
+                    local = place_points(m, d.torso[0, k].astype(np.float64))
                     break
             self._still[pose] = local
-        return _place_points(np.asarray(pose3, float), local).astype(np.float32)
+        return place_points(np.asarray(pose3, float), local).astype(np.float32)
 
     def _push(self, c: int, frame: int, priority: int = 1) -> None:
         """Schedule ``c``'s next decision (only its latest one stays live)."""
@@ -573,7 +519,7 @@ class Composer:
         return self.root[c, min(t, self.len - 1)]
 
     def _role_slot(self, cand_patch: int, m: np.ndarray, role: int) -> np.ndarray:
-        return _compose_pose(m, self.data[cand_patch].root[0, role - 1])
+        return compose_pose(m, self.data[cand_patch].root[0, role - 1])
 
     def _pool(self, lo: np.ndarray, hi: np.ndarray, until: int, exclude: Sequence[int],
               only: int | None = None) -> np.ndarray:
@@ -641,7 +587,7 @@ class Composer:
                 cm = self.table.character_map[rows]
                 chars = np.asarray(last.chars, np.int64)
                 start = np.maximum(last.start + self._row_start[rows], max(t, end))
-                out.append(_Block(1, self.table.target[rows], start, _compose_pose(last.m, self._row_m[rows]),
+                out.append(_Block(1, self.table.target[rows], start, compose_pose(last.m, self._row_m[rows]),
                                   chars[cm[:, 0] - 1], chars[cm[:, 1] - 1], np.full(rows.size, -1),
                                   (start - max(t, end)) / self.fps))
         rows = self._rows(last.patch, TEMPORAL, role_c)
@@ -653,7 +599,7 @@ class Composer:
             return out
         b = self.table.target[rows]
         j = self._row_new[rows]
-        slots = _compose_pose(last.m, self._row_slot[rows])
+        slots = compose_pose(last.m, self._row_slot[rows])
         base = np.maximum(last.start + self._row_start[rows], max(t, end))
         radius = HERO_RADIUS if hero_c else MOVER_RADIUS
         excl = (c, other, *self._resting()) if hero_c else (c,)
@@ -671,7 +617,7 @@ class Composer:
             delay = (launch - base[si]) / self.fps + walk
             r1 = np.where(j[si] == 1, mv, c)
             r2 = np.where(j[si] == 1, c, mv)
-            m = _compose_pose(last.m, self._row_m[rows[si]])
+            m = compose_pose(last.m, self._row_m[rows[si]])
             out.append(_Block(1, b[si], base[si], m, r1, r2, mv, delay, walk=walk))
         return out
 
@@ -711,7 +657,7 @@ class Composer:
             if not ok.any():
                 continue
             rows, start, shared, j, b = rows[ok], start[ok], shared[ok], j[ok], b[ok]
-            slots = _compose_pose(inst.m, self._row_slot[rows])
+            slots = compose_pose(inst.m, self._row_slot[rows])
             walk = self._travel(p, slots)
             ok = walk * self.fps <= start - free_c + self.fps
             if not ok.any():
@@ -719,7 +665,7 @@ class Composer:
             rows, start, shared, j, b, walk = rows[ok], start[ok], shared[ok], j[ok], b[ok], walk[ok]
             r1 = np.where(j == 1, c, shared)
             r2 = np.where(j == 1, shared, c)
-            out.append(_Block(2, b, start, _compose_pose(inst.m, self._row_m[rows]), r1, r2, np.full(rows.size, c),
+            out.append(_Block(2, b, start, compose_pose(inst.m, self._row_m[rows]), r1, r2, np.full(rows.size, c),
                               walk, inst, shared, walk))
         return out
 
@@ -757,8 +703,8 @@ class Composer:
             if not b.size:
                 continue
             local = self._start_local[b]                                                       # (K, 2, 3)
-            m = _align(p, local[:, role - 1])
-            slots = _compose_pose(m, local[:, 2 - role])
+            m = align_pose(p, local[:, role - 1])
+            slots = compose_pose(m, local[:, 2 - role])
             walk = self._travel(q[mi], slots) + self.ready_frames[mv[mi]] / self.fps
             launch = np.maximum(start, free[mi] + np.round(walk * self.fps))
             delay = (launch - start) / self.fps + walk
@@ -822,7 +768,7 @@ class Composer:
         b, m = cat["b"], cat["m"]
         if not b.size:
             return np.zeros(0, np.int64), cat | {"score": np.zeros(0)}
-        centres = _compose_pose(m, self._centres[b])
+        centres = compose_pose(m, self._centres[b])
         # density: characters (other than the candidate's own) within DENSITY_RADIUS of where it plays
         lo = centres[:, :2].min(0) - DENSITY_RADIUS
         hi = centres[:, :2].max(0) + DENSITY_RADIUS
@@ -1072,7 +1018,7 @@ class Composer:
         self.stats["checks"] += 1
         d = self.data[cand.patch]
         w, dd = self.arena
-        world_root = _compose_pose(cand.m, d.root)                           # (T, 2, 3)
+        world_root = compose_pose(cand.m, d.root)                           # (T, 2, 3)
         xz = world_root[..., :2]
         if xz[..., 0].min() < 0 or xz[..., 0].max() > w or xz[..., 1].min() < 0 or xz[..., 1].max() > dd:
             self.stats["rejected_arena"] += 1
@@ -1135,8 +1081,8 @@ class Composer:
                 from_frame[ch] = max(free[ch], launch - (plans[ch][0].shape[0] - 1))
             else:
                 from_frame[ch] = free[ch]
-        world_tor = _place_points(cand.m, d.torso)                           # (T, 2, 2, 3)
-        world_disc = _place_discs(cand.m, d.disc)                            # (T, 2, 3)
+        world_tor = place_points(cand.m, d.torso)                           # (T, 2, 2, 3)
+        world_disc = place_discs(cand.m, d.disc)                            # (T, 2, 3)
         w_root, w_tor, w_disc = {}, {}, {}
         for role, ch in cand.roles.items():
             f0 = from_frame[ch]
@@ -1247,7 +1193,7 @@ class Composer:
             if ch in plans:
                 for unit, rel, r, count in plans[ch][2]:
                     segs.append(Segment(unit, f0 + rel, float(r[0]), float(r[1]), float(r[2]), 0, count, None))
-            placed = _compose_pose(cand.m, d.seg_local[role - 1]).tolist()
+            placed = compose_pose(cand.m, d.seg_local[role - 1]).tolist()
             for (unit, rel, _local, count), (x, z, yaw) in zip(d.segments[role - 1], placed, strict=True):
                 segs.append(Segment(unit, launch + rel, x, z, yaw, 0, count, name))
             self.busy_until[ch] = end
@@ -1336,9 +1282,9 @@ def segment_points(library_or_tracks: MotionLibrary | dict[str, UnitTrack], char
         pts = tr.points[s.first: s.first + cnt]
         if s.first:
             o = tr.points[s.first, P["root"]]
-            x, z = _rot_xz(pts[..., 0] - o[0], pts[..., 2] - o[2], -tr.heading[s.first])
+            x, z = rotate_xz(pts[..., 0] - o[0], pts[..., 2] - o[2], -tr.heading[s.first])
             pts = np.stack([x, pts[..., 1], z], axis=-1)
-        placed = _place_points(np.array([s.x, s.z, s.yaw]), pts)
+        placed = place_points(np.array([s.x, s.z, s.yaw]), pts)
         lo, hi = s.start, min(frames, s.start + cnt)
         if hi <= lo:
             continue

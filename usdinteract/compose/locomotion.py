@@ -13,8 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..actions.unit import LOCOMOTION_LABELS
-from ..motion.clip import wrap_angle
-from ..patches.search import _rot_xz
+from ..ground import rotate_xz, wrap_angle, wrap_angle_fast
 from ..patches.tracks import UnitTrack
 
 POSITION_TOLERANCE = 0.15          # m
@@ -83,11 +82,11 @@ def locomotion_moves(tracks: dict[str, UnitTrack], trim: float = TRIM_YAW) -> di
     for pose, units in by_pose.items():
         us = [u for u in units.values() for _ in range(3)]
         yaw = np.tile([0.0, trim, -trim], len(units))
-        ex, ez = _rot_xz(np.array([u.end[0] for u in us]), np.array([u.end[1] for u in us]), yaw)
+        ex, ez = rotate_xz(np.array([u.end[0] for u in us]), np.array([u.end[1] for u in us]), yaw)
         at = [np.round(np.linspace(0, u.frames - 1, SAMPLES + 1)[1:]).astype(int) for u in us]
         sx = np.array([u.points[k, 0, 0] for u, k in zip(us, at, strict=True)])     # point 0 is the root
         sz = np.array([u.points[k, 0, 2] for u, k in zip(us, at, strict=True)])
-        sx, sz = _rot_xz(sx, sz, yaw[:, None])
+        sx, sz = rotate_xz(sx, sz, yaw[:, None])
         frames = np.array([u.frames - 1 for u in us], np.int64)
         dh = np.array([u.end[2] for u in us])
         # rates for the heuristic: the best forward, sideways/back and turning progress per frame
@@ -101,11 +100,6 @@ def locomotion_moves(tracks: dict[str, UnitTrack], trim: float = TRIM_YAW) -> di
     return out
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """wrap_angle without its conversion (the search passes float arrays)."""
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
-
-
 def _to_go(x, z, h, tx, tz, th, moves: Moves) -> np.ndarray:
     """Estimated frames from states (x, z, h) to the target: turn to it, walk, turn to its heading;
     close to it, a side or back step and a turn in place may do instead (the search's A* heuristic)."""
@@ -113,8 +107,8 @@ def _to_go(x, z, h, tx, tz, th, moves: Moves) -> np.ndarray:
     d = np.hypot(dx, dz)
     bearing = np.arctan2(dx, dz)
     w = moves.turn_rate
-    walk = (np.abs(_wrap(bearing - h)) + np.abs(_wrap(th - bearing))) / w + d / moves.speed
-    near = np.abs(_wrap(th - h)) / w + d / moves.step_speed
+    walk = (np.abs(wrap_angle_fast(bearing - h)) + np.abs(wrap_angle_fast(th - bearing))) / w + d / moves.speed
+    near = np.abs(wrap_angle_fast(th - h)) / w + d / moves.step_speed
     return np.where(d < 0.6, np.minimum(walk, near), walk)
 
 
@@ -163,13 +157,13 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         c, s = np.cos(h)[:, None], np.sin(h)[:, None]
         nx = (x[:, None] + c * moves.dx + s * moves.dz).ravel()
         nz = (z[:, None] - s * moves.dx + c * moves.dz).ravel()
-        nh = _wrap(h[:, None] + moves.dh).ravel()
+        nh = wrap_angle_fast(h[:, None] + moves.dh).ravel()
         nf = (frames[:, None] + moves.frames).ravel()
         dist = np.hypot(tx - nx, tz - nz)
         blocked = np.repeat(pen, u)
         arrive = dist <= tol_pos
         if arrive.any():
-            arrive &= np.abs(_wrap(th - nh)) <= tol_heading
+            arrive &= np.abs(wrap_angle_fast(th - nh)) <= tol_heading
         done = np.nonzero(arrive)[0]
         if dist.min() > step * (max_units - it - 1) + tol_pos:
             return None

@@ -6,7 +6,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from ..patches.search import TORSO_RADIUS, segment_distance
+from ..ground import TORSO_RADIUS, segment_distance
 
 COLLISION_MARGIN = 0.02  # m beyond touching capsules
 REACH = 2 * TORSO_RADIUS + COLLISION_MARGIN

@@ -23,8 +23,8 @@ import numpy as np
 from tqdm import tqdm
 
 from ..actions.library import MotionLibrary
+from ..ground import segment_distance
 from ..patches.patch import InteractionPatch
-from ..patches.search import segment_distance
 from ..patches.tracks import UnitTrack, library_tracks
 from . import logic as L
 from .geometry import (

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..motion.clip import wrap_angle
+from ..ground import TORSO_RADIUS, rotate_xz, wrap_angle
 from ..patches.patch import InteractionPatch, PatchActor
 from ..patches.schedule import frame_index
-from ..patches.search import TORSO_RADIUS, _rot_xz, chain
+from ..patches.search import chain
 from ..patches.tracks import P, UnitTrack
 
 TORSO_POINTS = (P["hips"], P["neck"])
@@ -99,7 +99,7 @@ def patch_geometry(patches: Sequence[InteractionPatch], tracks: dict[str, UnitTr
                 local[key] = (path.points[idx][:, pts_idx], path.heading[idx])
             p, h = local[key]
             x0, z0, h0 = patch.placement(actor.char)
-            x, z = _rot_xz(p[..., 0], p[..., 2], h0)
+            x, z = rotate_xz(p[..., 0], p[..., 2], h0)
             tor[:, c, :, 0] = x[:, :2] + x0
             tor[:, c, :, 1] = p[:, :2, 1]
             tor[:, c, :, 2] = z[:, :2] + z0
@@ -131,13 +131,13 @@ def align(a_pose: np.ndarray, b_pose: np.ndarray) -> np.ndarray:
     A point q of B's frame lands at rot(q, yaw) + (dx, dz) in A's frame.
     """
     yaw = wrap_angle(a_pose[..., 2] - b_pose[..., 2])
-    bx, bz = _rot_xz(b_pose[..., 0], b_pose[..., 1], yaw)
+    bx, bz = rotate_xz(b_pose[..., 0], b_pose[..., 1], yaw)
     return np.stack([a_pose[..., 0] - bx, a_pose[..., 1] - bz, yaw], axis=-1)
 
 
 def transform_xz(x: np.ndarray, z: np.ndarray, placement: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ground coordinates of B's frame in A's frame under ``placement`` (..., 3), broadcast."""
-    rx, rz = _rot_xz(x, z, placement[..., 2])
+    rx, rz = rotate_xz(x, z, placement[..., 2])
     return rx + placement[..., 0], rz + placement[..., 1]
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..motion.clip import wrap_angle
+from ..ground import wrap_angle
 
 N_TEMPORAL = 6
 N_SPATIAL = 5

@@ -1,7 +1,8 @@
 """Motion: skeletons, clips, forward kinematics, importers, resampling."""
 
+from ..ground import wrap_angle
 from .bvh import parse_bvh_text, read_bvh
-from .clip import MotionClip, heading_angles, wrap_angle, yaw_rotation
+from .clip import MotionClip, heading_angles, yaw_rotation
 from .fk import end_site_positions, forward_kinematics
 from .resample import resample
 from .rest import choose_rest_pose

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import BvhError
 from .clip import MotionClip
+from .quat import qmul
 from .resample import resample, snap_fps
 from .rest import choose_rest_pose
 from .skeleton import Skeleton
@@ -359,22 +360,8 @@ def euler_to_quat(axes: str, degrees: np.ndarray) -> np.ndarray:
         e = np.zeros((half.shape[0], 4))
         e[:, _AXIS[ax]] = s[:, i]
         e[:, 3] = c[:, i]
-        q = _qmul(q, e)
+        q = qmul(q, e)
     return q
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = a.T
-    bx, by, bz, bw = b.T
-    return np.stack(
-        (
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        axis=-1,
-    )
 
 
 def _local_transforms(data: BvhData, root_mode: str) -> tuple[np.ndarray, np.ndarray]:

@@ -144,6 +144,3 @@ def yaw_rotation(angles: np.ndarray | float) -> Rotation:
     return Rotation.from_rotvec(np.multiply.outer(np.atleast_1d(angles), UP))
 
 
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)

@@ -14,13 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..motion.clip import wrap_angle
+from ..ground import TORSO_RADIUS, rotate_xz, segment_distance, wrap_angle
 from .patch import InteractionPatch, PatchActor
 from .patterns import Pattern
 from .schedule import frame_index, schedule
 from .tracks import P, UnitTrack
 
-TORSO_RADIUS = 0.11          # m; two torso capsules closer than 2 radii penetrate
 DISTANCE_BAND = (0.55, 1.9)  # m; root distance that still reads as an interaction
 MISS_BAND = (0.15, 0.40)     # m; an avoided strike passes this close to the target
 MAX_PATHS = 48               # per character, to bound the tree on large libraries
@@ -53,19 +52,13 @@ class PathTrack:
         return tuple(u.name for u in self.units)
 
 
-def _rot_xz(x: np.ndarray, z: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotate ground coordinates by heading ``h`` (0 keeps +Z, +pi/2 maps +Z to +X)."""
-    c, s = np.cos(h), np.sin(h)
-    return c * x + s * z, -s * x + c * z
-
-
 def chain(units: list[UnitTrack]) -> PathTrack:
     """Concatenate units; each starts where (and as) the previous one ended, sharing that frame."""
     starts, pts, heads = [], [], []
     tx = tz = th = 0.0
     offset = 0
     for k, u in enumerate(units):
-        x, z = _rot_xz(u.points[..., 0], u.points[..., 2], th)
+        x, z = rotate_xz(u.points[..., 0], u.points[..., 2], th)
         placed = np.stack([x + tx, u.points[..., 1], z + tz], axis=-1)
         h = u.heading + th
         if k:
@@ -73,7 +66,7 @@ def chain(units: list[UnitTrack]) -> PathTrack:
         starts.append(offset if k == 0 else offset - 1)
         pts.append(placed)
         heads.append(h)
-        ex, ez = _rot_xz(np.float64(u.end[0]), np.float64(u.end[1]), th)
+        ex, ez = rotate_xz(np.float64(u.end[0]), np.float64(u.end[1]), th)
         tx, tz, th = tx + float(ex), tz + float(ez), th + float(u.end[2])
         offset += u.frames - (1 if k else 0)
     return PathTrack(list(units), np.array(starts), np.concatenate(pts), wrap_angle(np.concatenate(heads)))
@@ -104,26 +97,6 @@ def _grid(center: float, spec: tuple[float, float, int], absolute: bool = False)
     lo, hi, n = spec
     base = 0.0 if absolute else center
     return base + np.linspace(lo, hi, n)
-
-
-def segment_distance(p1, q1, p2, q2) -> np.ndarray:
-    """Closest distance between segments p1q1 and p2q2, broadcast over leading axes."""
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = np.sum(d1 * d1, -1)
-    e = np.sum(d2 * d2, -1)
-    f = np.sum(d2 * r, -1)
-    c = np.sum(d1 * r, -1)
-    b = np.sum(d1 * d2, -1)
-    denom = a * e - b * b
-    eps = 1e-12
-    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
-    t = (b * s + f) / np.maximum(e, eps)
-    t_cl = np.clip(t, 0.0, 1.0)
-    s = np.where(t < 0.0, np.clip(-c / np.maximum(a, eps), 0.0, 1.0),
-                 np.where(t > 1.0, np.clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
-    c1 = p1 + d1 * s[..., None]
-    c2 = p2 + d2 * t_cl[..., None]
-    return np.linalg.norm(c1 - c2, axis=-1)
 
 
 @dataclass
@@ -433,7 +406,7 @@ def _make_patch(pattern: Pattern, cand: Candidates, i: int, rank: int, fps: floa
         h = float(paths[c].heading[j])
         if c == 1:
             return q, h
-        x, z = _rot_xz(q[0], q[2], h2)
+        x, z = rotate_xz(q[0], q[2], h2)
         return np.array([x + x2, 0.0, z + z2]), h + h2
 
     def config_at(t: int) -> np.ndarray:

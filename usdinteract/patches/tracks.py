@@ -12,7 +12,7 @@ import numpy as np
 
 from ..actions.library import MotionLibrary
 from ..actions.unit import ActionUnit
-from ..motion.clip import wrap_angle
+from ..ground import rotate_xz, wrap_angle
 
 TRACK_POINTS = ("root", "hips", "neck", "head", "chest", "l_hand", "r_hand", "l_foot", "r_foot", "l_knee", "r_knee")
 P = {name: i for i, name in enumerate(TRACK_POINTS)}
@@ -83,10 +83,8 @@ def unit_track(library: MotionLibrary, unit: ActionUnit) -> UnitTrack:
     head = clip.headings()[unit.start: unit.end + 1]
     origin = pts[0, P["root"]].copy()
     h0 = head[0]
-    c, s = np.cos(-h0), np.sin(-h0)
     rel = pts - origin
-    x = c * rel[..., 0] + s * rel[..., 2]
-    z = -s * rel[..., 0] + c * rel[..., 2]
+    x, z = rotate_xz(rel[..., 0], rel[..., 2], -h0)
     pts = np.stack([x, rel[..., 1], z], axis=-1)
     heading = wrap_angle(head - h0)
 

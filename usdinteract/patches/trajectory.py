@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..motion.clip import wrap_angle
+from ..ground import rotate_xz, wrap_angle
 from .patch import InteractionPatch
 from .schedule import frame_index
-from .search import _rot_xz, chain
+from .search import chain
 from .tracks import UnitTrack
 
 
@@ -28,7 +28,7 @@ def patch_points(patch: InteractionPatch, tracks: dict[str, UnitTrack]) -> tuple
         idx = frame_index(starts, path.starts, np.array([u.frames for u in path.units]), total)
         p = path.points[idx]
         x0, z0, h0 = patch.placement(actor.char)
-        x, z = _rot_xz(p[..., 0], p[..., 2], h0)
+        x, z = rotate_xz(p[..., 0], p[..., 2], h0)
         pts.append(np.stack([x + x0, p[..., 1], z + z0], axis=-1))
         heads.append(wrap_angle(path.heading[idx] + h0))
     return np.stack(pts, axis=1), np.stack(heads, axis=1)

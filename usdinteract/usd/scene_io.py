@@ -54,6 +54,7 @@ from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
 from ..compose.scene import Scene, SceneCharacter, SceneEvent
 from ..errors import UsdInteractError
+from ..ground import turn_and_move
 from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.skeleton import Skeleton
@@ -207,13 +208,6 @@ def _roots(sk: Skeleton) -> np.ndarray:
     return np.nonzero(np.asarray(sk.parents) < 0)[0]
 
 
-def _place_world(pos: np.ndarray, yaw: float, off: np.ndarray) -> np.ndarray:
-    """Normalized world positions (..., 3) moved by the ground placement (a turn about +Y, as yaw_rotation)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    x, z = pos[..., 0], pos[..., 2]
-    return np.stack([c * x + s * z, pos[..., 1], c * z - s * x], axis=-1) + off
-
-
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
@@ -324,8 +318,8 @@ def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_A
         t0 = src.offset + f
         if prev is not None:
             p_src, p_local, p_yaw, p_off = prev
-            p_world = _place_world(world[p_src.name][p_local], p_yaw, p_off)
-            n_world = _place_world(world[src.name][f], yaw, off)
+            p_world = turn_and_move(world[p_src.name][p_local], p_yaw, p_off)
+            n_world = turn_and_move(world[src.name][f], yaw, off)
             jump = float(np.linalg.norm(n_world - p_world, axis=-1).max())
             plan.jumps.append(jump)
             plan.jumps_after.append(jump)
@@ -351,7 +345,7 @@ def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_A
         _, bw = forward_kinematics(sk, np.stack([b.rot[0] for _, b, *_ in blended]),
                                    np.stack([b.tr[0] for _, b, *_ in blended]))
         for (i, _, yaw, off, p_world), w in zip(blended, bw, strict=True):
-            plan.jumps_after[i] = float(np.linalg.norm(_place_world(w, yaw, off) - p_world, axis=-1).max())
+            plan.jumps_after[i] = float(np.linalg.norm(turn_and_move(w, yaw, off) - p_world, axis=-1).max())
     return plan
 
 

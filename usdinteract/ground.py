@@ -1,0 +1,121 @@
+"""Ground-plane geometry shared by every stage: headings, placements, torso capsules.
+
+Conventions (DESIGN.md): Y up, the ground is the XZ plane, a heading of 0
+faces +Z and +pi/2 faces +X. A *placement* ``m = (x, z, yaw)`` moves a
+character's local frame onto the ground: a point q lands at
+``rotate_xz(q, yaw) + (x, z)``. A *ground pose* is ``(x, z, heading)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+TORSO_RADIUS = 0.11  # m; two torso capsules closer than 2 radii penetrate
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap to (-pi, pi], as float64."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
+
+
+def wrap_angle_fast(a: np.ndarray) -> np.ndarray:
+    """:func:`wrap_angle` without the float64 conversion, for hot paths that already pass float arrays."""
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def rotate_xz(x: np.ndarray, z: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate ground coordinates by heading ``h`` (0 keeps +Z, +pi/2 maps +Z to +X); broadcasts."""
+    c, s = np.cos(h), np.sin(h)
+    return c * x + s * z, -s * x + c * z
+
+
+def place_points(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """3-D points (..., 3) of a local frame placed on the ground by one placement ``m`` (x, z, yaw)."""
+    c, s = math.cos(m[2]), math.sin(m[2])
+    out = np.empty(pts.shape, np.result_type(pts.dtype, np.float64))
+    out[..., 0] = c * pts[..., 0] + s * pts[..., 2] + m[0]
+    out[..., 1] = pts[..., 1]
+    out[..., 2] = c * pts[..., 2] - s * pts[..., 0] + m[1]
+    return out
+
+
+def place_discs(m: np.ndarray, disc: np.ndarray) -> np.ndarray:
+    """Ground discs (..., 3: x, z, radius) placed by one placement ``m``, as float32."""
+    c, s = math.cos(m[2]), math.sin(m[2])
+    out = np.empty(disc.shape, np.float32)
+    out[..., 0] = c * disc[..., 0] + s * disc[..., 1] + m[0]
+    out[..., 1] = c * disc[..., 1] - s * disc[..., 0] + m[1]
+    out[..., 2] = disc[..., 2]
+    return out
+
+
+def turn_and_move(pos: np.ndarray, yaw: float, offset: np.ndarray) -> np.ndarray:
+    """Points (..., 3) turned by ``yaw`` about +Y (as ``yaw_rotation``), then moved by a 3-vector ``offset``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, z = pos[..., 0], pos[..., 2]
+    return np.stack([c * x + s * z, pos[..., 1], c * z - s * x], axis=-1) + offset
+
+
+def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """World ground poses of local pose(s) ``local`` (..., 3) under placement(s) ``m`` (..., 3); broadcasts."""
+    m = np.asarray(m, float)
+    local = np.asarray(local, float)
+    if m.ndim == 1:
+        # one placement (the common case): scalar trigonometry, no temporaries for the rotation
+        c, s = math.cos(m[2]), math.sin(m[2])
+        lx, lz = local[..., 0], local[..., 1]
+        out = np.empty(local.shape)
+        out[..., 0] = c * lx + s * lz + m[0]
+        out[..., 1] = c * lz - s * lx + m[1]
+        out[..., 2] = wrap_angle_fast(local[..., 2] + m[2])
+        return out
+    x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
+    return np.stack([x + m[..., 0], z + m[..., 1], wrap_angle_fast(local[..., 2] + m[..., 2])], axis=-1)
+
+
+def align_pose(world: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Placement(s) putting local ground pose(s) ``local`` exactly onto world pose(s) ``world`` (..., 3)."""
+    world, local = np.asarray(world, float), np.asarray(local, float)
+    yaw = wrap_angle(world[..., 2] - local[..., 2])
+    x, z = rotate_xz(local[..., 0], local[..., 1], yaw)
+    return np.stack([world[..., 0] - x, world[..., 1] - z, yaw], axis=-1)
+
+
+def fit_pose_pair(world: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Placements (..., 3) closest to putting two local poses (..., 2, 3) on two world poses (2-D Procrustes).
+
+    Temporal matches agree only within the table's tolerances; splitting the
+    residual between the two characters halves the step either one takes.
+    """
+    dyaw = wrap_angle(world[..., 2] - local[..., 2])
+    yaw = np.arctan2(np.sin(dyaw).sum(-1), np.cos(dyaw).sum(-1))
+    x, z = rotate_xz(local[..., 0], local[..., 1], yaw[..., None])
+    off = world[..., :2] - np.stack([x, z], axis=-1)
+    return np.concatenate([off.mean(axis=-2), yaw[..., None]], axis=-1)
+
+
+def segment_distance(p1, q1, p2, q2) -> np.ndarray:
+    """Closest distance between segments p1q1 and p2q2, broadcast over leading axes."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.sum(d1 * d1, -1)
+    e = np.sum(d2 * d2, -1)
+    f = np.sum(d2 * r, -1)
+    c = np.sum(d1 * r, -1)
+    b = np.sum(d1 * d2, -1)
+    denom = a * e - b * b
+    eps = 1e-12
+    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
+    t = (b * s + f) / np.maximum(e, eps)
+    t_cl = np.clip(t, 0.0, 1.0)
+    s = np.where(t < 0.0, np.clip(-c / np.maximum(a, eps), 0.0, 1.0),
+                 np.where(t > 1.0, np.clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
+    c1 = p1 + d1 * s[..., None]
+    c2 = p2 + d2 * t_cl[..., None]
+    return np.linalg.norm(c1 - c2, axis=-1)
+
+
+def torsos_penetrate(distance: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Whether torso capsule axes ``distance`` apart overlap (with ``margin`` m of clearance required)."""
+    return distance < 2 * TORSO_RADIUS + margin
