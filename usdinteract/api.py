@@ -156,10 +156,18 @@ def scene_info(stage, path: Path) -> dict[str, Any]:
 
 
 def check(path: str | Path) -> list:
-    """USD's validators plus the project's invariants; returns the issues found."""
+    """USD's validators plus the project's invariants; returns the issues found (``Issue``: severity,
+    validator, message, site; ``is_error``)."""
     from .usd.validate import check_stage
 
     return check_stage(Path(path))
+
+
+def format_issues(issues: Sequence) -> str:
+    """The issues :func:`check` found, one per line, with a summary line (``no issues`` when empty)."""
+    from .usd.validate import format_issues as _format
+
+    return _format(list(issues))
 
 
 def build_patches(
@@ -203,13 +211,22 @@ def connect(
     characters' relative configuration may differ and still MATCH. Returns the
     table's analysis (entries by kind and case, dead ends, largest SCC).
     """
-    from .connect import analyze
-    from .connect import connect as _connect
+    from .connect import analyze, build_connectivity
+    from .usd.connectivity_io import write_connectivity
+    from .usd.library_io import read_library
+    from .usd.patches_io import read_patches
 
     if r_tolerance < 0 or angle_tolerance < 0:
         raise UsdInteractError("tolerances must not be negative", where=library_path)
-    table = _connect(Path(library_path), r_tolerance=r_tolerance, angle_tolerance_deg=angle_tolerance,
-                     progress=progress)
+    library_path = Path(library_path)
+    library = read_library(library_path)
+    patches = read_patches(library_path)
+    if not patches:
+        raise UsdInteractError("library has no interaction patches (run `usdinteract patches build`)",
+                               where=library_path)
+    table = build_connectivity(library, patches, r_tolerance=r_tolerance, angle_tolerance_deg=angle_tolerance,
+                               progress=progress)
+    write_connectivity(library_path, table)
     return analyze(table)
 
 
@@ -366,8 +383,6 @@ def demo(output: str | Path = "demo_out", *, characters: int = 50, seconds: floa
     compose (``characters`` x ``seconds``) -> check -> preview (library sheets, scene GIF and sheet).
     """
     import json
-
-    from .usd.validate import format_issues
 
     def _check(path: Path) -> None:
         echo(f"== check {path}")

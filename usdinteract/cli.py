@@ -141,12 +141,10 @@ def info_cmd(file: Path, as_json: bool) -> None:
 @_user_errors
 def check_cmd(file: Path) -> None:
     """Validate a stage: USD's validators plus the project's invariants. Exit 1 on errors."""
-    from .usd.validate import format_issues
-
     issues = api.check(file)
     errors = [i for i in issues if i.is_error]
     if issues:
-        click.echo(format_issues(issues))
+        click.echo(api.format_issues(issues))
     click.echo(f"{file}: {len(errors)} errors, {len(issues) - len(errors)} warnings")
     if errors:
         sys.exit(1)
