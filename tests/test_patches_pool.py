@@ -24,21 +24,21 @@ def setup():
 def test_chunks_cover_every_pattern_once_and_balance(setup):
     _lib, pats, tracks = setup
     for workers in (1, 2, 3, 8, 64):
-        chunks = G._chunks(pats, tracks, workers)
+        chunks = G.plan_chunks(pats, tracks, workers)
         assert len(chunks) <= max(1, workers * G.CHUNKS_PER_WORKER)
         assert sorted(i for c in chunks for i, _ in c) == list(range(len(pats)))
         assert all(pats[i] is p for c in chunks for i, p in c)
-        loads = [sum(G._cost_estimate(p, tracks) for _, p in c) for c in chunks]
+        loads = [sum(G.cost_estimate(p, tracks) for _, p in c) for c in chunks]
         assert loads == sorted(loads, reverse=True)           # the longest chunk is handed out first
         if len(chunks) > 1:
-            biggest = max(G._cost_estimate(p, tracks) for p in pats)
+            biggest = max(G.cost_estimate(p, tracks) for p in pats)
             assert max(loads) - min(loads) <= biggest        # greedy: within one pattern of each other
 
 
 def test_tasks_do_not_carry_the_tracks(setup):
     _lib, pats, tracks = setup
-    chunk = G._chunks(pats, tracks, 2)[0]
-    task = pickle.dumps((G._run_chunk, chunk, 30.0, None, None))
+    chunk = G.plan_chunks(pats, tracks, 2)[0]
+    task = pickle.dumps((G.run_chunk, chunk, 30.0, None, None))
     assert len(task) * 10 < len(pickle.dumps(tracks))
 
 

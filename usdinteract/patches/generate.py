@@ -40,8 +40,8 @@ def _init_worker(tracks: dict[str, UnitTrack]) -> None:
     _WORKER_TRACKS = tracks
 
 
-def _run_chunk(chunk: list[tuple[int, Pattern]], fps: float, top_k: int | None,
-               tracks: dict[str, UnitTrack] | None = None) -> list[tuple[int, list[InteractionPatch]]]:
+def run_chunk(chunk: list[tuple[int, Pattern]], fps: float, top_k: int | None,
+              tracks: dict[str, UnitTrack] | None = None) -> list[tuple[int, list[InteractionPatch]]]:
     """Search a chunk of (index, pattern); ``tracks`` None means this pool worker's installed tracks."""
     tr = tracks if tracks is not None else _WORKER_TRACKS
     if tr is None:
@@ -49,7 +49,7 @@ def _run_chunk(chunk: list[tuple[int, Pattern]], fps: float, top_k: int | None,
     return [(i, _search(p, tr, fps, top_k)) for i, p in chunk]
 
 
-def _cost_estimate(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
+def cost_estimate(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
     """Relative search cost, from label counts alone (no path expansion): path pairs x grid size x frames."""
     by_label: dict[str, list[int]] = {}
     for t in tracks.values():
@@ -62,17 +62,18 @@ def _cost_estimate(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
     return pairs * math.prod(n for _lo, _hi, n in pattern.ranges.values()) * frames
 
 
-def _chunks(patterns: Sequence[Pattern], tracks: dict[str, UnitTrack], n_workers: int) -> list[list[tuple[int, Pattern]]]:
+def plan_chunks(patterns: Sequence[Pattern], tracks: dict[str, UnitTrack],
+                n_workers: int) -> list[list[tuple[int, Pattern]]]:
     """About CHUNKS_PER_WORKER chunks per worker of similar estimated cost, most expensive chunk first."""
     n_chunks = max(1, min(len(patterns), n_workers * CHUNKS_PER_WORKER))
-    order = sorted(range(len(patterns)), key=lambda i: -_cost_estimate(patterns[i], tracks))
+    order = sorted(range(len(patterns)), key=lambda i: -cost_estimate(patterns[i], tracks))
     # greedy: each pattern (largest first) goes to the currently cheapest chunk
     chunks: list[list[tuple[int, Pattern]]] = [[] for _ in range(n_chunks)]
     load = [0.0] * n_chunks
     for i in order:
         k = min(range(n_chunks), key=lambda j: (load[j], j))
         chunks[k].append((i, patterns[i]))
-        load[k] += _cost_estimate(patterns[i], tracks)
+        load[k] += cost_estimate(patterns[i], tracks)
     ranked = sorted(range(n_chunks), key=lambda j: -load[j])
     return [chunks[j] for j in ranked if chunks[j]]
 
@@ -131,9 +132,9 @@ def generate_patches(
             n_workers = min(n_workers, len(patterns))
             executor = ProcessPoolExecutor(max_workers=n_workers, initializer=_init_worker, initargs=(tracks,))
             shared = None
-        chunks = _chunks(patterns, tracks, n_workers)
+        chunks = plan_chunks(patterns, tracks, n_workers)
         with executor:
-            futures = [executor.submit(_run_chunk, chunk, fps, top_k, shared) for chunk in chunks]
+            futures = [executor.submit(run_chunk, chunk, fps, top_k, shared) for chunk in chunks]
             # the bar (and its monitor thread) only after the pool has forked its workers
             with tqdm(total=len(patterns), desc="patterns", unit="pattern", disable=not progress) as bar:
                 for fut in as_completed(futures):
