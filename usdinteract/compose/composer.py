@@ -8,7 +8,7 @@ collision-free by construction. Broad phase through a grid hash of each
 character's future bounding box, then ground discs per frame, then exact
 torso capsules on the few (frame, pair) entries left.
 
-Decisions happen shortly before a character's patch ends (``LOOKAHEAD_SECONDS``,
+Decisions happen shortly before a character's patch ends (``lookahead_seconds``,
 so whoever joins it can walk over while it still plays) and whenever a
 character is free: temporal joins from the table (both carry on, or one
 carries on and a free or soon-free character is brought by the locomotion
@@ -17,17 +17,17 @@ nearby (a third character joins through a shared one), and new pairs of free
 characters (the patch with the nearest standard configuration, Eq. 2 and 3).
 Candidates are generated and scored as arrays: Eq. 1 (density, usage,
 preference) minus a wait term, and those that would keep a character waiting
-longer than ``MAX_WAIT`` are left out (it stays free for someone nearer; a
+longer than ``max_wait`` are left out (it stays free for someone nearer; a
 character left alone grows more patient). The best are planned and
 collision-tested in order, and the first that passes is committed. Ties go to
 the earlier launch, then to a seeded random draw.
 
 Hero mode (the seed's main character): character 0, the hero, stands in the
-arena centre and never walks; ``HERO_CHALLENGERS`` others queue on an arc in
+arena centre and never walks; ``hero.challengers`` others queue on an arc in
 front of it and take it on one by one, each brought over (temporal join from
 the hero's last patch, or a new pair when the hero had to get up) while the
-hero waits; its last ``HERO_REST`` opponents sit out, and one it has not met
-scores ``HERO_NEW_WEIGHT`` more. The rest of the crowd fights as usual (and
+hero waits; its last ``hero.rest`` opponents sit out, and one it has not met
+scores ``hero.new_opponent_weight`` more. The rest of the crowd fights as usual (and
 may join the hero's patches spatially).
 """
 
@@ -64,47 +64,11 @@ from .locomotion import (
 )
 from .scene import Scene, SceneCharacter, SceneEvent, Segment
 from .scoring import DEFAULT_WEIGHTS, Preferences, Scorer
+from .settings import DEFAULT_SETTINGS, ComposerSettings, default_arena
 from .spatial import REACH, GridHash, any_contact, torso_discs
 
 TORSO = (P["hips"], P["neck"])
-DENSITY_RADIUS = 3.0      # m around a patch's centre counted as its density
-ARENA_AREA = 4.0          # m² per character of the default arena (arena=None)
-PAD_SECONDS = 12.0        # commitments may run past the end of the scene by this much
-ENTRY_SPREAD = 0.35       # newcomers enter over this fraction of the scene
-
-# candidates per decision
-MAX_ROWS = 24             # table rows per decision considered in full (pre-ranked by Eq. 1)
-MAX_MOVERS = 3            # nearest free characters tried per partner slot
-NEW_PATCHES = 12          # patches tried (nearest configurations, Eq. 3) for a new pair
-MAX_CHECKS = 10           # candidates fully planned and collision-tested per decision
-MOVER_RADIUS = 6.0        # m: free characters this close can be brought to a patch
-
-# timing (not in the seed's Eq. 1, which ignores time)
-WAIT_WEIGHT = 1000.0      # score lost per second a candidate waits for its movers
-MAX_WAIT = 4.0            # s a character waits at most for its partner to walk over (then it stays free)
-LOOKAHEAD_SECONDS = 1.5   # a character looks for its next patch this long before its current one ends
-MOVER_SLACK_SECONDS = 0.5  # a character still busy this long after a patch could launch may still be brought
-RETRY_FRAMES = 8          # a character with nothing to do looks again after this long (times its failures so far)
-MAX_RETRY_FRAMES = 24     # ... but at least this often
-
-# hero mode
-HERO_CHALLENGERS = 8      # characters that queue around the hero and take it on one by one
-HERO_RING = (1.6, 2.6)    # m from the hero its challengers wait at
-HERO_FRONT = np.radians(35.0)  # half-angle of the arc in front of the hero its challengers wait on
-HERO_REST = 3             # the hero's last opponents sit this many turns out
-HERO_NEW_WEIGHT = 8000.0  # score for an opponent the hero has not met yet
-HERO_RADIUS = 14.0        # m: the hero's opponents come from this far
-HERO_LOOKAHEAD_SECONDS = 3.0  # the hero picks its next opponent this long before it is free
-HERO_WAIT_SECONDS = 3.0   # challengers commit to the hero this long before it is free
-HERO_MAX_WAIT = 4.0       # s the hero waits at most for an opponent to arrive
-
 _JOINS = ("new", "temporal", "spatial")
-
-
-def default_arena(characters: int) -> tuple[float, float]:
-    """The arena ``arena=None`` gives: square, ``ARENA_AREA`` m² per character, at least 8 m across."""
-    side = max(8.0, round((ARENA_AREA * max(int(characters), 1)) ** 0.5, 1))
-    return side, side
 
 
 @dataclass
@@ -196,24 +160,26 @@ class Composer:
     """A steppable scene composition (see the module doc); ``scene()`` gives the result at any time.
 
     ``characters`` over ``seconds`` on ``arena`` (width, depth) metres —
-    ``None`` sizes a square one to the crowd, ``ARENA_AREA`` m² each
+    ``None`` sizes a square one to the crowd, ``arena_area`` m² each
     (:func:`default_arena`, the same as the CLI's default); ``entering`` is the
-    fraction that walks in from the edges over the first ``ENTRY_SPREAD`` of
+    fraction that walks in from the edges over the first ``entry_spread`` of
     the scene; ``weights`` and ``prefer`` (a dict, or a (time_s, dict)
     schedule) feed Eq. 1; ``hero`` turns on hero mode; ``seed`` fixes every
-    random choice.
+    random choice; ``settings`` holds every tunable.
     """
 
     def __init__(self, library: MotionLibrary, patches: Sequence[InteractionPatch], table: ConnectivityTable, *,
                  characters: int = 50, seconds: float = 20.0, arena: tuple[float, float] | None = None,
                  seed: int = 0, weights: Sequence[float] = DEFAULT_WEIGHTS, prefer: Preferences | None = None,
-                 hero: bool = False, tracks: dict[str, UnitTrack] | None = None, entering: float = 0.2) -> None:
+                 hero: bool = False, tracks: dict[str, UnitTrack] | None = None, entering: float = 0.2,
+                 settings: ComposerSettings = DEFAULT_SETTINGS) -> None:
+        self.settings = settings
         self.library = library
         self.patches = list(patches)
         self.table = table
         self.fps = float(library.fps)
         self.frames = int(round(seconds * self.fps)) + 1
-        arena = default_arena(characters) if arena is None else arena
+        arena = default_arena(characters, settings.arena_area) if arena is None else arena
         self.arena = (float(arena[0]), float(arena[1]))
         self.seed = int(seed)
         self.rng = np.random.default_rng(seed)
@@ -229,10 +195,10 @@ class Composer:
         self.start_configs = np.array([p.start_config for p in self.patches], float).reshape(-1, 3)
         self._start_pose = np.array([d.start_pose for d in self.data], object).reshape(-1, 2)
         self._centres = np.array([d.centre for d in self.data]).reshape(-1, 3)
-        self._lookahead = int(round(LOOKAHEAD_SECONDS * self.fps))
-        self._hero_lookahead = int(round(HERO_LOOKAHEAD_SECONDS * self.fps))
-        self._slack = int(round(MOVER_SLACK_SECONDS * self.fps))
-        self._hero_wait = int(round(HERO_WAIT_SECONDS * self.fps))
+        self._lookahead = int(round(self.settings.lookahead_seconds * self.fps))
+        self._hero_lookahead = int(round(self.settings.hero.lookahead_seconds * self.fps))
+        self._slack = int(round(self.settings.mover_slack_seconds * self.fps))
+        self._hero_wait = int(round(self.settings.hero.wait_seconds * self.fps))
         unit_frames = [int(f) for mv in self.moves.values() for f in mv.frames]
         self._unit_seconds = float(np.median(unit_frames)) / self.fps if unit_frames else 1.0
         self._start_local = np.array([d.root[0] for d in self.data]).reshape(-1, 2, 3)
@@ -241,7 +207,7 @@ class Composer:
         self._loco_cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
         n = int(characters)
-        pad = int(round(PAD_SECONDS * self.fps))
+        pad = int(round(self.settings.pad_seconds * self.fps))
         self.n = n
         self.len = self.frames + pad
         self.root = np.full((n, self.len, 3), np.nan)
@@ -261,12 +227,12 @@ class Composer:
         self._hero_recent: list[int] = []
         self.challenger = np.zeros(n + 1, bool)
         if self.hero:
-            self.challenger[1:min(n, HERO_CHALLENGERS + 1)] = True
+            self.challenger[1:min(n, self.settings.hero.challengers + 1)] = True
         self.token = np.zeros(n, np.int64)
         self._fails = np.zeros(n, np.int64)      # failed decisions since its last commitment
         self.events: list[SceneEvent] = []
         self.instances: list[_Instance] = []
-        self.grid = GridHash(3.0)
+        self.grid = GridHash(settings.grid_cell)
         self.now = 0
         self._queue: list[tuple[int, int, int, int, int]] = []   # (frame, priority, seq, char, token)
         self._seq = 0
@@ -348,7 +314,7 @@ class Composer:
         reach = [np.hypot(*(self.data[a].root[:, :, :2] - self._row_slot[r, :2]).reshape(-1, 2).T).max()
                  for a, r in zip(src[spatial], spatial, strict=True)]
         self._slot_reach = float(max(reach, default=0.0)) + 0.1      # m: newcomer slot to its patch's characters
-        self._spat_last = np.array([int(self._row_start[self._rows(i, SPATIAL, 0)[:MAX_ROWS]].max(initial=-10**9))
+        self._spat_last = np.array([int(self._row_start[self._rows(i, SPATIAL, 0)[:self.settings.max_rows]].max(initial=-10**9))
                                     for i in range(len(self.data))], np.int64)
 
     def _rows(self, patch: int, kind: int, key: int) -> np.ndarray:
@@ -388,7 +354,7 @@ class Composer:
                 if self.hero and c == 0:
                     p = np.array([w / 2, d / 2])
                 elif ring:
-                    a, r = self.rng.uniform(-np.pi, np.pi), self.rng.uniform(HERO_RING[0], HERO_RING[1])
+                    a, r = self.rng.uniform(-np.pi, np.pi), self.rng.uniform(self.settings.hero.ring[0], self.settings.hero.ring[1])
                     p = np.array([w / 2 + r * np.sin(a), d / 2 + r * np.cos(a)])
                 else:
                     p = self.rng.uniform([0.8, 0.8], [w - 0.8, d - 0.8])
@@ -414,7 +380,7 @@ class Composer:
         inside = c
         # newcomers: staggered entries from the arena edge
         first = inside
-        span = max(1, int(self.frames * ENTRY_SPREAD))
+        span = max(1, int(self.frames * self.settings.entry_spread))
         for k, c in enumerate(range(first, n)):
             self.pose[c] = pose
             self._push(c, int(k * span / max(1, n - first)), priority=2)
@@ -567,7 +533,7 @@ class Composer:
 
     def _patience(self, c: int, t: int) -> float:
         """Seconds ``c`` (free) will wait for a new partner to walk over: the longer it stood, the longer."""
-        return max(MAX_WAIT, (t - float(self.busy_until[c])) / self.fps)
+        return max(self.settings.max_wait, (t - float(self.busy_until[c])) / self.fps)
 
     def _ready(self, mv: np.ndarray) -> np.ndarray:
         return np.array([self.ready_pose[x] for x in mv], object)
@@ -591,24 +557,24 @@ class Composer:
                                   chars[cm[:, 0] - 1], chars[cm[:, 1] - 1], np.full(rows.size, -1),
                                   (start - max(t, end)) / self.fps))
         rows = self._rows(last.patch, TEMPORAL, role_c)
-        if rows.size > MAX_ROWS:
+        if rows.size > self.settings.max_rows:
             # pre-ranked by Eq. 1 without the density term (10 against 1000 and 10000)
             pre = self.scorer.score(self.table.target[rows], np.zeros(rows.size), t / self.fps)
-            rows = rows[np.argsort(-pre, kind="stable")[:MAX_ROWS]]
+            rows = rows[np.argsort(-pre, kind="stable")[:self.settings.max_rows]]
         if not rows.size:
             return out
         b = self.table.target[rows]
         j = self._row_new[rows]
         slots = compose_pose(last.m, self._row_slot[rows])
         base = np.maximum(last.start + self._row_start[rows], max(t, end))
-        radius = HERO_RADIUS if hero_c else MOVER_RADIUS
+        radius = self.settings.hero.radius if hero_c else self.settings.mover_radius
         excl = (c, other, *self._resting()) if hero_c else (c,)
         slack = self._hero_wait if self.hero and (hero_c or only is not None) else self._slack
         pool = self._pool(slots[:, :2].min(0) - radius, slots[:, :2].max(0) + radius, int(base.max()) + slack,
                           excl, only)
         if not pool.size:
             return out
-        si, mv, free, q = self._nearest(slots, pool, t, radius, MAX_MOVERS)
+        si, mv, free, q = self._nearest(slots, pool, t, radius, self.settings.max_movers)
         ok = (free <= base[si] + slack) & (self._start_pose[b[si], j[si] - 1] == self._ready(mv))
         si, mv, free, q = si[ok], mv[ok], free[ok], q[ok]
         if si.size:
@@ -626,7 +592,7 @@ class Composer:
         out = []
         if not self.walkable[c] or (self.hero and c == 0):
             return out
-        near = self.grid.query(p[:2] - MOVER_RADIUS, p[:2] + MOVER_RADIUS)
+        near = self.grid.query(p[:2] - self.settings.mover_radius, p[:2] + self.settings.mover_radius)
         if not near:
             return out
         idx = np.fromiter(near, np.int64, len(near))
@@ -647,7 +613,7 @@ class Composer:
             seen.add(id(inst))
             if self.hero and 0 in inst.chars and c in self._resting():
                 continue
-            rows = self._rows(inst.patch, SPATIAL, 0)[:MAX_ROWS]
+            rows = self._rows(inst.patch, SPATIAL, 0)[:self.settings.max_rows]
             start = inst.start + self._row_start[rows]
             shared = np.asarray(inst.chars, np.int64)[self._row_stay[rows] - 1]
             j = self._row_new[rows]
@@ -675,17 +641,17 @@ class Composer:
         excl = [c]
         if hero_c:
             excl += self._resting()
-        radius = HERO_RADIUS if hero_c else MOVER_RADIUS
+        radius = self.settings.hero.radius if hero_c else self.settings.mover_radius
         start = max(t, int(self.busy_until[c]))
         slack = self._hero_wait if self.hero and (hero_c or only is not None) else self._slack
         pool = self._pool(p[:2] - radius, p[:2] + radius, start + slack, excl, only)
         if not pool.size:
             return []
-        _si, mv, free, q = self._nearest(p[None], pool, t, radius, MAX_MOVERS)
+        _si, mv, free, q = self._nearest(p[None], pool, t, radius, self.settings.max_movers)
         if not mv.size:
             return []
         out = []
-        k = NEW_PATCHES // 2
+        k = self.settings.new_patches // 2
         ready = self._ready(mv)
         for role in (1, 2):
             cur = relative_configuration(p, q) if role == 1 else relative_configuration(q, p)   # (M, 3)
@@ -732,7 +698,7 @@ class Composer:
 
     def _resting(self) -> list[int]:
         """Hero mode: the hero's last opponents, who wait for others to have their turn first."""
-        k = min(HERO_REST, int(self.challenger.sum()) // 2)      # a lone challenger takes the hero on again
+        k = min(self.settings.hero.rest, int(self.challenger.sum()) // 2)      # a lone challenger takes the hero on again
         return self._hero_recent[-k:] if k else []
 
     def _challenge(self, c: int, t: int, free_c: int, p: np.ndarray) -> list[_Block]:
@@ -760,7 +726,7 @@ class Composer:
         cat["m"] = np.concatenate([k.m for k in blocks])
         cat["source"] = [s for k in blocks for s in k.source]
         hero = (cat["r1"] == 0) | (cat["r2"] == 0) if self.hero else np.zeros(cat["b"].size, bool)
-        cap = np.where(hero, HERO_MAX_WAIT, np.where(cat["join"] == 0, self._patience(c, t), MAX_WAIT))
+        cap = np.where(hero, self.settings.hero.max_wait, np.where(cat["join"] == 0, self._patience(c, t), self.settings.max_wait))
         keep = np.nonzero(cat["delay"] - cat["walk"] <= cap + 1e-9)[0]
         if keep.size < cat["b"].size:
             cat = {k: (v[keep] if isinstance(v, np.ndarray) else [v[i] for i in keep]) for k, v in cat.items()}
@@ -769,16 +735,16 @@ class Composer:
         if not b.size:
             return np.zeros(0, np.int64), cat | {"score": np.zeros(0)}
         centres = compose_pose(m, self._centres[b])
-        # density: characters (other than the candidate's own) within DENSITY_RADIUS of where it plays
-        lo = centres[:, :2].min(0) - DENSITY_RADIUS
-        hi = centres[:, :2].max(0) + DENSITY_RADIUS
+        # density: characters (other than the candidate's own) within density_radius of where it plays
+        lo = centres[:, :2].min(0) - self.settings.density_radius
+        hi = centres[:, :2].max(0) + self.settings.density_radius
         near = self.grid.query(lo, hi)
         if near:
             idx = np.fromiter(sorted(near), np.int64, len(near))
             q = self.root[idx[None, :], np.minimum(cat["start"], self.len - 1)[:, None], :2]        # (K, M, 2)
             dd = np.hypot(q[..., 0] - centres[:, None, 0], q[..., 1] - centres[:, None, 1])
             own = (idx[None, :] == cat["r1"][:, None]) | (idx[None, :] == cat["r2"][:, None])
-            dens = np.sum((dd <= DENSITY_RADIUS) & ~own, axis=1).astype(float)
+            dens = np.sum((dd <= self.settings.density_radius) & ~own, axis=1).astype(float)
         else:
             dens = np.zeros(b.size)
         bonus = 0.0
@@ -786,10 +752,10 @@ class Composer:
             # an opponent the hero has not met scores more
             opp = np.where(cat["r1"] == 0, cat["r2"], np.where(cat["r2"] == 0, cat["r1"], -1))
             new = np.array([o >= 0 and o not in self.opponents[0] for o in opp], bool)
-            bonus = HERO_NEW_WEIGHT * new
+            bonus = self.settings.hero.new_opponent_weight * new
         # preferences as they stand when c's next patch can launch (a lookahead decides ahead of that)
         when = max(t, int(self.busy_until[c])) / self.fps
-        scores = self.scorer.score(b, dens, when) - WAIT_WEIGHT * cat["delay"] + bonus
+        scores = self.scorer.score(b, dens, when) - self.settings.wait_weight * cat["delay"] + bonus
         tie = self.rng.random(b.size)
         order = np.lexsort((tie, cat["start"], -np.round(scores, 6)))
         return order, cat | {"score": scores}
@@ -803,7 +769,7 @@ class Composer:
         blocks = self._candidates(c, t)
         if blocks and sum(len(k.b) for k in blocks):
             order, cat = self._rank(blocks, c, t)
-            for i in order[:MAX_CHECKS]:
+            for i in order[:self.settings.max_checks]:
                 roles = {1: int(cat["r1"][i]), 2: int(cat["r2"][i])}
                 mv = int(cat["mover"][i])
                 movers = {mv: 1 if roles[1] == mv else 2} if mv >= 0 else {}
@@ -822,7 +788,7 @@ class Composer:
             return
         # back off while nothing works out here: the neighbourhood changes at the pace of patches
         self._fails[c] += 1
-        self._push(c, t + min(RETRY_FRAMES * self._fails[c], MAX_RETRY_FRAMES))
+        self._push(c, t + min(self.settings.retry_frames * self._fails[c], self.settings.max_retry_frames))
 
     def _approach(self, c: int, t: int) -> bool:
         """Hero mode: a free challenger takes its place around the hero.
@@ -840,14 +806,14 @@ class Composer:
         rel = float(wrap_angle(np.arctan2(dx, dz) - h[2]))
         facing = abs(float(wrap_angle(np.arctan2(-dx, -dz) - p[2]))) <= np.radians(40.0)
         resting = c in self._resting()
-        lo, hi = HERO_RING
+        lo, hi = self.settings.hero.ring
         if resting:
-            ok = r >= lo and abs(rel) >= HERO_FRONT
+            ok = r >= lo and abs(rel) >= self.settings.hero.front
             angles = np.sign(rel or 1.0) * np.radians([100.0, 130.0, 160.0])
         else:
-            ok = lo <= r <= hi and abs(rel) <= HERO_FRONT and facing
-            angles = np.clip(rel, -HERO_FRONT, HERO_FRONT) + np.radians([0.0, -20.0, 20.0, -40.0, 40.0])
-            angles = np.unique(np.clip(angles, -HERO_FRONT, HERO_FRONT))
+            ok = lo <= r <= hi and abs(rel) <= self.settings.hero.front and facing
+            angles = np.clip(rel, -self.settings.hero.front, self.settings.hero.front) + np.radians([0.0, -20.0, 20.0, -40.0, 40.0])
+            angles = np.unique(np.clip(angles, -self.settings.hero.front, self.settings.hero.front))
             angles = angles[np.argsort(np.abs(angles - rel), kind="stable")]     # nearest spots first
         if ok:
             return False
@@ -1052,11 +1018,11 @@ class Composer:
         stayers = [ch for ch in chars if ch not in cand.movers and ch != cand.shared]
         wait = launch - max([cand.start] + [free[ch] for ch in stayers])
         if self.hero and 0 in free:
-            cap = HERO_MAX_WAIT
+            cap = self.settings.hero.max_wait
         elif cand.join == "new" and stayers:
             cap = self._patience(stayers[0], t)
         else:
-            cap = MAX_WAIT
+            cap = self.settings.max_wait
         if wait > cap * self.fps:
             # rather than stand that long, stay free: someone nearer may come (or take this one) soon
             self.stats["rejected_plan"] += 1
@@ -1255,7 +1221,7 @@ class Composer:
             self.enter[c] = t
             self._occupy(c, t, root[:n], tor[:n], segs, pose, disc)
             return
-        self._push(c, t + 2 * RETRY_FRAMES, priority=2)
+        self._push(c, t + 2 * self.settings.retry_frames, priority=2)
 
 
 def compose(library: MotionLibrary, patches: Sequence[InteractionPatch], table: ConnectivityTable,
