@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import bandai_files
+from helpers import DATA, bandai_files
 from scipy.spatial.transform import Rotation
 
 from usdinteract.motion import UNIT_SCALES, detect_scale, heading_angles, read_bvh
@@ -115,118 +115,14 @@ def test_bandai_rest_pose_stands(path: Path, bandai_dir: Path) -> None:
     assert zero[0, skel.index("head"), 1] - zero[0, skel.index("hips"), 1] < 0.2
 
 
-# --- synthetic files -------------------------------------------------------------------
-def humanoid(scale: float, frames: int = 3, frame_time: float = 1 / 30) -> str:
-    """A T-posed humanoid (hips->head 0.7 m, hips->foot 1.0 m) in units of 1/scale metres."""
-    u = 1.0 / scale
-
-    def off(x: float, y: float, z: float) -> str:
-        return f"OFFSET {x * u:.6g} {y * u:.6g} {z * u:.6g}"
-
-    rot = "CHANNELS 3 Zrotation Xrotation Yrotation"
-    txt = f"""HIERARCHY
-ROOT Hips
-{{
-  {off(0, 1.0, 0)}
-  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-  JOINT Spine
-  {{
-    {off(0, 0.25, 0)}
-    {rot}
-    JOINT Chest
-    {{
-      {off(0, 0.25, 0)}
-      {rot}
-      JOINT Neck
-      {{
-        {off(0, 0.1, 0)}
-        {rot}
-        JOINT Head
-        {{
-          {off(0, 0.1, 0)}
-          {rot}
-          End Site
-          {{
-            {off(0, 0.12, 0)}
-          }}
-        }}
-      }}
-      JOINT LeftArm
-      {{
-        {off(0.2, 0, 0)}
-        {rot}
-        JOINT LeftHand
-        {{
-          {off(0.5, 0, 0)}
-          {rot}
-        }}
-      }}
-      JOINT RightArm
-      {{
-        {off(-0.2, 0, 0)}
-        {rot}
-        JOINT RightHand
-        {{
-          {off(-0.5, 0, 0)}
-          {rot}
-        }}
-      }}
-    }}
-  }}
-  JOINT LeftUpLeg
-  {{
-    {off(0.1, 0, 0)}
-    {rot}
-    JOINT LeftLeg
-    {{
-      {off(0, -0.45, 0)}
-      {rot}
-      JOINT LeftFoot
-      {{
-        {off(0, -0.45, 0)}
-        {rot}
-      }}
-    }}
-  }}
-  JOINT RightUpLeg
-  {{
-    {off(-0.1, 0, 0)}
-    {rot}
-    JOINT RightLeg
-    {{
-      {off(0, -0.45, 0)}
-      {rot}
-      JOINT RightFoot
-      {{
-        {off(0, -0.45, 0)}
-        {rot}
-      }}
-    }}
-  }}
-}}
-MOTION
-Frames: {frames}
-Frame Time: {frame_time:.7f}
-"""
-    nch = 6 + 3 * 14
-    rng = np.random.default_rng(7)
-    for f in range(frames):
-        vals = rng.uniform(-20, 20, nch)
-        vals[:3] = (0.1 * f * u, 1.0 * u, 0.0)
-        txt += " ".join(f"{v:.6f}" for v in vals) + "\n"
-    return txt
-
-
-def write(tmp_path: Path, text: str, name: str = "take.bvh", newline: str = "\n") -> Path:
-    p = tmp_path / name
-    p.write_bytes(text.replace("\n", newline).encode())
-    return p
+# --- small files (tests/data/bvh, described in tests/data/README.md) ---------------------
+BVH = DATA / "bvh"
 
 
 @pytest.mark.parametrize("unit", ["cm", "m", "cmu", "in", "mm"])
-def test_unit_detection(tmp_path: Path, unit: str) -> None:
+def test_unit_detection(unit: str) -> None:
     scale = UNIT_SCALES[unit]
-    clip = read_bvh(write(tmp_path, humanoid(scale)), fps=None)
+    clip = read_bvh(BVH / f"humanoid_{unit}.bvh", fps=None)
     assert clip.meta["units"] == unit and clip.meta["scale"] == scale
     sk = clip.skeleton
     assert sk.standing_height() == pytest.approx(1.7, rel=1e-4)
@@ -237,8 +133,8 @@ def test_unit_detection(tmp_path: Path, unit: str) -> None:
     assert detect_scale(sk.scaled(1 / scale))[0] == unit
 
 
-def test_units_override(tmp_path: Path) -> None:
-    p = write(tmp_path, humanoid(0.01))
+def test_units_override() -> None:
+    p = BVH / "humanoid_cm.bvh"
     as_m = read_bvh(p, units="m", fps=None)
     assert as_m.meta["units"] == "m" and as_m.skeleton.standing_height() == pytest.approx(170.0, rel=1e-4)
     custom = read_bvh(p, units=0.02, fps=None)
@@ -248,60 +144,24 @@ def test_units_override(tmp_path: Path) -> None:
         read_bvh(p, units="furlong")
 
 
-def test_standing_zero_pose_keeps_identity_rest(tmp_path: Path) -> None:
-    sk = read_bvh(write(tmp_path, humanoid(0.01)), fps=None).skeleton
+def test_standing_zero_pose_keeps_identity_rest() -> None:
+    sk = read_bvh(BVH / "humanoid_cm.bvh", fps=None).skeleton
     assert np.allclose(sk.rest_rotations, [0, 0, 0, 1])
     assert np.allclose(sk.rest_translations, sk.offsets)
 
 
-def test_crlf_tabs_same_result(tmp_path: Path) -> None:
-    text = humanoid(0.01)
-    a = read_bvh(write(tmp_path, text, "a.bvh"), fps=None)
-    tabbed = text.replace("  ", "\t").replace("Frame Time: ", "Frame Time:\t\t").replace("Frames: ", "Frames:\t")
-    b = read_bvh(write(tmp_path, tabbed.replace(" ", "\t"), "b.bvh", newline="\r\n"), fps=None)
+def test_crlf_tabs_same_result() -> None:
+    a = read_bvh(BVH / "humanoid_cm.bvh", fps=None)
+    b = read_bvh(BVH / "humanoid_cm_tabs_crlf.bvh", fps=None)   # the same file with tabs and CRLF line ends
+    assert b"\r\n" in (BVH / "humanoid_cm_tabs_crlf.bvh").read_bytes()
     assert b.fps == a.fps == 30.0
     assert np.array_equal(a.rotations, b.rotations) and np.array_equal(a.translations, b.translations)
 
 
-SMALL = """HIERARCHY
-ROOT Root
-{{
-  OFFSET {root_off}
-  CHANNELS {root_ch}
-  JOINT A
-  {{
-    OFFSET 0 10 0
-    CHANNELS 3 Zrotation Yrotation Xrotation
-    JOINT B
-    {{
-      OFFSET 0 10 0
-      CHANNELS 3 Yrotation Xrotation Zrotation
-      JOINT C
-      {{
-        OFFSET 0 10 0
-        CHANNELS 6 Xposition Yposition Zposition Xrotation Yrotation Zrotation
-        End Site
-        {{
-          OFFSET 0 4 0
-        }}
-      }}
-    }}
-  }}
-}}
-MOTION
-Frames: 2
-Frame Time: 0.0333333
-"""
-
-
-def small(root_off: str, root_ch: str, rows: list[str]) -> str:
-    return SMALL.format(root_off=root_off, root_ch=root_ch) + "\n".join(rows) + "\n"
-
-
-def test_channel_orders_and_child_positions(tmp_path: Path) -> None:
-    # root 3 channels; A is ZYX, B is YXZ; C has 6 channels (positions replace OFFSET)
-    rows = ["10 20 30  40 -50 60  70 80 -30  3 4 5 0 0 0", "0 0 0  0 0 0  0 0 0  0 10 0 90 0 0"]
-    clip = read_bvh(write(tmp_path, small("1 2 3", "3 Zrotation Xrotation Yrotation", rows)), units="m", fps=None)
+def test_channel_orders_and_child_positions() -> None:
+    # root 3 channels (ZXY) at OFFSET 1 2 3; A is ZYX, B is YXZ; C has 6 channels (positions replace OFFSET);
+    # frame 0: root 10 20 30, A 40 -50 60, B 70 80 -30, C at 3 4 5; frame 1: C at 0 10 0 turned 90 about X
+    clip = read_bvh(BVH / "chain_channel_orders.bvh", units="m", fps=None)
     r = clip.rotations
     for j, order, vals in ((0, "ZXY", [10, 20, 30]), (1, "ZYX", [40, -50, 60]), (2, "YXZ", [70, 80, -30])):
         want = Rotation.from_euler(order, vals, degrees=True)
@@ -328,10 +188,9 @@ def test_euler_to_quat_matches_scipy() -> None:
     assert (one.inv() * Rotation.from_euler("Y", a[:, :1], degrees=True)).magnitude().max() < 1e-9
 
 
-def test_relative_root_detected_and_overridden(tmp_path: Path) -> None:
-    # OFFSET holds the hip height, the Y channel is a small delta around 0: relative
-    rows = ["5 1.5 -2  0 0 0  0 0 0  0 0 0  0 10 0 0 0 0", "6 -1 -2  0 0 0  0 0 0  0 0 0  0 10 0 0 0 0"]
-    p = write(tmp_path, small("0 90 0", "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation", rows))
+def test_relative_root_detected_and_overridden() -> None:
+    # OFFSET holds the hip height (90), the Y channel is a small delta around 0 (1.5, -1): relative
+    p = BVH / "chain_relative_root.bvh"
     rel = read_bvh(p, units="cm", fps=None)
     assert rel.meta["root_position"] == "relative"
     assert rel.translations[:, 0] == pytest.approx(np.array([[0.05, 0.915, -0.02], [0.06, 0.89, -0.02]]))
@@ -342,17 +201,15 @@ def test_relative_root_detected_and_overridden(tmp_path: Path) -> None:
     assert np.array_equal(forced.translations, rel.translations)
 
 
-def test_absolute_root_detected(tmp_path: Path) -> None:
-    # Y channel near the OFFSET height: the standard absolute convention
-    rows = ["5 91 -2  0 0 0  0 0 0  0 0 0  0 10 0 0 0 0", "6 89 -2  0 0 0  0 0 0  0 0 0  0 10 0 0 0 0"]
-    p = write(tmp_path, small("0 90 0", "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation", rows))
-    clip = read_bvh(p, units="cm", fps=None)
+def test_absolute_root_detected() -> None:
+    # Y channel (91, 89) near the OFFSET height (90): the standard absolute convention
+    clip = read_bvh(BVH / "chain_absolute_root.bvh", units="cm", fps=None)
     assert clip.meta["root_position"] == "absolute"
     assert clip.translations[:, 0, 1] == pytest.approx([0.91, 0.89])
 
 
-def test_resample_on_import(tmp_path: Path) -> None:
-    p = write(tmp_path, humanoid(0.01, frames=121, frame_time=1 / 120))
+def test_resample_on_import() -> None:
+    p = BVH / "humanoid_cm_120fps.bvh"
     native = read_bvh(p, fps=None)
     assert native.fps == 120.0 and native.num_frames == 121
     clip = read_bvh(p)
@@ -366,6 +223,6 @@ def test_resample_on_import(tmp_path: Path) -> None:
     assert d.magnitude().max() < 1e-9
 
 
-def test_named_clip(tmp_path: Path) -> None:
-    clip = read_bvh(write(tmp_path, humanoid(0.01)), name="hero_walk")
-    assert clip.name == "hero_walk" and clip.source.endswith("take.bvh")
+def test_named_clip() -> None:
+    clip = read_bvh(BVH / "humanoid_cm.bvh", name="hero_walk")
+    assert clip.name == "hero_walk" and clip.source.endswith("humanoid_cm.bvh")

@@ -9,90 +9,30 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from helpers import DATA
 
 from usdinteract.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
-GOOD_BVH = """HIERARCHY
-ROOT Hips
-{
-  OFFSET 0 0 0
-  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-  JOINT Chest
-  {
-    OFFSET 0 30 0
-    CHANNELS 3 Zrotation Xrotation Yrotation
-    JOINT Head
-    {
-      OFFSET 0 40 0
-      CHANNELS 3 Zrotation Xrotation Yrotation
-      End Site
-      {
-        OFFSET 0 15 0
-      }
-    }
-  }
-  JOINT LeftUpLeg
-  {
-    OFFSET 10 0 0
-    CHANNELS 3 Zrotation Xrotation Yrotation
-    JOINT LeftFoot
-    {
-      OFFSET 0 -85 0
-      CHANNELS 3 Zrotation Xrotation Yrotation
-      End Site
-      {
-        OFFSET 0 0 10
-      }
-    }
-  }
+# tests/data/bvh/cli_malformed: a five-joint file (MOTION on line 36, frames on lines 39 to 41) broken in one way
+# each, and the 1-based line its error must name (None: any line).
+MALFORMED = {
+    "empty": 1,
+    "binary": 1,                # NUL and 0xff bytes
+    "truncated": 39,            # ends after the first frame line
+    "wrong_count": 39,          # the second frame has 17 values instead of 18
+    "unknown_channel": 9,       # Qrotation
+    "nan": 40,                  # the third frame's Y position
+    "unbalanced_braces": None,  # the brace closing Head's End Site dropped
 }
-MOTION
-Frames: 3
-Frame Time: 0.0333333
-0 90 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0
-0 90 1 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0
-0 90 2 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0
-"""
-
-
-def _lines(text: str) -> list[str]:
-    return text.splitlines(keepends=True)
-
-
-def _malformed() -> dict[str, tuple[bytes, int]]:
-    """name -> (file content, the 1-based line the error must name)."""
-    lines = _lines(GOOD_BVH)
-    motion_at = next(i for i, ln in enumerate(lines) if ln.startswith("MOTION"))
-    first_frame = motion_at + 3  # index of the first frame line
-    cases: dict[str, tuple[bytes, int]] = {}
-    cases["empty"] = (b"", 1)
-    cases["binary"] = (b"\x00\x01\x02\xff\xfe garbage \x00" * 20, 1)
-    cases["truncated"] = ("".join(lines[: first_frame + 1]).encode(), first_frame + 2)
-    wrong = list(lines)
-    wrong[first_frame + 1] = "0 90 1 0 0 0 0 0 0 0 0 0 0 0 0 0 0\n"
-    cases["wrong_count"] = ("".join(wrong).encode(), first_frame + 2)
-    chan = list(lines)
-    chan[8] = chan[8].replace("Xrotation", "Qrotation")
-    cases["unknown_channel"] = ("".join(chan).encode(), 9)
-    nan = list(lines)
-    nan[first_frame + 2] = nan[first_frame + 2].replace("0 90 2", "0 nan 2")
-    cases["nan"] = ("".join(nan).encode(), first_frame + 3)
-    braces = [ln for i, ln in enumerate(lines) if i != 18]  # drop the brace closing Head's End Site
-    assert lines[18].strip() == "}"
-    cases["unbalanced_braces"] = ("".join(braces).encode(), None)
-    return cases
-
-
-MALFORMED = _malformed()
+CLI_BVH = DATA / "bvh" / "cli_malformed"
 
 
 @pytest.mark.parametrize("case", sorted(MALFORMED))
 def test_malformed_bvh_one_line_error_and_no_output(tmp_path: Path, case: str) -> None:
-    content, line = MALFORMED[case]
-    bvh = tmp_path / f"{case}.bvh"
-    bvh.write_bytes(content)
+    line = MALFORMED[case]
+    bvh = CLI_BVH / f"{case}.bvh"
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     res = CliRunner().invoke(main, ["library", "build", "--bvh", str(bvh), "--auto", "-o", str(out_dir / "LIB.usda")])
@@ -109,8 +49,7 @@ def test_malformed_bvh_one_line_error_and_no_output(tmp_path: Path, case: str) -
 
 
 def test_malformed_bvh_real_process_exit(tmp_path: Path) -> None:
-    bvh = tmp_path / "bad.bvh"
-    bvh.write_bytes(MALFORMED["wrong_count"][0])
+    bvh = CLI_BVH / "wrong_count.bvh"
     out = tmp_path / "LIB.usda"
     proc = subprocess.run([sys.executable, "-m", "usdinteract.cli", "library", "build", "--bvh", str(bvh), "--auto",
                            "-o", str(out)], capture_output=True, text=True)
