@@ -16,52 +16,48 @@ from pxr import Sdf, Usd, Vt
 
 from ..connect.table import ConnectivityTable
 from ..errors import SchemaError
+from . import names as N
 from . import schema as S
-from .library_io import LIBRARY, open_library_stage, replace_sublayer
-from .stage import NS, attr, define_prim, rel, set_layer_metadata, unique_names
+from .library_io import open_library_stage, replace_sublayer
+from .patches_io import patch_prims
+from .stage import attr, define_prim, object_name, rel, set_layer_metadata, unique_names
 
 VT = Sdf.ValueTypeNames
-CONNECTIVITY = f"{LIBRARY}/Connectivity"
-PATCHES = f"{LIBRARY}/Patches"
+CONNECTIVITY = N.CONNECTIVITY  # the table prim, re-exported beside read_connectivity
 
 # attribute name -> (table field, Sdf type, Vt array type, numpy dtype, row width)
 COLUMNS = {
-    "kind": ("kind", VT.UCharArray, Vt.UCharArray, np.uint8, 1),
-    "source": ("source", VT.IntArray, Vt.IntArray, np.int32, 1),
-    "target": ("target", VT.IntArray, Vt.IntArray, np.int32, 1),
-    "case": ("case", VT.UCharArray, Vt.UCharArray, np.uint8, 1),
-    "characterMap": ("character_map", VT.Int2Array, Vt.Vec2iArray, np.int32, 2),
-    "timeOffset": ("time_offset", VT.FloatArray, Vt.FloatArray, np.float32, 1),
-    "placement": ("placement", VT.Float3Array, Vt.Vec3fArray, np.float32, 3),
+    N.ENTRY_KIND: ("kind", VT.UCharArray, Vt.UCharArray, np.uint8, 1),
+    N.ENTRY_SOURCE: ("source", VT.IntArray, Vt.IntArray, np.int32, 1),
+    N.ENTRY_TARGET: ("target", VT.IntArray, Vt.IntArray, np.int32, 1),
+    N.ENTRY_CASE: ("case", VT.UCharArray, Vt.UCharArray, np.uint8, 1),
+    N.CHARACTER_MAP: ("character_map", VT.Int2Array, Vt.Vec2iArray, np.int32, 2),
+    N.TIME_OFFSET: ("time_offset", VT.FloatArray, Vt.FloatArray, np.float32, 1),
+    N.PLACEMENT: ("placement", VT.Float3Array, Vt.Vec3fArray, np.float32, 3),
 }
 
 
 def _patch_paths(stage: Usd.Stage | None, names: list[str]) -> list[str]:
     """Prim path of each patch name: as authored in the stage, else as the patches writer names them."""
-    found: dict[str, str] = {}
-    if stage is not None:
-        for prim in stage.Traverse():
-            if prim.GetTypeName() == S.INTERACTION_PATCH:
-                a = prim.GetAttribute(NS + "name")
-                found[str(a.Get()) if a and a.HasAuthoredValue() else prim.GetName()] = str(prim.GetPath())
-    default = [f"{PATCHES}/{n}" for n in unique_names(names)]
+    found = {object_name(p): str(p.GetPath()) for p in patch_prims(stage)} if stage is not None else {}
+    default = [f"{N.PATCHES}/{n}" for n in unique_names(names)]
     return [found.get(n, d) for n, d in zip(names, default, strict=True)]
 
 
 def build_connectivity_layer(table: ConnectivityTable, patch_paths: list[str], fps: float = 30.0) -> Sdf.Layer:
     """The connectivity layer for ``table`` whose ``patches`` rel targets ``patch_paths``."""
     layer = Sdf.Layer.CreateAnonymous(".usda")
-    set_layer_metadata(layer, fps, default_prim="Library", doc="usdinteract library: connectivity table")
+    set_layer_metadata(layer, fps, default_prim=N.LIBRARY_PRIM, doc="usdinteract library: connectivity table")
     with Sdf.ChangeBlock():
-        define_prim(layer, LIBRARY, "Scope")
-        spec = define_prim(layer, CONNECTIVITY, S.CONNECTIVITY_TABLE)
-        rel(spec, "patches", patch_paths)
+        define_prim(layer, N.LIBRARY, "Scope")
+        spec = define_prim(layer, N.CONNECTIVITY, S.CONNECTIVITY_TABLE)
+        rel(spec, N.TABLE_PATCHES, patch_paths)
         for name, (field, sdf_type, vt_type, dtype, width) in COLUMNS.items():
             a = np.ascontiguousarray(getattr(table, field), dtype=dtype)
             a = a.reshape(-1, width) if width > 1 else a.reshape(-1)
             attr(spec, name, sdf_type, vt_type.FromNumpy(a))
-        attr(spec, "rTolerance", VT.Float, float(table.r_tolerance))
-        attr(spec, "angleTolerance", VT.Float, float(table.angle_tolerance))
+        attr(spec, N.R_TOLERANCE, VT.Float, float(table.r_tolerance))
+        attr(spec, N.ANGLE_TOLERANCE, VT.Float, float(table.angle_tolerance))
     return layer
 
 
@@ -79,11 +75,10 @@ def table_from_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> Connectivit
     """A ConnectivityTable prim's arrays (patch names from the targeted prims)."""
     path = str(prim.GetPath())
     names = []
-    r = prim.GetRelationship("patches")
+    r = prim.GetRelationship(N.TABLE_PATCHES)
     for t in (r.GetTargets() if r else []):
         p = stage.GetPrimAtPath(t)
-        a = p.GetAttribute(NS + "name") if p else None
-        names.append(str(a.Get()) if a and a.HasAuthoredValue() else t.name)
+        names.append(object_name(p) if p else t.name)
     cols = {}
     for name, (field, _sdf, _vt, dtype, width) in COLUMNS.items():
         a = prim.GetAttribute(name)
@@ -100,19 +95,19 @@ def table_from_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> Connectivit
         v = a.Get() if a else None
         return float(default if v is None else v)
 
-    return ConnectivityTable(patches=names, r_tolerance=scalar("rTolerance", 0.15),
-                             angle_tolerance=scalar("angleTolerance", float(np.radians(15.0))), **cols)
+    return ConnectivityTable(patches=names, r_tolerance=scalar(N.R_TOLERANCE, 0.15),
+                             angle_tolerance=scalar(N.ANGLE_TOLERANCE, float(np.radians(15.0))), **cols)
 
 
 def read_connectivity(root_path: str | Path) -> ConnectivityTable:
     """The library's connectivity table."""
     where = str(root_path)
     stage = open_library_stage(root_path)
-    prim = stage.GetPrimAtPath(CONNECTIVITY)
+    prim = stage.GetPrimAtPath(N.CONNECTIVITY)
     if not prim:
         raise SchemaError("library has no connectivity table (run `usdinteract connect`)", where=where,
-                          prim=CONNECTIVITY)
+                          prim=N.CONNECTIVITY)
     if prim.GetTypeName() != S.CONNECTIVITY_TABLE:
         raise SchemaError(f"prim is {prim.GetTypeName() or 'untyped'}, expected {S.CONNECTIVITY_TABLE}",
-                          where=where, prim=CONNECTIVITY)
+                          where=where, prim=N.CONNECTIVITY)
     return table_from_prim(stage, prim, where)

@@ -9,6 +9,7 @@ stage's layer (:func:`replace_sublayer`) leaves the others untouched.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,15 +20,22 @@ from ..actions.unit import ActionUnit, LaunchParams, StandardPose
 from ..atomic import atomic_dir_outputs
 from ..errors import SchemaError, UsdInteractError
 from ..motion.clip import MotionClip
+from . import names as N
 from . import schema as S
 from .skel_io import author_clip, read_own_clip
-from .stage import NS, attr, define_prim, rel, save_layer_as, set_layer_metadata, unique_names
+from .stage import (
+    attr,
+    authored,
+    define_prim,
+    object_name,
+    rel,
+    save_layer_as,
+    set_layer_metadata,
+    unique_names,
+)
 
 VT = Sdf.ValueTypeNames
 
-LIBRARY = "/Library"
-ACTIONS = "/Library/Actions"
-MOTION = "/Library/Motion"
 # Sublayer kinds, strongest first, and their file extension.
 # The connectivity table is columnar and large (1 M entries: 30 MB, 0.15 s as crate vs 75 MB, 4.5 s as text).
 LAYER_KINDS: dict[str, str] = {"connectivity": "usdc", "patches": "usda", "actions": "usda", "motion": "usdc"}
@@ -42,12 +50,12 @@ def layer_path(root_path: str | Path, kind: str) -> Path:
 
 
 def clip_prim_path(clip_name: str, names: dict[str, str]) -> str:
-    return f"{MOTION}/{names[clip_name]}"
+    return f"{N.MOTION}/{names[clip_name]}"
 
 
 def anim_path(clip_name: str, names: dict[str, str]) -> str:
     """The SkelAnimation of a clip in the motion layer."""
-    return f"{clip_prim_path(clip_name, names)}/Skel/Anim"
+    return f"{clip_prim_path(clip_name, names)}/{N.SKEL}/{N.ANIM}"
 
 
 def _frame_range(library: MotionLibrary) -> tuple[float, float]:
@@ -59,12 +67,12 @@ def build_motion_layer(library: MotionLibrary) -> Sdf.Layer:
     """One SkelRoot > Skeleton > SkelAnimation per clip under /Library/Motion, metres, Y up."""
     layer = Sdf.Layer.CreateAnonymous(".usdc")
     start, end = _frame_range(library)
-    set_layer_metadata(layer, library.fps, default_prim="Library", start=start, end=end,
+    set_layer_metadata(layer, library.fps, default_prim=N.LIBRARY_PRIM, start=start, end=end,
                        doc="usdinteract library: source motion (UsdSkel)")
     names = dict(zip(library.clips, unique_names(list(library.clips)), strict=True))
     with Sdf.ChangeBlock():
-        define_prim(layer, LIBRARY, "Scope")
-        define_prim(layer, MOTION, "Scope")
+        define_prim(layer, N.LIBRARY, "Scope")
+        define_prim(layer, N.MOTION, "Scope")
         for cname, clip in library.clips.items():
             if abs(clip.fps - library.fps) > 1e-9:
                 raise UsdInteractError(f"clip {cname!r} is at {clip.fps} fps, library at {library.fps}")
@@ -76,26 +84,26 @@ def build_actions_layer(library: MotionLibrary) -> Sdf.Layer:
     """/Library/Actions (ActionGraph) with StandardPose and ActionUnit children."""
     layer = Sdf.Layer.CreateAnonymous(".usda")
     start, end = _frame_range(library)
-    set_layer_metadata(layer, library.fps, default_prim="Library", start=start, end=end,
+    set_layer_metadata(layer, library.fps, default_prim=N.LIBRARY_PRIM, start=start, end=end,
                        doc="usdinteract library: action units and standard poses")
     clip_names = dict(zip(library.clips, unique_names(list(library.clips)), strict=True))
     pose_list = list(library.poses.values())
     prim_names = unique_names([p.name for p in pose_list] + [u.name for u in library.units])
-    pose_paths = {p.name: f"{ACTIONS}/{n}" for p, n in zip(pose_list, prim_names, strict=False)}
-    unit_paths = [f"{ACTIONS}/{n}" for n in prim_names[len(pose_list):]]
+    pose_paths = {p.name: f"{N.ACTIONS}/{n}" for p, n in zip(pose_list, prim_names, strict=False)}
+    unit_paths = [f"{N.ACTIONS}/{n}" for n in prim_names[len(pose_list):]]
     with Sdf.ChangeBlock():
-        define_prim(layer, LIBRARY, "Scope")
-        graph = define_prim(layer, ACTIONS, S.ACTION_GRAPH)
-        attr(graph, "framesPerSecond", VT.Double, float(library.fps))
-        attr(graph, NS + "libraryName", VT.String, library.name, custom=True, uniform=True)
-        rel(graph, "standardPoses", pose_paths.values())
-        rel(graph, "actionUnits", unit_paths)
+        define_prim(layer, N.LIBRARY, "Scope")
+        graph = define_prim(layer, N.ACTIONS, S.ACTION_GRAPH)
+        attr(graph, N.FRAMES_PER_SECOND, VT.Double, float(library.fps))
+        attr(graph, N.LIBRARY_NAME, VT.String, library.name, custom=True, uniform=True)
+        rel(graph, N.STANDARD_POSES, pose_paths.values())
+        rel(graph, N.ACTION_UNITS, unit_paths)
         for pose in pose_list:
             spec = define_prim(layer, pose_paths[pose.name], S.STANDARD_POSE)
-            attr(spec, NS + "name", VT.String, pose.name, custom=True, uniform=True)
-            attr(spec, "feature", VT.FloatArray,
+            attr(spec, N.NAME, VT.String, pose.name, custom=True, uniform=True)
+            attr(spec, N.FEATURE, VT.FloatArray,
                  Vt.FloatArray.FromNumpy(np.asarray(pose.feature, dtype=np.float32).ravel()))
-            attr(spec, "members", VT.StringArray, Vt.StringArray([f"{c}:{f}" for c, f in pose.members]))
+            attr(spec, N.MEMBERS, VT.StringArray, Vt.StringArray([f"{c}:{f}" for c, f in pose.members]))
         for unit, upath in zip(library.units, unit_paths, strict=True):
             if unit.clip not in library.clips:
                 raise UsdInteractError(f"action unit {unit.name!r} uses unknown clip {unit.clip!r}")
@@ -105,41 +113,41 @@ def build_actions_layer(library: MotionLibrary) -> Sdf.Layer:
 
 def _author_unit(layer: Sdf.Layer, path: str, u: ActionUnit, anim: str, pose_paths: dict[str, str]) -> None:
     spec = define_prim(layer, path, S.ACTION_UNIT)
-    attr(spec, NS + "name", VT.String, u.name, custom=True, uniform=True)
-    attr(spec, "label", VT.Token, u.label)
-    attr(spec, "kind", VT.Token, u.kind)
-    attr(spec, "clip", VT.String, u.clip)
-    attr(spec, "startFrame", VT.Int, int(u.start))
-    attr(spec, "endFrame", VT.Int, int(u.end))
-    attr(spec, "keyFrame", VT.Int, -1 if u.key_frame is None else int(u.key_frame))
+    attr(spec, N.NAME, VT.String, u.name, custom=True, uniform=True)
+    attr(spec, N.LABEL, VT.Token, u.label)
+    attr(spec, N.KIND, VT.Token, u.kind)
+    attr(spec, N.CLIP, VT.String, u.clip)
+    attr(spec, N.START_FRAME, VT.Int, int(u.start))
+    attr(spec, N.END_FRAME, VT.Int, int(u.end))
+    attr(spec, N.KEY_FRAME, VT.Int, -1 if u.key_frame is None else int(u.key_frame))
     if u.effector is not None:
-        attr(spec, "effector", VT.Token, u.effector)
+        attr(spec, N.EFFECTOR, VT.Token, u.effector)
     if u.launch is not None:
         lp = u.launch
-        attr(spec, "reach", VT.Float, float(lp.reach))
-        attr(spec, "direction", VT.Float, float(lp.direction))
-        attr(spec, "height", VT.Float, float(lp.height))
-        attr(spec, "effectorOffset", VT.Float3, tuple(float(x) for x in np.asarray(lp.effector_offset).ravel()[:3]))
+        attr(spec, N.REACH, VT.Float, float(lp.reach))
+        attr(spec, N.DIRECTION, VT.Float, float(lp.direction))
+        attr(spec, N.HEIGHT, VT.Float, float(lp.height))
+        attr(spec, N.EFFECTOR_OFFSET, VT.Float3, tuple(float(x) for x in np.asarray(lp.effector_offset).ravel()[:3]))
         # Only where they differ from the unit's own fields, to stay lossless.
         if lp.effector != u.effector:
-            attr(spec, NS + "launchEffector", VT.String, lp.effector, custom=True, uniform=True)
+            attr(spec, N.LAUNCH_EFFECTOR, VT.String, lp.effector, custom=True, uniform=True)
         if lp.key_frame != u.key_frame:
-            attr(spec, NS + "launchKeyFrame", VT.Int, int(lp.key_frame), custom=True, uniform=True)
-    rel(spec, "animation", [anim])
-    rel(spec, "startPose", [pose_paths[u.start_pose]] if u.start_pose in pose_paths else [])
-    rel(spec, "endPose", [pose_paths[u.end_pose]] if u.end_pose in pose_paths else [])
+            attr(spec, N.LAUNCH_KEY_FRAME, VT.Int, int(lp.key_frame), custom=True, uniform=True)
+    rel(spec, N.ANIMATION, [anim])
+    rel(spec, N.START_POSE, [pose_paths[u.start_pose]] if u.start_pose in pose_paths else [])
+    rel(spec, N.END_POSE, [pose_paths[u.end_pose]] if u.end_pose in pose_paths else [])
     if u.start_pose and u.start_pose not in pose_paths:
-        attr(spec, NS + "startPoseName", VT.String, u.start_pose, custom=True, uniform=True)
+        attr(spec, N.START_POSE_NAME, VT.String, u.start_pose, custom=True, uniform=True)
     if u.end_pose and u.end_pose not in pose_paths:
-        attr(spec, NS + "endPoseName", VT.String, u.end_pose, custom=True, uniform=True)
+        attr(spec, N.END_POSE_NAME, VT.String, u.end_pose, custom=True, uniform=True)
 
 
 def _root_layer(root_path: Path, fps: float, kinds: list[str], start: float | None, end: float | None) -> Sdf.Layer:
     layer = Sdf.Layer.CreateAnonymous(".usda")
-    set_layer_metadata(layer, fps, default_prim="Library", start=start, end=end, root=True,
+    set_layer_metadata(layer, fps, default_prim=N.LIBRARY_PRIM, start=start, end=end, root=True,
                        doc="usdinteract library stage")
     layer.subLayerPaths = [f"./{layer_path(root_path, k).name}" for k in LAYER_KINDS if k in kinds]
-    spec = define_prim(layer, LIBRARY, "Scope")
+    spec = define_prim(layer, N.LIBRARY, "Scope")
     spec.SetInfo("kind", "assembly")
     return layer
 
@@ -181,7 +189,7 @@ def replace_sublayer(root_path: str | Path, kind: str, layer: Sdf.Layer) -> Path
         raise SchemaError("cannot open the library root layer", where=root)
     fps = old.timeCodesPerSecond if old.HasTimeCodesPerSecond() else 30.0
     if not layer.HasTimeCodesPerSecond() or not layer.defaultPrim:
-        set_layer_metadata(layer, fps, default_prim=layer.defaultPrim or "Library")
+        set_layer_metadata(layer, fps, default_prim=layer.defaultPrim or N.LIBRARY_PRIM)
     present = {Path(p).name for p in old.subLayerPaths}
     kinds = [k for k in LAYER_KINDS if k == kind or layer_path(root, k).name in present]
     new_root = Sdf.Layer.CreateAnonymous(".usda")
@@ -194,13 +202,6 @@ def replace_sublayer(root_path: str | Path, kind: str, layer: Sdf.Layer) -> Path
 
 
 # --- reading -------------------------------------------------------------
-def _get(prim: Usd.Prim, name: str, default=None):
-    a = prim.GetAttribute(name)
-    if not a or not a.HasAuthoredValue():
-        return default
-    return a.Get()
-
-
 def _typed_prim(stage: Usd.Stage, path: str, type_name: str, where: str) -> Usd.Prim:
     prim = stage.GetPrimAtPath(path)
     if not prim:
@@ -237,32 +238,32 @@ def read_library(path: str | Path) -> MotionLibrary:
     """Read a library stage written by :func:`write_library` back into a MotionLibrary."""
     where = str(path)
     stage = open_library_stage(path)
-    graph = _typed_prim(stage, ACTIONS, S.ACTION_GRAPH, where)
-    fps = float(_get(graph, "framesPerSecond", 30.0))
+    graph = _typed_prim(stage, N.ACTIONS, S.ACTION_GRAPH, where)
+    fps = float(authored(graph, N.FRAMES_PER_SECOND, 30.0))
 
     poses: dict[str, StandardPose] = {}
     pose_by_path: dict[str, str] = {}
-    for p in _targets(graph, "standardPoses"):
+    for p in _targets(graph, N.STANDARD_POSES):
         prim = _typed_prim(stage, p, S.STANDARD_POSE, where)
-        name = str(_get(prim, NS + "name", prim.GetName()))
+        name = object_name(prim)
         members = []
-        for m in _get(prim, "members", []) or []:
+        for m in authored(prim, N.MEMBERS, []) or []:
             clip, _, frame = str(m).rpartition(":")
             try:
                 members.append((clip, int(frame)))
             except ValueError:
                 raise SchemaError(f"bad member {m!r} (expected 'clip:frame')", where=where, prim=p) from None
-        feature = _get(prim, "feature")
+        feature = authored(prim, N.FEATURE)
         poses[name] = StandardPose(name=name, feature=np.array(feature if feature is not None else [], float),
                                    members=members)
         pose_by_path[p] = name
 
     clips: dict[str, MotionClip] = {}
-    motion = stage.GetPrimAtPath(MOTION)
+    motion = stage.GetPrimAtPath(N.MOTION)
     if motion:
         for child in motion.GetChildren():
-            skel = child.GetChild("Skel")
-            anim = skel.GetChild("Anim") if skel else None
+            skel = child.GetChild(N.SKEL)
+            anim = skel.GetChild(N.ANIM) if skel else None
             if not skel or not anim or not skel.IsA(UsdSkel.Skeleton) or not anim.IsA(UsdSkel.Animation):
                 raise SchemaError("expected SkelRoot > Skeleton 'Skel' > SkelAnimation 'Anim'", where=where,
                                   prim=str(child.GetPath()))
@@ -270,31 +271,72 @@ def read_library(path: str | Path) -> MotionLibrary:
             clips[clip.name] = clip
 
     units = []
-    for p in _targets(graph, "actionUnits"):
+    for p in _targets(graph, N.ACTION_UNITS):
         u = _read_unit(stage, p, pose_by_path, where)
         if u.clip not in clips:
-            raise SchemaError(f"unit uses clip {u.clip!r}, not in {MOTION}", where=where, prim=p)
+            raise SchemaError(f"unit uses clip {u.clip!r}, not in {N.MOTION}", where=where, prim=p)
         units.append(u)
     return MotionLibrary(clips=clips, units=units, poses=poses, fps=fps,
-                         name=str(_get(graph, NS + "libraryName", "Library")))
+                         name=str(authored(graph, N.LIBRARY_NAME, "Library")))
+
+
+@dataclass(frozen=True)
+class AuthoredUnit:
+    """An ActionUnit prim's fields as authored, unchecked (None where unauthored; ``key_frame`` also for -1).
+
+    What a tool that draws or indexes units needs from any stage holding them
+    (a library, an exported patch, a hand-made stage) without reading and
+    validating a whole library. ``animation`` is the first target of the
+    ``animation`` rel.
+    """
+
+    path: str
+    label: str | None
+    kind: str | None
+    clip: str | None
+    start: int | None
+    end: int | None
+    key_frame: int | None
+    animation: str | None
+
+
+def unit_prims(stage: Usd.Stage) -> list[Usd.Prim]:
+    """Every ActionUnit prim of the stage, in traversal order."""
+    return [p for p in stage.Traverse() if p.GetTypeName() == S.ACTION_UNIT]
+
+
+def read_authored_unit(prim: Usd.Prim) -> AuthoredUnit:
+    """One ActionUnit prim's authored fields (see :class:`AuthoredUnit`)."""
+
+    def opt(name: str, kind: type):
+        v = authored(prim, name)
+        return None if v is None else kind(v)
+
+    key = opt(N.KEY_FRAME, int)
+    r = prim.GetRelationship(N.ANIMATION)
+    targets = r.GetTargets() if r else []
+    return AuthoredUnit(path=str(prim.GetPath()), label=opt(N.LABEL, str), kind=opt(N.KIND, str),
+                        clip=opt(N.CLIP, str), start=opt(N.START_FRAME, int), end=opt(N.END_FRAME, int),
+                        key_frame=None if key is None or key < 0 else key,
+                        animation=str(targets[0]) if targets else None)
 
 
 def _read_unit(stage: Usd.Stage, path: str, pose_by_path: dict[str, str], where: str) -> ActionUnit:
     prim = _typed_prim(stage, path, S.ACTION_UNIT, where)
-    label = _get(prim, "label")
+    label = authored(prim, N.LABEL)
     if not label:
         raise SchemaError("ActionUnit without a label", where=where, prim=path)
-    key = int(_get(prim, "keyFrame", -1))
-    effector = _get(prim, "effector")
+    key = int(authored(prim, N.KEY_FRAME, -1))
+    effector = authored(prim, N.EFFECTOR)
     launch = None
-    if _get(prim, "reach") is not None:
+    if authored(prim, N.REACH) is not None:
         launch = LaunchParams(
-            effector=str(_get(prim, NS + "launchEffector", effector or "")),
-            key_frame=int(_get(prim, NS + "launchKeyFrame", key)),
-            reach=float(_get(prim, "reach")),
-            direction=float(_get(prim, "direction", 0.0)),
-            height=float(_get(prim, "height", 0.0)),
-            effector_offset=np.array(_get(prim, "effectorOffset", (0.0, 0.0, 0.0)), dtype=float),
+            effector=str(authored(prim, N.LAUNCH_EFFECTOR, effector or "")),
+            key_frame=int(authored(prim, N.LAUNCH_KEY_FRAME, key)),
+            reach=float(authored(prim, N.REACH)),
+            direction=float(authored(prim, N.DIRECTION, 0.0)),
+            height=float(authored(prim, N.HEIGHT, 0.0)),
+            effector_offset=np.array(authored(prim, N.EFFECTOR_OFFSET, (0.0, 0.0, 0.0)), dtype=float),
         )
 
     def pose(rel_name: str, fallback_attr: str) -> str:
@@ -304,17 +346,17 @@ def _read_unit(stage: Usd.Stage, path: str, pose_by_path: dict[str, str], where:
                 raise SchemaError(f"{rel_name} targets {t[0]}, not a StandardPose of the graph", where=where,
                                   prim=path)
             return pose_by_path[t[0]]
-        return str(_get(prim, fallback_attr, ""))
+        return str(authored(prim, fallback_attr, ""))
 
     return ActionUnit(
-        name=str(_get(prim, NS + "name", prim.GetName())),
+        name=object_name(prim),
         label=str(label),
-        clip=str(_get(prim, "clip", "")),
-        start=int(_get(prim, "startFrame", 0)),
-        end=int(_get(prim, "endFrame", 0)),
+        clip=str(authored(prim, N.CLIP, "")),
+        start=int(authored(prim, N.START_FRAME, 0)),
+        end=int(authored(prim, N.END_FRAME, 0)),
         key_frame=None if key < 0 else key,
         effector=None if effector is None else str(effector),
-        start_pose=pose("startPose", NS + "startPoseName"),
-        end_pose=pose("endPose", NS + "endPoseName"),
+        start_pose=pose(N.START_POSE, N.START_POSE_NAME),
+        end_pose=pose(N.END_POSE, N.END_POSE_NAME),
         launch=launch,
     )

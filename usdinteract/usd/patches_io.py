@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,17 +29,24 @@ from ..atomic import atomic_dir_outputs
 from ..errors import SchemaError, UsdInteractError
 from ..patches.bake import bake_patch
 from ..patches.patch import InteractionPatch, PatchActor
+from . import names as N
 from . import schema as S
-from .library_io import LIBRARY, open_library_stage, replace_sublayer
+from .library_io import open_library_stage, replace_sublayer
 from .skel_io import author_animation, author_skeleton
-from .stage import NS, attr, define_prim, rel, save_layer_as, set_layer_metadata, unique_names
+from .stage import (
+    attr,
+    authored,
+    define_prim,
+    object_name,
+    rel,
+    save_layer_as,
+    set_layer_metadata,
+    unique_names,
+)
 
 VT = Sdf.ValueTypeNames
 
-PATCHES = f"{LIBRARY}/Patches"
 GRID_SPACING = 4.0  # m between neighbouring patches in the library stage
-LAYOUT_OFFSET = NS + "layoutOffset"
-UNIT_ORDER = NS + "unitOrder"
 
 
 def anim_layer_path(root_path: str | Path) -> Path:
@@ -57,50 +65,50 @@ def grid_offsets(n: int, spacing: float = GRID_SPACING) -> np.ndarray:
 # --- authoring ----------------------------------------------------------------
 def _prim_names(stage: Usd.Stage, type_name: str) -> dict[str, str]:
     """usdinteract:name -> prim path for every prim of ``type_name`` (units, poses) in the stage."""
-    out: dict[str, str] = {}
-    for prim in stage.Traverse():
-        if prim.GetTypeName() == type_name:
-            a = prim.GetAttribute(NS + "name")
-            out[str(a.Get()) if a and a.HasAuthoredValue() else prim.GetName()] = str(prim.GetPath())
-    return out
+    return {object_name(p): str(p.GetPath()) for p in stage.Traverse() if p.GetTypeName() == type_name}
+
+
+def _skel_path(actor_path: str) -> str:
+    """The Skeleton of a PatchActor's character; its SkelAnimation is ``<skel>/Anim``."""
+    return f"{actor_path}/{N.CHARACTER}/{N.SKEL}"
 
 
 def _author_patch(layer: Sdf.Layer, path: str, patch: InteractionPatch, unit_paths: dict[int, list[str]],
                   pose_paths: dict[str, str], offset: np.ndarray | None) -> None:
     """The InteractionPatch prim, its two PatchActors and their SkelRoots (not the skeleton specs)."""
     spec = define_prim(layer, path, S.INTERACTION_PATCH)
-    attr(spec, "pattern", VT.StringArray, Vt.StringArray([f"{c}:{lab}" for c, lab in patch.entries]))
-    for name in ("r", "theta1", "theta2", "delay"):
+    attr(spec, N.PATTERN, VT.StringArray, Vt.StringArray([f"{c}:{lab}" for c, lab in patch.entries]))
+    for name in (N.R, N.THETA1, N.THETA2, N.DELAY):  # named as the InteractionPatch fields
         attr(spec, name, VT.Float, float(getattr(patch, name)))
-    attr(spec, "startConfig", VT.Float3, Gf.Vec3f(*(float(x) for x in patch.start_config)))
-    attr(spec, "endConfig", VT.Float3, Gf.Vec3f(*(float(x) for x in patch.end_config)))
-    attr(spec, "duration", VT.Double, float(patch.duration))
-    attr(spec, "score", VT.Float, float(patch.score))
+    attr(spec, N.START_CONFIG, VT.Float3, Gf.Vec3f(*(float(x) for x in patch.start_config)))
+    attr(spec, N.END_CONFIG, VT.Float3, Gf.Vec3f(*(float(x) for x in patch.end_config)))
+    attr(spec, N.DURATION, VT.Double, float(patch.duration))
+    attr(spec, N.SCORE, VT.Float, float(patch.score))
     terms = list(patch.terms)
-    attr(spec, "scoreTerms", VT.TokenArray, Vt.TokenArray(terms))
-    attr(spec, "scoreValues", VT.FloatArray, Vt.FloatArray([float(patch.terms[k]) for k in terms]))
-    attr(spec, NS + "name", VT.String, patch.name, custom=True, uniform=True)
-    attr(spec, NS + "patternName", VT.String, patch.pattern, custom=True, uniform=True)
-    attr(spec, NS + "fps", VT.Double, float(patch.fps), custom=True, uniform=True)
+    attr(spec, N.SCORE_TERMS, VT.TokenArray, Vt.TokenArray(terms))
+    attr(spec, N.SCORE_VALUES, VT.FloatArray, Vt.FloatArray([float(patch.terms[k]) for k in terms]))
+    attr(spec, N.NAME, VT.String, patch.name, custom=True, uniform=True)
+    attr(spec, N.PATTERN_NAME, VT.String, patch.pattern, custom=True, uniform=True)
+    attr(spec, N.FPS, VT.Double, float(patch.fps), custom=True, uniform=True)
     if offset is not None:
-        attr(spec, LAYOUT_OFFSET, VT.Double3, Gf.Vec3d(*(float(x) for x in offset)), custom=True, uniform=True)
+        attr(spec, N.LAYOUT_OFFSET, VT.Double3, Gf.Vec3d(*(float(x) for x in offset)), custom=True, uniform=True)
     for actor in patch.actors:
-        apath = f"{path}/Actor{actor.char}"
+        apath = f"{path}/{N.actor_name(actor.char)}"
         a = define_prim(layer, apath, S.PATCH_ACTOR)
-        attr(a, "characterId", VT.Int, int(actor.char))
+        attr(a, N.CHARACTER_ID, VT.Int, int(actor.char))
         # A relationship cannot list a target twice (a character may jab twice): the rel holds each
         # unit once, in first-use order, and unitOrder indexes it per played unit.
         distinct = list(dict.fromkeys(unit_paths[actor.char]))
-        rel(a, "units", distinct)
-        attr(a, UNIT_ORDER, VT.IntArray, Vt.IntArray([distinct.index(u) for u in unit_paths[actor.char]]),
+        rel(a, N.ACTOR_UNITS, distinct)
+        attr(a, N.UNIT_ORDER, VT.IntArray, Vt.IntArray([distinct.index(u) for u in unit_paths[actor.char]]),
              custom=True, uniform=True)
-        attr(a, "unitStartTimes", VT.DoubleArray, Vt.DoubleArray([float(t) for t in actor.start_times]))
-        for rel_name, pose, fallback in (("startPose", actor.start_pose, NS + "startPoseName"),
-                                         ("endPose", actor.end_pose, NS + "endPoseName")):
+        attr(a, N.UNIT_START_TIMES, VT.DoubleArray, Vt.DoubleArray([float(t) for t in actor.start_times]))
+        for rel_name, pose, fallback in ((N.START_POSE, actor.start_pose, N.START_POSE_NAME),
+                                         (N.END_POSE, actor.end_pose, N.END_POSE_NAME)):
             rel(a, rel_name, [pose_paths[pose]] if pose in pose_paths else [])
             if pose and pose not in pose_paths:
                 attr(a, fallback, VT.String, pose, custom=True, uniform=True)
-        root = define_prim(layer, f"{apath}/Character", "SkelRoot")
+        root = define_prim(layer, f"{apath}/{N.CHARACTER}", "SkelRoot")
         if offset is not None:
             attr(root, "xformOp:translate", VT.Double3, Gf.Vec3d(*(float(x) for x in offset)))
             attr(root, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate"]), uniform=True)
@@ -108,9 +116,9 @@ def _author_patch(layer: Sdf.Layer, path: str, patch: InteractionPatch, unit_pat
 
 def _author_character(layer: Sdf.Layer, actor_path: str, clip) -> None:
     """Skeleton ``Skel`` bound to SkelAnimation ``Anim`` under the actor's ``Character`` SkelRoot."""
-    skel = f"{actor_path}/Character/Skel"
-    author_skeleton(layer, skel, clip.skeleton, anim_path=f"{skel}/Anim")
-    author_animation(layer, f"{skel}/Anim", clip)
+    skel = _skel_path(actor_path)
+    author_skeleton(layer, skel, clip.skeleton, anim_path=f"{skel}/{N.ANIM}")
+    author_animation(layer, f"{skel}/{N.ANIM}", clip)
 
 
 def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatch],
@@ -127,16 +135,16 @@ def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatc
     end = max((round(p.duration * fps) for p in patches), default=0)
     top = Sdf.Layer.CreateAnonymous(".usda")
     anim = Sdf.Layer.CreateAnonymous(".usdc")
-    set_layer_metadata(top, fps, default_prim="Library", doc="usdinteract library: interaction patches")
-    set_layer_metadata(anim, fps, default_prim="Library", start=0.0, end=float(end),
+    set_layer_metadata(top, fps, default_prim=N.LIBRARY_PRIM, doc="usdinteract library: interaction patches")
+    set_layer_metadata(anim, fps, default_prim=N.LIBRARY_PRIM, start=0.0, end=float(end),
                        doc="usdinteract library: baked interaction patch animation (UsdSkel)")
     top.subLayerPaths = [f"./{anim_name}"]
     baked = [bake_patch(library, p) for p in patches]
     with Sdf.ChangeBlock():
-        define_prim(top, LIBRARY, "Scope")
-        define_prim(top, PATCHES, "Scope")
+        define_prim(top, N.LIBRARY, "Scope")
+        define_prim(top, N.PATCHES, "Scope")
         for patch, pname, off, clips in zip(patches, prim_names, offsets, baked, strict=True):
-            path = f"{PATCHES}/{pname}"
+            path = f"{N.PATCHES}/{pname}"
             try:
                 upaths = {a.char: [unit_paths[u] for u in a.units] for a in patch.actors}
             except KeyError as err:
@@ -144,7 +152,7 @@ def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatc
                     from None
             _author_patch(top, path, patch, upaths, pose_paths, off)
             for actor, clip in zip(patch.actors, clips, strict=True):
-                _author_character(anim, f"{path}/Actor{actor.char}", clip)
+                _author_character(anim, f"{path}/{N.actor_name(actor.char)}", clip)
     return top, anim
 
 
@@ -185,8 +193,7 @@ def _target_names(stage: Usd.Stage, prim: Usd.Prim, rel_name: str, type_name: st
         p = stage.GetPrimAtPath(t)
         if not p or p.GetTypeName() != type_name:
             raise SchemaError(f"{rel_name} targets {t}, not a {type_name}", where=where, prim=str(prim.GetPath()))
-        a = p.GetAttribute(NS + "name")
-        out.append(str(a.Get()) if a and a.HasAuthoredValue() else p.GetName())
+        out.append(object_name(p))
     return out
 
 
@@ -195,10 +202,10 @@ def _read_actor(stage: Usd.Stage, prim: Usd.Prim, where: str) -> PatchActor:
     if prim.GetTypeName() != S.PATCH_ACTOR:
         raise SchemaError(f"expected a {S.PATCH_ACTOR}, found {prim.GetTypeName() or 'untyped'}", where=where,
                           prim=path)
-    char = int(_get(prim, "characterId", where))
-    targets = _target_names(stage, prim, "units", S.ACTION_UNIT, where)
-    times = [float(t) for t in _get(prim, "unitStartTimes", where)]
-    order = [int(i) for i in _get(prim, UNIT_ORDER, where, required=False, default=range(len(targets)))]
+    char = int(_get(prim, N.CHARACTER_ID, where))
+    targets = _target_names(stage, prim, N.ACTOR_UNITS, S.ACTION_UNIT, where)
+    times = [float(t) for t in _get(prim, N.UNIT_START_TIMES, where)]
+    order = [int(i) for i in _get(prim, N.UNIT_ORDER, where, required=False, default=range(len(targets)))]
     if len(times) != len(order) or not order or min(order) < 0 or max(order) >= len(targets):
         raise SchemaError(f"{len(targets)} units, {len(order)} unit indices and {len(times)} unitStartTimes "
                           "do not match", where=where, prim=path)
@@ -208,48 +215,49 @@ def _read_actor(stage: Usd.Stage, prim: Usd.Prim, where: str) -> PatchActor:
         names = _target_names(stage, prim, rel_name, S.STANDARD_POSE, where)
         return names[0] if names else str(_get(prim, fallback, where, required=False, default=""))
 
-    return PatchActor(char=char, units=units, start_times=times, start_pose=pose("startPose", NS + "startPoseName"),
-                      end_pose=pose("endPose", NS + "endPoseName"))
+    return PatchActor(char=char, units=units, start_times=times, start_pose=pose(N.START_POSE, N.START_POSE_NAME),
+                      end_pose=pose(N.END_POSE, N.END_POSE_NAME))
 
 
 def read_patch_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> InteractionPatch:
     """One InteractionPatch prim (library or exported stage) as an InteractionPatch."""
     path = str(prim.GetPath())
     entries = []
-    for e in _get(prim, "pattern", where):
+    for e in _get(prim, N.PATTERN, where):
         c, _, label = str(e).partition(":")
         if not c.strip().isdigit() or not label:
             raise SchemaError(f"bad pattern entry {e!r} (expected 'char:label')", where=where, prim=path)
         entries.append((int(c), label))
     actors = []
-    for c in (1, 2):
-        child = prim.GetChild(f"Actor{c}")
+    for c in N.ACTOR_CHARACTERS:
+        child = prim.GetChild(N.actor_name(c))
         if not child:
-            raise SchemaError(f"missing PatchActor 'Actor{c}'", where=where, prim=path)
+            raise SchemaError(f"missing PatchActor '{N.actor_name(c)}'", where=where, prim=path)
         actors.append(_read_actor(stage, child, where))
-    terms = [str(t) for t in _get(prim, "scoreTerms", where)]
-    values = [float(v) for v in _get(prim, "scoreValues", where)]
+    terms = [str(t) for t in _get(prim, N.SCORE_TERMS, where)]
+    values = [float(v) for v in _get(prim, N.SCORE_VALUES, where)]
     if len(terms) != len(values):
         raise SchemaError("scoreTerms and scoreValues differ in length", where=where, prim=path)
     return InteractionPatch(
-        name=str(_get(prim, NS + "name", where, required=False, default=prim.GetName())),
-        pattern=str(_get(prim, NS + "patternName", where)),
+        name=object_name(prim),
+        pattern=str(_get(prim, N.PATTERN_NAME, where)),
         entries=entries,
         actors=(actors[0], actors[1]),
-        r=float(_get(prim, "r", where)),
-        theta1=float(_get(prim, "theta1", where)),
-        theta2=float(_get(prim, "theta2", where)),
-        delay=float(_get(prim, "delay", where)),
-        start_config=np.array(_get(prim, "startConfig", where), dtype=np.float64),
-        end_config=np.array(_get(prim, "endConfig", where), dtype=np.float64),
-        duration=float(_get(prim, "duration", where)),
-        score=float(_get(prim, "score", where)),
+        r=float(_get(prim, N.R, where)),
+        theta1=float(_get(prim, N.THETA1, where)),
+        theta2=float(_get(prim, N.THETA2, where)),
+        delay=float(_get(prim, N.DELAY, where)),
+        start_config=np.array(_get(prim, N.START_CONFIG, where), dtype=np.float64),
+        end_config=np.array(_get(prim, N.END_CONFIG, where), dtype=np.float64),
+        duration=float(_get(prim, N.DURATION, where)),
+        score=float(_get(prim, N.SCORE, where)),
         terms=dict(zip(terms, values, strict=True)),
-        fps=float(_get(prim, NS + "fps", where, required=False, default=stage.GetTimeCodesPerSecond())),
+        fps=float(_get(prim, N.FPS, where, required=False, default=stage.GetTimeCodesPerSecond())),
     )
 
 
-def _patch_prims(stage: Usd.Stage) -> list[Usd.Prim]:
+def patch_prims(stage: Usd.Stage) -> list[Usd.Prim]:
+    """Every InteractionPatch prim of the stage, in traversal order."""
     return [p for p in stage.Traverse() if p.GetTypeName() == S.INTERACTION_PATCH]
 
 
@@ -257,7 +265,45 @@ def read_patches(root_path: str | Path) -> list[InteractionPatch]:
     """Every InteractionPatch of a library (or exported patch) stage, in stage order."""
     where = str(root_path)
     stage = open_library_stage(root_path)
-    return [read_patch_prim(stage, p, where) for p in _patch_prims(stage)]
+    return [read_patch_prim(stage, p, where) for p in patch_prims(stage)]
+
+
+def played_units(actor: Usd.Prim) -> list[tuple[Sdf.Path, float]] | None:
+    """(ActionUnit prim path, start time s) of each unit a PatchActor plays, in play order, as authored.
+
+    The ``units`` rel holds each unit once; ``usdinteract:unitOrder`` indexes
+    it per played unit (unauthored: the rel's order), parallel to
+    ``unitStartTimes``. None when they do not match. The targets' types are
+    not checked.
+    """
+    r = actor.GetRelationship(N.ACTOR_UNITS)
+    distinct = r.GetTargets() if r else []
+    order = [int(i) for i in authored(actor, N.UNIT_ORDER, range(len(distinct)))]
+    times = [float(t) for t in authored(actor, N.UNIT_START_TIMES, [])]
+    if len(order) != len(times) or any(not 0 <= i < len(distinct) for i in order):
+        return None
+    return [(distinct[i], t) for i, t in zip(order, times, strict=True)]
+
+
+@dataclass(frozen=True)
+class PatchOutline:
+    """An InteractionPatch prim read leniently: name, rate, length (s), and per PatchActor child (in prim order)
+    its path and :func:`played_units` (None: they do not match)."""
+
+    path: str
+    name: str
+    fps: float
+    duration: float
+    actors: list[tuple[str, list[tuple[Sdf.Path, float]] | None]]
+
+
+def read_patch_outline(stage: Usd.Stage, prim: Usd.Prim) -> PatchOutline:
+    """What a tool drawing a patch needs, without the checks of :func:`read_patch_prim`; unauthored ``fps`` is
+    the stage's rate, unauthored ``duration`` 0."""
+    actors = [(str(a.GetPath()), played_units(a)) for a in prim.GetChildren() if a.GetTypeName() == S.PATCH_ACTOR]
+    return PatchOutline(path=str(prim.GetPath()), name=object_name(prim),
+                        fps=float(authored(prim, N.FPS, stage.GetTimeCodesPerSecond())),
+                        duration=float(authored(prim, N.DURATION, 0.0)), actors=actors)
 
 
 # --- export -----------------------------------------------------------------------
@@ -265,23 +311,23 @@ def _copy_unit(src: Usd.Prim, layer: Sdf.Layer, path: str, start: int, anim: str
                pose_paths: dict[str, str], pose_names: tuple[str, str]) -> None:
     """A copy of a library ActionUnit re-expressed on the patch's baked animation (patch frames)."""
     spec = define_prim(layer, path, S.ACTION_UNIT)
-    s0, s1 = int(src.GetAttribute("startFrame").Get()), int(src.GetAttribute("endFrame").Get())
-    key = src.GetAttribute("keyFrame").Get()
+    s0, s1 = int(src.GetAttribute(N.START_FRAME).Get()), int(src.GetAttribute(N.END_FRAME).Get())
+    key = src.GetAttribute(N.KEY_FRAME).Get()
     for a in src.GetAuthoredAttributes():
         name = a.GetName()
-        if name in ("startFrame", "endFrame", "keyFrame", "clip"):
+        if name in (N.START_FRAME, N.END_FRAME, N.KEY_FRAME, N.CLIP):
             continue
         attr(spec, name, a.GetTypeName(), a.Get(), custom=a.IsCustom(),
              uniform=a.GetVariability() == Sdf.VariabilityUniform)
-    attr(spec, "clip", VT.String, clip_name)
-    attr(spec, "startFrame", VT.Int, start)
-    attr(spec, "endFrame", VT.Int, start + s1 - s0)
-    attr(spec, "keyFrame", VT.Int, -1 if key is None or key < 0 else start + int(key) - s0)
-    attr(spec, NS + "sourceUnit", VT.String, str(src.GetPath()), custom=True, uniform=True)
-    attr(spec, NS + "sourceClip", VT.String, str(src.GetAttribute("clip").Get()), custom=True, uniform=True)
-    attr(spec, NS + "sourceStartFrame", VT.Int, s0, custom=True, uniform=True)
-    rel(spec, "animation", [anim])
-    for rel_name, pose in zip(("startPose", "endPose"), pose_names, strict=True):
+    attr(spec, N.CLIP, VT.String, clip_name)
+    attr(spec, N.START_FRAME, VT.Int, start)
+    attr(spec, N.END_FRAME, VT.Int, start + s1 - s0)
+    attr(spec, N.KEY_FRAME, VT.Int, -1 if key is None or key < 0 else start + int(key) - s0)
+    attr(spec, N.SOURCE_UNIT, VT.String, str(src.GetPath()), custom=True, uniform=True)
+    attr(spec, N.SOURCE_CLIP, VT.String, str(src.GetAttribute(N.CLIP).Get()), custom=True, uniform=True)
+    attr(spec, N.SOURCE_START_FRAME, VT.Int, s0, custom=True, uniform=True)
+    rel(spec, N.ANIMATION, [anim])
+    for rel_name, pose in zip((N.START_POSE, N.END_POSE), pose_names, strict=True):
         rel(spec, rel_name, [pose_paths[pose]] if pose in pose_paths else [])
 
 
@@ -299,11 +345,7 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
     if out.suffix not in (".usda", ".usdc", ".usd"):
         raise UsdInteractError("the exported patch must be a .usda/.usdc/.usd file", where=out)
     stage = open_library_stage(root)
-    prims = _patch_prims(stage)
-    found = {}
-    for p in prims:
-        a = p.GetAttribute(NS + "name")
-        found[str(a.Get()) if a and a.HasAuthoredValue() else p.GetName()] = p
+    found = {object_name(p): p for p in patch_prims(stage)}
     if name not in found:
         avail = ", ".join(sorted(found)) or "none (run 'usdinteract patches build')"
         raise UsdInteractError(f"no patch named {name!r}; available: {avail}", where=where)
@@ -320,27 +362,25 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
     pose_prims: dict[str, Usd.Prim] = {}
     actor_units: dict[int, list[tuple[Usd.Prim, int]]] = {}
     for actor in patch.actors:
-        actor_prim = src.GetChild(f"Actor{actor.char}")
-        distinct = actor_prim.GetRelationship("units").GetTargets()
-        order = actor_prim.GetAttribute(UNIT_ORDER).Get() if actor_prim.GetAttribute(UNIT_ORDER) else None
-        targets = [distinct[i] for i in (order if order is not None else range(len(distinct)))]
-        actor_units[actor.char] = [(stage.GetPrimAtPath(t), int(round(st * fps)))
-                                   for t, st in zip(targets, actor.start_times, strict=True)]
+        # read_patch_prim checked the actor: its played units match its start times
+        played = played_units(src.GetChild(N.actor_name(actor.char)))
+        actor_units[actor.char] = [(stage.GetPrimAtPath(t), int(round(st * fps))) for t, st in played]
         for u, _ in actor_units[actor.char]:
-            for r in ("startPose", "endPose"):
+            for r in (N.START_POSE, N.END_POSE):
                 for t in u.GetRelationship(r).GetTargets():
                     pp = stage.GetPrimAtPath(t)
-                    pose_prims[str(pp.GetAttribute(NS + "name").Get() or pp.GetName())] = pp
+                    pose_prims[_pose_prim_name(pp)] = pp
     pose_names = sorted(pose_prims)
-    pose_paths = {n: f"{ppath}/Poses/{pn}" for n, pn in zip(pose_names, unique_names(pose_names), strict=True)}
+    poses_scope = f"{ppath}/{N.POSES_SCOPE}"
+    pose_paths = {n: f"{poses_scope}/{pn}" for n, pn in zip(pose_names, unique_names(pose_names), strict=True)}
 
     with Sdf.ChangeBlock():
         unit_paths: dict[int, list[str]] = {}
         for actor in patch.actors:
             names = unique_names([u.GetName() for u, _ in actor_units[actor.char]])
-            unit_paths[actor.char] = [f"{ppath}/Actor{actor.char}/Units/{n}" for n in names]
+            unit_paths[actor.char] = [f"{ppath}/{N.actor_name(actor.char)}/{N.UNITS_SCOPE}/{n}" for n in names]
         _author_patch(layer, ppath, patch, unit_paths, pose_paths, offset=None)
-        define_prim(layer, f"{ppath}/Poses", "Scope")
+        define_prim(layer, poses_scope, "Scope")
         for n in pose_names:
             sp = pose_prims[n]
             spec = define_prim(layer, pose_paths[n], S.STANDARD_POSE)
@@ -348,20 +388,21 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
                 attr(spec, a.GetName(), a.GetTypeName(), a.Get(), custom=a.IsCustom(),
                      uniform=a.GetVariability() == Sdf.VariabilityUniform)
         for actor in patch.actors:
-            apath = f"{ppath}/Actor{actor.char}"
-            skel_src = src.GetChild(f"Actor{actor.char}").GetChild("Character").GetChild("Skel")
-            if not skel_src or not skel_src.GetChild("Anim"):
-                raise SchemaError("actor has no baked Character/Skel/Anim", where=where,
-                                  prim=str(src.GetPath()) + f"/Actor{actor.char}")
-            _copy_prim(skel_src, layer, f"{apath}/Character/Skel")
-            rel(layer.GetPrimAtPath(f"{apath}/Character/Skel"), "skel:animationSource", [f"{apath}/Character/Skel/Anim"])
-            anim_spec = layer.GetPrimAtPath(f"{apath}/Character/Skel/Anim")
-            clip_name = str(anim_spec.attributes[NS + "clipName"].default) if NS + "clipName" in anim_spec.attributes \
+            apath = f"{ppath}/{N.actor_name(actor.char)}"
+            skel_src = src.GetChild(N.actor_name(actor.char)).GetChild(N.CHARACTER).GetChild(N.SKEL)
+            if not skel_src or not skel_src.GetChild(N.ANIM):
+                raise SchemaError(f"actor has no baked {N.CHARACTER}/{N.SKEL}/{N.ANIM}", where=where,
+                                  prim=str(src.GetPath()) + f"/{N.actor_name(actor.char)}")
+            skel, anim = _skel_path(apath), f"{_skel_path(apath)}/{N.ANIM}"
+            _copy_prim(skel_src, layer, skel)
+            rel(layer.GetPrimAtPath(skel), "skel:animationSource", [anim])
+            anim_spec = layer.GetPrimAtPath(anim)
+            clip_name = str(anim_spec.attributes[N.CLIP_NAME].default) if N.CLIP_NAME in anim_spec.attributes \
                 else f"{name}_actor{actor.char}"
-            define_prim(layer, f"{apath}/Units", "Scope")
+            define_prim(layer, f"{apath}/{N.UNITS_SCOPE}", "Scope")
             for (u, start), upath in zip(actor_units[actor.char], unit_paths[actor.char], strict=True):
-                poses = (_pose_name(stage, u, "startPose"), _pose_name(stage, u, "endPose"))
-                _copy_unit(u, layer, upath, start, f"{apath}/Character/Skel/Anim", clip_name, pose_paths, poses)
+                poses = (_pose_name(stage, u, N.START_POSE), _pose_name(stage, u, N.END_POSE))
+                _copy_unit(u, layer, upath, start, anim, clip_name, pose_paths, poses)
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_dir_outputs([out]) as tmp:
         save_layer_as(layer, tmp[out])
@@ -372,8 +413,12 @@ def _pose_name(stage: Usd.Stage, unit: Usd.Prim, rel_name: str) -> str:
     t = unit.GetRelationship(rel_name).GetTargets()
     if not t:
         return ""
-    p = stage.GetPrimAtPath(t[0])
-    return str(p.GetAttribute(NS + "name").Get() or p.GetName())
+    return _pose_prim_name(stage.GetPrimAtPath(t[0]))
+
+
+def _pose_prim_name(pose: Usd.Prim) -> str:
+    # unlike object_name, an authored empty name also falls back to the prim name
+    return str(pose.GetAttribute(N.NAME).Get() or pose.GetName())
 
 
 def _copy_prim(src: Usd.Prim, layer: Sdf.Layer, path: str) -> None:

@@ -2,7 +2,8 @@
 
 Everything here works on ``Sdf.Layer`` / ``Sdf.PrimSpec`` directly: volume is
 authored through Sdf (no per-value ``Usd`` calls, no change processing per
-edit), and the same helpers serve the library and the scene writers.
+edit), and the same helpers serve the library and the scene writers. The
+readers share :func:`object_name` and :func:`authored`.
 """
 
 from __future__ import annotations
@@ -11,12 +12,13 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Tf, Vt
+from pxr import Sdf, Tf, Usd, Vt
 
+from .names import NAME, NS
 from .schema import fallback_prim_types
 
-# Custom attributes the project adds on standard prims live in one namespace.
-NS = "usdinteract:"
+__all__ = ["NS", "attr", "authored", "define_prim", "object_name", "rel", "rel_targets", "relative_asset_path",
+           "save_layer_as", "set_layer_metadata", "set_time_samples", "time_samples", "unique_names", "valid_name"]
 
 
 def set_layer_metadata(
@@ -149,3 +151,17 @@ def save_layer_as(layer: Sdf.Layer, path: Path) -> None:
     """Export ``layer`` to ``path`` (format from the extension), raising on failure."""
     if not layer.Export(str(path)):
         raise OSError(f"could not write layer {path}")
+
+
+# --- reading ---------------------------------------------------------------
+def authored(prim: Usd.Prim | None, name: str, default=None):
+    """The authored value of attribute ``name`` on ``prim``, else ``default`` (schema fallbacks do not count)."""
+    a = prim.GetAttribute(name) if prim else None
+    return a.Get() if a and a.HasAuthoredValue() else default
+
+
+def object_name(prim: Usd.Prim) -> str:
+    """The name an object (unit, pose, patch) was written under: its authored ``usdinteract:name``, else the
+    prim's name (prim names are the names made valid identifiers)."""
+    a = prim.GetAttribute(NAME)
+    return str(a.Get()) if a and a.HasAuthoredValue() else prim.GetName()
