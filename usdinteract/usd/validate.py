@@ -17,7 +17,10 @@ from pxr import Sdf, Usd, UsdSkel
 from pxr import UsdValidation as V
 
 from ..errors import UsdInteractError
+from . import names as N
 from . import schema as S
+from .patches_io import played_units
+from .stage import authored, object_name
 
 PREFIX = "usdInteractValidators:"
 KEYWORD = "UsdInteractValidators"
@@ -125,14 +128,14 @@ def unit_errors(stage: Usd.Stage, unit: Usd.Prim) -> list[V.ValidationError]:
     """One ActionUnit's invariants: label, animation, frame range, key frame, poses."""
     out: list[V.ValidationError] = []
     path = unit.GetPath()
-    label = unit.GetAttribute("label").Get()
+    label = unit.GetAttribute(N.LABEL).Get()
     if not label:
         out.append(_err("MissingLabel", stage, path, "ActionUnit has no label"))
-    start, end = unit.GetAttribute("startFrame").Get(), unit.GetAttribute("endFrame").Get()
-    key = unit.GetAttribute("keyFrame").Get()
+    start, end = unit.GetAttribute(N.START_FRAME).Get(), unit.GetAttribute(N.END_FRAME).Get()
+    key = unit.GetAttribute(N.KEY_FRAME).Get()
     if start is None or end is None or start > end:
         out.append(_err("BadFrameRange", stage, path, f"frame range [{start}, {end}] is empty or unset"))
-    anim = _check_target(stage, unit, "animation", UsdSkel.Animation, "SkelAnimation", out)
+    anim = _check_target(stage, unit, N.ANIMATION, UsdSkel.Animation, "SkelAnimation", out)
     if anim is not None and start is not None and end is not None:
         rng = _sample_range(anim)
         if rng is None:
@@ -142,7 +145,7 @@ def unit_errors(stage: Usd.Stage, unit: Usd.Prim) -> list[V.ValidationError]:
                             f"samples [{rng[0]:g}, {rng[1]:g}] ({anim.GetPath()})"))
     if key is not None and key != -1 and start is not None and end is not None and not start <= key <= end:
         out.append(_err("BadKeyFrame", stage, path, f"keyFrame {key} outside [{start}, {end}]"))
-    for r in ("startPose", "endPose"):
+    for r in (N.START_POSE, N.END_POSE):
         _check_target(stage, unit, r, S.STANDARD_POSE, "StandardPose", out)
     return out
 
@@ -152,14 +155,15 @@ def library_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     out: list[V.ValidationError] = []
     graphs = [p for p in stage.Traverse() if p.GetTypeName() == S.ACTION_GRAPH]
     dp = stage.GetDefaultPrim()
-    if dp and dp.GetName() == "Library" and not stage.GetPrimAtPath("/Library/Actions"):
-        out.append(_err("MissingActionGraph", stage, dp.GetPath(), "library has no /Library/Actions"))
-    elif dp and dp.GetName() == "Library" and stage.GetPrimAtPath("/Library/Actions").GetTypeName() != S.ACTION_GRAPH:
-        p = stage.GetPrimAtPath("/Library/Actions")
+    is_library = dp and dp.GetName() == N.LIBRARY_PRIM
+    if is_library and not stage.GetPrimAtPath(N.ACTIONS):
+        out.append(_err("MissingActionGraph", stage, dp.GetPath(), f"library has no {N.ACTIONS}"))
+    elif is_library and stage.GetPrimAtPath(N.ACTIONS).GetTypeName() != S.ACTION_GRAPH:
+        p = stage.GetPrimAtPath(N.ACTIONS)
         out.append(_err("WrongPrimType", stage, p.GetPath(),
                         f"is {p.GetTypeName() or 'untyped'}, expected {S.ACTION_GRAPH}"))
     for g in graphs:
-        for rel_name, type_name in (("standardPoses", S.STANDARD_POSE), ("actionUnits", S.ACTION_UNIT)):
+        for rel_name, type_name in ((N.STANDARD_POSES, S.STANDARD_POSE), (N.ACTION_UNITS, S.ACTION_UNIT)):
             targets = _targets(g, rel_name)
             if len(set(targets)) != len(targets):
                 out.append(_err("DuplicateTarget", stage, g.GetPath(), f"{rel_name} lists a prim twice"))
@@ -183,7 +187,7 @@ def actor_errors(stage: Usd.Stage, actor: Usd.Prim) -> tuple[list[V.ValidationEr
     """One PatchActor's invariants; also returns its played (label, start time) list for the order check."""
     out: list[V.ValidationError] = []
     path = actor.GetPath()
-    targets = _targets(actor, "units")
+    targets = _targets(actor, N.ACTOR_UNITS)
     labels: list[str | None] = []
     for t in targets:
         p = stage.GetPrimAtPath(t)
@@ -193,12 +197,12 @@ def actor_errors(stage: Usd.Stage, actor: Usd.Prim) -> tuple[list[V.ValidationEr
                             f"expected {S.ACTION_UNIT}"))
             labels.append(None)
         else:
-            labels.append(p.GetAttribute("label").Get())
+            labels.append(p.GetAttribute(N.LABEL).Get())
     if not targets:
         out.append(_err("BadRelationship", stage, path, "units targets no ActionUnit"))
-    times_attr = actor.GetAttribute("unitStartTimes")
+    times_attr = actor.GetAttribute(N.UNIT_START_TIMES)
     times = list(times_attr.Get() or []) if times_attr else []
-    order_attr = actor.GetAttribute("usdinteract:unitOrder")
+    order_attr = actor.GetAttribute(N.UNIT_ORDER)
     order = list(order_attr.Get()) if order_attr and order_attr.HasAuthoredValue() else list(range(len(targets)))
     played: list[tuple[str, float]] = []
     if len(times) != len(order) or any(i < 0 or i >= len(targets) for i in order):
@@ -208,7 +212,7 @@ def actor_errors(stage: Usd.Stage, actor: Usd.Prim) -> tuple[list[V.ValidationEr
         if any(b < a for a, b in zip(times, times[1:], strict=False)):
             out.append(_err("UnitTimesOrder", stage, path, f"unitStartTimes decrease: {list(times)}"))
         played = [(labels[i], float(t)) for i, t in zip(order, times, strict=True)]
-    for r in ("startPose", "endPose"):
+    for r in (N.START_POSE, N.END_POSE):
         if _targets(actor, r):
             _check_target(stage, actor, r, S.STANDARD_POSE, "StandardPose", out)
     skels = [p for p in Usd.PrimRange(actor) if p.IsA(UsdSkel.Skeleton)]
@@ -227,17 +231,17 @@ def patch_errors(stage: Usd.Stage) -> list[V.ValidationError]:
             continue
         path = patch.GetPath()
         played: dict[int, list[tuple[str, float]]] = {}
-        for c in (1, 2):
-            actor = patch.GetChild(f"Actor{c}")
+        for c in N.ACTOR_CHARACTERS:
+            actor = patch.GetChild(N.actor_name(c))
             if not actor or actor.GetTypeName() != S.PATCH_ACTOR:
-                out.append(_err("MissingActor", stage, path, f"no {S.PATCH_ACTOR} child 'Actor{c}'"))
+                out.append(_err("MissingActor", stage, path, f"no {S.PATCH_ACTOR} child '{N.actor_name(c)}'"))
                 continue
-            cid = actor.GetAttribute("characterId").Get()
+            cid = actor.GetAttribute(N.CHARACTER_ID).Get()
             if cid != c:
                 out.append(_err("BadCharacterId", stage, actor.GetPath(), f"characterId is {cid}, expected {c}"))
             errs, played[c] = actor_errors(stage, actor)
             out.extend(errs)
-        entries = list(patch.GetAttribute("pattern").Get() or [])
+        entries = list(patch.GetAttribute(N.PATTERN).Get() or [])
         if not entries:
             out.append(_err("MissingPattern", stage, path, "pattern has no entries"))
         if len(played) < 2 or not all(played.values()):
@@ -375,7 +379,7 @@ MAX_ENTRY_ERRORS = 20  # per table and rule; the rest are summarised in one erro
 
 def _actor_info(stage: Usd.Stage, patch: Usd.Prim, char: int) -> tuple[str, str, list[str]]:
     """(start pose, end pose, ordered unit names) of a patch's actor, as authored."""
-    actor = patch.GetChild(f"Actor{char}")
+    actor = patch.GetChild(N.actor_name(char))
     if not actor:
         return "", "", []
 
@@ -383,18 +387,16 @@ def _actor_info(stage: Usd.Stage, patch: Usd.Prim, char: int) -> tuple[str, str,
         t = _targets(actor, rel_name)
         if t:
             return str(t[0])
-        a = actor.GetAttribute(fallback)
-        return str(a.Get()) if a and a.HasAuthoredValue() else ""
+        return str(authored(actor, fallback, ""))
 
     names = []
-    for t in _targets(actor, "units"):
+    for t in _targets(actor, N.ACTOR_UNITS):
         p = stage.GetPrimAtPath(t)
-        a = p.GetAttribute("usdinteract:name") if p else None
-        names.append(str(a.Get()) if a and a.HasAuthoredValue() else t.name)
-    order_attr = actor.GetAttribute("usdinteract:unitOrder")
-    if order_attr and order_attr.HasAuthoredValue():
-        names = [names[i] for i in order_attr.Get() if 0 <= i < len(names)]
-    return pose("startPose", "usdinteract:startPoseName"), pose("endPose", "usdinteract:endPoseName"), names
+        names.append(object_name(p) if p else t.name)
+    order = authored(actor, N.UNIT_ORDER)
+    if order is not None:
+        names = [names[i] for i in order if 0 <= i < len(names)]
+    return pose(N.START_POSE, N.START_POSE_NAME), pose(N.END_POSE, N.END_POSE_NAME), names
 
 
 def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.ValidationError]:
@@ -410,7 +412,7 @@ def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.Valida
     except UsdInteractError as err:
         return [_err("BadConnectivityTable", stage, path, err.message)]
     out: list[V.ValidationError] = []
-    targets = _targets(prim, "patches")
+    targets = _targets(prim, N.TABLE_PATCHES)
     n = len(targets)
     patches = []
     for tp in targets:
@@ -502,19 +504,12 @@ _PROJECT = (*_PROJECT, (CONNECTIVITY, "Stored connectivity entries obey the seed
 # are matched by name and frame, not by the patch label: one segment can serve
 # two patches (a spatial join relabels the shared character's ongoing unit).
 SCENE = PREFIX + "SceneInvariants"
-_SCENE_CHARACTERS = "/Scene/Characters"
-NS_SCENE = "usdinteract:"
 _SAMPLED = ("translations", "rotations", "scales")
 
 
 def _warn(name: str, stage: Usd.Stage, path: str | Sdf.Path, msg: str) -> V.ValidationError:
     site = V.ValidationErrorSite(stage, Sdf.Path(str(path)))
     return V.ValidationError(name, V.ValidationErrorType.Warn, [site], msg)
-
-
-def _uniform(prim: Usd.Prim, name: str, default=None):
-    a = prim.GetAttribute(name) if prim else None
-    return a.Get() if a and a.HasAuthoredValue() else default
 
 
 def _sample_sites(anim: Usd.Prim, clip_layers: dict) -> list[tuple[str, dict[str, tuple] | None]]:
@@ -603,11 +598,11 @@ class _SceneIndex:
         self._actors: dict[tuple[Sdf.Path, int], list[tuple[str, float]] | None] = {}
         self.windows: dict[Sdf.Path, list[tuple[float, float, str, Sdf.Path]]] = {}
         for ev in events:
-            t0, t1 = _uniform(ev, "startTime"), _uniform(ev, "endTime")
-            name = _uniform(ev, NS_SCENE + "patchName")
+            t0, t1 = authored(ev, N.START_TIME), authored(ev, N.END_TIME)
+            name = authored(ev, N.PATCH_NAME)
             if t0 is None or t1 is None:
                 continue
-            for c in _targets(ev, "characters"):
+            for c in _targets(ev, N.EVENT_CHARACTERS):
                 self.windows.setdefault(c, []).append((float(t0), float(t1), name, ev.GetPath()))
 
     def timeline(self, char: Sdf.Path) -> tuple[list[str], list[int], list[str]] | None:
@@ -616,9 +611,9 @@ class _SceneIndex:
             cp = self.stage.GetPrimAtPath(char)
             srcs = list(UsdSkel.BindingAPI(cp).GetAnimationSourceRel().GetTargets()) if cp else []
             anim = self.stage.GetPrimAtPath(srcs[0]) if srcs else None
-            units = _uniform(anim, NS_SCENE + "segmentUnits")
-            starts = _uniform(anim, NS_SCENE + "segmentStarts")
-            patches = _uniform(anim, NS_SCENE + "segmentPatches")
+            units = authored(anim, N.SEGMENT_UNITS)
+            starts = authored(anim, N.SEGMENT_STARTS)
+            patches = authored(anim, N.SEGMENT_PATCHES)
             ok = units is not None and starts is not None and patches is not None
             self._timelines[char] = (list(units), [int(s) for s in starts], list(patches)) if ok else None
         return self._timelines[char]
@@ -627,19 +622,14 @@ class _SceneIndex:
         """(unit name, start s) in play order of the patch's actor ``k`` (None: no such actor)."""
         key = (patch.GetPath(), k)
         if key not in self._actors:
-            actor = patch.GetChild(f"Actor{k}")
-            plan = None
-            if actor:
-                names = []
-                for t in _targets(actor, "units"):
-                    p = self.stage.GetPrimAtPath(t)
-                    a = p.GetAttribute(NS_SCENE + "name") if p else None
-                    names.append(str(a.Get()) if a and a.HasAuthoredValue() else t.name)
-                times = list(_uniform(actor, "unitStartTimes", []))
-                order = list(_uniform(actor, NS_SCENE + "unitOrder", range(len(names))))
-                if len(order) == len(times) and all(0 <= i < len(names) for i in order):
-                    plan = [(names[i], float(t)) for i, t in zip(order, times, strict=True)]
-            self._actors[key] = plan
+            actor = patch.GetChild(N.actor_name(k))
+            played = played_units(actor) if actor else None
+            if played is None:
+                self._actors[key] = None
+            else:
+                prims = [self.stage.GetPrimAtPath(t) for t, _ in played]
+                self._actors[key] = [(object_name(p) if p else t.name, st)
+                                     for p, (t, st) in zip(prims, played, strict=True)]
         return self._actors[key]
 
 
@@ -687,7 +677,7 @@ def scene_event_errors(stage: Usd.Stage, event: Usd.Prim, index: _SceneIndex | N
     ix = index if index is not None else _SceneIndex(stage, [event])
     out: list[V.ValidationError] = []
     path = event.GetPath()
-    patch_targets = _targets(event, "patch")
+    patch_targets = _targets(event, N.EVENT_PATCH)
     patch = None
     if not patch_targets:
         out.append(_warn("UnlinkedEvent", stage, path, "patch has no target (the scene references no library)"))
@@ -703,22 +693,22 @@ def scene_event_errors(stage: Usd.Stage, event: Usd.Prim, index: _SceneIndex | N
                             f"{p.GetTypeName() or 'none'}, expected {S.INTERACTION_PATCH}"))
         else:
             patch = p
-    t0, t1 = _uniform(event, "startTime"), _uniform(event, "endTime")
+    t0, t1 = authored(event, N.START_TIME), authored(event, N.END_TIME)
     lo, hi = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if t0 is None or t1 is None or t0 > t1:
         out.append(_err("BadEventTimes", stage, path, f"startTime {t0} / endTime {t1} unset or reversed"))
         t0 = t1 = None
     elif t0 < lo or t1 > hi:
         out.append(_err("BadEventTimes", stage, path, f"times [{t0:g}, {t1:g}] outside the stage's [{lo:g}, {hi:g}]"))
-    chars = _targets(event, "characters")
+    chars = _targets(event, N.EVENT_CHARACTERS)
     if len(chars) != 2:
         out.append(_err("BadRelationship", stage, path, f"characters must target two characters, has {len(chars)}"))
-    patch_name = _uniform(event, NS_SCENE + "patchName")
+    patch_name = authored(event, N.PATCH_NAME)
     for k, c in enumerate(chars, start=1):
         cp = stage.GetPrimAtPath(c)
-        if not cp or cp.GetParent().GetPath() != Sdf.Path(_SCENE_CHARACTERS) or not cp.IsA(UsdSkel.Root):
+        if not cp or cp.GetParent().GetPath() != Sdf.Path(N.CHARACTERS) or not cp.IsA(UsdSkel.Root):
             out.append(_err("MissingTarget", stage, path, f"characters targets {c}, not a SkelRoot under "
-                            f"{_SCENE_CHARACTERS}"))
+                            f"{N.CHARACTERS}"))
             continue
         if patch_name is None or t0 is None or len(chars) != 2:
             continue
@@ -746,7 +736,7 @@ def _unclaimed_segment_errors(ix: _SceneIndex, chars: list[Usd.Prim]) -> list[V.
 
 def scene_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     """Scene stage invariants: every character bound, every event consistent with the characters' timelines."""
-    root = stage.GetPrimAtPath(_SCENE_CHARACTERS)
+    root = stage.GetPrimAtPath(N.CHARACTERS)
     if not root:
         return []
     out: list[V.ValidationError] = []
