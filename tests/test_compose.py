@@ -194,14 +194,14 @@ def test_plan_path_arrives_and_keeps_clear(world):
         target = np.array([d * np.sin(a), d * np.cos(a), rng.uniform(-np.pi, np.pi)])
         seq = plan_path(start, target, moves)
         assert seq is not None
-        root, _, _ = comp._loco_points([moves.names[i] for i in seq], start, [float(moves.yaw[i]) for i in seq])
+        root, _, _ = comp.locomotion.chain_points([moves.names[i] for i in seq], start, [float(moves.yaw[i]) for i in seq])
         assert np.hypot(*(root[-1, :2] - target[:2])) <= POSITION_TOLERANCE + 1e-9
         assert abs(float(wrap_angle(root[-1, 2] - target[2]))) <= HEADING_TOLERANCE + 1e-9
     # someone stands half way along the straight line: the walk goes round
     target, obstacle = np.array([0.0, 3.0, 0.0]), np.array([[0.0, 1.5]])
     straight = plan_path(start, target, moves)
     seq = plan_path(start, target, moves, obstacles=obstacle)
-    path = [comp._loco_points([moves.names[i] for i in q], start, [float(moves.yaw[i]) for i in q])[0]
+    path = [comp.locomotion.chain_points([moves.names[i] for i in q], start, [float(moves.yaw[i]) for i in q])[0]
             for q in (straight, seq)]
     gap = [np.hypot(*(p[:, :2] - obstacle[0]).T).min() for p in path]
     assert gap[0] < 0.2 and gap[1] > 0.35, gap
@@ -254,13 +254,13 @@ def test_collision_rejected(world):
         comp = Composer(lib, pats, table, characters=3, seconds=5.0, arena=(10.0, 10.0), seed=0, tracks=tracks,
                         entering=0.0)
         b, m = 0, np.array([5.0, 5.0, 0.0])
-        comp._hold(0, 0, comp._role_slot(b, m, 1), comp.pose[0])
-        comp._hold(1, 0, comp._role_slot(b, m, 2), comp.pose[1])
-        comp._hold(2, 0, np.array([*blocker_xz, 0.0]), comp.pose[2])
-        ok = comp._try(_Candidate(b, 0, m, {1: 0, 2: 1}, {}, "temporal"), 0)
+        comp.hold(0, 0, comp.prepared.role_slot(b, m, 1), comp.timelines.pose[0])
+        comp.hold(1, 0, comp.prepared.role_slot(b, m, 2), comp.timelines.pose[1])
+        comp.hold(2, 0, np.array([*blocker_xz, 0.0]), comp.timelines.pose[2])
+        ok = comp.try_candidate(_Candidate(b, 0, m, {1: 0, 2: 1}, {}, "temporal"), 0)
         return ok, comp.stats["rejected_collision"]
 
-    slot = Composer(lib, pats, table, characters=1, seconds=1.0, tracks=tracks)._role_slot(
+    slot = Composer(lib, pats, table, characters=1, seconds=1.0, tracks=tracks).prepared.role_slot(
         0, np.array([5.0, 5.0, 0.0]), 2)
     assert attempt((1.0, 1.0)) == (True, 0)                          # nobody in the way: accepted
     assert attempt((slot[0] + 0.12, slot[1])) == (False, 1)           # a torso 12 cm away: refused

@@ -4,17 +4,22 @@ Travel is an A*-ranked beam search over chains of the library's locomotion
 units (walk, step back, sidestep, turns, each also with a small junction
 trim), vectorized over beam x units, that keeps clear of given obstacle
 points and merges states that come within a few cm and degrees of each other.
+:class:`Locomotion` is what a library offers for getting around: the units per
+standard pose, the shortest way to get up from a pose nothing walks from, and
+unit chains placed on the ground.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..actions.unit import LOCOMOTION_LABELS
 from ..ground import rotate_xz, wrap_angle, wrap_angle_fast
-from ..patches.tracks import UnitTrack
+from ..patches.tracks import P, UnitTrack
+from .spatial import TORSO
 
 POSITION_TOLERANCE = 0.15          # m
 HEADING_TOLERANCE = np.radians(15.0)
@@ -218,3 +223,110 @@ def travel_estimate(start: np.ndarray, target: np.ndarray, speed: float = 0.6, t
     d = np.hypot(dx, dz)
     turn = np.where(d > 0.3, np.abs(wrap_angle(np.arctan2(dx, dz) - s[..., 2])), 0.0)
     return d / speed + (turn + np.abs(wrap_angle(g[..., 2] - s[..., 2]))) / turn_rate
+
+
+class Readiness(NamedTuple):
+    """What a character left in a standard pose can do about moving."""
+
+    walkable: bool   # the pose has locomotion units
+    movable: bool    # ... or a chain of units gets it (up) into one that has
+    pose: str        # the pose it walks in ("" when it cannot move)
+    frames: int      # frames getting there takes
+
+
+class Locomotion:
+    """A library's ways of getting around: locomotion units per pose, getting up, unit chains placed on the ground."""
+
+    def __init__(self, tracks: dict[str, UnitTrack], fps: float) -> None:
+        self.tracks = tracks
+        self.fps = float(fps)
+        self.moves: dict[str, Moves] = locomotion_moves(tracks)
+        unit_frames = [int(f) for mv in self.moves.values() for f in mv.frames]
+        self.unit_seconds = float(np.median(unit_frames)) / self.fps if unit_frames else 1.0
+        self._recovery: dict[str, list[str] | None] = {}
+        self._readiness: dict[str, Readiness] = {}
+        self._unit_local: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    def recovery_units(self, pose: str) -> list[str] | None:
+        """Shortest unit chain (breadth first, by name) from ``pose`` to a pose the planner can walk from."""
+        if pose in self._recovery:
+            return self._recovery[pose]
+        by_start: dict[str, list] = {}
+        for tr in sorted(self.tracks.values(), key=lambda u: u.name):
+            if tr.start_pose != tr.end_pose and tr.frames > 1:
+                by_start.setdefault(tr.start_pose, []).append(tr)
+        frontier, seen, found = [(pose, [])], {pose}, None
+        while frontier and found is None:
+            nxt = []
+            for at, chain in frontier:
+                for tr in by_start.get(at, ()):
+                    if tr.end_pose in seen:
+                        continue
+                    if tr.end_pose in self.moves:
+                        found = chain + [tr.name]
+                        break
+                    seen.add(tr.end_pose)
+                    nxt.append((tr.end_pose, chain + [tr.name]))
+                if found is not None:
+                    break
+            frontier = nxt
+        self._recovery[pose] = found
+        return found
+
+    def readiness(self, pose: str) -> Readiness:
+        """Whether (and after how long getting up, into which pose) a character in ``pose`` can walk."""
+        got = self._readiness.get(pose)
+        if got is None:
+            walkable = pose in self.moves
+            rec = [] if walkable else self.recovery_units(pose)
+            ready = self.tracks[rec[-1]].end_pose if rec else pose if rec is not None else ""
+            frames = sum(self.tracks[u].frames - 1 for u in rec) if rec else 0
+            got = self._readiness[pose] = Readiness(walkable, rec is not None, ready, frames)
+        return got
+
+    def unit_local(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """A unit's root (F, 3: x, z, heading) and torso points (F, 2, 3) in its start frame, cached."""
+        got = self._unit_local.get(name)
+        if got is None:
+            tr = self.tracks[name]
+            root = np.stack([tr.points[:, P["root"], 0], tr.points[:, P["root"], 2], tr.heading], -1)
+            got = self._unit_local[name] = (root, tr.points[:, TORSO].astype(np.float64))
+        return got
+
+    def chain_points(self, names: list[str], start3: np.ndarray,
+                     yaws: list[float] | None = None) -> tuple[np.ndarray, np.ndarray, list]:
+        """Root (n, 3) and torso (n, 2, 3) of a chain of units from ground pose ``start3``, and its placed units.
+
+        Unit k is placed where unit k-1 ended, turned by ``yaws[k]`` (the
+        planner's junction trim); consecutive units share their junction frame.
+        The placed units are (name, frame offset, placement (x, z, yaw), frames).
+        """
+        yaws = yaws or [0.0] * len(names)
+        pose = np.array(start3, float)
+        roots, torsos, placed = [], [], []
+        offset = 0
+        for k, (name, trim) in enumerate(zip(names, yaws, strict=True)):
+            local_root, local_torso = self.unit_local(name)
+            pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2] + trim))])
+            after_junction = slice(1 if k else 0, None)
+            r, q = local_root[after_junction], local_torso[after_junction]
+            x, z = rotate_xz(r[:, 0], r[:, 1], pose[2])
+            root = np.stack([x + pose[0], z + pose[1], wrap_angle(r[:, 2] + pose[2])], -1)
+            x, z = rotate_xz(q[..., 0], q[..., 2], pose[2])
+            torso = np.stack([x + pose[0], q[..., 1], z + pose[1]], -1)
+            placed.append((name, offset, pose.copy(), local_root.shape[0]))
+            roots.append(root)
+            torsos.append(torso)
+            offset += local_root.shape[0] - 1
+            pose = root[-1]
+        return np.concatenate(roots), np.concatenate(torsos).astype(np.float32), placed
+
+    def travel_time(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Seconds a planned walk from ``start`` to ``target`` (..., 3) takes, about.
+
+        The rough turn-walk-turn estimate, corrected for walks coming in whole
+        units (fitted on the planner's walks: about two units more, and the
+        trims make turns a little cheaper).
+        """
+        est = travel_estimate(start, target)
+        return np.where(est > 0.3, 0.8 * est + 2.0 * self.unit_seconds, est)

@@ -7,7 +7,9 @@ from collections import defaultdict
 import numpy as np
 
 from ..ground import TORSO_RADIUS, segment_distance
+from ..patches.tracks import P
 
+TORSO = (P["hips"], P["neck"])   # the track points a torso capsule runs between
 COLLISION_MARGIN = 0.02  # m beyond touching capsules
 REACH = 2 * TORSO_RADIUS + COLLISION_MARGIN
 

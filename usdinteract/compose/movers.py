@@ -1,0 +1,162 @@
+"""Characters moving on their own: brought to a patch, getting up, walking in, taking a spot.
+
+A character brought to a patch (a *mover*) walks with the seed's locomotion
+planner: first into the nearest standard pose it can walk in (getting up
+when it is down), then unit by unit to its slot, keeping clear of where the
+characters near its way will be. A character no patch takes in a pose it
+cannot walk from gets back up on its own; newcomers walk in from outside an
+arena edge. Every motion here is checked against the committed timelines
+before it is handed back to be committed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import NamedTuple
+
+import numpy as np
+
+from ..ground import wrap_angle
+from .locomotion import Locomotion, plan_path
+from .prepared import PreparedPatches
+from .spatial import torso_discs
+from .timelines import NewTimeline, SoloMotion, Timelines
+
+CORRIDOR = 1.0        # m around a walk's start and end in which others count as obstacles
+ENTRY_TRIES = 4       # arena edges tried for a newcomer per decision
+ENTRY_EDGE = 0.4      # m outside (walking in) or inside (cannot walk) the edge a newcomer appears at
+# heading pointing into the arena from each side (z = 0, z = depth, x = 0, x = width)
+INWARD = (0.0, np.pi, np.pi / 2, -np.pi / 2)
+
+
+class WalkPlan(NamedTuple):
+    """Units a mover plays (getting up first, then walking), their junction yaws, and the frames they take."""
+
+    units: list[str]
+    yaws: list[float]
+    frames: int
+
+
+class Movers:
+    """Plans and checks the solo motions of characters against the committed ``timelines``."""
+
+    def __init__(self, locomotion: Locomotion, timelines: Timelines, prepared: PreparedPatches,
+                 stats: dict) -> None:
+        self.locomotion = locomotion
+        self.timelines = timelines
+        self.prepared = prepared
+        self.stats = stats
+        self.fps = locomotion.fps
+
+    def plan(self, mover: int, start: np.ndarray, target: np.ndarray, sets_off: int,
+             arrives: int) -> WalkPlan | None:
+        """The seed's locomotion planner for ``mover`` brought from ``start`` to ``target``.
+
+        To the nearest standard pose it can walk in (getting up first when it
+        is down), then unit by unit to the target, keeping clear of where the
+        characters near its way are between ``sets_off`` and ``arrives``
+        (frames, about). No units when it is already there; None when no walk
+        gets there.
+        """
+        tl, loco = self.timelines, self.locomotion
+        getting_up = [] if tl.walkable[mover] else (loco.recovery_units(tl.pose[mover]) or [])
+        if getting_up:
+            start = loco.chain_points(getting_up, start)[0][-1]
+        moves = loco.moves.get(tl.ready_pose[mover])
+        if moves is None:
+            return None
+        near = tl.nearby(np.minimum(start[:2], target[:2]) - CORRIDOR, np.maximum(start[:2], target[:2]) + CORRIDOR)
+        near = near[near != mover]
+        obstacles = None
+        if near.size:
+            times = np.minimum(np.array([sets_off, (sets_off + arrives) // 2, arrives]), tl.length - 1)
+            obstacles = tl.disc[near[:, None], times[None, :], :2].reshape(-1, 2)
+            obstacles = obstacles[~np.isnan(obstacles[:, 0])]
+        steps = plan_path(start, target, moves, obstacles=obstacles)
+        if steps is None:
+            return None
+        units = getting_up + [moves.names[i] for i in steps]
+        frames = sum(loco.tracks[u].frames - 1 for u in units)
+        return WalkPlan(units, [0.0] * len(getting_up) + [float(moves.yaw[i]) for i in steps], frames)
+
+    def plan_arrival(self, mover: int, free: int, target: np.ndarray, earliest: int) -> WalkPlan | None:
+        """Plan ``mover``'s walk from where it is free (frame ``free``) to ``target``, for a patch from ``earliest``."""
+        start = self.timelines.pose_at(mover, free)
+        eta = free + int(self.locomotion.travel_time(start, target) * self.fps) + int(self.timelines.ready_frames[mover])
+        return self.plan(mover, start, target, free, max(earliest, eta))
+
+    def get_up(self, c: int, t: int) -> SoloMotion | None:
+        """``c``, in a pose it cannot walk from (knocked down), gets back up from frame ``t`` (if nobody is in the way)."""
+        units = self.locomotion.recovery_units(self.timelines.pose[c])
+        if not units:
+            return None
+        root, torso, placed = self.locomotion.chain_points(units, self.timelines.pose_at(c, t))
+        end = t + root.shape[0] - 1
+        if end >= self.timelines.length:
+            return None
+        disc = torso_discs(torso)
+        if self.timelines.collides({c: NewTimeline(t, torso, disc)}, end, disc[:, :2]):
+            self.stats["rejected_collision"] += 1
+            return None
+        self.stats["recoveries"] += 1
+        return SoloMotion(root, torso, disc, placed, self.locomotion.tracks[units[-1]].end_pose)
+
+    def walk_to_first(self, c: int, t: int, targets: Iterable[np.ndarray]) -> SoloMotion | None:
+        """``c`` walks from frame ``t`` to the first of ``targets`` it can reach without touching anyone."""
+        start = self.timelines.pose_at(c, t)
+        for target in targets:
+            eta = t + int(self.locomotion.travel_time(start, target) * self.fps)
+            plan = self.plan(c, start, target, t, eta)
+            if plan is None or not plan.units:
+                continue
+            root, torso, placed = self.locomotion.chain_points(plan.units, start, plan.yaws)
+            end = t + root.shape[0] - 1
+            if end >= self.timelines.length:
+                return None
+            disc = torso_discs(torso)
+            if self.timelines.collides({c: NewTimeline(t, torso, disc, root)}, end, root[:, :2]):
+                self.stats["rejected_collision"] += 1
+                continue
+            return SoloMotion(root, torso, disc, placed, self.timelines.pose[c])
+        return None
+
+    def walk_in(self, c: int, t: int, pose: str, rng: np.random.Generator,
+                arena: tuple[float, float]) -> SoloMotion | None:
+        """Newcomer ``c`` (in ``pose``) walks in from outside a random arena edge at ``t``; None when blocked.
+
+        One that cannot walk appears just inside the edge instead.
+        """
+        width, depth = arena
+        loco = self.locomotion
+        moves = loco.moves.get(pose)
+        walk = None
+        if moves is not None:
+            for k, name in enumerate(moves.names):
+                if loco.tracks[name].label == "walk" and moves.yaw[k] == 0.0 and walk is None:
+                    walk = k
+        for _attempt in range(ENTRY_TRIES):
+            side = int(rng.integers(4))
+            along = float(rng.uniform(1.0, (width if side < 2 else depth) - 1.0))
+            inward = INWARD[side]
+            edge = -ENTRY_EDGE if walk is not None else ENTRY_EDGE
+            x, z = [(along, edge), (along, depth - edge), (edge, along), (width - edge, along)][side]
+            if walk is None:
+                start3 = np.array([x, z, inward])
+                root = start3[None]
+                torso = self.prepared.standing_torso(start3, pose)[None]
+                placed = []
+            else:
+                # walk units drift off their heading (a bladed guard), so aim the walk's displacement inward
+                drift = float(np.arctan2(moves.dx[walk], moves.dz[walk]))
+                start3 = np.array([x, z, float(wrap_angle(inward - drift))])
+                root, torso, placed = loco.chain_points([moves.names[walk]] * 2, start3)
+            inside = (root[:, 0] >= 0) & (root[:, 0] <= width) & (root[:, 1] >= 0) & (root[:, 1] <= depth)
+            if not inside[-1]:
+                continue
+            end = min(self.timelines.length - 1, t + root.shape[0] - 1)
+            n = end - t + 1
+            disc = torso_discs(torso[:n])
+            if self.timelines.collides({c: NewTimeline(t, torso[:n], disc)}, end, disc[:, :2]):
+                continue
+            return SoloMotion(root[:n], torso[:n], disc, placed, pose)
+        return None

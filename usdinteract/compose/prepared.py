@@ -1,0 +1,227 @@
+"""Patches and table rows precomputed once per composer, in each patch's own frame.
+
+Every patch's per-frame root poses, torso capsules and their ground discs,
+its units' local placements (the chaining of ``patches.schedule``), and per
+connectivity-table row the fixed transform from the previous patch's
+placement to the next one's (and to the newcomer's slot): the composer only
+ever composes these with a placement.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..connect.table import NEWCOMER, SPATIAL, TEMPORAL, ConnectivityTable
+from ..ground import align_pose, compose_pose, fit_pose_pair, place_points, rotate_xz, wrap_angle
+from ..patches.patch import InteractionPatch
+from ..patches.tracks import P, UnitTrack
+from ..patches.trajectory import patch_points
+from .spatial import TORSO, torso_discs
+
+UnitPlacement = tuple[str, int, np.ndarray, int]   # (unit, frame offset, local (x, z, yaw), frames used)
+
+
+@dataclass
+class PreparedPatch:
+    """A patch precomputed in its own frame."""
+
+    root: np.ndarray                 # (T, 2, 3) x, z, heading
+    torso: np.ndarray                # (T, 2, 2, 3)
+    segments: tuple[list[UnitPlacement], list[UnitPlacement]]   # per actor, its units in order
+    actions: frozenset[str]
+    start_pose: tuple[str, str]
+    end_pose: tuple[str, str]
+    disc: np.ndarray                 # (T, 2, 3) torso ground discs
+    centre: np.ndarray               # (3,) middle of the start configuration (density is counted around it)
+    segment_placements: tuple[np.ndarray, np.ndarray]   # per actor, its units' local placements stacked (k, 3)
+
+    @property
+    def frames(self) -> int:
+        return int(self.root.shape[0])
+
+
+def actor_segments(patch: InteractionPatch, tracks: dict[str, UnitTrack], total: int) -> list[list[UnitPlacement]]:
+    """Per actor, per unit (name, frame offset, local placement, count): the chaining of patches.schedule.frame_index.
+
+    An actor whose first unit starts late shows that unit's first frame from
+    the patch start (as patch_points has it), so a one-frame lead-in segment
+    marks the patch start.
+    """
+    out = []
+    for actor in patch.actors:
+        x0, z0, h0 = patch.placement(actor.char)
+        starts = np.round(np.asarray(actor.start_times) * patch.fps).astype(np.int64)
+        tx = tz = th = 0.0
+        segs = []
+        for k, name in enumerate(actor.units):
+            u = tracks[name]
+            px, pz = rotate_xz(np.float64(tx), np.float64(tz), h0)
+            nxt = starts[k + 1] if k + 1 < len(starts) else total
+            count = int(max(1, min(u.frames, nxt - starts[k])))
+            local = np.array([float(px) + x0, float(pz) + z0, float(wrap_angle(th + h0))])
+            if k == 0 and starts[0] > 0:
+                segs.append((name, 0, local, 1))
+            segs.append((name, int(starts[k]), local, count))
+            ex, ez = rotate_xz(np.float64(u.end[0]), np.float64(u.end[1]), th)
+            tx, tz, th = tx + float(ex), tz + float(ez), th + float(u.end[2])
+        out.append(segs)
+    return out
+
+
+def prepare_patch(patch: InteractionPatch, tracks: dict[str, UnitTrack]) -> PreparedPatch:
+    """``patch``'s roots, torsos, discs and unit placements in its own frame."""
+    pts, heads = patch_points(patch, tracks)
+    root = np.stack([pts[:, :, P["root"], 0], pts[:, :, P["root"], 2], heads], axis=-1)
+    total = pts.shape[0]
+    acts = frozenset(tracks[u].label for a in patch.actors for u in a.units)
+    torso = pts[:, :, TORSO].astype(np.float32)
+    segments = tuple(actor_segments(patch, tracks, total))
+    placements = tuple(np.array([s[2] for s in segs]).reshape(-1, 3) for segs in segments)
+    return PreparedPatch(root, torso, segments, acts, (patch.actors[0].start_pose, patch.actors[1].start_pose),
+                         (patch.actors[0].end_pose, patch.actors[1].end_pose), torso_discs(torso),
+                         root[0].mean(axis=0), placements)
+
+
+class TableRows:
+    """Per connectivity-table row: launch offset, B's placement and its newcomer's slot in A's frame; successors.
+
+    The one who carries on continues exactly from where A left it (temporal:
+    A's end; spatial: the frame B starts at), so each row's placement is a
+    fixed transform of A's placement, computed here once for all rows.
+    """
+
+    def __init__(self, table: ConnectivityTable, data: Sequence[PreparedPatch], fps: float, max_rows: int) -> None:
+        n = len(table)
+        self.target = table.target
+        self.character_map = table.character_map
+        self.start = np.round(np.asarray(table.time_offset, float) * fps).astype(np.int64)  # frames after A's start
+        self.placement = np.full((n, 3), np.nan)       # B's placement in A's frame
+        self.newcomer_slot = np.full((n, 3), np.nan)   # the newcomer's start pose in A's frame
+        cmap = np.asarray(table.character_map, np.int64).reshape(-1, 2)
+        src = np.asarray(table.source, np.int64)
+        tgt = np.asarray(table.target, np.int64)
+        kind = np.asarray(table.kind, np.int64)
+        new = np.where(cmap[:, 0] == NEWCOMER, 1, np.where(cmap[:, 1] == NEWCOMER, 2, 0))
+        self.newcomer_role = new                                       # B's role of the newcomer (0: both carry on)
+        self.stay_role = np.where(new == 1, cmap[:, 1], cmap[:, 0])  # A's role of the (first) one who carries on
+        a_end = np.array([d.root[-1] for d in data]).reshape(-1, 2, 3)
+        b_start = np.array([d.root[0] for d in data]).reshape(-1, 2, 3)
+        t_len = np.array([d.root.shape[0] for d in data], np.int64)
+        rows = np.arange(n)
+        # both carry on: B's role k is A's role cmap[k]
+        both = rows[(new == 0) & (kind == TEMPORAL)]
+        if both.size:
+            world = a_end[src[both][:, None], cmap[both] - 1]              # (R, 2, 3)
+            self.placement[both] = fit_pose_pair(world, b_start[tgt[both]])
+        one = rows[new > 0]
+        if one.size:
+            newcomer = new[one]
+            stay_b = 3 - newcomer
+            stay_a = self.stay_role[one]
+            frame = np.where(kind[one] == SPATIAL, np.clip(self.start[one], 0, t_len[src[one]] - 1),
+                             t_len[src[one]] - 1)
+            flat = np.concatenate([d.root for d in data])                       # all patches' frames
+            offset = np.concatenate([[0], np.cumsum(t_len)[:-1]])
+            carried = flat[offset[src[one]] + frame, stay_a - 1]
+            m = align_pose(carried, b_start[tgt[one], stay_b - 1])
+            self.placement[one] = m
+            self.newcomer_slot[one] = compose_pose(m, b_start[tgt[one], newcomer - 1])
+        self._successors = self._successor_lists(src, kind, rows, both, new)
+        self._none = np.zeros(0, np.int64)
+        spatial = rows[kind == SPATIAL]
+        reach = [np.hypot(*(data[a].root[:, :, :2] - self.newcomer_slot[r, :2]).reshape(-1, 2).T).max()
+                 for a, r in zip(src[spatial], spatial, strict=True)]
+        self.slot_reach = float(max(reach, default=0.0)) + 0.1      # m: newcomer slot to its patch's characters
+        # per patch, the latest frame (after its start) a spatial join onto it can launch at
+        self.last_spatial_start = np.array(
+            [int(self.start[self.spatial(i)[:max_rows]].max(initial=-10**9)) for i in range(len(data))], np.int64)
+
+    def _successor_lists(self, src, kind, rows, both, new) -> dict[tuple[int, int, int], np.ndarray]:
+        """Rows keyed (A, kind, who carries on), in table order.
+
+        -1/-2 both carry on (listed for either of A's characters), 1/2 that
+        character of A with a newcomer, 0 spatial.
+        """
+        temporal = kind == TEMPORAL
+        parts = [(both, -1), (both, -2), (rows[temporal & (new > 0)], None), (rows[~temporal], 0)]
+        r_all = np.concatenate([r for r, _ in parts])
+        key = np.concatenate([np.full(r.size, k) if k is not None else self.stay_role[r] for r, k in parts])
+        out: dict[tuple[int, int, int], np.ndarray] = {}
+        if r_all.size:
+            order = np.lexsort((r_all, key, kind[r_all], src[r_all]))
+            r_all, key = r_all[order], key[order]
+            group = np.stack([src[r_all], kind[r_all], key], axis=1)
+            cuts = np.nonzero(np.any(np.diff(group, axis=0) != 0, axis=1))[0] + 1
+            for chunk, g in zip(np.split(r_all, cuts), group[np.concatenate([[0], cuts])], strict=True):
+                out[(int(g[0]), int(g[1]), int(g[2]))] = chunk
+        return out
+
+    def both_continue(self, patch: int, role: int) -> np.ndarray:
+        """Temporal rows after ``patch`` in which both its characters carry on (listed for either ``role``)."""
+        return self._successors.get((patch, TEMPORAL, -role), self._none)
+
+    def with_newcomer(self, patch: int, role: int) -> np.ndarray:
+        """Temporal rows after ``patch`` in which its character of ``role`` carries on with a newcomer."""
+        return self._successors.get((patch, TEMPORAL, role), self._none)
+
+    def spatial(self, patch: int) -> np.ndarray:
+        """Spatial rows onto ``patch`` (a newcomer joins through one of its characters)."""
+        return self._successors.get((patch, SPATIAL, 0), self._none)
+
+
+class PreparedPatches:
+    """The composer's patches (in table order) precomputed, with the table's rows."""
+
+    def __init__(self, patches: Sequence[InteractionPatch], table: ConnectivityTable, tracks: dict[str, UnitTrack],
+                 fps: float, max_rows: int) -> None:
+        self.patches = list(patches)
+        if [p.name for p in self.patches] != list(table.patches):
+            have = {q.name: q for q in patches}
+            self.patches = [have[n] for n in table.patches if n in have]
+        self.names = [p.name for p in self.patches]
+        self.data = [prepare_patch(p, tracks) for p in self.patches]
+        self.start_configs = np.array([p.start_config for p in self.patches], float).reshape(-1, 3)
+        self.start_poses = np.array([d.start_pose for d in self.data], object).reshape(-1, 2)
+        self.centres = np.array([d.centre for d in self.data]).reshape(-1, 3)
+        self.start_roots = np.array([d.root[0] for d in self.data]).reshape(-1, 2, 3)
+        self.rows = TableRows(table, self.data, fps, max_rows)
+        self._standing: dict[str, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def role_slot(self, patch: int, placement: np.ndarray, role: int) -> np.ndarray:
+        """Where the character of ``role`` (1, 2) starts ``patch`` placed by ``placement``: its ground pose."""
+        return compose_pose(placement, self.data[patch].root[0, role - 1])
+
+    def standing_torso(self, pose3: np.ndarray, pose: str) -> np.ndarray:
+        """Torso points (2, 3) of a character standing in ``pose`` at ground pose ``pose3``."""
+        local = self._standing.get(pose)
+        if local is None:
+            local = np.array([[0.0, 0.95, 0.0], [0.0, 1.45, 0.0]])
+            for d in self.data:
+                k = 0 if d.start_pose[0] == pose else 1 if d.start_pose[1] == pose else -1
+                if k >= 0:
+                    m = align_pose(np.zeros(3), d.root[0, k])
+                    local = place_points(m, d.torso[0, k].astype(np.float64))
+                    break
+            self._standing[pose] = local
+        return place_points(np.asarray(pose3, float), local).astype(np.float32)
+
+    def opening_pair(self) -> tuple[tuple[str, str], list[int]]:
+        """The commonest pair of start poses and the patches that start in it (scenes open with those)."""
+        pairs = [d.start_pose for d in self.data]
+        opening = max(sorted(set(pairs)), key=pairs.count) if pairs else ("", "")
+        return opening, [i for i, d in enumerate(self.data) if d.start_pose == opening]
+
+    def walk_pose(self, walkable: Sequence[str] | dict) -> str:
+        """The commonest patch start pose among ``walkable`` poses (else the commonest start pose)."""
+        starts = [p for d in self.data for p in d.start_pose]
+        walk = [p for p in starts if p in walkable]
+        if walk:
+            return max(sorted(set(walk)), key=walk.count)
+        starts = [d.start_pose[0] for d in self.data] + [d.start_pose[1] for d in self.data]
+        return max(sorted(set(starts)), key=starts.count) if starts else ""

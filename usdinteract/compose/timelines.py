@@ -1,0 +1,252 @@
+"""Every character's committed future, frame by frame, and the collision queries against it.
+
+Each character's future is kept as per-frame arrays (ground root x, z,
+heading, the two torso-capsule points and their ground disc), extended past
+its last commitment by holding the last pose, so any new commitment is tested
+against everything already decided: the committed set is collision-free by
+construction. Broad phase through a grid hash of each character's future
+bounding box, then ground discs per frame, then exact torso capsules on the
+few (frame, pair) entries left.
+
+Besides the arrays, per character: its unit segments (what the scene plays),
+when it enters, until when it is busy, and how its future ends (the pose it
+is left in, whether it can walk from there, the patch use it ends with).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..ground import segment_distance
+from ..patches.tracks import UnitTrack
+from .locomotion import Readiness
+from .prepared import UnitPlacement
+from .scene import Segment
+from .spatial import REACH, GridHash, any_contact, torso_discs
+
+GRID_MARGIN = 0.6    # m a registered future box is grown by (torsos reach beyond the root)
+QUERY_MARGIN = 0.8   # m a collision query's box is grown by
+
+
+@dataclass
+class NewTimeline:
+    """A character's proposed future from frame ``first`` on (then its last frame held)."""
+
+    first: int
+    torso: np.ndarray      # (n, 2, 3) float32
+    disc: np.ndarray       # (n, 3) float32
+    root: np.ndarray | None = None   # (n, 3)
+
+
+@dataclass
+class SoloMotion:
+    """A placed motion one character plays alone (walking, getting up), from its first frame on."""
+
+    root: np.ndarray                 # (n, 3)
+    torso: np.ndarray                # (n, 2, 3) float32
+    disc: np.ndarray                 # (n, 3) float32
+    segments: list[UnitPlacement]    # its units, placed (x, z, yaw) in the world
+    pose: str                        # the standard pose it ends in
+
+
+class Timelines:
+    """Per-frame committed futures of ``characters`` over ``length`` frames; ``readiness`` says what a pose allows."""
+
+    def __init__(self, characters: int, length: int, readiness: Callable[[str], Readiness],
+                 grid_cell: float) -> None:
+        n = int(characters)
+        self.count = n
+        self.length = int(length)
+        self.root = np.full((n, self.length, 3), np.nan)
+        self.torso = np.full((n, self.length, 2, 3), np.nan, np.float32)
+        self.disc = np.full((n, self.length, 3), np.nan, np.float32)
+        self.segments: list[list[Segment]] = [[] for _ in range(n)]
+        self.enter = np.full(n, -1, np.int64)
+        self.busy_until = np.zeros(n, np.int64)
+        # how each future ends
+        self.pose = [""] * n
+        self.walkable = np.zeros(n, bool)        # the pose it is in has locomotion units
+        self.movable = np.zeros(n, bool)         # ... or it can get up (or the like) into one that has
+        self.ready_pose = [""] * n               # the pose it walks in (after getting up)
+        self.ready_frames = np.zeros(n, np.int64)  # frames getting up takes
+        self.last: list[Any] = [None] * n        # the patch use (candidates.Instance) it ends with
+        self.joinable = np.full(n, -1, np.int64)  # the latest frame a spatial join onto last[c] could start
+        self.grid = GridHash(grid_cell)
+        self._readiness = readiness
+
+    # --- reading ------------------------------------------------------------------
+    def pose_at(self, c: int, t: int) -> np.ndarray:
+        """``c``'s ground pose (x, z, heading) at frame ``t`` (its last one held)."""
+        return self.root[c, min(t, self.length - 1)]
+
+    def free_from(self, c: int, t: int) -> int:
+        """The first frame from ``t`` on at which ``c`` is free."""
+        return max(t, int(self.busy_until[c]))
+
+    def nearby(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Characters whose future box may overlap [lo, hi] (x, z), sorted."""
+        near = self.grid.query(lo, hi)
+        return np.fromiter(sorted(near), np.int64, len(near))
+
+    # --- writing ------------------------------------------------------------------
+    def set_pose(self, c: int, pose: str) -> None:
+        """``c``'s future ends in standard pose ``pose``."""
+        ready = self._readiness(pose)
+        self.pose[c] = pose
+        self.walkable[c] = ready.walkable
+        self.movable[c] = ready.movable
+        self.ready_pose[c] = ready.pose
+        self.ready_frames[c] = ready.frames
+
+    def hold(self, c: int, t: int, pose3: np.ndarray, pose: str, torso: np.ndarray) -> None:
+        """Character ``c`` appears at ``t`` standing at ``pose3`` (standard pose ``pose``, torso points (2, 3))."""
+        self.enter[c] = t
+        self.set_pose(c, pose)
+        self.root[c, t:] = pose3
+        self.torso[c, t:] = torso
+        self.disc[c, t:] = torso_discs(torso)
+        self.busy_until[c] = t
+        self.register(c, t)
+
+    def write(self, c: int, first: int, end: int, root: np.ndarray, torso: np.ndarray, disc: np.ndarray) -> None:
+        """``c``'s timeline from ``first`` to ``end``, then its last pose held to the end of the arrays."""
+        self.root[c, first:end + 1] = root
+        self.torso[c, first:end + 1] = torso
+        self.disc[c, first:end + 1] = disc
+        self.root[c, end + 1:] = root[-1]
+        self.torso[c, end + 1:] = torso[-1]
+        self.disc[c, end + 1:] = disc[-1]
+
+    def lead_in(self, c: int, first: int, launch: int, end: int, patch_root: np.ndarray, patch_torso: np.ndarray,
+                patch_disc: np.ndarray, walk: tuple | None = None) -> NewTimeline:
+        """``c``'s future from ``first`` to ``end`` playing a patch (placed, per frame) from ``launch`` on.
+
+        Before the launch it plays ``walk`` (root, torso, _) from ``first`` and
+        stands at its end, or without one stands where it is at ``first``.
+        """
+        n = end - first + 1
+        before = launch - first
+        root = np.empty((n, 3))
+        torso = np.empty((n, 2, 3), np.float32)
+        if walk is not None:
+            walk_root, walk_torso, _ = walk
+            k = walk_root.shape[0]
+            root[:k] = walk_root
+            torso[:k] = walk_torso
+            root[k:before] = walk_root[-1]
+            torso[k:before] = walk_torso[-1]
+        else:
+            root[:before] = self.root[c, first]
+            torso[:before] = self.torso[c, first]
+        root[before:] = patch_root
+        torso[before:] = patch_torso
+        disc = np.empty((n, 3), np.float32)
+        disc[before:] = patch_disc
+        if before:
+            disc[:before] = torso_discs(torso[:before])
+        return NewTimeline(first, torso, disc, root)
+
+    def add_segments(self, c: int, first: int, units: Sequence[UnitPlacement], placements: Sequence,
+                     patch: str | None = None) -> None:
+        """Append ``units`` (name, frame offset, _, count) played from frame ``first``, placed at ``placements``."""
+        segs = self.segments[c]
+        for (unit, offset, _local, count), (x, z, yaw) in zip(units, placements, strict=True):
+            segs.append(Segment(unit, first + offset, float(x), float(z), float(yaw), 0, count, patch))
+
+    def cut_segments(self, c: int, frame: int, tracks: dict[str, UnitTrack]) -> None:
+        """Drop ``c``'s segments from ``frame`` on (one that runs over ``frame`` is shortened to end before it)."""
+        kept = []
+        for s in self.segments[c]:
+            if s.start >= frame:
+                continue
+            full = s.count if s.count is not None else tracks[s.unit].frames - s.first
+            if s.start + full > frame:
+                s = Segment(s.unit, s.start, s.x, s.z, s.yaw, s.first, max(1, frame - s.start), s.patch)
+            kept.append(s)
+        self.segments[c][:] = kept
+
+    def occupy(self, c: int, t: int, motion: SoloMotion) -> int:
+        """Commit a solo motion of ``c`` from frame ``t`` (clipped to the arrays); its last frame."""
+        end = min(self.length - 1, t + motion.root.shape[0] - 1)
+        n = end - t + 1
+        self.write(c, t, end, motion.root[:n], motion.torso[:n], motion.disc[:n])
+        self.add_segments(c, t, motion.segments, [placed for _, _, placed, _ in motion.segments])
+        self.busy_until[c] = end
+        self.set_pose(c, motion.pose)
+        self.last[c] = None
+        self.joinable[c] = -1
+        self.register(c, t)
+        return end
+
+    def register(self, c: int, t: int) -> None:
+        """Grid-register ``c`` by the box of its future from ``t`` (after busy_until it holds one pose)."""
+        hi = min(self.length, max(int(self.busy_until[c]), t) + 1)
+        xz = self.root[c, t:hi, :2]
+        lo_xy = np.nanmin(xz, axis=0) if xz.size else np.array([np.nan, np.nan])
+        if np.isnan(lo_xy[0]):
+            self.grid.remove(c)
+            return
+        hi_xy = np.nanmax(xz, axis=0)
+        self.grid.update(c, lo_xy - GRID_MARGIN, hi_xy + GRID_MARGIN)
+
+    # --- collision queries -----------------------------------------------------------
+    def collides(self, new: dict[int, NewTimeline], end: int, bounds: np.ndarray) -> bool:
+        """Do the new timelines (each from its ``first`` frame to ``end``, then held) touch anyone else's?
+
+        ``bounds`` (k, 2) are ground points whose box (grown a little) finds
+        the others to test. Frames before a timeline's ``first`` are unchanged
+        and were checked when they were committed.
+        """
+        chars = list(new)
+        lo = min(tl.first for tl in new.values())
+        near = self.grid.query(bounds.min(axis=0) - QUERY_MARGIN, bounds.max(axis=0) + QUERY_MARGIN)
+        near.difference_update(chars)
+        if not near:
+            return False
+        others = np.fromiter(sorted(near), np.int64, len(near))
+        # others that still move after ``end`` are checked against our held end pose, until they too hold
+        hi = min(self.length, max(end, int(self.busy_until[others].max())) + 2)
+        theirs_disc = self.disc[others, lo:hi].transpose(1, 0, 2)                   # (T, m, 3)
+        mine_disc = np.full((hi - lo, len(chars), 3), np.nan, np.float32)
+        for k, tl in enumerate(new.values()):
+            mine_disc[tl.first - lo: end - lo + 1, k] = tl.disc
+            mine_disc[end - lo + 1:, k] = tl.disc[-1]
+        dx = mine_disc[:, :, None, 0] - theirs_disc[:, None, :, 0]
+        dz = mine_disc[:, :, None, 1] - theirs_disc[:, None, :, 1]
+        reach = mine_disc[:, :, None, 2] + theirs_disc[:, None, :, 2] + REACH
+        frame, mine_k, other_k = np.nonzero(dx * dx + dz * dz < reach * reach)
+        if not frame.size:
+            return False
+        mine = np.empty((frame.size, 2, 3), np.float32)
+        for k, tl in enumerate(new.values()):
+            sel = mine_k == k
+            if sel.any():
+                f = frame[sel] + lo - tl.first
+                mine[sel] = tl.torso[np.minimum(f, tl.torso.shape[0] - 1)]
+        theirs = self.torso[others[other_k], frame + lo]
+        dist = segment_distance(mine[:, 0], mine[:, 1], theirs[:, 0], theirs[:, 1])
+        return bool(np.any(dist < REACH))
+
+    def pair_touches_before(self, new: dict[int, NewTimeline], launch: int) -> bool:
+        """Do the two characters of ``new`` touch each other before ``launch`` (while walking over or waiting)?
+
+        From ``launch`` on they play their patch, which was checked when it was made.
+        """
+        lo = min(tl.first for tl in new.values())
+        if launch <= lo:
+            return False
+        (torso_a, disc_a), (torso_b, disc_b) = (self._until(c, tl, lo, launch) for c, tl in new.items())
+        return any_contact(torso_a, disc_a, torso_b, disc_b)
+
+    def _until(self, c: int, tl: NewTimeline, lo: int, launch: int) -> tuple[np.ndarray, np.ndarray]:
+        """``c``'s torso (k, 1, 2, 3) and discs (k, 1, 3) over ``lo``..``launch``-1 with ``tl`` in place."""
+        torso = self.torso[c, lo:launch].copy()
+        disc = self.disc[c, lo:launch].copy()
+        if tl.first < launch:
+            torso[tl.first - lo:] = tl.torso[: launch - tl.first]
+            disc[tl.first - lo:] = tl.disc[: launch - tl.first]
+        return torso[:, None], disc[:, None]
