@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from usdinteract.actions.blend import concatenate
+from usdinteract.actions.blend import concatenate, offset_crossfade, smoothstep
 from usdinteract.actions.build import library_from_bvh
 from usdinteract.ground import wrap_angle
 from usdinteract.motion.clip import MotionClip
@@ -77,3 +77,32 @@ def test_ground_placement_continues(lib) -> None:
     # walk forward, back, then two cycles forward: net = 3 walks - 1 back along the facing
     net = np.linalg.norm(root[-1] - root[0])
     assert 3 * 1.58 - 1.2 - 0.4 < net < 3 * 1.58 - 1.2 + 0.4
+
+
+def test_smoothstep() -> None:
+    x = np.array([-1.0, 0.0, 0.25, 0.5, 0.75, 1.0, 2.0])
+    assert np.array_equal(smoothstep(x), [0.0, 0.0, 0.15625, 0.5, 0.84375, 1.0, 1.0])
+
+
+def test_offset_crossfade_lands_on_the_target_and_fades_out() -> None:
+    rng = np.random.default_rng(0)
+    rot = Rotation.random(5 * 3, random_state=1).as_quat().reshape(5, 3, 4)
+    tr = rng.normal(size=(5, 3, 3))
+    to_rot = Rotation.random(3, random_state=2).as_quat()
+    to_tr = rng.normal(size=(3, 3))
+    fade = np.array([1.0, 0.7, 0.3, 0.1, 0.0])
+    before = rot.copy(), tr.copy()
+    r, t = offset_crossfade(rot, tr, to_rot, to_tr, fade)
+    assert r.shape == rot.shape and t.shape == tr.shape
+    assert np.array_equal(rot, before[0]) and np.array_equal(tr, before[1])  # new arrays, inputs kept
+    # weight 1 on the first frame: the target pose; weight 0: the frame unchanged
+    assert (Rotation.from_quat(r[0]).inv() * Rotation.from_quat(to_rot)).magnitude().max() < 1e-12
+    assert np.abs(t[0] - to_tr).max() < 1e-12
+    assert (Rotation.from_quat(r[-1]).inv() * Rotation.from_quat(rot[-1])).magnitude().max() < 1e-12
+    assert np.array_equal(t[-1], tr[-1])
+    # in between, the offset is the first frame's, scaled: the frames keep their own motion
+    delta = Rotation.from_quat(to_rot) * Rotation.from_quat(rot[0]).inv()
+    for f in (1, 2, 3):
+        off = Rotation.from_quat(r[f]) * Rotation.from_quat(rot[f]).inv()
+        assert np.abs(off.as_rotvec() - fade[f] * delta.as_rotvec()).max() < 1e-12
+        assert np.abs(t[f] - tr[f] - fade[f] * (to_tr - tr[0])).max() < 1e-12

@@ -64,9 +64,27 @@ def align_to(prev: MotionClip, nxt: MotionClip) -> MotionClip:
     return MotionClip(name=nxt.name, skeleton=skel, rotations=rot, translations=tr, fps=nxt.fps, source=nxt.source)
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """3x^2 - 2x^3 of ``x`` clipped to [0, 1]: rises from 0 to 1 with zero slope at both ends."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+def offset_crossfade(rotations: np.ndarray, translations: np.ndarray, to_rotations: np.ndarray,
+                     to_translations: np.ndarray, fade: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frames (rotations (m, J, 4), translations (m, J, 3)) plus the pose offset of their first frame to
+    ``to_*`` ((J, 4), (J, 3)), scaled per frame by ``fade`` (m,); new arrays.
+
+    Rotations take the offset as a rotation vector times the weight (applied
+    on the left, in each joint's parent frame), translations add it times the
+    weight: a weight of 1 on the first frame lands on ``to``, 0 leaves a frame
+    as it is, so the frames keep their own motion while the offset fades.
+    """
+    delta = (Rotation.from_quat(to_rotations) * Rotation.from_quat(rotations[0]).inv()).as_rotvec()  # (J, 3)
+    dt = to_translations - translations[0]
+    off = Rotation.from_rotvec((fade[:, None, None] * delta[None]).reshape(-1, 3))
+    rot = (off * Rotation.from_quat(rotations.reshape(-1, 4))).as_quat().reshape(rotations.shape)
+    return rot, translations + fade[:, None, None] * dt[None]
 
 
 def blend_clips(prev: MotionClip, nxt: MotionClip, blend_frames: int = 6, *, align: bool = True) -> MotionClip:
@@ -83,17 +101,10 @@ def blend_clips(prev: MotionClip, nxt: MotionClip, blend_frames: int = 6, *, ali
     tr = b.translations.copy()
     n = min(int(blend_frames), b.num_frames - 1)
     if n > 0:
-        # offsets at the junction, decayed over frames 0..n of the next clip
-        q_last = Rotation.from_quat(prev.rotations[-1])
-        q_first = Rotation.from_quat(b.rotations[0])
-        delta = (q_last * q_first.inv()).as_rotvec()  # (J, 3)
-        dt = prev.translations[-1] - b.translations[0]
-        fade = 1.0 - _smoothstep(np.arange(n + 1) / n)  # 1 at the junction, 0 at frame n
+        # the offset at the junction, decayed over frames 0..n of the next clip
         m = n + 1
-        off = Rotation.from_rotvec((fade[:, None, None] * delta[None]).reshape(-1, 3))
-        cur = Rotation.from_quat(rot[:m].reshape(-1, 4))
-        rot[:m] = (off * cur).as_quat().reshape(m, -1, 4)
-        tr[:m] += fade[:, None, None] * dt[None]
+        fade = 1.0 - smoothstep(np.arange(m) / n)  # 1 at the junction, 0 at frame n
+        rot[:m], tr[:m] = offset_crossfade(rot[:m], tr[:m], prev.rotations[-1], prev.translations[-1], fade)
     meta = dict(prev.meta)
     starts = list(meta.get("segment_starts", [0]))
     starts.append(prev.num_frames - 1)
