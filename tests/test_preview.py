@@ -342,11 +342,12 @@ def pipeline(tmp_path_factory):
 
 
 def test_patch_key_frame_is_the_first_strikes_impact(pipeline) -> None:
-    from usdinteract.preview.shot import _patch_prims, patch_key_frame
+    from usdinteract.preview.shot import patch_key_frame
+    from usdinteract.usd.patches_io import patch_prims
 
     lib = pipeline["lib"]
     stage = Usd.Stage.Open(str(pipeline["library"]))
-    keys = {k.name: k for k in (patch_key_frame(stage, p, "LIB") for p in _patch_prims(stage))}
+    keys = {k.name: k for k in (patch_key_frame(stage, p, "LIB") for p in patch_prims(stage))}
     assert sorted(keys) == sorted(p.name for p in pipeline["patches"])
     for patch in pipeline["patches"]:
         # from the Python patch and library, not the stage: each attack's key frame in patch time

@@ -13,8 +13,10 @@ from pxr import Usd, UsdSkel
 
 from ..atomic import atomic_dir_outputs
 from ..errors import UsdInteractError
+from ..usd import names as N
 from ..usd import schema as S
-from ..usd.stage import NS
+from ..usd.library_io import read_authored_unit, unit_prims
+from ..usd.patches_io import patch_prims, read_patch_outline
 from .camera import CAMERA_MODES, Camera, shot_cameras
 from .frames import FrameJob, default_workers, render_frames
 from .render import Capsules, Shadows, character_colors, render_frame
@@ -248,36 +250,30 @@ class _Unit:
     root: str
 
 
-def _get(prim: Usd.Prim, name: str, default=None):
-    a = prim.GetAttribute(name)
-    return a.Get() if a and a.HasAuthoredValue() else default
+def _skel_root(stage: Usd.Stage, path: str | None) -> str | None:
+    """The SkelRoot at or above ``path``, None when there is none."""
+    p = stage.GetPrimAtPath(path) if path else None
+    while p and not p.IsPseudoRoot() and not p.IsA(UsdSkel.Root):
+        p = p.GetParent()
+    return str(p.GetPath()) if p and p.IsA(UsdSkel.Root) else None
 
 
 def _library_units(stage: Usd.Stage, where: str) -> list[_Unit]:
+    """Every ActionUnit with the frame to draw (key frame, else middle) and the SkelRoot of its animation
+    (else the library's clip of its name)."""
     units = []
-    for prim in stage.Traverse():
-        if prim.GetTypeName() != S.ACTION_UNIT:
-            continue
-        path = str(prim.GetPath())
-        label, clip = _get(prim, "label"), _get(prim, "clip")
-        start, end, key = _get(prim, "startFrame"), _get(prim, "endFrame"), _get(prim, "keyFrame", -1)
-        if label is None or start is None or end is None:
-            raise UsdInteractError("ActionUnit needs label, startFrame and endFrame", where=where, prim=path)
-        frame = int(key) if key is not None and int(key) >= 0 else (int(start) + int(end)) // 2
-        rel = prim.GetRelationship("animation")
-        targets = rel.GetTargets() if rel else []
-        root = None
-        if targets:
-            p = stage.GetPrimAtPath(targets[0])
-            while p and not p.IsPseudoRoot() and not p.IsA(UsdSkel.Root):
-                p = p.GetParent()
-            root = str(p.GetPath()) if p and p.IsA(UsdSkel.Root) else None
-        if root is None and clip:
-            cand = stage.GetPrimAtPath(f"/Library/Motion/{clip}")
+    for prim in unit_prims(stage):
+        u = read_authored_unit(prim)
+        if u.label is None or u.start is None or u.end is None:
+            raise UsdInteractError("ActionUnit needs label, startFrame and endFrame", where=where, prim=u.path)
+        frame = u.key_frame if u.key_frame is not None else (u.start + u.end) // 2
+        root = _skel_root(stage, u.animation)
+        if root is None and u.clip:
+            cand = stage.GetPrimAtPath(f"{N.MOTION}/{u.clip}")
             root = str(cand.GetPath()) if cand else None
         if root is None:
-            raise UsdInteractError("ActionUnit's animation is not under a SkelRoot", where=where, prim=path)
-        units.append(_Unit(path, str(label), str(clip or ""), frame, root))
+            raise UsdInteractError("ActionUnit's animation is not under a SkelRoot", where=where, prim=u.path)
+        units.append(_Unit(u.path, u.label, u.clip or "", frame, root))
     return units
 
 
@@ -302,42 +298,30 @@ def patch_key_frame(stage: Usd.Stage, prim: Usd.Prim, where: str) -> PatchKey:
     reaction to); without one, the earliest key frame of any unit (a
     reaction's receive frame); without any, the middle of the patch.
     """
-    path = str(prim.GetPath())
-    name = str(_get(prim, NS + "name", prim.GetName()))
-    fps = float(_get(prim, NS + "fps", stage.GetTimeCodesPerSecond()))
-    last = int(round(float(_get(prim, "duration", 0.0)) * fps))
+    patch = read_patch_outline(stage, prim)
+    fps = patch.fps
+    last = int(round(patch.duration * fps))
     found: list[tuple[int, int, str]] = []  # (priority, frame, reason)
-    for actor in prim.GetChildren():
-        if actor.GetTypeName() != S.PATCH_ACTOR:
-            continue
-        rel = actor.GetRelationship("units")
-        distinct = rel.GetTargets() if rel else []
-        order = list(_get(actor, NS + "unitOrder", range(len(distinct))))
-        times = list(_get(actor, "unitStartTimes", []))
-        if len(order) != len(times) or any(not 0 <= int(i) < len(distinct) for i in order):
+    for actor, played in patch.actors:
+        if played is None:
             raise UsdInteractError("PatchActor's units, unitOrder and unitStartTimes do not match", where=where,
-                                   prim=str(actor.GetPath()))
-        for i, t in zip(order, times, strict=True):
-            unit = stage.GetPrimAtPath(distinct[int(i)])
+                                   prim=actor)
+        for target, t in played:
+            unit = stage.GetPrimAtPath(target)
             if not unit or unit.GetTypeName() != S.ACTION_UNIT:
-                raise UsdInteractError(f"units targets {distinct[int(i)]}, not an ActionUnit", where=where,
-                                       prim=str(actor.GetPath()))
-            key, start = _get(unit, "keyFrame", -1), _get(unit, "startFrame", 0)
-            if key is None or int(key) < 0:
+                raise UsdInteractError(f"units targets {target}, not an ActionUnit", where=where, prim=actor)
+            u = read_authored_unit(unit)
+            if u.key_frame is None:
                 continue
-            frame = int(round(float(t) * fps)) + int(key) - int(start)
-            attack = _get(unit, "kind") == "attack"
-            label = str(_get(unit, "label", unit.GetName()))
+            frame = int(round(t * fps)) + u.key_frame - (0 if u.start is None else u.start)
+            attack = u.kind == N.ATTACK
+            label = u.label if u.label is not None else unit.GetName()
             found.append((0 if attack else 1, frame, f"{label} {'impact' if attack else 'key frame'}"))
     if found:
         _, frame, reason = min(found)
     else:
         frame, reason = last // 2, "middle"
-    return PatchKey(path, name, int(np.clip(frame, 0, max(last, 0))), reason)
-
-
-def _patch_prims(stage: Usd.Stage) -> list[Usd.Prim]:
-    return [p for p in stage.Traverse() if p.GetTypeName() == S.INTERACTION_PATCH]
+    return PatchKey(patch.path, patch.name, int(np.clip(frame, 0, max(last, 0))), reason)
 
 
 def _tile(stage: Usd.Stage, frame: int, under: str, n_chars: int, tile: tuple[int, int], where: str) -> np.ndarray:
@@ -384,7 +368,7 @@ def library_sheets(lib_path: str | Path, out_dir: str | Path, *, columns: int = 
     units = _library_units(stage, where)
     if not units:
         raise UsdInteractError("no UsdInteractActionUnit prims on the stage", where=where)
-    keys = [patch_key_frame(stage, p, where) for p in _patch_prims(stage)] if patches else []
+    keys = [patch_key_frame(stage, p, where) for p in patch_prims(stage)] if patches else []
     out = Path(out_dir)
     _prepare_output(out)
     images, labels, p_images, p_labels = [], [], [], []
