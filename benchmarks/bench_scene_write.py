@@ -65,7 +65,7 @@ def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]
     import numpy as np
     from pxr import Sdf, Vt
 
-    from usdinteract.usd.scene_io import bake_scene
+    from usdinteract.compose.playback import bake_scene
 
     sub = type(scene)(fps=scene.fps, frames=scene.frames, characters=scene.characters[:n_chars], events=[])
     baked = bake_scene(sub, lib)

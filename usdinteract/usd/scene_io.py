@@ -36,6 +36,10 @@ built-in units meet in identical poses) get a short baked blend clip: the
 next unit's first frames plus a smoothstep-decaying offset to the previous
 pose, appended to the same units timeline. ``reuse=False`` writes the same
 motion fully baked (joint samples per frame, identity root transform).
+
+What plays when (units timelines, pieces, blends, baking) is planned by
+:mod:`usdinteract.compose.playback`, the body mesh made by
+:mod:`usdinteract.compose.body`; this module only writes and reads layers.
 """
 
 from __future__ import annotations
@@ -48,19 +52,16 @@ from pathlib import Path
 
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
-from scipy.spatial.transform import Rotation
 
 from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
+from ..compose.body import body_mesh
+from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character, plan_playback
 from ..compose.scene import Scene, SceneCharacter, SceneEvent
 from ..errors import UsdInteractError
-from ..ground import turn_and_move
-from ..motion.clip import yaw_rotation
-from ..motion.fk import forward_kinematics
 from ..motion.skeleton import Skeleton
-from ..patches.bake import place_clip
 from . import schema as S
-from .skel_io import author_skeleton, joint_tokens, rest_world_matrices
+from .skel_io import author_skeleton, joint_tokens
 from .stage import (
     NS,
     attr,
@@ -131,330 +132,7 @@ class SceneWriteReport:
         return self.bytes_baked / max(self.bytes_reused, 1)
 
 
-# --- planning: the per-character timeline as pieces of one units timeline ----
-@dataclass
-class _Source:
-    """A run of normalized local joint arrays in a skeleton's units timeline."""
-
-    name: str
-    rot: np.ndarray   # (n, J, 4)
-    tr: np.ndarray    # (n, J, 3)
-    offset: int = 0
-
-
-@dataclass
-class _Piece:
-    """Scene frames ``start``..``until`` play source frames ``t0``..``t0+n-1`` (then hold), placed by (yaw, off)."""
-
-    start: int
-    t0: int
-    n: int
-    until: int
-    yaw: float
-    off: np.ndarray
-
-
-@dataclass
-class _CharPlan:
-    name: str
-    prim: str
-    asset: int
-    pieces: list[_Piece]
-    seg_units: list[str]
-    seg_starts: list[int]
-    seg_ends: list[int]
-    seg_patches: list[str]
-    jumps: list[float]
-    jumps_after: list[float]
-
-
-@dataclass
-class _Asset:
-    skeleton: Skeleton
-    sources: list[_Source] = field(default_factory=list)
-    by_name: dict[str, _Source] = field(default_factory=dict)
-    length: int = 0
-
-    def add(self, src: _Source) -> _Source:
-        src.offset = self.length
-        self.length += src.rot.shape[0]
-        self.sources.append(src)
-        self.by_name[src.name] = src
-        return src
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        return (np.concatenate([s.rot for s in self.sources]), np.concatenate([s.tr for s in self.sources]))
-
-
-@dataclass
-class _Plan:
-    assets: list[_Asset]
-    chars: list[_CharPlan]
-    unit_world: dict[str, np.ndarray]
-
-
-def _skeleton_key(sk: Skeleton) -> tuple:
-    """Units share a body asset when their skeletons share a topology.
-
-    Rest offsets may differ between the clips of one mocap set (each BVH file
-    stores its own root offset and bone lengths): the joint translations are
-    animated, so each unit still plays its own clip's offsets exactly; the
-    asset's bind pose (and body mesh) is the first used unit's skeleton.
-    """
-    return (tuple(sk.joint_names), tuple(int(p) for p in sk.parents))
-
-
-def _roots(sk: Skeleton) -> np.ndarray:
-    return np.nonzero(np.asarray(sk.parents) < 0)[0]
-
-
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def _blend_source(sk: Skeleton, src: _Source, t0: int, n: int, m: int, prev: tuple[np.ndarray, np.ndarray],
-                  prev_place: tuple[float, np.ndarray], place: tuple[float, np.ndarray], name: str) -> _Source:
-    """``m`` frames of what the segment shows (``n`` frames of ``src`` from ``t0``, then its last one held)
-    plus an offset to ``prev`` (local pose) decaying to zero.
-
-    The previous pose is re-expressed in this segment's normalized frame first
-    (only root joints carry the placement), so the offset is a pure pose delta.
-    A segment shorter than the blend (a unit cut to a few frames, then held)
-    still gets the whole blend: the offset decays over the held frames too.
-    """
-    pq, pt = prev[0].copy(), prev[1].copy()
-    rel_yaw = prev_place[0] - place[0]
-    ry_rel = yaw_rotation(rel_yaw)
-    ry_inv = yaw_rotation(-place[0])
-    for r in _roots(sk):
-        pq[r] = (ry_rel * Rotation.from_quat(pq[r][None])).as_quat()[0]
-        pt[r] = ry_inv.apply(yaw_rotation(prev_place[0]).apply(pt[r][None]) + prev_place[1] - place[1])[0]
-    idx = t0 + np.minimum(np.arange(m), n - 1)
-    rot = src.rot[idx]
-    tr = src.tr[idx]
-    delta = (Rotation.from_quat(pq) * Rotation.from_quat(rot[0]).inv()).as_rotvec()  # (J, 3)
-    dt = pt - tr[0]
-    # Weight just below 1 on the first frame: the previous pose is not repeated.
-    fade = 1.0 - _smoothstep((np.arange(m) + 1.0) / (m + 1.0))
-    off = Rotation.from_rotvec((fade[:, None, None] * delta[None]).reshape(-1, 3))
-    rot = (off * Rotation.from_quat(rot.reshape(-1, 4))).as_quat().reshape(rot.shape)
-    tr = tr + fade[:, None, None] * dt[None]
-    return _Source(name, rot, tr)
-
-
-def _plan(scene: Scene, library: MotionLibrary, blend_frames: int, tol: float) -> _Plan:
-    used = sorted({sg.unit for c in scene.characters for sg in c.segments})
-    assets: list[_Asset] = []
-    asset_of_key: dict[tuple, int] = {}
-    unit_asset: dict[str, int] = {}
-    ground: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    world: dict[str, np.ndarray] = {}
-    for name in used:
-        try:
-            u = library.unit(name)
-        except KeyError:
-            raise UsdInteractError(f"scene uses unit {name!r}, not in library {library.name!r}") from None
-        clip = place_clip(library.unit_motion(u), 0.0, 0.0, 0.0)
-        key = _skeleton_key(clip.skeleton)
-        if key not in asset_of_key:
-            asset_of_key[key] = len(assets)
-            assets.append(_Asset(clip.skeleton))
-        unit_asset[name] = asset_of_key[key]
-        assets[unit_asset[name]].add(_Source(name, clip.rotations, clip.translations))
-        ground[name] = (clip.root_positions(), clip.headings())
-        world[name] = clip.positions
-
-    prim_names = unique_names([c.name for c in scene.characters])
-    if len(set(c.name for c in scene.characters)) != len(scene.characters):
-        raise UsdInteractError("scene character names must be unique")
-    frames = int(scene.frames)
-    chars: list[_CharPlan] = []
-    for ch, pname in zip(scene.characters, prim_names, strict=True):
-        chars.append(_plan_character(ch, pname, frames, assets, unit_asset, ground, world, blend_frames, tol))
-    return _Plan(assets, chars, world)
-
-
-def _plan_character(ch: SceneCharacter, pname: str, frames: int, assets: list[_Asset], unit_asset: dict[str, int],
-                    ground: dict, world: dict, blend_frames: int, tol: float) -> _CharPlan:
-    if not ch.segments:
-        raise UsdInteractError(f"character {ch.name!r} has no segments")
-    segs = sorted(ch.segments, key=lambda s: s.start)  # stable: equal starts keep their order
-    aidx = {unit_asset[s.unit] for s in segs}
-    if len(aidx) != 1:
-        raise UsdInteractError(f"character {ch.name!r} plays units of different skeletons")
-    ai = aidx.pop()
-    a = assets[ai]
-    sk = a.skeleton
-    pieces: list[_Piece] = []
-    plan = _CharPlan(ch.name, f"{CHARACTERS}/{pname}", ai, pieces, [], [], [], [], [], [])
-    rows = []
-    for k, sg in enumerate(segs):
-        src = a.by_name[sg.unit]
-        n_unit = src.rot.shape[0]
-        s, f = int(sg.start), int(sg.first)
-        if not 0 <= f < n_unit:
-            raise UsdInteractError(f"character {ch.name!r}: segment {sg.unit!r} first frame {f} outside 0..{n_unit - 1}")
-        c = n_unit - f if sg.count is None else int(sg.count)
-        if c < 1 or f + c > n_unit:
-            raise UsdInteractError(f"character {ch.name!r}: segment {sg.unit!r} uses frames {f}..{f + c - 1} "
-                                   f"of 0..{n_unit - 1}")
-        if s < 0:  # already in progress at frame 0
-            skip = min(-s, c - 1)
-            f, c, s = f + skip, c - skip, s + skip
-        until = (int(segs[k + 1].start) - 1) if k + 1 < len(segs) else frames - 1
-        until = min(until, frames - 1)
-        if until < s or s > frames - 1:
-            continue  # fully overridden by the next segment, or after the end
-        g, h = ground[sg.unit]
-        yaw = float(sg.yaw) - float(h[f])
-        off = np.array([sg.x, 0.0, sg.z]) - yaw_rotation(yaw).apply(g[f][None])[0]
-        rows.append((sg, src, s, f, min(c, until - s + 1), until, yaw, off))
-    if not rows:
-        raise UsdInteractError(f"character {ch.name!r} has no segment inside frames 0..{frames - 1}")
-    prev = None
-    blended: list[tuple[int, _Source, float, np.ndarray, np.ndarray]] = []  # (jump index, blend, yaw, off, prev)
-    for sg, src, s, f, n, until, yaw, off in rows:
-        t0 = src.offset + f
-        if prev is not None:
-            p_src, p_local, p_yaw, p_off = prev
-            p_world = turn_and_move(world[p_src.name][p_local], p_yaw, p_off)
-            n_world = turn_and_move(world[src.name][f], yaw, off)
-            jump = float(np.linalg.norm(n_world - p_world, axis=-1).max())
-            plan.jumps.append(jump)
-            plan.jumps_after.append(jump)
-            if blend_frames > 0 and jump > tol:
-                m = min(int(blend_frames), until - s + 1)  # over the frames shown: played, then held
-                prev_pose = (p_src.rot[p_local], p_src.tr[p_local])
-                b = a.add(_blend_source(sk, src, f, n, m, prev_pose, (p_yaw, p_off), (yaw, off),
-                                        f"blend_{pname}_{len(plan.jumps)}"))
-                blended.append((len(plan.jumps) - 1, b, yaw, off, p_world))
-                pieces.append(_Piece(s, b.offset, m, until if m >= n else s + m - 1, yaw, off))
-                if n > m:
-                    pieces.append(_Piece(s + m, t0 + m, n - m, until, yaw, off))
-            else:
-                pieces.append(_Piece(s, t0, n, until, yaw, off))
-        else:
-            pieces.append(_Piece(s, t0, n, until, yaw, off))
-        prev = (src, f + n - 1, yaw, off)
-        plan.seg_units.append(sg.unit)
-        plan.seg_starts.append(s)
-        plan.seg_ends.append(until)
-        plan.seg_patches.append(sg.patch or "")
-    if blended:  # the jump left after blending: every blend's first frame in one FK pass
-        _, bw = forward_kinematics(sk, np.stack([b.rot[0] for _, b, *_ in blended]),
-                                   np.stack([b.tr[0] for _, b, *_ in blended]))
-        for (i, _, yaw, off, p_world), w in zip(blended, bw, strict=True):
-            plan.jumps_after[i] = float(np.linalg.norm(turn_and_move(w, yaw, off) - p_world, axis=-1).max())
-    return plan
-
-
-def _clip_times(pieces: list[_Piece]) -> np.ndarray:
-    """(K, 2) clipTimes: linear runs while playing, flat runs while holding, jumps at unit changes."""
-    out: list[tuple[float, float]] = []
-    first = pieces[0]
-    if first.start > 0:
-        out.append((0.0, float(first.t0)))
-    last = None
-    for p in pieces:
-        if last is not None:
-            out.append((float(p.start), float(last)))  # left limit: the held pose up to the jump
-        out.append((float(p.start), float(p.t0)))
-        end = p.start + p.n - 1
-        last = p.t0 + p.n - 1
-        if p.n > 1:
-            out.append((float(end), float(last)))
-        if p.until > end:
-            out.append((float(p.until), float(last)))
-    return np.array(out, dtype=np.float64)
-
-
-def _frame_map(pieces: list[_Piece], frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """Source frame and piece index shown at each scene frame (holds included)."""
-    idx = np.empty(frames, dtype=np.int64)
-    which = np.empty(frames, dtype=np.int64)
-    idx[: pieces[0].start] = pieces[0].t0
-    which[: pieces[0].start] = 0
-    for i, p in enumerate(pieces):
-        t = np.arange(p.start, p.until + 1)
-        idx[p.start:p.until + 1] = p.t0 + np.minimum(t - p.start, p.n - 1)
-        which[p.start:p.until + 1] = i
-    return idx, which
-
-
-def bake_character(plan: _CharPlan, asset: _Asset, frames: int,
-                   arrays: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Local (rotations (F, J, 4), translations (F, J, 3)) of a planned character, placement in the roots."""
-    rot_all, tr_all = arrays if arrays is not None else asset.arrays()
-    idx, which = _frame_map(plan.pieces, frames)
-    rot, tr = rot_all[idx].copy(), tr_all[idx].copy()
-    yaws = np.array([p.yaw for p in plan.pieces])[which]
-    offs = np.array([p.off for p in plan.pieces])[which]
-    ry = yaw_rotation(yaws)
-    for r in _roots(asset.skeleton):
-        rot[:, r] = (ry * Rotation.from_quat(rot[:, r])).as_quat()
-        tr[:, r] = ry.apply(tr[:, r]) + offs
-    return rot, tr
-
-
-def bake_scene(scene: Scene, library: MotionLibrary, blend_frames: int = 6,
-               blend_tolerance: float = 0.01) -> dict[str, tuple[Skeleton, np.ndarray, np.ndarray]]:
-    """Every character's fully baked local motion: name -> (skeleton, rotations, translations)."""
-    plan = _plan(scene, library, blend_frames, blend_tolerance)
-    arrays = [a.arrays() for a in plan.assets]
-    return {c.name: (plan.assets[c.asset].skeleton,
-                     *bake_character(c, plan.assets[c.asset], scene.frames, arrays[c.asset])) for c in plan.chars}
-
-
 # --- the body asset -------------------------------------------------------------
-def _half_width(name: str) -> float:
-    n = name.lower()
-    for keys, w in ((("head",), 0.09), (("neck",), 0.045), (("hip", "pelvis", "spine", "chest", "torso"), 0.1),
-                    (("upleg", "upperleg", "thigh"), 0.065), (("leg", "shin", "knee"), 0.05),
-                    (("foot", "toe", "ankle"), 0.04), (("hand", "wrist", "finger"), 0.035),
-                    (("arm", "elbow", "shoulder", "clav"), 0.04)):
-        if any(k in n for k in keys):
-            return w
-    return 0.04
-
-
-def body_mesh(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Box limbs in the bind pose: (points (V, 3), faceVertexCounts, faceVertexIndices, jointIndices (V,)).
-
-    One box per bone (parent -> child, bound rigidly to the parent) and per
-    end site (bound to its joint), so every renderer shows a body.
-    """
-    bind = rest_world_matrices(skeleton)
-    pos = bind[:, 3, :3]
-    segs: list[tuple[np.ndarray, np.ndarray, int, float]] = []
-    for j, p in enumerate(skeleton.parents):
-        if p >= 0 and np.linalg.norm(pos[j] - pos[p]) > 1e-4:
-            segs.append((pos[p], pos[j], int(p), _half_width(skeleton.joint_names[j])))
-    for j, off in sorted(skeleton.end_sites.items()):
-        tip = np.asarray(off, float) @ bind[j, :3, :3] + pos[j]
-        if np.linalg.norm(tip - pos[j]) > 1e-4:
-            segs.append((pos[j], tip, int(j), _half_width(skeleton.joint_names[j])))
-    if not segs:
-        raise UsdInteractError(f"skeleton {skeleton.name!r} has no bones to build a body from")
-    a = np.array([s[0] for s in segs])
-    b = np.array([s[1] for s in segs])
-    w = np.array([s[3] for s in segs])[:, None]
-    u = b - a
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    ref = np.where(np.abs(u[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
-    v = np.cross(u, ref)
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    x = np.cross(u, v)
-    corners = np.array([(-1, -1), (1, -1), (1, 1), (-1, 1)], dtype=float)
-    ring = (corners[None, :, 0:1] * v[:, None] + corners[None, :, 1:2] * x[:, None]) * w[:, None]
-    pts = np.concatenate([a[:, None] + ring, b[:, None] + ring], axis=1).reshape(-1, 3)
-    box = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
-    faces = (box[None] + 8 * np.arange(len(segs))[:, None, None]).reshape(-1)
-    counts = np.full(6 * len(segs), 4, dtype=np.int32)
-    joints = np.repeat(np.array([s[2] for s in segs], dtype=np.int32), 8)
-    return pts, counts, faces.astype(np.int32), joints
-
-
 def _author_asset(layer: Sdf.Layer, path: str, skeleton: Skeleton) -> None:
     root = define_prim(layer, path, "SkelRoot")
     root.SetInfo("kind", "component")
@@ -499,16 +177,16 @@ def _root_layer(root: Path, scene: Scene) -> Sdf.Layer:
     return layer
 
 
-def _character_layer(root: Path, scene: Scene, plan: _Plan) -> Sdf.Layer:
+def _character_layer(root: Path, scene: Scene, plan: PlaybackPlan) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, f"{ASSET_PREFIX}0", scene.frames,
                        "usdinteract scene: character body assets (SkelRoot > Skeleton + skinned Mesh)")
     with Sdf.ChangeBlock():
-        for i, a in enumerate(plan.assets):
-            _author_asset(layer, f"/{ASSET_PREFIX}{i}", a.skeleton)
+        for i, tl in enumerate(plan.timelines):
+            _author_asset(layer, f"/{ASSET_PREFIX}{i}", tl.skeleton)
     return layer
 
 
-def _layout_layer(root: Path, scene: Scene, plan: _Plan, reuse: bool) -> Sdf.Layer:
+def _layout_layer(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, "Scene", scene.frames,
                        "usdinteract scene: characters, placement, asset references")
     asset_file = f"./{scene_layer_path(root, 'character').name}"
@@ -517,11 +195,11 @@ def _layout_layer(root: Path, scene: Scene, plan: _Plan, reuse: bool) -> Sdf.Lay
         define_prim(layer, SCENE, "Xform")
         grp = define_prim(layer, CHARACTERS, "Xform")
         grp.SetInfo("kind", "group")
-        for cp in plan.chars:
-            spec = define_prim(layer, cp.prim, "SkelRoot", apis=["SkelBindingAPI"])
-            spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
+        for cp in plan.characters:
+            spec = define_prim(layer, f"{CHARACTERS}/{cp.key}", "SkelRoot", apis=["SkelBindingAPI"])
+            spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.timeline}"))]
             spec.SetInfo("instanceable", True)
-            rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.prim.rsplit('/', 1)[1]}"])
+            rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.key}"])
             attr(spec, NS + "characterName", VT.String, cp.name, custom=True, uniform=True)
             if reuse:
                 _author_placement(layer, spec, cp)
@@ -540,56 +218,43 @@ def _layout_layer(root: Path, scene: Scene, plan: _Plan, reuse: bool) -> Sdf.Lay
     return layer
 
 
-def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, cp: _CharPlan) -> None:
+def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, cp: CharacterPlayback) -> None:
     """Translate + rotateY samples: each piece's placement held over the frames it owns."""
-    # Runs of pieces with one placement (a unit split by its blend clip, or a composer that keeps
-    # placing at the same spot) need only their first and last frame.
-    runs: list[list] = []
-    for i, p in enumerate(cp.pieces):
-        if runs and runs[-1][2] == p.yaw and np.array_equal(runs[-1][3], p.off):
-            runs[-1][1] = p.until
-        else:
-            runs.append([0 if i == 0 else p.start, p.until, p.yaw, p.off])
-    times: list[float] = []
-    vals: list[tuple[float, np.ndarray]] = []
-    for start, until, yaw_r, off in runs:
-        for t in (start, until) if until > start else (start,):
-            times.append(float(t))
-            vals.append((yaw_r, off))
-    yaw = np.degrees(np.unwrap(np.array([v[0] for v in vals])))
+    times, degrees, offsets = cp.placement_keys()
     t_spec = attr(spec, "xformOp:translate", VT.Double3)
     r_spec = attr(spec, "xformOp:rotateY", VT.Double)
-    for t, (_, off), deg in zip(times, vals, yaw, strict=True):
-        layer.SetTimeSample(t_spec.path, t, Gf.Vec3d(*(float(x) for x in off)))
-        layer.SetTimeSample(r_spec.path, t, float(deg))
+    for t, off, deg in zip(times.tolist(), offsets.tolist(), degrees.tolist(), strict=True):
+        layer.SetTimeSample(t_spec.path, t, Gf.Vec3d(*off))
+        layer.SetTimeSample(r_spec.path, t, deg)
     attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate", "xformOp:rotateY"]), uniform=True)
 
 
-def _anim_spec(layer: Sdf.Layer, cp: _CharPlan, tokens: Vt.TokenArray) -> Sdf.PrimSpec:
-    spec = define_prim(layer, f"{ANIMATIONS}/{cp.prim.rsplit('/', 1)[1]}", "SkelAnimation")
+def _anim_spec(layer: Sdf.Layer, cp: CharacterPlayback, tokens: Vt.TokenArray) -> Sdf.PrimSpec:
+    spec = define_prim(layer, f"{ANIMATIONS}/{cp.key}", "SkelAnimation")
     attr(spec, "joints", VT.TokenArray, tokens, uniform=True)
-    attr(spec, NS + "segmentUnits", VT.StringArray, Vt.StringArray(cp.seg_units), custom=True, uniform=True)
-    attr(spec, NS + "segmentStarts", VT.IntArray, Vt.IntArray(cp.seg_starts), custom=True, uniform=True)
-    attr(spec, NS + "segmentEnds", VT.IntArray, Vt.IntArray(cp.seg_ends), custom=True, uniform=True)
-    attr(spec, NS + "segmentPatches", VT.StringArray, Vt.StringArray(cp.seg_patches), custom=True, uniform=True)
+    attr(spec, NS + "segmentUnits", VT.StringArray, Vt.StringArray(cp.segment_units), custom=True, uniform=True)
+    attr(spec, NS + "segmentStarts", VT.IntArray, Vt.IntArray(cp.segment_starts), custom=True, uniform=True)
+    attr(spec, NS + "segmentEnds", VT.IntArray, Vt.IntArray(cp.segment_ends), custom=True, uniform=True)
+    attr(spec, NS + "segmentPatches", VT.StringArray, Vt.StringArray(cp.segment_patches), custom=True,
+         uniform=True)
     return spec
 
 
-def _anim_layer_reused(root: Path, scene: Scene, plan: _Plan) -> Sdf.Layer:
+def _anim_layer_reused(root: Path, scene: Scene, plan: PlaybackPlan) -> Sdf.Layer:
     layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
                        "usdinteract scene: SkelAnimation per character, sequenced from shared unit clips")
     units = Sdf.AssetPathArray([Sdf.AssetPath(f"./{scene_layer_path(root, 'units').name}")])
     manifest = Sdf.AssetPath(f"./{scene_layer_path(root, 'units_manifest').name}")
-    tokens = [Vt.TokenArray(joint_tokens(a.skeleton)) for a in plan.assets]
+    tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
     active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
         define_prim(layer, ANIMATIONS, "Scope")
-        for cp in plan.chars:
-            spec = _anim_spec(layer, cp, tokens[cp.asset])
+        for cp in plan.characters:
+            spec = _anim_spec(layer, cp, tokens[cp.timeline])
             spec.SetInfo("clips", {"default": {
-                "assetPaths": units, "primPath": f"{UNITS}/Anim_{cp.asset}", "active": active,
-                "times": Vt.Vec2dArray.FromNumpy(_clip_times(cp.pieces)), "manifestAssetPath": manifest,
+                "assetPaths": units, "primPath": f"{UNITS}/Anim_{cp.timeline}", "active": active,
+                "times": Vt.Vec2dArray.FromNumpy(cp.clip_times()), "manifestAssetPath": manifest,
             }})
     return layer
 
@@ -610,40 +275,41 @@ def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: n
         layer.SetTimeSample(sp, t, ones)
 
 
-def _anim_layer_baked(root: Path, scene: Scene, plan: _Plan, chars: list[_CharPlan] | None = None) -> Sdf.Layer:
+def _anim_layer_baked(root: Path, scene: Scene, plan: PlaybackPlan,
+                      chars: list[CharacterPlayback] | None = None) -> Sdf.Layer:
     layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
                        "usdinteract scene: SkelAnimation per character, fully baked")
-    tokens = [Vt.TokenArray(joint_tokens(a.skeleton)) for a in plan.assets]
-    arrays = [a.arrays() for a in plan.assets]
+    tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
+    arrays = [tl.arrays() for tl in plan.timelines]
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
         define_prim(layer, ANIMATIONS, "Scope")
-        for cp in plan.chars if chars is None else chars:
-            spec = _anim_spec(layer, cp, tokens[cp.asset])
-            rot, tr = bake_character(cp, plan.assets[cp.asset], scene.frames, arrays[cp.asset])
+        for cp in plan.characters if chars is None else chars:
+            spec = _anim_spec(layer, cp, tokens[cp.timeline])
+            rot, tr = bake_character(cp, plan.timelines[cp.timeline], scene.frames, arrays[cp.timeline])
             _author_samples(layer, spec, rot, tr)
     return layer
 
 
-def _units_layers(root: Path, scene: Scene, plan: _Plan) -> tuple[Sdf.Layer, Sdf.Layer]:
-    end = max(a.length for a in plan.assets) - 1
+def _units_layers(root: Path, scene: Scene, plan: PlaybackPlan) -> tuple[Sdf.Layer, Sdf.Layer]:
+    end = max(tl.length for tl in plan.timelines) - 1
     layer = _new_layer("usdc", scene.fps, "Units", end + 1,
                        "usdinteract scene: each used unit's motion once, normalized (value clip asset)")
     manifest = _new_layer("usda", scene.fps, "Units", end + 1, "usdinteract scene: value clip manifest")
     with Sdf.ChangeBlock():
         define_prim(layer, UNITS, "Scope")
         define_prim(manifest, UNITS, "Scope")
-        for i, a in enumerate(plan.assets):
+        for i, tl in enumerate(plan.timelines):
             path = f"{UNITS}/Anim_{i}"
             spec = define_prim(layer, path, "SkelAnimation")
-            attr(spec, "joints", VT.TokenArray, Vt.TokenArray(joint_tokens(a.skeleton)), uniform=True)
-            rot, tr = a.arrays()
+            attr(spec, "joints", VT.TokenArray, Vt.TokenArray(joint_tokens(tl.skeleton)), uniform=True)
+            rot, tr = tl.arrays()
             _author_samples(layer, spec, rot, tr)
-            attr(spec, NS + "sourceNames", VT.StringArray, Vt.StringArray([s.name for s in a.sources]),
+            attr(spec, NS + "sourceNames", VT.StringArray, Vt.StringArray([r.name for r in tl.runs]),
                  custom=True, uniform=True)
-            attr(spec, NS + "sourceOffsets", VT.IntArray, Vt.IntArray([s.offset for s in a.sources]),
+            attr(spec, NS + "sourceOffsets", VT.IntArray, Vt.IntArray([r.offset for r in tl.runs]),
                  custom=True, uniform=True)
-            attr(spec, NS + "sourceLengths", VT.IntArray, Vt.IntArray([s.rot.shape[0] for s in a.sources]),
+            attr(spec, NS + "sourceLengths", VT.IntArray, Vt.IntArray([r.num_frames for r in tl.runs]),
                  custom=True, uniform=True)
             m = define_prim(manifest, path, "SkelAnimation")
             attr(m, "translations", VT.Float3Array)
@@ -667,9 +333,9 @@ def _library_patch_prims(library_file: Path) -> dict[str, str]:
     return out
 
 
-def _events_layer(root: Path, scene: Scene, plan: _Plan, library_file: Path | None) -> Sdf.Layer:
+def _events_layer(root: Path, scene: Scene, plan: PlaybackPlan, library_file: Path | None) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene: interaction events")
-    char_prim = {c.name: c.prim for c in plan.chars}
+    char_prim = {c.name: f"{CHARACTERS}/{c.key}" for c in plan.characters}
     patch_prims = _library_patch_prims(library_file) if library_file is not None else {}
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
@@ -698,7 +364,7 @@ def _events_layer(root: Path, scene: Scene, plan: _Plan, library_file: Path | No
     return layer
 
 
-def _build(root: Path, scene: Scene, plan: _Plan, reuse: bool, library_file: Path | None) -> dict[str, Sdf.Layer]:
+def _build(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, library_file: Path | None) -> dict[str, Sdf.Layer]:
     layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, plan),
               "layout": _layout_layer(root, scene, plan, reuse),
               "events": _events_layer(root, scene, plan, library_file)}
@@ -723,14 +389,14 @@ def _export_sizes(layers: dict[str, Sdf.Layer], root: Path, folder: Path) -> dic
     return sizes
 
 
-def _other_form_bytes(root: Path, scene: Scene, plan: _Plan, reuse_written: bool, library_file: Path | None,
+def _other_form_bytes(root: Path, scene: Scene, plan: PlaybackPlan, reuse_written: bool, library_file: Path | None,
                       baked_size: str) -> tuple[int, str]:
     """Bytes of the form not written (to a temp dir), and how they were obtained."""
     with tempfile.TemporaryDirectory(prefix=".usdinteract-size-", dir=root.parent) as d:
         folder = Path(d)
         if not reuse_written:
             return sum(_export_sizes(_build(root, scene, plan, True, library_file), root, folder).values()), "written"
-        n = len(plan.chars)
+        n = len(plan.characters)
         mode = baked_size
         if mode == "auto":
             mode = "write" if n * scene.frames <= _BAKED_AUTO_LIMIT else "extrapolate"
@@ -743,7 +409,8 @@ def _other_form_bytes(root: Path, scene: Scene, plan: _Plan, reuse_written: bool
                   "events": _events_layer(root, scene, plan, library_file)}
         fixed = sum(_export_sizes(layers, root, folder).values())
         empty = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=[])}, root, folder)["anim"]
-        part = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=plan.chars[:k])}, root, folder)["anim"]
+        part = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=plan.characters[:k])}, root,
+                             folder)["anim"]
         anim = empty + (part - empty) * n / k
         return int(round(fixed + anim)), f"extrapolated from {k} characters"
 
@@ -784,7 +451,8 @@ def write_scene(
             if library_path is not None:
                 raise UsdInteractError("no such library stage", where=lib_file)
             lib_file = None
-    plan = _plan(scene, library, blend_frames, blend_tolerance)
+    plan = plan_playback(scene, library, blend_frames, blend_tolerance,
+                         keys=unique_names([c.name for c in scene.characters]))
     layers = _build(root, scene, plan, reuse, lib_file)
     targets = {kind: _target(root, kind) for kind in layers}
     with atomic_dir_outputs(list(targets.values())) as tmp:
@@ -800,17 +468,12 @@ def write_scene(
     t_written = time.perf_counter() - t_start
     other, method = _other_form_bytes(root, scene, plan, reuse, lib_file, baked_size)
     written = sum(sizes.values())
-    jumps = [j for c in plan.chars for j in c.jumps]
-    after = [j for c in plan.chars for j in c.jumps_after]
     return SceneWriteReport(
-        root=root, layers=targets, reuse=reuse, characters=len(plan.chars), frames=int(scene.frames),
-        segments=sum(len(c.seg_units) for c in plan.chars),
-        units=sum(sum(not s.name.startswith("blend_") for s in a.sources) for a in plan.assets),
-        blends=sum(sum(s.name.startswith("blend_") for s in a.sources) for a in plan.assets),
-        events=len(scene.events),
+        root=root, layers=targets, reuse=reuse, characters=len(plan.characters), frames=int(scene.frames),
+        segments=plan.segment_count, units=plan.unit_count, blends=plan.blend_count, events=len(scene.events),
         bytes_reused=written if reuse else other, bytes_baked=other if reuse else written,
         baked_size_method=method if reuse else "written",
-        max_junction_jump=max(jumps, default=0.0), max_junction_jump_blended=max(after, default=0.0),
+        max_junction_jump=plan.max_jump(), max_junction_jump_blended=plan.max_jump(blended=True),
         seconds=t_written, seconds_other_form=time.perf_counter() - t_start - t_written, layer_bytes=sizes,
     )
 
@@ -903,5 +566,5 @@ def layer_files(root: str | Path) -> list[Path]:
     return [root] + [p for k in LAYER_KINDS if (p := scene_layer_path(root, k)).exists()]
 
 
-__all__ = ["SceneWriteReport", "bake_scene", "body_mesh", "layer_files", "read_scene_characters",
-           "read_scene_timeline", "scene_layer_path", "write_scene"]
+__all__ = ["SceneWriteReport", "layer_files", "read_scene_characters", "read_scene_timeline", "scene_layer_path",
+           "write_scene"]

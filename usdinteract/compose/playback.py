@@ -1,0 +1,404 @@
+"""Scene playback: which frames of which unit each character shows, junction blends, and baking.
+
+A composed :class:`~usdinteract.compose.scene.Scene` lists, per character,
+placed unit segments. :func:`plan_playback` turns that into what a writer or
+a renderer plays, without USD:
+
+- each used unit's motion, normalized (placed at the origin facing +Z), is
+  stored once in the :class:`UnitsTimeline` of its skeleton topology (all
+  runs concatenated along time);
+- each character becomes a :class:`CharacterPlayback`: a list of
+  :class:`PlaybackPiece` (scene frames ``start``..``until`` play timeline
+  frames ``frame``..``frame+count-1``, then hold the last one), each placed
+  rigidly on the ground by (yaw, translation) applied to the root joints;
+- a junction whose pose jump (largest joint world displacement) exceeds the
+  tolerance gets a blend run appended to the same timeline: the next unit's
+  first frames plus an offset to the previous pose decaying by smoothstep
+  (:func:`usdinteract.actions.blend.offset_crossfade`, the crossfade
+  :func:`~usdinteract.actions.blend.blend_clips` uses too).
+
+:func:`bake_character` / :func:`bake_scene` give the fully baked local
+motion (placement folded into the roots) that the pieces describe.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..actions.blend import offset_crossfade, smoothstep
+from ..actions.library import MotionLibrary
+from ..errors import UsdInteractError
+from ..ground import turn_and_move
+from ..motion.clip import yaw_rotation
+from ..motion.fk import forward_kinematics
+from ..motion.skeleton import Skeleton
+from ..patches.bake import place_clip
+from .scene import Scene, SceneCharacter
+
+
+@dataclass
+class UnitRun:
+    """A run of normalized local joint arrays in a units timeline, from timeline frame ``offset`` on.
+
+    ``blend`` marks a junction blend run (made by the planner) rather than a
+    library unit's motion.
+    """
+
+    name: str
+    rotations: np.ndarray     # (n, J, 4)
+    translations: np.ndarray  # (n, J, 3)
+    offset: int = 0
+    blend: bool = False
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.rotations.shape[0])
+
+
+@dataclass
+class PlaybackPiece:
+    """Scene frames ``start``..``until`` play timeline frames ``frame``..``frame+count-1`` (then hold the last).
+
+    The piece is placed on the ground by a turn of ``yaw`` (radians about +Y)
+    then ``translation`` (3,), applied to the root joints.
+    """
+
+    start: int
+    frame: int
+    count: int
+    until: int
+    yaw: float
+    translation: np.ndarray
+
+
+@dataclass
+class UnitsTimeline:
+    """The runs of one skeleton topology, concatenated along time (a writer stores it once).
+
+    ``skeleton`` (the first used unit's) is the bind pose of the body that
+    plays it.
+    """
+
+    skeleton: Skeleton
+    runs: list[UnitRun] = field(default_factory=list)
+    by_name: dict[str, UnitRun] = field(default_factory=dict)
+    length: int = 0
+
+    def add(self, run: UnitRun) -> UnitRun:
+        """Append ``run`` at the end of the timeline (sets its ``offset``)."""
+        run.offset = self.length
+        self.length += run.num_frames
+        self.runs.append(run)
+        self.by_name[run.name] = run
+        return run
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The whole timeline: (rotations (L, J, 4), translations (L, J, 3))."""
+        return (np.concatenate([r.rotations for r in self.runs]),
+                np.concatenate([r.translations for r in self.runs]))
+
+
+@dataclass
+class CharacterPlayback:
+    """One character's playback: pieces of timeline ``timeline`` covering every scene frame.
+
+    ``key`` is the identifier the planner was given for the character (a
+    writer's prim name; blend runs are named after it). The ``segment_*``
+    lists describe the segments kept (in time order): unit, first and last
+    scene frame shown, patch ("" for none). ``jumps`` holds each junction's
+    pose jump (m) before blending, ``jumps_blended`` after.
+    """
+
+    name: str
+    key: str
+    timeline: int
+    pieces: list[PlaybackPiece] = field(default_factory=list)
+    segment_units: list[str] = field(default_factory=list)
+    segment_starts: list[int] = field(default_factory=list)
+    segment_ends: list[int] = field(default_factory=list)
+    segment_patches: list[str] = field(default_factory=list)
+    jumps: list[float] = field(default_factory=list)
+    jumps_blended: list[float] = field(default_factory=list)
+
+    def frame_map(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """Timeline frame and piece index shown at each of scene frames 0..frames-1 (holds included)."""
+        pieces = self.pieces
+        idx = np.empty(frames, dtype=np.int64)
+        which = np.empty(frames, dtype=np.int64)
+        idx[: pieces[0].start] = pieces[0].frame
+        which[: pieces[0].start] = 0
+        for i, p in enumerate(pieces):
+            t = np.arange(p.start, p.until + 1)
+            idx[p.start:p.until + 1] = p.frame + np.minimum(t - p.start, p.count - 1)
+            which[p.start:p.until + 1] = i
+        return idx, which
+
+    def clip_times(self) -> np.ndarray:
+        """(K, 2) (scene frame, timeline frame) keys: linear while playing, flat while holding, jumps at changes.
+
+        Read with linear interpolation, they give the frame map's timeline
+        frame at every scene frame; a unit change is a jump (two keys at one
+        scene frame: the held pose as left limit, then the next piece), so
+        sub-frame times never pass through other runs of the timeline.
+        """
+        out: list[tuple[float, float]] = []
+        first = self.pieces[0]
+        if first.start > 0:
+            out.append((0.0, float(first.frame)))
+        last = None
+        for p in self.pieces:
+            if last is not None:
+                out.append((float(p.start), float(last)))  # left limit: the held pose up to the jump
+            out.append((float(p.start), float(p.frame)))
+            end = p.start + p.count - 1
+            last = p.frame + p.count - 1
+            if p.count > 1:
+                out.append((float(end), float(last)))
+            if p.until > end:
+                out.append((float(p.until), float(last)))
+        return np.array(out, dtype=np.float64)
+
+    def placement_keys(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Held ground placement: (scene frames (K,), yaw unwrapped in degrees (K,), translations (K, 3)).
+
+        Each run of pieces with one placement (a unit split by its blend run,
+        or a composer that keeps placing at the same spot) is keyed at its
+        first and last frame only; the first run starts at frame 0.
+        """
+        runs: list[list] = []
+        for i, p in enumerate(self.pieces):
+            if runs and runs[-1][2] == p.yaw and np.array_equal(runs[-1][3], p.translation):
+                runs[-1][1] = p.until
+            else:
+                runs.append([0 if i == 0 else p.start, p.until, p.yaw, p.translation])
+        times: list[float] = []
+        yaws: list[float] = []
+        offs: list[np.ndarray] = []
+        for start, until, yaw, off in runs:
+            for t in (start, until) if until > start else (start,):
+                times.append(float(t))
+                yaws.append(yaw)
+                offs.append(off)
+        return np.array(times), np.degrees(np.unwrap(np.array(yaws))), np.array(offs, dtype=np.float64)
+
+
+@dataclass
+class PlaybackPlan:
+    """Every character's playback over scene frames 0..frames-1, and the timelines they play."""
+
+    frames: int
+    timelines: list[UnitsTimeline]
+    characters: list[CharacterPlayback]
+
+    @property
+    def unit_count(self) -> int:
+        """Library units stored in the timelines."""
+        return sum(sum(not r.blend for r in t.runs) for t in self.timelines)
+
+    @property
+    def blend_count(self) -> int:
+        """Junction blend runs stored in the timelines."""
+        return sum(sum(r.blend for r in t.runs) for t in self.timelines)
+
+    @property
+    def segment_count(self) -> int:
+        return sum(len(c.segment_units) for c in self.characters)
+
+    def max_jump(self, blended: bool = False) -> float:
+        """Largest junction pose jump (m) of any character, before (or after) blending; 0 without junctions."""
+        return max((j for c in self.characters for j in (c.jumps_blended if blended else c.jumps)), default=0.0)
+
+
+def skeleton_key(skeleton: Skeleton) -> tuple:
+    """Units share a timeline (and a body) when their skeletons share a topology.
+
+    Rest offsets may differ between the clips of one mocap set (each BVH file
+    stores its own root offset and bone lengths): the joint translations are
+    animated, so each unit still plays its own clip's offsets exactly; the
+    timeline's bind pose (and body mesh) is the first used unit's skeleton.
+    """
+    return (tuple(skeleton.joint_names), tuple(int(p) for p in skeleton.parents))
+
+
+def root_joints(skeleton: Skeleton) -> np.ndarray:
+    """Indices of the joints without a parent: they carry a piece's ground placement."""
+    return np.nonzero(np.asarray(skeleton.parents) < 0)[0]
+
+
+def _blend_run(sk: Skeleton, run: UnitRun, first: int, count: int, m: int, prev: tuple[np.ndarray, np.ndarray],
+               prev_place: tuple[float, np.ndarray], place: tuple[float, np.ndarray], name: str) -> UnitRun:
+    """``m`` frames of what the segment shows (``count`` frames of ``run`` from ``first``, then its last one
+    held) plus an offset to ``prev`` (local pose) decaying to zero.
+
+    The previous pose is re-expressed in this segment's normalized frame first
+    (only root joints carry the placement), so the offset is a pure pose delta.
+    A segment shorter than the blend (a unit cut to a few frames, then held)
+    still gets the whole blend: the offset decays over the held frames too.
+    """
+    pq, pt = prev[0].copy(), prev[1].copy()
+    rel_yaw = prev_place[0] - place[0]
+    ry_rel = yaw_rotation(rel_yaw)
+    ry_inv = yaw_rotation(-place[0])
+    for r in root_joints(sk):
+        pq[r] = (ry_rel * Rotation.from_quat(pq[r][None])).as_quat()[0]
+        pt[r] = ry_inv.apply(yaw_rotation(prev_place[0]).apply(pt[r][None]) + prev_place[1] - place[1])[0]
+    idx = first + np.minimum(np.arange(m), count - 1)
+    # Weight just below 1 on the first frame: the previous pose is not repeated.
+    fade = 1.0 - smoothstep((np.arange(m) + 1.0) / (m + 1.0))
+    rot, tr = offset_crossfade(run.rotations[idx], run.translations[idx], pq, pt, fade)
+    return UnitRun(name, rot, tr, blend=True)
+
+
+def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, tolerance: float = 0.01, *,
+                  keys: Sequence[str] | None = None) -> PlaybackPlan:
+    """The playback of every character of ``scene``, from ``library``'s units.
+
+    Junctions whose pose jump exceeds ``tolerance`` (m) get a blend run of up
+    to ``blend_frames`` frames (0: never blend). ``keys`` (default the
+    character names) name each character's blend runs. Raises
+    :class:`UsdInteractError` on units missing from the library, duplicate
+    character names, mixed skeletons in one character and segments outside
+    their unit or the scene.
+    """
+    used = sorted({sg.unit for c in scene.characters for sg in c.segments})
+    timelines: list[UnitsTimeline] = []
+    timeline_of_key: dict[tuple, int] = {}
+    unit_timeline: dict[str, int] = {}
+    ground: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    world: dict[str, np.ndarray] = {}
+    for name in used:
+        try:
+            u = library.unit(name)
+        except KeyError:
+            raise UsdInteractError(f"scene uses unit {name!r}, not in library {library.name!r}") from None
+        clip = place_clip(library.unit_motion(u), 0.0, 0.0, 0.0)
+        key = skeleton_key(clip.skeleton)
+        if key not in timeline_of_key:
+            timeline_of_key[key] = len(timelines)
+            timelines.append(UnitsTimeline(clip.skeleton))
+        unit_timeline[name] = timeline_of_key[key]
+        timelines[unit_timeline[name]].add(UnitRun(name, clip.rotations, clip.translations))
+        ground[name] = (clip.root_positions(), clip.headings())
+        world[name] = clip.positions
+
+    keys = [c.name for c in scene.characters] if keys is None else list(keys)
+    if len(keys) != len(scene.characters):
+        raise UsdInteractError(f"{len(keys)} keys for {len(scene.characters)} characters")
+    if len(set(c.name for c in scene.characters)) != len(scene.characters):
+        raise UsdInteractError("scene character names must be unique")
+    frames = int(scene.frames)
+    chars = [_plan_character(ch, key, frames, timelines, unit_timeline, ground, world, blend_frames, tolerance)
+             for ch, key in zip(scene.characters, keys, strict=True)]
+    return PlaybackPlan(frames, timelines, chars)
+
+
+def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[UnitsTimeline],
+                    unit_timeline: dict[str, int], ground: dict, world: dict, blend_frames: int,
+                    tol: float) -> CharacterPlayback:
+    if not ch.segments:
+        raise UsdInteractError(f"character {ch.name!r} has no segments")
+    segs = sorted(ch.segments, key=lambda s: s.start)  # stable: equal starts keep their order
+    tidx = {unit_timeline[s.unit] for s in segs}
+    if len(tidx) != 1:
+        raise UsdInteractError(f"character {ch.name!r} plays units of different skeletons")
+    ti = tidx.pop()
+    tl = timelines[ti]
+    sk = tl.skeleton
+    plan = CharacterPlayback(ch.name, key, ti)
+    pieces = plan.pieces
+    rows = []
+    for k, sg in enumerate(segs):
+        run = tl.by_name[sg.unit]
+        n_unit = run.num_frames
+        s, f = int(sg.start), int(sg.first)
+        if not 0 <= f < n_unit:
+            raise UsdInteractError(f"character {ch.name!r}: segment {sg.unit!r} first frame {f} outside 0..{n_unit - 1}")
+        c = n_unit - f if sg.count is None else int(sg.count)
+        if c < 1 or f + c > n_unit:
+            raise UsdInteractError(f"character {ch.name!r}: segment {sg.unit!r} uses frames {f}..{f + c - 1} "
+                                   f"of 0..{n_unit - 1}")
+        if s < 0:  # already in progress at frame 0
+            skip = min(-s, c - 1)
+            f, c, s = f + skip, c - skip, s + skip
+        until = (int(segs[k + 1].start) - 1) if k + 1 < len(segs) else frames - 1
+        until = min(until, frames - 1)
+        if until < s or s > frames - 1:
+            continue  # fully overridden by the next segment, or after the end
+        g, h = ground[sg.unit]
+        yaw = float(sg.yaw) - float(h[f])
+        off = np.array([sg.x, 0.0, sg.z]) - yaw_rotation(yaw).apply(g[f][None])[0]
+        rows.append((sg, run, s, f, min(c, until - s + 1), until, yaw, off))
+    if not rows:
+        raise UsdInteractError(f"character {ch.name!r} has no segment inside frames 0..{frames - 1}")
+    prev = None
+    blended: list[tuple[int, UnitRun, float, np.ndarray, np.ndarray]] = []  # (jump index, blend, yaw, off, prev)
+    for sg, run, s, f, n, until, yaw, off in rows:
+        t0 = run.offset + f
+        if prev is not None:
+            p_run, p_local, p_yaw, p_off = prev
+            p_world = turn_and_move(world[p_run.name][p_local], p_yaw, p_off)
+            n_world = turn_and_move(world[run.name][f], yaw, off)
+            jump = float(np.linalg.norm(n_world - p_world, axis=-1).max())
+            plan.jumps.append(jump)
+            plan.jumps_blended.append(jump)
+            if blend_frames > 0 and jump > tol:
+                m = min(int(blend_frames), until - s + 1)  # over the frames shown: played, then held
+                prev_pose = (p_run.rotations[p_local], p_run.translations[p_local])
+                b = tl.add(_blend_run(sk, run, f, n, m, prev_pose, (p_yaw, p_off), (yaw, off),
+                                      f"blend_{key}_{len(plan.jumps)}"))
+                blended.append((len(plan.jumps) - 1, b, yaw, off, p_world))
+                pieces.append(PlaybackPiece(s, b.offset, m, until if m >= n else s + m - 1, yaw, off))
+                if n > m:
+                    pieces.append(PlaybackPiece(s + m, t0 + m, n - m, until, yaw, off))
+            else:
+                pieces.append(PlaybackPiece(s, t0, n, until, yaw, off))
+        else:
+            pieces.append(PlaybackPiece(s, t0, n, until, yaw, off))
+        prev = (run, f + n - 1, yaw, off)
+        plan.segment_units.append(sg.unit)
+        plan.segment_starts.append(s)
+        plan.segment_ends.append(until)
+        plan.segment_patches.append(sg.patch or "")
+    if blended:  # the jump left after blending: every blend's first frame in one FK pass
+        _, bw = forward_kinematics(sk, np.stack([b.rotations[0] for _, b, *_ in blended]),
+                                   np.stack([b.translations[0] for _, b, *_ in blended]))
+        for (i, _, yaw, off, p_world), w in zip(blended, bw, strict=True):
+            plan.jumps_blended[i] = float(np.linalg.norm(turn_and_move(w, yaw, off) - p_world, axis=-1).max())
+    return plan
+
+
+def bake_character(character: CharacterPlayback, timeline: UnitsTimeline, frames: int,
+                   arrays: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Local (rotations (F, J, 4), translations (F, J, 3)) a character shows, its placement in the roots.
+
+    ``arrays`` is ``timeline.arrays()`` when the caller already has it (baking
+    many characters of one timeline).
+    """
+    rot_all, tr_all = arrays if arrays is not None else timeline.arrays()
+    idx, which = character.frame_map(frames)
+    rot, tr = rot_all[idx].copy(), tr_all[idx].copy()
+    yaws = np.array([p.yaw for p in character.pieces])[which]
+    offs = np.array([p.translation for p in character.pieces])[which]
+    ry = yaw_rotation(yaws)
+    for r in root_joints(timeline.skeleton):
+        rot[:, r] = (ry * Rotation.from_quat(rot[:, r])).as_quat()
+        tr[:, r] = ry.apply(tr[:, r]) + offs
+    return rot, tr
+
+
+def bake_scene(scene: Scene, library: MotionLibrary, blend_frames: int = 6,
+               blend_tolerance: float = 0.01) -> dict[str, tuple[Skeleton, np.ndarray, np.ndarray]]:
+    """Every character's fully baked local motion: name -> (skeleton, rotations, translations)."""
+    plan = plan_playback(scene, library, blend_frames, blend_tolerance)
+    arrays = [t.arrays() for t in plan.timelines]
+    return {c.name: (plan.timelines[c.timeline].skeleton,
+                     *bake_character(c, plan.timelines[c.timeline], plan.frames, arrays[c.timeline]))
+            for c in plan.characters}
+
+
+__all__ = ["CharacterPlayback", "PlaybackPiece", "PlaybackPlan", "UnitRun", "UnitsTimeline", "bake_character",
+           "bake_scene", "plan_playback", "root_joints", "skeleton_key"]
