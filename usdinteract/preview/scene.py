@@ -1,10 +1,11 @@
 """Joint world positions of every Skeleton of any UsdSkel stage, per frame, in project units.
 
-Reading goes through ``UsdSkel.Cache`` / ``SkeletonQuery.ComputeJointWorldTransforms``
-so bindings (``skel:animationSource`` inherited from the SkelRoot), Xforms above
-the SkelRoot and instancing all resolve the way USD itself resolves them; the
-result is converted to metres and Y up from the stage's ``metersPerUnit`` and
-``upAxis``.
+Reading goes through ``UsdSkel.Cache`` and skeleton queries
+(``usd.skel_io.skeleton_queries`` / ``joint_world_positions``, the walk the
+scene reader shares) so bindings (``skel:animationSource`` inherited from the
+SkelRoot), Xforms above the SkelRoot and instancing all resolve the way USD
+itself resolves them; the result is converted to metres and Y up from the
+stage's ``metersPerUnit`` and ``upAxis``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from ..errors import UsdInteractError
+from ..usd.skel_io import joint_world_positions, skeleton_queries
 
 # Capsule radius (m) per body part; matched on the child joint name of a bone.
 _HEAD_RADIUS = 0.11
@@ -112,28 +114,6 @@ def open_stage(stage_path: str | Path) -> Usd.Stage:
     return stage
 
 
-def _skel_queries(stage: Usd.Stage, cache: UsdSkel.Cache, under: Sdf.Path | None) -> list[UsdSkel.SkeletonQuery]:
-    return [q for _, q in _skel_prims_and_queries(stage, cache, under)]
-
-
-def _skel_prims_and_queries(
-    stage: Usd.Stage, cache: UsdSkel.Cache, under: Sdf.Path | None
-) -> list[tuple[Usd.Prim, UsdSkel.SkeletonQuery]]:
-    """(Skeleton prim as traversed — an instance proxy under instancing —, its query) pairs."""
-    pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
-    root = stage.GetPrimAtPath(under) if under is not None else stage.GetPseudoRoot()
-    out = []
-    for prim in Usd.PrimRange(root, pred):
-        if prim.IsA(UsdSkel.Root):
-            cache.Populate(UsdSkel.Root(prim), pred)
-    for prim in Usd.PrimRange(root, pred):
-        if prim.IsA(UsdSkel.Skeleton):
-            q = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
-            if q:
-                out.append((prim, q))
-    return out
-
-
 def stage_frame_range(stage: Usd.Stage, queries: list[UsdSkel.SkeletonQuery]) -> tuple[int, int] | None:
     """(first, last) whole frames of the stage: its start..end time codes, else the animations' sample span.
 
@@ -177,7 +157,7 @@ def read_scene(
         stage = open_stage(stage)
     where = stage.GetRootLayer().identifier
     cache = UsdSkel.Cache()
-    pairs = _skel_prims_and_queries(stage, cache, Sdf.Path(under) if under else None)
+    pairs = skeleton_queries(stage, cache, Sdf.Path(under) if under else None)
     queries = [q for _, q in pairs]
     if frames is None:
         times = _default_frames(stage, queries)
@@ -199,15 +179,7 @@ def read_scene(
         topo = q.GetTopology()
         parents = np.asarray(topo.GetParentIndices(), dtype=np.int64)
         names = [str(t) for t in q.GetJointOrder()]
-        pos = np.empty((len(times), len(names), 3))
-        for i, t in enumerate(times):
-            tc = Usd.TimeCode(float(t))
-            xf.SetTime(tc)
-            # An instanced skeleton's query belongs to the prototype, whose ComputeJointWorldTransforms
-            # drops the instance's own transform: compose with the traversed (proxy) prim's instead.
-            m = np.asarray(q.ComputeJointSkelTransforms(tc)) @ np.asarray(xf.GetLocalToWorldTransform(skel_prim))
-            pos[i] = m[:, 3, :3]
-        pos = pos @ rot
+        pos = joint_world_positions(q, skel_prim, times, xf) @ rot
         # Scale capsule radii with the skeleton: a child-sized rig gets thinner limbs.
         height = float(np.ptp(pos[0], axis=0).max()) if len(names) else 1.7
         scale = float(np.clip(height / 1.7, 0.3, 3.0)) if height > 1e-6 else 1.0

@@ -19,7 +19,8 @@ from ..errors import SchemaError, UsdInteractError
 from ..motion.clip import MotionClip
 from ..motion.fk import forward_kinematics
 from ..motion.skeleton import Skeleton
-from .stage import NS, attr, define_prim, rel, unique_names
+from . import names as N
+from .stage import attr, authored, define_prim, rel, unique_names
 
 VT = Sdf.ValueTypeNames
 
@@ -79,20 +80,20 @@ def author_skeleton(layer: Sdf.Layer, path: str, skeleton: Skeleton, anim_path: 
          uniform=True)
     attr(spec, "purpose", VT.Token, "default", uniform=True)
     # Exact rest quaternions (sign included): a matrix round trip may flip q to -q.
-    attr(spec, NS + "restRotations", VT.QuatdArray,
+    attr(spec, N.REST_ROTATIONS, VT.QuatdArray,
          Vt.QuatdArray.FromNumpy(np.asarray(skeleton.rest_rotations, float)), custom=True, uniform=True)
-    attr(spec, NS + "skeletonName", VT.String, skeleton.name, custom=True, uniform=True)
-    attr(spec, NS + "jointNames", VT.StringArray, Vt.StringArray(list(skeleton.joint_names)), custom=True,
+    attr(spec, N.SKELETON_NAME, VT.String, skeleton.name, custom=True, uniform=True)
+    attr(spec, N.JOINT_NAMES, VT.StringArray, Vt.StringArray(list(skeleton.joint_names)), custom=True,
          uniform=True)
-    attr(spec, NS + "offsets", VT.Double3Array, Vt.Vec3dArray.FromNumpy(np.asarray(skeleton.offsets, float)),
+    attr(spec, N.OFFSETS, VT.Double3Array, Vt.Vec3dArray.FromNumpy(np.asarray(skeleton.offsets, float)),
          custom=True, uniform=True)
     ends = sorted(skeleton.end_sites)
     end_off = np.array([skeleton.end_sites[j] for j in ends], dtype=float).reshape(-1, 3)
-    attr(spec, NS + "endSiteJoints", VT.IntArray, Vt.IntArray(ends), custom=True, uniform=True)
-    attr(spec, NS + "endSiteOffsets", VT.Double3Array, Vt.Vec3dArray.FromNumpy(end_off), custom=True, uniform=True)
+    attr(spec, N.END_SITE_JOINTS, VT.IntArray, Vt.IntArray(ends), custom=True, uniform=True)
+    attr(spec, N.END_SITE_OFFSETS, VT.Double3Array, Vt.Vec3dArray.FromNumpy(end_off), custom=True, uniform=True)
     roles = sorted(skeleton.roles.items())
-    attr(spec, NS + "roleNames", VT.StringArray, Vt.StringArray([r for r, _ in roles]), custom=True, uniform=True)
-    attr(spec, NS + "roleJoints", VT.IntArray, Vt.IntArray([int(j) for _, j in roles]), custom=True, uniform=True)
+    attr(spec, N.ROLE_NAMES, VT.StringArray, Vt.StringArray([r for r, _ in roles]), custom=True, uniform=True)
+    attr(spec, N.ROLE_JOINTS, VT.IntArray, Vt.IntArray([int(j) for _, j in roles]), custom=True, uniform=True)
     if anim_path:
         rel(spec, "skel:animationSource", [anim_path])
     return spec
@@ -116,10 +117,10 @@ def author_animation(layer: Sdf.Layer, path: str, clip: MotionClip) -> Sdf.PrimS
         layer.SetTimeSample(t_spec.path, float(f), Vt.Vec3fArray.FromNumpy(trans[f]))
         layer.SetTimeSample(r_spec.path, float(f), Vt.QuatfArray.FromNumpy(rots[f]))
         layer.SetTimeSample(s_spec.path, float(f), ones)
-    attr(spec, NS + "clipName", VT.String, clip.name, custom=True, uniform=True)
-    attr(spec, NS + "source", VT.String, clip.source, custom=True, uniform=True)
-    attr(spec, NS + "fps", VT.Double, float(clip.fps), custom=True, uniform=True)
-    attr(spec, NS + "meta", VT.String, json.dumps(clip.meta, sort_keys=True, default=_json_default),
+    attr(spec, N.CLIP_NAME, VT.String, clip.name, custom=True, uniform=True)
+    attr(spec, N.SOURCE, VT.String, clip.source, custom=True, uniform=True)
+    attr(spec, N.FPS, VT.Double, float(clip.fps), custom=True, uniform=True)
+    attr(spec, N.META, VT.String, json.dumps(clip.meta, sort_keys=True, default=_json_default),
          custom=True, uniform=True)
     return spec
 
@@ -146,11 +147,45 @@ def author_clip(layer: Sdf.Layer, root_path: str, clip: MotionClip) -> tuple[str
 
 
 # --- reading -------------------------------------------------------------
-def _get(prim: Usd.Prim, name: str, default=None):
-    a = prim.GetAttribute(name)
-    if not a or not a.HasAuthoredValue():
-        return default
-    return a.Get()
+def skeleton_queries(stage: Usd.Stage, cache: UsdSkel.Cache, under: Sdf.Path | None = None
+                     ) -> list[tuple[Usd.Prim, UsdSkel.SkeletonQuery]]:
+    """(Skeleton prim as traversed, its query) for every Skeleton with a valid query below ``under`` (default:
+    the whole stage), instance proxies included, after populating ``cache`` from the SkelRoots there.
+
+    Under instancing the prim is the instance proxy (it carries the instance's
+    placement) while the query belongs to the shared prototype.
+    """
+    pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
+    root = stage.GetPrimAtPath(under) if under is not None else stage.GetPseudoRoot()
+    out = []
+    for prim in Usd.PrimRange(root, pred):
+        if prim.IsA(UsdSkel.Root):
+            cache.Populate(UsdSkel.Root(prim), pred)
+    for prim in Usd.PrimRange(root, pred):
+        if prim.IsA(UsdSkel.Skeleton):
+            q = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
+            if q:
+                out.append((prim, q))
+    return out
+
+
+def joint_world_positions(query: UsdSkel.SkeletonQuery, skel_prim: Usd.Prim, times, xf: UsdGeom.XformCache
+                          ) -> np.ndarray:
+    """(F, J, 3) joint world positions at time codes ``times``, in stage units and axes.
+
+    The joints' skeleton-space transforms composed with ``skel_prim``'s
+    local-to-world transform: for an instanced skeleton the query belongs to
+    the prototype, whose ComputeJointWorldTransforms would drop the
+    instance's own placement, so ``skel_prim`` is the traversed (proxy) prim.
+    ``xf`` is left at the last time.
+    """
+    pos = np.empty((len(times), len(query.GetJointOrder()), 3))
+    for i, t in enumerate(times):
+        tc = Usd.TimeCode(float(t))
+        xf.SetTime(tc)
+        m = np.asarray(query.ComputeJointSkelTransforms(tc)) @ np.asarray(xf.GetLocalToWorldTransform(skel_prim))
+        pos[i] = m[:, 3, :3]
+    return pos
 
 
 def _skeleton_from_prim(
@@ -158,18 +193,18 @@ def _skeleton_from_prim(
 ) -> Skeleton:
     """Skeleton from a Skeleton prim, using the project's extras when present."""
     tokens = list(skel_prim.GetAttribute("joints").Get() or [])
-    names = _get(skel_prim, NS + "jointNames")
+    names = authored(skel_prim, N.JOINT_NAMES)
     names = list(names) if names is not None and len(names) == len(tokens) else [t.split("/")[-1] for t in tokens]
-    offsets = _get(skel_prim, NS + "offsets")
+    offsets = authored(skel_prim, N.OFFSETS)
     offsets = np.array(offsets, dtype=float) * scale if offsets is not None and len(offsets) == len(tokens) else rest_t
-    ends = _get(skel_prim, NS + "endSiteJoints")
-    end_off = _get(skel_prim, NS + "endSiteOffsets")
+    ends = authored(skel_prim, N.END_SITE_JOINTS)
+    end_off = authored(skel_prim, N.END_SITE_OFFSETS)
     end_sites: dict[int, np.ndarray] = {}
     if ends is not None and end_off is not None:
         end_off = np.array(end_off, dtype=float).reshape(-1, 3) * scale
         end_sites = {int(j): end_off[i] for i, j in enumerate(ends)}
-    role_names = _get(skel_prim, NS + "roleNames")
-    role_joints = _get(skel_prim, NS + "roleJoints")
+    role_names = authored(skel_prim, N.ROLE_NAMES)
+    role_joints = authored(skel_prim, N.ROLE_JOINTS)
     roles = {str(r): int(j) for r, j in zip(role_names, role_joints, strict=True)} if role_names else {}
     return Skeleton(
         joint_names=names,
@@ -179,7 +214,7 @@ def _skeleton_from_prim(
         rest_translations=rest_t,
         end_sites=end_sites,
         roles=roles,
-        name=str(_get(skel_prim, NS + "skeletonName", skel_prim.GetName())),
+        name=str(authored(skel_prim, N.SKELETON_NAME, skel_prim.GetName())),
     )
 
 
@@ -258,14 +293,14 @@ def read_skel_clip(
     # Lossless extras are in the file's units; offsets/end sites scale with mpu * prim scale.
     skeleton = _skeleton_from_prim(skel_prim, parents, rq, rt, mpu * float(rws[0].mean()))
     prim = anim.GetPrim()
-    stored = _get(prim, NS + "clipName")
+    stored = authored(prim, N.CLIP_NAME)
     if name:
         clip_name = name
     elif stored:
         clip_name = str(stored)
     else:
         clip_name = skel_prim.GetParent().GetName() if skel_prim.GetName() == "Skel" else skel_prim.GetName()
-    meta_s = _get(prim, NS + "meta")
+    meta_s = authored(prim, N.META)
     meta = json.loads(meta_s) if meta_s else {}
     return MotionClip(
         name=clip_name,
@@ -273,7 +308,7 @@ def read_skel_clip(
         rotations=q,
         translations=t,
         fps=src_fps,
-        source=str(_get(prim, NS + "source", "") or where),
+        source=str(authored(prim, N.SOURCE, "") or where),
         meta=meta,
     )
 
@@ -345,18 +380,18 @@ def read_own_clip(skel_prim: Usd.Prim, anim_prim: Usd.Prim, where: str) -> Motio
         raise SchemaError("animation arrays do not match the joint count", where=where, prim=path)
     rest_m = np.array(skel_prim.GetAttribute("restTransforms").Get())
     rq, rt, _ = _from_matrices(rest_m)
-    exact = _get(skel_prim, NS + "restRotations")
+    exact = authored(skel_prim, N.REST_ROTATIONS)
     if exact is not None and len(exact) == nj:
         rq = np.array(exact, dtype=np.float64)
     skeleton = _skeleton_from_prim(skel_prim, parents, rq, rt, 1.0)
-    meta_s = _get(anim_prim, NS + "meta")
-    fps = _get(anim_prim, NS + "fps")
+    meta_s = authored(anim_prim, N.META)
+    fps = authored(anim_prim, N.FPS)
     return MotionClip(
-        name=str(_get(anim_prim, NS + "clipName", "") or skel_prim.GetParent().GetName()),
+        name=str(authored(anim_prim, N.CLIP_NAME, "") or skel_prim.GetParent().GetName()),
         skeleton=skeleton,
         rotations=rots,
         translations=trans,
         fps=float(fps) if fps else anim_prim.GetStage().GetTimeCodesPerSecond(),
-        source=str(_get(anim_prim, NS + "source", "")),
+        source=str(authored(anim_prim, N.SOURCE, "")),
         meta=json.loads(meta_s) if meta_s else {},
     )
