@@ -99,10 +99,11 @@ def info(path: str | Path) -> dict[str, Any]:
     from pxr import Usd
 
     from .usd.library_io import read_library
+    from .usd.names import CHARACTERS
 
     path = Path(path)
     stage = Usd.Stage.Open(str(path))
-    if stage is not None and stage.GetPrimAtPath("/Scene/Characters"):
+    if stage is not None and stage.GetPrimAtPath(CHARACTERS):
         return scene_info(stage, path)
     data = library_info(read_library(path))
     data["patches"] = _patches_info(path)
@@ -126,7 +127,8 @@ def _connectivity_info(path: Path) -> dict[str, Any] | None:
     from pxr import Usd
 
     from .connect import analyze
-    from .usd.connectivity_io import CONNECTIVITY, read_connectivity
+    from .usd.connectivity_io import read_connectivity
+    from .usd.names import CONNECTIVITY
 
     stage = Usd.Stage.Open(str(path))
     if not stage.GetPrimAtPath(CONNECTIVITY):
