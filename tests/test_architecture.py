@@ -3,6 +3,8 @@
 - The subpackages (and top-level modules) of ``usdinteract`` import each other
   without cycles, counting imports inside functions too: a lazy import still
   ties the two packages together.
+- The computation packages never import the I/O ones (``usd``, ``preview``):
+  reading and writing stages is the API's job, e.g. ``api.connect``.
 - No module imports another package's underscore names.
 - ``cli.py`` goes through the API: of the project it imports only ``api`` and
   ``errors``.
@@ -125,6 +127,18 @@ def test_no_import_cycle_between_subpackages() -> None:
     if cycle:
         steps = [f"{a} -> {b} ({', '.join(graph[a][b][:3])})" for a, b in zip(cycle, cycle[1:], strict=False)]
         raise AssertionError("import cycle between subpackages:\n  " + "\n  ".join(steps))
+
+
+COMPUTATION = ("actions", "motion", "patches", "connect", "compose")
+IO = ("usd", "preview")
+
+
+def test_computation_packages_do_not_import_io_packages() -> None:
+    graph = unit_graph()
+    bad = [f"{src} -> {dst} ({', '.join(graph[src][dst][:3])})"
+           for src in (f"usdinteract.{p}" for p in COMPUTATION)
+           for dst in (f"usdinteract.{p}" for p in IO) if dst in graph.get(src, {})]
+    assert not bad, "\n".join(bad)
 
 
 def package_of(mod: str) -> str:
