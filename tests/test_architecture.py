@@ -151,27 +151,18 @@ def _private(part: str) -> bool:
     return part.startswith("_") and not part.startswith("__")
 
 
-# Known offenders outside this refactor's files, each to be removed when its owner makes the name public.
-KNOWN_PRIVATE_IMPORTS = {"tests/test_compose.py imports usdinteract.compose.composer._Candidate"}
-
-
 def test_no_module_imports_another_packages_underscore_names() -> None:
     files = [*MODULES.values(), *sorted((ROOT / "tests").glob("*.py")), *sorted((ROOT / "benchmarks").glob("*.py")),
              *sorted((ROOT / "examples").rglob("*.py"))]
-    bad, known = [], set()
+    bad = []
     for path in files:
         own = package_of(module_name(path)) if path.is_relative_to(PKG) else None  # tests etc.: no package
         for target, name, line in imports(path):
             if unit_of(target) is None or package_of(target) == own:
                 continue
             if any(_private(p) for p in [*target.split(".")[1:], *([name] if name else [])]):
-                what = f"{path.relative_to(ROOT)} imports {target}{'.' + name if name else ''}"
-                if what in KNOWN_PRIVATE_IMPORTS:
-                    known.add(what)
-                else:
-                    bad.append(f"{what} (line {line})")
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports {target}{'.' + name if name else ''}")
     assert not bad, "private names imported across packages:\n  " + "\n  ".join(bad)
-    assert known == KNOWN_PRIVATE_IMPORTS, f"fixed, drop from KNOWN_PRIVATE_IMPORTS: {KNOWN_PRIVATE_IMPORTS - known}"
 
 
 def test_cli_goes_through_the_api() -> None:
