@@ -7,7 +7,8 @@ import pytest
 
 from usdinteract.actions.build import library_from_builtin
 from usdinteract.actions.unit import LOCOMOTION_LABELS
-from usdinteract.compose.composer import Composer, _Candidate, compose, default_arena, segment_points
+from usdinteract.compose.candidates import Candidate
+from usdinteract.compose.composer import Composer, compose, default_arena, segment_points
 from usdinteract.compose.locomotion import (
     HEADING_TOLERANCE,
     POSITION_TOLERANCE,
@@ -257,7 +258,7 @@ def test_collision_rejected(world):
         comp.hold(0, 0, comp.prepared.role_slot(b, m, 1), comp.timelines.pose[0])
         comp.hold(1, 0, comp.prepared.role_slot(b, m, 2), comp.timelines.pose[1])
         comp.hold(2, 0, np.array([*blocker_xz, 0.0]), comp.timelines.pose[2])
-        ok = comp.try_candidate(_Candidate(b, 0, m, {1: 0, 2: 1}, {}, "temporal"), 0)
+        ok = comp.try_candidate(Candidate(b, 0, m, {1: 0, 2: 1}, {}, "temporal"), 0)
         return ok, comp.stats["rejected_collision"]
 
     slot = Composer(lib, pats, table, characters=1, seconds=1.0, tracks=tracks).prepared.role_slot(

@@ -1,0 +1,385 @@
+"""What a character could do next, as arrays of candidates, and their ranking (Eq. 1 and a wait term).
+
+A character looks for its next patch shortly before its current one ends
+(so whoever joins it can walk over while it still plays) and whenever it is
+free. Its candidates:
+
+- temporal joins from the table after its last patch: both carry on, or it
+  carries on and a free or soon-free character nearby is brought over (a
+  *mover*, walked there by the locomotion planner, getting up first if it is
+  down);
+- spatial joins onto ongoing patches nearby: it walks to the newcomer's slot
+  and joins through one of that patch's characters, who is carried through;
+- new pairs with a free character nearby: the patches whose standard start
+  configuration is nearest to the two as they stand (Eq. 2 and 3).
+
+Candidates of one kind come as a :class:`CandidateBlock` of parallel arrays.
+They are scored together: Eq. 1 (density, usage, preference) minus a wait
+term per second the launch waits for its mover; those that would keep a
+character waiting longer than ``max_wait`` are left out (it stays free for
+someone nearer; a character left alone grows more patient). Ties go to the
+earlier launch, then to a seeded random draw. A :class:`Candidate` is made
+only for the few the composer then plans and collision-tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..ground import align_pose, compose_pose
+from .locomotion import Locomotion, configuration_distance, relative_configuration
+from .prepared import PreparedPatches
+from .scoring import Scorer
+from .settings import ComposerSettings
+from .timelines import Timelines
+
+if TYPE_CHECKING:
+    from .strategy import CrowdStrategy
+
+NEW_PAIR, TEMPORAL_JOIN, SPATIAL_JOIN = 0, 1, 2
+JOINS = ("new", "temporal", "spatial")      # by the codes above
+
+
+@dataclass
+class Instance:
+    """One committed use of a patch: its characters (in role order), launch and end frames, placement."""
+
+    patch: int
+    characters: tuple[int, int]
+    start: int
+    end: int
+    placement: np.ndarray
+    extended: bool = False           # a spatial join already continues one of its characters
+
+
+@dataclass
+class Candidate:
+    """A patch a pair could play: launch no earlier than ``start``, placed at ``placement``."""
+
+    patch: int
+    start: int                        # earliest launch frame
+    placement: np.ndarray
+    roles: dict[int, int]             # patch role (1, 2) -> character
+    movers: dict[int, int]            # character -> role it must walk to
+    join: str                         # "new", "temporal" or "spatial"
+    shared: int = -1                  # spatial: the character carried through
+    source: Instance | None = None    # spatial: the patch use joined
+    score: float = 0.0
+
+
+class CandidateBlock:
+    """Candidates of one kind as parallel arrays (a :class:`Candidate` is made only for those tried)."""
+
+    FIELDS = ("join", "patch", "start", "role1", "role2", "mover", "delay", "walk", "shared", "placement")
+
+    def __init__(self, join: int, patch, start, placement, role1, role2, mover, delay, source: Instance | None = None,
+                 shared=-1, walk=None) -> None:
+        k = len(patch)
+        self.join = np.full(k, join, np.int64)
+        self.patch = np.asarray(patch, np.int64)
+        self.start = np.asarray(start, np.int64)
+        self.placement = np.asarray(placement, float).reshape(k, 3)
+        self.role1 = np.asarray(role1, np.int64)
+        self.role2 = np.asarray(role2, np.int64)
+        self.mover = np.asarray(mover, np.int64)        # the character walked over (-1: nobody)
+        self.delay = np.asarray(delay, float)          # s from the earliest launch until it can launch, plus the walk
+        self.walk = np.zeros(k) if walk is None else np.asarray(walk, float)   # the mover's part of the delay
+        self.shared = np.broadcast_to(np.asarray(shared, np.int64), (k,))
+        self.source = [source] * k
+
+    def __len__(self) -> int:
+        return len(self.patch)
+
+    @classmethod
+    def _of(cls, fields: dict, source: list) -> CandidateBlock:
+        block = cls.__new__(cls)
+        block.__dict__.update(fields)
+        block.source = source
+        return block
+
+    @classmethod
+    def concatenate(cls, blocks: Sequence[CandidateBlock]) -> CandidateBlock:
+        """All of ``blocks`` as one."""
+        return cls._of({f: np.concatenate([getattr(k, f) for k in blocks]) for f in cls.FIELDS},
+                       [s for k in blocks for s in k.source])
+
+    def take(self, index: np.ndarray) -> CandidateBlock:
+        """The candidates at ``index``."""
+        return self._of({f: getattr(self, f)[index] for f in self.FIELDS}, [self.source[i] for i in index])
+
+    def candidate(self, i: int, score: float = 0.0) -> Candidate:
+        """Candidate ``i`` on its own."""
+        roles = {1: int(self.role1[i]), 2: int(self.role2[i])}
+        mover = int(self.mover[i])
+        movers = {mover: 1 if roles[1] == mover else 2} if mover >= 0 else {}
+        return Candidate(int(self.patch[i]), int(self.start[i]), self.placement[i], roles, movers,
+                         JOINS[int(self.join[i])], int(self.shared[i]), self.source[i], float(score))
+
+
+class CandidateSearch:
+    """Generates and ranks the candidates of a deciding character against the committed ``timelines``."""
+
+    def __init__(self, prepared: PreparedPatches, timelines: Timelines, locomotion: Locomotion, scorer: Scorer,
+                 settings: ComposerSettings, rng: np.random.Generator, strategy: CrowdStrategy) -> None:
+        self.prepared = prepared
+        self.rows = prepared.rows
+        self.timelines = timelines
+        self.locomotion = locomotion
+        self.scorer = scorer
+        self.settings = settings
+        self.fps = locomotion.fps
+        self.rng = rng
+        self.strategy = strategy
+
+    # --- who can come ------------------------------------------------------------------
+    def patience(self, c: int, t: int) -> float:
+        """Seconds ``c`` (free) will wait for a new partner to walk over: the longer it stood, the longer."""
+        return max(self.settings.max_wait, (t - float(self.timelines.busy_until[c])) / self.fps)
+
+    def movers_near(self, lo: np.ndarray, hi: np.ndarray, until: int, exclude: Sequence[int],
+                    only: int | None = None) -> np.ndarray:
+        """Characters that can be brought somewhere in box [lo, hi]: entered, able to walk, free by ``until``.
+
+        ``only``: that character alone, if it can; the strategy may rule out more.
+        """
+        tl = self.timelines
+        idx = np.array([only], np.int64) if only is not None else tl.nearby(lo, hi)
+        if not idx.size:
+            return idx
+        ok = (tl.enter[idx] >= 0) & tl.movable[idx] & (tl.busy_until[idx] <= until)
+        for x in exclude:
+            ok &= idx != x
+        return idx[self.strategy.filter_movers(idx, exclude, ok)]
+
+    def nearest(self, slots: np.ndarray, pool: np.ndarray, t: int, radius: float,
+                k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per slot (S, 3), up to ``k`` nearest of ``pool`` within ``radius``: (slot index, mover, free frame, pose)."""
+        tl = self.timelines
+        free = np.maximum(tl.busy_until[pool], t)
+        where = tl.root[pool, np.minimum(free, tl.length - 1)]                               # (M, 3)
+        dist = np.hypot(slots[:, None, 0] - where[None, :, 0], slots[:, None, 1] - where[None, :, 1])   # (S, M)
+        k = min(k, pool.size)
+        nearest = np.argsort(dist, axis=1, kind="stable")[:, :k] if k < pool.size else \
+            np.broadcast_to(np.arange(pool.size), dist.shape)
+        slot = np.repeat(np.arange(slots.shape[0]), k)
+        mover = nearest.ravel()
+        ok = dist[slot, mover] <= radius
+        return slot[ok], pool[mover[ok]], free[mover[ok]], where[mover[ok]]
+
+    def ready_poses(self, movers: np.ndarray) -> np.ndarray:
+        """The pose each of ``movers`` walks in (object array)."""
+        return np.array([self.timelines.ready_pose[x] for x in movers], object)
+
+    # --- generation ---------------------------------------------------------------------
+    def for_character(self, c: int, t: int) -> list[CandidateBlock]:
+        """Everything ``c``, deciding at ``t``, could do next (as the strategy has it)."""
+        free = self.timelines.free_from(c, t)
+        return self.strategy.candidates(self, c, t, free, self.timelines.pose_at(c, free))
+
+    def usual(self, c: int, t: int, free: int, here: np.ndarray) -> list[CandidateBlock]:
+        """Temporal joins after ``c``'s last patch, spatial joins nearby, and (once it is free) new pairs.
+
+        ``c`` is free from ``free`` on, standing at ground pose ``here``.
+        """
+        last = self.timelines.last[c]
+        out: list[CandidateBlock] = []
+        # c has not moved since its last patch ended (it may have waited), so that patch's successors apply
+        carries_on = last is not None and last.end == self.timelines.busy_until[c] and not last.extended
+        if carries_on:
+            out += self.temporal(c, t, last)
+        out += self.spatial(c, t, free, here)
+        if t >= free and (not out or not carries_on or last.end < t):
+            out += self.new_pair(c, t, here)
+        return out
+
+    def temporal(self, c: int, t: int, last: Instance, only: int | None = None) -> list[CandidateBlock]:
+        """Successors of ``last`` (temporal rows) in which ``c`` carries on (``only``: with that newcomer)."""
+        tl, rows, fps = self.timelines, self.rows, self.fps
+        role = 1 if last.characters[0] == c else 2
+        other = last.characters[2 - role]
+        earliest = max(t, last.end)
+        out = []
+        # both carry on: no walking, the other must still be free to (it plays A to its end)
+        if only is None and not self.strategy.involves_hero((c, other)) and tl.busy_until[other] == last.end \
+                and tl.last[other] is last:
+            both = rows.both_continue(last.patch, role)
+            if both.size:
+                cmap = rows.character_map[both]
+                chars = np.asarray(last.characters, np.int64)
+                start = np.maximum(last.start + rows.start[both], earliest)
+                out.append(CandidateBlock(TEMPORAL_JOIN, rows.target[both], start,
+                                          compose_pose(last.placement, rows.placement[both]),
+                                          chars[cmap[:, 0] - 1], chars[cmap[:, 1] - 1], np.full(both.size, -1),
+                                          (start - earliest) / fps))
+        rows_new = rows.with_newcomer(last.patch, role)
+        if rows_new.size > self.settings.max_rows:
+            # pre-ranked by Eq. 1 without the density term (10 against 1000 and 10000)
+            pre = self.scorer.score(rows.target[rows_new], np.zeros(rows_new.size), t / fps)
+            rows_new = rows_new[np.argsort(-pre, kind="stable")[:self.settings.max_rows]]
+        if not rows_new.size:
+            return out
+        patch = rows.target[rows_new]
+        newcomer = rows.newcomer_role[rows_new]
+        slots = compose_pose(last.placement, rows.newcomer_slot[rows_new])
+        base = np.maximum(last.start + rows.start[rows_new], earliest)
+        recruit = self.strategy.recruiting(c, other, only)
+        reach = recruit.radius
+        pool = self.movers_near(slots[:, :2].min(0) - reach, slots[:, :2].max(0) + reach,
+                                int(base.max()) + recruit.slack, recruit.exclude, only)
+        if not pool.size:
+            return out
+        slot, mover, free, where = self.nearest(slots, pool, t, reach, self.settings.max_movers)
+        ok = (free <= base[slot] + recruit.slack) & \
+            (self.prepared.start_poses[patch[slot], newcomer[slot] - 1] == self.ready_poses(mover))
+        slot, mover, free, where = slot[ok], mover[ok], free[ok], where[ok]
+        if slot.size:
+            walk = self.locomotion.travel_time(where, slots[slot]) + tl.ready_frames[mover] / fps
+            launch = np.maximum(base[slot], free + np.round(walk * fps))
+            delay = (launch - base[slot]) / fps + walk
+            role1 = np.where(newcomer[slot] == 1, mover, c)
+            role2 = np.where(newcomer[slot] == 1, c, mover)
+            placement = compose_pose(last.placement, rows.placement[rows_new[slot]])
+            out.append(CandidateBlock(TEMPORAL_JOIN, patch[slot], base[slot], placement, role1, role2, mover, delay,
+                                      walk=walk))
+        return out
+
+    def spatial(self, c: int, t: int, free: int, here: np.ndarray) -> list[CandidateBlock]:
+        """Join an ongoing patch nearby through one of its characters (``c`` walks to the newcomer's slot)."""
+        tl, rows, fps = self.timelines, self.rows, self.fps
+        out = []
+        if not tl.walkable[c] or self.strategy.stays_put(c):
+            return out
+        radius = self.settings.mover_radius
+        near = tl.nearby(here[:2] - radius, here[:2] + radius)
+        if not near.size:
+            return out
+        latest = tl.joinable[near]
+        # a patch's newcomer slots lie within slot_reach of its characters at any of its frames: skip the
+        # patches c cannot reach in time even walking straight there (a lower bound of travel_time: the
+        # straight line at travel_estimate's 0.6 m/s, times its 0.8, plus two units)
+        where = tl.root[near, min(free, tl.length - 1)]
+        dist = np.maximum(np.hypot(where[:, 0] - here[0], where[:, 1] - here[1]) - rows.slot_reach, 0.0)
+        least = (0.8 * dist / 0.6 + 2.0 * self.locomotion.unit_seconds) * fps
+        ok = (latest > free) & (least <= latest - free + fps)
+        if not ok.any():
+            return out
+        seen: set[int] = set()
+        for o in near[ok]:
+            inst = tl.last[o]
+            if inst is None or id(inst) in seen or inst.extended or c in inst.characters or inst.end <= free:
+                continue
+            seen.add(id(inst))
+            if not self.strategy.may_join(c, inst):
+                continue
+            block = self._spatial_onto(c, free, here, inst)
+            if block is not None:
+                out.append(block)
+        return out
+
+    def _spatial_onto(self, c: int, free: int, here: np.ndarray, inst: Instance) -> CandidateBlock | None:
+        """The spatial rows onto ``inst`` that ``c`` (free at ``free``, at ``here``) can walk to in time."""
+        tl, rows, fps = self.timelines, self.rows, self.fps
+        r = rows.spatial(inst.patch)[:self.settings.max_rows]
+        start = inst.start + rows.start[r]
+        shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
+        newcomer = rows.newcomer_role[r]
+        patch = rows.target[r]
+        ok = (start > free) & (tl.busy_until[shared] == inst.end)
+        ok &= self.prepared.start_poses[patch, newcomer - 1] == tl.pose[c]
+        if not ok.any():
+            return None
+        r, start, shared, newcomer, patch = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok]
+        slots = compose_pose(inst.placement, rows.newcomer_slot[r])
+        walk = self.locomotion.travel_time(here, slots)
+        ok = walk * fps <= start - free + fps
+        if not ok.any():
+            return None
+        r, start, shared, newcomer, patch, walk = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok], walk[ok]
+        role1 = np.where(newcomer == 1, c, shared)
+        role2 = np.where(newcomer == 1, shared, c)
+        return CandidateBlock(SPATIAL_JOIN, patch, start, compose_pose(inst.placement, rows.placement[r]), role1, role2,
+                              np.full(r.size, c), walk, inst, shared, walk)
+
+    def new_pair(self, c: int, t: int, here: np.ndarray, only: int | None = None) -> list[CandidateBlock]:
+        """``c`` stays, a free character nearby is brought to the patches whose start configuration is nearest (Eq. 3)."""
+        tl, prepared, fps = self.timelines, self.prepared, self.fps
+        recruit = self.strategy.recruiting(c, None, only)
+        reach = recruit.radius
+        start = max(t, int(tl.busy_until[c]))
+        pool = self.movers_near(here[:2] - reach, here[:2] + reach, start + recruit.slack, recruit.exclude, only)
+        if not pool.size:
+            return []
+        _slot, movers, free, where = self.nearest(here[None], pool, t, reach, self.settings.max_movers)
+        if not movers.size:
+            return []
+        out = []
+        per_mover = self.settings.new_patches // 2
+        ready = self.ready_poses(movers)
+        for role in (1, 2):
+            current = relative_configuration(here, where) if role == 1 else relative_configuration(where, here)
+            fits_c = prepared.start_poses[:, role - 1] == tl.pose[c]
+            if not fits_c.any():
+                continue
+            dist = configuration_distance(current[:, None, :], prepared.start_configs[None, :, :])   # (M, P)
+            valid = fits_c[None, :] & (prepared.start_poses[None, :, 2 - role] == ready[:, None])
+            dist = np.where(valid, dist, np.inf)
+            best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
+            mi = np.repeat(np.arange(movers.size), best.shape[1])
+            patch = best.ravel()
+            ok = np.isfinite(dist[mi, patch])
+            mi, patch = mi[ok], patch[ok]
+            if not patch.size:
+                continue
+            local = prepared.start_roots[patch]                                                  # (K, 2, 3)
+            placement = align_pose(here, local[:, role - 1])
+            slots = compose_pose(placement, local[:, 2 - role])
+            walk = self.locomotion.travel_time(where[mi], slots) + tl.ready_frames[movers[mi]] / fps
+            launch = np.maximum(start, free[mi] + np.round(walk * fps))
+            delay = (launch - start) / fps + walk
+            role1 = np.full(patch.size, c) if role == 1 else movers[mi]
+            role2 = movers[mi] if role == 1 else np.full(patch.size, c)
+            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2,
+                                      movers[mi], delay, walk=walk))
+        return out
+
+    # --- ranking ---------------------------------------------------------------------------
+    def rank(self, blocks: Sequence[CandidateBlock], c: int, t: int) -> tuple[np.ndarray, CandidateBlock, np.ndarray]:
+        """Eq. 1 minus the wait term (plus the strategy's bonus) for all candidates: (order best first, them, scores).
+
+        Candidates whose estimated wait for their mover is over the cap are
+        dropped before anything is planned (the composer applies the cap
+        exactly once the walk is planned).
+        """
+        block = CandidateBlock.concatenate(blocks)
+        cap = np.where(block.join == NEW_PAIR, self.patience(c, t), self.settings.max_wait)
+        cap = self.strategy.wait_caps(block, cap)
+        keep = np.nonzero(block.delay - block.walk <= cap + 1e-9)[0]
+        if keep.size < len(block):
+            block = block.take(keep)
+        if not len(block):
+            return np.zeros(0, np.int64), block, np.zeros(0)
+        density = self.density(block)
+        # preferences as they stand when c's next patch can launch (a lookahead decides ahead of that)
+        when = max(t, int(self.timelines.busy_until[c])) / self.fps
+        scores = self.scorer.score(block.patch, density, when) - self.settings.wait_weight * block.delay \
+            + self.strategy.score_bonus(block)
+        tie = self.rng.random(len(block))
+        order = np.lexsort((tie, block.start, -np.round(scores, 6)))
+        return order, block, scores
+
+    def density(self, block: CandidateBlock) -> np.ndarray:
+        """Per candidate, the characters (other than its own) within ``density_radius`` of where it plays."""
+        tl = self.timelines
+        radius = self.settings.density_radius
+        centres = compose_pose(block.placement, self.prepared.centres[block.patch])
+        near = tl.nearby(centres[:, :2].min(0) - radius, centres[:, :2].max(0) + radius)
+        if not near.size:
+            return np.zeros(len(block))
+        where = tl.root[near[None, :], np.minimum(block.start, tl.length - 1)[:, None], :2]        # (K, M, 2)
+        dist = np.hypot(where[..., 0] - centres[:, None, 0], where[..., 1] - centres[:, None, 1])
+        own = (near[None, :] == block.role1[:, None]) | (near[None, :] == block.role2[:, None])
+        return np.sum((dist <= radius) & ~own, axis=1).astype(float)
