@@ -291,8 +291,6 @@ def compose(
     or CLI-style strings ("high_kick=2", "10:jab=1"). Returns the scene and
     the writer's report (layers, sizes reused against baked).
     """
-    from tqdm import tqdm
-
     from .compose.composer import Composer, default_arena
     from .compose.scoring import DEFAULT_WEIGHTS
     from .usd.connectivity_io import read_connectivity
@@ -321,16 +319,7 @@ def compose(
     comp = Composer(library, found, table, characters=characters, seconds=seconds, arena=arena, seed=seed,
                     weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
                     hero=hero)
-    with tqdm(total=round(seconds, 3), unit="s", desc="compose", disable=not progress,
-              bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s scene time [{elapsed}<{remaining}]") as bar:
-        done = 0.0
-        while done < seconds:
-            dt = min(1.0, seconds - done)
-            comp.step(dt)
-            done += dt
-            bar.update(dt)
-        comp.step(1.0)  # rounding of the chunks must not leave the last frame undecided
-    scene = comp.scene()
+    scene = comp.run(progress=progress)
     report = write_scene(scene, library, output, reuse=reuse, library_path=library_path)
     return ComposeResult(scene, report)
 

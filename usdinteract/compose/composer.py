@@ -18,6 +18,7 @@ import heapq
 from collections.abc import Sequence
 
 import numpy as np
+from tqdm import tqdm
 
 from ..actions.library import MotionLibrary
 from ..connect.table import ConnectivityTable
@@ -185,8 +186,17 @@ class Composer:
         self.now = stop
         return self.events[n0:]
 
-    def run(self) -> Scene:
-        self.step(self.frames / self.fps + 1.0)
+    def run(self, progress: bool = False) -> Scene:
+        """Step to the end of the scene in 1 s chunks (a tqdm bar over scene seconds if ``progress``); the scene."""
+        with tqdm(total=round(self.seconds, 3), unit="s", desc="compose", disable=not progress,
+                  bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s scene time [{elapsed}<{remaining}]") as bar:
+            done = 0.0
+            while done < self.seconds:
+                chunk = min(1.0, self.seconds - done)
+                self.step(chunk)
+                done += chunk
+                bar.update(chunk)
+            self.step(1.0)  # rounding of the chunks must not leave the last frame undecided
         return self.scene()
 
     def set_preferences(self, prefer: Preferences | None) -> None:
