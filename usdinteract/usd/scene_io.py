@@ -60,10 +60,11 @@ from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character, 
 from ..compose.scene import Scene, SceneCharacter, SceneEvent
 from ..errors import UsdInteractError
 from ..motion.skeleton import Skeleton
+from . import names as N
 from . import schema as S
+from .names import ANIMATIONS, ASSET_PREFIX, CHARACTERS, EVENTS, LIBRARY_REF, SCENE, UNITS
 from .skel_io import author_skeleton, joint_tokens
 from .stage import (
-    NS,
     attr,
     define_prim,
     rel,
@@ -75,13 +76,6 @@ from .stage import (
 
 VT = Sdf.ValueTypeNames
 
-SCENE = "/Scene"
-CHARACTERS = "/Scene/Characters"
-ANIMATIONS = "/Scene/Animations"
-EVENTS = "/Scene/Events"
-LIBRARY_REF = "/Scene/Library"
-UNITS = "/Units"
-ASSET_PREFIX = "CharacterAsset_"
 LAYER_KINDS = {"events": "usda", "layout": "usda", "anim": "usdc", "character": "usda",
                "units": "usdc", "units_manifest": "usda"}
 _SUBLAYERS = ("events", "layout", "anim")  # strongest first
@@ -136,7 +130,7 @@ class SceneWriteReport:
 def _author_asset(layer: Sdf.Layer, path: str, skeleton: Skeleton) -> None:
     root = define_prim(layer, path, "SkelRoot")
     root.SetInfo("kind", "component")
-    skel_path = f"{path}/Skel"
+    skel_path = f"{path}/{N.SKEL}"
     author_skeleton(layer, skel_path, skeleton)
     pts, counts, faces, joints = body_mesh(skeleton)
     mesh = define_prim(layer, f"{path}/Body", "Mesh", apis=["SkelBindingAPI"])
@@ -172,8 +166,8 @@ def _root_layer(root: Path, scene: Scene) -> Sdf.Layer:
     layer.subLayerPaths = [f"./{scene_layer_path(root, k).name}" for k in _SUBLAYERS]
     spec = define_prim(layer, SCENE, "Xform")
     spec.SetInfo("kind", "assembly")
-    attr(spec, NS + "seed", VT.Int, int(scene.seed), custom=True, uniform=True)
-    attr(spec, NS + "arena", VT.Float2, Gf.Vec2f(*(float(v) for v in scene.arena)), custom=True, uniform=True)
+    attr(spec, N.SCENE_SEED, VT.Int, int(scene.seed), custom=True, uniform=True)
+    attr(spec, N.SCENE_ARENA, VT.Float2, Gf.Vec2f(*(float(v) for v in scene.arena)), custom=True, uniform=True)
     return layer
 
 
@@ -200,7 +194,7 @@ def _layout_layer(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool) -> 
             spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.timeline}"))]
             spec.SetInfo("instanceable", True)
             rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.key}"])
-            attr(spec, NS + "characterName", VT.String, cp.name, custom=True, uniform=True)
+            attr(spec, N.CHARACTER_NAME, VT.String, cp.name, custom=True, uniform=True)
             if reuse:
                 _author_placement(layer, spec, cp)
             ch = by_name[cp.name]
@@ -232,10 +226,10 @@ def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, cp: CharacterPlaybac
 def _anim_spec(layer: Sdf.Layer, cp: CharacterPlayback, tokens: Vt.TokenArray) -> Sdf.PrimSpec:
     spec = define_prim(layer, f"{ANIMATIONS}/{cp.key}", "SkelAnimation")
     attr(spec, "joints", VT.TokenArray, tokens, uniform=True)
-    attr(spec, NS + "segmentUnits", VT.StringArray, Vt.StringArray(cp.segment_units), custom=True, uniform=True)
-    attr(spec, NS + "segmentStarts", VT.IntArray, Vt.IntArray(cp.segment_starts), custom=True, uniform=True)
-    attr(spec, NS + "segmentEnds", VT.IntArray, Vt.IntArray(cp.segment_ends), custom=True, uniform=True)
-    attr(spec, NS + "segmentPatches", VT.StringArray, Vt.StringArray(cp.segment_patches), custom=True,
+    attr(spec, N.SEGMENT_UNITS, VT.StringArray, Vt.StringArray(cp.segment_units), custom=True, uniform=True)
+    attr(spec, N.SEGMENT_STARTS, VT.IntArray, Vt.IntArray(cp.segment_starts), custom=True, uniform=True)
+    attr(spec, N.SEGMENT_ENDS, VT.IntArray, Vt.IntArray(cp.segment_ends), custom=True, uniform=True)
+    attr(spec, N.SEGMENT_PATCHES, VT.StringArray, Vt.StringArray(cp.segment_patches), custom=True,
          uniform=True)
     return spec
 
@@ -305,11 +299,11 @@ def _units_layers(root: Path, scene: Scene, plan: PlaybackPlan) -> tuple[Sdf.Lay
             attr(spec, "joints", VT.TokenArray, Vt.TokenArray(joint_tokens(tl.skeleton)), uniform=True)
             rot, tr = tl.arrays()
             _author_samples(layer, spec, rot, tr)
-            attr(spec, NS + "sourceNames", VT.StringArray, Vt.StringArray([r.name for r in tl.runs]),
+            attr(spec, N.SOURCE_NAMES, VT.StringArray, Vt.StringArray([r.name for r in tl.runs]),
                  custom=True, uniform=True)
-            attr(spec, NS + "sourceOffsets", VT.IntArray, Vt.IntArray([r.offset for r in tl.runs]),
+            attr(spec, N.SOURCE_OFFSETS, VT.IntArray, Vt.IntArray([r.offset for r in tl.runs]),
                  custom=True, uniform=True)
-            attr(spec, NS + "sourceLengths", VT.IntArray, Vt.IntArray([r.num_frames for r in tl.runs]),
+            attr(spec, N.SOURCE_LENGTHS, VT.IntArray, Vt.IntArray([r.num_frames for r in tl.runs]),
                  custom=True, uniform=True)
             m = define_prim(manifest, path, "SkelAnimation")
             attr(m, "translations", VT.Float3Array)
@@ -324,11 +318,11 @@ def _library_patch_prims(library_file: Path) -> dict[str, str]:
 
     out: dict[str, str] = {}
     layer = Sdf.Layer.FindOrOpen(str(layer_path(library_file, "patches")))
-    spec = layer.GetPrimAtPath("/Library/Patches") if layer else None
+    spec = layer.GetPrimAtPath(N.PATCHES) if layer else None
     if spec is None:
         return out
     for child in spec.nameChildren:
-        a = child.attributes.get(NS + "name")
+        a = child.attributes.get(N.NAME)
         out[str(a.default) if a is not None and a.default else child.name] = child.name
     return out
 
@@ -343,7 +337,7 @@ def _events_layer(root: Path, scene: Scene, plan: PlaybackPlan, library_file: Pa
             lib = Sdf.CreatePrimInLayer(layer, LIBRARY_REF)
             lib.specifier = Sdf.SpecifierClass
             lib.referenceList.prependedItems = [
-                Sdf.Reference(relative_asset_path(library_file, root.parent), Sdf.Path("/Library"))]
+                Sdf.Reference(relative_asset_path(library_file, root.parent), Sdf.Path(N.LIBRARY))]
         define_prim(layer, EVENTS, "Scope")
         names = unique_names([f"Event_{i:04d}_{e.patch}" for i, e in enumerate(scene.events)])
         for e, n in zip(scene.events, names, strict=True):
@@ -352,15 +346,15 @@ def _events_layer(root: Path, scene: Scene, plan: PlaybackPlan, library_file: Pa
                 pname = patch_prims.get(e.patch)
                 if pname is None:
                     raise UsdInteractError(f"event uses patch {e.patch!r}, not in the library", where=library_file)
-                rel(spec, "patch", [f"{LIBRARY_REF}/Patches/{pname}"])
+                rel(spec, N.EVENT_PATCH, [f"{LIBRARY_REF}/Patches/{pname}"])
             try:
-                rel(spec, "characters", [char_prim[c] for c in e.characters])
+                rel(spec, N.EVENT_CHARACTERS, [char_prim[c] for c in e.characters])
             except KeyError as err:
                 raise UsdInteractError(f"event {e.patch!r} names unknown character {err.args[0]!r}") from None
-            attr(spec, "startTime", VT.Double, float(e.start))
-            attr(spec, "endTime", VT.Double, float(e.end))
-            attr(spec, NS + "patchName", VT.String, e.patch, custom=True, uniform=True)
-            attr(spec, NS + "join", VT.Token, e.join, custom=True, uniform=True)
+            attr(spec, N.START_TIME, VT.Double, float(e.start))
+            attr(spec, N.END_TIME, VT.Double, float(e.end))
+            attr(spec, N.PATCH_NAME, VT.String, e.patch, custom=True, uniform=True)
+            attr(spec, N.JOIN, VT.Token, e.join, custom=True, uniform=True)
     return layer
 
 
@@ -506,7 +500,7 @@ def read_scene_characters(path: str | Path, frames: np.ndarray | None = None) ->
         q = cache.GetSkelQuery(UsdSkel.Skeleton(skels[0]))
         if not q or not q.GetAnimQuery():
             raise UsdInteractError("Skeleton has no bound animation", where=where, prim=str(skels[0].GetPath()))
-        name_attr = prim.GetAttribute(NS + "characterName")
+        name_attr = prim.GetAttribute(N.CHARACTER_NAME)
         name = str(name_attr.Get()) if name_attr and name_attr.HasAuthoredValue() else prim.GetName()
         pos = np.empty((len(frames), len(q.GetJointOrder()), 3))
         for i, t in enumerate(frames):
@@ -543,7 +537,7 @@ def read_scene_timeline(path: str | Path) -> Scene:
     frames = int(round(t1 - t0)) + 1
     chars, name_of = [], {}
     for prim in stage.GetPrimAtPath(CHARACTERS).GetChildren():
-        name_attr = prim.GetAttribute(NS + "characterName")
+        name_attr = prim.GetAttribute(N.CHARACTER_NAME)
         name = str(name_attr.Get()) if name_attr and name_attr.HasAuthoredValue() else prim.GetName()
         name_of[prim.GetPath()] = name
         enter, leave = _visible_range(prim, frames)
@@ -551,11 +545,11 @@ def read_scene_timeline(path: str | Path) -> Scene:
     events = []
     ev_root = stage.GetPrimAtPath(EVENTS)
     for e in (ev_root.GetChildren() if ev_root else []):
-        who = tuple(name_of.get(t, t.name) for t in e.GetRelationship("characters").GetTargets())
-        join = e.GetAttribute(NS + "join")
-        events.append(SceneEvent(str(e.GetAttribute(NS + "patchName").Get()), who,
-                                 int(round(e.GetAttribute("startTime").Get() - t0)),
-                                 int(round(e.GetAttribute("endTime").Get() - t0)),
+        who = tuple(name_of.get(t, t.name) for t in e.GetRelationship(N.EVENT_CHARACTERS).GetTargets())
+        join = e.GetAttribute(N.JOIN)
+        events.append(SceneEvent(str(e.GetAttribute(N.PATCH_NAME).Get()), who,
+                                 int(round(e.GetAttribute(N.START_TIME).Get() - t0)),
+                                 int(round(e.GetAttribute(N.END_TIME).Get() - t0)),
                                  str(join.Get()) if join and join.HasAuthoredValue() else "new"))
     return Scene(stage.GetTimeCodesPerSecond(), frames, chars, events)
 
