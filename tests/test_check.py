@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from helpers import synthetic_library
 from pxr import Sdf, UsdValidation
-from test_usd_library import make_library
 
 from usdinteract.usd.library_io import layer_path, write_library
 from usdinteract.usd.validate import LAYER_METADATA, LIBRARY, check_stage, format_issues, register_validators
@@ -14,7 +14,7 @@ from usdinteract.usd.validate import LAYER_METADATA, LIBRARY, check_stage, forma
 
 @pytest.fixture()
 def lib_root(tmp_path: Path) -> Path:
-    return write_library(make_library(), tmp_path / "LIB.usda")
+    return write_library(synthetic_library(), tmp_path / "LIB.usda")
 
 
 def _errors(root: Path):

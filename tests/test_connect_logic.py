@@ -5,20 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from usdinteract.actions.build import library_from_builtin
 from usdinteract.connect.build import build_connectivity, build_naive, equi_join
 from usdinteract.connect.geometry import configs_from_roots, patch_geometry
 from usdinteract.connect.table import SPATIAL, TEMPORAL
 from usdinteract.patches.patch import InteractionPatch, PatchActor
-from usdinteract.patches.tracks import library_tracks
 
 FPS = 30.0
 
 
 @pytest.fixture(scope="module")
-def lib():
-    library = library_from_builtin()
-    return library, library_tracks(library)
+def lib(builtin_lib, builtin_tracks):
+    return builtin_lib, builtin_tracks
 
 
 def mk(tracks, name, u1, u2, r, th1, th2, t1=None, t2=None, poses=None):

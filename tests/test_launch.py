@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from usdinteract.actions.build import library_from_bvh
 from usdinteract.actions.launch import launch_params
 from usdinteract.actions.unit import ActionUnit
 from usdinteract.motion.clip import MotionClip
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "bandai" / "annotations.toml"
 pytest.importorskip("usdinteract.motion.bvh")
 
 
 @pytest.fixture(scope="module")
-def lib(bandai_dir: Path):
-    return library_from_bvh(annotations=EXAMPLE)
+def lib(bandai_lib):
+    return bandai_lib
 
 
 def test_jab_reach_and_height(lib) -> None:

@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-from usdinteract.actions.build import library_from_builtin
-from usdinteract.patches import generate_patches, read_patterns
+from usdinteract.patches import generate_patches
 
 distributed = pytest.importorskip("distributed")
-PATTERNS = Path(__file__).resolve().parents[1] / "examples" / "builtin" / "patterns.toml"
 NAMES = ("jab_hit_head", "jab_avoid", "straight_knockdown", "walk_in_jab", "exchange", "double_jab")
 
 
@@ -19,13 +15,12 @@ def _key(patches):
              p.delay, p.score, p.terms) for p in patches]
 
 
-def test_dask_matches_pool_and_in_process():
-    library = library_from_builtin()
-    pats = [p for p in read_patterns(PATTERNS, set(library.labels())) if p.name in NAMES]
-    local = generate_patches(library, pats, top_k=2, workers=1, progress=False)
-    pool = generate_patches(library, pats, top_k=2, workers=2, progress=False)
+def test_dask_matches_pool_and_in_process(builtin_lib, builtin_patterns):
+    pats = [p for p in builtin_patterns if p.name in NAMES]
+    local = generate_patches(builtin_lib, pats, top_k=2, workers=1, progress=False)
+    pool = generate_patches(builtin_lib, pats, top_k=2, workers=2, progress=False)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   host="127.0.0.1") as cluster:
-        dask = generate_patches(library, pats, top_k=2, scheduler=cluster.scheduler_address, progress=False)
+        dask = generate_patches(builtin_lib, pats, top_k=2, scheduler=cluster.scheduler_address, progress=False)
     assert len(local) == 2 * len(NAMES)
     assert _key(local) == _key(pool) == _key(dask)

@@ -3,26 +3,13 @@
 from __future__ import annotations
 
 import pickle
-from pathlib import Path
 
-import pytest
-
-from usdinteract.actions.build import library_from_builtin
 from usdinteract.patches import generate as G
-from usdinteract.patches import generate_patches, read_patterns
-from usdinteract.patches.tracks import library_tracks
-
-PATTERNS = Path(__file__).resolve().parents[1] / "examples" / "builtin" / "patterns.toml"
+from usdinteract.patches import generate_patches
 
 
-@pytest.fixture(scope="module")
-def setup():
-    lib = library_from_builtin()
-    return lib, read_patterns(PATTERNS, set(lib.labels())), library_tracks(lib)
-
-
-def test_chunks_cover_every_pattern_once_and_balance(setup):
-    _lib, pats, tracks = setup
+def test_chunks_cover_every_pattern_once_and_balance(builtin_patterns, builtin_tracks):
+    pats, tracks = builtin_patterns, builtin_tracks
     for workers in (1, 2, 3, 8, 64):
         chunks = G.plan_chunks(pats, tracks, workers)
         assert len(chunks) <= max(1, workers * G.CHUNKS_PER_WORKER)
@@ -35,18 +22,16 @@ def test_chunks_cover_every_pattern_once_and_balance(setup):
             assert max(loads) - min(loads) <= biggest        # greedy: within one pattern of each other
 
 
-def test_tasks_do_not_carry_the_tracks(setup):
-    _lib, pats, tracks = setup
-    chunk = G.plan_chunks(pats, tracks, 2)[0]
+def test_tasks_do_not_carry_the_tracks(builtin_patterns, builtin_tracks):
+    chunk = G.plan_chunks(builtin_patterns, builtin_tracks, 2)[0]
     task = pickle.dumps((G.run_chunk, chunk, 30.0, None, None))
-    assert len(task) * 10 < len(pickle.dumps(tracks))
+    assert len(task) * 10 < len(pickle.dumps(builtin_tracks))
 
 
-def test_pool_equals_in_process(setup):
-    lib, pats, _tracks = setup
-    pats = pats[:12]
-    local = generate_patches(lib, pats, top_k=1, workers=1, progress=False)
-    pool = generate_patches(lib, pats, top_k=1, workers=2, progress=False)
+def test_pool_equals_in_process(builtin_lib, builtin_patterns):
+    pats = builtin_patterns[:12]
+    local = generate_patches(builtin_lib, pats, top_k=1, workers=1, progress=False)
+    pool = generate_patches(builtin_lib, pats, top_k=1, workers=2, progress=False)
     assert [p.name for p in pool] == [p.name for p in local] == [f"{p.name}_0" for p in pats]
     for a, b in zip(local, pool, strict=True):
         assert (a.actors, a.r, a.theta1, a.theta2, a.delay, a.score, a.terms) == \

@@ -3,51 +3,35 @@
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Usd, UsdGeom, UsdSkel
+from helpers import ROOT, skel_joint_roles, skel_world_positions
+from pxr import Usd
 
-from usdinteract.actions.build import library_from_builtin
-from usdinteract.patches import read_patterns, search_pattern
 from usdinteract.patches import search as S
-from usdinteract.patches.tracks import library_tracks
-from usdinteract.usd.library_io import write_library
+from usdinteract.patches import search_pattern
 from usdinteract.usd.patches_io import export_patch, write_patches
 
-ROOT = Path(__file__).resolve().parents[1]
-PATTERNS = ROOT / "examples" / "builtin" / "patterns.toml"
 _spec = importlib.util.spec_from_file_location("bench_patches", ROOT / "benchmarks" / "bench_patches.py")
 bench = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench)
 
 
 @pytest.fixture(scope="module")
-def lib():
-    library = library_from_builtin()
-    pats = {p.name: p for p in read_patterns(PATTERNS, set(library.labels()))}
-    return library, library_tracks(library), pats
+def lib(builtin_lib, builtin_tracks, builtin_patterns):
+    return builtin_lib, builtin_tracks, {p.name: p for p in builtin_patterns}
 
 
 def _world(stage, actor):
-    skel = next(p for p in Usd.PrimRange(actor) if p.IsA(UsdSkel.Skeleton))
-    cache = UsdSkel.Cache()
-    cache.Populate(UsdSkel.Root(skel.GetParent()), Usd.PrimDefaultPredicate)
-    q = cache.GetSkelQuery(UsdSkel.Skeleton(skel))
-    pos = np.array([np.array(q.ComputeJointWorldTransforms(UsdGeom.XformCache(Usd.TimeCode(f))))[:, 3, :3]
-                    for f in range(int(stage.GetEndTimeCode()) + 1)])
-    names = list(skel.GetAttribute("usdinteract:jointNames").Get())
-    roles = dict(zip(skel.GetAttribute("usdinteract:roleNames").Get(), skel.GetAttribute("usdinteract:roleJoints").Get(),
-                     strict=True))
-    return pos, names, roles
+    names, roles = skel_joint_roles(actor)
+    return skel_world_positions(stage, actor, range(int(stage.GetEndTimeCode()) + 1)), names, roles
 
 
-def test_soft_constraints_steer_jab_to_head(lib, tmp_path):
+def test_soft_constraints_steer_jab_to_head(lib, builtin_library, stage_copy, tmp_path):
     library, tracks, pats = lib
     best = search_pattern(pats["jab_hit_head"], tracks, library.fps, top_k=1)[0]
-    root = tmp_path / "LIB.usda"
-    write_library(library, root)
+    root = stage_copy(builtin_library)
     write_patches(root, library, [best])
     out = export_patch(root, best.name, tmp_path / "best.usda")
     stage = Usd.Stage.Open(str(out))

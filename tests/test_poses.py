@@ -8,19 +8,14 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 import pytest
+from helpers import BANDAI_ANNOTATIONS
 from scipy.spatial.transform import Rotation
 
-from usdinteract.actions.build import library_from_builtin, library_from_bvh
+from usdinteract.actions.build import library_from_bvh
 from usdinteract.actions.poses import nearest_pose, pose_features, rms_distance
 from usdinteract.motion.clip import MotionClip
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "bandai" / "annotations.toml"
 pytest.importorskip("usdinteract.motion.bvh")
-
-
-@pytest.fixture(scope="module")
-def bandai_lib(bandai_dir: Path):
-    return library_from_bvh(annotations=EXAMPLE)
 
 
 def test_features_ignore_ground_placement(bandai_lib) -> None:
@@ -60,16 +55,16 @@ def test_bandai_standard_poses(bandai_lib) -> None:
 
 
 def test_clustering_is_deterministic(bandai_dir: Path, bandai_lib) -> None:
-    again = library_from_bvh(annotations=EXAMPLE)
+    again = library_from_bvh(annotations=BANDAI_ANNOTATIONS)
     assert [(u.start_pose, u.end_pose) for u in again.units] == [(u.start_pose, u.end_pose) for u in bandai_lib.units]
-    tight = library_from_bvh(annotations=EXAMPLE, pose_threshold=0.03)
+    tight = library_from_bvh(annotations=BANDAI_ANNOTATIONS, pose_threshold=0.03)
     assert len(tight.poses) > len(bandai_lib.poses)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("usdinteract.actions.builtin") is None,
                     reason="built-in library (usdinteract/actions/builtin.py) not written yet")
-def test_builtin_has_two_poses_and_strongly_connected() -> None:
-    lib = library_from_builtin()
+def test_builtin_has_two_poses_and_strongly_connected(builtin_lib) -> None:
+    lib = builtin_lib
     assert len(lib.poses) >= 2
     g = lib.graph()
     assert g.number_of_edges() == len(lib.units)

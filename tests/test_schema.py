@@ -8,9 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from helpers import synthetic_library
 from pxr import Sdf
 
 from usdinteract.usd import schema as S
+from usdinteract.usd.library_io import write_library
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"
 
@@ -72,11 +74,7 @@ def test_import_registers_schema_in_fresh_process() -> None:
 
 
 def test_library_root_lists_fallback_prim_types(tmp_path: Path) -> None:
-    from test_usd_library import make_library
-
-    from usdinteract.usd.library_io import write_library
-
-    root = write_library(make_library(), tmp_path / "LIB.usda")
+    root = write_library(synthetic_library(), tmp_path / "LIB.usda")
     layer = Sdf.Layer.FindOrOpen(str(root))
     fallback = layer.pseudoRoot.GetInfo("fallbackPrimTypes")
     assert set(fallback) == set(S.PRIM_TYPES)

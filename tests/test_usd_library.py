@@ -2,58 +2,18 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd, UsdGeom, UsdSkel
-from scipy.spatial.transform import Rotation
+from helpers import skel_world_positions, synthetic_library
+from pxr import Sdf, Usd, UsdSkel
 
-from usdinteract import ActionUnit, MotionClip, MotionLibrary, Skeleton, StandardPose
-from usdinteract.actions.unit import LaunchParams
+from usdinteract import ActionUnit, MotionLibrary, StandardPose
 from usdinteract.errors import SchemaError
+from usdinteract.motion.bvh import read_bvh
 from usdinteract.usd import library_io
 from usdinteract.usd.library_io import layer_path, read_library, replace_sublayer, write_library
-
-
-# --- a small synthetic library (also used by test_schema / test_check) ------
-def make_skeleton() -> Skeleton:
-    names = ["Hips", "Spine", "Head", "UpperArm_L", "Hand_L", "UpperArm_R", "Hand_R",
-             "UpperLeg_L", "Foot_L", "UpperLeg_R", "Foot_R"]
-    parents = [-1, 0, 1, 1, 3, 1, 5, 0, 7, 0, 9]
-    offsets = [[0, 0.9, 0], [0, 0.3, 0], [0, 0.3, 0], [0.2, 0.2, 0], [0.5, 0, 0], [-0.2, 0.2, 0],
-               [-0.5, 0, 0], [0.1, 0, 0], [0, -0.85, 0], [-0.1, 0, 0], [0, -0.85, 0]]
-    rng = np.random.default_rng(1)
-    rest = Rotation.from_rotvec(rng.normal(0, 0.2, (11, 3))).as_quat()
-    rest[3] *= -1  # a w < 0 rest quaternion must keep its sign through USD
-    return Skeleton(names, np.array(parents), np.array(offsets, float), rest_rotations=rest,
-                    end_sites={2: np.array([0, 0.1, 0]), 4: np.array([0.1, 0, 0])}, name="synth")
-
-
-def make_clip(skel: Skeleton, name: str, nf: int, seed: int) -> MotionClip:
-    rng = np.random.default_rng(seed)
-    t = np.arange(nf)[:, None, None]
-    rv = rng.normal(0, 0.5, (1, skel.num_joints, 3)) * np.sin(t / 7.0 + rng.uniform(0, 6, (1, skel.num_joints, 1)))
-    rots = Rotation.from_rotvec(rv.reshape(-1, 3)).as_quat().reshape(nf, -1, 4)
-    trans = np.tile(skel.offsets, (nf, 1, 1))
-    trans[:, 0] += np.stack([np.linspace(0, 1, nf), 0.05 * np.sin(np.arange(nf)), np.linspace(0, 2, nf)], -1)
-    return MotionClip(name, skel, rots, trans, fps=30.0, source=f"/nowhere/{name}.bvh", meta={"scale": 0.01})
-
-
-def make_library() -> MotionLibrary:
-    skel = make_skeleton()
-    clips = {"take-1:a": make_clip(skel, "take-1:a", 40, 2), "take 2": make_clip(skel, "take 2", 25, 3)}
-    poses = {"stand": StandardPose("stand", np.arange(6, dtype=float) / 8, [("take-1:a", 0), ("take 2", 24)]),
-             "guard": StandardPose("guard", np.ones(6), [("take-1:a", 39)])}
-    units = [
-        ActionUnit("jab-1", "jab", "take-1:a", 0, 20, key_frame=10, effector="Hand_L", start_pose="stand",
-                   end_pose="guard", launch=LaunchParams("Hand_L", 10, 0.75, 0.125, 1.25, np.array([0.5, 1.25, 0.5]))),
-        ActionUnit("walk", "walk", "take-1:a", 20, 39, start_pose="guard", end_pose="stand"),
-        ActionUnit("back", "walk", "take 2", 0, 24, start_pose="stand", end_pose="stand"),
-        ActionUnit("stand", "other", "take 2", 3, 9, start_pose="stand", end_pose="stand"),  # name = a pose's
-    ]
-    return MotionLibrary(clips, units, poses, fps=30.0, name="synthlib")
 
 
 def _same_rotations(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
@@ -101,24 +61,9 @@ def assert_libraries_equal(a: MotionLibrary, b: MotionLibrary) -> None:
         np.testing.assert_allclose(cb.positions, ca.positions, atol=1e-5)
 
 
-def usdskel_world_positions(stage: Usd.Stage, skel_path: str, num_frames: int) -> np.ndarray:
-    """(F, J, 3) joint positions as pxr's own UsdSkel evaluates them (skeleton + prim transforms)."""
-    cache = UsdSkel.Cache()
-    prim = stage.GetPrimAtPath(skel_path)
-    cache.Populate(UsdSkel.Root(prim.GetParent()), Usd.PrimDefaultPredicate)
-    query = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
-    assert query and query.GetAnimQuery()
-    xf = UsdGeom.XformCache()
-    out = np.empty((num_frames, len(query.GetJointOrder()), 3))
-    for f in range(num_frames):
-        xf.SetTime(Usd.TimeCode(f))
-        out[f] = np.array(query.ComputeJointWorldTransforms(xf))[:, 3, :3]
-    return out
-
-
 # --- tests --------------------------------------------------------------------
 def test_synthetic_round_trip(tmp_path: Path) -> None:
-    lib = make_library()
+    lib = synthetic_library()
     root = write_library(lib, tmp_path / "LIB.usda")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["LIB.usda", "LIB_actions.usda", "LIB_motion.usdc"]
     back = read_library(root)
@@ -130,7 +75,7 @@ def test_synthetic_round_trip(tmp_path: Path) -> None:
 
 
 def test_layer_formats_and_relative_sublayers(tmp_path: Path) -> None:
-    root = write_library(make_library(), tmp_path / "LIB.usda")
+    root = write_library(synthetic_library(), tmp_path / "LIB.usda")
     layer = Sdf.Layer.FindOrOpen(str(root))
     assert list(layer.subLayerPaths) == ["./LIB_actions.usda", "./LIB_motion.usdc"]
     assert layer.defaultPrim == "Library"
@@ -149,7 +94,7 @@ def test_layer_formats_and_relative_sublayers(tmp_path: Path) -> None:
 
 
 def test_units_link_animations_and_poses(tmp_path: Path) -> None:
-    lib = make_library()
+    lib = synthetic_library()
     root = write_library(lib, tmp_path / "LIB.usda")
     stage = Usd.Stage.Open(str(root))
     graph = stage.GetPrimAtPath("/Library/Actions")
@@ -167,16 +112,16 @@ def test_units_link_animations_and_poses(tmp_path: Path) -> None:
 
 
 def test_usdskel_matches_fk_synthetic(tmp_path: Path) -> None:
-    lib = make_library()
+    lib = synthetic_library()
     root = write_library(lib, tmp_path / "LIB.usda")
     stage = Usd.Stage.Open(str(root))
     clip = lib.clips["take-1:a"]
-    got = usdskel_world_positions(stage, "/Library/Motion/take_1_a/Skel", clip.num_frames)
+    got = skel_world_positions(stage, stage.GetPrimAtPath("/Library/Motion/take_1_a/Skel"), range(clip.num_frames))
     assert np.abs(got - clip.positions).max() < 1e-3
 
 
 def test_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    lib = make_library()
+    lib = synthetic_library()
     calls = []
 
     def boom(layer, path):
@@ -199,7 +144,7 @@ def test_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 
 def test_replace_sublayer_keeps_motion(tmp_path: Path) -> None:
-    root = write_library(make_library(), tmp_path / "LIB.usda")
+    root = write_library(synthetic_library(), tmp_path / "LIB.usda")
     motion = layer_path(root, "motion")
     before = (motion.read_bytes(), motion.stat().st_mtime_ns)
     patches = Sdf.Layer.CreateAnonymous(".usda")
@@ -232,20 +177,7 @@ def test_stage_without_schema_raises(tmp_path: Path) -> None:
 
 
 # --- real mocap ----------------------------------------------------------------
-def _read_bvh():
-    """usdinteract.motion.bvh is written concurrently; give it a moment to land."""
-    for _ in range(60):
-        try:
-            from usdinteract.motion.bvh import read_bvh
-
-            return read_bvh
-        except ImportError:
-            time.sleep(1.0)
-    pytest.skip("usdinteract.motion.bvh not available")
-
-
 def test_bandai_round_trip_and_usdskel_fk(bandai_dir: Path, tmp_path: Path) -> None:
-    read_bvh = _read_bvh()
     clips = {}
     for f in sorted(bandai_dir.glob("*.bvh")):
         c = read_bvh(f)
@@ -263,6 +195,6 @@ def test_bandai_round_trip_and_usdskel_fk(bandai_dir: Path, tmp_path: Path) -> N
     for child in stage.GetPrimAtPath("/Library/Motion").GetChildren():
         name = child.GetChild("Skel").GetChild("Anim").GetAttribute("usdinteract:clipName").Get()
         clip = clips[name]
-        got = usdskel_world_positions(stage, str(child.GetPath()) + "/Skel", clip.num_frames)
+        got = skel_world_positions(stage, child.GetChild("Skel"), range(clip.num_frames))
         worst = max(worst, float(np.abs(got - clip.positions).max()))
     assert worst < 1e-3, f"UsdSkel vs FK differ by {worst * 1000:.3f} mm"
