@@ -7,12 +7,11 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from helpers import assert_one_line_error, copy_stage
 
 from usdinteract import api
 from usdinteract.cli import main
 from usdinteract.errors import UsdInteractError
-
-ROOT = Path(__file__).resolve().parents[1]
 
 PATTERNS = """
 [defaults]
@@ -35,49 +34,46 @@ name = "jab_avoid"
 sequence = [[1, "jab"], [2, "avoid"]]
 """
 
-def _run(*args: str) -> tuple[int, str, str]:
-    res = CliRunner().invoke(main, [str(a) for a in args])
+def _invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def _run(*args) -> tuple[int, str, str]:
+    res = _invoke(*args)
     return res.exit_code, res.stdout, res.stderr
 
 
 @pytest.fixture(scope="module")
-def lib(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("pipeline")
-    path = d / "LIB.usda"
-    assert _run("library", "build", "--builtin", "-o", path)[0] == 0
-    (d / "patterns.toml").write_text(PATTERNS)
-    code, out, err = _run("patches", "build", path, "--patterns", d / "patterns.toml", "--workers", "1")
-    assert code == 0, err
-    return path
+def connected(build_once, builtin_library) -> Path:
+    """The built-in library, the patches of PATTERNS by `patches build` and the table by `connect` (read-only)."""
+    def build(d: Path) -> None:
+        path = copy_stage(builtin_library, d)
+        (d / "patterns.toml").write_text(PATTERNS)
+        code, out, err = _run("patches", "build", path, "--patterns", d / "patterns.toml", "--workers", "1")
+        assert code == 0, err
+        code, out, err = _run("connect", path)
+        assert code == 0, err
+        assert "entries" in out
+
+    return build_once("cli-pipeline", build) / "LIB.usda"
 
 
-@pytest.fixture(scope="module")
-def connected(lib: Path) -> Path:
-    code, out, err = _run("connect", lib)
-    assert code == 0, err
-    assert "entries" in out
-    return lib
-
-
-def test_compose_needs_a_connectivity_table(lib: Path, tmp_path: Path) -> None:
-    # a copy of the library without the connectivity layer
-    bare = tmp_path / "bare" / "LIB.usda"
-    assert _run("library", "build", "--builtin", "-o", bare)[0] == 0
+def test_compose_needs_a_connectivity_table(builtin_library: Path, tmp_path: Path) -> None:
+    bare = builtin_library   # motion and actions layers only
     out_file = tmp_path / "scene" / "SCENE.usda"
-    code, _out, err = _run("compose", bare, "-o", out_file, "--characters", "4", "--seconds", "2")
-    assert code == 1
-    assert "patches build" in err and str(bare) in err and "Traceback" not in err
+    res = _invoke("compose", bare, "-o", out_file, "--characters", "4", "--seconds", "2")
+    assert_one_line_error(res, "patches build", str(bare))
     assert not out_file.exists()
 
 
-def test_connect_tolerances_change_the_table(connected: Path) -> None:
-    loose = api.connect(connected, r_tolerance=0.3, angle_tolerance=30.0, progress=False)
-    tight = api.connect(connected, r_tolerance=0.05, angle_tolerance=5.0, progress=False)
+def test_connect_tolerances_change_the_table(connected: Path, stage_copy) -> None:
+    lib = stage_copy(connected)
+    loose = api.connect(lib, r_tolerance=0.3, angle_tolerance=30.0, progress=False)
+    tight = api.connect(lib, r_tolerance=0.05, angle_tolerance=5.0, progress=False)
     assert tight["entries"] < loose["entries"]
-    data = json.loads(_run("info", connected, "--json")[1])
+    data = json.loads(_run("info", lib, "--json")[1])
     assert data["connectivity"]["entries"] == tight["entries"]      # the last connect replaced the layer
     assert data["patches"]["count"] == 8
-    api.connect(connected, progress=False)
 
 
 def test_compose_and_scene_info(connected: Path, tmp_path: Path) -> None:
@@ -99,9 +95,8 @@ def test_compose_and_scene_info(connected: Path, tmp_path: Path) -> None:
 
 
 def test_prefer_unknown_action_lists_labels(connected: Path, tmp_path: Path) -> None:
-    code, _out, err = _run("compose", connected, "-o", tmp_path / "S.usda", "--prefer", "uppercut=2")
-    assert code == 1
-    assert "uppercut" in err and "high_kick" in err and "Traceback" not in err
+    assert_one_line_error(_invoke("compose", connected, "-o", tmp_path / "S.usda", "--prefer", "uppercut=2"),
+                          "uppercut", "high_kick")
     assert not (tmp_path / "S.usda").exists()
 
 
@@ -115,8 +110,7 @@ def test_prefer_schedule_parses() -> None:
 
 
 def test_compose_output_must_be_usda(connected: Path, tmp_path: Path) -> None:
-    code, _out, err = _run("compose", connected, "-o", tmp_path / "scene.usdc")
-    assert code == 1 and ".usda" in err
+    assert_one_line_error(_invoke("compose", connected, "-o", tmp_path / "scene.usdc"), ".usda")
     assert list(tmp_path.iterdir()) == []
 
 

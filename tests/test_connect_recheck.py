@@ -6,9 +6,11 @@ project's writers and read back (``read_library``, ``read_patches``,
 500 non-entries, both patches are re-placed from the stored data and the
 seed's TEMPORAL CONCATENATION / SPATIAL COMBINATION are re-tested.
 
-Two libraries: the built-in one with every pattern of its example file, and
-(when the mocap is present) a Bandai one with a few patterns at coarse
-sampling, both checked on all six temporal and five spatial disjuncts.
+Two libraries: the built-in one with every pattern of its example file (the
+suite's shared ``builtin_connected`` stage: its table is ``build_connectivity``
+of the in-memory patches), and (when the mocap is present) a Bandai one with a
+few patterns at coarse sampling (its table built from the stage by
+``api.connect``), both checked on all six temporal and five spatial disjuncts.
 
 ``usdinteract.connect`` only builds the table under test; the re-check uses
 nothing from it (nor the patch search's chaining, scheduling or capsule
@@ -35,15 +37,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import BANDAI_PATTERNS_FILE
 
-from usdinteract.actions.build import library_from_builtin
-from usdinteract.connect import connect
+from usdinteract import api
 from usdinteract.patches import generate_patches, read_patterns
 from usdinteract.usd.connectivity_io import read_connectivity
 from usdinteract.usd.library_io import read_library, write_library
 from usdinteract.usd.patches_io import read_patches, write_patches
 
-ROOT = Path(__file__).resolve().parents[1]
 THR = 2 * 0.11 + 0.02      # two torso radii + the collision margin (DESIGN: torso capsules, COLLISION)
 N_ENTRIES = N_NON = 500
 MIN_PER_CASE = 25          # every (kind, case) present gets at least this many sampled entries (or all it has)
@@ -355,14 +356,9 @@ def sample_non_entries(world: World, rng, n_total: int = N_NON):
 
 
 # --- fixtures ------------------------------------------------------------------------------------
-def written_world(lib, patches, root: Path) -> tuple[World, dict]:
-    """Write library, patches and connectivity layer; read all three back; re-place the patches."""
+def read_back_world(root: Path) -> tuple[World, dict]:
+    """Read library, patches and connectivity layer back from the stage; re-place the patches."""
     timings = {}
-    t0 = time.perf_counter()
-    write_library(lib, root)
-    write_patches(root, lib, patches)
-    connect(root, progress=False)
-    timings["write + connect"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     back_lib = read_library(root)
     back_patches = read_patches(root)
@@ -374,13 +370,14 @@ def written_world(lib, patches, root: Path) -> tuple[World, dict]:
     return w, timings
 
 
-def builtin_library_world(root: Path) -> tuple[World, dict]:
+def written_world(lib, patches, root: Path) -> tuple[World, dict]:
+    """Write library and patches, build the table from the stage (``api.connect``); read all three back."""
     t0 = time.perf_counter()
-    lib = library_from_builtin()
-    pats = read_patterns(ROOT / "examples" / "builtin" / "patterns.toml", set(lib.labels()))
-    patches = generate_patches(lib, pats, workers=2, progress=False)
-    took = {"library + patches": time.perf_counter() - t0}
-    w, timings = written_world(lib, patches, root)
+    write_library(lib, root)
+    write_patches(root, lib, patches)
+    api.connect(root, progress=False)
+    took = {"write + connect": time.perf_counter() - t0}
+    w, timings = read_back_world(root)
     return w, {**took, **timings}
 
 
@@ -391,13 +388,9 @@ BANDAI_PATTERNS = ("jab_step_back", "high_kick_step_back", "bow_greeting", "call
 BANDAI_RANGES = {"r": (-0.2, 0.2, 3), "theta1": (-0.3, 0.3, 3), "theta2": (-0.3, 0.3, 3), "delay": (-0.2, 0.2, 3)}
 
 
-def bandai_library_world(root: Path) -> tuple[World, dict]:
-    from usdinteract.actions.build import library_from_bvh
-
-    t0 = time.perf_counter()
-    lib = library_from_bvh(annotations=ROOT / "examples" / "bandai" / "annotations.toml")
-    took = {"library": time.perf_counter() - t0}
-    by_name = {p.name: p for p in read_patterns(ROOT / "examples" / "bandai" / "patterns.toml", set(lib.labels()))}
+def bandai_library_world(lib, root: Path) -> tuple[World, dict]:
+    took = {}
+    by_name = {p.name: p for p in read_patterns(BANDAI_PATTERNS_FILE, set(lib.labels()))}
     pats = [dataclasses.replace(by_name[n], ranges=BANDAI_RANGES, top_k=4) for n in BANDAI_PATTERNS]
     for n in ("bow_greeting", "call_respond"):
         for side, bearing in (("left", -np.pi / 2), ("right", np.pi / 2)):
@@ -412,12 +405,12 @@ def bandai_library_world(root: Path) -> tuple[World, dict]:
 
 @pytest.fixture(scope="module", params=["builtin", "bandai"])
 def world(request, tmp_path_factory):
-    root = tmp_path_factory.mktemp(f"recheck_{request.param}") / "LIB.usda"
     if request.param == "bandai":
-        request.getfixturevalue("bandai_dir")
-        w, timings = bandai_library_world(root)
+        root = tmp_path_factory.mktemp("recheck_bandai") / "LIB.usda"
+        w, timings = bandai_library_world(request.getfixturevalue("bandai_lib"), root)
     else:
-        w, timings = builtin_library_world(root)
+        # the shared built-in stage: every pattern's patches, the table build_connectivity made of them
+        w, timings = read_back_world(request.getfixturevalue("builtin_connected"))
     print(f"{request.param}: {len(w.patches)} patches, {len(w.table)} entries;",
           ", ".join(f"{k} {v:.2f} s" for k, v in timings.items()))
     return request.param, w

@@ -6,29 +6,36 @@ import hashlib
 
 import numpy as np
 import pytest
+from helpers import copy_stage
 from pxr import Sdf, Vt
 
-from usdinteract.actions.build import library_from_builtin
 from usdinteract.connect.build import build_connectivity
-from usdinteract.patches import generate_patches, read_patterns
 from usdinteract.usd.connectivity_io import CONNECTIVITY, read_connectivity, write_connectivity
-from usdinteract.usd.library_io import layer_path, write_library
+from usdinteract.usd.library_io import layer_path
 from usdinteract.usd.patches_io import write_patches
 from usdinteract.usd.validate import check_stage
 
 FIELDS = ("kind", "source", "target", "case", "character_map", "time_offset", "placement")
 
 
+KEEP = ("jab_hit_head", "jab_avoid", "straight_dodge", "straight_knockdown", "dodge_counter")
+
+
 @pytest.fixture(scope="module")
-def stage_dir(tmp_path_factory):
-    lib = library_from_builtin()
-    keep = {"jab_hit_head", "jab_avoid", "straight_dodge", "straight_knockdown", "dodge_counter"}
-    pats = [p for p in read_patterns("examples/builtin/patterns.toml", set(lib.labels())) if p.name in keep]
-    patches = generate_patches(lib, pats, workers=1, progress=False)
-    root = tmp_path_factory.mktemp("conn") / "LIB.usda"
-    write_library(lib, root)
-    write_patches(root, lib, patches)
-    return root, lib, patches
+def patched(build_once, builtin_library, builtin_lib, builtin_patches):
+    """The built-in library with the patches of five patterns (read-only; each test changes a copy)."""
+    patches = [p for p in builtin_patches if p.pattern in KEEP]
+
+    def build(d):
+        write_patches(copy_stage(builtin_library, d), builtin_lib, patches)
+
+    return build_once("connect-usd-patched", build) / "LIB.usda", builtin_lib, patches
+
+
+@pytest.fixture
+def stage_dir(patched, stage_copy):
+    root, lib, patches = patched
+    return stage_copy(root), lib, patches
 
 
 def _digest(p):

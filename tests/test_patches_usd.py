@@ -7,45 +7,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd, UsdGeom, UsdSkel
+from helpers import (
+    TORSO_RADIUS,
+    assert_valid_stage,
+    copy_stage,
+    segment_distance,
+    skel_joint_roles,
+    skel_world_positions,
+)
+from pxr import Sdf, Usd, UsdGeom
 
 from usdinteract import api
-from usdinteract.actions.build import library_from_builtin
-from usdinteract.usd.library_io import layer_path, write_library
+from usdinteract.usd.library_io import layer_path
 from usdinteract.usd.patches_io import anim_layer_path, export_patch, read_patches
 from usdinteract.usd.validate import check_stage, has_errors
-
-ROOT = Path(__file__).resolve().parents[1]
-PATTERNS = ROOT / "examples" / "builtin" / "patterns.toml"
-TORSO_R = 0.11
-
-
-def seg_dist(p1, q1, p2, q2, n: int = 201) -> np.ndarray:
-    """Per-frame distance between segments (F, 3): exact point-segment distance over a dense sampling of 1."""
-    s = np.linspace(0, 1, n)[None, :, None]
-    pts = p1[:, None] + (q1 - p1)[:, None] * s                         # (F, n, 3)
-    d = (q2 - p2)[:, None]
-    t = np.clip(np.sum((pts - p2[:, None]) * d, -1) / np.maximum(np.sum(d * d, -1), 1e-12), 0, 1)[..., None]
-    return np.min(np.linalg.norm(pts - (p2[:, None] + d * t), axis=-1), axis=1)
 
 
 def skel_world(stage: Usd.Stage, actor: Usd.Prim) -> tuple[np.ndarray, list[str], dict[str, int]]:
     """(F, J, 3) joint world positions of the actor's Skeleton via UsdSkel, joint names, roles."""
-    skel_prim = next(p for p in Usd.PrimRange(actor) if p.IsA(UsdSkel.Skeleton))
-    root = next(p for p in Usd.PrimRange(actor) if p.IsA(UsdSkel.Root))
-    cache = UsdSkel.Cache()
-    cache.Populate(UsdSkel.Root(root), Usd.PrimDefaultPredicate)
-    query = cache.GetSkelQuery(UsdSkel.Skeleton(skel_prim))
-    start, end = int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode())
-    pos = []
-    for f in range(start, end + 1):
-        xf = UsdGeom.XformCache(Usd.TimeCode(f))
-        m = np.array(query.ComputeJointWorldTransforms(xf))
-        pos.append(m[:, 3, :3])
-    names = list(skel_prim.GetAttribute("usdinteract:jointNames").Get())
-    roles = dict(zip(skel_prim.GetAttribute("usdinteract:roleNames").Get(),
-                     skel_prim.GetAttribute("usdinteract:roleJoints").Get(), strict=True))
-    return np.array(pos), names, roles
+    names, roles = skel_joint_roles(actor)
+    return skel_world_positions(stage, actor), names, roles
 
 
 def played_units(stage: Usd.Stage, actor: Usd.Prim) -> list[tuple[Usd.Prim, float]]:
@@ -57,15 +38,14 @@ def played_units(stage: Usd.Stage, actor: Usd.Prim) -> list[tuple[Usd.Prim, floa
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    d = tmp_path_factory.mktemp("patches_usd")
-    root = d / "LIB.usda"
-    write_library(library_from_builtin(), root)
-    patches = api.build_patches(root, PATTERNS, workers=1, progress=False)
-    exported = {}
-    for p in patches:
-        exported[p.name] = export_patch(root, p.name, d / "export" / f"{p.name}.usda")
-    return root, patches, exported
+def built(build_once, builtin_patched, builtin_patches):
+    """The built-in patches stage, its patches, and every patch exported (read-only, built once per run)."""
+    def build(d: Path) -> None:
+        for p in builtin_patches:
+            export_patch(builtin_patched, p.name, d / f"{p.name}.usda")
+
+    d = build_once("builtin-exports", build)
+    return builtin_patched, builtin_patches, {p.name: d / f"{p.name}.usda" for p in builtin_patches}
 
 
 def test_every_exported_patch_is_penetration_free_and_in_order(built):
@@ -82,9 +62,9 @@ def test_every_exported_patch_is_penetration_free_and_in_order(built):
         world = [skel_world(stage, a) for a in actors]
         (pa, _, ra), (pb, _, rb) = world
         assert pa.shape[0] == pb.shape[0] == round(p.duration * 30) + 1
-        gap = seg_dist(pa[:, ra["hips"]], pa[:, ra["neck"]], pb[:, rb["hips"]], pb[:, rb["neck"]])
+        gap = segment_distance(pa[:, ra["hips"]], pa[:, ra["neck"]], pb[:, rb["hips"]], pb[:, rb["neck"]])
         min_gap = min(min_gap, float(gap.min()))
-        assert gap.min() >= 2 * TORSO_R - 1e-3, (p.name, int(gap.argmin()), float(gap.min()))
+        assert gap.min() >= 2 * TORSO_RADIUS - 1e-3, (p.name, int(gap.argmin()), float(gap.min()))
         # the actions start in the pattern's order
         played = {c: played_units(stage, a) for c, a in zip((1, 2), actors, strict=True)}
         count = {1: 0, 2: 0}
@@ -122,16 +102,16 @@ def test_read_patches_round_trip(built):
 
 def test_check_library_and_exports_zero_errors(built):
     root, patches, exported = built
-    assert check_stage(root) == []
+    assert_valid_stage(root, warnings=False)
     for p in patches[::5]:
-        assert check_stage(exported[p.name]) == [], p.name
+        assert_valid_stage(exported[p.name], warnings=False)
 
 
 def test_check_catches_broken_patch_order(built, tmp_path):
     root, patches, exported = built
     p = next(p for p in patches if p.actors[1].start_times[0] > 0)  # character 2 starts after character 1
     out = tmp_path / "broken.usda"
-    shutil.copy(exported[p.name], out)
+    shutil.copyfile(exported[p.name], out)
     layer = Sdf.Layer.FindOrOpen(str(out))
     spec = layer.GetPrimAtPath(f"/{p.name}/Actor2").attributes["unitStartTimes"]
     spec.default = [-1.0] + list(spec.default)[1:]
@@ -143,9 +123,8 @@ def test_check_catches_broken_patch_order(built, tmp_path):
 
 def test_rebuild_replaces_only_patch_layers(built, tmp_path):
     root, _, _ = built
-    d = tmp_path / "lib"
-    shutil.copytree(root.parent, d, ignore=shutil.ignore_patterns("export"))
-    lib = d / root.name
+    lib = copy_stage(root, tmp_path / "lib")
+    d = lib.parent
     small = tmp_path / "small.toml"  # a different, smaller set: the rebuild must replace the patch layers
     small.write_text('[[pattern]]\nname = "a"\nsequence = ["1:jab", "2:hit_head"]\n'
                      '[[pattern]]\nname = "b"\nsequence = ["1:straight", "2:dodge"]\n')

@@ -1,4 +1,5 @@
-"""Bad patterns files: one clear line naming the file (and place), via the API and the CLI; library untouched."""
+"""Bad patterns files: one clear line naming the file (and place), via the API and the CLI (in process for every
+case, one real process); library untouched."""
 
 from __future__ import annotations
 
@@ -7,11 +8,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
+from helpers import assert_one_line_error
 
 from usdinteract import api
-from usdinteract.actions.build import library_from_builtin
+from usdinteract.cli import main
 from usdinteract.patches import PatternError
-from usdinteract.usd.library_io import write_library
 
 CASES = {
     "unknown_label": ('[[pattern]]\nname = "p"\nsequence = [[1, "jab"],\n  [2, "uppercut"]]\n',
@@ -26,11 +28,9 @@ CASES = {
 
 
 @pytest.fixture(scope="module")
-def library(tmp_path_factory):
-    d = tmp_path_factory.mktemp("patterns_lib")
-    root = d / "LIB.usda"
-    write_library(library_from_builtin(), root)
-    return root
+def library(builtin_library):
+    # read only: every case must fail before anything is written (the snapshots check it)
+    return builtin_library
 
 
 def _snapshot(d: Path) -> dict[str, bytes]:
@@ -58,12 +58,20 @@ def test_bad_patterns_file_cli(case, library, tmp_path):
     f = tmp_path / f"{case}.toml"
     f.write_text(text)
     before = _snapshot(library.parent)
+    res = CliRunner().invoke(main, ["patches", "build", str(library), "--patterns", str(f), "--workers", "1"])
+    line = assert_one_line_error(res, *needles)
+    assert line.startswith(f"usdinteract: error: {f}{loc}"), line
+    assert _snapshot(library.parent) == before
+
+
+def test_bad_patterns_file_real_process(library, tmp_path):
+    """The same one line and exit status from a real ``python -m usdinteract.cli`` process."""
+    text, loc, needles = CASES["unknown_label"]
+    f = tmp_path / "unknown_label.toml"
+    f.write_text(text)
+    before = _snapshot(library.parent)
     res = subprocess.run([sys.executable, "-m", "usdinteract.cli", "patches", "build", str(library),
                           "--patterns", str(f), "--workers", "1"], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 1, res.stderr
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
-    assert lines[0].startswith(f"usdinteract: error: {f}{loc}"), lines[0]
-    for n in needles:
-        assert n in lines[0]
+    line = assert_one_line_error(res, *needles)
+    assert line.startswith(f"usdinteract: error: {f}{loc}"), line
     assert _snapshot(library.parent) == before
