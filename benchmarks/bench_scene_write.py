@@ -7,10 +7,11 @@ For each N (100, 300, 1,000), in a fresh subprocess so that peak RSS is per
 size: the built-in library, its patches (examples/builtin/patterns.toml) and
 connectivity table (``prep_s``); ``compose`` on a square arena of about
 4 m^2 per character (``compose.composer.default_arena``: the density stays constant as N
-grows), seed 0; then ``write_scene`` of the reused (value clip) form. Reported:
-wall time of compose and of write (``write_s``: planning + authoring + saving
-the reused form; ``baked_size_s``: measuring the baked form, which
-``write_scene`` writes in full up to 200,000 character-frames and
+grows), seed 0; then ``write_scene`` of the reused (value clip) form, asked to
+measure the baked form too (``measure_other_form=True``; production writes skip
+it). Reported: wall time of compose and of write (``write_s``: planning +
+authoring + saving the reused form; ``baked_size_s``: measuring the baked
+form, which ``write_scene`` writes in full up to 200,000 character-frames and
 extrapolates above from a written subset, ``baked_size_method``), peak RSS
 after composing, after writing and at the end (the floor bakes
 its characters in memory), the bytes of both forms, and the floor.
@@ -108,7 +109,7 @@ def run_one(n: int, seconds: float) -> dict:
     rss_compose = _rss_mib()
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        rep = write_scene(scene, lib, Path(d) / "SCENE.usda")
+        rep = write_scene(scene, lib, Path(d) / "SCENE.usda", measure_other_form=True)
         t_write_call = time.perf_counter() - t0
         rss_write = _rss_mib()
         k = min(len(scene.characters), FLOOR_CHARS)

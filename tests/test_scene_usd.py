@@ -132,14 +132,22 @@ def test_reused_form_is_smaller_for_long_shots(lib, tmp_path):
         ch, _ = _chain(lib, f"c{i}", units, 0, 2.0 * i, 0.0, 0.3 * i)
         chars.append(ch)
     scene = Scene(fps=30.0, frames=900, characters=chars, events=[])
-    rep = write_scene(scene, lib, tmp_path / "SCENE.usda")
+    rep = write_scene(scene, lib, tmp_path / "SCENE.usda", measure_other_form=True)
     assert rep.baked_size_method == "written"
     print(f"reused {rep.bytes_reused} B, baked {rep.bytes_baked} B, ratio {rep.size_ratio:.1f}")
-    assert rep.bytes_reused == sum(p.stat().st_size for p in layer_files(rep.root))
+    assert rep.bytes_reused == rep.bytes_written == sum(p.stat().st_size for p in layer_files(rep.root))
     assert rep.size_ratio > 5.0
+    assert rep.size_summary().startswith(f"{rep.bytes_reused / 1e6:.2f} MB reused vs ")
     # The extrapolated estimate agrees with the written baked size.
-    est = write_scene(scene, lib, tmp_path / "b" / "SCENE.usda", baked_size="extrapolate")
+    est = write_scene(scene, lib, tmp_path / "b" / "SCENE.usda", baked_size="extrapolate", measure_other_form=True)
     assert abs(est.bytes_baked - rep.bytes_baked) / rep.bytes_baked < 0.02
+    # Unless asked, the other form is not built: its size is unknown, the written layers are the same.
+    plain = write_scene(scene, lib, tmp_path / "c" / "SCENE.usda")
+    assert plain.bytes_baked is None and plain.baked_size_method is None and plain.size_ratio is None
+    assert plain.bytes_reused == rep.bytes_reused and plain.seconds_other_form < rep.seconds_other_form
+    assert plain.size_summary() == f"{rep.bytes_reused / 1e6:.2f} MB reused"
+    assert ({p.name: p.read_bytes() for p in layer_files(plain.root)}
+            == {p.name: p.read_bytes() for p in layer_files(rep.root)})
 
 
 def test_layers_are_byte_identical_on_rewrite(lib, lib_stage, written, tmp_path):
@@ -239,6 +247,8 @@ def test_junction_pop_gets_a_blend_clip(lib, tmp_path):
     rep_r = write_scene(scene, lib, tmp_path / "r" / "SCENE.usda")
     rep_b = write_scene(scene, lib, tmp_path / "b" / "SCENE.usda", reuse=False)
     assert rep_r.blends == 1 and rep_r.max_junction_jump > 0.05
+    assert rep_b.bytes_reused is None and rep_b.baked_size_method == "written"  # the baked form, as written
+    assert rep_b.size_summary() == f"{rep_b.bytes_baked / 1e6:.2f} MB baked"
     assert rep_r.max_junction_jump_blended < 0.25 * rep_r.max_junction_jump
     pr, pb = read_scene_characters(rep_r.root)["a"], read_scene_characters(rep_b.root)["a"]
     assert np.abs(pr - pb).max() < 1e-3

@@ -416,7 +416,7 @@ def demo(output: str | Path = "demo_out", *, characters: int = 50, seconds: floa
     (out / "scene_info.json").write_text(json.dumps(sdata, indent=2))
     echo(f"{sdata['characters']} characters, {sdata['events']} events, "
          f"{100 * sdata['interaction_share']:.1f} % of character-time in interactions; "
-         f"{res.report.bytes_reused / 1e6:.2f} MB (baked form {res.report.bytes_baked / 1e6:.2f} MB)")
+         f"{res.report.size_summary()}")
     summary["scene"] = str(scene_path)
     _check(scene_path)
 

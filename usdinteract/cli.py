@@ -250,8 +250,7 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
     click.echo(f"composed {len(sc.characters)} characters x {sc.frames} frames: {len(sc.events)} events ("
                + ", ".join(f"{k} {n}" for k, n in sorted(joins.items())) + ")")
     form = "reused (value clips)" if r.reuse else "baked"
-    click.echo(f"wrote {r.root} [{form}]: {r.bytes_reused / 1e6:.2f} MB reused vs {r.bytes_baked / 1e6:.2f} MB "
-               f"baked ({r.baked_size_method})")
+    click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
     for kind, path in r.layers.items():
         click.echo(f"  {kind:<15} {path}")
 

@@ -90,16 +90,18 @@ def scene_layer_path(root: str | Path, kind: str) -> Path:
 
 @dataclass
 class SceneWriteReport:
-    """What :func:`write_scene` wrote and what the other form would weigh.
+    """What :func:`write_scene` wrote, and what the other form would weigh when that was measured.
 
     ``bytes_reused`` / ``bytes_baked`` are the total bytes of every layer of
-    each form; ``baked_size_method`` says how the baked figure was obtained
-    ("written" or "extrapolated from k characters": the baked animation layer
-    of the first k characters written to a temp dir, scaled by N/k, plus the
-    other baked layers written in full). Junction jumps are the largest joint
-    world displacement across a unit change before / after blending (m).
-    ``seconds`` is planning + writing this form, ``seconds_other_form`` the
-    size measurement of the other one.
+    each form; the form not written is None unless ``write_scene`` was asked
+    to measure it. ``baked_size_method`` says how the baked figure was
+    obtained ("written" or "extrapolated from k characters": the baked
+    animation layer of the first k characters written to a temp dir, scaled
+    by N/k, plus the other baked layers written in full; None when not
+    measured). Junction jumps are the largest joint world displacement across
+    a unit change before / after blending (m). ``seconds`` is planning +
+    writing this form, ``seconds_other_form`` the size measurement of the
+    other one (0 when not measured).
     """
 
     root: Path
@@ -111,9 +113,9 @@ class SceneWriteReport:
     units: int
     blends: int
     events: int
-    bytes_reused: int
-    bytes_baked: int
-    baked_size_method: str
+    bytes_reused: int | None
+    bytes_baked: int | None
+    baked_size_method: str | None
     max_junction_jump: float
     max_junction_jump_blended: float
     seconds: float
@@ -121,9 +123,29 @@ class SceneWriteReport:
     layer_bytes: dict[str, int] = field(default_factory=dict)
 
     @property
-    def size_ratio(self) -> float:
-        """Baked bytes over reused bytes."""
+    def bytes_written(self) -> int:
+        """Total bytes of the layers written."""
+        return sum(self.layer_bytes.values())
+
+    @property
+    def size_ratio(self) -> float | None:
+        """Baked bytes over reused bytes (None when the other form was not measured)."""
+        if self.bytes_reused is None or self.bytes_baked is None:
+            return None
         return self.bytes_baked / max(self.bytes_reused, 1)
+
+    def size_summary(self) -> str:
+        """The written form's size, then the other form's if it was measured: "1.78 MB reused vs 11.53 MB baked"."""
+        if self.reuse:
+            form, other, other_bytes = "reused", "baked", self.bytes_baked
+        else:
+            form, other, other_bytes = "baked", "reused", self.bytes_reused
+        text = f"{self.bytes_written / 1e6:.2f} MB {form}"
+        if other_bytes is not None:
+            text += f" vs {other_bytes / 1e6:.2f} MB {other}"
+            if self.reuse:  # the reused form, when measured, is always written in full
+                text += f" ({self.baked_size_method})"
+        return text
 
 
 # --- the body asset -------------------------------------------------------------
@@ -419,13 +441,16 @@ def write_scene(
     blend_frames: int = 6,
     blend_tolerance: float = 0.01,
     baked_size: str = "auto",
+    measure_other_form: bool = False,
 ) -> SceneWriteReport:
     """Write ``scene`` as a layered USD stage rooted at ``path`` (``SCENE.usda``), atomically.
 
     ``library_path`` (default ``scene.library`` when that file exists) is the
-    library stage whose patches the events target. ``baked_size`` is "auto",
-    "write" or "extrapolate" (how the baked form's size is measured when
-    writing the reused form). Same inputs give byte-identical layers.
+    library stage whose patches the events target. ``measure_other_form``
+    also builds the form not written (in a temp dir) to report its size;
+    ``baked_size`` is then "auto", "write" or "extrapolate" (how the baked
+    form's size is measured when writing the reused form). Same inputs give
+    byte-identical layers.
     """
     t_start = time.perf_counter()
     root = Path(path)
@@ -460,7 +485,9 @@ def write_scene(
     sizes = {kind: p.stat().st_size for kind, p in targets.items()}
     del layers  # saved: free them before the other form is built for its size
     t_written = time.perf_counter() - t_start
-    other, method = _other_form_bytes(root, scene, plan, reuse, lib_file, baked_size)
+    other, method = None, None
+    if measure_other_form:
+        other, method = _other_form_bytes(root, scene, plan, reuse, lib_file, baked_size)
     written = sum(sizes.values())
     return SceneWriteReport(
         root=root, layers=targets, reuse=reuse, characters=len(plan.characters), frames=int(scene.frames),
