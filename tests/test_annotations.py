@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from helpers import BANDAI_ANNOTATIONS
 
 from usdinteract.actions.annotations import (
     Annotations,
@@ -15,8 +16,6 @@ from usdinteract.actions.annotations import (
     write_annotations,
 )
 from usdinteract.errors import AnnotationError
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "bandai" / "annotations.toml"
 
 
 def _line_of(text: str, needle: str, nth: int = 1) -> int:
@@ -122,9 +121,9 @@ def test_load_maps_frames_to_library_rate(tmp_path: Path, bandai_dir: Path) -> N
 
 
 def test_example_file_loads(bandai_dir: Path) -> None:
-    ann = read_annotations(EXAMPLE)
+    ann = read_annotations(BANDAI_ANNOTATIONS)
     assert len(ann.clips) == 22 and all(c.file.is_file() for c in ann.clips)
-    clips, units = load_annotated_clips(EXAMPLE)
+    clips, units = load_annotated_clips(BANDAI_ANNOTATIONS)
     jabs = [u for u in units if u.label == "jab"]
     assert [u.key_frame for u in jabs] == [30, 71, 114, 156, 199]
     assert all(u.effector == "l_hand" for u in jabs)

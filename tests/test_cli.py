@@ -9,11 +9,9 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from helpers import DATA
+from helpers import BANDAI_ANNOTATIONS, DATA, assert_one_line_error
 
 from usdinteract.cli import main
-
-ROOT = Path(__file__).resolve().parents[1]
 
 # tests/data/bvh/cli_malformed: a five-joint file (MOTION on line 36, frames on lines 39 to 41) broken in one way
 # each, and the 1-based line its error must name (None: any line).
@@ -36,11 +34,7 @@ def test_malformed_bvh_one_line_error_and_no_output(tmp_path: Path, case: str) -
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     res = CliRunner().invoke(main, ["library", "build", "--bvh", str(bvh), "--auto", "-o", str(out_dir / "LIB.usda")])
-    assert res.exit_code == 1, res.output
-    err = res.stderr.strip()
-    assert len(err.splitlines()) == 1, err
-    assert "Traceback" not in res.output
-    assert str(bvh) in err
+    err = assert_one_line_error(res, str(bvh))
     if line is not None:
         assert f"{bvh}:{line}:" in err, err
     else:
@@ -53,9 +47,8 @@ def test_malformed_bvh_real_process_exit(tmp_path: Path) -> None:
     out = tmp_path / "LIB.usda"
     proc = subprocess.run([sys.executable, "-m", "usdinteract.cli", "library", "build", "--bvh", str(bvh), "--auto",
                            "-o", str(out)], capture_output=True, text=True)
-    assert proc.returncode == 1
+    assert_one_line_error(proc)
     assert proc.stdout == ""
-    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
     assert not out.exists() and not any(p.name.startswith(".usdinteract-") for p in tmp_path.iterdir())
 
 
@@ -91,7 +84,7 @@ def test_builtin_library_build_check_info(tmp_path: Path) -> None:
 
 def test_bandai_library_build_check_info(tmp_path: Path, bandai_dir: Path) -> None:
     data = _build_and_inspect(
-        CliRunner(), ["library", "build", "--annotations", str(ROOT / "examples/bandai/annotations.toml")],
+        CliRunner(), ["library", "build", "--annotations", str(BANDAI_ANNOTATIONS)],
         tmp_path / "bandai" / "LIB.usda")
     _assert_graph(data)
     assert len(data["clips"]) == 22
@@ -115,6 +108,6 @@ def test_auto_proposal_round_trips(tmp_path: Path, bandai_dir: Path) -> None:
 
 def test_bad_arguments_are_one_line(tmp_path: Path) -> None:
     res = CliRunner().invoke(main, ["library", "build", "--bvh", str(tmp_path / "x.bvh"), "-o", str(tmp_path / "L.usda")])
-    assert res.exit_code == 1 and "--annotations" in res.stderr
+    assert_one_line_error(res, "--annotations")
     res = CliRunner().invoke(main, ["info", str(tmp_path / "missing.usda")])
     assert res.exit_code == 2

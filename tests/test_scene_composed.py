@@ -301,6 +301,17 @@ def test_same_inputs_give_byte_identical_layers(builtin, builtin_tracks):
     assert small["x"] != small["z"]
 
 
+def test_small_scene_keeps_the_invariants(small_scene, small_scene_object, builtin_lib):
+    """The suite's shared 12-character scene (``small_scene``) is valid and physical as well."""
+    assert_valid_stage(small_scene)
+    m = read_stage_motion(small_scene, *torso_joints(builtin_lib))
+    assert len(m.chars) == len(small_scene_object.characters) and len(m.events) == len(small_scene_object.events)
+    assert_no_torso_penetration(m)
+    assert_root_speed(m, MAX_ROOT_SPEED)
+    assert_every_character_animated(m)
+    assert not event_problems(m)
+
+
 # --- real mocap: the Bandai library ---------------------------------------------------
 # The full patterns file takes minutes to search; two greeting patterns (both characters start in
 # the walking pose, which the library can walk in) at a reduced top_k compose a real scene in seconds.
