@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -18,6 +20,7 @@ from usdinteract.compose.locomotion import (
     plan_path,
 )
 from usdinteract.compose.scoring import Scorer
+from usdinteract.compose.settings import DEFAULT_SETTINGS, ComposerSettings
 from usdinteract.compose.spatial import any_contact, capsules_collide, torso_discs
 from usdinteract.connect.build import build_connectivity
 from usdinteract.ground import segment_distance, wrap_angle
@@ -175,6 +178,18 @@ def test_partners_walk_over_while_a_patch_still_plays(world):
         for c in ev.characters:
             last_end[c] = ev.end
     assert early > len(comp.events) // 4
+
+
+def test_settings_are_the_tunables(world):
+    """One frozen settings object (hero's nested) holds the tunables; Composer(settings=...) takes another."""
+    lib, pats, table, tracks = world
+    kw = dict(characters=16, seconds=6.0, arena=(9.0, 9.0), seed=1, tracks=tracks)
+    assert Composer(lib, pats, table, **kw).settings == ComposerSettings() == DEFAULT_SETTINGS
+    assert DEFAULT_SETTINGS.hero.challengers == 8 and DEFAULT_SETTINGS.max_checks == 10
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        DEFAULT_SETTINGS.max_wait = 1.0
+    stats = compose(lib, pats, table, settings=dataclasses.replace(DEFAULT_SETTINGS, max_checks=1), **kw).meta["stats"]
+    assert 0 < stats["checks"] <= stats["decisions"]       # one candidate tried per decision at most
 
 
 def test_default_arena_scales_with_the_crowd():

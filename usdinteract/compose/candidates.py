@@ -198,54 +198,65 @@ class CandidateSearch:
 
     def temporal(self, c: int, t: int, last: Instance, only: int | None = None) -> list[CandidateBlock]:
         """Successors of ``last`` (temporal rows) in which ``c`` carries on (``only``: with that newcomer)."""
-        tl, rows, fps = self.timelines, self.rows, self.fps
+        tl = self.timelines
         role = 1 if last.characters[0] == c else 2
         other = last.characters[2 - role]
-        earliest = max(t, last.end)
         out = []
         # both carry on: no walking, the other must still be free to (it plays A to its end)
         if only is None and not self.strategy.involves_hero((c, other)) and tl.busy_until[other] == last.end \
                 and tl.last[other] is last:
-            both = rows.both_continue(last.patch, role)
-            if both.size:
-                cmap = rows.character_map[both]
-                chars = np.asarray(last.characters, np.int64)
-                start = np.maximum(last.start + rows.start[both], earliest)
-                out.append(CandidateBlock(TEMPORAL_JOIN, rows.target[both], start,
-                                          compose_pose(last.placement, rows.placement[both]),
-                                          chars[cmap[:, 0] - 1], chars[cmap[:, 1] - 1], np.full(both.size, -1),
-                                          (start - earliest) / fps))
+            out += self._both_continue(t, last, role)
+        return out + self._with_newcomer(c, t, last, role, other, only)
+
+    def _both_continue(self, t: int, last: Instance, role: int) -> list[CandidateBlock]:
+        """Temporal rows after ``last`` that both its characters play on."""
+        rows = self.rows
+        both = rows.both_continue(last.patch, role)
+        if not both.size:
+            return []
+        earliest = max(t, last.end)
+        cmap = rows.character_map[both]
+        chars = np.asarray(last.characters, np.int64)
+        start = np.maximum(last.start + rows.start[both], earliest)
+        return [CandidateBlock(TEMPORAL_JOIN, rows.target[both], start, compose_pose(last.placement, rows.placement[both]),
+                               chars[cmap[:, 0] - 1], chars[cmap[:, 1] - 1], np.full(both.size, -1),
+                               (start - earliest) / self.fps)]
+
+    def _with_newcomer(self, c: int, t: int, last: Instance, role: int, other: int,
+                       only: int | None) -> list[CandidateBlock]:
+        """Temporal rows after ``last`` that ``c`` plays on with a newcomer brought over (``only``: that one)."""
+        tl, rows, fps = self.timelines, self.rows, self.fps
         rows_new = rows.with_newcomer(last.patch, role)
         if rows_new.size > self.settings.max_rows:
             # pre-ranked by Eq. 1 without the density term (10 against 1000 and 10000)
             pre = self.scorer.score(rows.target[rows_new], np.zeros(rows_new.size), t / fps)
             rows_new = rows_new[np.argsort(-pre, kind="stable")[:self.settings.max_rows]]
         if not rows_new.size:
-            return out
+            return []
         patch = rows.target[rows_new]
         newcomer = rows.newcomer_role[rows_new]
         slots = compose_pose(last.placement, rows.newcomer_slot[rows_new])
-        base = np.maximum(last.start + rows.start[rows_new], earliest)
+        base = np.maximum(last.start + rows.start[rows_new], max(t, last.end))
         recruit = self.strategy.recruiting(c, other, only)
         reach = recruit.radius
         pool = self.movers_near(slots[:, :2].min(0) - reach, slots[:, :2].max(0) + reach,
                                 int(base.max()) + recruit.slack, recruit.exclude, only)
         if not pool.size:
-            return out
+            return []
         slot, mover, free, where = self.nearest(slots, pool, t, reach, self.settings.max_movers)
         ok = (free <= base[slot] + recruit.slack) & \
             (self.prepared.start_poses[patch[slot], newcomer[slot] - 1] == self.ready_poses(mover))
         slot, mover, free, where = slot[ok], mover[ok], free[ok], where[ok]
-        if slot.size:
-            walk = self.locomotion.travel_time(where, slots[slot]) + tl.ready_frames[mover] / fps
-            launch = np.maximum(base[slot], free + np.round(walk * fps))
-            delay = (launch - base[slot]) / fps + walk
-            role1 = np.where(newcomer[slot] == 1, mover, c)
-            role2 = np.where(newcomer[slot] == 1, c, mover)
-            placement = compose_pose(last.placement, rows.placement[rows_new[slot]])
-            out.append(CandidateBlock(TEMPORAL_JOIN, patch[slot], base[slot], placement, role1, role2, mover, delay,
-                                      walk=walk))
-        return out
+        if not slot.size:
+            return []
+        walk = self.locomotion.travel_time(where, slots[slot]) + tl.ready_frames[mover] / fps
+        launch = np.maximum(base[slot], free + np.round(walk * fps))
+        delay = (launch - base[slot]) / fps + walk
+        role1 = np.where(newcomer[slot] == 1, mover, c)
+        role2 = np.where(newcomer[slot] == 1, c, mover)
+        placement = compose_pose(last.placement, rows.placement[rows_new[slot]])
+        return [CandidateBlock(TEMPORAL_JOIN, patch[slot], base[slot], placement, role1, role2, mover, delay,
+                               walk=walk)]
 
     def spatial(self, c: int, t: int, free: int, here: np.ndarray) -> list[CandidateBlock]:
         """Join an ongoing patch nearby through one of its characters (``c`` walks to the newcomer's slot)."""

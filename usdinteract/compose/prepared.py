@@ -98,27 +98,43 @@ class TableRows:
         self.target = table.target
         self.character_map = table.character_map
         self.start = np.round(np.asarray(table.time_offset, float) * fps).astype(np.int64)  # frames after A's start
-        self.placement = np.full((n, 3), np.nan)       # B's placement in A's frame
-        self.newcomer_slot = np.full((n, 3), np.nan)   # the newcomer's start pose in A's frame
         cmap = np.asarray(table.character_map, np.int64).reshape(-1, 2)
         src = np.asarray(table.source, np.int64)
-        tgt = np.asarray(table.target, np.int64)
         kind = np.asarray(table.kind, np.int64)
         new = np.where(cmap[:, 0] == NEWCOMER, 1, np.where(cmap[:, 1] == NEWCOMER, 2, 0))
         self.newcomer_role = new                                       # B's role of the newcomer (0: both carry on)
         self.stay_role = np.where(new == 1, cmap[:, 1], cmap[:, 0])  # A's role of the (first) one who carries on
+        rows = np.arange(n)
+        both = rows[(new == 0) & (kind == TEMPORAL)]
+        self.placement = np.full((n, 3), np.nan)       # B's placement in A's frame
+        self.newcomer_slot = np.full((n, 3), np.nan)   # the newcomer's start pose in A's frame
+        self._place(table, data, both, rows[new > 0])
+        self._successors = self._successor_lists(src, kind, rows, both, new)
+        self._none = np.zeros(0, np.int64)
+        spatial = rows[kind == SPATIAL]
+        reach = [np.hypot(*(data[a].root[:, :, :2] - self.newcomer_slot[r, :2]).reshape(-1, 2).T).max()
+                 for a, r in zip(src[spatial], spatial, strict=True)]
+        self.slot_reach = float(max(reach, default=0.0)) + 0.1      # m: newcomer slot to its patch's characters
+        # per patch, the latest frame (after its start) a spatial join onto it can launch at
+        self.last_spatial_start = np.array(
+            [int(self.start[self.spatial(i)[:max_rows]].max(initial=-10**9)) for i in range(len(data))], np.int64)
+
+    def _place(self, table: ConnectivityTable, data: Sequence[PreparedPatch], both: np.ndarray,
+               one: np.ndarray) -> None:
+        """B's placement (and newcomer slot) in A's frame for rows ``both`` (both carry on) and ``one`` (newcomer)."""
+        cmap = np.asarray(table.character_map, np.int64).reshape(-1, 2)
+        src = np.asarray(table.source, np.int64)
+        tgt = np.asarray(table.target, np.int64)
+        kind = np.asarray(table.kind, np.int64)
         a_end = np.array([d.root[-1] for d in data]).reshape(-1, 2, 3)
         b_start = np.array([d.root[0] for d in data]).reshape(-1, 2, 3)
         t_len = np.array([d.root.shape[0] for d in data], np.int64)
-        rows = np.arange(n)
         # both carry on: B's role k is A's role cmap[k]
-        both = rows[(new == 0) & (kind == TEMPORAL)]
         if both.size:
             world = a_end[src[both][:, None], cmap[both] - 1]              # (R, 2, 3)
             self.placement[both] = fit_pose_pair(world, b_start[tgt[both]])
-        one = rows[new > 0]
         if one.size:
-            newcomer = new[one]
+            newcomer = self.newcomer_role[one]
             stay_b = 3 - newcomer
             stay_a = self.stay_role[one]
             frame = np.where(kind[one] == SPATIAL, np.clip(self.start[one], 0, t_len[src[one]] - 1),
@@ -129,15 +145,6 @@ class TableRows:
             m = align_pose(carried, b_start[tgt[one], stay_b - 1])
             self.placement[one] = m
             self.newcomer_slot[one] = compose_pose(m, b_start[tgt[one], newcomer - 1])
-        self._successors = self._successor_lists(src, kind, rows, both, new)
-        self._none = np.zeros(0, np.int64)
-        spatial = rows[kind == SPATIAL]
-        reach = [np.hypot(*(data[a].root[:, :, :2] - self.newcomer_slot[r, :2]).reshape(-1, 2).T).max()
-                 for a, r in zip(src[spatial], spatial, strict=True)]
-        self.slot_reach = float(max(reach, default=0.0)) + 0.1      # m: newcomer slot to its patch's characters
-        # per patch, the latest frame (after its start) a spatial join onto it can launch at
-        self.last_spatial_start = np.array(
-            [int(self.start[self.spatial(i)[:max_rows]].max(initial=-10**9)) for i in range(len(data))], np.int64)
 
     def _successor_lists(self, src, kind, rows, both, new) -> dict[tuple[int, int, int], np.ndarray]:
         """Rows keyed (A, kind, who carries on), in table order.
