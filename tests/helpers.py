@@ -204,6 +204,7 @@ def read_stage_motion(root: Path, hips_joint: str, neck_joint: str) -> StageMoti
     stage = Usd.Stage.Open(str(root))
     assert stage, root
     frames = np.arange(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
+    times = [Usd.TimeCode(float(t)) for t in frames]
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
     pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
     cache, xf = UsdSkel.Cache(), UsdGeom.XformCache()
@@ -220,15 +221,14 @@ def read_stage_motion(root: Path, hips_joint: str, neck_joint: str) -> StageMoti
         parents = np.array(q.GetTopology().GetParentIndices())
         ih, ineck = joint_names.index(hips_joint), joint_names.index(neck_joint)
         img = UsdGeom.Imageable(prim)
-        world = np.empty((len(frames), len(joint_names), 4, 4))
-        present = np.empty(len(frames), bool)
-        for i, t in enumerate(frames):
-            tc = Usd.TimeCode(float(t))
+        skel_space = np.array([np.asarray(q.ComputeJointSkelTransforms(tc)) for tc in times])   # (F, J, 4, 4)
+        # An instanced Skeleton's query belongs to the prototype: the placement comes from the instance proxy.
+        l2w = np.empty((len(times), 4, 4))
+        for i, tc in enumerate(times):
             xf.SetTime(tc)
-            # An instanced Skeleton's query belongs to the prototype: the placement comes from the instance proxy.
-            l2w = np.asarray(xf.GetLocalToWorldTransform(skel))
-            world[i] = np.asarray(q.ComputeJointSkelTransforms(tc)) @ l2w
-            present[i] = img.ComputeVisibility(tc) != UsdGeom.Tokens.invisible
+            l2w[i] = np.asarray(xf.GetLocalToWorldTransform(skel))
+        world = skel_space @ l2w[:, None]
+        present = np.array([img.ComputeVisibility(tc) != UsdGeom.Tokens.invisible for tc in times])
         pos = world[:, :, 3, :3] * mpu
         rot = _rot3(world)
         local = rot.copy()
