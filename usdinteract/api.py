@@ -23,12 +23,15 @@ def build_library(
     units: str | float = "auto",
     write_annotations: str | Path | None = None,
     progress: bool = True,
+    roles: str | Path | None = None,
 ) -> MotionLibrary:
     """Build a motion library stage at ``output`` from BVH files or the built-in fighter.
 
     Exactly one source: ``builtin=True``, or BVH files segmented by an
     ``annotations`` file or by the automatic segmenter (``auto=True``; its
     proposal can be written to ``write_annotations`` for a person to correct).
+    ``roles``: a TOML role map (``role = "joint name"``) overriding the joint
+    roles inferred from names and topology.
     """
     from .actions import build
     from .usd.library_io import write_library
@@ -37,8 +40,8 @@ def build_library(
     if output.suffix not in (".usda", ".usd", ".usdc"):
         raise UsdInteractError("the library root must be a .usda/.usd file", where=output)
     if builtin:
-        if bvh or annotations or auto:
-            raise UsdInteractError("--builtin takes no --bvh, --annotations or --auto")
+        if bvh or annotations or auto or roles:
+            raise UsdInteractError("--builtin takes no --bvh, --annotations, --auto or --roles")
         library = build.library_from_builtin(fps=fps)
     else:
         if not bvh and annotations is None:
@@ -47,6 +50,7 @@ def build_library(
             raise UsdInteractError("BVH input needs --annotations FILE or --auto to cut it into action units")
         library = build.library_from_bvh(
             [Path(p) for p in bvh], annotations=annotations, auto=auto, fps=fps, units=units, progress=progress,
+            roles=roles,
         )
         if write_annotations is not None:
             _write_proposal(library, Path(write_annotations), fps)

@@ -60,14 +60,16 @@ def library() -> None:
 @click.option("--fps", type=float, default=30.0, show_default=True, help="Library frame rate.")
 @click.option("--units", default="auto", show_default=True,
               help="BVH length unit: auto, m, cm, mm, in, cmu, or metres per unit.")
+@click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path),
+              help="TOML role map (role = \"joint name\") overriding the inferred joint roles.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Library root layer (LIB.usda).")
 @_user_errors
-def library_build(bvh, annotations, auto, write_annotations, builtin, fps, units, output) -> None:
+def library_build(bvh, annotations, auto, write_annotations, builtin, fps, units, roles, output) -> None:
     """Build a library stage from BVH files or the built-in fighter."""
     lib = api.build_library(
         output, bvh=bvh, annotations=annotations, auto=auto, builtin=builtin, fps=fps,
-        units=_units_option(units), write_annotations=write_annotations,
+        units=_units_option(units), write_annotations=write_annotations, roles=roles,
     )
     click.echo(f"wrote {output}: {len(lib.clips)} clips, {len(lib.units)} units, {len(lib.poses)} standard poses")
 

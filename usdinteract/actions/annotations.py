@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from ..errors import AnnotationError, UsdInteractError
 from ..motion.clip import MotionClip
+from ..motion.roles import RoleMap
 from .unit import ActionUnit
 
 _LIBRARY_KEYS = {"fps", "units", "pose_threshold"}
@@ -294,13 +295,18 @@ def bvh_timing(path: str | Path) -> tuple[int, float]:
 
 
 def load_annotated_clips(
-    path: str | Path, fps: float | None = None, *, annotations: Annotations | None = None, progress: bool = False
+    path: str | Path,
+    fps: float | None = None,
+    *,
+    annotations: Annotations | None = None,
+    progress: bool = False,
+    roles: RoleMap | None = None,
 ) -> tuple[dict[str, MotionClip], list[ActionUnit]]:
     """Read the annotated BVHs (resampled to ``fps``) and their units in library frames.
 
-    ``fps`` defaults to the file's ``[library] fps``, else 30. Frames out of
-    the source range and unknown effectors raise AnnotationError at the
-    offending line.
+    ``fps`` defaults to the file's ``[library] fps``, else 30; ``roles``
+    overrides the inferred joint roles. Frames out of the source range and
+    unknown effectors raise AnnotationError at the offending line.
     """
     from ..motion.bvh import read_bvh
 
@@ -313,7 +319,8 @@ def load_annotated_clips(
     for cs in tqdm(ann.clips, desc="reading BVH", unit="clip", disable=not progress or len(ann.clips) < 4):
         name = cs.clip_name
         try:
-            clip = read_bvh(cs.file, fps=fps, units=cs.length_units or ann.length_units or "auto", name=name)
+            clip = read_bvh(cs.file, fps=fps, units=cs.length_units or ann.length_units or "auto", name=name,
+                            roles=roles)
         except UsdInteractError:
             raise
         except Exception as e:  # a reader bug should still say which clip

@@ -20,7 +20,7 @@ from .launch import compute_launch_params
 from .library import MotionLibrary
 from .poses import DEFAULT_POSE_THRESHOLD, cluster_standard_poses
 from .segment import classify_segment, propose_units
-from .unit import ActionUnit
+from .unit import ActionUnit, StandardPose
 
 
 def validate_units(clips: dict[str, MotionClip], units: list[ActionUnit], fps: float) -> None:
@@ -72,6 +72,53 @@ def share_rest_poses(clips: dict[str, MotionClip]) -> None:
         clips[name].__dict__.pop("world", None)
 
 
+def skeleton_groups(clips: dict[str, MotionClip], units: list[ActionUnit] | None = None) -> list[list[str]]:
+    """Clip names grouped by skeleton (``Skeleton.same_body``: joints, hierarchy, bone lengths).
+
+    Groups come in the order their first clip appears among ``units`` (then
+    by clip name), clips within a group likewise.
+    """
+    order = list(dict.fromkeys([u.clip for u in units or [] if u.clip in clips] + sorted(clips)))
+    groups: list[list[str]] = []
+    for name in order:
+        skel = clips[name].skeleton
+        group = next((g for g in groups if clips[g[0]].skeleton.same_body(skel)), None)
+        if group is None:
+            groups.append([name])
+        else:
+            group.append(name)
+    return groups
+
+
+def cluster_poses_per_skeleton(
+    clips: dict[str, MotionClip], units: list[ActionUnit], *, threshold: float, velocity_weight: float = 0.0
+) -> dict[str, StandardPose]:
+    """Standard poses clustered separately for each skeleton, numbered on across skeletons.
+
+    A pose is one skeleton's: poses of different skeletons (other rigs,
+    actors of other heights) are not comparable joint by joint, and a unit
+    may follow another only on the same skeleton, so each skeleton gets its
+    own part of the action graph. With one skeleton this is
+    ``cluster_standard_poses`` itself.
+    """
+    groups = skeleton_groups(clips, units)
+    if len(groups) <= 1:
+        return cluster_standard_poses(clips, units, threshold=threshold, velocity_weight=velocity_weight)
+    poses: dict[str, StandardPose] = {}
+    for group in groups:
+        members = set(group)
+        g_units = [u for u in units if u.clip in members]
+        g_poses = cluster_standard_poses({c: clips[c] for c in group}, g_units, threshold=threshold,
+                                         velocity_weight=velocity_weight)
+        rename = {name: f"pose_{len(poses) + k}" for k, name in enumerate(g_poses)}
+        for old, pose in g_poses.items():
+            pose.name = rename[old]
+            poses[pose.name] = pose
+        for u in g_units:
+            u.start_pose, u.end_pose = rename[u.start_pose], rename[u.end_pose]
+    return poses
+
+
 def build_library(
     clips: dict[str, MotionClip],
     units: list[ActionUnit],
@@ -92,7 +139,7 @@ def build_library(
         if u.effector is None and u.kind == "attack":
             _, eff, _ = classify_segment(clips[u.clip], u.start, u.end)
             u.effector = eff
-    poses = cluster_standard_poses(clips, units, threshold=pose_threshold, velocity_weight=velocity_weight)
+    poses = cluster_poses_per_skeleton(clips, units, threshold=pose_threshold, velocity_weight=velocity_weight)
     compute_launch_params(clips, units)
     return MotionLibrary(clips=clips, units=units, poses=poses, fps=fps, name=name)
 
@@ -107,6 +154,7 @@ def library_from_bvh(
     pose_threshold: float | None = None,
     name: str = "Library",
     progress: bool = False,
+    roles: str | Path | None = None,
 ) -> MotionLibrary:
     """A library from BVH files.
 
@@ -114,10 +162,13 @@ def library_from_bvh(
     ``paths``, when given, select which annotated clips to use, and a path
     that is not annotated is auto-segmented if ``auto`` else rejected.
     Without annotations every path is auto-segmented. ``pose_threshold``
-    defaults to the annotation file's, else DEFAULT_POSE_THRESHOLD.
+    defaults to the annotation file's, else DEFAULT_POSE_THRESHOLD. ``roles``
+    is a role map file overriding the inferred joint roles of every clip.
     """
     from ..motion.bvh import read_bvh
+    from ..motion.roles import read_role_map
 
+    role_map = read_role_map(roles) if roles is not None else None
     paths = [Path(p) for p in paths]
     clips: dict[str, MotionClip] = {}
     all_units: list[ActionUnit] = []
@@ -140,14 +191,15 @@ def library_from_bvh(
                         )
                     to_segment.append(p)
         if ann.clips:
-            clips, all_units = load_annotated_clips(annotations, fps, annotations=ann, progress=progress)
+            clips, all_units = load_annotated_clips(annotations, fps, annotations=ann, progress=progress,
+                                                    roles=role_map)
     else:
         to_segment = paths
     for p in tqdm(to_segment, desc="segmenting BVH", unit="clip", disable=not progress or len(to_segment) < 4):
         cname = identifier(p.stem)
         if cname in clips:
             raise UsdInteractError(f"clip name {cname!r} used twice", where=p)
-        clip = read_bvh(p, fps=fps, units=units, name=cname)
+        clip = read_bvh(p, fps=fps, units=units, name=cname, roles=role_map)
         clips[cname] = clip
         all_units.extend(propose_units(clip))
     if not clips:

@@ -14,6 +14,11 @@ given; this rejects the speed minimum at the peak of a strike, where the fist
 also stops. Candidates are then thinned greedily, slowest first, to at least
 ``min_frames`` apart; the first and last frames are always boundaries.
 
+Durations are times, so a take segments alike at any frame rate: by default
+boundaries are at least 2/3 s apart and the speed is smoothed with a sigma of
+0.1 s (``MIN_UNIT_FRAMES`` and ``SMOOTH_FRAMES`` at ``REFERENCE_FPS``, scaled
+by the clip's rate); ``min_frames`` and ``smooth`` given explicitly are frames.
+
 Labels, first match wins, per segment [a, b]:
 
 1. net root ground travel >= ``travel`` m: ``walk`` / ``step_back`` /
@@ -46,10 +51,25 @@ from .poses import DEFAULT_POSE_THRESHOLD, aligned_positions, pose_features, rms
 from .unit import ActionUnit, StandardPose
 
 EFFECTORS = ("l_hand", "r_hand", "l_foot", "r_foot")
+# Defaults in frames at REFERENCE_FPS, scaled by fps / REFERENCE_FPS: the shortest unit
+# is 2/3 s and the speed's smoothing sigma 0.1 s at any rate (kept as frame counts so
+# that 30 fps gives exactly 20 and 3.0).
+REFERENCE_FPS = 30.0
+MIN_UNIT_FRAMES = 20
+SMOOTH_FRAMES = 3.0
 
 
-def body_speed(clip: MotionClip, smooth: float = 3.0) -> np.ndarray:
-    """(F,) mean joint speed (m/s) in the heading-aligned root frame, smoothed (sigma in frames)."""
+def _min_frames(clip: MotionClip, min_frames: int | None) -> int:
+    return int(min_frames) if min_frames is not None else max(1, round(MIN_UNIT_FRAMES * clip.fps / REFERENCE_FPS))
+
+
+def _smooth(clip: MotionClip, smooth: float | None) -> float:
+    return float(smooth) if smooth is not None else SMOOTH_FRAMES * clip.fps / REFERENCE_FPS
+
+
+def body_speed(clip: MotionClip, smooth: float | None = None) -> np.ndarray:
+    """(F,) mean joint speed (m/s) in the heading-aligned root frame, smoothed (sigma in frames; default 0.1 s)."""
+    smooth = _smooth(clip, smooth)
     a = aligned_positions(clip)
     if clip.num_frames < 2:
         return np.zeros(clip.num_frames)
@@ -62,12 +82,13 @@ def body_speed(clip: MotionClip, smooth: float = 3.0) -> np.ndarray:
 def propose_boundaries(
     clip: MotionClip,
     *,
-    min_frames: int = 20,
-    smooth: float = 3.0,
+    min_frames: int | None = None,
+    smooth: float | None = None,
     pose_threshold: float = DEFAULT_POSE_THRESHOLD,
     standard_poses: dict[str, StandardPose] | None = None,
 ) -> list[int]:
     """Sorted boundary frames, always including 0 and the last frame."""
+    min_frames = _min_frames(clip, min_frames)
     nf = clip.num_frames
     last = nf - 1
     if nf <= 2 * min_frames:
@@ -151,8 +172,8 @@ def classify_segment(
 def propose_units(
     clip: MotionClip,
     *,
-    min_frames: int = 20,
-    smooth: float = 3.0,
+    min_frames: int | None = None,
+    smooth: float | None = None,
     pose_threshold: float = DEFAULT_POSE_THRESHOLD,
     standard_poses: dict[str, StandardPose] | None = None,
     travel: float = 0.4,

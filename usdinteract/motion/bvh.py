@@ -19,6 +19,7 @@ from .clip import MotionClip
 from .quat import qmul
 from .resample import resample, snap_fps
 from .rest import choose_rest_pose
+from .roles import RoleMap, apply_role_map, read_role_map, roles_from_motion
 from .skeleton import Skeleton
 from .units import resolve_units
 
@@ -405,15 +406,21 @@ def clip_from_bvh_data(
     units: str | float = "auto",
     root_position: str = "auto",
     name: str | None = None,
+    roles: RoleMap | str | Path | None = None,
 ) -> MotionClip:
     """Turn parsed BVH data into a MotionClip (see ``read_bvh``)."""
     if root_position not in ROOT_POSITION_MODES:
         raise ValueError(f"root_position must be one of {', '.join(ROOT_POSITION_MODES)}, got {root_position!r}")
+    role_map = roles if isinstance(roles, RoleMap) or roles is None else read_role_map(roles)
     clip_name = name if name is not None else Path(data.path).stem
     skel_file = _skeleton(data, clip_name)
+    skel_file.roles = apply_role_map(skel_file.roles, skel_file.joint_names, skel_file.parents, role_map, data.path)
     unit_name, scale = resolve_units(units, skel_file)
     mode = _detect_root_mode(data, skel_file) if root_position == "auto" else root_position
     rot, trans = _local_transforms(data, mode)
+    # roles the names leave open take left and right from real poses of the take
+    skel_file.roles = apply_role_map(roles_from_motion(skel_file, rot, trans), skel_file.joint_names,
+                                     skel_file.parents, role_map, data.path)
     trans *= scale
     skel = skel_file.scaled(scale)
     rest_rot, rest_trans = choose_rest_pose(skel, rot, trans)
@@ -439,6 +446,7 @@ def read_bvh(
     units: str | float = "auto",
     root_position: str = "auto",
     name: str | None = None,
+    roles: RoleMap | str | Path | None = None,
 ) -> MotionClip:
     """Read a BVH file as a clip in metres, Y up, resampled to ``fps`` (None keeps the source rate).
 
@@ -446,7 +454,9 @@ def read_bvh(
     ``UNIT_SCALES`` or metres per file unit. ``root_position``: "auto",
     "absolute" (root position channels replace its OFFSET, the standard) or
     "relative" (added to it). The skeleton's rest pose is a standing pose (see
-    ``choose_rest_pose``). Malformed files raise ``BvhError`` naming file:line.
+    ``choose_rest_pose``). ``roles``: a role map (file or :class:`RoleMap`)
+    overriding the inferred joint roles. Malformed files raise ``BvhError``
+    naming file:line.
     """
     path = Path(path)
     try:
@@ -454,4 +464,4 @@ def read_bvh(
     except OSError as e:
         raise BvhError(f"cannot read: {e.strerror or e}", path) from None
     data = parse_bvh_text(_decode(raw, str(path)), str(path))
-    return clip_from_bvh_data(data, fps=fps, units=units, root_position=root_position, name=name)
+    return clip_from_bvh_data(data, fps=fps, units=units, root_position=root_position, name=name, roles=roles)

@@ -2,84 +2,13 @@
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
-# Semantic roles the later stages need (heading, torso capsule, effectors).
-ROLES = (
-    "hips", "spine", "chest", "neck", "head",
-    "l_shoulder", "l_elbow", "l_hand", "r_shoulder", "r_elbow", "r_hand",
-    "l_hip", "l_knee", "l_foot", "l_toe", "r_hip", "r_knee", "r_foot", "r_toe",
-)
+from .roles import ROLES, infer_roles
 
-# (role, name regex without side, side) in priority order; first match wins.
-_ROLE_PATTERNS: list[tuple[str, str]] = [
-    ("hips", r"^(hips?|pelvis|root_?hips?)$"),
-    ("spine", r"^(spine|spine0|abdomen|lowerback|torso)$"),
-    ("chest", r"^(chest|spine1|spine2|spine3|upperchest|thorax|upperback)$"),
-    ("neck", r"^(neck|neck1|lowerneck)$"),
-    ("head", r"^(head)$"),
-    ("shoulder", r"^(upperarm|arm|humerus|shoulder)$"),
-    ("elbow", r"^(lowerarm|forearm|radius|elbow)$"),
-    ("hand", r"^(hand|wrist)$"),
-    ("hip", r"^(upleg|upperleg|thigh|femur|hip)$"),
-    ("knee", r"^(leg|lowerleg|shin|calf|tibia|knee)$"),
-    ("foot", r"^(foot|ankle)$"),
-    ("toe", r"^(toes?|toebase|toe_?base|ball)$"),
-]
-
-
-_LIMB = r"(upperarm|lowerarm|forearm|arm|hand|wrist|shoulder|elbow|upleg|upperleg|thigh|leg|shin|knee|foot|ankle|toe)"
-
-
-def _strip_side(name: str) -> tuple[str, str | None]:
-    """('Hand_L' | 'LeftHand' | 'l_hand' | 'lHand') -> ('hand', 'l')."""
-    n = re.sub(r"^(mixamorig:|bip0?1[ _]|joint_|j_|def[-_])", "", name.lower())
-    for side, word in (("l", "left"), ("r", "right")):
-        if word in n:
-            return n.replace(word, "").strip("_. -"), side
-    for side in ("l", "r"):
-        sep = r"(^|[_. \-])" + side + r"($|[_. \-])"
-        if re.search(sep, n):
-            return re.sub(sep, "", n).strip("_. -"), side
-    if n[:1] in ("l", "r") and re.match(_LIMB, n[1:]):
-        return n[1:], n[0]
-    return n, None
-
-
-def infer_roles(names: list[str], parents: np.ndarray) -> dict[str, int]:
-    """Guess semantic roles from joint names (BVH, Mixamo, CMU, Bandai styles).
-
-    The arm chain's first joint named 'shoulder' is a clavicle in many rigs; when
-    both a 'shoulder' and an 'upperarm/arm' exist on a side, the latter wins.
-    """
-    roles: dict[str, int] = {}
-    cands: dict[str, list[int]] = {}
-    for j, name in enumerate(names):
-        base, side = _strip_side(name)
-        for role, pat in _ROLE_PATTERNS:
-            if re.match(pat, base):
-                key = role if role in ("hips", "spine", "chest", "neck", "head") else f"{side}_{role}" if side else None
-                if key:
-                    cands.setdefault(key, []).append(j)
-                break
-    for key, js in cands.items():
-        if key.endswith("_shoulder") and len(js) > 1:
-            # clavicle + upper arm: the deeper one is the upper arm
-            roles[key] = js[-1]
-        elif key in ("spine", "neck"):
-            roles[key] = js[0]
-        elif key == "chest":
-            roles[key] = js[-1]
-        else:
-            roles[key] = js[0]
-    if "hips" not in roles:
-        roles["hips"] = 0
-    if "chest" not in roles and "spine" in roles:
-        roles["chest"] = roles["spine"]
-    return roles
+__all__ = ["ROLES", "Skeleton", "infer_roles"]
 
 
 @dataclass
@@ -116,7 +45,7 @@ class Skeleton:
         if self.rest_translations is None:
             self.rest_translations = self.offsets.copy()
         if not self.roles:
-            self.roles = infer_roles(self.joint_names, self.parents)
+            self.roles = infer_roles(self.joint_names, self.parents, self.offsets)
 
     @property
     def num_joints(self) -> int:
@@ -183,6 +112,29 @@ class Skeleton:
             roles=dict(self.roles),
             name=self.name,
         )
+
+    def same_body(self, other: Skeleton, tol: float = 1e-4) -> bool:
+        """Same joints, hierarchy and bone lengths below the hips: one actor's skeleton.
+
+        The hips' own offset (and its ancestors') is where a take put the
+        root, not a bone: BVH headers of one rig differ there (the Bandai set
+        has four).
+        """
+        if self.joint_names != other.joint_names or not np.array_equal(self.parents, other.parents):
+            return False
+        hips = self.roles.get("hips", 0)
+        below = np.array([hips in self._ancestors(j) for j in range(self.num_joints)], dtype=bool)
+        a = np.linalg.norm(self.offsets[below], axis=1)
+        b = np.linalg.norm(other.offsets[below], axis=1)
+        return bool(np.allclose(a, b, atol=tol))
+
+    def _ancestors(self, j: int) -> list[int]:
+        out = []
+        p = int(self.parents[j])
+        while p >= 0:
+            out.append(p)
+            p = int(self.parents[p])
+        return out
 
     def same_topology(self, other: Skeleton, tol: float = 1e-4) -> bool:
         return (

@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import SchemaError, UsdInteractError
 from ..motion.clip import MotionClip
 from ..motion.fk import forward_kinematics
+from ..motion.roles import RoleMap, apply_role_map, read_role_map, roles_from_motion
 from ..motion.skeleton import Skeleton
 from . import names as N
 from .stage import attr, authored, define_prim, rel, unique_names
@@ -313,14 +314,19 @@ def read_skel_clip(
     )
 
 
-def read_usdskel(path: str | Path, fps: float = 30.0) -> dict[str, MotionClip]:
+def read_usdskel(
+    path: str | Path, fps: float = 30.0, roles: RoleMap | str | Path | None = None
+) -> dict[str, MotionClip]:
     """Every Skeleton with an animation in a UsdSkel stage, as clips in metres, Y up, at ``fps``.
 
     Stages in other units (metersPerUnit) or Z up are converted; animations
     at another rate are resampled. Skeletons without animation are skipped;
     a stage with no Skeleton, or none animated, is an error naming the prim.
+    ``roles``: a role map (file or RoleMap) overriding the inferred joint roles.
     """
     from ..motion.resample import resample
+
+    role_map = roles if isinstance(roles, RoleMap) or roles is None else read_role_map(roles)
 
     where = str(path)
     if not Path(path).is_file():
@@ -344,6 +350,11 @@ def read_usdskel(path: str | Path, fps: float = 30.0) -> dict[str, MotionClip]:
         if clip is None:
             missing.append(str(sp.GetPath()))
             continue
+        if authored(sp, N.ROLE_NAMES) is None:
+            # roles the names leave open take left and right from the animation's poses
+            clip.skeleton.roles = roles_from_motion(clip.skeleton, clip.rotations, clip.translations)
+        sk = clip.skeleton
+        sk.roles = apply_role_map(sk.roles, sk.joint_names, sk.parents, role_map, f"{where} <{sp.GetPath()}>")
         name = clip.name
         if name in clips:
             name = str(sp.GetPath()).strip("/").replace("/", "_")
