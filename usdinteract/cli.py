@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 from functools import wraps
 from pathlib import Path
 
@@ -12,14 +13,26 @@ import click
 from . import api
 from .errors import UsdInteractError
 
+_show_warning = warnings.showwarning
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """The project's warnings (they name file and line themselves) as one line; others as Python shows them."""
+    if category.__module__.startswith("usdinteract."):
+        click.echo(f"usdinteract: warning: {message}", err=True)
+    else:
+        _show_warning(message, category, filename, lineno, file, line)
+
 
 def _user_errors(fn):
-    """Print input errors as one line on stderr and exit 1, without a traceback."""
+    """Print input errors as one line on stderr and exit 1, without a traceback; warnings as one line."""
 
     @wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with warnings.catch_warnings():
+                warnings.showwarning = _one_line_warning
+                return fn(*args, **kwargs)
         except UsdInteractError as err:
             click.echo(f"usdinteract: error: {err}", err=True)
             sys.exit(1)

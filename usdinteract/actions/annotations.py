@@ -320,7 +320,7 @@ def load_annotated_clips(
         name = cs.clip_name
         try:
             clip = read_bvh(cs.file, fps=fps, units=cs.length_units or ann.length_units or "auto", name=name,
-                            roles=roles)
+                            roles=roles, lenient=True)
         except UsdInteractError:
             raise
         except Exception as e:  # a reader bug should still say which clip

@@ -164,6 +164,8 @@ def library_from_bvh(
     Without annotations every path is auto-segmented. ``pose_threshold``
     defaults to the annotation file's, else DEFAULT_POSE_THRESHOLD. ``roles``
     is a role map file overriding the inferred joint roles of every clip.
+    BVH files are read leniently: a ``Frames:`` count off the way exporters
+    write it reads the frames present, with a BvhWarning.
     """
     from ..motion.bvh import read_bvh
     from ..motion.roles import read_role_map
@@ -199,7 +201,7 @@ def library_from_bvh(
         cname = identifier(p.stem)
         if cname in clips:
             raise UsdInteractError(f"clip name {cname!r} used twice", where=p)
-        clip = read_bvh(p, fps=fps, units=units, name=cname, roles=role_map)
+        clip = read_bvh(p, fps=fps, units=units, name=cname, roles=role_map, lenient=True)
         clips[cname] = clip
         all_units.extend(propose_units(clip))
     if not clips:

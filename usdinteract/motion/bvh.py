@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -247,16 +248,43 @@ def _motion_header(lines: list[str], start: int, path: str) -> tuple[int, float,
     return frames, ft, i
 
 
-def _motion_slow(lines: list[str], first: int, frames: int, nch: int, path: str) -> np.ndarray:
+class BvhWarning(UserWarning):
+    """A BVH the reader accepts but whose header disagrees with its data (``str``: "FILE:LINE: message")."""
+
+    def __init__(self, message: str, where: str, line: int) -> None:
+        self.message, self.where, self.line = message, where, line
+        super().__init__(f"{where}:{line}: {message}")
+
+
+def _frame_count_ok(declared: int, present: int, lenient: bool) -> bool:
+    """Whether ``present`` complete frame lines may stand for ``Frames: declared``.
+
+    Lenient reading follows what other tools accept: Blender reads every
+    frame line there is and assimp ignores lines past the count, so any
+    number of extra lines reads; one line short is an exporter counting the
+    last frame's index, while more missing lines is a truncated file.
+    """
+    return present == declared or (lenient and (present > declared or present == declared - 1))
+
+
+def _warn_frame_count(declared: int, present: int, line: int, path: str) -> None:
+    what = f"reading all {present}" if present > declared else f"reading the {present} present"
+    warnings.warn(BvhWarning(f"Frames: {declared} but {present} frame lines; {what}", path, line), stacklevel=4)
+
+
+def _motion_slow(lines: list[str], first: int, frames: int, nch: int, path: str, lenient: bool = False) -> np.ndarray:
     """Line-by-line reading, only to name the line the fast path could not read."""
     rows: list[list[float]] = []
     last = first  # 1-based number of the last frame line seen
+    extra = 0  # 1-based number of the first frame line past Frames:
     for i in range(first, len(lines)):
         words = lines[i].split()
         if not words:
             continue
         if len(rows) == frames:
-            raise BvhError(f"more frame lines than Frames: {frames}", path, i + 1)
+            if not lenient:
+                raise BvhError(f"more frame lines than Frames: {frames}", path, i + 1)
+            extra = extra or i + 1
         if len(words) != nch:
             raise BvhError(f"frame line has {len(words)} values, the hierarchy has {nch} channels", path, i + 1)
         row = []
@@ -269,37 +297,54 @@ def _motion_slow(lines: list[str], first: int, frames: int, nch: int, path: str)
             raise BvhError(f"non-finite value in frame {len(rows)}", path, i + 1)
         rows.append(row)
         last = i + 1
-    if len(rows) < frames:
+    if not _frame_count_ok(frames, len(rows), lenient):
         raise BvhError(f"truncated MOTION: Frames: {frames} but only {len(rows)} frame lines", path, last + 1)
-    return np.array(rows, dtype=np.float64).reshape(frames, nch)
+    if len(rows) != frames:
+        _warn_frame_count(frames, len(rows), extra or last + 1, path)
+    return np.array(rows, dtype=np.float64).reshape(len(rows), nch)
 
 
-def _parse_motion(text: str, lines: list[str], first: int, frames: int, nch: int, path: str) -> np.ndarray:
+def _parse_motion(
+    text: str, lines: list[str], first: int, frames: int, nch: int, path: str, lenient: bool = False
+) -> np.ndarray:
     block = "\n".join(lines[first:])
     if nch == 0:
         if block.strip():
-            return _motion_slow(lines, first, frames, nch, path)
+            return _motion_slow(lines, first, frames, nch, path, lenient)
         return np.zeros((frames, 0))
     try:
         values = np.fromstring(block, dtype=np.float64, sep=" ")
     except ValueError:
         values = None
-    if values is None or values.size != frames * nch or not np.isfinite(values).all():
-        return _motion_slow(lines, first, frames, nch, path)
+    if values is None or values.size % nch or not np.isfinite(values).all():
+        return _motion_slow(lines, first, frames, nch, path, lenient)
+    present = values.size // nch
+    if not _frame_count_ok(frames, present, lenient):
+        return _motion_slow(lines, first, frames, nch, path, lenient)
     # equal totals can hide a short line next to a long one: check values per line
     raw = np.frombuffer(block.encode("ascii", "replace"), dtype=np.uint8)
     space = (raw == 32) | (raw == 9) | (raw == 10) | (raw == 11) | (raw == 12)
     starts = np.flatnonzero(~space & np.concatenate(([True], space[:-1])))
     line_of = np.searchsorted(np.flatnonzero(raw == 10), starts)
     per_line = np.bincount(line_of, minlength=1)
-    per_line = per_line[per_line > 0]
-    if per_line.size != frames or np.any(per_line != nch):
-        return _motion_slow(lines, first, frames, nch, path)
-    return values.reshape(frames, nch)
+    frame_lines = np.flatnonzero(per_line)
+    if frame_lines.size != present or np.any(per_line[frame_lines] != nch):
+        return _motion_slow(lines, first, frames, nch, path, lenient)
+    if present != frames:
+        # the first line past the count, or the line after the last frame
+        at = frame_lines[frames] if present > frames else frame_lines[-1] + 1
+        _warn_frame_count(frames, present, first + 1 + int(at), path)
+    return values.reshape(present, nch)
 
 
-def parse_bvh_text(text: str, path: str = "<string>") -> BvhData:
-    """Parse BVH text into joints (file units) and the (F, C) motion array."""
+def parse_bvh_text(text: str, path: str = "<string>", *, lenient: bool = False) -> BvhData:
+    """Parse BVH text into joints (file units) and the (F, C) motion array.
+
+    ``lenient``: a ``Frames:`` count that disagrees with the frame lines the
+    way exporters get it wrong (extra lines, one line short) reads the frame
+    lines present, with a :class:`BvhWarning` naming file and line; otherwise
+    (and always for partial or malformed lines) a BvhError.
+    """
     if not text.strip():
         raise BvhError("empty file", path, 1)
     if "\x00" in text:
@@ -308,7 +353,7 @@ def parse_bvh_text(text: str, path: str = "<string>") -> BvhData:
     joints, motion_at = _parse_hierarchy(lines, path)
     frames, ft, first = _motion_header(lines, motion_at, path)
     nch = sum(len(j.channels) for j in joints)
-    motion = _parse_motion(text, lines, first, frames, nch, path)
+    motion = _parse_motion(text, lines, first, frames, nch, path, lenient)
     return BvhData(path=path, joints=joints, frame_time=ft, motion=motion, motion_line=motion_at + 1)
 
 
@@ -447,6 +492,7 @@ def read_bvh(
     root_position: str = "auto",
     name: str | None = None,
     roles: RoleMap | str | Path | None = None,
+    lenient: bool = False,
 ) -> MotionClip:
     """Read a BVH file as a clip in metres, Y up, resampled to ``fps`` (None keeps the source rate).
 
@@ -455,13 +501,14 @@ def read_bvh(
     "absolute" (root position channels replace its OFFSET, the standard) or
     "relative" (added to it). The skeleton's rest pose is a standing pose (see
     ``choose_rest_pose``). ``roles``: a role map (file or :class:`RoleMap`)
-    overriding the inferred joint roles. Malformed files raise ``BvhError``
-    naming file:line.
+    overriding the inferred joint roles. ``lenient``: accept a ``Frames:``
+    count off the way exporters write it (see ``parse_bvh_text``), warning.
+    Malformed files raise ``BvhError`` naming file:line.
     """
     path = Path(path)
     try:
         raw = path.read_bytes()
     except OSError as e:
         raise BvhError(f"cannot read: {e.strerror or e}", path) from None
-    data = parse_bvh_text(_decode(raw, str(path)), str(path))
+    data = parse_bvh_text(_decode(raw, str(path)), str(path), lenient=lenient)
     return clip_from_bvh_data(data, fps=fps, units=units, root_position=root_position, name=name, roles=roles)
