@@ -31,6 +31,7 @@ are pruned by pose or action keys alone.
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from collections import Counter
 from pathlib import Path
@@ -370,17 +371,6 @@ def read_back_world(root: Path) -> tuple[World, dict]:
     return w, timings
 
 
-def written_world(lib, patches, root: Path) -> tuple[World, dict]:
-    """Write library and patches, build the table from the stage (``api.connect``); read all three back."""
-    t0 = time.perf_counter()
-    write_library(lib, root)
-    write_patches(root, lib, patches)
-    api.connect(root, progress=False)
-    took = {"write + connect": time.perf_counter() - t0}
-    w, timings = read_back_world(root)
-    return w, {**took, **timings}
-
-
 # Bandai: four patterns of the example file plus side-by-side variants of the two greetings
 # (partner at +-90 degrees instead of in front), so that spatial combinations - a third
 # character joining at the side - exist; coarse sampling keeps the search to about a second.
@@ -388,8 +378,9 @@ BANDAI_PATTERNS = ("jab_step_back", "high_kick_step_back", "bow_greeting", "call
 BANDAI_RANGES = {"r": (-0.2, 0.2, 3), "theta1": (-0.3, 0.3, 3), "theta2": (-0.3, 0.3, 3), "delay": (-0.2, 0.2, 3)}
 
 
-def bandai_library_world(lib, root: Path) -> tuple[World, dict]:
-    took = {}
+def write_bandai_library(lib, root: Path) -> dict:
+    """Write the library and the patches of the patterns above; build the table from the stage
+    (``api.connect``). Returns the timings."""
     by_name = {p.name: p for p in read_patterns(BANDAI_PATTERNS_FILE, set(lib.labels()))}
     pats = [dataclasses.replace(by_name[n], ranges=BANDAI_RANGES, top_k=4) for n in BANDAI_PATTERNS]
     for n in ("bow_greeting", "call_respond"):
@@ -398,21 +389,32 @@ def bandai_library_world(lib, root: Path) -> tuple[World, dict]:
                                             ranges={**BANDAI_RANGES, "theta1": (bearing - 0.2, bearing + 0.2, 3)}))
     t0 = time.perf_counter()
     patches = generate_patches(lib, pats, workers=2, progress=False)
-    took["patches"] = time.perf_counter() - t0
-    w, timings = written_world(lib, patches, root)
-    return w, {**took, **timings}
+    took = {"patches": time.perf_counter() - t0}
+    t0 = time.perf_counter()
+    write_library(lib, root)
+    write_patches(root, lib, patches)
+    api.connect(root, progress=False)
+    took["write + connect"] = time.perf_counter() - t0
+    return took
 
 
 @pytest.fixture(scope="module", params=["builtin", "bandai"])
-def world(request, tmp_path_factory):
+def world(request):
+    took = {}
     if request.param == "bandai":
-        root = tmp_path_factory.mktemp("recheck_bandai") / "LIB.usda"
-        w, timings = bandai_library_world(request.getfixturevalue("bandai_lib"), root)
+        lib = request.getfixturevalue("bandai_lib")
+
+        def build(d: Path) -> None:
+            (d / "timings.json").write_text(json.dumps(write_bandai_library(lib, d / "LIB.usda")))
+
+        folder = request.getfixturevalue("build_once")("recheck-bandai", build)   # once per run
+        root, took = folder / "LIB.usda", json.loads((folder / "timings.json").read_text())
     else:
         # the shared built-in stage: every pattern's patches, the table build_connectivity made of them
-        w, timings = read_back_world(request.getfixturevalue("builtin_connected"))
+        root = request.getfixturevalue("builtin_connected")
+    w, timings = read_back_world(root)
     print(f"{request.param}: {len(w.patches)} patches, {len(w.table)} entries;",
-          ", ".join(f"{k} {v:.2f} s" for k, v in timings.items()))
+          ", ".join(f"{k} {v:.2f} s" for k, v in {**took, **timings}.items()))
     return request.param, w
 
 
