@@ -218,7 +218,8 @@ class CandidateSearch:
         cmap = rows.character_map[both]
         chars = np.asarray(last.characters, np.int64)
         start = np.maximum(last.start + rows.start[both], earliest)
-        return [CandidateBlock(TEMPORAL_JOIN, rows.target[both], start, compose_pose(last.placement, rows.placement[both]),
+        placement = compose_pose(last.placement, rows.placement[both])
+        return [CandidateBlock(TEMPORAL_JOIN, rows.target[both], start, placement,
                                chars[cmap[:, 0] - 1], chars[cmap[:, 1] - 1], np.full(both.size, -1),
                                (start - earliest) / self.fps)]
 
@@ -312,11 +313,12 @@ class CandidateSearch:
         r, start, shared, newcomer, patch, walk = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok], walk[ok]
         role1 = np.where(newcomer == 1, c, shared)
         role2 = np.where(newcomer == 1, shared, c)
-        return CandidateBlock(SPATIAL_JOIN, patch, start, compose_pose(inst.placement, rows.placement[r]), role1, role2,
-                              np.full(r.size, c), walk, inst, shared, walk)
+        placement = compose_pose(inst.placement, rows.placement[r])
+        return CandidateBlock(SPATIAL_JOIN, patch, start, placement, role1, role2, np.full(r.size, c), walk, inst,
+                              shared, walk)
 
     def new_pair(self, c: int, t: int, here: np.ndarray, only: int | None = None) -> list[CandidateBlock]:
-        """``c`` stays, a free character nearby is brought to the patches whose start configuration is nearest (Eq. 3)."""
+        """``c`` stays, a free character nearby is brought over: the patches of the nearest start configurations (Eq. 3)."""
         tl, prepared, fps = self.timelines, self.prepared, self.fps
         recruit = self.strategy.recruiting(c, None, only)
         reach = recruit.radius

@@ -44,7 +44,7 @@ ENTRY_PRIORITY = 2         # a newcomer's entry decides after the others on its 
 
 
 class DecisionQueue:
-    """Characters' next decisions by frame (then priority, then order of scheduling); only the latest per character is live."""
+    """Characters' next decisions by frame, then priority, then scheduling order; only each one's latest is live."""
 
     def __init__(self, characters: int) -> None:
         self._heap: list[tuple[int, int, int, int, int]] = []   # (frame, priority, seq, char, token)
@@ -58,7 +58,7 @@ class DecisionQueue:
         self._seq += 1
 
     def pop_until(self, stop: int):
-        """Yield (frame, character) of the live decisions up to frame ``stop``, in order (also those pushed meanwhile)."""
+        """Yield (frame, character) of the live decisions up to frame ``stop`` in order, those pushed meanwhile too."""
         heap = self._heap
         while heap and heap[0][0] <= stop:
             frame, _priority, _seq, c, token = heapq.heappop(heap)

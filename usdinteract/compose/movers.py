@@ -82,11 +82,12 @@ class Movers:
     def plan_arrival(self, mover: int, free: int, target: np.ndarray, earliest: int) -> WalkPlan | None:
         """Plan ``mover``'s walk from where it is free (frame ``free``) to ``target``, for a patch from ``earliest``."""
         start = self.timelines.pose_at(mover, free)
-        eta = free + int(self.locomotion.travel_time(start, target) * self.fps) + int(self.timelines.ready_frames[mover])
+        walk_frames = int(self.locomotion.travel_time(start, target) * self.fps)
+        eta = free + walk_frames + int(self.timelines.ready_frames[mover])
         return self.plan(mover, start, target, free, max(earliest, eta))
 
     def get_up(self, c: int, t: int) -> SoloMotion | None:
-        """``c``, in a pose it cannot walk from (knocked down), gets back up from frame ``t`` (if nobody is in the way)."""
+        """``c``, in a pose it cannot walk from (knocked down), gets back up from frame ``t`` unless someone is in the way."""
         units = self.locomotion.recovery_units(self.timelines.pose[c])
         if not units:
             return None

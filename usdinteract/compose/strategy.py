@@ -1,4 +1,4 @@
-"""How a crowd is run: everyone alike (:class:`CrowdStrategy`), or a hero taking on challengers (:class:`HeroStrategy`).
+"""How a crowd is run: everyone alike (:class:`CrowdStrategy`) or a hero taking on challengers (:class:`HeroStrategy`).
 
 The composer picks one strategy when it is made and asks it at the few
 points where hero mode differs: names and decision priority, where the
