@@ -196,11 +196,13 @@ def torso_joints(library) -> tuple[str, str]:
     return sk.joint_names[r["hips"]], sk.joint_names[r.get("neck", r.get("head", r["hips"]))]
 
 
-def read_stage_motion(root: Path, hips_joint: str, neck_joint: str) -> StageMotion:
+def read_stage_motion(root: Path, hips_joint: str, neck_joint: str, part: tuple[int, int] = (0, 1)) -> StageMotion:
     """Every /Scene/Characters SkelRoot of a composed stage through UsdSkel.Cache joint transforms times the
     Skeleton's UsdGeom transform, presence from visibility; the events from the InteractionEvent prims.
 
-    Asserts that every character is a SkelRoot whose Skeleton has an animation bound."""
+    ``part`` (k, n) reads only the k-th of n consecutive slices of the characters (see
+    :func:`merge_stage_motions`). Asserts that every character is a SkelRoot whose Skeleton has an
+    animation bound."""
     stage = Usd.Stage.Open(str(root))
     assert stage, root
     frames = np.arange(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
@@ -211,7 +213,10 @@ def read_stage_motion(root: Path, hips_joint: str, neck_joint: str) -> StageMoti
     chars: dict[str, Character] = {}
     joint_names: list[str] = []
     parents = np.zeros(0, int)
-    for prim in stage.GetPrimAtPath("/Scene/Characters").GetChildren():
+    prims = stage.GetPrimAtPath("/Scene/Characters").GetChildren()
+    k, n = part
+    size = -(-len(prims) // n)
+    for prim in prims[k * size:(k + 1) * size]:
         assert prim.IsA(UsdSkel.Root), prim.GetPath()
         cache.Populate(UsdSkel.Root(prim), pred)
         skel = next(p for p in Usd.PrimRange(prim, pred) if p.IsA(UsdSkel.Skeleton))
@@ -247,13 +252,22 @@ def read_stage_motion(root: Path, hips_joint: str, neck_joint: str) -> StageMoti
         chars[name] = Character(name, str(prim.GetPath()), present, pos[:, ih].copy(), pos[:, ineck].copy(),
                                 step.astype(np.float32), step_world.astype(np.float32), moving,
                                 [s for s in starts if s > frames[0]])
-    by_path = {c.path: c.name for c in chars.values()}
+    by_path = {str(p.GetPath()): p.GetName() for p in prims}
     events = []
     for p in stage.Traverse():
         if p.GetTypeName() == INTERACTION_EVENT:
             who = tuple(by_path.get(str(t), str(t)) for t in p.GetRelationship("characters").GetTargets())
             events.append((p.GetName(), who, p.GetAttribute("startTime").Get(), p.GetAttribute("endTime").Get()))
     return StageMotion(root, stage.GetTimeCodesPerSecond(), frames, joint_names, parents, chars, events)
+
+
+def merge_stage_motions(parts: list[StageMotion]) -> StageMotion:
+    """The whole stage from its ``read_stage_motion`` parts (0..n-1, in order)."""
+    first = parts[0]
+    chars = {name: c for m in parts for name, c in m.chars.items()}
+    joints = next((m.joints for m in parts if m.chars), first.joints)
+    parents = next((m.parents for m in parts if m.chars), first.parents)
+    return StageMotion(first.root, first.fps, first.frames, joints, parents, chars, first.events)
 
 
 def min_torso_distance(m: StageMotion) -> tuple[float, tuple]:

@@ -11,7 +11,7 @@ metadata (each character's segment start frames, to find unit changes) and
 the events layer. The stage reading and the shared invariants (torso distance,
 root speed, every character animated) are ``helpers``'; the 100-character scene
 is composed, written and read back once per run, even under pytest-xdist (the
-``build_once`` fixture).
+``build_once`` fixture; two workers read half the characters each).
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from helpers import (
     assert_root_speed,
     assert_valid_stage,
     max_root_speed,
+    merge_stage_motions,
     min_torso_distance,
     read_stage_motion,
     segment_distance,
@@ -166,7 +167,8 @@ def _library_stage(lib, patches, table, folder: Path) -> Path:
 def builtin(build_once, builtin_lib, builtin_patches, builtin_table, builtin_tracks, builtin_connected):
     """(library, patches, table, LIB stage, composed 100 x 60 s scene, its write report, the stage read back).
 
-    Composed, written and read back once per run (``build_once``), even under pytest-xdist.
+    Composed and written once per run (``build_once``), even under pytest-xdist; read back in two halves,
+    each xdist worker starting with its own half, so that two workers share the reading.
     """
     def build(d: Path) -> None:
         scene = compose(builtin_lib, builtin_patches, builtin_table, characters=100, seconds=60.0,
@@ -174,11 +176,21 @@ def builtin(build_once, builtin_lib, builtin_patches, builtin_table, builtin_tra
         # Sizing the baked form is a report figure only: it never changes the written layers.
         rep = write_scene(scene, builtin_lib, d / "a" / "SCENE.usda", library_path=builtin_connected,
                           baked_size="extrapolate")
-        motion = read_stage_motion(rep.root, *torso_joints(builtin_lib))
-        (d / "data.pkl").write_bytes(pickle.dumps((scene, rep, motion)))
+        (d / "data.pkl").write_bytes(pickle.dumps((scene, rep)))
 
     folder = build_once("composed-builtin", build)
-    scene, rep, motion = pickle.loads((folder / "data.pkl").read_bytes())
+    scene, rep = pickle.loads((folder / "data.pkl").read_bytes())
+    joints = torso_joints(builtin_lib)
+
+    def read_half(k: int) -> StageMotion:
+        def build_half(d: Path) -> None:
+            (d / "motion.pkl").write_bytes(pickle.dumps(read_stage_motion(rep.root, *joints, part=(k, 2))))
+
+        return pickle.loads((build_once(f"composed-builtin-read-{k}", build_half) / "motion.pkl").read_bytes())
+
+    mine = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")) % 2
+    halves = {k: read_half(k) for k in (mine, 1 - mine)}
+    motion = merge_stage_motions([halves[0], halves[1]])
     return builtin_lib, builtin_patches, builtin_table, builtin_connected, scene, rep, motion
 
 
