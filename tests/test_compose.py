@@ -77,12 +77,18 @@ def test_events_agree_with_segments(scene):
     by_name = {ch.name: ch for ch in scene.characters}
     for ev in scene.events:
         assert ev.end >= ev.start          # an event launched on the last frame is clipped to it
+        firsts = []
         for name in ev.characters:
             segs = [s for s in by_name[name].segments if s.patch == ev.patch and ev.start <= s.start <= ev.end]
             assert segs, (ev, name)
-            # both play from the event's first frame (an actor whose first unit starts late shows its first frame)
-            assert min(s.start for s in segs) == ev.start
+            firsts.append(min(s.start for s in segs))
             assert max(s.start + s.count - 1 for s in segs) <= ev.end
+        # both play from the event's first frame (an actor whose first unit starts late shows its first frame),
+        # but the one a spatial join carries through plays its old patch until the unit both patches share
+        if ev.join == "spatial":
+            assert min(firsts) == ev.start, ev
+        else:
+            assert firsts == [ev.start, ev.start], ev
 
 
 def test_inside_arena_and_share(scene):
@@ -280,3 +286,26 @@ def test_collision_rejected(world):
         0, np.array([5.0, 5.0, 0.0]), 2)
     assert attempt((1.0, 1.0)) == (True, 0)                          # nobody in the way: accepted
     assert attempt((slot[0] + 0.12, slot[1])) == (False, 1)           # a torso 12 cm away: refused
+
+
+def test_spatial_rows_switch_where_the_shared_unit_starts(world):
+    """A spatial join carries its shared character through at the unit both patches play at the same frame,
+    placed where that unit starts in the old patch (also when the new patch starts before the old one)."""
+    from usdinteract.compose.prepared import PreparedPatches
+    from usdinteract.connect.table import SPATIAL
+    from usdinteract.ground import compose_pose
+
+    lib, pats, table, tracks = world
+    prep = PreparedPatches(pats, table, tracks, lib.fps, DEFAULT_SETTINGS.max_rows)
+    rows = prep.rows
+    spatial = np.nonzero(np.asarray(table.kind) == SPATIAL)[0]
+    assert spatial.size and (rows.start[spatial] < 0).any() and (rows.switch[spatial] > rows.start[spatial]).any()
+    for r in spatial:
+        a, b = int(table.source[r]), int(table.target[r])
+        stay_a, stay_b = int(rows.stay_role[r]), 3 - int(rows.newcomer_role[r])
+        switch = int(rows.switch[r])
+        assert 0 <= switch < prep.data[a].frames
+        lead = switch - int(rows.start[r])
+        assert lead == prep.data[b].lead[stay_b - 1]
+        there = compose_pose(rows.placement[r], prep.data[b].root[lead, stay_b - 1])
+        np.testing.assert_allclose(there[:2], prep.data[a].root[switch, stay_a - 1, :2], atol=1e-6)

@@ -26,6 +26,7 @@ from ..ground import align_pose, compose_pose, place_discs, place_points, rotate
 from ..patches.patch import InteractionPatch
 from ..patches.tracks import P, UnitTrack, library_tracks
 from .candidates import Candidate, CandidateSearch, Instance
+from .idle import Idle
 from .locomotion import Locomotion
 from .movers import Movers, WalkPlan
 from .prepared import PreparedPatches
@@ -94,6 +95,7 @@ class Composer:
         self.rng = np.random.default_rng(seed)
         self.tracks = tracks if tracks is not None else library_tracks(library)
         self.locomotion = Locomotion(self.tracks, self.fps)
+        self.idle = Idle(self.locomotion)
         self.prepared = PreparedPatches(patches, table, self.tracks, self.fps, settings.max_rows)
         self.patches = self.prepared.patches
         self.scorer = Scorer([d.actions for d in self.prepared.data], weights, prefer)
@@ -206,10 +208,11 @@ class Composer:
     def scene(self) -> Scene:
         """The composed scene so far (commitments that run past the end are clipped)."""
         name = self.strategy.name
+        standing = self._standing()
         chars = []
         for c in range(self.n):
             segs = []
-            for s in self.timelines.segments[c]:
+            for s in self.timelines.segments[c] + standing.get(c, []):
                 if s.start >= self.frames:
                     continue
                 cnt = s.count if s.count is not None else self.tracks[s.unit].frames - s.first
@@ -222,6 +225,32 @@ class Composer:
         meta = {"stats": {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.stats.items()},
                 "weights": list(self.scorer.weights), "hero": self.strategy.hero}
         return Scene(self.fps, self.frames, chars, events, self.arena, self.seed, self.library.name, meta)
+
+    def _standing(self) -> dict[int, list[Segment]]:
+        """Per character, what it plays from its last motion to the end of the scene: idle loops where they touch
+        nobody, else it holds its pose (one that never moved holds a unit's first frame from its entry on)."""
+        tl, out = self.timelines, {}
+        replaced: dict[int, tuple[int, np.ndarray]] = {}
+        for c in range(self.n):
+            enter = int(tl.enter[c])
+            if not 0 <= enter < self.frames:
+                continue
+            played = [s.start + (s.count if s.count is not None else self.tracks[s.unit].frames - s.first) - 1
+                      for s in tl.segments[c]]
+            last = max(played + [enter])
+            pose, add = tl.pose[c], []
+            loop = self.idle.loop_frames(pose)
+            if loop and self.frames - last > loop:
+                _root, torso, placed = self.idle.loops(pose, tl.pose_at(c, last), self.frames - last)
+                if not tl.touches_anyone(c, last, torso, replaced):
+                    replaced[c] = (last, torso)
+                    add = [Segment(u, last + off, float(w[0]), float(w[1]), float(w[2]), 0, count)
+                           for u, off, w, count in placed]
+            if not tl.segments[c] and not add:
+                x, z, yaw = (float(v) for v in tl.pose_at(c, enter))
+                add = [Segment(self.idle.hold_unit(pose), enter, x, z, yaw, 0, 1)]
+            out[c] = add
+        return out
 
     # --- decisions ----------------------------------------------------------------
     def _decide(self, c: int, t: int) -> None:
@@ -348,8 +377,12 @@ class Composer:
         for role, ch in cand.roles.items():
             walk = walks.get(ch)
             if ch == cand.shared:
-                first = launch
-            elif walk is not None:
+                # it plays its old patch until the unit both share starts, then the new one
+                k = patch.lead[role - 1]
+                new[ch] = NewTimeline(launch + k, patch_torso[k:, role - 1], patch_disc[k:, role - 1],
+                                      patch_root[k:, role - 1])
+                continue
+            if walk is not None:
                 first = max(free[ch], launch - (walk[0].shape[0] - 1))
             else:
                 first = free[ch]
@@ -377,16 +410,18 @@ class Composer:
         patch = self.prepared.data[cand.patch]
         ch, launch, end = cand.roles[role], inst.start, inst.end
         tl.write(ch, future.first, end, future.root, future.torso, future.disc)
+        units, placements = patch.segments[role - 1], patch.segment_placements[role - 1]
         if cand.join == "spatial" and ch == cand.shared:
-            # its old patch's units from the launch on are replaced by the new patch's
-            tl.cut_segments(ch, launch, self.tracks)
+            # its old patch's units from the switch on are replaced by the new patch's (the first the same)
+            tl.cut_segments(ch, future.first, self.tracks)
             cand.source.extended = True
             tl.joinable[list(cand.source.characters)] = -1
+            keep = [k for k, u in enumerate(units) if launch + u[1] >= future.first]
+            units, placements = [units[k] for k in keep], placements[keep]
         if walk is not None:
             placed = walk[2]
             tl.add_segments(ch, future.first, placed, [where for _, _, where, _ in placed])
-        tl.add_segments(ch, launch, patch.segments[role - 1],
-                        compose_pose(cand.placement, patch.segment_placements[role - 1]).tolist(),
+        tl.add_segments(ch, launch, units, compose_pose(cand.placement, placements).tolist(),
                         self.prepared.names[cand.patch])
         tl.busy_until[ch] = end
         self._fails[ch] = 0

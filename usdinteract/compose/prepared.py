@@ -37,6 +37,7 @@ class PreparedPatch:
     disc: np.ndarray                 # (T, 2, 3) torso ground discs
     centre: np.ndarray               # (3,) middle of the start configuration (density is counted around it)
     segment_placements: tuple[np.ndarray, np.ndarray]   # per actor, its units' local placements stacked (k, 3)
+    lead: tuple[int, int] = (0, 0)   # per actor, the frame its first unit starts at (it holds that unit's first pose)
 
     @property
     def frames(self) -> int:
@@ -80,16 +81,17 @@ def prepare_patch(patch: InteractionPatch, tracks: dict[str, UnitTrack]) -> Prep
     torso = pts[:, :, TORSO].astype(np.float32)
     segments = tuple(actor_segments(patch, tracks, total))
     placements = tuple(np.array([s[2] for s in segs]).reshape(-1, 3) for segs in segments)
+    lead = tuple(int(round(a.start_times[0] * patch.fps)) if a.start_times else 0 for a in patch.actors)
     return PreparedPatch(root, torso, segments, acts, (patch.actors[0].start_pose, patch.actors[1].start_pose),
                          (patch.actors[0].end_pose, patch.actors[1].end_pose), torso_discs(torso),
-                         root[0].mean(axis=0), placements)
+                         root[0].mean(axis=0), placements, lead)
 
 
 class TableRows:
     """Per connectivity-table row: launch offset, B's placement and its newcomer's slot in A's frame; successors.
 
     The one who carries on continues exactly from where A left it (temporal:
-    A's end; spatial: the frame B starts at), so each row's placement is a
+    A's end; spatial: the frame it switches to B at), so each row's placement is a
     fixed transform of A's placement, computed here once for all rows.
     """
 
@@ -108,10 +110,18 @@ class TableRows:
         both = rows[(new == 0) & (kind == TEMPORAL)]
         self.placement = np.full((n, 3), np.nan)       # B's placement in A's frame
         self.newcomer_slot = np.full((n, 3), np.nan)   # the newcomer's start pose in A's frame
+        # spatial: the one carried through plays A until its first unit of B starts (the same unit at the same
+        # frame: END ACTION = START ACTION), then B; frames after A's start
+        self.switch = self.start.copy()
+        spatial = rows[kind == SPATIAL]
+        if spatial.size:
+            tgt = np.asarray(table.target, np.int64)
+            lead = np.array([data[b].lead[s - 1] for b, s in zip(tgt[spatial], (3 - new[spatial]), strict=True)],
+                            np.int64)
+            self.switch[spatial] = self.start[spatial] + lead
         self._place(table, data, both, rows[new > 0])
         self._successors = self._successor_lists(src, kind, rows, both, new)
         self._none = np.zeros(0, np.int64)
-        spatial = rows[kind == SPATIAL]
         reach = [np.hypot(*(data[a].root[:, :, :2] - self.newcomer_slot[r, :2]).reshape(-1, 2).T).max()
                  for a, r in zip(src[spatial], spatial, strict=True)]
         self.slot_reach = float(max(reach, default=0.0)) + 0.1      # m: newcomer slot to its patch's characters
@@ -137,12 +147,15 @@ class TableRows:
             newcomer = self.newcomer_role[one]
             stay_b = 3 - newcomer
             stay_a = self.stay_role[one]
-            frame = np.where(kind[one] == SPATIAL, np.clip(self.start[one], 0, t_len[src[one]] - 1),
-                             t_len[src[one]] - 1)
+            # spatial: aligned where the one carried through switches (A's frame and B's of that shared unit)
+            spatial = kind[one] == SPATIAL
+            b_frame = np.where(spatial, self.switch[one] - self.start[one], 0)
+            frame = np.where(spatial, np.clip(self.switch[one], 0, t_len[src[one]] - 1), t_len[src[one]] - 1)
             flat = np.concatenate([d.root for d in data])                       # all patches' frames
             offset = np.concatenate([[0], np.cumsum(t_len)[:-1]])
             carried = flat[offset[src[one]] + frame, stay_a - 1]
-            m = align_pose(carried, b_start[tgt[one], stay_b - 1])
+            b_frame = np.minimum(b_frame, t_len[tgt[one]] - 1)
+            m = align_pose(carried, flat[offset[tgt[one]] + b_frame, stay_b - 1])
             self.placement[one] = m
             self.newcomer_slot[one] = compose_pose(m, b_start[tgt[one], newcomer - 1])
 

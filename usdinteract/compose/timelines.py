@@ -231,6 +231,31 @@ class Timelines:
         dist = segment_distance(mine[:, 0], mine[:, 1], theirs[:, 0], theirs[:, 1])
         return bool(np.any(dist < REACH))
 
+    def touches_anyone(self, c: int, first: int, torso: np.ndarray,
+                       replaced: dict[int, tuple[int, np.ndarray]] | None = None) -> bool:
+        """Does ``c``'s torso (n, 2, 3) from frame ``first`` touch anyone else's over those frames?
+
+        Every character is tested (the grid only knows futures from the time
+        each was registered, so it cannot answer for frames already decided);
+        ``replaced`` holds torsos (from a frame on) that stand in for the
+        committed ones (motions added after the fact).
+        """
+        n = torso.shape[0]
+        others = np.nonzero(self.enter >= 0)[0]
+        others = others[others != c]
+        if not others.size or n <= 0:
+            return False
+        theirs = self.torso[others, first:first + n].copy()                   # (m, n, 2, 3)
+        for k, o in enumerate(others.tolist()):
+            if replaced and o in replaced:
+                start, q = replaced[o]
+                lo, hi = max(first, start), min(first + n, start + q.shape[0])
+                if lo < hi:
+                    theirs[k, lo - first:hi - first] = q[lo - start:hi - start]
+        theirs = theirs.transpose(1, 0, 2, 3)                                  # (n, m, 2, 3)
+        mine = torso[:, None].astype(np.float32)
+        return any_contact(mine, torso_discs(mine), theirs, torso_discs(theirs))
+
     def pair_touches_before(self, new: dict[int, NewTimeline], launch: int) -> bool:
         """Do the two characters of ``new`` touch each other before ``launch`` (while walking over or waiting)?
 
