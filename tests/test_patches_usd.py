@@ -18,7 +18,7 @@ from helpers import (
 from pxr import Sdf, Usd, UsdGeom
 
 from usdinteract import api
-from usdinteract.usd.library_io import layer_path
+from usdinteract.usd.library_io import layer_path, read_library
 from usdinteract.usd.patches_io import anim_layer_path, export_patch, read_patches
 from usdinteract.usd.validate import check_stage, has_errors
 
@@ -134,7 +134,14 @@ def test_rebuild_replaces_only_patch_layers(built, tmp_path):
     assert set(after) == set(before)
     for kind in ("motion", "actions"):
         assert after[layer_path(lib, kind).name] == before[layer_path(lib, kind).name]
-    assert after[lib.name] == before[lib.name]  # the root already listed the patches layer
+    # the root already listed the patches layer: only its frame range follows the (shorter) patches
+    old, new = Sdf.Layer.CreateAnonymous(".usda"), Sdf.Layer.OpenAsAnonymous(str(lib))
+    old.ImportFromString(before[lib.name].decode())
+    assert list(new.subLayerPaths) == list(old.subLayerPaths) and new.startTimeCode == old.startTimeCode
+    clip_end = max(c.num_frames for c in read_library(lib).clips.values()) - 1
+    assert new.endTimeCode == max(clip_end, Sdf.Layer.OpenAsAnonymous(str(anim_layer_path(lib))).endTimeCode)
+    new.endTimeCode = old.endTimeCode
+    assert new.ExportToString() == old.ExportToString()
     assert after[layer_path(lib, "patches").name] != before[layer_path(lib, "patches").name]
     assert after[anim_layer_path(lib).name] != before[anim_layer_path(lib).name]
     # same inputs: byte-identical layers

@@ -288,12 +288,17 @@ def compose(
     weights: Sequence[float] | None = None,
     reuse: bool = True,
     progress: bool = True,
+    instanceable: bool = False,
 ):
     """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
 
     ``prefer`` is {action: weight}, a [(time_s, {action: weight})] schedule,
-    or CLI-style strings ("high_kick=2", "10:jab=1"). Returns the scene and
-    the writer's report (layers, sizes reused against baked).
+    or CLI-style strings ("high_kick=2", "10:jab=1"). ``instanceable`` marks
+    the characters instanceable: a smaller, faster stage in Hydra viewers,
+    but Blender (and other tools that drop per-instance skeleton bindings)
+    shows one static figure; by default every character is its own SkelRoot
+    that every UsdSkel consumer plays. Returns the scene and the writer's
+    report (layers, sizes reused against baked).
     """
     from .compose.composer import Composer, default_arena
     from .compose.scoring import DEFAULT_WEIGHTS
@@ -324,7 +329,7 @@ def compose(
                     weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
                     hero=hero)
     scene = comp.run(progress=progress)
-    report = write_scene(scene, library, output, reuse=reuse, library_path=library_path)
+    report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable)
     return ComposeResult(scene, report)
 
 

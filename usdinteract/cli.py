@@ -252,12 +252,16 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
 @click.option("--weights", default=None, metavar="WD,WF,WU",
               help="Eq. 1 weights of density, usage, preference (default 10,1000,10000).")
 @click.option("--baked", is_flag=True, help="Bake every joint sample instead of reusing unit motion (value clips).")
+@click.option("--instanceable", is_flag=True,
+              help="Instanceable characters: smaller and faster in Hydra viewers (usdview), but Blender shows one "
+                   "static figure. Default: every character its own SkelRoot, played by every UsdSkel consumer.")
 @_user_errors
 def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, prefer, hero, arena, weights,
-                baked) -> None:
+                baked, instanceable) -> None:
     """Compose a crowd of interacting characters and write it as a layered USD scene."""
     res = api.compose(library_file, output, characters=characters, seconds=seconds, seed=seed, prefer=list(prefer),
-                      hero=hero, arena=_arena_option(arena), weights=_weights_option(weights), reuse=not baked)
+                      hero=hero, arena=_arena_option(arena), weights=_weights_option(weights), reuse=not baked,
+                      instanceable=instanceable)
     r, sc = res.report, res.scene
     joins: dict[str, int] = {}
     for e in sc.events:

@@ -1,7 +1,10 @@
 """The generated character body: one box per bone around a skeleton in its bind (rest) pose.
 
-Composed scenes give every character this mesh, rigidly skinned one joint
-per vertex, so any renderer shows bodies without a character model.
+Composed scenes, library clips and patch actors give every character this
+mesh, rigidly skinned one joint per vertex, so any renderer shows bodies
+without a character model. :func:`vertex_normals` shade it smoothly;
+:func:`skinned_bounds` is the box it fills while a motion plays (what a
+writer authors as ``extentsHint``).
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import UsdInteractError
+from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.skeleton import Skeleton
 
@@ -69,4 +73,70 @@ def body_mesh(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return pts, counts, faces.astype(np.int32), joints
 
 
-__all__ = ["body_mesh", "half_width"]
+def vertex_normals(points: np.ndarray, counts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 3) unit vertex normals: the area-weighted mean of the adjacent faces' (right-handed) normals.
+
+    One normal per vertex (``vertex`` interpolation) shades the limbs smoothly
+    and is skinned with the points by UsdSkel.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    counts = np.asarray(counts)
+    faces = np.asarray(faces)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    face_of = np.repeat(np.arange(len(counts)), counts)
+    nxt = np.arange(len(faces)) + 1
+    nxt[starts + counts - 1] = starts  # each corner's next corner, wrapping per face
+    # Newell's method: twice the face's vector area, exact for planar polygons of any size
+    cross = np.cross(pts[faces], pts[faces[nxt]])
+    area = np.zeros((len(counts), 3))
+    np.add.at(area, face_of, cross)
+    acc = np.zeros_like(pts)
+    np.add.at(acc, faces, area[face_of])
+    norm = np.linalg.norm(acc, axis=1, keepdims=True)
+    return acc / np.where(norm > 0, norm, 1.0)
+
+
+def skinned_bounds(skeleton: Skeleton, points: np.ndarray, joints: np.ndarray, rotations: np.ndarray,
+                   translations: np.ndarray) -> np.ndarray:
+    """(F, 2, 3) per-frame (min, max) of the body ``points`` rigidly skinned to ``joints`` (one per vertex).
+
+    ``rotations`` (F, J, 4) / ``translations`` (F, J, 3) are local joint
+    motion; the box is in skeleton space (the SkelRoot's local space when
+    the Skeleton has no transform of its own).
+    """
+    rest_q, rest_p = forward_kinematics(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
+    wq, wp = forward_kinematics(skeleton, np.asarray(rotations), np.asarray(translations))
+    frames = wq.shape[0]
+    lo = np.full((frames, 3), np.inf)
+    hi = np.full((frames, 3), -np.inf)
+    joints = np.asarray(joints)
+    # One pass per joint (not per frame): its vertices' offsets in the joint's bind frame, turned by the
+    # joint's world rotation at every frame at once.
+    for j in np.unique(joints):
+        offsets = Rotation.from_quat(rest_q[0, j]).inv().apply(np.asarray(points)[joints == j] - rest_p[0, j])
+        mats = Rotation.from_quat(wq[:, j]).as_matrix()  # (F, 3, 3)
+        moved = mats @ offsets.T  # (F, 3, n)
+        lo = np.minimum(lo, moved.min(axis=2) + wp[:, j])
+        hi = np.maximum(hi, moved.max(axis=2) + wp[:, j])
+    return np.stack([lo, hi], axis=1)
+
+
+def union_bounds(bounds: np.ndarray, yaw: np.ndarray | None = None, translation: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """(2, 3) box holding every per-frame box of ``bounds`` (F, 2, 3).
+
+    With ``yaw`` (F,) radians about +Y and ``translation`` (F, 3), each
+    frame's box is first placed on the ground (its eight corners turned and
+    moved), so the union holds the placed body: conservative, never smaller.
+    """
+    bounds = np.asarray(bounds, dtype=np.float64)
+    if yaw is None:
+        return np.stack([bounds[:, 0].min(axis=0), bounds[:, 1].max(axis=0)])
+    pick = np.array([[i >> k & 1 for k in range(3)] for i in range(8)])  # corner i takes max on axis k if bit k
+    corners = np.where(pick[None], bounds[:, 1][:, None], bounds[:, 0][:, None])  # (F, 8, 3)
+    placed = yaw_rotation(np.asarray(yaw, dtype=np.float64)).as_matrix()[:, None] @ corners[..., None]
+    placed = placed[..., 0] + np.asarray(translation, dtype=np.float64)[:, None]
+    return np.stack([placed.min(axis=(0, 1)), placed.max(axis=(0, 1))])
+
+
+__all__ = ["body_mesh", "half_width", "skinned_bounds", "union_bounds", "vertex_normals"]

@@ -22,6 +22,8 @@ from ..errors import SchemaError, UsdInteractError
 from ..motion.clip import MotionClip
 from . import names as N
 from . import schema as S
+from .bodies import author_character_body, author_shared_bodies
+from .looks import LOOKS, author_palette
 from .skel_io import author_clip, read_own_clip
 from .stage import (
     attr,
@@ -39,6 +41,8 @@ VT = Sdf.ValueTypeNames
 # Sublayer kinds, strongest first, and their file extension.
 # The connectivity table is columnar and large (1 M entries: 30 MB, 0.15 s as crate vs 75 MB, 4.5 s as text).
 LAYER_KINDS: dict[str, str] = {"connectivity": "usdc", "patches": "usda", "actions": "usda", "motion": "usdc"}
+LIBRARY_BODIES = f"{N.LIBRARY}/Bodies"  # class: one shared body per skeleton, referenced by clips and actors
+LIBRARY_LOOKS = f"{N.LIBRARY}/{LOOKS}"  # the palette's first colours: clips and actor 1, actor 2
 
 
 def layer_path(root_path: str | Path, kind: str) -> Path:
@@ -64,7 +68,13 @@ def _frame_range(library: MotionLibrary) -> tuple[float, float]:
 
 
 def build_motion_layer(library: MotionLibrary) -> Sdf.Layer:
-    """One SkelRoot > Skeleton > SkelAnimation per clip under /Library/Motion, metres, Y up."""
+    """One SkelRoot > Skeleton > SkelAnimation per clip under /Library/Motion, metres, Y up.
+
+    Each clip's SkelRoot also holds a skinned ``Body`` (a reference to the
+    shared body of its skeleton under the abstract /Library/Bodies) bound to
+    the first palette material of /Library/Looks, and an ``extentsHint``, so
+    the clips play as figures in usdview and Blender.
+    """
     layer = Sdf.Layer.CreateAnonymous(".usdc")
     start, end = _frame_range(library)
     set_layer_metadata(layer, library.fps, default_prim=N.LIBRARY_PRIM, start=start, end=end,
@@ -73,10 +83,13 @@ def build_motion_layer(library: MotionLibrary) -> Sdf.Layer:
     with Sdf.ChangeBlock():
         define_prim(layer, N.LIBRARY, "Scope")
         define_prim(layer, N.MOTION, "Scope")
+        looks = author_palette(layer, LIBRARY_LOOKS, len(N.ACTOR_CHARACTERS))
+        bodies = author_shared_bodies(layer, LIBRARY_BODIES, [c.skeleton for c in library.clips.values()])
         for cname, clip in library.clips.items():
             if abs(clip.fps - library.fps) > 1e-9:
                 raise UsdInteractError(f"clip {cname!r} is at {clip.fps} fps, library at {library.fps}")
-            author_clip(layer, clip_prim_path(cname, names), clip)
+            root, _, _ = author_clip(layer, clip_prim_path(cname, names), clip)
+            author_character_body(layer, root, clip.skeleton, clip.rotations, clip.translations, bodies, looks[0])
     return layer
 
 
@@ -174,11 +187,13 @@ def write_library(library: MotionLibrary, path: str | Path) -> Path:
     return root
 
 
-def replace_sublayer(root_path: str | Path, kind: str, layer: Sdf.Layer) -> Path:
+def replace_sublayer(root_path: str | Path, kind: str, layer: Sdf.Layer, end_time: float | None = None) -> Path:
     """Write one stage layer (``kind`` in LAYER_KINDS) and list it in the root, atomically.
 
-    The other layers stay untouched; the root keeps its metadata. Returns the
-    written layer's path.
+    The other layers stay untouched; the root keeps its metadata, but for
+    ``endTimeCode`` when ``end_time`` is given (the patches layer makes the
+    range cover its patches, so tools that play the stage's range play them
+    whole). Returns the written layer's path.
     """
     root = Path(root_path)
     if not root.is_file():
@@ -194,6 +209,8 @@ def replace_sublayer(root_path: str | Path, kind: str, layer: Sdf.Layer) -> Path
     kinds = [k for k in LAYER_KINDS if k == kind or layer_path(root, k).name in present]
     new_root = Sdf.Layer.CreateAnonymous(".usda")
     new_root.TransferContent(old)
+    if end_time is not None:
+        new_root.endTimeCode = float(end_time)
     new_root.subLayerPaths = [f"./{layer_path(root, k).name}" for k in kinds]
     with atomic_dir_outputs([target, root]) as tmp:
         save_layer_as(layer, tmp[target])

@@ -4,9 +4,13 @@
 ``UsdInteractInteractionPatch`` per patch and its two ``UsdInteractPatchActor``
 children; each actor also holds a playable character ``Character`` (SkelRoot)
 whose ``Skel`` (Skeleton) is bound to the ``Anim`` (SkelAnimation) baked by
-:func:`bake_patch`. The heavy Skeleton/SkelAnimation specs live in the binary
-``LIB_patches_anim.usdc``, which the patches layer sublayers. Rebuilding
-patches rewrites exactly these two files (and the root's sublayer list).
+:func:`bake_patch`, with a skinned ``Body`` (a reference to the library's
+shared body of that skeleton, /Library/Bodies) in the palette colour of its
+character (/Library/Looks) and an ``extentsHint``, so the patches play as
+figures in usdview and Blender. The heavy Skeleton/SkelAnimation specs live
+in the binary ``LIB_patches_anim.usdc``, which the patches layer sublayers.
+Rebuilding patches rewrites exactly these two files (and the root's sublayer
+list).
 
 In the library stage every patch sits in its own patch frame, so they would
 all overlap at the origin: each patch's characters get a grid translate
@@ -31,7 +35,9 @@ from ..patches.bake import bake_patch
 from ..patches.patch import InteractionPatch, PatchActor
 from . import names as N
 from . import schema as S
-from .library_io import open_library_stage, replace_sublayer
+from .bodies import BODY, author_character_body, author_extents_hint, shared_body_paths
+from .library_io import LIBRARY_BODIES, LIBRARY_LOOKS, open_library_stage, replace_sublayer
+from .looks import LOOKS, author_palette, bind_material
 from .skel_io import author_animation, author_skeleton
 from .stage import (
     attr,
@@ -114,17 +120,24 @@ def _author_patch(layer: Sdf.Layer, path: str, patch: InteractionPatch, unit_pat
             attr(root, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate"]), uniform=True)
 
 
-def _author_character(layer: Sdf.Layer, actor_path: str, clip) -> None:
-    """Skeleton ``Skel`` bound to SkelAnimation ``Anim`` under the actor's ``Character`` SkelRoot."""
+def _author_character(layer: Sdf.Layer, actor_path: str, clip, bodies: dict[bytes, str], material: str) -> None:
+    """Skeleton ``Skel`` bound to SkelAnimation ``Anim`` and the skinned ``Body`` under the actor's ``Character``
+    SkelRoot (and its extentsHint)."""
     skel = _skel_path(actor_path)
     author_skeleton(layer, skel, clip.skeleton, anim_path=f"{skel}/{N.ANIM}")
     author_animation(layer, f"{skel}/{N.ANIM}", clip)
+    author_character_body(layer, f"{actor_path}/{N.CHARACTER}", clip.skeleton, clip.rotations, clip.translations,
+                          bodies, material)
 
 
 def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatch],
                        unit_paths: dict[str, str], pose_paths: dict[str, str],
-                       anim_name: str) -> tuple[Sdf.Layer, Sdf.Layer]:
-    """(patches .usda layer, baked animation .usdc layer) for ``patches`` laid out on a grid."""
+                       anim_name: str, bodies: dict[bytes, str] | None = None) -> tuple[Sdf.Layer, Sdf.Layer]:
+    """(patches .usda layer, baked animation .usdc layer) for ``patches`` laid out on a grid.
+
+    ``bodies`` (body key -> prim path) are the library's shared bodies the
+    actors reference; an actor whose skeleton has none gets its own copy.
+    """
     names = [p.name for p in patches]
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -143,6 +156,8 @@ def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatc
     with Sdf.ChangeBlock():
         define_prim(top, N.LIBRARY, "Scope")
         define_prim(top, N.PATCHES, "Scope")
+        # the same materials as the motion layer's, so the layer stands on its own
+        looks = author_palette(anim, LIBRARY_LOOKS, len(N.ACTOR_CHARACTERS))
         for patch, pname, off, clips in zip(patches, prim_names, offsets, baked, strict=True):
             path = f"{N.PATCHES}/{pname}"
             try:
@@ -152,7 +167,8 @@ def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatc
                     from None
             _author_patch(top, path, patch, upaths, pose_paths, off)
             for actor, clip in zip(patch.actors, clips, strict=True):
-                _author_character(anim, f"{path}/{N.actor_name(actor.char)}", clip)
+                _author_character(anim, f"{path}/{N.actor_name(actor.char)}", clip, bodies or {},
+                                  looks[N.ACTOR_CHARACTERS.index(actor.char)])
     return top, anim
 
 
@@ -166,13 +182,17 @@ def write_patches(root_path: str | Path, library: MotionLibrary, patches: Sequen
     stage = open_library_stage(root)
     unit_paths = _prim_names(stage, S.ACTION_UNIT)
     pose_paths = _prim_names(stage, S.STANDARD_POSE)
+    # the shared bodies the motion layer holds (none in a library written before bodies were)
+    shared = shared_body_paths(LIBRARY_BODIES, [c.skeleton for c in library.clips.values()])
+    bodies = {k: path for k, (path, _) in shared.items() if stage.GetPrimAtPath(path)}
     del stage
     anim_target = anim_layer_path(root)
-    top, anim = build_patch_layers(library, patches, unit_paths, pose_paths, anim_target.name)
+    top, anim = build_patch_layers(library, patches, unit_paths, pose_paths, anim_target.name, bodies)
     # The anim file is renamed into place only after the patches layer and root are.
+    clip_end = max((c.num_frames - 1 for c in library.clips.values()), default=0)
     with atomic_dir_outputs([anim_target]) as tmp:
         save_layer_as(anim, tmp[anim_target])
-        target = replace_sublayer(root, "patches", top)
+        target = replace_sublayer(root, "patches", top, end_time=max(clip_end, anim.endTimeCode))
     return target
 
 
@@ -372,6 +392,7 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
                     pose_prims[_pose_prim_name(pp)] = pp
     pose_names = sorted(pose_prims)
     poses_scope = f"{ppath}/{N.POSES_SCOPE}"
+    looks_scope = f"{ppath}/{LOOKS}"
     pose_paths = {n: f"{poses_scope}/{pn}" for n, pn in zip(pose_names, unique_names(pose_names), strict=True)}
 
     with Sdf.ChangeBlock():
@@ -380,6 +401,7 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
             names = unique_names([u.GetName() for u, _ in actor_units[actor.char]])
             unit_paths[actor.char] = [f"{ppath}/{N.actor_name(actor.char)}/{N.UNITS_SCOPE}/{n}" for n in names]
         _author_patch(layer, ppath, patch, unit_paths, pose_paths, offset=None)
+        looks = author_palette(layer, looks_scope, len(N.ACTOR_CHARACTERS))
         define_prim(layer, poses_scope, "Scope")
         for n in pose_names:
             sp = pose_prims[n]
@@ -396,6 +418,16 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
             skel, anim = _skel_path(apath), f"{_skel_path(apath)}/{N.ANIM}"
             _copy_prim(skel_src, layer, skel)
             rel(layer.GetPrimAtPath(skel), "skel:animationSource", [anim])
+            char_src = skel_src.GetParent()
+            body_src = char_src.GetChild(BODY)
+            if body_src:  # libraries written before bodies were have none
+                body = f"{apath}/{N.CHARACTER}/{BODY}"
+                _copy_prim(body_src, layer, body)
+                rel(layer.GetPrimAtPath(body), "skel:skeleton", [skel])
+                bind_material(layer.GetPrimAtPath(body), looks[N.ACTOR_CHARACTERS.index(actor.char)])
+            hint = char_src.GetAttribute("extentsHint")
+            if hint and hint.HasAuthoredValue():
+                author_extents_hint(layer.GetPrimAtPath(f"{apath}/{N.CHARACTER}"), np.array(hint.Get()))
             anim_spec = layer.GetPrimAtPath(anim)
             clip_name = str(anim_spec.attributes[N.CLIP_NAME].default) if N.CLIP_NAME in anim_spec.attributes \
                 else f"{name}_actor{actor.char}"
@@ -430,6 +462,9 @@ def _copy_prim(src: Usd.Prim, layer: Sdf.Layer, path: str) -> None:
     for a in src.GetAuthoredAttributes():
         a_spec = attr(spec, a.GetName(), a.GetTypeName(), None, custom=a.IsCustom(),
                       uniform=a.GetVariability() == Sdf.VariabilityUniform)
+        for key in ("interpolation", "elementSize"):  # primvar metadata: how the values map to the points
+            if a.HasAuthoredMetadata(key):
+                a_spec.SetInfo(key, a.GetMetadata(key))
         times = a.GetTimeSamples()
         if times:
             for t in times:

@@ -10,14 +10,25 @@
   show up as scene characters, yet the events' ``patch`` targets resolve and
   keep their rels into the library's units intact (a reference of
   /Library/Patches alone would cut the patches' rels to /Library/Actions).
-- ``SCENE_layout.usda``: /Scene/Characters/<name>, an *instanceable* SkelRoot
-  referencing a body asset in ``SCENE_character.usda`` (Skeleton + a box-limb
-  Mesh rigidly skinned one joint per vertex). The per-character binding
-  ``skel:animationSource`` sits on the instance root (SkelBindingAPI) and is
-  inherited by the prototype's Skeleton, so the bind state (skeleton, mesh,
-  primvars) is shared by every character while each one plays its own
-  SkelAnimation — UsdSkel's documented crowd pattern. The root transform
-  (xformOp translate + rotateY) carries each segment's ground placement.
+- ``SCENE_layout.usda``: /Scene/Characters/<name>, a SkelRoot (kind
+  ``component``, ``extentsHint`` the box its body fills over the whole
+  animation) referencing a body asset in ``SCENE_character.usda`` (Skeleton +
+  a box-limb Mesh with smooth normals, rigidly skinned one joint per vertex).
+  The per-character binding ``skel:animationSource`` sits on the character's
+  root (SkelBindingAPI) and is inherited by the asset's Skeleton, so every
+  character of one skeleton shares the bind state (skeleton, mesh, primvars)
+  while playing its own SkelAnimation. The root transform (xformOp translate
+  + rotateY) carries each segment's ground placement. /Scene/Looks holds a
+  UsdPreviewSurface material per character colour (the preview palette),
+  bound to the character's body.
+
+  By default the characters are *not* instanceable: every UsdSkel consumer
+  (Blender, UsdSkelBakeSkinning, renderer delegates) poses each one from its
+  own binding. ``instanceable=True`` marks them instanceable, UsdSkel's
+  documented crowd pattern: Hydra shares one prototype (a smaller, faster
+  stage in usdview), but tools that drop a per-instance binding (Blender 5)
+  show one static figure; the material is then bound on the instance root,
+  the one place an instance can differ.
 - ``SCENE_anim.usdc``: /Scene/Animations/<name> SkelAnimation per character.
 
 With ``reuse=True`` (default) no joint sample is baked per character: each
@@ -55,13 +66,15 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
-from ..compose.body import body_mesh
+from ..compose.body import union_bounds
 from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character, plan_playback
 from ..compose.scene import Scene, SceneCharacter, SceneEvent
 from ..errors import UsdInteractError
 from ..motion.skeleton import Skeleton
 from . import names as N
 from . import schema as S
+from .bodies import BODY, author_body, author_extents_hint, body_bounds, padded
+from .looks import LOOKS, author_palette, bind_material
 from .names import ANIMATIONS, ASSET_PREFIX, CHARACTERS, EVENTS, LIBRARY_REF, SCENE, UNITS
 from .skel_io import author_skeleton, joint_tokens
 from .stage import (
@@ -80,6 +93,7 @@ LAYER_KINDS = {"events": "usda", "layout": "usda", "anim": "usdc", "character": 
                "units": "usdc", "units_manifest": "usda"}
 _SUBLAYERS = ("events", "layout", "anim")  # strongest first
 _BAKED_AUTO_LIMIT = 200_000  # character-frames above which the baked size is extrapolated
+SCENE_LOOKS = f"{SCENE}/{LOOKS}"
 
 
 def scene_layer_path(root: str | Path, kind: str) -> Path:
@@ -121,6 +135,7 @@ class SceneWriteReport:
     seconds: float
     seconds_other_form: float = 0.0
     layer_bytes: dict[str, int] = field(default_factory=dict)
+    instanceable: bool = False
 
     @property
     def bytes_written(self) -> int:
@@ -154,25 +169,9 @@ def _author_asset(layer: Sdf.Layer, path: str, skeleton: Skeleton) -> None:
     root.SetInfo("kind", "component")
     skel_path = f"{path}/{N.SKEL}"
     author_skeleton(layer, skel_path, skeleton)
-    pts, counts, faces, joints = body_mesh(skeleton)
-    mesh = define_prim(layer, f"{path}/Body", "Mesh", apis=["SkelBindingAPI"])
-    attr(mesh, "points", VT.Point3fArray, Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
-    attr(mesh, "faceVertexCounts", VT.IntArray, Vt.IntArray.FromNumpy(counts))
-    attr(mesh, "faceVertexIndices", VT.IntArray, Vt.IntArray.FromNumpy(faces))
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    attr(mesh, "extent", VT.Float3Array, Vt.Vec3fArray.FromNumpy(np.array([lo, hi], dtype=np.float32)))
-    attr(mesh, "subdivisionScheme", VT.Token, "none", uniform=True)
-    attr(mesh, "doubleSided", VT.Bool, True, uniform=True)
-    ji = attr(mesh, "primvars:skel:jointIndices", VT.IntArray, Vt.IntArray.FromNumpy(joints))
-    jw = attr(mesh, "primvars:skel:jointWeights", VT.FloatArray,
-              Vt.FloatArray.FromNumpy(np.ones(len(joints), dtype=np.float32)))
-    for spec in (ji, jw):
-        spec.SetInfo("interpolation", "vertex")
-        spec.SetInfo("elementSize", 1)
-    attr(mesh, "primvars:skel:geomBindTransform", VT.Matrix4d, Gf.Matrix4d(1.0))
-    col = attr(mesh, "primvars:displayColor", VT.Color3fArray, Vt.Vec3fArray([Gf.Vec3f(0.72, 0.62, 0.5)]))
-    col.SetInfo("interpolation", "constant")
-    rel(mesh, "skel:skeleton", [skel_path])
+    author_body(layer, f"{path}/{BODY}", skeleton, skel_path)
+    rest = body_bounds(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
+    author_extents_hint(root, padded(rest[0]))
 
 
 # --- layers ---------------------------------------------------------------------
@@ -202,21 +201,51 @@ def _character_layer(root: Path, scene: Scene, plan: PlaybackPlan) -> Sdf.Layer:
     return layer
 
 
-def _layout_layer(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool) -> Sdf.Layer:
+def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool) -> list[np.ndarray]:
+    """Per character (plan order), the (2, 3) box its body fills over the scene, in its SkelRoot's space.
+
+    Each timeline's per-frame body boxes are computed once; a character's box
+    is the union over the timeline frames it shows (reused: the SkelRoot's
+    transform places them) or over those frames placed on the ground (baked:
+    the placement is in the animation).
+    """
+    boxes = [body_bounds(tl.skeleton, *tl.arrays()) for tl in plan.timelines]
+    out = []
+    for cp in plan.characters:
+        idx, which = cp.frame_map(scene.frames)
+        frames = boxes[cp.timeline][idx]
+        if reuse:
+            out.append(padded(union_bounds(frames)))
+        else:
+            yaw = np.array([p.yaw for p in cp.pieces])[which]
+            off = np.array([p.translation for p in cp.pieces], dtype=np.float64)[which]
+            out.append(padded(union_bounds(frames, yaw, off)))
+    return out
+
+
+def _layout_layer(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, instanceable: bool) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, "Scene", scene.frames,
-                       "usdinteract scene: characters, placement, asset references")
+                       "usdinteract scene: characters, placement, asset references, looks")
     asset_file = f"./{scene_layer_path(root, 'character').name}"
     by_name = {c.name: c for c in scene.characters}
+    extents = _character_extents(scene, plan, reuse)
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
+        looks = author_palette(layer, SCENE_LOOKS, len(plan.characters))
         grp = define_prim(layer, CHARACTERS, "Xform")
         grp.SetInfo("kind", "group")
-        for cp in plan.characters:
+        for i, cp in enumerate(plan.characters):
             spec = define_prim(layer, f"{CHARACTERS}/{cp.key}", "SkelRoot", apis=["SkelBindingAPI"])
             spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.timeline}"))]
-            spec.SetInfo("instanceable", True)
+            spec.SetInfo("kind", "component")
+            if instanceable:
+                spec.SetInfo("instanceable", True)
+                bind_material(spec, looks[i])  # an instance's own opinions stop at its root
+            else:
+                bind_material(Sdf.CreatePrimInLayer(layer, f"{CHARACTERS}/{cp.key}/{BODY}"), looks[i])
             rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.key}"])
             attr(spec, N.CHARACTER_NAME, VT.String, cp.name, custom=True, uniform=True)
+            author_extents_hint(spec, extents[i])
             if reuse:
                 _author_placement(layer, spec, cp)
             ch = by_name[cp.name]
@@ -380,9 +409,10 @@ def _events_layer(root: Path, scene: Scene, plan: PlaybackPlan, library_file: Pa
     return layer
 
 
-def _build(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, library_file: Path | None) -> dict[str, Sdf.Layer]:
+def _build(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, library_file: Path | None,
+           instanceable: bool = False) -> dict[str, Sdf.Layer]:
     layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, plan),
-              "layout": _layout_layer(root, scene, plan, reuse),
+              "layout": _layout_layer(root, scene, plan, reuse, instanceable),
               "events": _events_layer(root, scene, plan, library_file)}
     if reuse:
         layers["anim"] = _anim_layer_reused(root, scene, plan)
@@ -406,22 +436,23 @@ def _export_sizes(layers: dict[str, Sdf.Layer], root: Path, folder: Path) -> dic
 
 
 def _other_form_bytes(root: Path, scene: Scene, plan: PlaybackPlan, reuse_written: bool, library_file: Path | None,
-                      baked_size: str) -> tuple[int, str]:
+                      baked_size: str, instanceable: bool) -> tuple[int, str]:
     """Bytes of the form not written (to a temp dir), and how they were obtained."""
     with tempfile.TemporaryDirectory(prefix=".usdinteract-size-", dir=root.parent) as d:
         folder = Path(d)
         if not reuse_written:
-            return sum(_export_sizes(_build(root, scene, plan, True, library_file), root, folder).values()), "written"
+            layers = _build(root, scene, plan, True, library_file, instanceable)
+            return sum(_export_sizes(layers, root, folder).values()), "written"
         n = len(plan.characters)
         mode = baked_size
         if mode == "auto":
             mode = "write" if n * scene.frames <= _BAKED_AUTO_LIMIT else "extrapolate"
         if mode == "write":
-            layers = _build(root, scene, plan, False, library_file)
+            layers = _build(root, scene, plan, False, library_file, instanceable)
             return sum(_export_sizes(layers, root, folder).values()), "written"
         k = max(1, min(n, _BAKED_AUTO_LIMIT // max(scene.frames, 1)))
         layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, plan),
-                  "layout": _layout_layer(root, scene, plan, False),
+                  "layout": _layout_layer(root, scene, plan, False, instanceable),
                   "events": _events_layer(root, scene, plan, library_file)}
         fixed = sum(_export_sizes(layers, root, folder).values())
         empty = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=[])}, root, folder)["anim"]
@@ -442,6 +473,7 @@ def write_scene(
     blend_tolerance: float = 0.01,
     baked_size: str = "auto",
     measure_other_form: bool = False,
+    instanceable: bool = False,
 ) -> SceneWriteReport:
     """Write ``scene`` as a layered USD stage rooted at ``path`` (``SCENE.usda``), atomically.
 
@@ -449,8 +481,9 @@ def write_scene(
     library stage whose patches the events target. ``measure_other_form``
     also builds the form not written (in a temp dir) to report its size;
     ``baked_size`` is then "auto", "write" or "extrapolate" (how the baked
-    form's size is measured when writing the reused form). Same inputs give
-    byte-identical layers.
+    form's size is measured when writing the reused form). ``instanceable``
+    marks the characters instanceable (see the module notes: smaller in Hydra,
+    static in Blender). Same inputs give byte-identical layers.
     """
     t_start = time.perf_counter()
     root = Path(path)
@@ -472,7 +505,7 @@ def write_scene(
             lib_file = None
     plan = plan_playback(scene, library, blend_frames, blend_tolerance,
                          keys=unique_names([c.name for c in scene.characters]))
-    layers = _build(root, scene, plan, reuse, lib_file)
+    layers = _build(root, scene, plan, reuse, lib_file, instanceable)
     targets = {kind: _target(root, kind) for kind in layers}
     with atomic_dir_outputs(list(targets.values())) as tmp:
         for kind, layer in layers.items():
@@ -487,7 +520,7 @@ def write_scene(
     t_written = time.perf_counter() - t_start
     other, method = None, None
     if measure_other_form:
-        other, method = _other_form_bytes(root, scene, plan, reuse, lib_file, baked_size)
+        other, method = _other_form_bytes(root, scene, plan, reuse, lib_file, baked_size, instanceable)
     written = sum(sizes.values())
     return SceneWriteReport(
         root=root, layers=targets, reuse=reuse, characters=len(plan.characters), frames=int(scene.frames),
@@ -496,6 +529,7 @@ def write_scene(
         baked_size_method=method if reuse else "written",
         max_junction_jump=plan.max_jump(), max_junction_jump_blended=plan.max_jump(blended=True),
         seconds=t_written, seconds_other_form=time.perf_counter() - t_start - t_written, layer_bytes=sizes,
+        instanceable=instanceable,
     )
 
 
