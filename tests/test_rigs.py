@@ -73,6 +73,12 @@ CONVENTIONS: dict[str, list[str]] = {
     "kinect": _sided(["Root", "SpineBase", "SpineMid", "SpineShoulder", "Neck", "Head"],
                      ["Clavicle{s}", "Shoulder{s}", "Elbow{s}", "Wrist{s}"],
                      ["Hip{s}", "Knee{s}", "Ankle{s}", "Foot{s}"], "Left", "Right"),
+    "vroid": _sided(["Root", "J_Bip_C_Hips", "J_Bip_C_Spine", "J_Bip_C_UpperChest", "J_Bip_C_Neck", "J_Bip_C_Head"],
+                    ["J_Bip_{s}_Shoulder", "J_Bip_{s}_UpperArm", "J_Bip_{s}_LowerArm", "J_Bip_{s}_Hand"],
+                    ["J_Bip_{s}_UpperLeg", "J_Bip_{s}_LowerLeg", "J_Bip_{s}_Foot", "J_Bip_{s}_ToeBase"], "L", "R"),
+    "advanced_skeleton": _sided(["Main", "Root_M", "Spine1_M", "Chest_M", "Neck_M", "Head_M"],
+                                ["Scapula_{s}", "Shoulder_{s}", "Elbow_{s}", "Wrist_{s}"],
+                                ["Hip_{s}", "Knee_{s}", "Ankle_{s}", "Toes_{s}"], "L", "R"),
     "meaningless": [f"j{i:03d}" for i in range(len(BANDAI))],
 }
 CLIPS = ("punch_normal_001", "kick_normal_001")
@@ -163,6 +169,7 @@ def test_auto_library_build_on_a_character_creator_take(tmp_path: Path, original
     ("KneeLeft", ("knee", "l")), ("lHand", ("hand", "l")), ("spine_03", ("spine03", None)),
     ("DEF-spine.003", ("spine003", None)), ("rig|Hips", ("hips", None)), ("LHipJoint", ("lhipjoint", None)),
     ("upperarm_twist_01_l", ("upperarmtwist01", "l")), ("DEF-thigh.L.001", ("thigh001", "l")),
+    ("J_Bip_C_Hips", ("hips", None)), ("Spine1_M", ("spine1", None)), ("J_Bip_L_UpperArm", ("upperarm", "l")),
 ])
 def test_name_parts(name: str, expected: tuple) -> None:
     assert name_parts(name) == expected
@@ -398,3 +405,18 @@ def test_usdskel_source_roles_from_motion_and_role_map(tmp_path: Path, originals
     bad = _write(tmp_path, "bad.toml", 'neck = "Neck"\n')
     with pytest.raises(UsdInteractError, match=r"bad.toml:1: role neck: no joint 'Neck' in .*take.usda <"):
         read_usdskel(stage_path, roles=bad)
+
+
+def test_a_pelvis_carrying_only_the_legs_is_not_the_hips() -> None:
+    """Pelvis (legs) and Spine both hang off the root: the hips are the root, where both meet."""
+    names, parents, offsets = _builtin_with_extras()
+    # re-hang: new root 'COG' above; 'Pelvis' = old Hips carries the legs, the spine moves to the root
+    names = ["COG"] + ["Pelvis" if n == "Hips" else n for n in names]
+    parents = np.concatenate([[-1], parents + 1])
+    parents[0 + 1] = 0
+    spine = names.index("Spine")
+    parents[spine] = 0
+    offsets = np.vstack([[0.0, 0.98, 0.0], offsets])
+    offsets[1] = 0.0
+    r = infer_roles(names, parents, offsets)
+    assert r["hips"] == 0 and r["spine"] == spine and r["l_hip"] == names.index("UpperLeg_L")

@@ -9,7 +9,9 @@ export: Mixamo (``mixamorig:LeftUpLeg``), Unreal mannequin (``thigh_l``,
 ``calf_l``, ``spine_01``), Character Creator / iClone (``CC_Base_L_Thigh``),
 MotionBuilder / HumanIK and Unity (``LeftUpLeg``, ``LeftUpperArm``), 3ds Max
 Biped (``Bip01 L Thigh``), SMPL (``left_hip``, ``L_Ankle``), Rigify
-(``DEF-thigh.L``, ``DEF-spine.003``), Kinect (``KneeLeft``), CMU and Bandai.
+(``DEF-thigh.L``, ``DEF-spine.003``), VRoid (``J_Bip_L_UpperArm``),
+AdvancedSkeleton (``Hip_R``, ``Spine1_M``), Kinect (``KneeLeft``), CMU and
+Bandai.
 Roles the names leave open come from the skeleton's shape alone
 (:func:`roles_from_topology`): short leaf chains (fingers, toes, face, twist
 helpers) are pruned until five limbs remain, the three that branch off
@@ -43,7 +45,8 @@ ROLES = (
     "l_shoulder", "l_elbow", "l_hand", "r_shoulder", "r_elbow", "r_hand",
     "l_hip", "l_knee", "l_foot", "l_toe", "r_hip", "r_knee", "r_foot", "r_toe",
 )
-_CENTRE = ("hips", "spine", "chest", "neck", "head")
+# roles the later stages reach by walking down from the hips (heights, rest pose)
+_BELOW_HIPS = ("spine", "chest", "neck", "head", "l_hand", "r_hand", "l_foot", "r_foot")
 _ARM = ("shoulder", "elbow", "hand")
 _LEG = ("hip", "knee", "foot", "toe")
 
@@ -53,6 +56,7 @@ _NAMESPACE = re.compile(r"^.*[:|]")
 _PREFIX = re.compile(r"^(cc_base_|rl_|bip\d*[ _]|def[-_.]|org[-_.]|mch[-_.]|joint_|jnt_|j_)")
 _SUFFIX = re.compile(r"([_.](jnt|joint|jt|bind|bnd))$")
 _SEPARATORS = re.compile(r"[_.\- ]+")
+_CENTRE_TOKEN = re.compile(r"(^|[_. \-])[cm]($|[_. \-])")
 _LIMB = r"(upperarm|lowerarm|forearm|arm|hand|wrist|shoulder|elbow|upleg|upperleg|lowerleg|thigh|leg|shin|knee|foot|ankle|toe)"
 _SIDED = {
     "shoulder": re.compile(r"upperarm|arm|humerus|shoulder"),
@@ -94,6 +98,8 @@ def name_parts(name: str) -> tuple[str, str | None]:
         n, side = n[1:], n[0]
     elif side is None and n[-1:] in ("l", "r") and re.fullmatch(_LIMB, n[:-1]):
         n, side = n[:-1], n[-1]
+    elif side is None:
+        n = _CENTRE_TOKEN.sub(" ", n)  # VRoid's J_Bip_C_Spine, AdvancedSkeleton's Spine1_M
     return _SEPARATORS.sub("", n), side
 
 
@@ -360,6 +366,13 @@ def infer_roles(
                 used.add(topo[role])
     if "hips" not in roles:
         roles["hips"] = 0
+    below = [roles[r] for r in _BELOW_HIPS if r in roles]
+    if any(not _is_ancestor(parents, roles["hips"], j) for j in below):
+        # a 'pelvis' carrying only the legs (its spine hangs off the root): the hips are where both meet
+        common = set(_ancestors(parents, roles["hips"])) | {roles["hips"]}
+        for j in below:
+            common &= set(_ancestors(parents, j))
+        roles["hips"] = max(common) if common else 0
     if "chest" not in roles and "spine" in roles:
         roles["chest"] = roles["spine"]
     return roles
@@ -429,7 +442,7 @@ def read_role_map(path: str | Path) -> RoleMap:
 
 
 # (upper, lower) roles: the later stages walk these chains (heights, rest pose, effectors)
-_BELOW = [("hips", r) for r in ("spine", "chest", "neck", "head", "l_hand", "r_hand", "l_foot", "r_foot")] + [
+_BELOW = [("hips", r) for r in _BELOW_HIPS] + [
     (f"{s}_{a}", f"{s}_{b}") for s in "lr"
     for a, b in (("shoulder", "elbow"), ("elbow", "hand"), ("hip", "knee"), ("knee", "foot"), ("foot", "toe"))
 ]
