@@ -340,6 +340,15 @@ def export_patch(library_path: str | Path, name: str, output: str | Path) -> Pat
     return _export(Path(library_path), name, Path(output))
 
 
+def package(stage: str | Path, output: str | Path, *, folder: bool = False):
+    """Package a stage (scene, library, exported patch) with every layer it needs, the library's included, into
+    one ``.usdz`` (``output``) or, with ``folder=True``, a plain folder; opens from anywhere once the originals
+    are gone. Returns a ``PackageReport`` (output, root inside it, files, bytes)."""
+    from .usd.package import package_stage
+
+    return package_stage(Path(stage), Path(output), folder=folder)
+
+
 def preview(
     path: str | Path,
     output: str | Path,

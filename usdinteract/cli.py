@@ -327,6 +327,23 @@ def preview_cmd(file: Path, output: Path, frames, size, gif, sheet, camera, fmt,
             click.echo(f"wrote {p}")
 
 
+@main.command("package")
+# FILE and the outputs are checked by the packager: a one-line error naming the file, exit 1
+@click.argument("file", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The package: a .usdz file.")
+@click.option("--folder", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Instead of a .usdz, a plain folder (absent or empty) holding the layers.")
+@_user_errors
+def package_cmd(file: Path, output: Path | None, folder: Path | None) -> None:
+    """Package a stage and every layer it needs (the library's too) into one .usdz or folder, with USD's UsdUtils."""
+    if (output is None) == (folder is None):
+        raise click.UsageError("give exactly one of -o/--output FILE.usdz and --folder DIR")
+    rep = api.package(file, folder if folder is not None else output, folder=folder is not None)
+    click.echo(f"wrote {rep.output}: {len(rep.files)} files, {rep.bytes / 1e6:.2f} MB "
+               f"(sources {rep.source_bytes / 1e6:.2f} MB); open {rep.output / rep.root if folder else rep.output}")
+
+
 @main.command("demo")
 @click.option("-o", "--output", default="demo_out", show_default=True, type=click.Path(file_okay=False, path_type=Path))
 @_user_errors
