@@ -420,3 +420,51 @@ def test_a_pelvis_carrying_only_the_legs_is_not_the_hips() -> None:
     offsets[1] = 0.0
     r = infer_roles(names, parents, offsets)
     assert r["hips"] == 0 and r["spine"] == spine and r["l_hip"] == names.index("UpperLeg_L")
+
+
+_PAIR_PATTERNS = """[defaults]
+top_k = 2
+r = [-0.3, 0.3, 3]
+theta1 = [-0.35, 0.35, 3]
+theta2 = [-0.35, 0.35, 3]
+delay = [-0.3, 0.3, 5]
+
+[[pattern]]
+name = "jab_step_back"
+sequence = [[1, "jab"], [2, "step_back"]]
+"""
+
+
+def test_pipeline_on_three_skeletons(tmp_path: Path, bandai_dir: Path, originals) -> None:
+    """Two rigs (22 and 23 joints) and a smaller actor: patches pair any two, characters keep theirs, stages check."""
+    from usdinteract import api
+    from usdinteract.usd.patches_io import read_patches
+
+    back = (bandai_dir / "dataset-1_walk-back_not-confident_001.bvh").read_text()
+    punch = originals["punch_normal_001"][0]
+    files = {"punch": punch, "small_punch": _scaled_renamed(punch, 0.9, ""), "finger_back": _with_finger(back),
+             "back": back}
+    bvh = []
+    for name, text in files.items():
+        bvh.append(tmp_path / f"{name}.bvh")
+        bvh[-1].write_text(text)
+    patterns = _write(tmp_path, "patterns.toml", _PAIR_PATTERNS)
+    lib_path = tmp_path / "lib" / "LIB.usda"
+    lib = api.build_library(lib_path, bvh=bvh, auto=True, progress=False)
+    assert len(skeleton_groups(lib.clips, lib.units)) == 3
+    api.build_patches(lib_path, patterns, workers=1, progress=False)
+    api.connect(lib_path, progress=False)
+    patches = read_patches(lib_path)
+    group = {c: i for i, g in enumerate(skeleton_groups(lib.clips, lib.units)) for c in g}
+
+    def skel(unit: str) -> int:
+        return group[lib.unit(unit).clip]
+
+    # each actor plays one skeleton; the two actors of a patch may be of two
+    assert patches and all(len({skel(u) for u in a.units}) == 1 for p in patches for a in p.actors)
+    assert any(skel(p.actors[0].units[0]) != skel(p.actors[1].units[0]) for p in patches)
+    scene_path = tmp_path / "scene" / "SCENE.usda"
+    scene = api.compose(lib_path, scene_path, characters=6, seconds=4, seed=0, progress=False).scene
+    assert all(len({skel(s.unit) for s in ch.segments}) == 1 for ch in scene.characters)
+    assert not [i for i in api.check(scene_path) if i.is_error]
+    assert not [i for i in api.check(lib_path) if i.is_error]
