@@ -101,7 +101,7 @@ def skinned_points(stage: Usd.Stage, mesh: Usd.Prim, frames: list[int]) -> np.nd
     while not root.IsA(UsdSkel.Root):
         root = root.GetParent()
     cache = UsdSkel.Cache()
-    cache.Populate(UsdSkel.Root(root), Usd.PrimDefaultPredicate)
+    cache.Populate(UsdSkel.Root(root), Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
     kq = cache.GetSkinningQuery(mesh)
     skel = UsdSkel.BindingAPI(mesh).GetInheritedSkeleton()
     sq = cache.GetSkelQuery(skel)
