@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from usdinteract.actions.blend import concatenate, offset_crossfade, smoothstep
-from usdinteract.actions.build import library_from_bvh
 from usdinteract.ground import wrap_angle
 from usdinteract.motion.clip import MotionClip
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "bandai" / "annotations.toml"
 pytest.importorskip("usdinteract.motion.bvh")
-
-
-@pytest.fixture(scope="module")
-def lib(bandai_dir: Path):
-    return library_from_bvh(annotations=EXAMPLE)
 
 
 def _jumps(c: MotionClip) -> tuple[np.ndarray, np.ndarray]:
@@ -47,7 +38,8 @@ def _junction_excess(lib, seq, blend_frames: int) -> tuple[float, float]:
     return ea, ep
 
 
-def test_reordered_strikes_have_no_pops(lib) -> None:
+def test_reordered_strikes_have_no_pops(bandai_lib) -> None:
+    lib = bandai_lib
     by = {u.name: u for u in lib.units}
     seq = [by[f"punch_normal_001_jab_0{i}"] for i in (2, 4, 1)] + [by["punch_normal_002_straight_03"],
                                                                     by["punch_normal_001_jab_05"]]
@@ -58,7 +50,8 @@ def test_reordered_strikes_have_no_pops(lib) -> None:
     assert ea0 > 0.05 or ep0 > 0.03
 
 
-def test_ground_placement_continues(lib) -> None:
+def test_ground_placement_continues(bandai_lib) -> None:
+    lib = bandai_lib
     by = lib.units_by_label()
     walk = by["walk"][0]  # the loop cycle
     assert walk.clip == "walk_normal_002"

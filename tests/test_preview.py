@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 import pytest
+from helpers import assert_one_line_error, copy_stage, skel_world_positions
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from usdinteract.errors import UsdInteractError
@@ -27,37 +28,17 @@ def _read(path: Path) -> np.ndarray:
     return px
 
 
-def _pxr_joint_map(stage_path: Path, time: float) -> dict[str, np.ndarray]:
-    """Skeleton path -> world joint positions straight from UsdSkel (independent of the preview's reader).
-
-    Joint-local transforms chained down the topology onto the Skeleton prim's
-    local-to-world transform (through instance proxies, so an instanced
-    character keeps its own placement).
-    """
+def _pxr_joint_map(stage_path: Path, frames) -> dict[str, np.ndarray]:
+    """Skeleton path -> (F, J, 3) world joint positions (m) at ``frames``, straight from UsdSkel
+    (``helpers.skel_world_positions``, independent of the preview's reader), in stage traversal order."""
     stage = Usd.Stage.Open(str(stage_path))
-    pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
-    cache = UsdSkel.Cache()
-    for prim in Usd.PrimRange(stage.GetPseudoRoot(), pred):
-        if prim.IsA(UsdSkel.Root):
-            cache.Populate(UsdSkel.Root(prim), pred)
-    tc = Usd.TimeCode(time)
-    xf = UsdGeom.XformCache(tc)
-    out = {}
-    for prim in Usd.PrimRange(stage.GetPseudoRoot(), pred):
-        if prim.IsA(UsdSkel.Skeleton):
-            q = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
-            local = np.asarray(q.ComputeJointLocalTransforms(tc))
-            parents = np.asarray(q.GetTopology().GetParentIndices())
-            world = np.empty_like(local)
-            l2w = np.asarray(xf.GetLocalToWorldTransform(prim))
-            for j, p in enumerate(parents):  # parents first (UsdSkel rule)
-                world[j] = local[j] @ (world[p] if p >= 0 else l2w)
-            out[str(prim.GetPath())] = world[:, 3, :3] * UsdGeom.GetStageMetersPerUnit(stage)
-    return out
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    return {str(p.GetPath()): skel_world_positions(stage, p, frames) * mpu
+            for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)}
 
 
 def _pxr_joints(stage_path: Path, time: float) -> list[np.ndarray]:
-    return list(_pxr_joint_map(stage_path, time).values())
+    return [j[0] for j in _pxr_joint_map(stage_path, [time]).values()]
 
 
 def _srgb_encode(c: np.ndarray) -> np.ndarray:
@@ -112,8 +93,9 @@ def _classify(img: np.ndarray, colors: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def crowd(tmp_path_factory) -> Path:
-    return write_crowd(tmp_path_factory.mktemp("stage") / "crowd.usda", PLACES, n_frames=6)
+def crowd(build_once) -> Path:
+    """A three-character, six-frame crowd (``write_crowd``), written once per run (read-only)."""
+    return build_once("preview-crowd", lambda d: write_crowd(d / "crowd.usda", PLACES, n_frames=6)) / "crowd.usda"
 
 
 @pytest.mark.parametrize("camera", ["auto", "top", "orbit"])
@@ -304,52 +286,21 @@ def test_cli_preview_errors_are_one_line_exit_1(crowd: Path, tmp_path: Path, cas
         "no such stage": ([str(tmp_path / "nope.usda"), "-o", str(tmp_path / "o")], "nope.usda"),
     }[case]
     res = CliRunner().invoke(main, ["preview", *args])
-    assert res.exit_code == 1, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("usdinteract: error: ") and named in lines[0], res.stderr
-    assert "Traceback" not in res.output
+    assert assert_one_line_error(res, named).startswith("usdinteract: error: "), res.stderr
 
 
-# --- the project's own stages: a library with patches, a composed scene ------------------------------
-ROOT = Path(__file__).resolve().parents[1]
-PATTERNS = ("jab_hit_head", "straight_hit_head", "jab_avoid", "jab_avoid_straight_hit", "low_kick_dodge",
-            "dodge_counter")
-
-
-@pytest.fixture(scope="module")
-def pipeline(tmp_path_factory):
-    """Built-in library + a few patterns' patches (LIB.usda) and a composed 12-character 4 s scene."""
-    from usdinteract.actions.build import library_from_builtin
-    from usdinteract.compose.composer import compose
-    from usdinteract.connect.build import build_connectivity
-    from usdinteract.patches import generate_patches, read_patterns
-    from usdinteract.usd.library_io import write_library
-    from usdinteract.usd.patches_io import write_patches
-    from usdinteract.usd.scene_io import write_scene
-
-    lib = library_from_builtin()
-    pats = [p for p in read_patterns(ROOT / "examples" / "builtin" / "patterns.toml", set(lib.labels()))
-            if p.name in PATTERNS]
-    patches = generate_patches(lib, pats, top_k=1, workers=1, progress=False)
-    table = build_connectivity(lib, patches, progress=False)
-    scene = compose(lib, patches, table, characters=12, seconds=4.0, arena=(10.0, 10.0), seed=0)
-    d = tmp_path_factory.mktemp("pipeline")
-    write_library(lib, d / "LIB.usda")
-    write_patches(d / "LIB.usda", lib, patches)
-    write_scene(scene, lib, d / "SCENE.usda", library_path=d / "LIB.usda", baked_size="extrapolate")
-    return {"lib": lib, "patches": patches, "library": d / "LIB.usda", "scene": d / "SCENE.usda",
-            "characters": len(scene.characters), "frames": int(scene.frames)}
-
-
-def test_patch_key_frame_is_the_first_strikes_impact(pipeline) -> None:
+# --- the project's own stages: the built-in library with its patches, a composed scene ----------------------
+# conftest's builtin_* and small_scene fixtures are built once per run and shared with other modules; the
+# expected counts come from them (the full patch set, the composed Scene), not from constants.
+def test_patch_key_frame_is_the_first_strikes_impact(builtin_lib, builtin_patches, builtin_patched) -> None:
     from usdinteract.preview.shot import patch_key_frame
     from usdinteract.usd.patches_io import patch_prims
 
-    lib = pipeline["lib"]
-    stage = Usd.Stage.Open(str(pipeline["library"]))
+    lib = builtin_lib
+    stage = Usd.Stage.Open(str(builtin_patched))
     keys = {k.name: k for k in (patch_key_frame(stage, p, "LIB") for p in patch_prims(stage))}
-    assert sorted(keys) == sorted(p.name for p in pipeline["patches"])
-    for patch in pipeline["patches"]:
+    assert sorted(keys) == sorted(p.name for p in builtin_patches)
+    for patch in builtin_patches:
         # from the Python patch and library, not the stage: each attack's key frame in patch time
         hits = [round(t * lib.fps) + lib.unit(u).key_frame - lib.unit(u).start
                 for a in patch.actors for u, t in zip(a.units, a.start_times, strict=True)
@@ -359,10 +310,34 @@ def test_patch_key_frame_is_the_first_strikes_impact(pipeline) -> None:
         assert keys[patch.name].reason.endswith("impact")
 
 
-def test_library_sheets_show_every_unit_and_every_patch_with_both_actors(pipeline, tmp_path: Path) -> None:
-    lib, patches = pipeline["lib"], pipeline["patches"]
+PATTERNS = ("jab_hit_head", "straight_hit_head", "jab_avoid", "jab_avoid_straight_hit", "low_kick_dodge",
+            "dodge_counter")
+
+
+@pytest.fixture(scope="module")
+def sheet_library(build_once, builtin_library, builtin_lib, builtin_patches) -> tuple[Path, list]:
+    """``builtin_library`` plus the best patch of each of ``PATTERNS`` (one sheet of six patch tiles, where
+    ``builtin_patched`` would render every built-in patch), written once per run; its LIB.usda and those patches."""
+    from usdinteract.usd.patches_io import write_patches
+
+    best: dict[str, object] = {}
+    for patch in builtin_patches:  # pattern order, best first
+        if patch.pattern in PATTERNS:
+            best.setdefault(patch.pattern, patch)
+    patches = list(best.values())
+
+    def build(d: Path) -> None:
+        write_patches(copy_stage(builtin_library, d), builtin_lib, patches)
+
+    return build_once("preview-sheet-library", build) / "LIB.usda", patches
+
+
+def test_library_sheets_show_every_unit_and_every_patch_with_both_actors(builtin_lib, sheet_library,
+                                                                          tmp_path: Path) -> None:
+    lib, (library, patches) = builtin_lib, sheet_library
+    assert len(patches) == len(PATTERNS)
     tile = (120, 120)
-    paths = library_sheets(pipeline["library"], tmp_path, tile=tile, progress=False)
+    paths = library_sheets(library, tmp_path, tile=tile, progress=False)
     assert [p.name for p in paths] == ["library_01.png", "patches_01.png"]
     n = len(patches)
     img = _read(paths[1])
@@ -388,12 +363,12 @@ def test_library_sheets_show_every_unit_and_every_patch_with_both_actors(pipelin
     assert [p.name for p in only] == ["library_01.png"]
 
 
-def test_composed_scene_preview_puts_each_character_where_usdskel_does(pipeline, tmp_path: Path) -> None:
+def test_composed_scene_preview_puts_each_character_where_usdskel_does(small_scene, small_scene_object,
+                                                                        tmp_path: Path) -> None:
     size = (480, 270)
-    n_chars = pipeline["characters"]
-    last = pipeline["frames"] - 1
-    res = render_preview(pipeline["scene"], tmp_path, frames=(0, last), size=size, gif=True, sheet=True,
-                         progress=False)
+    n_chars = len(small_scene_object.characters)
+    last = int(small_scene_object.frames) - 1
+    res = render_preview(small_scene, tmp_path, frames=(0, last), size=size, gif=True, sheet=True, progress=False)
     assert len(res.characters) == n_chars == 12
     assert not any(c.startswith("/Scene/Library") for c in res.characters), "the library class was drawn"
     assert len(res.frames) == last + 1
@@ -401,10 +376,12 @@ def test_composed_scene_preview_puts_each_character_where_usdskel_does(pipeline,
 
     assert count_subimages(res.gif) == res.gif_frames == last + 1, "--frames keeps every frame in the GIF"
     colors = character_colors(n_chars)
-    for k in (0, last // 2, last):
+    checked_frames = (0, last // 2, last)
+    joints_at = _pxr_joint_map(small_scene, checked_frames)  # one UsdSkel read for the three frames
+    for i, k in enumerate(checked_frames):
         img = _read(res.frames[k])
         cls = _classify_shaded(img, colors)
-        joints = _pxr_joint_map(pipeline["scene"], float(k))
+        joints = {path: j[i] for path, j in joints_at.items()}
         checked = 0
         for c, path in enumerate(res.characters):
             ys, xs = np.nonzero(cls == c)
