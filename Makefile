@@ -4,6 +4,8 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 BIN    := $(VENV)/bin
 DEMO   ?= demo_out
+# Blender's bpy pins numpy<2: it gets its own venv, which the Blender round-trip tests run in a subprocess.
+BLENDER_VENV ?= .venv-blender
 
 .PHONY: demo test schema schema-check lint bench clean
 
@@ -15,6 +17,15 @@ $(VENV)/.installed: pyproject.toml
 
 $(VENV)/.installed-test: $(VENV)/.installed
 	$(PY) -m pip install -q -e ".[test]"
+	touch $@
+
+# The `blender` extra of pyproject.toml (bpy for Python 3.11). Without it (another Python, no network) the
+# Blender tests skip and say why.
+$(BLENDER_VENV)/.installed: pyproject.toml $(VENV)/.installed
+	$(PYTHON) -m venv $(BLENDER_VENV)
+	$(PY) -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["optional-dependencies"]["blender"]))' > $(BLENDER_VENV)/requirements.txt
+	$(BLENDER_VENV)/bin/python -m pip install -q -r $(BLENDER_VENV)/requirements.txt \
+		|| echo "bpy not installed into $(BLENDER_VENV): the Blender round-trip tests will skip"
 	touch $@
 
 $(VENV)/.installed-bench: $(VENV)/.installed
@@ -30,7 +41,7 @@ demo: $(VENV)/.installed
 	cp $(DEMO)/preview/library/library_01.png docs/images/demo_units.png
 	cp $(DEMO)/preview/library/patches_01.png docs/images/demo_patches.png
 
-test: $(VENV)/.installed-test
+test: $(VENV)/.installed-test $(BLENDER_VENV)/.installed
 	$(BIN)/ruff check usdinteract tests benchmarks examples
 	$(PY) -m pytest -n 2 -q
 
@@ -38,8 +49,8 @@ test: $(VENV)/.installed-test
 schema: $(VENV)/.installed-test
 	cd schemas && ../$(PY) -m pxr.Usd.usdGenSchema -q schema.usda .
 
-bench: $(VENV)/.installed-bench
+bench: $(VENV)/.installed-bench $(BLENDER_VENV)/.installed
 	$(PY) benchmarks/run.py
 
 clean:
-	rm -rf $(VENV) $(DEMO) .pytest_cache
+	rm -rf $(VENV) $(BLENDER_VENV) $(DEMO) .pytest_cache

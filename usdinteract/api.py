@@ -381,7 +381,18 @@ def preview(
     return [*res.frames, *([res.gif] if res.gif else []), *([res.sheet] if res.sheet else [])]
 
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+def _examples_dir() -> Path:
+    """The example inputs (``builtin/patterns.toml``): installed, the ``usdinteract.examples`` package data
+    (mapped from the top-level ``examples/``); in a source tree, ``examples/`` itself."""
+    try:
+        from . import examples  # type: ignore[attr-defined]
+
+        return Path(examples.__file__).parent
+    except ImportError:
+        return Path(__file__).resolve().parents[1] / "examples"
+
+
+EXAMPLES = _examples_dir()
 
 
 def demo(output: str | Path = "demo_out", *, characters: int = 50, seconds: float = 20.0, seed: int = 0,

@@ -346,10 +346,14 @@ def package_cmd(file: Path, output: Path | None, folder: Path | None) -> None:
 
 @main.command("demo")
 @click.option("-o", "--output", default="demo_out", show_default=True, type=click.Path(file_okay=False, path_type=Path))
+@click.option("--characters", type=click.IntRange(min=2), default=50, show_default=True, help="Characters composed.")
+@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=20.0, show_default=True,
+              help="Scene length.")
+@click.option("--seed", type=int, default=0, show_default=True)
 @_user_errors
-def demo_cmd(output: Path) -> None:
-    """The whole pipeline on the built-in library: build, info, check, preview."""
-    api.demo(output, echo=click.echo)
+def demo_cmd(output: Path, characters: int, seconds: float, seed: int) -> None:
+    """The whole pipeline on the built-in library: build, info, check, patches, connect, compose, preview."""
+    api.demo(output, characters=characters, seconds=seconds, seed=seed, echo=click.echo)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,1 @@
+"""Example inputs shipped with the package: ``builtin/patterns.toml`` (the demo's patterns)."""
