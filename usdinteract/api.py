@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +20,7 @@ def build_library(
     annotations: str | Path | None = None,
     auto: bool = False,
     builtin: bool = False,
-    fps: float = 30.0,
+    fps: float | None = None,
     units: str | float = "auto",
     write_annotations: str | Path | None = None,
     progress: bool = True,
@@ -31,14 +32,30 @@ def build_library(
     ``annotations`` file or by the automatic segmenter (``auto=True``; its
     proposal can be written to ``write_annotations`` for a person to correct).
     ``roles``: a TOML role map (``role = "joint name"``) overriding the joint
-    roles inferred from names and topology.
+    roles inferred from names and topology. ``fps`` defaults to the annotation
+    file's ``[library] fps``, else 30.
     """
     from .actions import build
+    from .atomic import refuse_overwrite
     from .usd.library_io import write_library
 
     output = Path(output)
     if output.suffix not in (".usda", ".usd", ".usdc"):
         raise UsdInteractError("the library root must be a .usda/.usd file", where=output)
+    if fps is None and annotations is not None and not builtin:
+        from .actions.annotations import read_annotations
+
+        fps = read_annotations(annotations).fps
+    fps = 30.0 if fps is None else fps
+    if not isinstance(fps, int | float) or not math.isfinite(fps) or fps <= 0 or fps > 10000:
+        raise UsdInteractError(f"--fps must be a positive frame rate (at most 10000), got {fps!r}")
+    if isinstance(units, float) and (not math.isfinite(units) or units <= 0):
+        raise UsdInteractError(f"--units must be a positive number of metres per unit, got {units!r}")
+    inputs = [*bvh, *([annotations] if annotations else []), *([roles] if roles else [])]
+    refuse_overwrite(inputs, library_outputs(output), option="-o")
+    if write_annotations is not None:
+        refuse_overwrite([*inputs, *library_outputs(output)], [Path(write_annotations)],
+                         option="--write-annotations")
     if builtin:
         if bvh or annotations or auto or roles:
             raise UsdInteractError("--builtin takes no --bvh, --annotations, --auto or --roles")
@@ -57,6 +74,14 @@ def build_library(
     output.parent.mkdir(parents=True, exist_ok=True)
     write_library(library, output)
     return library
+
+
+def library_outputs(root: str | Path) -> list[Path]:
+    """Every file a library stage rooted at ``root`` may hold: the root and each of its layers."""
+    from .usd.library_io import LAYER_KINDS, layer_path
+
+    root = Path(root)
+    return [root, *(layer_path(root, k) for k in LAYER_KINDS), root.with_name(f"{root.stem}_patches_anim.usdc")]
 
 
 def _write_proposal(library: MotionLibrary, path: Path, fps: float) -> None:
@@ -100,14 +125,13 @@ def library_info(library: MotionLibrary) -> dict[str, Any]:
 
 def info(path: str | Path) -> dict[str, Any]:
     """What a library stage (with its patches and connectivity) or a composed scene stage holds."""
-    from pxr import Usd
-
     from .usd.library_io import read_library
     from .usd.names import CHARACTERS
+    from .usd.stage import open_stage
 
     path = Path(path)
-    stage = Usd.Stage.Open(str(path))
-    if stage is not None and stage.GetPrimAtPath(CHARACTERS):
+    stage = open_stage(path)
+    if stage.GetPrimAtPath(CHARACTERS):
         return scene_info(stage, path)
     data = library_info(read_library(path))
     data["patches"] = _patches_info(path)
@@ -222,8 +246,9 @@ def connect(
     from .usd.library_io import read_library
     from .usd.patches_io import read_patches
 
-    if r_tolerance < 0 or angle_tolerance < 0:
-        raise UsdInteractError("tolerances must not be negative", where=library_path)
+    if not (math.isfinite(r_tolerance) and math.isfinite(angle_tolerance)) or r_tolerance < 0 or angle_tolerance < 0:
+        raise UsdInteractError(f"--r-tolerance {r_tolerance:g} / --angle-tolerance {angle_tolerance:g}: tolerances "
+                               "must be finite and not negative")
     library_path = Path(library_path)
     library = read_library(library_path)
     patches = read_patches(library_path)
@@ -267,6 +292,31 @@ def parse_preferences(items: Sequence[str], labels: Sequence[str]) -> dict[str, 
     return sorted(steps.items())
 
 
+MIN_ARENA_SIDE = 2.0
+"""m: newcomers walk in from 1 m inside each edge."""
+
+
+def _finite_preferences(items) -> None:
+    for action, w in items:
+        if not math.isfinite(float(w)):
+            raise UsdInteractError(f"--prefer {action}={w}: the weight must be a finite number")
+
+
+def require_library_valid(path: str | Path) -> None:
+    """The cheap structural checks of ``check`` (layer metadata, schema types, action graph and units):
+    a one-line error naming the first problem and how many there are."""
+    from .usd.library_io import open_library_stage
+    from .usd.validate import layer_metadata_errors, library_errors, schema_type_errors
+
+    stage = open_library_stage(path)
+    errors = [e for fn in (layer_metadata_errors, schema_type_errors, library_errors) for e in fn(stage)]
+    if errors:
+        more = f" (and {len(errors) - 1} more; run `usdinteract check`)" if len(errors) > 1 else ""
+        sites = [s for s in errors[0].GetSites()]
+        prim = str(sites[0].GetPrim().GetPath()) if sites and sites[0].IsPrim() else None
+        raise UsdInteractError(f"the library fails its checks: {errors[0].GetMessage()}{more}", where=path, prim=prim)
+
+
 @dataclass
 class ComposeResult:
     """What :func:`compose` made: the scene (characters, events, composer stats) and the writer's report."""
@@ -300,31 +350,51 @@ def compose(
     that every UsdSkel consumer plays. Returns the scene and the writer's
     report (layers, sizes reused against baked).
     """
+    from .atomic import refuse_overwrite, stage_files
     from .compose.composer import Composer, default_arena
     from .compose.scoring import DEFAULT_WEIGHTS
-    from .usd.connectivity_io import read_connectivity
+    from .errors import require_memory
+    from .usd.connectivity_io import read_current_connectivity
     from .usd.library_io import read_library
     from .usd.patches_io import read_patches
-    from .usd.scene_io import write_scene
+    from .usd.scene_io import LAYER_KINDS as SCENE_LAYERS
+    from .usd.scene_io import scene_layer_path, write_scene
 
     library_path, output = Path(library_path), Path(output)
     if output.suffix != ".usda":
         raise UsdInteractError("the scene root layer must be a .usda file", where=output)
-    if characters < 2:
-        raise UsdInteractError(f"a scene needs at least 2 characters, got {characters}")
-    if seconds <= 0:
-        raise UsdInteractError(f"--seconds must be positive, got {seconds}")
+    if isinstance(characters, bool) or not isinstance(characters, int) or characters < 2:
+        raise UsdInteractError(f"--characters: a scene needs at least 2 characters, got {characters!r}")
+    if not isinstance(seconds, int | float) or not math.isfinite(seconds) or seconds <= 0:
+        raise UsdInteractError(f"--seconds must be a positive finite number, got {seconds!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+        raise UsdInteractError(f"--seed must be an integer in 0..{2**31 - 1}, got {seed!r}")
+    if weights is not None and (len(weights) != 3 or not all(math.isfinite(float(w)) and w >= 0 for w in weights)):
+        raise UsdInteractError(f"--weights needs three finite non-negative numbers, got {tuple(weights)}")
+    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
+                     [output, *(scene_layer_path(output, k) for k in SCENE_LAYERS)])
     library = read_library(library_path)
+    require_library_valid(library_path)
+    joints = max((c.skeleton.num_joints for c in library.clips.values()), default=1)
+    # the playback plan and the baked layer hold a rotation and a translation per joint and frame (float64)
+    require_memory(float(characters) * seconds * library.fps * joints * 7 * 8 * 2,
+                   f"--characters {characters} x --seconds {seconds:g} ({joints} joints)")
     found = read_patches(library_path)
     if not found:
         raise UsdInteractError("library has no interaction patches (run `usdinteract patches build`)",
                                where=library_path)
-    table = read_connectivity(library_path)
+    table = read_current_connectivity(library_path)
     if prefer and not isinstance(prefer, dict) and all(isinstance(p, str) for p in prefer):
         prefer = parse_preferences(list(prefer), library.labels())
     arena = tuple(float(v) for v in arena) if arena is not None else default_arena(characters)
-    if len(arena) != 2 or min(arena) <= 0:
-        raise UsdInteractError(f"--arena needs two positive sizes W,D in metres, got {arena}")
+    if len(arena) != 2 or not all(math.isfinite(v) and v >= MIN_ARENA_SIDE for v in arena):
+        raise UsdInteractError(f"--arena needs two sizes W,D of at least {MIN_ARENA_SIDE:g} m (characters enter "
+                               f"1 m from the edges), got {','.join(f'{v:g}' for v in arena)}")
+    if isinstance(prefer, dict):
+        _finite_preferences(prefer.items())
+    elif prefer:
+        for _t, step in prefer:
+            _finite_preferences(step.items())
     comp = Composer(library, found, table, characters=characters, seconds=seconds, arena=arena, seed=seed,
                     weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
                     hero=hero)
@@ -335,9 +405,15 @@ def compose(
 
 def export_patch(library_path: str | Path, name: str, output: str | Path) -> Path:
     """A standalone two-character stage of one patch, playable in any USD tool."""
+    from .atomic import refuse_overwrite, stage_files
     from .usd.patches_io import export_patch as _export
 
+    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)], [output])
     return _export(Path(library_path), name, Path(output))
+
+
+PREVIEW_FILES = r"(frame_\d+\.(png|exr)|preview\.gif|sheet\.png|library_\d+\.png|patches_\d+\.png)"
+"""Names a preview writes in its output folder."""
 
 
 def package(stage: str | Path, output: str | Path, *, folder: bool = False):
@@ -371,9 +447,20 @@ def preview(
     strike's impact), both actors in their own colours. ``workers`` processes
     render a long shot (default: all CPUs for 48 frames or more).
     """
+    import re
+
     from . import preview as pv
+    from .atomic import refuse_overwrite, stage_files
+    from .errors import require_memory
 
     output = Path(output)
+    inputs = stage_files(path) if Path(path).is_file() else []
+    refuse_overwrite(inputs, [output])
+    clash = [p for p in inputs if p.parent == output.resolve() and re.fullmatch(PREVIEW_FILES, p.name)]
+    refuse_overwrite(clash, [output / p.name for p in clash])
+    w, h = size
+    # float32 RGBA frame, its depth and coverage buffers, and the encoded copy, per rendering process
+    require_memory(float(w) * h * 4 * 4 * 3 * max(1, workers or 1), f"--size {w}x{h}")
     if library_sheets:
         return pv.library_sheets(Path(path), output, progress=progress)
     res = pv.render_preview(Path(path), output, frames=frames, size=size, gif=gif, sheet=sheet, camera=camera,

@@ -70,7 +70,8 @@ def library() -> None:
 @click.option("--write-annotations", type=click.Path(dir_okay=False, path_type=Path),
               help="With --auto: write the proposed units as an annotation file to correct.")
 @click.option("--builtin", is_flag=True, help="The built-in keyframed fighter (needs no data).")
-@click.option("--fps", type=float, default=30.0, show_default=True, help="Library frame rate.")
+@click.option("--fps", type=float, default=None,
+              help="Library frame rate (default: the annotation file's [library] fps, else 30).")
 @click.option("--units", default="auto", show_default=True,
               help="BVH length unit: auto, m, cm, mm, in, cmu, or metres per unit.")
 @click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path),

@@ -140,6 +140,9 @@ def read_annotations(path: str | Path) -> Annotations:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise AnnotationError(f"cannot read annotation file: {e.strerror}", where=path) from None
+    except UnicodeDecodeError as e:
+        line = e.object[: e.start].count(b"\n") + 1
+        raise AnnotationError("not a UTF-8 text (TOML) file", where=path, line=line) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -172,6 +175,8 @@ def read_annotations(path: str | Path) -> Annotations:
     raw_clips = data.get("clip", [])
     if not isinstance(raw_clips, list) or not raw_clips:
         raise err("no [[clip]] tables", None)
+    if not all(isinstance(rc, dict) for rc in raw_clips):
+        raise err("'clip' must be an array of tables ([[clip]]), not a value", lines.keys.get(("top", "clip")))
     ann = Annotations(
         fps=float(fps) if fps is not None else None,
         length_units=lib.get("units"),
@@ -204,6 +209,8 @@ def read_annotations(path: str | Path) -> Annotations:
             raise err(f"{where}: 'unit' must be an array of tables ([[clip.unit]])", lines.of_clip(i, "unit"))
         for k, ru in enumerate(raw_units):
             uw = f"{where} unit {k + 1}"
+            if not isinstance(ru, dict):
+                raise err(f"{uw}: must be a table ([[clip.unit]]), got {ru!r}", lines.of_clip(i, "unit"))
             for key in ru:
                 if key not in _UNIT_KEYS:
                     raise err(f"{uw}: unknown key {key!r} (expected {', '.join(sorted(_UNIT_KEYS))})",

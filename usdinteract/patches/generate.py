@@ -12,14 +12,22 @@ last chunk to finish is a short one.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import multiprocessing
 import os
-from collections.abc import Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 
 from tqdm import tqdm
 
 from ..actions.library import MotionLibrary
+from ..errors import UsdInteractError, require_memory
 from .patch import InteractionPatch
 from .patterns import Pattern
 from .search import MAX_PATHS, search_pattern
@@ -35,9 +43,59 @@ def _search(pattern: Pattern, tracks: dict[str, UnitTrack], fps: float, top_k: i
     return search_pattern(pattern, tracks, fps, top_k)
 
 
-def _init_worker(tracks: dict[str, UnitTrack]) -> None:
+def _die_with_parent(parent: int) -> None:
+    """Linux: this pool worker gets SIGKILL when the process that started it dies (even by SIGKILL)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
+def _init_worker(tracks: dict[str, UnitTrack], parent: int | None = None) -> None:
     global _WORKER_TRACKS
+    if parent is not None:
+        _die_with_parent(parent)
     _WORKER_TRACKS = tracks
+
+
+@contextlib.contextmanager
+def _shut_down_on_error(executor: Executor) -> Iterator[None]:
+    """``with executor`` that, on an error, cancels what is left instead of waiting for it."""
+    try:
+        yield
+    except BaseException:
+        if isinstance(executor, ProcessPoolExecutor):
+            executor.shutdown(wait=False, cancel_futures=True)
+            for child in multiprocessing.active_children():
+                child.kill()
+        else:
+            executor.shutdown(wait=False)
+        raise
+    executor.shutdown(wait=True)
+
+
+@contextlib.contextmanager
+def _pool_dies_on_sigterm() -> Iterator[None]:
+    """SIGTERM ends the pool's workers before this process dies of it (main thread only; else nothing)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        for child in multiprocessing.active_children():
+            child.kill()
+        signal.signal(signum, previous if callable(previous) else signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_chunk(chunk: list[tuple[int, Pattern]], fps: float, top_k: int | None,
@@ -60,6 +118,28 @@ def cost_estimate(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
         pairs *= min(MAX_PATHS, math.prod(len(n) for n in counts))
         frames = max(frames, sum(sum(n) / len(n) for n in counts))
     return pairs * math.prod(n for _lo, _hi, n in pattern.ranges.values()) * frames
+
+
+SEARCH_BYTES_PER_SAMPLE = 256
+"""Peak search state per (grid point x timeline frame) of one path pair (patches.search.evaluate_pair)."""
+
+
+def search_memory(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
+    """Estimated peak bytes of one pair's grid evaluation: grid points x timeline frames x state per sample."""
+    by_label: dict[str, list[int]] = {}
+    for t in tracks.values():
+        by_label.setdefault(t.label, []).append(t.frames)
+    frames = max(sum(max(by_label.get(lab, [1])) for lab in pattern.labels_of(c)) for c in (1, 2))
+    grid = math.prod(n for _lo, _hi, n in pattern.ranges.values())
+    return float(grid) * frames * SEARCH_BYTES_PER_SAMPLE
+
+
+def check_search_memory(patterns: Sequence[Pattern], tracks: dict[str, UnitTrack], n_workers: int = 1) -> None:
+    """A one-line error naming the pattern (file and line) whose sampling grid would not fit in memory."""
+    for p in patterns:
+        counts = " x ".join(f"{k} {n}" for k, (_lo, _hi, n) in p.ranges.items())
+        require_memory(search_memory(p, tracks) * n_workers, f"pattern {p.name!r}: the sampling grid ({counts})",
+                       where=p.source or None, line=p.line)
 
 
 def plan_chunks(patterns: Sequence[Pattern], tracks: dict[str, UnitTrack],
@@ -85,10 +165,34 @@ def _available_cpus() -> int:
         return os.cpu_count() or 1
 
 
+DASK_TIMEOUT = 5.0
+"""Seconds to reach a Dask scheduler, to wait for its first worker, or without any worker while running."""
+DASK_RETRIES = 3
+"""Times a chunk lost with its worker (a nanny restarts it) is submitted again."""
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
 def _dask_client(address: str):
+    """A client of the scheduler at ``address`` with at least one worker, else a one-line error within seconds."""
     from distributed import Client
 
-    return Client(address, set_as_default=False)
+    if not isinstance(address, str) or "://" not in address and ":" not in address:
+        raise UsdInteractError(f"--scheduler {address!r}: expected a Dask scheduler address like tcp://host:8786")
+    try:
+        client = Client(address, set_as_default=False, timeout=DASK_TIMEOUT)
+    except Exception as err:  # noqa: BLE001 - OSError, TimeoutError, ValueError from comms: all one line
+        raise UsdInteractError(f"--scheduler {address}: cannot reach a Dask scheduler ({type(err).__name__}: "
+                               f"{_one_line(err)})") from None
+    try:
+        client.wait_for_workers(1, timeout=DASK_TIMEOUT)
+    except Exception:  # noqa: BLE001 - distributed raises TimeoutError (its own or asyncio's)
+        client.close()
+        raise UsdInteractError(f"--scheduler {address}: the scheduler has no workers "
+                               f"(none joined within {DASK_TIMEOUT:g} s)") from None
+    return client
 
 
 def generate_patches(
@@ -112,6 +216,7 @@ def generate_patches(
     patterns = list(patterns)
     results: dict[int, list[InteractionPatch]] = {}
     n_workers = max(1, workers or _available_cpus())
+    check_search_memory(patterns, tracks, 1 if scheduler else min(n_workers, max(1, len(patterns))))
     if scheduler is None and (n_workers <= 1 or len(patterns) <= 1):
         with tqdm(total=len(patterns), desc="patterns", unit="pattern", disable=not progress) as bar:
             for i, p in enumerate(patterns):
@@ -130,17 +235,50 @@ def generate_patches(
             executor = client.get_executor()
         else:
             n_workers = min(n_workers, len(patterns))
-            executor = ProcessPoolExecutor(max_workers=n_workers, initializer=_init_worker, initargs=(tracks,))
+            executor = ProcessPoolExecutor(max_workers=n_workers, initializer=_init_worker,
+                                           initargs=(tracks, os.getpid()))
             shared = None
         chunks = plan_chunks(patterns, tracks, n_workers)
-        with executor:
-            futures = [executor.submit(run_chunk, chunk, fps, top_k, shared) for chunk in chunks]
+        with _shut_down_on_error(executor), _pool_dies_on_sigterm():
+            pending = {executor.submit(run_chunk, chunk, fps, top_k, shared): (chunk, 0) for chunk in chunks}
             # the bar (and its monitor thread) only after the pool has forked its workers
             with tqdm(total=len(patterns), desc="patterns", unit="pattern", disable=not progress) as bar:
-                for fut in as_completed(futures):
-                    done = fut.result()
-                    results.update(done)
-                    bar.update(len(done))
+                idle_since = time.monotonic()
+                while pending:
+                    done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        chunk, tries = pending.pop(fut)
+                        try:
+                            got = fut.result()
+                        except BrokenProcessPool:
+                            raise UsdInteractError("a patch search worker process died (out of memory or "
+                                                   "killed); try fewer --workers") from None
+                        except Exception as err:  # noqa: BLE001 - a Dask worker lost with the chunk's data
+                            if client is None or tries >= DASK_RETRIES or isinstance(err, UsdInteractError):
+                                if client is None:
+                                    raise
+                                raise UsdInteractError(f"--scheduler {scheduler}: a chunk failed "
+                                                       f"{tries + 1} times ({type(err).__name__}: "
+                                                       f"{_one_line(err)})") from None
+                            client.wait_for_workers(1, timeout=DASK_TIMEOUT)
+                            shared = client.scatter([tracks], broadcast=True)[0]
+                            pending[executor.submit(run_chunk, chunk, fps, top_k, shared)] = (chunk, tries + 1)
+                            continue
+                        results.update(got)
+                        bar.update(len(got))
+                    if client is not None:
+                        if client.nthreads():
+                            idle_since = time.monotonic()
+                        elif time.monotonic() - idle_since > DASK_TIMEOUT:
+                            raise UsdInteractError(f"--scheduler {scheduler}: the cluster lost every worker "
+                                                   f"(none for {DASK_TIMEOUT:g} s); the library is untouched")
+    except UsdInteractError:
+        raise
+    except Exception as err:
+        if client is None:
+            raise
+        raise UsdInteractError(f"--scheduler {scheduler}: the Dask run failed ({type(err).__name__}: "
+                               f"{_one_line(err)}); the library is untouched") from None
     finally:
         if client is not None:
             client.close()

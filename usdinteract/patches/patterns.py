@@ -18,6 +18,7 @@ Format::
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -64,6 +65,12 @@ class Pattern:
         return [f"{c}:{label}" for c, label in self.entries]
 
 
+def _key_line(text: str, key: str) -> int | None:
+    """Line of the first ``key = ...`` assignment, if any."""
+    m = re.search(rf"^\s*{re.escape(key)}\s*=", text, re.M)
+    return text.count("\n", 0, m.start()) + 1 if m else None
+
+
 def _pattern_lines(text: str) -> list[int]:
     return [i + 1 for i, ln in enumerate(text.splitlines()) if re.match(r"\s*\[\[\s*pattern\s*\]\]", ln)]
 
@@ -85,18 +92,28 @@ def _entry_line(text: str, start: int, n: int) -> int:
     return text.count("\n", 0, m.start()) + 1
 
 
+MAX_RANGE_COUNT = 10_000
+"""Samples per range (the search's memory for the whole grid is checked before it runs, patches.generate)."""
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _range(value, key: str, err) -> tuple[float, float, int]:
-    if isinstance(value, (int, float)):
+    if _number(value):
         return (float(value), float(value), 1)
-    if isinstance(value, list) and len(value) == 1 and isinstance(value[0], (int, float)):
+    if isinstance(value, list) and len(value) == 1 and _number(value[0]):
         return (float(value[0]), float(value[0]), 1)
     if (
         isinstance(value, list) and len(value) == 3
-        and all(isinstance(v, (int, float)) for v in value)
+        and all(_number(v) for v in value)
         and float(value[2]).is_integer() and value[2] >= 1 and value[0] <= value[1]
     ):
+        if value[2] > MAX_RANGE_COUNT:
+            raise err(f"'{key}' asks for {int(value[2])} samples; at most {MAX_RANGE_COUNT} per range")
         return (float(value[0]), float(value[1]), int(value[2]))
-    raise err(f"'{key}' must be a number or [min, max, count] with min <= max and count >= 1, got {value!r}")
+    raise err(f"'{key}' must be a finite number or [min, max, count] with min <= max and count >= 1, got {value!r}")
 
 
 def _settings(table: dict, base: dict, err) -> dict:
@@ -104,7 +121,7 @@ def _settings(table: dict, base: dict, err) -> dict:
            "r_absolute": base["r_absolute"]}
     if "top_k" in table:
         k = table["top_k"]
-        if not isinstance(k, int) or k < 1:
+        if not isinstance(k, int) or isinstance(k, bool) or k < 1:
             raise err(f"'top_k' must be a positive integer, got {k!r}")
         out["top_k"] = k
     for key in RANGE_KEYS:
@@ -119,8 +136,8 @@ def _settings(table: dict, base: dict, err) -> dict:
         for k, v in w.items():
             if k not in WEIGHT_TERMS:
                 raise err(f"unknown weight {k!r}; terms: {', '.join(WEIGHT_TERMS)}")
-            if not isinstance(v, (int, float)) or v < 0:
-                raise err(f"weight {k!r} must be a non-negative number")
+            if not _number(v) or v < 0:
+                raise err(f"weight {k!r} must be a finite non-negative number, got {v!r}")
             out["weights"][k] = float(v)
     return out
 
@@ -159,6 +176,9 @@ def read_patterns(path: str | Path, labels: set[str] | None = None) -> list[Patt
     tables = data.get("pattern", [])
     if not isinstance(tables, list) or not tables:
         raise file_err("no patterns: add at least one [[pattern]] table with a 'sequence'")
+    if not all(isinstance(t, dict) for t in tables):
+        raise file_err("'pattern' must be an array of tables ([[pattern]]), not a value",
+                       starts[0] if starts else _key_line(text, "pattern"))
     patterns: list[Pattern] = []
     seen: set[str] = set()
     for i, table in enumerate(tables):

@@ -44,10 +44,46 @@ def _patch_paths(stage: Usd.Stage | None, names: list[str]) -> list[str]:
     return [found.get(n, d) for n, d in zip(names, default, strict=True)]
 
 
-def build_connectivity_layer(table: ConnectivityTable, patch_paths: list[str], fps: float = 30.0) -> Sdf.Layer:
-    """The connectivity layer for ``table`` whose ``patches`` rel targets ``patch_paths``."""
+FINGERPRINT = "usdinteractPatchesFingerprint"
+"""customLayerData key of the connectivity layer: the fingerprint of the patches layer it was built from."""
+
+
+def patches_fingerprint(stage: Usd.Stage) -> str | None:
+    """sha256 of the (strongest) layer holding ``/Library/Patches``: names, units, configurations; None if absent."""
+    import hashlib
+
+    for layer in stage.GetLayerStack(includeSessionLayers=False):
+        if layer.GetPrimAtPath(N.PATCHES):
+            return hashlib.sha256(layer.ExportToString().encode()).hexdigest()
+    return None
+
+
+def stale_reason(stage: Usd.Stage, prim: Usd.Prim) -> str | None:
+    """Why a ConnectivityTable prim no longer describes the stage's patches (None when it does)."""
+    layer = next((lay for lay in stage.GetLayerStack(includeSessionLayers=False)
+                  if lay.GetPrimAtPath(prim.GetPath())), None)
+    recorded = layer.customLayerData.get(FINGERPRINT) if layer is not None else None
+    r = prim.GetRelationship(N.TABLE_PATCHES)
+    targets = [str(t) for t in (r.GetTargets() if r else [])]
+    current = [str(p.GetPath()) for p in patch_prims(stage)]
+    if targets != current:
+        missing = sum(1 for t in targets if not stage.GetPrimAtPath(t))
+        return (f"the connectivity table was built for {len(targets)} patches, the library now has {len(current)}"
+                + (f" ({missing} it names are gone)" if missing else "")
+                + "; run `usdinteract connect` to rebuild it")
+    if recorded and recorded != patches_fingerprint(stage):
+        return "the patches were rebuilt after the connectivity table; run `usdinteract connect` to rebuild it"
+    return None
+
+
+def build_connectivity_layer(table: ConnectivityTable, patch_paths: list[str], fps: float = 30.0,
+                             fingerprint: str | None = None) -> Sdf.Layer:
+    """The connectivity layer for ``table`` whose ``patches`` rel targets ``patch_paths``; ``fingerprint``
+    (:func:`patches_fingerprint`) records which patches it was built from."""
     layer = Sdf.Layer.CreateAnonymous(".usda")
     set_layer_metadata(layer, fps, default_prim=N.LIBRARY_PRIM, doc="usdinteract library: connectivity table")
+    if fingerprint:
+        layer.customLayerData = {FINGERPRINT: fingerprint}
     with Sdf.ChangeBlock():
         define_prim(layer, N.LIBRARY, "Scope")
         spec = define_prim(layer, N.CONNECTIVITY, S.CONNECTIVITY_TABLE)
@@ -67,8 +103,9 @@ def write_connectivity(root_path: str | Path, table: ConnectivityTable) -> Path:
     stage = open_library_stage(root)
     paths = _patch_paths(stage, list(table.patches))
     fps = stage.GetTimeCodesPerSecond()
+    fingerprint = patches_fingerprint(stage)
     del stage
-    return replace_sublayer(root, "connectivity", build_connectivity_layer(table, paths, fps))
+    return replace_sublayer(root, "connectivity", build_connectivity_layer(table, paths, fps, fingerprint))
 
 
 def table_from_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> ConnectivityTable:
@@ -111,3 +148,13 @@ def read_connectivity(root_path: str | Path) -> ConnectivityTable:
         raise SchemaError(f"prim is {prim.GetTypeName() or 'untyped'}, expected {S.CONNECTIVITY_TABLE}",
                           where=where, prim=N.CONNECTIVITY)
     return table_from_prim(stage, prim, where)
+
+
+def read_current_connectivity(root_path: str | Path) -> ConnectivityTable:
+    """The library's connectivity table, refused (one-line SchemaError) when its patches were rebuilt since."""
+    table = read_connectivity(root_path)
+    stage = open_library_stage(root_path)
+    why = stale_reason(stage, stage.GetPrimAtPath(N.CONNECTIVITY))
+    if why:
+        raise SchemaError(why, where=str(root_path), prim=N.CONNECTIVITY)
+    return table

@@ -30,6 +30,7 @@ from .stage import (
     authored,
     define_prim,
     object_name,
+    open_stage,
     rel,
     save_layer_as,
     set_layer_metadata,
@@ -239,16 +240,7 @@ def _targets(prim: Usd.Prim, name: str) -> list[str]:
 
 def open_library_stage(path: str | Path) -> Usd.Stage:
     """Open a library stage, raising UsdInteractError naming the file when it cannot be read."""
-    where = str(path)
-    if not Path(path).is_file():
-        raise UsdInteractError("no such file", where=where)
-    try:
-        stage = Usd.Stage.Open(where, Usd.Stage.LoadAll)
-    except Exception as err:  # pxr raises Tf.ErrorException with a multi-line text
-        raise UsdInteractError(f"cannot open stage: {str(err).strip().splitlines()[-1]}", where=where) from None
-    if stage is None:
-        raise UsdInteractError("cannot open stage", where=where)
-    return stage
+    return open_stage(path)
 
 
 def read_library(path: str | Path) -> MotionLibrary:

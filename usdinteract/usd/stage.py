@@ -8,16 +8,18 @@ readers share :func:`object_name` and :func:`authored`.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 from pxr import Sdf, Tf, Usd, Vt
 
+from ..errors import UsdInteractError
 from .names import NAME, NS
 from .schema import fallback_prim_types
 
-__all__ = ["NS", "attr", "authored", "define_prim", "object_name", "rel", "rel_targets", "relative_asset_path",
+__all__ = ["NS", "attr", "authored", "define_prim", "object_name", "open_stage", "rel", "rel_targets", "relative_asset_path",
            "save_layer_as", "set_layer_metadata", "set_time_samples", "time_samples", "unique_names", "valid_name"]
 
 
@@ -165,3 +167,73 @@ def object_name(prim: Usd.Prim) -> str:
     prim's name (prim names are the names made valid identifiers)."""
     a = prim.GetAttribute(NAME)
     return str(a.Get()) if a and a.HasAuthoredValue() else prim.GetName()
+
+
+def tf_message(err: BaseException) -> str:
+    """The first message of a pxr ``Tf.ErrorException``, without its C++ location ("Error in ... : '...'")."""
+    text = str(err).strip()
+    first = re.split(r"\n\s*Error in ", text)[0]
+    m = re.match(r"(?:Error in )?'.*?' at line \d+ in file \S+ : '(.*)'\s*$", first, re.S)
+    msg = (m.group(1) if m else first).strip()
+    return " ".join(msg.split()) or type(err).__name__
+
+
+def open_layers(path: str | Path) -> list[Sdf.Layer]:
+    """The root layer and every layer it composes (sublayers, references, payloads), opened; a one-line error
+    naming the first layer that is missing or unreadable, and the layer that lists it."""
+    import os
+
+    root = os.path.abspath(str(path))
+    todo: list[tuple[str, str | None]] = [(root, None)]
+    seen: set[str] = set()
+    out: list[Sdf.Layer] = []
+    while todo:
+        ident, parent = todo.pop(0)
+        if ident in seen:
+            continue
+        seen.add(ident)
+        via = f" (listed by {parent})" if parent else ""
+        if parent is not None and not Path(ident).is_file():
+            raise UsdInteractError(f"missing layer{via}", where=ident)
+        try:
+            cached = Sdf.Layer.Find(ident)
+            if cached is not None and not cached.dirty:
+                cached.Reload()  # rewritten on disk since this process first opened it (no-op if unchanged)
+            layer = cached or Sdf.Layer.FindOrOpen(ident)
+        except Tf.ErrorException as err:
+            what = "cannot read it as USD" if parent is None else f"cannot read layer{via}"
+            raise UsdInteractError(f"{what}: {tf_message(err)}", where=ident if parent else str(path)) from None
+        if layer is None:
+            raise UsdInteractError(f"cannot open layer{via}", where=ident)
+        out.append(layer)
+        for dep in layer.GetCompositionAssetDependencies():
+            if not dep:  # an internal reference: the layer itself
+                continue
+            todo.append((os.path.normpath(os.path.join(os.path.dirname(ident), dep)), ident))
+    return out
+
+
+def open_stage(path: str | Path, load_all: bool = True) -> Usd.Stage:
+    """Open a stage file, raising a one-line UsdInteractError naming it when it is not a readable USD file.
+
+    Interrupted writes of dead runs in its folder are finished or discarded
+    first (:func:`usdinteract.atomic.recover_folder`).
+    """
+    from ..atomic import recover_folder
+
+    where = str(path)
+    recover_folder(Path(path).parent)
+    if not Path(path).is_file():
+        raise UsdInteractError("no such file", where=where)
+    ext = Path(path).suffix.lstrip(".")
+    if not Sdf.FileFormat.FindByExtension(ext):
+        raise UsdInteractError(f"not a USD file (no USD file format reads .{ext or '<none>'} files)", where=where)
+    layers = open_layers(path)  # each layer's own error (parse, truncation, wrong value type), not USD's warnings
+    try:
+        stage = Usd.Stage.Open(where, Usd.Stage.LoadAll if load_all else Usd.Stage.LoadNone)
+    except Tf.ErrorException as err:
+        raise UsdInteractError(f"cannot read it as USD: {tf_message(err)}", where=where) from None
+    del layers
+    if stage is None:
+        raise UsdInteractError("cannot open stage", where=where)
+    return stage

@@ -20,7 +20,7 @@ from ..errors import UsdInteractError
 from . import names as N
 from . import schema as S
 from .patches_io import played_units
-from .stage import authored, object_name
+from .stage import authored, object_name, open_stage
 
 PREFIX = "usdInteractValidators:"
 KEYWORD = "UsdInteractValidators"
@@ -332,15 +332,7 @@ def _site_path(site) -> str:
 
 def check_stage(path: str | Path) -> list[Issue]:
     """Validate a stage file: USD's validators and the project's invariants, sorted by severity and site."""
-    where = str(path)
-    if not Path(path).is_file():
-        raise UsdInteractError("no such file", where=where)
-    try:
-        stage = Usd.Stage.Open(where, Usd.Stage.LoadAll)
-    except Exception as err:  # pxr.Tf.ErrorException: keep its last line
-        raise UsdInteractError(f"cannot open stage: {str(err).strip().splitlines()[-1]}", where=where) from None
-    if stage is None:
-        raise UsdInteractError("cannot open stage", where=where)
+    stage = open_stage(path)
     errors = V.ValidationContext(all_validators()).Validate(stage)
     issues = []
     for e in errors:
@@ -404,13 +396,16 @@ def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.Valida
     import numpy as np
 
     from ..connect.logic import SPATIAL_SHARED, TEMPORAL_MAP, spatial_map
-    from .connectivity_io import table_from_prim
+    from .connectivity_io import stale_reason, table_from_prim
 
     path = prim.GetPath()
     try:
         t = table_from_prim(stage, prim, str(stage.GetRootLayer().identifier))
     except UsdInteractError as err:
         return [_err("BadConnectivityTable", stage, path, err.message)]
+    stale = stale_reason(stage, prim)
+    if stale:  # its entries index other patches: checking them would only repeat this
+        return [_err("StaleConnectivityTable", stage, path, stale)]
     out: list[V.ValidationError] = []
     targets = _targets(prim, N.TABLE_PATCHES)
     n = len(targets)
