@@ -159,7 +159,7 @@ def test_auto_library_build_on_a_character_creator_take(tmp_path: Path, original
     bvh = tmp_path / "cc_punch.bvh"
     bvh.write_text(renamed_bvh(text, dict(zip(BANDAI, CONVENTIONS["character_creator"], strict=True))))
     lib = library_from_bvh([bvh], auto=True)
-    assert [u.label for u in lib.units] == ["jab"] * 5
+    assert [u.label for u in lib.units if u.clip == "cc_punch"] == ["jab"] * 5
 
 
 @pytest.mark.parametrize(("name", "expected"), [
@@ -357,13 +357,14 @@ def test_library_of_several_skeletons(tmp_path: Path, originals) -> None:
         paths.append(tmp_path / f"{name}.bvh")
         paths[-1].write_text(t)
     lib = library_from_bvh(paths, auto=True)
-    assert [len(g) for g in skeleton_groups(lib.clips, lib.units)] == [1, 1, 1]
-    assert [c.skeleton.num_joints for c in lib.clips.values()] == [22, 22, 23]
-    by_clip = {c: [u for u in lib.units if u.clip == c] for c in lib.clips}
+    groups = skeleton_groups(lib.clips, lib.units)
+    assert len(groups) == 3 and all(len(set(g) & set(files)) == 1 for g in groups)
+    assert [lib.clips[c].skeleton.num_joints for c in files] == [22, 22, 23]
+    by_clip = {c: [u for u in lib.units if u.clip == c] for c in files}
     assert all([u.label for u in us] == ["jab"] * 5 for us in by_clip.values())
     # each skeleton its own standard poses: a unit only ever follows units of its skeleton
-    poses = {c: {p for u in us for p in (u.start_pose, u.end_pose)} for c, us in by_clip.items()}
-    assert not (poses["big"] & poses["small"]) and not (poses["big"] & poses["finger"])
+    poses = [{p for u in lib.units if u.clip in g for p in (u.start_pose, u.end_pose)} for g in groups]
+    assert not (poses[0] & poses[1]) and not (poses[0] & poses[2]) and not (poses[1] & poses[2])
     assert lib.units[0].start_pose == "pose_0"
     # the stage keeps every clip's skeleton
     root = write_library(lib, tmp_path / "lib" / "LIB.usda")

@@ -375,7 +375,8 @@ def infer_roles(
         roles["hips"] = max(common) if common else 0
     if "chest" not in roles and "spine" in roles:
         roles["chest"] = roles["spine"]
-    return roles
+    # one order for every rig (the ROLES order): where two roles share a joint, 'spine' comes first
+    return {r: roles[r] for r in ROLES if r in roles}
 
 
 # --- role map files -----------------------------------------------------------
