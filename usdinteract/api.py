@@ -25,6 +25,7 @@ def build_library(
     write_annotations: str | Path | None = None,
     progress: bool = True,
     roles: str | Path | None = None,
+    complete: bool = True,
 ) -> MotionLibrary:
     """Build a motion library stage at ``output`` from BVH files or the built-in fighter.
 
@@ -33,7 +34,9 @@ def build_library(
     proposal can be written to ``write_annotations`` for a person to correct).
     ``roles``: a TOML role map (``role = "joint name"``) overriding the joint
     roles inferred from names and topology. ``fps`` defaults to the annotation
-    file's ``[library] fps``, else 30.
+    file's ``[library] fps``, else 30. ``complete`` (default) synthesises
+    transitions and in-place locomotion where the action graph has holes
+    (actions.complete); the added units are flagged ``usdinteract:synthesized``.
     """
     from .actions import build
     from .atomic import refuse_overwrite
@@ -59,7 +62,7 @@ def build_library(
     if builtin:
         if bvh or annotations or auto or roles:
             raise UsdInteractError("--builtin takes no --bvh, --annotations, --auto or --roles")
-        library = build.library_from_builtin(fps=fps)
+        library = build.library_from_builtin(fps=fps, complete=complete)
     else:
         if not bvh and annotations is None:
             raise UsdInteractError("give --builtin, or --bvh files and/or --annotations")
@@ -67,7 +70,7 @@ def build_library(
             raise UsdInteractError("BVH input needs --annotations FILE or --auto to cut it into action units")
         library = build.library_from_bvh(
             [Path(p) for p in bvh], annotations=annotations, auto=auto, fps=fps, units=units, progress=progress,
-            roles=roles,
+            roles=roles, complete=complete,
         )
         if write_annotations is not None:
             _write_proposal(library, Path(write_annotations), fps)
@@ -89,9 +92,12 @@ def _write_proposal(library: MotionLibrary, path: Path, fps: float) -> None:
     from .actions.annotations import write_annotations
     from .actions.segment import annotations_from_proposals
 
-    files = {name: c.source for name, c in library.clips.items()}
-    src = {name: float(c.meta.get("source_fps", fps)) for name, c in library.clips.items()}
-    write_annotations(annotations_from_proposals(files, library.units, fps=fps, source_fps=src), path)
+    # synthesised units have no BVH take to annotate
+    clips = {name: c for name, c in library.clips.items() if name not in library.synthesized}
+    units = [u for u in library.units if u.name not in library.synthesized]
+    files = {name: c.source for name, c in clips.items()}
+    src = {name: float(c.meta.get("source_fps", fps)) for name, c in clips.items()}
+    write_annotations(annotations_from_proposals(files, units, fps=fps, source_fps=src), path)
 
 
 def library_info(library: MotionLibrary) -> dict[str, Any]:
@@ -120,7 +126,17 @@ def library_info(library: MotionLibrary) -> dict[str, Any]:
             ],
             "strongly_connected_components": [sorted(c) for c in nx.strongly_connected_components(g)],
         },
+        # only when there are any: a library without synthesised units reads as before
+        **({"synthesized": [{"unit": k, "from": v} for k, v in library.synthesized.items()]}
+           if library.synthesized else {}),
     }
+
+
+def _library_findings(library: MotionLibrary) -> list[dict[str, str]]:
+    """Why the library cannot compose (actions.diagnose), JSON-ready."""
+    from .actions.diagnose import library_findings
+
+    return [{"severity": f.severity, "code": f.code, "message": f.message} for f in library_findings(library)]
 
 
 def info(path: str | Path) -> dict[str, Any]:
@@ -133,7 +149,11 @@ def info(path: str | Path) -> dict[str, Any]:
     stage = open_stage(path)
     if stage.GetPrimAtPath(CHARACTERS):
         return scene_info(stage, path)
-    data = library_info(read_library(path))
+    library = read_library(path)
+    data = library_info(library)
+    findings = _library_findings(library)
+    if findings:
+        data["warnings"] = findings
     data["patches"] = _patches_info(path)
     data["connectivity"] = _connectivity_info(path)
     return data

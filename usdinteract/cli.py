@@ -61,9 +61,36 @@ def library() -> None:
     """Motion libraries: action units on an action-level motion graph."""
 
 
-@library.command("build")
+class _BvhArguments(click.Command):
+    """``library build``: every bare argument is a BVH file, so several files after one ``--bvh`` (``--bvh
+    a.bvh b.bvh``, as the README shows) and positional files (``library build a.bvh b.bvh ...``) both read as
+    ``--bvh a.bvh --bvh b.bvh``, in the order given."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        takes_value = {o for p in self.params if isinstance(p, click.Option) and not p.is_flag
+                       for o in (*p.opts, *p.secondary_opts)}
+        out: list[str] = []
+        i = 0
+        while i < len(args):
+            a = args[i]
+            if a == "--":  # everything after it is a file, even a name starting with "-"
+                out += [x for f in args[i + 1:] for x in ("--bvh", f)]
+                break
+            if a.startswith("-") and a != "-":
+                out.append(a)
+                if a in takes_value and i + 1 < len(args):  # "-o LIB.usda": the next word is its value
+                    out.append(args[i + 1])
+                    i += 1
+            else:
+                out += ["--bvh", a]
+            i += 1
+        return super().parse_args(ctx, out)
+
+
+@library.command("build", cls=_BvhArguments, options_metavar="[OPTIONS] [BVH]...")
 @click.option("--bvh", "bvh", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="BVH clip (repeatable). With --annotations, overrides the file paths it names.")
+              help="BVH clips: several after one --bvh, or as arguments. With --annotations they select the "
+                   "annotated clips to use.")
 @click.option("--annotations", type=click.Path(dir_okay=False, path_type=Path),
               help="TOML annotation file: frame ranges and labels per clip.")
 @click.option("--auto", is_flag=True, help="Cut the BVH clips into units with the automatic segmenter.")

@@ -16,6 +16,7 @@ from tqdm import tqdm
 from ..errors import UsdInteractError
 from ..motion.clip import MotionClip
 from .annotations import identifier, load_annotated_clips, read_annotations
+from .complete import complete_library
 from .launch import compute_launch_params
 from .library import MotionLibrary
 from .poses import DEFAULT_POSE_THRESHOLD, cluster_standard_poses
@@ -127,11 +128,13 @@ def build_library(
     pose_threshold: float = DEFAULT_POSE_THRESHOLD,
     velocity_weight: float = 0.0,
     name: str = "Library",
+    complete: bool = True,
 ) -> MotionLibrary:
     """Validate, cluster boundary poses into standard poses and fill launch parameters.
 
     Attacks without an effector get the one the segmenter's limb analysis
-    finds. Units are updated in place and returned inside the library.
+    finds. Units are updated in place and returned inside the library. With
+    ``complete`` the graph's holes get synthesised units (actions.complete).
     """
     validate_units(clips, units, fps)
     share_rest_poses(clips)
@@ -141,7 +144,10 @@ def build_library(
             u.effector = eff
     poses = cluster_poses_per_skeleton(clips, units, threshold=pose_threshold, velocity_weight=velocity_weight)
     compute_launch_params(clips, units)
-    return MotionLibrary(clips=clips, units=units, poses=poses, fps=fps, name=name)
+    library = MotionLibrary(clips=clips, units=units, poses=poses, fps=fps, name=name)
+    if complete:
+        complete_library(library)
+    return library
 
 
 def library_from_bvh(
@@ -155,6 +161,7 @@ def library_from_bvh(
     name: str = "Library",
     progress: bool = False,
     roles: str | Path | None = None,
+    complete: bool = True,
 ) -> MotionLibrary:
     """A library from BVH files.
 
@@ -163,7 +170,8 @@ def library_from_bvh(
     that is not annotated is auto-segmented if ``auto`` else rejected.
     Without annotations every path is auto-segmented. ``pose_threshold``
     defaults to the annotation file's, else DEFAULT_POSE_THRESHOLD. ``roles``
-    is a role map file overriding the inferred joint roles of every clip.
+    is a role map file overriding the inferred joint roles of every clip;
+    ``complete`` synthesises units where the graph has holes (actions.complete).
     BVH files are read leniently: a ``Frames:`` count off the way exporters
     write it reads the frames present, with a BvhWarning.
     """
@@ -206,14 +214,17 @@ def library_from_bvh(
         all_units.extend(propose_units(clip))
     if not clips:
         raise UsdInteractError("no clips: give BVH paths or an annotation file")
-    return build_library(clips, all_units, fps=fps, pose_threshold=thr or DEFAULT_POSE_THRESHOLD, name=name)
+    return build_library(clips, all_units, fps=fps, pose_threshold=thr or DEFAULT_POSE_THRESHOLD, name=name,
+                         complete=complete)
 
 
-def library_from_builtin(fps: float = 30.0, *, pose_threshold: float = DEFAULT_POSE_THRESHOLD) -> MotionLibrary:
+def library_from_builtin(fps: float = 30.0, *, pose_threshold: float = DEFAULT_POSE_THRESHOLD,
+                         complete: bool = True) -> MotionLibrary:
     """The keyframed built-in repertoire as a clustered library."""
     from .builtin import builtin_library
 
     kwargs = {"fps": fps} if "fps" in inspect.signature(builtin_library).parameters else {}
     lib = builtin_library(**kwargs)
     clips, units = (lib.clips, lib.units) if isinstance(lib, MotionLibrary) else lib
-    return build_library(clips, list(units), fps=fps, pose_threshold=pose_threshold, name="Builtin")
+    return build_library(clips, list(units), fps=fps, pose_threshold=pose_threshold, name="Builtin",
+                         complete=complete)

@@ -15,7 +15,8 @@ class MotionLibrary:
     """Everything the later stages read: source clips, units, standard poses.
 
     ``clips`` maps clip name to MotionClip (all at ``fps``); units reference
-    clips by name and standard poses by name.
+    clips by name and standard poses by name. ``synthesized`` maps each unit
+    that graph completion made (actions.complete) to the units it was made from.
     """
 
     clips: dict[str, MotionClip]
@@ -23,6 +24,7 @@ class MotionLibrary:
     poses: dict[str, StandardPose] = field(default_factory=dict)
     fps: float = 30.0
     name: str = "Library"
+    synthesized: dict[str, list[str]] = field(default_factory=dict)
 
     def unit(self, name: str) -> ActionUnit:
         for u in self.units:

@@ -118,14 +118,20 @@ def build_actions_layer(library: MotionLibrary) -> Sdf.Layer:
             attr(spec, N.FEATURE, VT.FloatArray,
                  Vt.FloatArray.FromNumpy(np.asarray(pose.feature, dtype=np.float32).ravel()))
             attr(spec, N.MEMBERS, VT.StringArray, Vt.StringArray([f"{c}:{f}" for c, f in pose.members]))
+        by_name = {u.name: p for u, p in zip(library.units, unit_paths, strict=True)}
         for unit, upath in zip(library.units, unit_paths, strict=True):
             if unit.clip not in library.clips:
                 raise UsdInteractError(f"action unit {unit.name!r} uses unknown clip {unit.clip!r}")
-            _author_unit(layer, upath, unit, anim_path(unit.clip, clip_names), pose_paths)
+            spec = _author_unit(layer, upath, unit, anim_path(unit.clip, clip_names), pose_paths)
+            if unit.name in library.synthesized:
+                attr(spec, N.SYNTHESIZED, VT.Bool, True, custom=True, uniform=True)
+                rel(spec, N.SYNTHESIZED_FROM, [by_name[s] for s in library.synthesized[unit.name] if s in by_name],
+                    custom=True)
     return layer
 
 
-def _author_unit(layer: Sdf.Layer, path: str, u: ActionUnit, anim: str, pose_paths: dict[str, str]) -> None:
+def _author_unit(layer: Sdf.Layer, path: str, u: ActionUnit, anim: str,
+                 pose_paths: dict[str, str]) -> Sdf.PrimSpec:
     spec = define_prim(layer, path, S.ACTION_UNIT)
     attr(spec, N.NAME, VT.String, u.name, custom=True, uniform=True)
     attr(spec, N.LABEL, VT.Token, u.label)
@@ -154,6 +160,7 @@ def _author_unit(layer: Sdf.Layer, path: str, u: ActionUnit, anim: str, pose_pat
         attr(spec, N.START_POSE_NAME, VT.String, u.start_pose, custom=True, uniform=True)
     if u.end_pose and u.end_pose not in pose_paths:
         attr(spec, N.END_POSE_NAME, VT.String, u.end_pose, custom=True, uniform=True)
+    return spec
 
 
 def _root_layer(root_path: Path, fps: float, kinds: list[str], start: float | None, end: float | None) -> Sdf.Layer:
@@ -280,13 +287,21 @@ def read_library(path: str | Path) -> MotionLibrary:
             clips[clip.name] = clip
 
     units = []
+    synthesized: dict[str, list[str]] = {}
+    unit_names: dict[str, str] = {}
     for p in _targets(graph, N.ACTION_UNITS):
         u = _read_unit(stage, p, pose_by_path, where)
         if u.clip not in clips:
             raise SchemaError(f"unit uses clip {u.clip!r}, not in {N.MOTION}", where=where, prim=p)
         units.append(u)
+        unit_names[p] = u.name
+        prim = stage.GetPrimAtPath(p)
+        if authored(prim, N.SYNTHESIZED, False):
+            synthesized[u.name] = _targets(prim, N.SYNTHESIZED_FROM)
+    # source units by name; a deleted source leaves its path
+    synthesized = {k: [unit_names.get(t, t) for t in v] for k, v in synthesized.items()}
     return MotionLibrary(clips=clips, units=units, poses=poses, fps=fps,
-                         name=str(authored(graph, N.LIBRARY_NAME, "Library")))
+                         name=str(authored(graph, N.LIBRARY_NAME, "Library")), synthesized=synthesized)
 
 
 @dataclass(frozen=True)

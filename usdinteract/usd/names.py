@@ -78,6 +78,8 @@ LAUNCH_KEY_FRAME = NS + "launchKeyFrame"
 SOURCE_UNIT = NS + "sourceUnit"  # an exported patch's unit copy: where it came from
 SOURCE_CLIP = NS + "sourceClip"
 SOURCE_START_FRAME = NS + "sourceStartFrame"
+SYNTHESIZED = NS + "synthesized"  # bool: a unit graph completion made (actions.complete), safe to delete
+SYNTHESIZED_FROM = NS + "synthesizedFrom"  # rel: the source units a synthesised unit was made from
 ATTACK = "attack"  # the kind token of a striking unit
 
 # --- UsdInteractInteractionPatch ----------------------------------------------------

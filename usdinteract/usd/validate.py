@@ -180,6 +180,29 @@ def library_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     for unit in stage.Traverse():
         if unit.GetTypeName() == S.ACTION_UNIT:
             out.extend(unit_errors(stage, unit))
+    if is_library and not out:
+        out.extend(library_graph_errors(stage))
+    return out
+
+
+def library_graph_errors(stage: Usd.Stage) -> list[V.ValidationError]:
+    """Why the library cannot compose (actions.diagnose): graph holes as warnings, synthesised units
+    faster than the source as errors. A library that does not read back is left to the checks above."""
+    from ..actions.diagnose import library_findings
+    from .library_io import read_library
+
+    path = stage.GetRootLayer().realPath
+    if not path:
+        return []
+    try:
+        library = read_library(path)
+    except UsdInteractError:
+        return []
+    out = []
+    for f in library_findings(library):
+        site = V.ValidationErrorSite(stage, Sdf.Path(N.ACTIONS))
+        kind = V.ValidationErrorType.Error if f.severity == "error" else V.ValidationErrorType.Warn
+        out.append(V.ValidationError(f.code, kind, [site], f.message))
     return out
 
 
