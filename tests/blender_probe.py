@@ -5,7 +5,8 @@
 ``"*"`` applies to every armature. The report (JSON) holds the import time, the process's peak memory, the scene's
 frame range and rate, and per armature its object and action names, its bones, and the world position of every
 bone head at each requested frame; per mesh its armature, material colour, whether it has custom (authored)
-normals, and the world position of every ``vertex_step``-th evaluated (deformed) vertex at those frames. Blender
+normals, and the world position of every ``vertex_step``-th evaluated (deformed) vertex at those frames; with
+``play`` (frames), the seconds stepping through them (every armature and mesh evaluated). Blender
 object names are mapped back to prim paths through their parents, with Blender's ``.001`` suffixes removed.
 
 Kept free of the project and of pxr: Blender bundles its own USD, and this script runs inside Blender's Python.
@@ -83,8 +84,13 @@ def main(request_file: str, out_file: str) -> None:
             out_meshes[m.name]["points"][str(f)] = [world(ev.matrix_world, verts[i].co)
                                                     for i in range(0, len(verts), step)]
             ev.to_mesh_clear()
+    play = req.get("play", [])  # frames stepped through (depsgraph evaluation of every armature and mesh), timed
+    t0 = time.perf_counter()
+    for f in play:
+        sc.frame_set(int(f))
+    play_seconds = time.perf_counter() - t0
     report = {
-        "result": sorted(result), "import_seconds": seconds,
+        "result": sorted(result), "import_seconds": seconds, "play_frames": len(play), "play_seconds": play_seconds,
         "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "frame_start": sc.frame_start, "frame_end": sc.frame_end, "fps": sc.render.fps / sc.render.fps_base,
         "objects": len(bpy.data.objects), "actions": len(bpy.data.actions), "materials": len(bpy.data.materials),
