@@ -99,7 +99,9 @@ def test_bandai_planted_feet_stay(bandai_lib):
     for n in lib.synthesized:
         clip = lib.clips[lib.unit(n).clip]
         p = clip.positions
-        k = max(1, int(0.1 * (clip.num_frames - 1)))  # the left foot steps from 10 % of the unit on
+        layered = lib.unit(n).label in ("walk", "step_back") and len(lib.synthesized[n]) == 2
+        # the left foot steps from 10 % of a blend on (a layered step starts with one)
+        k = 1 if layered else max(1, int(0.1 * (clip.num_frames - 1)))
         for side in ("l", "r"):
             foot = leg_chain(clip.skeleton, side)[2]
             floor = p[:, foot, 1].min()
@@ -158,3 +160,28 @@ def test_lying_body_cannot_be_joined(bandai_dir, tmp_path):
     root = write_library(lib, tmp_path / "LIB.usda")
     assert_valid_stage(root)
     assert any("strongly connected" in f.message for f in library_findings(read_library(root)))
+
+
+def test_bandai_guard_steps_are_layered(bandai_lib):
+    """In guard, walking forward and back: a real walk's legs under the guard's upper body."""
+    from usdinteract.actions.layering import legs, upper_body
+
+    lib = bandai_lib
+    guard = lib.unit("punch_normal_001_jab_01").start_pose
+    for label, sign in (("walk", 1.0), ("step_back", -1.0)):
+        name = f"{SYNTH_PREFIX}{guard}_{label}"
+        held, walked = lib.synthesized[name]
+        src = lib.unit(walked)
+        assert src.label == label and src.start_pose != guard
+        clip = lib.clips[lib.unit(name).clip]
+        skel = clip.skeleton
+        up, low = upper_body(skel), legs(skel)
+        assert len(up) and len(low) and not set(up) & set(low)
+        mid = clip.num_frames // 2
+        hold = lib.clips[lib.unit(held).clip].rotations[lib.unit(held).end]
+        assert np.allclose(np.abs(np.sum(clip.rotations[mid, up] * hold[up], axis=-1)), 1.0, atol=1e-6)
+        # it goes somewhere: forward for walk, backward for step_back, in the start's heading frame
+        rp, h = clip.root_positions(), clip.headings()
+        d = rp[-1] - rp[0]
+        along = d[0] * np.sin(h[0]) + d[2] * np.cos(h[0])
+        assert sign * along > 0.4, (label, along)

@@ -10,7 +10,9 @@ own frames:
   every strongly connected component to and from the hub (the one with the
   most units: stand and walk) and between components where attacks start;
 - in-place steps and turns in fight poses (where attacks or reactions start)
-  that have no locomotion of their own.
+  that have no locomotion of their own; walking forward and back is the
+  legs of the library's own walk and step-back under the held pose's upper
+  body (actions.layering) when it has them.
 
 Each unit blends two source frames (per-joint slerp, smoothstep weights) over
 a duration set so that no joint moves faster than ``SPEED_SHARE`` of the
@@ -31,9 +33,10 @@ import numpy as np
 from ..motion.clip import MotionClip, yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.skeleton import Skeleton
+from .layering import concatenate_placed, layered_clip, legs, place
 from .legs import leg_chain, pin_feet
 from .library import MotionLibrary
-from .poses import pose_features, pose_joints, rms_distance
+from .poses import aligned_positions, pose_features, pose_joints, rms_distance
 from .unit import ActionUnit
 
 SYNTH_PREFIX = "synth_"
@@ -112,7 +115,9 @@ def _blend(clip_a: MotionClip, fa: int, clip_b: MotionClip, fb: int, n: int, *, 
     """
     skel = clip_a.skeleton
     ra, ta, ha, ga = _frame(clip_a, fa)
-    rb, tb, hb, gb = _frame(clip_b, fb)
+    rb, tb, _, gb = _frame(clip_b, fb)
+    # facing reads the head against its skeleton's rest pose, and takes may differ there: read B as A's
+    hb = float(MotionClip("end", skel, rb[None], tb[None], fps=clip_a.fps).headings()[0])
     goal = ga + yaw_rotation(ha).apply(np.array([shift[0], 0.0, shift[1]]))[0]
     yaw = yaw_rotation(ha + turn - hb)[0]
     rb[0] = (yaw * _as_rot(rb[0])).as_quat()
@@ -270,6 +275,32 @@ LOCOMOTION_MOVES = {
 }
 
 
+LAYERED = ("walk", "step_back")  # moves made of another pose's legs when the library has them
+
+
+def _layered(library: MotionLibrary, pose: str, held: ActionUnit, label: str, limit: np.ndarray,
+             name: str) -> tuple[MotionClip, str] | None:
+    """(clip, legs unit): the legs of the library's ``label`` unit closest in leg pose, under the upper body
+    of ``held``'s last frame, blended in from and out to that frame (actions.layering); None without one."""
+    clip, f = library.clips[held.clip], held.end
+    skel = clip.skeleton
+    cands = [u for u in library.units if u.label == label and u.start_pose == u.end_pose != pose
+             and u.name not in library.synthesized and library.clips[u.clip].skeleton.same_body(skel)]
+    if not cands:
+        return None
+    pj = pose_joints(skel)
+    leg = np.isin(pj, legs(skel))
+    ref = aligned_positions(clip, [f])[0][leg]
+    dist = [float(np.sqrt(np.mean(np.sum((aligned_positions(library.clips[u.clip], [u.start])[0][leg] - ref) ** 2,
+                                         axis=-1)))) for u in cands]
+    u = cands[int(np.argmin(dist))]
+    walk = layered_clip(library.clips[u.clip], u.start, u.end, clip, f, name=name, source=SOURCE_LABEL)
+    enter = _duration(partial(_blend, clip, f, walk, 0, name=name), limit, library.fps, pj)
+    walk = place(walk, 0, float(enter.headings()[-1]), enter.root_positions()[-1])
+    leave = _duration(partial(_blend, walk, walk.num_frames - 1, clip, f, name=name), limit, library.fps, pj)
+    return concatenate_placed(name, SOURCE_LABEL, enter, walk, leave), u.name
+
+
 def _steps(library: MotionLibrary, poses: list[str], limit: np.ndarray, added: dict) -> None:
     """In-place steps and turns in fight poses without locomotion of their own."""
     for pose in poses:
@@ -287,6 +318,11 @@ def _steps(library: MotionLibrary, poses: list[str], limit: np.ndarray, added: d
             if label in have:
                 continue
             name = f"{SYNTH_PREFIX}{pose}_{label}"
+            if label in LAYERED:
+                found = _layered(library, pose, src, label, limit, name)
+                if found is not None:
+                    _add(library, found[0], label, pose, pose, [src.name, found[1]], added)
+                    continue
             made = _duration(partial(_blend, clip, src.end, clip, src.end, name=name, **move),
                              limit, library.fps, pose_joints(clip.skeleton))
             _add(library, made, label, pose, pose, [src.name], added)
