@@ -364,10 +364,10 @@ def compose(
 
     ``prefer`` is {action: weight}, a [(time_s, {action: weight})] schedule,
     or CLI-style strings ("high_kick=2", "10:jab=1"). ``instanceable`` marks
-    the characters instanceable: a smaller, faster stage in Hydra viewers,
-    but Blender (and other tools that drop per-instance skeleton bindings)
-    shows one static figure; by default every character is its own SkelRoot
-    that every UsdSkel consumer plays. Returns the scene and the writer's
+    the characters instanceable: one instanced prototype in Hydra viewers,
+    lighter for big crowds, but Blender (and other tools that drop
+    per-instance skeleton bindings) shows one static figure; by default
+    every character is its own SkelRoot that every UsdSkel consumer plays. Returns the scene and the writer's
     report (layers, sizes reused against baked).
     """
     from .atomic import refuse_overwrite, stage_files

@@ -281,8 +281,9 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
               help="Eq. 1 weights of density, usage, preference (default 10,1000,10000).")
 @click.option("--baked", is_flag=True, help="Bake every joint sample instead of reusing unit motion (value clips).")
 @click.option("--instanceable", is_flag=True,
-              help="Instanceable characters: smaller and faster in Hydra viewers (usdview), but Blender shows one "
-                   "static figure. Default: every character its own SkelRoot, played by every UsdSkel consumer.")
+              help="Instanceable characters: one instanced prototype in Hydra viewers (usdview), lighter for big "
+                   "crowds, but Blender shows one static figure. Default: every character its own SkelRoot, played "
+                   "by every UsdSkel consumer.")
 @_user_errors
 def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, prefer, hero, arena, weights,
                 baked, instanceable) -> None:

@@ -25,10 +25,11 @@
   By default the characters are *not* instanceable: every UsdSkel consumer
   (Blender, UsdSkelBakeSkinning, renderer delegates) poses each one from its
   own binding. ``instanceable=True`` marks them instanceable, UsdSkel's
-  documented crowd pattern: Hydra shares one prototype (a smaller, faster
-  stage in usdview), but tools that drop a per-instance binding (Blender 5)
-  show one static figure; the material is then bound on the instance root,
-  the one place an instance can differ.
+  documented crowd pattern: Hydra draws one shared prototype, instanced
+  (lighter in usdview for big crowds; the layers weigh the same), but tools
+  that drop a per-instance binding (Blender 5) show one static figure; the
+  material is then bound on the instance root, the one place an instance
+  can differ.
 - ``SCENE_anim.usdc``: /Scene/Animations/<name> SkelAnimation per character.
 
 With ``reuse=True`` (default) no joint sample is baked per character: each
@@ -115,7 +116,8 @@ class SceneWriteReport:
     measured). Junction jumps are the largest joint world displacement across
     a unit change before / after blending (m). ``seconds`` is planning +
     writing this form, ``seconds_other_form`` the size measurement of the
-    other one (0 when not measured).
+    other one (0 when not measured). ``instanceable``: the characters were
+    written instanceable.
     """
 
     root: Path
@@ -482,7 +484,7 @@ def write_scene(
     also builds the form not written (in a temp dir) to report its size;
     ``baked_size`` is then "auto", "write" or "extrapolate" (how the baked
     form's size is measured when writing the reused form). ``instanceable``
-    marks the characters instanceable (see the module notes: smaller in Hydra,
+    marks the characters instanceable (see the module notes: lighter in Hydra,
     static in Blender). Same inputs give byte-identical layers.
     """
     t_start = time.perf_counter()
