@@ -99,7 +99,7 @@ def test_bandai_planted_feet_stay(bandai_lib):
     for n in lib.synthesized:
         clip = lib.clips[lib.unit(n).clip]
         p = clip.positions
-        layered = lib.unit(n).label in ("walk", "step_back") and len(lib.synthesized[n]) == 2
+        layered = n.endswith("_layered")
         # the left foot steps from 10 % of a blend on (a layered step starts with one)
         k = 1 if layered else max(1, int(0.1 * (clip.num_frames - 1)))
         for side in ("l", "r"):
@@ -169,7 +169,7 @@ def test_bandai_guard_steps_are_layered(bandai_lib):
     lib = bandai_lib
     guard = lib.unit("punch_normal_001_jab_01").start_pose
     for label, sign in (("walk", 1.0), ("step_back", -1.0)):
-        name = f"{SYNTH_PREFIX}{guard}_{label}"
+        name = f"{SYNTH_PREFIX}{guard}_{label}_layered"
         held, walked = lib.synthesized[name]
         src = lib.unit(walked)
         assert src.label == label and src.start_pose != guard

@@ -8,7 +8,7 @@ own frames:
 - transitions between standard poses the graph does not connect (closest
   unit-end frame of one pose to closest unit-start frame of the other):
   every strongly connected component to and from the hub (the one with the
-  most units: stand and walk) and between components where attacks start;
+  most source units: stand and walk) and between components where attacks start;
 - in-place steps and turns in fight poses (where attacks or reactions start)
   that have no locomotion of their own; walking forward and back is the
   legs of the library's own walk and step-back under the held pose's upper
@@ -233,12 +233,12 @@ def _units_in(library: MotionLibrary, comp: frozenset) -> list[ActionUnit]:
 
 def _connect(library: MotionLibrary, poses: list[str], limit: np.ndarray, added: dict, unjoined: list) -> None:
     """Direct transitions among ``poses`` (one skeleton): every component to and from the hub (the
-    component with the most units), and between components where attacks start (guard to slash guard)."""
+    component with the most source units), and between components where attacks start (guard to slash guard)."""
     g = library.graph().subgraph(poses)
     comps = sorted((frozenset(c) for c in nx.strongly_connected_components(g)), key=sorted)
     if len(comps) <= 1:
         return
-    hub = max(comps, key=lambda c: len(_units_in(library, c)))
+    hub = max(comps, key=lambda c: sum(u.name not in added for u in _units_in(library, c)))
     fight = [c for c in comps if any(u.kind == "attack" and u.start_pose in c for u in library.units)]
     pairs = [p for c in comps if c is not hub for p in ((c, hub), (hub, c))]
     pairs += [(a, b) for a in fight for b in fight if a is not b and hub not in (a, b)]
@@ -318,14 +318,16 @@ def _steps(library: MotionLibrary, poses: list[str], limit: np.ndarray, added: d
             if label in have:
                 continue
             name = f"{SYNTH_PREFIX}{pose}_{label}"
-            if label in LAYERED:
-                found = _layered(library, pose, src, label, limit, name)
-                if found is not None:
-                    _add(library, found[0], label, pose, pose, [src.name, found[1]], added)
-                    continue
             made = _duration(partial(_blend, clip, src.end, clip, src.end, name=name, **move),
                              limit, library.fps, pose_joints(clip.skeleton))
             _add(library, made, label, pose, pose, [src.name], added)
+            if label in LAYERED:
+                # the real legs too: longer strides patches may choose (locomotion planning takes the
+                # first unit by name per label, the short in-place step above)
+                lname = f"{name}_layered"
+                found = _layered(library, pose, src, label, limit, lname)
+                if found is not None:
+                    _add(library, found[0], label, pose, pose, [src.name, found[1]], added)
 
 
 def complete_library(library: MotionLibrary) -> Completion:
