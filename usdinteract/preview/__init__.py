@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from ..palette import character_colors
 from .camera import Camera, shot_cameras
-from .render import character_colors, render_frame
+from .render import render_frame
 from .scene import SceneTracks, read_scene
 from .sheets import contact_sheet, sheet_layout
 from .shot import FrameStats, PatchKey, PreviewResult, library_sheets, patch_key_frame, render_preview

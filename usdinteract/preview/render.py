@@ -11,18 +11,11 @@ conversion to sRGB happens at output.
 
 from __future__ import annotations
 
-import colorsys
 from dataclasses import dataclass
 
 import numpy as np
 
 from .camera import Camera
-
-# sRGB palette: saturated, well separated hues so characters stay apart in a crowd.
-_PALETTE_SRGB = np.array([
-    (231, 76, 60), (52, 132, 228), (88, 196, 72), (241, 183, 36), (163, 92, 220), (28, 196, 196),
-    (240, 112, 182), (160, 210, 30), (242, 128, 30), (92, 96, 230), (24, 160, 112), (200, 40, 110),
-], dtype=np.float64) / 255.0
 
 LIGHT_DIR = np.array([0.45, 0.8, 0.4]) / np.linalg.norm([0.45, 0.8, 0.4])  # towards the light, world
 AMBIENT = 0.32
@@ -36,29 +29,9 @@ SHADOW_REACH = 1.6  # a blob's extent, in radii (its falloff matches a Gaussian 
 _CHUNK = 1 << 19  # elements per batch array: keeps temporaries in cache-friendly sizes
 
 
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    c = np.asarray(c, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
 def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     c = np.clip(np.asarray(c, dtype=np.float32), 0.0, 1.0)
     return np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1 / 2.4) - 0.055).astype(np.float32)
-
-
-def character_colors(n: int, linear: bool = False) -> np.ndarray:
-    """(n, 3) distinct character colours in [0, 1], sRGB unless ``linear``.
-
-    The first 12 are a fixed palette; later ones step the hue by the golden
-    ratio at alternating value levels (deterministic).
-    """
-    cols = [_PALETTE_SRGB[i] for i in range(min(n, len(_PALETTE_SRGB)))]
-    for i in range(len(cols), n):
-        h = (0.07 + i * 0.618033988749895) % 1.0
-        v = (0.92, 0.75, 0.6)[i % 3]
-        cols.append(np.array(colorsys.hsv_to_rgb(h, 0.75, v)))
-    out = np.array(cols, dtype=np.float64).reshape(n, 3)
-    return srgb_to_linear(out) if linear else out
 
 
 @dataclass

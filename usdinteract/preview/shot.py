@@ -13,13 +13,14 @@ from pxr import Usd, UsdSkel
 
 from ..atomic import atomic_dir_outputs
 from ..errors import UsdInteractError
+from ..palette import character_colors
 from ..usd import names as N
 from ..usd import schema as S
 from ..usd.library_io import read_authored_unit, unit_prims
 from ..usd.patches_io import patch_prims, read_patch_outline
 from .camera import CAMERA_MODES, Camera, shot_cameras
 from .frames import FrameJob, default_workers, render_frames
-from .render import Capsules, Shadows, character_colors, render_frame
+from .render import Capsules, Shadows, render_frame
 from .scene import SceneTracks, open_stage, read_scene
 from .sheets import contact_sheet
 from .write import FORMATS, GifWriter, gif_plan, resize, write_image
