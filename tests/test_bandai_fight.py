@@ -1,0 +1,79 @@
+"""A real-mocap fight crowd: the completed Bandai library with examples/bandai/fight.toml composes scenes
+where characters who struck close in again (interaction share), with no torso penetration.
+
+Reduced sampling (three fight patterns, coarse ranges): the whole fight.toml is `make demo-bandai`'s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+from helpers import (
+    ROOT,
+    assert_no_torso_penetration,
+    assert_valid_stage,
+    read_stage_motion,
+    torso_joints,
+)
+
+from usdinteract.compose.composer import compose
+from usdinteract.connect.build import build_connectivity
+from usdinteract.patches import generate_patches, read_patterns
+from usdinteract.patches.tracks import library_tracks
+from usdinteract.usd.connectivity_io import write_connectivity
+from usdinteract.usd.library_io import write_library
+from usdinteract.usd.patches_io import write_patches
+from usdinteract.usd.scene_io import write_scene
+
+FIGHT = ROOT / "examples" / "bandai" / "fight.toml"
+PATTERNS = ("jab_step_back", "walk_in_straight", "slash_step_back")
+COARSE = {"r": (-0.3, 0.3, 3), "theta1": (-0.35, 0.35, 3), "theta2": (-0.35, 0.35, 3), "delay": (-0.3, 0.3, 3)}
+
+
+def _synth_share(scene, lib) -> float:
+    syn = tot = 0
+    for c in scene.characters:
+        for k, s in enumerate(c.segments):
+            end = c.segments[k + 1].start if k + 1 < len(c.segments) else scene.frames
+            n = max(0, end - s.start)
+            tot += n
+            syn += n if s.unit in lib.synthesized else 0
+    return syn / max(tot, 1)
+
+
+@pytest.fixture(scope="module")
+def fight(bandai_lib, tmp_path_factory):
+    lib = bandai_lib
+    pats = [dataclasses.replace(p, ranges=dict(COARSE), r_absolute=False, top_k=2)
+            for p in read_patterns(FIGHT, set(lib.labels())) if p.name in PATTERNS]
+    assert len(pats) == len(PATTERNS)
+    patches = generate_patches(lib, pats, workers=1, progress=False)
+    table = build_connectivity(lib, patches, progress=False)
+    folder = tmp_path_factory.mktemp("bandai-fight")
+    lib_path = folder / "LIB.usda"
+    write_library(lib, lib_path)
+    write_patches(lib_path, lib, patches)
+    write_connectivity(lib_path, table)
+    return lib, patches, table, lib_path, library_tracks(lib)
+
+
+def test_fight_patterns_read_against_the_library(bandai_lib):
+    pats = read_patterns(FIGHT, set(bandai_lib.labels()))
+    assert len(pats) >= 6
+
+
+def test_fight_crowd_interacts(fight, tmp_path):
+    lib, patches, table, lib_path, tracks = fight
+    shares = []
+    for seed in (0, 1):
+        scene = compose(lib, patches, table, characters=10, seconds=10.0, arena=(6.0, 6.0), seed=seed,
+                        tracks=tracks)
+        shares.append(scene.interaction_share())
+        print(f"bandai fight seed {seed}: {len(scene.events)} events, share {shares[-1]:.1%}, "
+              f"synthesised share of time {_synth_share(scene, lib):.1%}")
+    assert min(shares) >= 0.5
+    rep = write_scene(scene, lib, tmp_path / "scene" / "SCENE.usda", library_path=lib_path)
+    assert_valid_stage(rep.root)
+    m = read_stage_motion(rep.root, *torso_joints(lib))
+    print(f"min torso distance {assert_no_torso_penetration(m):.3f} m")
