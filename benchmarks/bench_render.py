@@ -32,8 +32,9 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 import usdinteract  # noqa: E402, F401
+from usdinteract.palette import character_colors  # noqa: E402
 from usdinteract.preview.camera import shot_cameras  # noqa: E402
-from usdinteract.preview.render import GroundCache, character_colors, render_frame  # noqa: E402
+from usdinteract.preview.render import GroundCache, render_frame  # noqa: E402
 from usdinteract.preview.scene import read_scene  # noqa: E402
 from usdinteract.preview.shot import ShotGeometry  # noqa: E402
 from usdinteract.preview.synthetic import write_crowd  # noqa: E402

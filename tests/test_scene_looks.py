@@ -47,12 +47,23 @@ def assert_extents_hold_the_body(stage: Usd.Stage, roots: list[Usd.Prim], step: 
             assert (local >= hint[0] - 1e-5).all() and (local <= hint[1] + 1e-5).all(), (root.GetPath(), t)
 
 
-def test_palette_is_the_previews():
-    from usdinteract.preview.render import character_colors as preview_colors
+def test_preview_colours_each_character_as_its_material(small_scene):
+    """The preview paints character i (in its reading order) with the colour the scene binds to that character."""
+    from usdinteract.preview.scene import read_scene
 
-    for n in (1, 2, 12, 13, 100):
-        for linear in (False, True):
-            np.testing.assert_array_equal(character_colors(n, linear), preview_colors(n, linear))
+    tracks = read_scene(small_scene)
+    stage = Usd.Stage.Open(str(small_scene))
+    bound = {}
+    for prim in _chars(stage):
+        mat = UsdShade.MaterialBindingAPI(_body(prim)).ComputeBoundMaterial()[0]
+        bound[str(prim.GetPath())] = _diffuse(mat)
+    colors = character_colors(len(tracks.characters), linear=True)  # what preview.shot paints with
+    matched = 0
+    for i, track in enumerate(tracks.characters):
+        root = next(p for p in bound if track.path == p or track.path.startswith(p + "/"))
+        np.testing.assert_allclose(bound[root], colors[i], rtol=1e-6)
+        matched += 1
+    assert matched == len(bound) > 1
 
 
 def test_default_scene_characters_play_everywhere(small_scene):
