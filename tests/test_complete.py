@@ -185,3 +185,24 @@ def test_bandai_guard_steps_are_layered(bandai_lib):
         d = rp[-1] - rp[0]
         along = d[0] * np.sin(h[0]) + d[2] * np.cos(h[0])
         assert sign * along > 0.4, (label, along)
+
+
+def test_skating_counts_sliding_contact():
+    from usdinteract.actions.skating import skating_counts
+
+    f = 31
+    pos = np.zeros((f, 2, 3))
+    pos[:, 0, 0] = np.linspace(0.0, 1.0, f)   # joint 0 slides 1 m in 1 s on the ground: skates
+    pos[:, 1, 1] = 0.02                         # joint 1 stands still on the ground
+    assert skating_counts(pos, 30.0, [[0]]) == (f - 1, f - 1)
+    assert skating_counts(pos, 30.0, [[1]]) == (0, f - 1)
+    pos[:, 1, 1] = 0.2                          # lifted: no contact
+    assert skating_counts(pos, 30.0, [[1]]) == (0, 0)
+
+
+def test_bandai_skating(bandai_lib):
+    from usdinteract.actions.skating import library_skating
+
+    src, syn = library_skating(bandai_lib), library_skating(bandai_lib, synthesized=True)
+    print(f"bandai skating: source clips {src:.1%}, synthesised units {syn:.1%}")
+    assert 0.0 < src < 0.2 and syn < 0.2

@@ -17,9 +17,11 @@ import numpy as np
 from .complete import joint_speeds, source_speed_range
 from .library import MotionLibrary
 from .poses import pose_joints
+from .skating import library_skating
 from .unit import LOCOMOTION_LABELS
 
 SPEED_TOLERANCE = 1.0 + 1e-6  # of the source's fastest joint speed
+SKATING_RATIO = 1.1           # synthesised units may skate this much more often than the source
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,18 @@ def synthesized_findings(library: MotionLibrary) -> list[Finding]:
     return out
 
 
+def skating_findings(library: MotionLibrary) -> list[Finding]:
+    """Synthesised units whose feet slide more often than the source clips' (actions.skating)."""
+    if not library.synthesized:
+        return []
+    src, syn = library_skating(library), library_skating(library, synthesized=True)
+    if syn <= SKATING_RATIO * src:
+        return []
+    return [Finding("warning", "SynthesizedSkating",
+                    f"feet slide in {syn:.1%} of the synthesised units' ground-contact frames against {src:.1%} "
+                    "in the source clips: composed scenes that use them skate more than the library")]
+
+
 def pattern_findings(library: MotionLibrary, patterns: Iterable) -> list[Finding]:
     """Patterns (``Pattern`` objects) whose actions the library has no unit for."""
     have = set(library.labels())
@@ -101,7 +115,7 @@ def pattern_findings(library: MotionLibrary, patterns: Iterable) -> list[Finding
 
 def library_findings(library: MotionLibrary, patterns: Iterable | None = None) -> list[Finding]:
     """Every finding about ``library`` (and ``patterns`` when given)."""
-    out = graph_findings(library) + synthesized_findings(library)
+    out = graph_findings(library) + synthesized_findings(library) + skating_findings(library)
     if patterns is not None:
         out += pattern_findings(library, patterns)
     return out
