@@ -30,8 +30,8 @@ TWO_PATTERNS = '[[pattern]]\nname = "jab_hit_head"\nsequence = [[1, "jab"], [2, 
 
 
 @pytest.fixture(scope="module")
-def work(tmp_path_factory, builtin_connected) -> Path:
-    """A writable folder: ``lib`` (the connected built-in library), its broken variants, a BVH take."""
+def pristine(tmp_path_factory, builtin_connected) -> Path:
+    """A folder: ``lib`` (the connected built-in library), its broken variants, a BVH take."""
     w = tmp_path_factory.mktemp("corpus")
     lib = copy_stage(builtin_connected, w / "lib")
     shutil.copyfile(TAKE, w / "take.bvh")
@@ -48,17 +48,23 @@ def work(tmp_path_factory, builtin_connected) -> Path:
     return w
 
 
+@pytest.fixture
+def work(pristine, tmp_path) -> Path:
+    """This case's own copy of ``pristine`` (a case that overwrote an input must not spoil the next one)."""
+    return Path(shutil.copytree(pristine, tmp_path / "work"))
+
+
 @pytest.fixture(scope="module")
 def no_worker_cluster():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=None, host="127.0.0.1") as c:
+    with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=":0", host="127.0.0.1") as c:
         yield c
 
 
 @pytest.fixture(scope="module")
 def one_worker_cluster():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
                                   host="127.0.0.1") as c:
         yield c
 
@@ -202,3 +208,35 @@ def test_annotation_file_fps_applies(work, tmp_path):
                                        "-o", str(out)])
     assert result.exit_code == 0, result.output
     assert api.info(out)["fps"] == 24.0
+
+
+@pytest.fixture
+def nanny_cluster():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                  host="127.0.0.1") as c:
+        yield c
+
+
+def test_dask_worker_restarted_by_its_nanny_is_retried(tmp_path, builtin_library, nanny_cluster):
+    """A worker killed mid-run and restarted by its nanny: the lost chunks run again, the build succeeds."""
+    import os
+    import signal
+
+    from distributed import Client
+
+    lib = copy_stage(builtin_library, tmp_path / "lib")
+    with Client(nanny_cluster.scheduler_address, set_as_default=False) as client:
+        client.wait_for_workers(1, timeout=30)
+        pids = list(client.run(os.getpid).values())
+    timer = threading.Timer(1.5, lambda: [os.kill(p, signal.SIGKILL) for p in pids])
+    timer.start()
+    try:
+        result = CliRunner().invoke(main, ["patches", "build", str(lib), "--patterns", str(BUILTIN_PATTERNS_FILE),
+                                           "--scheduler", nanny_cluster.scheduler_address])
+    finally:
+        timer.cancel()
+    assert result.exit_code == 0, (result.exception, result.stderr)
+    assert len(api.info(lib)["patches"]["by_pattern"]) == 25
+    with Client(nanny_cluster.scheduler_address, set_as_default=False) as client:
+        assert set(client.run(os.getpid).values()).isdisjoint(pids)  # the worker was killed and restarted

@@ -45,16 +45,19 @@ def build_library(
     output = Path(output)
     if output.suffix not in (".usda", ".usd", ".usdc"):
         raise UsdInteractError("the library root must be a .usda/.usd file", where=output)
-    if fps is None and annotations is not None and not builtin:
+    annotated: list[Path] = []
+    if annotations is not None and not builtin:
         from .actions.annotations import read_annotations
 
-        fps = read_annotations(annotations).fps
+        ann = read_annotations(annotations)
+        annotated = [c.file for c in ann.clips]
+        fps = ann.fps if fps is None else fps
     fps = 30.0 if fps is None else fps
     if not isinstance(fps, int | float) or not math.isfinite(fps) or fps <= 0 or fps > 10000:
         raise UsdInteractError(f"--fps must be a positive frame rate (at most 10000), got {fps!r}")
     if isinstance(units, float) and (not math.isfinite(units) or units <= 0):
         raise UsdInteractError(f"--units must be a positive number of metres per unit, got {units!r}")
-    inputs = [*bvh, *([annotations] if annotations else []), *([roles] if roles else [])]
+    inputs = [*bvh, *annotated, *([annotations] if annotations else []), *([roles] if roles else [])]
     refuse_overwrite(inputs, library_outputs(output), option="-o")
     if write_annotations is not None:
         refuse_overwrite([*inputs, *library_outputs(output)], [Path(write_annotations)],

@@ -195,6 +195,20 @@ def _dask_client(address: str):
     return client
 
 
+def _scatter(client, tracks: dict[str, UnitTrack]):
+    """The tracks on every worker (one future), retried while a restarting worker comes back."""
+    for attempt in range(DASK_RETRIES + 1):
+        try:
+            client.wait_for_workers(1, timeout=DASK_TIMEOUT)
+            # a list, so the whole dict travels as one object: one future, replicated on every worker
+            return client.scatter([tracks], broadcast=True)[0]
+        except Exception:  # noqa: BLE001 - CommClosedError / OSError / TimeoutError while a worker restarts
+            if attempt == DASK_RETRIES:
+                raise
+            time.sleep(0.5)
+    raise AssertionError("unreachable")
+
+
 def generate_patches(
     library: MotionLibrary,
     patterns: Sequence[Pattern],
@@ -230,8 +244,7 @@ def generate_patches(
         if scheduler is not None:
             client = _dask_client(scheduler)
             n_workers = max(1, sum(client.nthreads().values()))
-            # a list, so the whole dict travels as one object: one future, replicated on every worker
-            shared = client.scatter([tracks], broadcast=True)[0]
+            shared = _scatter(client, tracks)
             executor = client.get_executor()
         else:
             n_workers = min(n_workers, len(patterns))
@@ -260,8 +273,7 @@ def generate_patches(
                                 raise UsdInteractError(f"--scheduler {scheduler}: a chunk failed "
                                                        f"{tries + 1} times ({type(err).__name__}: "
                                                        f"{_one_line(err)})") from None
-                            client.wait_for_workers(1, timeout=DASK_TIMEOUT)
-                            shared = client.scatter([tracks], broadcast=True)[0]
+                            shared = _scatter(client, tracks)
                             pending[executor.submit(run_chunk, chunk, fps, top_k, shared)] = (chunk, tries + 1)
                             continue
                         results.update(got)
