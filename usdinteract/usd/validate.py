@@ -180,18 +180,19 @@ def library_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     for unit in stage.Traverse():
         if unit.GetTypeName() == S.ACTION_UNIT:
             out.extend(unit_errors(stage, unit))
-    if is_library and not out:
-        out.extend(library_graph_errors(stage))
     return out
 
 
 def library_graph_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     """Why the library cannot compose (actions.diagnose): graph holes as warnings, synthesised units
-    faster than the source as errors. A library that does not read back is left to the checks above."""
+    faster than the source as errors. A library that does not read back is left to LibraryInvariants."""
     from ..actions.diagnose import library_findings
     from .library_io import read_library
 
+    dp = stage.GetDefaultPrim()
     path = stage.GetRootLayer().realPath
+    if not path or not dp or dp.GetName() != N.LIBRARY_PRIM or not stage.GetPrimAtPath(N.ACTIONS):
+        return []
     if not path:
         return []
     try:
@@ -313,6 +314,12 @@ _PROJECT = (
     (PATCHES, "Interaction patches: actors, their units and start times follow the pattern; characters are "
      "bound to animations.", patch_errors),
 )
+
+
+# Kept apart from LibraryInvariants, which compose requires to pass: these warn about what compose can do.
+LIBRARY_GRAPH = PREFIX + "LibraryGraph"
+_PROJECT = (*_PROJECT, (LIBRARY_GRAPH, "Library action graph: disconnected poses, poses without locomotion, attacks "
+                        "without reactions; synthesised units no faster than the source.", library_graph_errors))
 
 
 def register_validators() -> list[str]:
