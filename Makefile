@@ -41,6 +41,21 @@ demo: $(VENV)/.installed
 	cp $(DEMO)/preview/library/library_01.png docs/images/demo_units.png
 	cp $(DEMO)/preview/library/patches_01.png docs/images/demo_patches.png
 
+# A fight crowd from the real Bandai Namco mocap (CC BY-NC, read from ../shared/mocap, never copied):
+# library with graph completion, the fight patterns, connectivity, 20 characters x 30 s, check.
+BANDAI_DEMO ?= demo_bandai
+BANDAI_MOCAP ?= ../shared/mocap/bandai-namco-research-motiondataset-1
+.PHONY: demo-bandai
+demo-bandai: $(VENV)/.installed
+	@test -d $(BANDAI_MOCAP) || { echo "no Bandai mocap at $(BANDAI_MOCAP)"; exit 1; }
+	$(BIN)/usdinteract library build --annotations examples/bandai/annotations.toml -o $(BANDAI_DEMO)/LIB.usda
+	$(BIN)/usdinteract patches build $(BANDAI_DEMO)/LIB.usda --patterns examples/bandai/fight.toml
+	$(BIN)/usdinteract connect $(BANDAI_DEMO)/LIB.usda
+	$(BIN)/usdinteract compose $(BANDAI_DEMO)/LIB.usda --characters 20 --seconds 30 --arena 8,8 \
+		-o $(BANDAI_DEMO)/scene/SCENE.usda
+	$(BIN)/usdinteract info $(BANDAI_DEMO)/scene/SCENE.usda
+	$(BIN)/usdinteract check $(BANDAI_DEMO)/scene/SCENE.usda
+
 test: $(VENV)/.installed-test $(BLENDER_VENV)/.installed
 	$(BIN)/ruff check usdinteract tests benchmarks examples
 	$(PY) -m pytest -n 2 -q
