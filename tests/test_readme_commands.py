@@ -52,14 +52,17 @@ def test_readme_command_block_parses():
     assert any("--instanceable" in c for c in cmds)
 
 
-def test_every_readme_command_runs_as_written(tmp_path, monkeypatch):
+@pytest.mark.parametrize("part", ["pipeline", "demo"])
+def test_every_readme_command_runs_as_written(tmp_path, monkeypatch, part):
+    # the demo builds its own stages: it runs beside the other commands (another xdist worker)
+    cmds = [c for c in readme_commands() if (shlex.split(c)[1] == "demo") == (part == "demo")]
     (tmp_path / "examples").symlink_to(ROOT / "examples")
     for name, src in TAKES.items():
         shutil.copyfile(src, tmp_path / name)
     monkeypatch.chdir(tmp_path)
     runner = CliRunner()
     ran, skipped = [], []
-    for cmd in readme_commands():
+    for cmd in cmds:
         args = small(shlex.split(cmd)[1:])
         if any("examples/bandai" in a for a in args) and not bandai_files():
             skipped.append(cmd)  # the real mocap is not on this machine
@@ -71,10 +74,12 @@ def test_every_readme_command_runs_as_written(tmp_path, monkeypatch):
                 target = Path(args[args.index(opt) + 1])
                 assert target.exists(), f"{cmd}: no {target}"
         ran.append(cmd)
-    assert len(ran) + len(skipped) == len(readme_commands()) and len(ran) >= len(readme_commands()) - 1
-    # what the block built holds together
-    assert "0 errors" in runner.invoke(main, ["check", "out/scene/SCENE.usda"]).output
-    assert Path("out/SCENE.usdz").stat().st_size > 0 and Path("demo_out/scene/SCENE.usda").is_file()
+    assert cmds and len(ran) + len(skipped) == len(cmds) and len(ran) >= len(cmds) - 1
+    if part == "demo":
+        assert Path("demo_out/scene/SCENE.usda").is_file()
+    else:  # what the block built holds together
+        assert "0 errors" in runner.invoke(main, ["check", "out/scene/SCENE.usda"]).output
+        assert Path("out/SCENE.usdz").stat().st_size > 0
 
 
 def test_several_bvh_files_after_one_option_or_as_arguments(tmp_path):
