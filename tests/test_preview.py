@@ -12,6 +12,7 @@ from helpers import assert_one_line_error, copy_stage, skel_world_positions
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from usdinteract.errors import UsdInteractError
+from usdinteract.ground import TORSO_RADIUS
 from usdinteract.preview import character_colors, contact_sheet, library_sheets, render_preview, sheet_layout
 from usdinteract.preview.scene import read_scene
 from usdinteract.preview.synthetic import add_character, write_crowd
@@ -396,7 +397,8 @@ def test_composed_scene_preview_puts_each_character_where_usdskel_does(small_sce
         # each instance plays at its own place (not all at the shared prototype's)
         hips = np.array([joints[p][0] for p in res.characters])
         gaps = np.linalg.norm(hips[:, None, [0, 2]] - hips[None, :, [0, 2]], axis=-1)
-        assert gaps[np.triu_indices(n_chars, 1)].min() > 0.3
+        # (a shared prototype's place would put every pair at 0; torsos never come closer than two radii)
+        assert gaps[np.triu_indices(n_chars, 1)].min() > 2 * TORSO_RADIUS
 
 
 def test_long_shot_gif_is_subsampled_unless_frames_are_given(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Tf, Usd, Vt
+from pxr import Ar, Sdf, Tf, Usd, Vt
 
 from ..errors import UsdInteractError
 from .names import NAME, NS
@@ -193,7 +193,8 @@ def open_layers(path: str | Path) -> list[Sdf.Layer]:
             continue
         seen.add(ident)
         via = f" (listed by {parent})" if parent else ""
-        if parent is not None and not Path(ident).is_file():
+        # resolved through Ar so layers inside a package (SCENE.usdz[SCENE_anim.usdc]) count as present
+        if parent is not None and not Ar.GetResolver().Resolve(ident):
             raise UsdInteractError(f"missing layer{via}", where=ident)
         try:
             cached = Sdf.Layer.Find(ident)
@@ -209,7 +210,7 @@ def open_layers(path: str | Path) -> list[Sdf.Layer]:
         for dep in layer.GetCompositionAssetDependencies():
             if not dep:  # an internal reference: the layer itself
                 continue
-            todo.append((os.path.normpath(os.path.join(os.path.dirname(ident), dep)), ident))
+            todo.append((layer.ComputeAbsolutePath(dep), ident))
     return out
 
 
