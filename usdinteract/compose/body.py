@@ -96,6 +96,16 @@ def vertex_normals(points: np.ndarray, counts: np.ndarray, faces: np.ndarray) ->
     return acc / np.where(norm > 0, norm, 1.0)
 
 
+def _quat_matrices(q: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) column-vector rotation matrices of unit (x, y, z, w) quaternions (..., 4)."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    ], axis=-1).reshape(q.shape[:-1] + (3, 3))
+
+
 def skinned_bounds(skeleton: Skeleton, points: np.ndarray, joints: np.ndarray, rotations: np.ndarray,
                    translations: np.ndarray) -> np.ndarray:
     """(F, 2, 3) per-frame (min, max) of the body ``points`` rigidly skinned to ``joints`` (one per vertex).
@@ -106,16 +116,17 @@ def skinned_bounds(skeleton: Skeleton, points: np.ndarray, joints: np.ndarray, r
     """
     rest_q, rest_p = forward_kinematics(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
     wq, wp = forward_kinematics(skeleton, np.asarray(rotations), np.asarray(translations))
-    frames = wq.shape[0]
-    lo = np.full((frames, 3), np.inf)
-    hi = np.full((frames, 3), -np.inf)
+    mats = _quat_matrices(wq)  # (F, J, 3, 3)
+    rest = _quat_matrices(rest_q[0])
     joints = np.asarray(joints)
+    points = np.asarray(points)
+    lo = np.full((wq.shape[0], 3), np.inf)
+    hi = np.full((wq.shape[0], 3), -np.inf)
     # One pass per joint (not per frame): its vertices' offsets in the joint's bind frame, turned by the
     # joint's world rotation at every frame at once.
     for j in np.unique(joints):
-        offsets = Rotation.from_quat(rest_q[0, j]).inv().apply(np.asarray(points)[joints == j] - rest_p[0, j])
-        mats = Rotation.from_quat(wq[:, j]).as_matrix()  # (F, 3, 3)
-        moved = mats @ offsets.T  # (F, 3, n)
+        offsets = (points[joints == j] - rest_p[0, j]) @ rest[j]  # R_bind^T (p - t_bind), as rows
+        moved = mats[:, j] @ offsets.T  # (F, 3, n)
         lo = np.minimum(lo, moved.min(axis=2) + wp[:, j])
         hi = np.maximum(hi, moved.max(axis=2) + wp[:, j])
     return np.stack([lo, hi], axis=1)
