@@ -108,15 +108,17 @@ def library_info(library: MotionLibrary) -> dict[str, Any]:
     import networkx as nx
 
     g = library.graph()
+    made = {library.unit(k).clip for k in library.synthesized}
     return {
         "kind": "library",
         "name": library.name,
         "fps": library.fps,
+        # the source takes; synthesised units' clips are listed under "synthesized"
         "clips": [
             {"name": c.name, "frames": c.num_frames, "joints": c.skeleton.num_joints, "source": c.source}
-            for c in library.clips.values()
+            for c in library.clips.values() if c.name not in made
         ],
-        "frames": int(sum(c.num_frames for c in library.clips.values())),
+        "frames": int(sum(c.num_frames for c in library.clips.values() if c.name not in made)),
         "units": len(library.units),
         "units_by_label": {k: len(v) for k, v in library.units_by_label().items()},
         "standard_poses": [
@@ -130,7 +132,8 @@ def library_info(library: MotionLibrary) -> dict[str, Any]:
             "strongly_connected_components": [sorted(c) for c in nx.strongly_connected_components(g)],
         },
         # only when there are any: a library without synthesised units reads as before
-        **({"synthesized": [{"unit": k, "from": v} for k, v in library.synthesized.items()]}
+        **({"synthesized": [{"unit": k, "from": v, "frames": library.unit(k).num_frames}
+                             for k, v in library.synthesized.items()]}
            if library.synthesized else {}),
     }
 

@@ -103,16 +103,24 @@ class _BvhArguments(click.Command):
               help="BVH length unit: auto, m, cm, mm, in, cmu, or metres per unit.")
 @click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path),
               help="TOML role map (role = \"joint name\") overriding the inferred joint roles.")
+@click.option("--no-complete", "no_complete", is_flag=True,
+              help="Do not synthesise transitions and in-place steps where the action graph has holes.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Library root layer (LIB.usda).")
 @_user_errors
-def library_build(bvh, annotations, auto, write_annotations, builtin, fps, units, roles, output) -> None:
+def library_build(bvh, annotations, auto, write_annotations, builtin, fps, units, roles, no_complete,
+                  output) -> None:
     """Build a library stage from BVH files or the built-in fighter."""
     lib = api.build_library(
         output, bvh=bvh, annotations=annotations, auto=auto, builtin=builtin, fps=fps,
-        units=_units_option(units), write_annotations=write_annotations, roles=roles,
+        units=_units_option(units), write_annotations=write_annotations, roles=roles, complete=not no_complete,
     )
-    click.echo(f"wrote {output}: {len(lib.clips)} clips, {len(lib.units)} units, {len(lib.poses)} standard poses")
+    syn = len(lib.synthesized)
+    click.echo(f"wrote {output}: {len(lib.clips) - syn} clips, {len(lib.units) - syn} units, "
+               f"{len(lib.poses)} standard poses")
+    if syn:
+        click.echo(f"synthesised {syn} units where the action graph had holes "
+                   "(usdinteract:synthesized; --no-complete to leave them out)")
 
 
 def _print_library_info(data: dict) -> None:
@@ -131,6 +139,12 @@ def _print_library_info(data: dict) -> None:
                f"{len(g['strongly_connected_components'])} strongly connected components")
     for e in g["edges"]:
         click.echo(f"  {e['from']} -> {e['to']}  {e['label']}  ({e['unit']})")
+    if data.get("synthesized"):
+        click.echo(f"synthesised units: {len(data['synthesized'])} (usdinteract:synthesized)")
+        for s in data["synthesized"]:
+            click.echo(f"  {s['unit']:<40} from {', '.join(s['from'])}")
+    for w in data.get("warnings", []):
+        click.echo(f"{w['severity']}: {w['code']}: {w['message']}")
 
 
 def _print_patches_info(data: dict) -> None:

@@ -171,19 +171,24 @@ def _foot_targets(skel: Skeleton, clip_a: MotionClip, fa: int, end: tuple[np.nda
     return out
 
 
-def _duration(make, speed_limit: np.ndarray, fps: float, joints: np.ndarray) -> MotionClip:
-    """The clip ``make(n)`` with the fewest frames keeping every pose joint under ``speed_limit``."""
+def _duration(make, speed_limit: np.ndarray, fps: float, joints: np.ndarray) -> MotionClip | None:
+    """The clip ``make(n)`` with the fewest frames keeping every pose joint under ``speed_limit``;
+    None when even ``MAX_SECONDS`` moves some joint faster than the source ever does."""
     n = int(round(MIN_SECONDS * fps)) + 1
+    longest = int(MAX_SECONDS * fps) + 1
     probe = make(int(round(fps)) + 1)
     ratio = np.max(joint_speeds(probe)[joints] / np.maximum(speed_limit[joints], 1e-6))
     n = max(n, int(np.ceil(ratio * fps)) + 1)
-    for _ in range(4):
-        clip = make(min(n, int(MAX_SECONDS * fps) + 1))
-        over = np.max(joint_speeds(clip)[joints] / np.maximum(speed_limit[joints], 1e-6))
-        if over <= 1.0 or n > MAX_SECONDS * fps:
+    for _ in range(6):
+        clip = make(min(n, longest))
+        over = float(np.max(joint_speeds(clip)[joints] / np.maximum(speed_limit[joints], 1e-6)))
+        if over <= 1.0:
             return clip
+        if n >= longest:
+            break
         n = int(np.ceil(n * over * 1.05))
-    return clip
+    # the source's own range (speed_limit is SPEED_SHARE of it) decides whether the unit may stay
+    return clip if over * SPEED_SHARE <= 1.0 else None
 
 
 def _boundaries(library: MotionLibrary, pose: str, *, ends: bool) -> list[tuple[str, str, int]]:
@@ -263,6 +268,9 @@ def _connect(library: MotionLibrary, poses: list[str], limit: np.ndarray, added:
         src_a, src_b = library.clips[ca_clip], library.clips[cb_clip]
         clip = _duration(partial(_blend, src_a, fa, src_b, fb, name=name), limit, library.fps,
                          pose_joints(src_a.skeleton))
+        if clip is None:
+            unjoined.append((a, b))
+            continue
         _add(library, clip, "transition", a, b, [ua, ub], added)
 
 
@@ -296,8 +304,12 @@ def _layered(library: MotionLibrary, pose: str, held: ActionUnit, label: str, li
     u = cands[int(np.argmin(dist))]
     walk = layered_clip(library.clips[u.clip], u.start, u.end, clip, f, name=name, source=SOURCE_LABEL)
     enter = _duration(partial(_blend, clip, f, walk, 0, name=name), limit, library.fps, pj)
+    if enter is None:
+        return None
     walk = place(walk, 0, float(enter.headings()[-1]), enter.root_positions()[-1])
     leave = _duration(partial(_blend, walk, walk.num_frames - 1, clip, f, name=name), limit, library.fps, pj)
+    if leave is None:
+        return None
     return concatenate_placed(name, SOURCE_LABEL, enter, walk, leave), u.name
 
 
@@ -320,6 +332,8 @@ def _steps(library: MotionLibrary, poses: list[str], limit: np.ndarray, added: d
             name = f"{SYNTH_PREFIX}{pose}_{label}"
             made = _duration(partial(_blend, clip, src.end, clip, src.end, name=name, **move),
                              limit, library.fps, pose_joints(clip.skeleton))
+            if made is None:
+                continue
             _add(library, made, label, pose, pose, [src.name], added)
             if label in LAYERED:
                 # the real legs too: longer strides patches may choose (locomotion planning takes the
