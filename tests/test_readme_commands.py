@@ -4,7 +4,6 @@ takes several files, or they come as arguments; annotated clips not found are lo
 
 from __future__ import annotations
 
-import inspect
 import re
 import shlex
 import shutil
@@ -98,14 +97,6 @@ def test_several_bvh_files_after_one_option_or_as_arguments(tmp_path):
     assert len(set(motion.values())) == 1, "every form gives the same library"
 
 
-def _name_matching_supported() -> bool:
-    from usdinteract.actions.annotations import read_annotations
-
-    return "bvh_files" in inspect.signature(read_annotations).parameters
-
-
-@pytest.mark.skipif(not _name_matching_supported(),
-                    reason="needs actions.annotations.read_annotations(bvh_files=) (issue 9, item 6)")
 def test_annotated_clips_not_found_are_matched_by_name_among_the_bvh_files(tmp_path, bandai_dir):
     # the annotation file moved away from the mocap: its relative paths no longer resolve
     ann = tmp_path / "ann" / "annotations.toml"

@@ -49,7 +49,7 @@ def build_library(
     if annotations is not None and not builtin:
         from .actions.annotations import read_annotations
 
-        ann = read_annotations(annotations)
+        ann = read_annotations(annotations, bvh_files=list(bvh) or None)
         annotated = [c.file for c in ann.clips]
         fps = ann.fps if fps is None else fps
     fps = 30.0 if fps is None else fps

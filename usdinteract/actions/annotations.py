@@ -29,6 +29,7 @@ from __future__ import annotations
 import os
 import re
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -133,9 +134,18 @@ def _is_int(v: object) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def read_annotations(path: str | Path) -> Annotations:
-    """Parse and validate an annotation file (file existence, frame order, key frames)."""
+def read_annotations(path: str | Path, bvh_files: Sequence[str | Path] | None = None) -> Annotations:
+    """Parse and validate an annotation file (file existence, frame order, key frames).
+
+    ``bvh_files`` are BVH files given beside the annotation file (``--bvh``):
+    a clip whose path does not resolve (the annotations moved away from the
+    mocap) is matched by file name among them, and one that neither resolves
+    nor matches is left out, since the files given select the clips.
+    """
     path = Path(path)
+    given: dict[str, list[Path]] = {}
+    for bf in bvh_files or ():
+        given.setdefault(Path(bf).name, []).append(Path(bf).resolve())
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
@@ -197,6 +207,14 @@ def read_annotations(path: str | Path) -> Annotations:
         name = rc.get("name")
         if name is not None and (not isinstance(name, str) or not name):
             raise err(f"{where}: 'name' must be a non-empty string", lines.of_clip(i, "name"))
+        if not resolved.is_file() and bvh_files is not None:
+            matches = sorted(set(given.get(Path(f).name, [])))
+            if len(matches) > 1:
+                raise err(f"clip {i + 1}: {f} not found, and several given BVH files are named {Path(f).name}: "
+                          f"{', '.join(map(str, matches))}", lines.of_clip(i, "file"))
+            if not matches:
+                continue  # not among the files given: not selected
+            resolved = matches[0]
         spec = ClipSpec(file=resolved, name=name, length_units=rc.get("units"), line=lines.of_clip(i))
         where = f"clip {spec.clip_name!r}"
         if not resolved.is_file():

@@ -185,7 +185,7 @@ def library_from_bvh(
     to_segment: list[Path] = []
     thr = pose_threshold
     if annotations is not None:
-        ann = read_annotations(annotations)
+        ann = read_annotations(annotations, bvh_files=paths or None)
         if thr is None:
             thr = ann.pose_threshold
         if paths:
