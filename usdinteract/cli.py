@@ -90,7 +90,8 @@ class _BvhArguments(click.Command):
 @library.command("build", cls=_BvhArguments, options_metavar="[OPTIONS] [BVH]...")
 @click.option("--bvh", "bvh", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
               help="BVH clips: several after one --bvh, or as arguments. With --annotations they select the "
-                   "annotated clips to use.")
+                   "annotated clips to use, and an annotated file not found where the annotation file says is "
+                   "looked up among them by file name.")
 @click.option("--annotations", type=click.Path(dir_okay=False, path_type=Path),
               help="TOML annotation file: frame ranges and labels per clip.")
 @click.option("--auto", is_flag=True, help="Cut the BVH clips into units with the automatic segmenter.")
