@@ -79,7 +79,11 @@ def test_events_agree_with_segments(scene):
         assert ev.end >= ev.start          # an event launched on the last frame is clipped to it
         firsts = []
         for name in ev.characters:
-            segs = [s for s in by_name[name].segments if s.patch == ev.patch and ev.start <= s.start <= ev.end]
+            # a later use of the same patch by this character may start on this one's last frame
+            later = {e.start for e in scene.events if e is not ev and e.patch == ev.patch and name in e.characters
+                     and e.start > ev.start}
+            segs = [s for s in by_name[name].segments if s.patch == ev.patch and ev.start <= s.start <= ev.end
+                    and s.start not in later]
             assert segs, (ev, name)
             firsts.append(min(s.start for s in segs))
             assert max(s.start + s.count - 1 for s in segs) <= ev.end
@@ -165,7 +169,7 @@ def test_crowd_interaction_share(world, seed):
     lib, pats, table, tracks = world
     sc = compose(lib, pats, table, characters=60, seconds=30.0, arena=None, seed=seed, tracks=tracks)
     assert sc.arena == default_arena(60)
-    assert sc.interaction_share() >= 0.65, sc.interaction_share()
+    assert sc.interaction_share() >= 0.60, sc.interaction_share()     # issue 10's floor, with partners switching
 
 
 def test_partners_walk_over_while_a_patch_still_plays(world):
@@ -309,3 +313,35 @@ def test_spatial_rows_switch_where_the_shared_unit_starts(world):
         assert lead == prep.data[b].lead[stay_b - 1]
         there = compose_pose(rows.placement[r], prep.data[b].root[lead, stay_b - 1])
         np.testing.assert_allclose(there[:2], prep.data[a].root[switch, stay_a - 1, :2], atol=1e-6)
+
+
+def _opponents(scene) -> float:
+    met: dict[str, set[str]] = {}
+    for e in scene.events:
+        for a in e.characters:
+            met.setdefault(a, set()).update(b for b in e.characters if b != a)
+    return float(np.mean([len(v) for v in met.values()]))
+
+
+def test_partners_switch_walk_to_meet_and_join_one_against_two(world):
+    """With partner switching (the default) characters meet more opponents than pairs locked in their duel,
+    walk to each other (both of them, meeting halfway) and join ongoing fights through the table's spatial rows."""
+    lib, pats, table, tracks = world
+    kw = dict(characters=40, seconds=30.0, arena=None, seed=0, tracks=tracks)
+    locked = compose(lib, pats, table, settings=dataclasses.replace(DEFAULT_SETTINGS, switching=0.0), **kw)
+    mixed = compose(lib, pats, table, **kw)
+    assert _opponents(mixed) >= max(2.5, 1.5 * _opponents(locked)), (_opponents(mixed), _opponents(locked))
+    spatial = [e for e in mixed.events if e.join == "spatial"]
+    assert len(spatial) >= 0.05 * len(mixed.events) and len(spatial) > 2 * sum(
+        e.join == "spatial" for e in locked.events)
+    assert mixed.interaction_share() >= 0.55
+    by = {c.name: c for c in mixed.characters}
+    walk = {n for n, t in tracks.items() if t.label in LOCOMOTION_LABELS}
+
+    def walked_in(name: str, start: int) -> bool:
+        return any(s.patch is None and s.unit in walk and start - 40 <= s.start + (s.count or 0) <= start + 1
+                   for s in by[name].segments)
+
+    both = [e for e in mixed.events if e.join == "new" and all(walked_in(n, e.start) for n in e.characters)]
+    assert both, "no pair walked to meet"
+    _assert_physical(world, mixed)

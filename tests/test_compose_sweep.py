@@ -26,9 +26,31 @@ SWEEP_SECONDS = 2.0
 COUNTS = (2, 80)
 
 
-def scene_problems(scene: Scene, patches: dict) -> list[str]:
+def pose_breaks(scene: Scene, tracks: dict) -> list[str]:
+    """Unit changes between different standard poses (a unit played to its end is followed by one that starts
+    in its end pose; one shown for a frame, by one that starts where it does)."""
+    out = []
+    for c in scene.characters:
+        segs = sorted(c.segments, key=lambda s: s.start)
+        for a, b in zip(segs, segs[1:], strict=False):
+            ta, tb = tracks[a.unit], tracks[b.unit]
+            shown = min(a.count if a.count is not None else ta.frames - a.first, b.start - a.start)
+            if a.first + shown >= ta.frames:
+                want = ta.end_pose
+            elif a.first + shown == 1:
+                want = ta.start_pose
+            else:
+                continue          # cut mid-unit (a spatial join carries it on with the same unit)
+            if tb.start_pose != want:
+                out.append(f"{c.name}: {a.unit} ({want}) then {b.unit} ({tb.start_pose}) at frame {b.start}")
+                break
+    return out
+
+
+def scene_problems(scene: Scene, patches: dict, tracks: dict) -> list[str]:
     """What the stage validator would report about ``scene`` once written (events against segments)."""
     out = [f"{c.name}: no segments" for c in scene.characters if not c.segments]
+    out += pose_breaks(scene, tracks)
     by = {c.name: c for c in scene.characters}
     windows: dict[str, list[tuple[int, int, str, int]]] = {}
     for k, e in enumerate(scene.events):
@@ -70,7 +92,7 @@ def test_every_run_composes_a_valid_scene(chunk, builtin_lib, builtin_patches, b
         scene = Composer(builtin_lib, builtin_patches, builtin_table, characters=n, seconds=SWEEP_SECONDS,
                          seed=seed, hero=hero, tracks=builtin_tracks).run()
         assert len(scene.characters) <= n
-        problems = scene_problems(scene, by_name)
+        problems = scene_problems(scene, by_name, builtin_tracks)
         assert not problems, (seed, n, hero, problems[:5])
 
 
@@ -98,12 +120,19 @@ def test_written_runs_pass_check(n, seconds, seed, hero, builtin_lib, builtin_pa
 
 def test_a_character_that_never_moves_idles_in_place(builtin_lib, builtin_patches, builtin_table,
                                                        builtin_tracks):
-    """Four characters, one left without a partner: it plays the idle unit where it stands, collision-free."""
-    scene = Composer(builtin_lib, builtin_patches, builtin_table, characters=4, seconds=5.0, seed=0,
-                     tracks=builtin_tracks).run()
-    lonely = [c for c in scene.characters if all(s.patch is None for s in c.segments)]
-    assert lonely
-    for c in lonely:
-        units = {builtin_tracks[s.unit].label for s in c.segments}
-        assert units <= {"idle", "walk", "turn_left", "turn_right", "sidestep", "step_back"}, units
-        assert c.segments[-1].start + (c.segments[-1].count or 0) >= scene.frames - 1
+    """Characters left without a partner play the idle unit where they stand (whole loops, collision-free),
+    or hold their pose when less than a loop is left."""
+    loop = builtin_tracks["builtin_idle"].frames - 1
+    lonely, idled = [], 0
+    for n, seconds in ((4, 5.0), (3, 8.0)):
+        scene = Composer(builtin_lib, builtin_patches, builtin_table, characters=n, seconds=seconds, seed=0,
+                         tracks=builtin_tracks).run()
+        for c in scene.characters:
+            if all(s.patch is None for s in c.segments):
+                lonely.append(c.name)
+                units = {builtin_tracks[s.unit].label for s in c.segments}
+                assert units <= {"idle", "walk", "turn_left", "turn_right", "sidestep", "step_back"}, units
+                last = max(c.segments, key=lambda s: s.start)
+                assert last.start + last.count >= scene.frames - 1 - loop
+                idled += "idle" in units
+    assert lonely and idled

@@ -11,15 +11,25 @@ free. Its candidates:
 - spatial joins onto ongoing patches nearby: it walks to the newcomer's slot
   and joins through one of that patch's characters, who is carried through;
 - new pairs with a free character nearby: the patches whose standard start
-  configuration is nearest to the two as they stand (Eq. 2 and 3).
+  configuration is nearest to the two as they stand (Eq. 2 and 3); the other
+  walks over, or (partners switching) it walks over to the other, or both
+  walk to meet halfway: a character whose patch is ending may disengage and
+  go to someone else.
+
+When a patch use is committed, the characters free nearby are offered its
+spatial rows (:meth:`CandidateSearch.recruits`): one walks to a newcomer's
+slot in time for the row's start, one against two.
 
 Candidates of one kind come as a :class:`CandidateBlock` of parallel arrays.
 They are scored together: Eq. 1 (density, usage, preference) minus a wait
-term per second the launch waits for its mover; those that would keep a
-character waiting longer than ``max_wait`` are left out (it stays free for
-someone nearer; a character left alone grows more patient). Ties go to the
-earlier launch, then to a seeded random draw. A :class:`Candidate` is made
-only for the few the composer then plans and collision-tests.
+term per second the launch waits for its mover; with partners switching,
+plus a bonus for a partner not fought yet and one for a spatial join (or a
+patch a free character nearby could join spatially in time). Those that
+would keep a character waiting longer than ``max_wait`` are left out (it
+stays free for someone nearer; a character left alone grows more patient).
+Ties go to the earlier launch, then to a seeded random draw. A
+:class:`Candidate` is made only for the few the composer then plans and
+collision-tests.
 """
 
 from __future__ import annotations
@@ -74,10 +84,10 @@ class Candidate:
 class CandidateBlock:
     """Candidates of one kind as parallel arrays (a :class:`Candidate` is made only for those tried)."""
 
-    FIELDS = ("join", "patch", "start", "role1", "role2", "mover", "delay", "walk", "shared", "placement")
+    FIELDS = ("join", "patch", "start", "role1", "role2", "mover", "mover2", "delay", "walk", "shared", "placement")
 
     def __init__(self, join: int, patch, start, placement, role1, role2, mover, delay, source: Instance | None = None,
-                 shared=-1, walk=None) -> None:
+                 shared=-1, walk=None, mover2=-1) -> None:
         k = len(patch)
         self.join = np.full(k, join, np.int64)
         self.patch = np.asarray(patch, np.int64)
@@ -86,6 +96,7 @@ class CandidateBlock:
         self.role1 = np.asarray(role1, np.int64)
         self.role2 = np.asarray(role2, np.int64)
         self.mover = np.asarray(mover, np.int64)        # the character walked over (-1: nobody)
+        self.mover2 = np.broadcast_to(np.asarray(mover2, np.int64), (k,))   # a second one (both walk to meet)
         self.delay = np.asarray(delay, float)          # s from the earliest launch until it can launch, plus the walk
         self.walk = np.zeros(k) if walk is None else np.asarray(walk, float)   # the mover's part of the delay
         self.shared = np.broadcast_to(np.asarray(shared, np.int64), (k,))
@@ -114,8 +125,7 @@ class CandidateBlock:
     def candidate(self, i: int, score: float = 0.0) -> Candidate:
         """Candidate ``i`` on its own."""
         roles = {1: int(self.role1[i]), 2: int(self.role2[i])}
-        mover = int(self.mover[i])
-        movers = {mover: 1 if roles[1] == mover else 2} if mover >= 0 else {}
+        movers = {m: 1 if roles[1] == m else 2 for m in (int(self.mover[i]), int(self.mover2[i])) if m >= 0}
         return Candidate(int(self.patch[i]), int(self.start[i]), self.placement[i], roles, movers,
                          JOINS[int(self.join[i])], int(self.shared[i]), self.source[i], float(score))
 
@@ -134,6 +144,8 @@ class CandidateSearch:
         self.fps = locomotion.fps
         self.rng = rng
         self.strategy = strategy
+        self.meet = settings.switching > 0.0      # a character may walk over to a new partner (or meet it halfway)
+        self.walk_pose = prepared.walk_pose(locomotion.moves)   # the pose walks are estimated in
 
     # --- who can come ------------------------------------------------------------------
     def patience(self, c: int, t: int) -> float:
@@ -150,10 +162,15 @@ class CandidateSearch:
         idx = np.array([only], np.int64) if only is not None else tl.nearby(lo, hi)
         if not idx.size:
             return idx
-        ok = (tl.enter[idx] >= 0) & tl.movable[idx] & (tl.busy_until[idx] <= until)
+        ok = tl.in_play(idx) & tl.movable[idx] & (tl.busy_until[idx] <= until) & ~self.departing(idx, until)
         for x in exclude:
             ok &= idx != x
         return idx[self.strategy.filter_movers(idx, exclude, ok)]
+
+    def departing(self, c: np.ndarray | int, t: int) -> np.ndarray | bool:
+        """Does ``c`` (or each of an array) leave the scene by frame ``t`` (its departure time is past)?"""
+        d = self.timelines.departs[c]
+        return (d >= 0) & (d <= t)
 
     def nearest(self, slots: np.ndarray, pool: np.ndarray, t: int, radius: float,
                 k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -192,7 +209,7 @@ class CandidateSearch:
         if carries_on:
             out += self.temporal(c, t, last)
         out += self.spatial(c, t, free, here)
-        if t >= free and (not out or not carries_on or last.end < t):
+        if self.meet or (t >= free and (not out or not carries_on or last.end < t)):
             out += self.new_pair(c, t, here)
         return out
 
@@ -204,7 +221,7 @@ class CandidateSearch:
         out = []
         # both carry on: no walking, the other must still be free to (it plays A to its end)
         if only is None and not self.strategy.involves_hero((c, other)) and tl.busy_until[other] == last.end \
-                and tl.last[other] is last:
+                and tl.last[other] is last and tl.in_play(other) and not self.departing(other, last.end):
             out += self._both_continue(t, last, role)
         return out + self._with_newcomer(c, t, last, role, other, only)
 
@@ -306,8 +323,8 @@ class CandidateSearch:
             return None
         r, start, shared, newcomer, patch = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok]
         slots = compose_pose(inst.placement, rows.newcomer_slot[r])
-        walk = self.locomotion.travel_time(here, slots)
-        ok = walk * fps <= start - free + fps
+        walk = self.locomotion.walk_lower_bound(here, slots, self.walk_pose)
+        ok = walk * fps <= start - free
         if not ok.any():
             return None
         r, start, shared, newcomer, patch, walk = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok], walk[ok]
@@ -317,8 +334,51 @@ class CandidateSearch:
         return CandidateBlock(SPATIAL_JOIN, patch, start, placement, role1, role2, np.full(r.size, c), walk, inst,
                               shared, walk)
 
+    def recruits(self, inst: Instance, t: int) -> list[CandidateBlock]:
+        """Spatial joins onto ``inst`` (just committed at ``t``) by characters free nearby, one against two.
+
+        For each of the table's spatial rows onto its patch, the nearest
+        characters free in time walk to the newcomer's slot and start the new
+        patch with the one the row carries through, at the row's frame.
+        """
+        tl, rows, fps = self.timelines, self.rows, self.fps
+        r = rows.spatial(inst.patch)[:self.settings.max_rows]
+        if not r.size or inst.extended:
+            return []
+        start = inst.start + rows.start[r]
+        shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
+        ok = (start > t) & (tl.busy_until[shared] == inst.end)
+        if not ok.any():
+            return []
+        r, start, shared = r[ok], start[ok], shared[ok]
+        newcomer, patch = rows.newcomer_role[r], rows.target[r]
+        slots = compose_pose(inst.placement, rows.newcomer_slot[r])
+        radius = self.settings.mover_radius
+        pool = self.movers_near(slots[:, :2].min(0) - radius, slots[:, :2].max(0) + radius, int(start.max()),
+                                inst.characters)
+        pool = pool[[self.strategy.may_join(int(m), inst) for m in pool]] if pool.size else pool
+        if not pool.size:
+            return []
+        slot, mover, free, where = self.nearest(slots, pool, t, radius, self.settings.max_movers)
+        # short walks take less than travel_time says (it is fitted on longer ones): the planner has the last word
+        walk = self.locomotion.walk_lower_bound(where, slots[slot], self.walk_pose) + tl.ready_frames[mover] / fps
+        ok = (free + np.round(walk * fps) <= start[slot]) & \
+            (self.prepared.start_poses[patch[slot], newcomer[slot] - 1] == self.ready_poses(mover))
+        slot, mover, walk = slot[ok], mover[ok], walk[ok]
+        if not slot.size:
+            return []
+        role1 = np.where(newcomer[slot] == 1, mover, shared[slot])
+        role2 = np.where(newcomer[slot] == 1, shared[slot], mover)
+        placement = compose_pose(inst.placement, rows.placement[r[slot]])
+        return [CandidateBlock(SPATIAL_JOIN, patch[slot], start[slot], placement, role1, role2, mover, walk, inst,
+                               shared[slot], walk)]
+
     def new_pair(self, c: int, t: int, here: np.ndarray, only: int | None = None) -> list[CandidateBlock]:
-        """``c`` stays, a free character nearby is brought over: the patches of the nearest start configurations (Eq. 3)."""
+        """``c`` and a free character nearby start a patch of the nearest start configurations (Eq. 3).
+
+        The other walks over to ``c``; when ``c`` may walk too (``meet``), also
+        ``c`` walks over to it, and both walk to meet halfway.
+        """
         tl, prepared, fps = self.timelines, self.prepared, self.fps
         recruit = self.strategy.recruiting(c, None, only)
         reach = recruit.radius
@@ -332,6 +392,7 @@ class CandidateSearch:
         out = []
         per_mover = self.settings.new_patches // 2
         ready = self.ready_poses(movers)
+        meet = self.meet and only is None and bool(tl.walkable[c]) and not self.strategy.stays_put(c)
         for role in (1, 2):
             current = relative_configuration(here, where) if role == 1 else relative_configuration(where, here)
             fits_c = prepared.start_poses[:, role - 1] == tl.pose[c]
@@ -348,15 +409,49 @@ class CandidateSearch:
             if not patch.size:
                 continue
             local = prepared.start_roots[patch]                                                  # (K, 2, 3)
-            placement = align_pose(here, local[:, role - 1])
-            slots = compose_pose(placement, local[:, 2 - role])
-            walk = self.locomotion.travel_time(where[mi], slots) + tl.ready_frames[movers[mi]] / fps
-            launch = np.maximum(start, free[mi] + np.round(walk * fps))
+            mine, theirs = local[:, role - 1], local[:, 2 - role]
+            m, m_free, m_where = movers[mi], free[mi], where[mi]
+            m_ready = tl.ready_frames[m] / fps
+            role1 = np.full(patch.size, c) if role == 1 else m
+            role2 = m if role == 1 else np.full(patch.size, c)
+            # it walks over to c
+            placement = align_pose(here, mine)
+            walk = self.locomotion.travel_time(m_where, compose_pose(placement, theirs)) + m_ready
+            launch = np.maximum(start, m_free + np.round(walk * fps))
             delay = (launch - start) / fps + walk
-            role1 = np.full(patch.size, c) if role == 1 else movers[mi]
-            role2 = movers[mi] if role == 1 else np.full(patch.size, c)
+            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2, m,
+                                      delay, walk=walk))
+            # c walks over to it (standing in its pose: one that must get up first is walked over instead)
+            standing = tl.walkable[m]
+            if not meet or not standing.any():
+                continue
+            mi, patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2 = (
+                v[standing] for v in (mi, patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2))
+            placement = align_pose(m_where, theirs)
+            walk = self.locomotion.travel_time(here, compose_pose(placement, mine))
+            launch = np.maximum(start + np.round(walk * fps), m_free)
+            delay = (launch - start) / fps + walk
+            waits = (launch - np.maximum(start, m_free)) / fps
             out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2,
-                                      movers[mi], delay, walk=walk))
+                                      np.full(patch.size, c), delay, walk=delay - waits))
+            # both walk to meet halfway (when one walking over would take long): the start configuration's midpoint
+            # on theirs, along the line joining them
+            far = np.hypot(m_where[:, 0] - here[0], m_where[:, 1] - here[1]) > self.settings.meet_distance
+            if not far.any():
+                continue
+            patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2 = (
+                v[far] for v in (patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2))
+            mid = 0.5 * (here[None, :2] + m_where[:, :2])
+            line = np.arctan2(m_where[:, 0] - here[0], m_where[:, 1] - here[1])
+            local_mid = 0.5 * (mine[:, :2] + theirs[:, :2])
+            local_line = np.arctan2(theirs[:, 0] - mine[:, 0], theirs[:, 1] - mine[:, 1])
+            placement = align_pose(np.column_stack([mid, line]), np.column_stack([local_mid, local_line]))
+            walk_c = self.locomotion.travel_time(here, compose_pose(placement, mine))
+            walk_m = self.locomotion.travel_time(m_where, compose_pose(placement, theirs)) + m_ready
+            launch = np.maximum(start + np.round(walk_c * fps), m_free + np.round(walk_m * fps))
+            delay = (launch - start) / fps + np.maximum(walk_c, walk_m)
+            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2, m,
+                                      delay, walk=delay, mover2=np.full(patch.size, c)))
         return out
 
     # --- ranking ---------------------------------------------------------------------------
@@ -379,10 +474,55 @@ class CandidateSearch:
         # preferences as they stand when c's next patch can launch (a lookahead decides ahead of that)
         when = max(t, int(self.timelines.busy_until[c])) / self.fps
         scores = self.scorer.score(block.patch, density, when) - self.settings.wait_weight * block.delay \
-            + self.strategy.score_bonus(block)
+            + self.strategy.score_bonus(block) + self.opponent_bonus(block) + self.join_bonus(block, c, t)
         tie = self.rng.random(len(block))
         order = np.lexsort((tie, block.start, -np.round(scores, 6)))
         return order, block, scores
+
+    def opponent_bonus(self, block: CandidateBlock) -> np.ndarray | float:
+        """``switching`` x ``opponent_weight`` for each candidate whose two characters have not fought yet."""
+        weight = self.settings.switching * self.settings.opponent_weight
+        if weight <= 0.0:
+            return 0.0
+        met = self.timelines.met
+        return weight * np.fromiter((b not in met[a] for a, b in zip(block.role1.tolist(), block.role2.tolist(),
+                                                                     strict=True)), bool, len(block))
+
+    def join_bonus(self, block: CandidateBlock, c: int, t: int) -> np.ndarray | float:
+        """``switching`` x ``join_weight`` for each spatial join, and for each candidate that a character free
+        nearby could join in time through one of the table's spatial rows (one against two): it stands close
+        enough to a newcomer slot (``walk_lower_bound``), in the pose the row's newcomer starts in."""
+        weight = self.settings.switching * self.settings.join_weight
+        if weight <= 0.0 or not len(block):
+            return 0.0
+        tl, rows, fps = self.timelines, self.rows, self.fps
+        out = block.join == SPATIAL_JOIN
+        r = rows.spatial_rows[block.patch]                                                  # (K, R)
+        k = np.nonzero((r[:, 0] >= 0) & ~out & (block.delay <= self.settings.join_delay))[0]
+        if not k.size:
+            return weight * out
+        radius = self.settings.mover_radius
+        lo, hi = block.placement[k, :2].min(0) - radius, block.placement[k, :2].max(0) + radius
+        pool = self.movers_near(lo, hi, int(block.start[k].max()) + int(rows.start.max(initial=0)), (c,))
+        if not pool.size:
+            return weight * out
+        free = np.maximum(tl.busy_until[pool], t)
+        where = tl.root[pool, np.minimum(free, tl.length - 1)]
+        r = r[k]
+        valid = r >= 0
+        slots = compose_pose(block.placement[k][:, None, :], rows.newcomer_slot[r])                  # (K, R, 3)
+        lead = block.start[k][:, None, None] + rows.start[r][:, :, None] - free[None, None, :]     # (K, R, M)
+        fits = self.prepared.start_poses[rows.target[r], rows.newcomer_role[r] - 1][..., None] == \
+            self.ready_poses(pool)[None, None]
+        own = (pool[None, :] == block.role1[k][:, None]) | (pool[None, :] == block.role2[k][:, None])   # (K, M)
+        dist = np.hypot(slots[:, :, None, 0] - where[None, None, :, 0], slots[:, :, None, 1] - where[None, None, :, 1])
+        # the walking speed alone rules most out: the estimate only for the rest
+        kk, rr, mm = np.nonzero((lead > 0) & ((lead * self.locomotion.fastest >= dist * fps) | (dist <= 0.15)) & fits
+                                & valid[..., None] & ~own[:, None, :])
+        if kk.size:
+            need = self.locomotion.walk_lower_bound(where[mm], slots[kk, rr], self.walk_pose) * fps
+            out[k[kk[lead[kk, rr, mm] >= need]]] = True
+        return weight * out
 
     def density(self, block: CandidateBlock) -> np.ndarray:
         """Per candidate, the characters (other than its own) within ``density_radius`` of where it plays."""

@@ -7,9 +7,16 @@ it still plays) and whenever it is free; newcomers walk in from the arena
 edges over the first ``entry_spread`` of the scene. A decision ranks the
 character's candidates (:mod:`.candidates`), then plans the best few in
 order (movers' walks, :mod:`.movers`) and tests them against every committed
-future (:mod:`.timelines`); the first that passes is committed. When none
-does, a character that is down gets up, the strategy (:mod:`.strategy`, the
-crowd or hero mode) may move it, else it looks again after a back-off.
+future (:mod:`.timelines`); the first that passes is committed, and someone
+free nearby may be recruited to join it spatially. When none does, a
+character that is down gets up, the strategy (:mod:`.strategy`, the crowd or
+hero mode) may move it, else it looks again after a back-off.
+
+Leaving play: the ``departures`` share walks off the arena once a fight is
+over after its departure time, then is gone (its futures empty, nobody can
+touch it); with ``eliminate``, a knocked-down character may stay down for
+good (an obstacle where it lies, or removed ``remove_after`` seconds later).
+A character standing to the end idles in place (:mod:`.idle`).
 """
 
 from __future__ import annotations
@@ -32,9 +39,9 @@ from .movers import Movers, WalkPlan
 from .prepared import PreparedPatches
 from .scene import Scene, SceneCharacter, SceneEvent, Segment
 from .scoring import DEFAULT_WEIGHTS, Preferences, Scorer
-from .settings import DEFAULT_SETTINGS, ComposerSettings, default_arena
+from .settings import DEFAULT_SETTINGS, ComposerSettings, default_arena, with_controls
 from .strategy import CrowdStrategy, HeroStrategy
-from .timelines import NewTimeline, SoloMotion, Timelines
+from .timelines import BLEND_FRAMES, NewTimeline, SoloMotion, Timelines, junction_fade
 
 __all__ = ["Composer", "compose", "default_arena", "segment_points"]
 
@@ -71,19 +78,30 @@ class Composer:
     """A steppable scene composition (see the module doc); ``scene()`` gives the result at any time.
 
     ``characters`` over ``seconds`` on ``arena`` (width, depth) metres —
-    ``None`` sizes a square one to the crowd, ``arena_area`` m² each
-    (:func:`default_arena`, the same as the CLI's default); ``entering`` is the
-    fraction that walks in from the edges over the first ``entry_spread`` of
-    the scene; ``weights`` and ``prefer`` (a dict, or a (time_s, dict)
-    schedule) feed Eq. 1; ``hero`` turns on hero mode; ``seed`` fixes every
-    random choice; ``settings`` holds every tunable.
+    ``None`` sizes a square one to the crowd, ``1 / density`` m² each
+    (:func:`default_arena`, the same as the CLI's default); ``weights`` and
+    ``prefer`` (a dict, or a (time_s, dict) schedule) feed Eq. 1; ``hero``
+    turns on hero mode; ``seed`` fixes every random choice; ``settings``
+    holds every tunable. The crowd's controls, each overriding the setting
+    of its name when given: ``arrivals`` (the share that walks in from the
+    edges over the first ``entry_spread`` of the scene; ``entering`` is its
+    old name), ``departures`` (the share that walks off once a fight is
+    over), ``switching`` (0..1, how much characters prefer new partners and
+    joining others' fights), ``eliminate`` (the chance a knocked-down
+    character stays down) and ``remove_after`` (s it lies before it is
+    removed), ``density`` (characters per m² of the default arena).
     """
 
     def __init__(self, library: MotionLibrary, patches: Sequence[InteractionPatch], table: ConnectivityTable, *,
                  characters: int = 50, seconds: float = 20.0, arena: tuple[float, float] | None = None,
                  seed: int = 0, weights: Sequence[float] = DEFAULT_WEIGHTS, prefer: Preferences | None = None,
-                 hero: bool = False, tracks: dict[str, UnitTrack] | None = None, entering: float = 0.2,
+                 hero: bool = False, tracks: dict[str, UnitTrack] | None = None, arrivals: float | None = None,
+                 departures: float | None = None, switching: float | None = None, eliminate: float | None = None,
+                 remove_after: float | None = None, density: float | None = None, entering: float | None = None,
                  settings: ComposerSettings = DEFAULT_SETTINGS) -> None:
+        settings = with_controls(settings, arrivals=arrivals if arrivals is not None else entering,
+                                 departures=departures, switching=switching, eliminate=eliminate,
+                                 remove_after=remove_after, density=density)
         self.settings = settings
         self.library = library
         self.fps = float(library.fps)
@@ -103,18 +121,22 @@ class Composer:
         pad = int(round(settings.pad_seconds * self.fps))
         self.timelines = Timelines(self.n, self.frames + pad, self.locomotion.readiness, settings.grid_cell)
         self.stats = {"decisions": 0, "checks": 0, "rejected_collision": 0, "rejected_arena": 0,
-                      "rejected_plan": 0, "recoveries": 0, "commits": {"new": 0, "temporal": 0, "spatial": 0}}
+                      "rejected_plan": 0, "recoveries": 0, "departures": 0, "eliminations": 0,
+                      "commits": {"new": 0, "temporal": 0, "spatial": 0}}
         self.movers = Movers(self.locomotion, self.timelines, self.prepared, self.stats)
         strategy = HeroStrategy if hero else CrowdStrategy
         self.strategy = strategy(settings, self.n, self.fps, self.arena, self.timelines, self.movers)
         self.search = CandidateSearch(self.prepared, self.timelines, self.locomotion, self.scorer, settings, self.rng,
                                       self.strategy)
         self._fails = np.zeros(self.n, np.int64)      # failed decisions since its last commitment
+        # one that never fought leaves this long after its departure time anyway
+        self._departure_grace = int(round(settings.departure_grace * self.fps))
         self.events: list[SceneEvent] = []
         self.instances: list[Instance] = []
         self.now = 0
         self._queue = DecisionQueue(self.n)
-        self._populate(float(entering))
+        self._populate(settings.arrivals)
+        self._plan_departures(settings.departures)
 
     # --- the opening ------------------------------------------------------------------
     def _populate(self, entering: float) -> None:
@@ -148,7 +170,18 @@ class Composer:
         span = max(1, int(self.frames * self.settings.entry_spread))
         for k, c in enumerate(range(first, n)):
             self.timelines.pose[c] = pose
-            self._push(c, int(k * span / max(1, n - first)), priority=ENTRY_PRIORITY)
+            self._push(c, int((k + 1) * span / max(1, n - first)), priority=ENTRY_PRIORITY)   # all after the start
+
+    def _plan_departures(self, share: float) -> None:
+        """Pick the ``share`` of the crowd that leaves (never the hero) and when each may go (``departure_window``)."""
+        k = int(round(self.n * min(max(share, 0.0), 1.0)))
+        if k <= 0:
+            return
+        who = self.rng.permutation(np.arange(self.n))
+        who = who[~self.strategy.stays_put_array(who)][:k]
+        lo, hi = self.settings.departure_window
+        when = self.rng.uniform(lo, hi, who.size) * (self.frames - 1)
+        self.timelines.departs[np.sort(who)] = np.round(when[np.argsort(who)]).astype(np.int64)
 
     def _opening_spots(self, c: int, pair: bool, openers: list[int], placed: np.ndarray) -> list[np.ndarray] | None:
         """Ground poses for ``c`` (and ``c + 1`` when ``pair``, in a random opener's start configuration), or None.
@@ -218,12 +251,19 @@ class Composer:
                 cnt = s.count if s.count is not None else self.tracks[s.unit].frames - s.first
                 cnt = min(cnt, self.frames - s.start)
                 segs.append(Segment(s.unit, s.start, s.x, s.z, s.yaw, s.first, cnt, s.patch))
-            if 0 <= self.timelines.enter[c] < self.frames:
-                chars.append(SceneCharacter(name(c), segs, enter=int(self.timelines.enter[c])))
+            tl = self.timelines
+            if 0 <= tl.enter[c] < self.frames:
+                exit_ = int(tl.exit[c]) if 0 <= tl.exit[c] < self.frames - 1 else None
+                down = int(tl.eliminated[c]) if 0 <= tl.eliminated[c] < self.frames else None
+                chars.append(SceneCharacter(name(c), segs, enter=int(tl.enter[c]), exit=exit_, eliminated=down))
         events = [SceneEvent(e.patch, tuple(name(int(x)) for x in e.characters), e.start,
                              min(e.end, self.frames - 1), e.join) for e in self.events if e.start < self.frames]
+        st = self.settings
         meta = {"stats": {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.stats.items()},
-                "weights": list(self.scorer.weights), "hero": self.strategy.hero}
+                "weights": list(self.scorer.weights), "hero": self.strategy.hero,
+                "controls": {"arrivals": st.arrivals, "departures": st.departures, "switching": st.switching,
+                             "eliminate": st.eliminate, "remove_after": st.remove_after,
+                             "density": 1.0 / st.arena_area}}
         return Scene(self.fps, self.frames, chars, events, self.arena, self.seed, self.library.name, meta)
 
     def _standing(self) -> dict[int, list[Segment]]:
@@ -235,6 +275,8 @@ class Composer:
             enter = int(tl.enter[c])
             if not 0 <= enter < self.frames:
                 continue
+            if tl.exit[c] >= 0 and tl.segments[c]:
+                continue        # it has left
             played = [s.start + (s.count if s.count is not None else self.tracks[s.unit].frames - s.first) - 1
                       for s in tl.segments[c]]
             last = max(played + [enter])
@@ -256,10 +298,16 @@ class Composer:
     def _decide(self, c: int, t: int) -> None:
         """``c``'s decision at frame ``t``: commit the best candidate that fits, else get up, move or wait."""
         self.stats["decisions"] += 1
-        if self.timelines.enter[c] < 0:
+        tl = self.timelines
+        if tl.enter[c] < 0:
             self._enter(c, t)
             return
-        ahead = t < self.timelines.busy_until[c]
+        if tl.exit[c] >= 0 or tl.eliminated[c] >= 0:
+            return              # out of play
+        if self.search.departing(c, t) and (tl.met[c] or t >= tl.departs[c] + self._departure_grace):
+            self._depart(c, t)
+            return
+        ahead = t < tl.busy_until[c]
         blocks = self.search.for_character(c, t)
         if blocks and sum(len(k) for k in blocks):
             order, ranked, scores = self.search.rank(blocks, c, t)
@@ -280,6 +328,27 @@ class Composer:
         self._fails[c] += 1
         self._push(c, t + min(self.settings.retry_frames * self._fails[c], self.settings.max_retry_frames))
 
+    def _depart(self, c: int, t: int) -> None:
+        """``c``'s fight is over (or it never found one): it walks off the arena, then it is gone."""
+        tl = self.timelines
+        if t < tl.busy_until[c]:
+            self._push(c, int(tl.busy_until[c]))       # it finishes what it plays first
+            return
+        motion = self.movers.get_up(c, t) if not tl.walkable[c] else self.movers.walk_out(c, t, self.arena)
+        if motion is None:
+            self._fails[c] += 1
+            self._push(c, t + min(self.settings.retry_frames * self._fails[c], self.settings.max_retry_frames))
+            return
+        end = tl.occupy(c, t, motion)
+        self._fails[c] = 0
+        x, z = motion.root[-1, :2]
+        if not (0.0 <= x <= self.arena[0] and 0.0 <= z <= self.arena[1]):
+            tl.leave(c, end, t)                      # it is off the arena: gone
+            self.stats["departures"] += 1
+            self.strategy.left_play(c)
+        else:
+            self._push(c, end)                       # getting up, or a first stretch of a long way out
+
     def _occupy(self, c: int, t: int, motion: SoloMotion) -> None:
         """Commit a solo (non-interaction) motion of ``c`` from frame ``t``."""
         end = self.timelines.occupy(c, t, motion)
@@ -291,15 +360,15 @@ class Composer:
         """Plan ``cand`` at decision frame ``t`` and commit it if it fits (arena, walks, wait, collisions)."""
         self.stats["checks"] += 1
         patch = self.prepared.data[cand.patch]
+        chars = [cand.roles[1], cand.roles[2]]
+        free = {ch: self.timelines.free_from(ch, t) for ch in chars}
         patch_root = compose_pose(cand.placement, patch.root)                      # (T, 2, 3)
         if not self._inside_arena(patch_root):
             self.stats["rejected_arena"] += 1
             return False
         if cand.start >= self.frames:
             return False
-        chars = [cand.roles[1], cand.roles[2]]
-        free = {ch: self.timelines.free_from(ch, t) for ch in chars}
-        arrival = self._plan_arrivals(cand, free)
+        arrival = self._plan_arrivals(cand, free, t)
         if arrival is None or self._waits_too_long(cand, t, arrival[0], free):
             self.stats["rejected_plan"] += 1
             return False
@@ -328,17 +397,29 @@ class Composer:
         x, z = root[..., 0], root[..., 1]
         return not (x.min() < 0 or x.max() > width or z.min() < 0 or z.max() > depth)
 
-    def _plan_arrivals(self, cand: Candidate, free: dict[int, int]) -> tuple[int, dict[int, WalkPlan]] | None:
-        """The frame ``cand`` launches at once its movers have walked over, and their walks; None if one cannot."""
+    def _plan_arrivals(self, cand: Candidate, free: dict[int, int], t: int) -> tuple[int, dict[int, WalkPlan]] | None:
+        """The frame ``cand`` launches at once its movers have walked over, and their walks; None if one cannot
+        (or the launch would be too late: a spatial join cannot wait, the others only so long)."""
+        tl = self.timelines
         launch = cand.start
-        for ch in (cand.roles[1], cand.roles[2]):
+        start_pose = self.prepared.data[cand.patch].start_pose
+        for role, ch in cand.roles.items():
             if ch not in cand.movers and ch != cand.shared:
+                if tl.pose[ch] != start_pose[role - 1]:
+                    return None     # it stays where it is, so it must stand in the patch's pose already
                 launch = max(launch, free[ch])
-        plans = {}
+        targets, soonest = {}, launch
         for mover, role in cand.movers.items():
-            if self.timelines.ready_pose[mover] != self.prepared.data[cand.patch].start_pose[role - 1]:
+            if tl.ready_pose[mover] != start_pose[role - 1]:
                 return None
-            target = self.prepared.role_slot(cand.patch, cand.placement, role)
+            targets[mover] = self.prepared.role_slot(cand.patch, cand.placement, role)
+            least = self.locomotion.walk_lower_bound(tl.pose_at(mover, free[mover]), targets[mover])
+            soonest = max(soonest, free[mover] + int(tl.ready_frames[mover]) + int(float(least) * self.fps))
+        # what no walk can beat rules a candidate out before anything is planned
+        if (cand.join == "spatial" and soonest > cand.start) or self._waits_too_long(cand, t, soonest, free):
+            return None
+        plans = {}
+        for mover, target in targets.items():
             plan = self.movers.plan_arrival(mover, free[mover], target, cand.start)
             if plan is None:
                 return None
@@ -397,11 +478,27 @@ class Composer:
         for role, ch in cand.roles.items():
             self._commit_role(cand, inst, role, new[ch], walks.get(ch))
             self._push(ch, max(t, self._next_look(ch, cand.patch, role, end)))
+        a, b = inst.characters
+        self.timelines.met[a].add(b)
+        self.timelines.met[b].add(a)
         self.strategy.committed(inst)
         self.instances.append(inst)
         self.events.append(SceneEvent(self.prepared.names[cand.patch], inst.characters, launch, end, cand.join))
         self.scorer.select(cand.patch)
         self.stats["commits"][cand.join] += 1
+        self._recruit(inst, t)
+
+    def _recruit(self, inst: Instance, t: int) -> None:
+        """Someone free nearby joins the patch use just committed, through the table's spatial combinations."""
+        if self.settings.switching <= 0.0:
+            return
+        blocks = self.search.recruits(inst, t)
+        if not blocks:
+            return
+        order, ranked, scores = self.search.rank(blocks, inst.characters[0], t)
+        for i in order[:max(1, self.settings.max_checks // 2)]:
+            if self.try_candidate(ranked.candidate(i, scores[i]), t):
+                return
 
     def _commit_role(self, cand: Candidate, inst: Instance, role: int, future: NewTimeline,
                      walk: tuple | None) -> None:
@@ -428,6 +525,13 @@ class Composer:
         tl.set_pose(ch, patch.end_pose[role - 1])
         tl.last[ch] = inst
         tl.joinable[ch] = launch + self.prepared.rows.last_spatial_start[cand.patch]
+        if not tl.walkable[ch] and self.strategy.knocked_out(ch, inst, self.rng):
+            # knocked down for good: it lies there (an obstacle still), or until it is removed
+            tl.knock_out(ch, end)
+            self.stats["eliminations"] += 1
+            if self.settings.remove_after is not None:
+                tl.leave(ch, end + int(round(self.settings.remove_after * self.fps)), self.now)
+            self.strategy.left_play(ch)
         tl.register(ch, self.now)
 
     def _next_look(self, c: int, patch: int, role: int, end: int) -> int:
@@ -460,40 +564,41 @@ def compose(library: MotionLibrary, patches: Sequence[InteractionPatch], table: 
 
 
 def segment_points(library_or_tracks: MotionLibrary | dict[str, UnitTrack], character: SceneCharacter,
-                   frames: int) -> np.ndarray:
+                   frames: int, blend_frames: int = BLEND_FRAMES, blend_tolerance: float = 0.01) -> np.ndarray:
     """Placed track points (frames, P, 3) of ``character`` over the scene; NaN before it enters.
 
     Each segment is placed rigidly (start root at (x, z) facing yaw, as
-    patches.bake.place_clip); between segments the last pose holds.
+    patches.bake.place_clip) and shows until the next one starts, holding its
+    last pose. A unit change whose points jump more than ``blend_tolerance``
+    (m) has the jump fade out over ``blend_frames`` frames, as the scene
+    writer's junction blend does (0: no blend), so the points are what plays.
     """
     tracks = library_or_tracks if isinstance(library_or_tracks, dict) else library_tracks(library_or_tracks)
-    npts = len(P)
-    out = np.full((frames, npts, 3), np.nan)
-    cover = np.full(frames, -1, np.int64)
-    pieces = []
-    for k, s in enumerate(character.segments):
+    out = np.full((frames, len(P), 3), np.nan)
+    segs = sorted(character.segments, key=lambda s: s.start)   # stable, as the writer's playback
+    first, prev = None, None
+    for k, s in enumerate(segs):
         tr = tracks[s.unit]
         cnt = s.count if s.count is not None else tr.frames - s.first
+        until = min(frames - 1, segs[k + 1].start - 1 if k + 1 < len(segs) else frames - 1)
+        if until < s.start or s.start > frames - 1:
+            continue
         pts = tr.points[s.first: s.first + cnt]
         if s.first:
             o = tr.points[s.first, P["root"]]
             x, z = rotate_xz(pts[..., 0] - o[0], pts[..., 2] - o[2], -tr.heading[s.first])
             pts = np.stack([x, pts[..., 1], z], axis=-1)
         placed = place_points(np.array([s.x, s.z, s.yaw]), pts)
-        lo, hi = s.start, min(frames, s.start + cnt)
-        if hi <= lo:
-            continue
-        out[lo:hi] = placed[: hi - lo]
-        cover[lo:hi] = k
-        pieces.append(k)
-    # hold: every uncovered frame after the first covered one takes the last covered frame's pose
-    valid = cover >= 0
-    if valid.any():
-        idx = np.where(valid, np.arange(frames), -1)
-        idx = np.maximum.accumulate(idx)
-        has = idx >= 0
-        out[has] = out[idx[has]]
-        # before the first segment it stands where the first segment starts
-        first = int(np.argmax(valid))
-        out[max(0, character.enter):first] = out[first]
+        n = min(cnt, until - s.start + 1)
+        out[s.start:s.start + n] = placed[:n]
+        out[s.start + n:until + 1] = placed[n - 1]
+        if prev is not None and blend_frames > 0:
+            jump = prev - placed[0]
+            if float(np.linalg.norm(jump, axis=-1).max()) > blend_tolerance:
+                fade = junction_fade(min(blend_frames, until - s.start + 1))
+                out[s.start:s.start + fade.size] += fade[:, None, None] * jump
+        prev = placed[n - 1]
+        first = s.start if first is None else first
+    if first is not None:
+        out[max(0, character.enter):first] = out[first]   # before its first segment it stands where that starts
     return out

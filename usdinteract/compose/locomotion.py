@@ -71,6 +71,7 @@ SAMPLES = 3                   # root samples per unit tested for clearance
 STALL_UNITS = 8               # the search gives up after this many units without getting closer
 BLOCKED_FRAMES = 300.0        # the search's price (in frames) of a unit that comes too close to an obstacle
 CLEARANCE = 0.45              # m a walking root keeps from obstacles (two torso radii and sway)
+LOW_ESTIMATE = 0.7            # of the search's estimate: about the shortest planned walks take (10th percentile)
 
 
 def locomotion_moves(tracks: dict[str, UnitTrack], trim: float = TRIM_YAW) -> dict[str, Moves]:
@@ -243,6 +244,9 @@ class Locomotion:
         self.moves: dict[str, Moves] = locomotion_moves(tracks)
         unit_frames = [int(f) for mv in self.moves.values() for f in mv.frames]
         self.unit_seconds = float(np.median(unit_frames)) / self.fps if unit_frames else 1.0
+        self.shortest_unit = float(min(unit_frames, default=self.fps)) / self.fps
+        self.fastest = max([float(mv.speed) * self.fps for mv in self.moves.values()] + [1e-3])   # m/s forward
+        self.turn_rate = max([float(mv.turn_rate) * self.fps for mv in self.moves.values()] + [1e-3])   # rad/s
         self._recovery: dict[str, list[str] | None] = {}
         self._readiness: dict[str, Readiness] = {}
         self._unit_local: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -320,6 +324,27 @@ class Locomotion:
             offset += local_root.shape[0] - 1
             pose = root[-1]
         return np.concatenate(roots), np.concatenate(torsos).astype(np.float32), placed
+
+    def walk_lower_bound(self, start: np.ndarray, target: np.ndarray, pose: str | None = None) -> np.ndarray:
+        """Seconds a walk from ``start`` to ``target`` (..., 3) takes at the least, about (0 when it is there).
+
+        Straight there at the library's fastest walking speed, turning at its
+        fastest rate, one unit at least; with ``pose``, at least
+        ``LOW_ESTIMATE`` of the planner's own estimate for that pose's units
+        (most planned walks take longer): for ranking before planning, where
+        travel_time (fitted on longer walks) would leave short ones out.
+        """
+        s, g = np.asarray(start, float), np.asarray(target, float)
+        d = np.hypot(g[..., 0] - s[..., 0], g[..., 1] - s[..., 1])
+        turn = np.abs(wrap_angle(g[..., 2] - s[..., 2]))
+        there = (d <= POSITION_TOLERANCE) & (turn <= HEADING_TOLERANCE)
+        least = np.maximum(np.maximum(d / self.fastest, (turn - HEADING_TOLERANCE) / self.turn_rate), self.shortest_unit)
+        moves = self.moves.get(pose) if pose is not None else None
+        if moves is not None:
+            s, g = np.broadcast_arrays(s, g)
+            est = _to_go(s[..., 0], s[..., 1], s[..., 2], g[..., 0], g[..., 1], g[..., 2], moves) / self.fps
+            least = np.maximum(least, LOW_ESTIMATE * est)
+        return np.where(there, 0.0, least)
 
     def travel_time(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Seconds a planned walk from ``start`` to ``target`` (..., 3) takes, about.

@@ -25,6 +25,8 @@ from .timelines import NewTimeline, SoloMotion, Timelines
 CORRIDOR = 1.0        # m around a walk's start and end in which others count as obstacles
 ENTRY_TRIES = 4       # arena edges tried for a newcomer per decision
 ENTRY_EDGE = 0.4      # m outside (walking in) or inside (cannot walk) the edge a newcomer appears at
+EXIT_BEYOND = 0.8     # m outside the arena edge a departing character walks to
+EXIT_STRETCH = 8.0    # m walked at most in one go on the way out
 # heading pointing into the arena from each side (z = 0, z = depth, x = 0, x = width)
 INWARD = (0.0, np.pi, np.pi / 2, -np.pi / 2)
 
@@ -120,6 +122,26 @@ class Movers:
                 continue
             return SoloMotion(root, torso, disc, placed, self.timelines.pose[c])
         return None
+
+    def walk_out(self, c: int, t: int, arena: tuple[float, float]) -> SoloMotion | None:
+        """``c`` walks off the arena from frame ``t`` over one of its two nearest edges, without touching anyone.
+
+        An edge further than ``EXIT_STRETCH`` is walked towards in stretches
+        (the motion ends inside the arena; walk on from there). None when
+        every way is blocked.
+        """
+        x, z, _h = self.timelines.pose_at(c, t)
+        width, depth = arena
+        # distance to each edge, and the point just beyond it straight out (heading facing out)
+        ways = sorted([(z, x, -EXIT_BEYOND, np.pi), (depth - z, x, depth + EXIT_BEYOND, 0.0),
+                       (x, -EXIT_BEYOND, z, -np.pi / 2), (width - x, width + EXIT_BEYOND, z, np.pi / 2)])
+        targets = []
+        for dist, tx, tz, heading in ways[:2]:
+            if dist + EXIT_BEYOND > EXIT_STRETCH:
+                k = EXIT_STRETCH / (dist + EXIT_BEYOND)
+                tx, tz = x + k * (tx - x), z + k * (tz - z)
+            targets.append(np.array([tx, tz, heading]))
+        return self.walk_to_first(c, t, targets)
 
     def walk_in(self, c: int, t: int, pose: str, rng: np.random.Generator,
                 arena: tuple[float, float]) -> SoloMotion | None:

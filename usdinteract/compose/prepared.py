@@ -125,6 +125,11 @@ class TableRows:
         reach = [np.hypot(*(data[a].root[:, :, :2] - self.newcomer_slot[r, :2]).reshape(-1, 2).T).max()
                  for a, r in zip(src[spatial], spatial, strict=True)]
         self.slot_reach = float(max(reach, default=0.0)) + 0.1      # m: newcomer slot to its patch's characters
+        # per patch, its first max_rows spatial rows (padded with -1): for looking at many candidates at once
+        self.spatial_rows = np.full((len(data), max(1, max_rows)), -1, np.int64)
+        for i in range(len(data)):
+            r = self.spatial(i)[:max_rows]
+            self.spatial_rows[i, :r.size] = r
         # per patch, the latest frame (after its start) a spatial join onto it can launch at
         self.last_spatial_start = np.array(
             [int(self.start[self.spatial(i)[:max_rows]].max(initial=-10**9)) for i in range(len(data))], np.int64)

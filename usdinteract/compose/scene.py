@@ -37,6 +37,7 @@ class SceneCharacter:
     segments: list[Segment] = field(default_factory=list)
     enter: int = 0      # first scene frame it is in the scene
     exit: int | None = None  # last frame (None: to the end)
+    eliminated: int | None = None  # knocked out for good: the frame it stays down from (None: never)
 
 
 @dataclass
@@ -64,11 +65,39 @@ class Scene:
     meta: dict = field(default_factory=dict)
 
     def interaction_share(self) -> float:
-        """Character-frames inside an event (its start to its end) over character-frames present (from entry on)."""
+        """Character-frames inside an event (its start to its end) over character-frames present (entry to exit)."""
         busy = {c.name: np.zeros(self.frames, bool) for c in self.characters}
         for e in self.events:
             for n in e.characters:
                 busy[n][e.start:e.end + 1] = True
-        present = sum(self.frames - c.enter for c in self.characters)
-        inside = sum(int(busy[c.name][c.enter:].sum()) for c in self.characters)
+        def until(c: SceneCharacter) -> int:
+            return self.frames if c.exit is None else c.exit + 1
+
+        present = sum(until(c) - c.enter for c in self.characters)
+        inside = sum(int(busy[c.name][c.enter:until(c)].sum()) for c in self.characters)
         return inside / max(present, 1)
+
+    def opponents(self) -> dict[str, list[str]]:
+        """Per character, the others it shares an event with (sorted; empty for one that never fought)."""
+        met: dict[str, set[str]] = {c.name: set() for c in self.characters}
+        for e in self.events:
+            for a in e.characters:
+                met.setdefault(a, set()).update(b for b in e.characters if b != a)
+        return {name: sorted(v) for name, v in met.items()}
+
+    def comings_and_goings(self) -> dict[str, dict[str, dict]]:
+        """Who walked in after the start, walked off, was knocked out for good: frames per character.
+
+        ``arrivals`` {name: entry frame}, ``departures`` {name: last frame}
+        (walked off the arena), ``eliminations`` {name: {"down": frame it
+        stays down from, "removed": its last frame or None}}.
+        """
+        out: dict[str, dict[str, dict]] = {"arrivals": {}, "departures": {}, "eliminations": {}}
+        for c in self.characters:
+            if c.enter > 0:
+                out["arrivals"][c.name] = c.enter
+            if c.eliminated is not None:
+                out["eliminations"][c.name] = {"down": c.eliminated, "removed": c.exit}
+            elif c.exit is not None:
+                out["departures"][c.name] = c.exit
+        return out

@@ -7,7 +7,7 @@ takes another set (``dataclasses.replace(DEFAULT_SETTINGS, max_wait=6.0)``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -48,19 +48,56 @@ class ComposerSettings:
     new_patches: int = 12             # patches tried (nearest configurations, Eq. 3) for a new pair
     max_checks: int = 10              # candidates fully planned and collision-tested per decision
     mover_radius: float = 6.0         # m: free characters this close can be brought to a patch
+    meet_distance: float = 0.0        # m: two further apart than this may both walk to meet halfway
 
     # timing (not in the seed's Eq. 1, which ignores time)
     wait_weight: float = 1000.0       # score lost per second a candidate waits for its movers
-    max_wait: float = 4.0             # s a character waits at most for its partner to walk over (then it stays free)
-    lookahead_seconds: float = 1.5    # a character looks for its next patch this long before its current one ends
+    max_wait: float = 3.0             # s a character waits at most for its partner to walk over (then it stays free)
+    lookahead_seconds: float = 2.5    # a character looks for its next patch this long before its current one ends
     mover_slack_seconds: float = 0.5  # a character still busy this long after a patch could launch may be brought
     retry_frames: int = 8             # a character with nothing to do looks again after this (times its failures)
     max_retry_frames: int = 24        # ... but at least this often
+
+    # partner switching
+    opponent_weight: float = 3000.0   # score (times ``switching``) of a partner a character has not fought yet
+    join_weight: float = 20000.0      # score (times ``switching``) of a patch a free character nearby can join
+    join_delay: float = 8.0           # s: ... when it would not wait longer than this to launch (walks included)
+
+    # the crowd's controls (the CLI's and api.compose's knobs; Composer's keywords of the same names override them)
+    arrivals: float = 0.2             # share of the characters that walk in from an arena edge after the start
+    departures: float = 0.0           # share that, once a fight is over, walk off the arena and leave the scene
+    switching: float = 0.5            # 0..1: how much a character prefers a new partner to carrying on
+    eliminate: float = 0.0            # 0..1: chance a knocked-down character stays down and leaves play
+    remove_after: float | None = None  # s an eliminated character lies before it is removed (None: it stays)
+
+    departure_window: tuple[float, float] = (0.25, 0.75)   # of the scene: when the departing ones may go
+    departure_grace: float = 10.0     # s after its time one that never found a fight leaves anyway
 
     hero: HeroSettings = field(default_factory=HeroSettings)
 
 
 DEFAULT_SETTINGS = ComposerSettings()
+
+SHARES = ("arrivals", "departures", "switching", "eliminate")   # controls that are shares (0..1)
+
+
+def with_controls(settings: ComposerSettings, **controls: float | None) -> ComposerSettings:
+    """``settings`` with the crowd controls that are given (not None) in place; ``density`` (characters per m²)
+    sets ``arena_area``. Raises ValueError naming the control when one is out of range."""
+    given = {k: v for k, v in controls.items() if v is not None}
+    for k, v in given.items():
+        if k in SHARES and not 0.0 <= float(v) <= 1.0:
+            raise ValueError(f"{k} must be a share between 0 and 1, got {v:g}")
+        if k == "density" and not float(v) > 0.0:
+            raise ValueError(f"density must be positive (characters per m²), got {v:g}")
+        if k == "remove_after" and not float(v) >= 0.0:
+            raise ValueError(f"remove_after must be zero or more seconds, got {v:g}")
+    if "density" in given:
+        given["arena_area"] = 1.0 / float(given.pop("density"))
+    unknown = set(given) - set(SHARES) - {"remove_after", "arena_area"}
+    if unknown:
+        raise ValueError(f"unknown control(s) {', '.join(sorted(unknown))}")
+    return replace(settings, **{k: float(v) for k, v in given.items()}) if given else settings
 
 
 def default_arena(characters: int, area_per_character: float = DEFAULT_SETTINGS.arena_area) -> tuple[float, float]:

@@ -110,6 +110,10 @@ class CrowdStrategy:
         """Does ``c`` never walk to join others?"""
         return False
 
+    def stays_put_array(self, c: np.ndarray) -> np.ndarray:
+        """:meth:`stays_put` of each of ``c``."""
+        return np.array([self.stays_put(int(x)) for x in c], bool)
+
     def may_join(self, c: int, inst: Instance) -> bool:
         """May ``c`` join the patch use ``inst`` spatially?"""
         return True
@@ -133,6 +137,13 @@ class CrowdStrategy:
 
     def committed(self, inst: Instance) -> None:
         """``inst`` was committed."""
+
+    def knocked_out(self, c: int, inst: Instance, rng: np.random.Generator) -> bool:
+        """``c`` ends ``inst`` knocked down: does it stay down (``eliminate``, a chance)?"""
+        return self.settings.eliminate > 0.0 and bool(rng.random() < self.settings.eliminate)
+
+    def left_play(self, c: int) -> None:
+        """``c`` was knocked out for good, or walked off."""
 
 
 class HeroStrategy(CrowdStrategy):
@@ -244,6 +255,28 @@ class HeroStrategy(CrowdStrategy):
             opponent = inst.characters[0] + inst.characters[1]
             self.recent.append(opponent)
             self.met.add(opponent)
+
+    def knocked_out(self, c: int, inst: Instance, rng: np.random.Generator) -> bool:
+        if c == HERO:
+            return False
+        if HERO in inst.characters:
+            return self.settings.eliminate > 0.0      # with elimination on, the hero's defeated challengers leave
+        return super().knocked_out(c, inst, rng)
+
+    def left_play(self, c: int) -> None:
+        """A defeated (or departed) challenger leaves the queue; the crowd character nearest the hero takes its
+        place."""
+        if not self.challenger[c]:
+            return
+        self.challenger[c] = False
+        tl = self.timelines
+        n = tl.count
+        pool = np.nonzero(~self.challenger[:n] & tl.in_play(np.arange(n)) & tl.movable)[0]
+        pool = pool[pool != HERO]
+        if pool.size:
+            hero = tl.pose_at(HERO, int(tl.busy_until[HERO]))
+            where = tl.root[pool, np.minimum(tl.busy_until[pool], tl.length - 1)]
+            self.challenger[pool[int(np.argmin(np.hypot(where[:, 0] - hero[0], where[:, 1] - hero[1])))]] = True
 
     def approach(self, c: int, t: int) -> SoloMotion | None:
         """A free challenger takes its place around the hero (None: it is there already, or cannot get there).

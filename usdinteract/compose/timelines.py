@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from ..ground import segment_distance
+from ..actions.blend import smoothstep
+from ..ground import segment_distance, wrap_angle
 from ..patches.tracks import UnitTrack
 from .locomotion import Readiness
 from .prepared import UnitPlacement
@@ -29,6 +30,13 @@ from .scene import Segment
 from .spatial import REACH, GridHash, any_contact, torso_discs
 
 GRID_MARGIN = 0.6    # m a registered future box is grown by (torsos reach beyond the root)
+BLEND_FRAMES = 6     # frames the scene writer's junction blend spreads a pose jump over (write_scene's blend_frames)
+
+
+def junction_fade(m: int) -> np.ndarray:
+    """Weights (m,) of a pose jump over the ``m`` frames after a unit change, as the scene writer blends it
+    (compose.playback's blend runs): just below 1 on the first frame, fading to 0."""
+    return 1.0 - smoothstep((np.arange(m) + 1.0) / (m + 1.0))
 QUERY_MARGIN = 0.8   # m a collision query's box is grown by
 
 
@@ -75,6 +83,11 @@ class Timelines:
         self.ready_frames = np.zeros(n, np.int64)  # frames getting up takes
         self.last: list[Any] = [None] * n        # the patch use (candidates.Instance) it ends with
         self.joinable = np.full(n, -1, np.int64)  # the latest frame a spatial join onto last[c] could start
+        self.met: list[set[int]] = [set() for _ in range(n)]   # whom each has fought (committed patches)
+        # leaving play: when each may walk off (departures), when it was knocked out for good, when it is gone
+        self.departs = np.full(n, -1, np.int64)      # from this frame on it walks off once its fight is over
+        self.eliminated = np.full(n, -1, np.int64)   # the frame its knockdown ends (it stays down)
+        self.exit = np.full(n, -1, np.int64)         # its last frame in the scene (-1: to the end)
         self.grid = GridHash(grid_cell)
         self._readiness = readiness
 
@@ -148,6 +161,23 @@ class Timelines:
         disc[before:] = patch_disc
         if before:
             disc[:before] = torso_discs(torso[:before])
+        # the scene writer blends a pose jump onto the patch's first frame away over the frames after it
+        # (usd.scene_io's junction blend): the future has it too, so what is tested is what plays
+        if before:
+            prev_root, prev_torso = root[before - 1], torso[before - 1]
+        elif first > 0 and not np.isnan(self.root[c, first - 1, 0]):
+            prev_root, prev_torso = self.root[c, first - 1], self.torso[c, first - 1]
+        else:
+            prev_root = None
+        if prev_root is not None:
+            fade = junction_fade(min(BLEND_FRAMES, n - before))
+            m = fade.size
+            jump = prev_root - root[before]
+            jump[2] = wrap_angle(jump[2])
+            root[before:before + m] += fade[:, None] * jump
+            root[before:before + m, 2] = wrap_angle(root[before:before + m, 2])
+            torso[before:before + m] += (fade[:, None, None] * (prev_torso - torso[before])).astype(np.float32)
+            disc[before:before + m] = torso_discs(torso[before:before + m])
         return NewTimeline(first, torso, disc, root)
 
     def add_segments(self, c: int, first: int, units: Sequence[UnitPlacement], placements: Sequence,
@@ -230,6 +260,28 @@ class Timelines:
         theirs = self.torso[others[other_k], frame + lo]
         dist = segment_distance(mine[:, 0], mine[:, 1], theirs[:, 0], theirs[:, 1])
         return bool(np.any(dist < REACH))
+
+    def in_play(self, c: np.ndarray | int) -> np.ndarray | bool:
+        """Is ``c`` (or each of an array) entered and neither eliminated nor gone?"""
+        return (self.enter[c] >= 0) & (self.eliminated[c] < 0) & (self.exit[c] < 0)
+
+    def leave(self, c: int, last: int, now: int) -> None:
+        """``c`` leaves the scene after frame ``last`` (decided at ``now``): from then on it is nowhere."""
+        self.exit[c] = last
+        self.root[c, last + 1:] = np.nan
+        self.torso[c, last + 1:] = np.nan
+        self.disc[c, last + 1:] = np.nan
+        self.busy_until[c] = self.length - 1
+        self.movable[c] = self.walkable[c] = False
+        self.joinable[c] = -1
+        self.register(c, min(now, last))
+
+    def knock_out(self, c: int, down: int) -> None:
+        """``c`` stays down from frame ``down`` on (its knockdown's end): nobody brings it anywhere again."""
+        self.eliminated[c] = down
+        self.movable[c] = self.walkable[c] = False
+        self.joinable[c] = -1
+        self.busy_until[c] = self.length - 1
 
     def touches_anyone(self, c: int, first: int, torso: np.ndarray,
                        replaced: dict[int, tuple[int, np.ndarray]] | None = None) -> bool:
