@@ -191,7 +191,8 @@ def _connectivity_info(path: Path) -> dict[str, Any] | None:
 
 
 def scene_info(stage, path: Path) -> dict[str, Any]:
-    """Characters, frame range, events by join kind and patch, and the share of character-time in events."""
+    """Characters, frame range, events by join kind and patch, the share of character-time in events, distinct
+    opponents per character, arrivals, departures and eliminations."""
     from .usd.scene_io import read_scene_timeline
 
     scene = read_scene_timeline(path)
@@ -207,7 +208,27 @@ def scene_info(stage, path: Path) -> dict[str, Any]:
         "events_by_join": by_join, "patches_used": len(by_patch),
         "events_by_patch": dict(sorted(by_patch.items(), key=lambda kv: (-kv[1], kv[0]))),
         "interaction_share": scene.interaction_share(),
+        **_crowd_info(scene),
         "layers": [lay.identifier for lay in stage.GetLayerStack(includeSessionLayers=False)],
+    }
+
+
+def _crowd_info(scene) -> dict[str, Any]:
+    """Distinct opponents per character, arrivals, departures and eliminations (times in seconds)."""
+    opponents = {name: len(v) for name, v in scene.opponents().items()}
+    fought = [n for n in opponents.values() if n]
+    moves = scene.comings_and_goings()
+
+    def seconds(frame: int | None) -> float | None:
+        return None if frame is None else round(frame / scene.fps, 4)
+
+    return {
+        "opponents_per_character": opponents,
+        "distinct_opponents_mean": sum(fought) / max(len(fought), 1),
+        "arrivals": {n: seconds(f) for n, f in moves["arrivals"].items()},
+        "departures": {n: seconds(f) for n, f in moves["departures"].items()},
+        "eliminations": {n: {"down": seconds(v["down"]), "removed": seconds(v["removed"])}
+                         for n, v in moves["eliminations"].items()},
     }
 
 
@@ -365,8 +386,23 @@ def compose(
     reuse: bool = True,
     progress: bool = True,
     instanceable: bool = False,
+    arrivals: float | None = None,
+    departures: float | None = None,
+    switching: float | None = None,
+    eliminate: float | None = None,
+    remove_after: float | None = None,
+    density: float | None = None,
 ):
     """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
+
+    The crowd's controls (None: the composer's default): ``arrivals`` the
+    share of characters that walk in from an arena edge after the start
+    (0.2), ``departures`` the share that walk off once a fight is over (0),
+    ``switching`` how much characters change partners and join others'
+    fights (0..1, 0.5), ``eliminate`` the chance a knocked-down character
+    stays down (0; in hero mode any defeated challenger), ``remove_after``
+    the seconds it lies before it is removed (None: it stays), ``density``
+    characters per m² of the default arena (0.25).
 
     ``prefer`` is {action: weight}, a [(time_s, {action: weight})] schedule,
     or CLI-style strings ("high_kick=2", "10:jab=1"). ``instanceable`` marks
@@ -397,6 +433,8 @@ def compose(
         raise UsdInteractError(f"--seed must be an integer in 0..{2**31 - 1}, got {seed!r}")
     if weights is not None and (len(weights) != 3 or not all(math.isfinite(float(w)) and w >= 0 for w in weights)):
         raise UsdInteractError(f"--weights needs three finite non-negative numbers, got {tuple(weights)}")
+    _crowd_controls(arrivals=arrivals, departures=departures, switching=switching, eliminate=eliminate,
+                    remove_after=remove_after, density=density)
     refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
                      [output, *(scene_layer_path(output, k) for k in SCENE_LAYERS)])
     library = read_library(library_path)
@@ -412,7 +450,8 @@ def compose(
     table = read_current_connectivity(library_path)
     if prefer and not isinstance(prefer, dict) and all(isinstance(p, str) for p in prefer):
         prefer = parse_preferences(list(prefer), library.labels())
-    arena = tuple(float(v) for v in arena) if arena is not None else default_arena(characters)
+    arena = tuple(float(v) for v in arena) if arena is not None else \
+        default_arena(characters, *(() if density is None else (1.0 / density,)))
     if len(arena) != 2 or not all(math.isfinite(v) and v >= MIN_ARENA_SIDE for v in arena):
         raise UsdInteractError(f"--arena needs two sizes W,D of at least {MIN_ARENA_SIDE:g} m (characters enter "
                                f"1 m from the edges), got {','.join(f'{v:g}' for v in arena)}")
@@ -423,10 +462,27 @@ def compose(
             _finite_preferences(step.items())
     comp = Composer(library, found, table, characters=characters, seconds=seconds, arena=arena, seed=seed,
                     weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
-                    hero=hero)
+                    hero=hero, arrivals=arrivals, departures=departures, switching=switching, eliminate=eliminate,
+                    remove_after=remove_after, density=density)
     scene = comp.run(progress=progress)
     report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable)
     return ComposeResult(scene, report)
+
+
+def _crowd_controls(**controls: float | None) -> None:
+    """The composer's crowd controls that are given are in range (one-line errors naming the option)."""
+    for name, value in controls.items():
+        if value is None:
+            continue
+        option = "--" + name.replace("_", "-")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise UsdInteractError(f"{option} must be a finite number, got {value!r}")
+        if name in ("arrivals", "departures", "switching", "eliminate") and not 0.0 <= value <= 1.0:
+            raise UsdInteractError(f"{option} must be a share between 0 and 1, got {value:g}")
+        if name == "remove_after" and value < 0.0:
+            raise UsdInteractError(f"{option} must be zero or more seconds, got {value:g}")
+        if name == "density" and value <= 0.0:
+            raise UsdInteractError(f"{option} must be a positive number of characters per m², got {value:g}")
 
 
 def export_patch(library_path: str | Path, name: str, output: str | Path) -> Path:

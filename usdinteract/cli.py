@@ -175,6 +175,16 @@ def _print_scene_info(data: dict) -> None:
     click.echo(f"character-time inside an interaction: {100 * data['interaction_share']:.1f} %")
     for name, n in list(data["events_by_patch"].items())[:10]:
         click.echo(f"  {name:<32} {n}")
+    opp = data["opponents_per_character"]
+    click.echo(f"distinct opponents per character: {data['distinct_opponents_mean']:.2f} on average "
+               f"(most {max(opp.values(), default=0)}, {sum(1 for n in opp.values() if not n)} never fought)")
+    for kind in ("arrivals", "departures"):
+        who = data[kind]
+        click.echo(f"{kind}: {len(who)}" + (": " + ", ".join(f"{n} {t:g} s" for n, t in who.items()) if who else ""))
+    down = data["eliminations"]
+    click.echo(f"eliminations: {len(down)}" + (": " + ", ".join(
+        f"{n} down {v['down']:g} s" + (f", removed {v['removed']:g} s" if v["removed"] is not None else "")
+        for n, v in down.items()) if down else ""))
     click.echo("layers: " + ", ".join(Path(p).name for p in data["layers"]))
 
 
@@ -295,17 +305,32 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
 @click.option("--weights", default=None, metavar="WD,WF,WU",
               help="Eq. 1 weights of density, usage, preference (default 10,1000,10000).")
 @click.option("--baked", is_flag=True, help="Bake every joint sample instead of reusing unit motion (value clips).")
+@click.option("--arrivals", type=float, default=None, metavar="F",
+              help="Share of the characters that walk in from an arena edge after the start (default 0.2).")
+@click.option("--departures", type=float, default=None, metavar="F",
+              help="Share that walk off the arena once a fight is over, then are gone (default 0).")
+@click.option("--switching", type=float, default=None, metavar="F",
+              help="0..1: how much characters change partners and join others' fights, one against two "
+                   "(default 0.5; 0 keeps pairs together).")
+@click.option("--eliminate", type=float, default=None, is_flag=False, flag_value=1.0, metavar="[CHANCE]",
+              help="A knocked-down character stays down with this chance (alone: 1); in hero mode every defeated "
+                   "challenger leaves.")
+@click.option("--remove-after", type=float, default=None, metavar="SECONDS",
+              help="An eliminated character is removed after lying this long (default: it stays on the ground).")
+@click.option("--density", type=float, default=None, metavar="PER_M2",
+              help="Characters per m² of the default arena (default 0.25; ignored with --arena).")
 @click.option("--instanceable", is_flag=True,
               help="Instanceable characters: one instanced prototype in Hydra viewers (usdview), lighter for big "
                    "crowds, but Blender shows one static figure. Default: every character its own SkelRoot, played "
                    "by every UsdSkel consumer.")
 @_user_errors
 def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, prefer, hero, arena, weights,
-                baked, instanceable) -> None:
+                baked, arrivals, departures, switching, eliminate, remove_after, density, instanceable) -> None:
     """Compose a crowd of interacting characters and write it as a layered USD scene."""
     res = api.compose(library_file, output, characters=characters, seconds=seconds, seed=seed, prefer=list(prefer),
                       hero=hero, arena=_arena_option(arena), weights=_weights_option(weights), reuse=not baked,
-                      instanceable=instanceable)
+                      instanceable=instanceable, arrivals=arrivals, departures=departures, switching=switching,
+                      eliminate=eliminate, remove_after=remove_after, density=density)
     r, sc = res.report, res.scene
     joins: dict[str, int] = {}
     for e in sc.events:

@@ -408,7 +408,23 @@ def _events_layer(root: Path, scene: Scene, plan: PlaybackPlan, library_file: Pa
             attr(spec, N.END_TIME, VT.Double, float(e.end))
             attr(spec, N.PATCH_NAME, VT.String, e.patch, custom=True, uniform=True)
             attr(spec, N.JOIN, VT.Token, e.join, custom=True, uniform=True)
+        _author_presence(layer, scene, char_prim)
     return layer
+
+
+# when a character walks in, leaves, is knocked out for good: over its prim, in the events layer
+ENTRY_TIME, EXIT_TIME, ELIMINATED_TIME = N.NS + "entryTime", N.NS + "exitTime", N.NS + "eliminatedTime"
+
+
+def _author_presence(layer: Sdf.Layer, scene: Scene, char_prim: dict[str, str]) -> None:
+    for ch in scene.characters:
+        times = [(ENTRY_TIME, ch.enter if ch.enter > 0 else None), (EXIT_TIME, ch.exit),
+                 (ELIMINATED_TIME, ch.eliminated)]
+        times = [(name, t) for name, t in times if t is not None]
+        if times:
+            spec = Sdf.CreatePrimInLayer(layer, char_prim[ch.name])
+            for name, t in times:
+                attr(spec, name, VT.Double, float(t), custom=True, uniform=True)
 
 
 def _build(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, library_file: Path | None,
@@ -591,7 +607,7 @@ def _visible_range(prim: Usd.Prim, frames: int) -> tuple[int, int | None]:
 
 
 def read_scene_timeline(path: str | Path) -> Scene:
-    """The scene's characters (name, enter, exit; no segments) and events, as written in its layers."""
+    """The scene's characters (name, enter, exit, elimination; no segments) and events, as written in its layers."""
     where = str(path)
     stage = Usd.Stage.Open(where) if Path(path).is_file() else None
     if stage is None or not stage.GetPrimAtPath(CHARACTERS):
@@ -604,7 +620,9 @@ def read_scene_timeline(path: str | Path) -> Scene:
         name = str(name_attr.Get()) if name_attr and name_attr.HasAuthoredValue() else prim.GetName()
         name_of[prim.GetPath()] = name
         enter, leave = _visible_range(prim, frames)
-        chars.append(SceneCharacter(name, [], enter=enter, exit=leave))
+        down = prim.GetAttribute(ELIMINATED_TIME)
+        down = int(round(down.Get() - t0)) if down and down.HasAuthoredValue() else None
+        chars.append(SceneCharacter(name, [], enter=enter, exit=leave, eliminated=down))
     events = []
     ev_root = stage.GetPrimAtPath(EVENTS)
     for e in (ev_root.GetChildren() if ev_root else []):

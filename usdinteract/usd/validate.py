@@ -13,13 +13,14 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from pxr import Sdf, Usd, UsdSkel
+from pxr import Sdf, Usd, UsdGeom, UsdSkel
 from pxr import UsdValidation as V
 
 from ..errors import UsdInteractError
 from . import names as N
 from . import schema as S
 from .patches_io import played_units
+from .scene_io import ELIMINATED_TIME, ENTRY_TIME, EXIT_TIME
 from .stage import authored, object_name, open_stage
 
 PREFIX = "usdInteractValidators:"
@@ -759,6 +760,44 @@ def _unclaimed_segment_errors(ix: _SceneIndex, chars: list[Usd.Prim]) -> list[V.
     return out
 
 
+def _presence(prim: Usd.Prim, hi: float) -> tuple[float, float]:
+    """(first, last) frame a character is visible, from its visibility samples."""
+    vis = prim.GetAttribute("visibility")
+    first, last = None, hi
+    for t in (vis.GetTimeSamples() if vis else []):
+        if vis.Get(t) == UsdGeom.Tokens.inherited:
+            first = t if first is None else first
+        elif first is not None:
+            last = t - 1
+            break
+    if first is None:
+        first = hi + 1 if vis and vis.GetTimeSamples() else 0.0
+    return float(first), float(last)
+
+
+def presence_errors(ix: _SceneIndex, chars: list[Usd.Prim]) -> list[V.ValidationError]:
+    """Entry, exit and elimination times (events layer) agree with visibility; events fall while present,
+    and none starts after the character was knocked out for good."""
+    out: list[V.ValidationError] = []
+    hi = ix.stage.GetEndTimeCode()
+    for prim in chars:
+        first, last = _presence(prim, hi)
+        entry, leave, down = (authored(prim, n) for n in (ENTRY_TIME, EXIT_TIME, ELIMINATED_TIME))
+        path = prim.GetPath()
+        if entry is not None and float(entry) != first:
+            out.append(_err("PresenceTimes", ix.stage, path, f"entryTime {entry:g} but visible from frame {first:g}"))
+        if leave is not None and float(leave) != last:
+            out.append(_err("PresenceTimes", ix.stage, path, f"exitTime {leave:g} but visible until frame {last:g}"))
+        for t0, _t1, _patch, ev in ix.windows.get(path, []):
+            if t0 < first or t0 > last:
+                out.append(_err("PresenceTimes", ix.stage, ev, f"starts at {t0:g} while {path.name} is not in the "
+                                f"scene (visible {first:g}..{last:g})"))
+            elif down is not None and t0 > float(down):
+                out.append(_err("PresenceTimes", ix.stage, ev, f"starts at {t0:g}, after {path.name} was knocked "
+                                f"out for good at {down:g}"))
+    return out
+
+
 def scene_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     """Scene stage invariants: every character bound, every event consistent with the characters' timelines."""
     root = stage.GetPrimAtPath(N.CHARACTERS)
@@ -775,6 +814,7 @@ def scene_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     for prim in events:
         out.extend(scene_event_errors(stage, prim, ix))
     out.extend(_unclaimed_segment_errors(ix, [c for c in chars if c.IsA(UsdSkel.Root)]))
+    out.extend(presence_errors(ix, [c for c in chars if c.IsA(UsdSkel.Root)]))
     return out
 
 
