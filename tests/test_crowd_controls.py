@@ -137,15 +137,17 @@ def test_controls_in_the_api_and_cli_alike(builtin_connected, tmp_path):
         assert word in info.stdout
 
 
-def test_pattern_errors_name_the_entry(tmp_path, builtin_lib):
-    from usdinteract.patches import PatternError, read_patterns
-
-    labels = set(builtin_lib.labels())
+@pytest.mark.parametrize("seq,needle", [('[[1, "jab"], [5, "hit_head"]]', "entry 2"),
+                                         ('[[0, "jab"], [2, "hit_head"]]', "entry 1"),
+                                         ('[[1, "jab"], [3, "hit_head"]]', "entry 2")])
+def test_pattern_errors_name_the_entry(seq, needle, tmp_path, builtin_connected, stage_copy):
+    lib = stage_copy(builtin_connected)
+    before = {p: p.read_bytes() for p in lib.parent.iterdir() if p.is_file()}
     bad = tmp_path / "bad.toml"
-    for seq, needle in (('[[1, "jab"], [5, "hit_head"]]', "entry 2"), ('[[0, "jab"], [2, "hit_head"]]', "entry 1")):
-        bad.write_text(f'[[pattern]]\nname = "p"\nsequence = {seq}\n')
-        with pytest.raises(PatternError, match=needle):
-            read_patterns(bad, labels)
+    bad.write_text(f'[[pattern]]\nname = "p"\nsequence = {seq}\n')
+    res = CliRunner().invoke(main, ["patches", "build", str(lib), "--patterns", str(bad), "--workers", "1"])
+    assert_one_line_error(res, "pattern 'p'", needle, str(bad))
+    assert {p: p.read_bytes() for p in lib.parent.iterdir() if p.is_file()} == before
 
 
 def test_composer_rejects_out_of_range_controls(builtin_lib, builtin_patches, builtin_table, builtin_tracks):

@@ -434,8 +434,8 @@ class CandidateSearch:
             waits = (launch - np.maximum(start, m_free)) / fps
             out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2,
                                       np.full(patch.size, c), delay, walk=delay - waits))
-            # both walk to meet halfway (when one walking over would take long): the start configuration's midpoint
-            # on theirs, along the line joining them
+            # both walk to meet halfway (further apart than meet_distance): the start configuration's midpoint on
+            # theirs, along the line joining them
             far = np.hypot(m_where[:, 0] - here[0], m_where[:, 1] - here[1]) > self.settings.meet_distance
             if not far.any():
                 continue
