@@ -23,6 +23,7 @@ from .spatial import torso_discs
 from .timelines import NewTimeline, SoloMotion, Timelines
 
 CORRIDOR = 1.0        # m around a walk's start and end in which others count as obstacles
+PATH_CACHE = 20_000   # planned walks remembered (by start, target, mover's pose and obstacles)
 ENTRY_TRIES = 4       # arena edges tried for a newcomer per decision
 ENTRY_EDGE = 0.4      # m outside (walking in) or inside (cannot walk) the edge a newcomer appears at
 EXIT_BEYOND = 0.8     # m outside the arena edge a departing character walks to
@@ -49,6 +50,7 @@ class Movers:
         self.prepared = prepared
         self.stats = stats
         self.fps = locomotion.fps
+        self._paths: dict[tuple, list[int] | None] = {}
 
     def plan(self, mover: int, start: np.ndarray, target: np.ndarray, sets_off: int,
              arrives: int) -> WalkPlan | None:
@@ -74,7 +76,15 @@ class Movers:
             times = np.minimum(np.array([sets_off, (sets_off + arrives) // 2, arrives]), tl.length - 1)
             obstacles = tl.disc[near[:, None], times[None, :], :2].reshape(-1, 2)
             obstacles = obstacles[~np.isnan(obstacles[:, 0])]
-        steps = plan_path(start, target, moves, obstacles=obstacles)
+        # the same walk among the same obstacles is asked for again and again (candidates sharing a slot, retries)
+        key = (tl.ready_pose[mover], np.asarray(start, float).tobytes(), np.asarray(target, float).tobytes(),
+               None if obstacles is None else obstacles.tobytes())
+        if key in self._paths:
+            steps = self._paths[key]
+        else:
+            if len(self._paths) >= PATH_CACHE:
+                self._paths.clear()
+            steps = self._paths[key] = plan_path(start, target, moves, obstacles=obstacles)
         if steps is None:
             return None
         units = getting_up + [moves.names[i] for i in steps]
