@@ -72,9 +72,8 @@ def test_fight_crowd_interacts(fight, tmp_path):
         shares.append(scene.interaction_share())
         print(f"bandai fight seed {seed}: {len(scene.events)} events, share {shares[-1]:.1%}, "
               f"synthesised share of time {_synth_share(scene, lib):.1%}")
-    # without completion this library gives 6-9 %; with it, 41-44 % on these two seeds with today's composer
-    # (issue 11 asks 50 % for 20 x 30 s, not yet reached)
-    assert min(shares) >= 0.35
+    # without completion this library gives 6-9 %; with completion and partner switching 84-89 % here
+    assert min(shares) >= 0.5
     rep = write_scene(scene, lib, tmp_path / "scene" / "SCENE.usda", library_path=lib_path)
     assert_valid_stage(rep.root)
     m = read_stage_motion(rep.root, *torso_joints(lib))
