@@ -14,7 +14,8 @@ from usdinteract.actions.unit import LOCOMOTION_LABELS
 from usdinteract.cli import main
 from usdinteract.compose.composer import Composer
 from usdinteract.errors import UsdInteractError
-from usdinteract.usd.scene_io import ENTRY_TIME, EXIT_TIME, write_scene
+from usdinteract.usd.names import ENTRY_TIME, EXIT_TIME
+from usdinteract.usd.scene_io import write_scene
 from usdinteract.usd.validate import check_stage, format_issues
 
 

@@ -134,6 +134,10 @@ SCENE_ARENA = NS + "arena"
 SOURCE_NAMES = NS + "sourceNames"
 SOURCE_OFFSETS = NS + "sourceOffsets"
 SOURCE_LENGTHS = NS + "sourceLengths"
+# presence of a scene character, on its prim in the events layer (frames)
+ENTRY_TIME = NS + "entryTime"
+EXIT_TIME = NS + "exitTime"
+ELIMINATED_TIME = NS + "eliminatedTime"
 
 # --- project extras on UsdSkel prims ----------------------------------------------
 JOINT_NAMES = NS + "jointNames"  # Skeleton

@@ -412,14 +412,11 @@ def _events_layer(root: Path, scene: Scene, plan: PlaybackPlan, library_file: Pa
     return layer
 
 
-# when a character walks in, leaves, is knocked out for good: over its prim, in the events layer
-ENTRY_TIME, EXIT_TIME, ELIMINATED_TIME = N.NS + "entryTime", N.NS + "exitTime", N.NS + "eliminatedTime"
-
-
 def _author_presence(layer: Sdf.Layer, scene: Scene, char_prim: dict[str, str]) -> None:
+    # when a character walks in, leaves, is knocked out for good: over its prim, in the events layer
     for ch in scene.characters:
-        times = [(ENTRY_TIME, ch.enter if ch.enter > 0 else None), (EXIT_TIME, ch.exit),
-                 (ELIMINATED_TIME, ch.eliminated)]
+        times = [(N.ENTRY_TIME, ch.enter if ch.enter > 0 else None), (N.EXIT_TIME, ch.exit),
+                 (N.ELIMINATED_TIME, ch.eliminated)]
         times = [(name, t) for name, t in times if t is not None]
         if times:
             spec = Sdf.CreatePrimInLayer(layer, char_prim[ch.name])
@@ -620,7 +617,7 @@ def read_scene_timeline(path: str | Path) -> Scene:
         name = str(name_attr.Get()) if name_attr and name_attr.HasAuthoredValue() else prim.GetName()
         name_of[prim.GetPath()] = name
         enter, leave = _visible_range(prim, frames)
-        down = prim.GetAttribute(ELIMINATED_TIME)
+        down = prim.GetAttribute(N.ELIMINATED_TIME)
         down = int(round(down.Get() - t0)) if down and down.HasAuthoredValue() else None
         chars.append(SceneCharacter(name, [], enter=enter, exit=leave, eliminated=down))
     events = []

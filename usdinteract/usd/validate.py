@@ -20,7 +20,6 @@ from ..errors import UsdInteractError
 from . import names as N
 from . import schema as S
 from .patches_io import played_units
-from .scene_io import ELIMINATED_TIME, ENTRY_TIME, EXIT_TIME
 from .stage import authored, object_name, open_stage
 
 PREFIX = "usdInteractValidators:"
@@ -782,7 +781,7 @@ def presence_errors(ix: _SceneIndex, chars: list[Usd.Prim]) -> list[V.Validation
     hi = ix.stage.GetEndTimeCode()
     for prim in chars:
         first, last = _presence(prim, hi)
-        entry, leave, down = (authored(prim, n) for n in (ENTRY_TIME, EXIT_TIME, ELIMINATED_TIME))
+        entry, leave, down = (authored(prim, n) for n in (N.ENTRY_TIME, N.EXIT_TIME, N.ELIMINATED_TIME))
         path = prim.GetPath()
         if entry is not None and float(entry) != first:
             out.append(_err("PresenceTimes", ix.stage, path, f"entryTime {entry:g} but visible from frame {first:g}"))
