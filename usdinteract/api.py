@@ -172,9 +172,11 @@ def _patches_info(path: Path) -> dict[str, Any] | None:
     if not found:
         return None
     by_pattern: dict[str, int] = {}
+    by_characters: dict[int, int] = {}
     for p in found:
         by_pattern[p.pattern] = by_pattern.get(p.pattern, 0) + 1
-    return {"count": len(found), "by_pattern": by_pattern}
+        by_characters[p.characters] = by_characters.get(p.characters, 0) + 1
+    return {"count": len(found), "by_pattern": by_pattern, "by_characters": dict(sorted(by_characters.items()))}
 
 
 def _connectivity_info(path: Path) -> dict[str, Any] | None:

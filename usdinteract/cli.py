@@ -152,6 +152,9 @@ def _print_patches_info(data: dict) -> None:
     pat = data.get("patches")
     if pat:
         click.echo(f"patches: {pat['count']} from {len(pat['by_pattern'])} patterns")
+        by_chars = pat.get("by_characters", {})
+        if by_chars:
+            click.echo("  by characters: " + ", ".join(f"{n} of {k}" for k, n in by_chars.items()))
         for name, n in pat["by_pattern"].items():
             click.echo(f"  {name:<32} {n}")
     con = data.get("connectivity")

@@ -14,6 +14,14 @@ Format::
     name = "jab_hit"
     sequence = [[1, "jab"], [2, "hit_head"]]     # or ["1:jab", "2:hit_head"]
     top_k = 2                                     # any default may be overridden here
+
+    [[pattern]]
+    name = "two_on_one"                           # characters 1..4: every one from 1 to the highest acts
+    sequence = [[1, "jab"], [3, "hit_head"], [2, "straight"], [3, "hit_head"]]
+
+The ranges place character 2 relative to character 1; in a pattern of three
+or four characters every other character gets the same ranges around its own
+launch centre (patches.search).
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from pathlib import Path
 from ..errors import AnnotationError
 
 MAX_ENTRIES = 10
+MAX_CHARACTERS = 4
 WEIGHT_TERMS = ("contact", "distance", "orientation", "timing")
 RANGE_KEYS = ("r", "theta1", "theta2", "delay")
 DEFAULT_RANGES = {
@@ -57,6 +66,11 @@ class Pattern:
     weights: dict[str, float] = field(default_factory=lambda: dict.fromkeys(WEIGHT_TERMS, 1.0))
     source: str = ""
     line: int | None = None
+
+    @property
+    def characters(self) -> tuple[int, ...]:
+        """The pattern's characters, 1..N."""
+        return tuple(range(1, max(c for c, _ in self.entries) + 1))
 
     def labels_of(self, char: int) -> list[str]:
         return [label for c, label in self.entries if c == char]
@@ -208,14 +222,19 @@ def read_patterns(path: str | Path, labels: set[str] | None = None) -> list[Patt
                 char, label = e
             else:
                 raise err(f"entry {n + 1} {e!r} must be [character, \"action\"] or \"character:action\"", n=n)
-            if char not in (1, 2):
-                raise err(f"entry {n + 1}: character must be 1 or 2, got {char}", n=n)
+            if not 1 <= char <= MAX_CHARACTERS:
+                raise err(f"entry {n + 1}: character must be 1 to {MAX_CHARACTERS}, got {char}", n=n)
             if labels is not None and label not in labels:
                 raise err(f"entry {n + 1}: unknown action {label!r}; the library has: {', '.join(sorted(labels))}", n=n)
             entries.append((char, label))
         chars = {c for c, _ in entries}
-        if chars != {1, 2}:
-            raise err(f"only character {chars.pop()} acts; a pattern needs both characters 1 and 2")
+        if len(chars) == 1:
+            raise err(f"only character {chars.pop()} acts; a pattern needs characters 1 and 2 at least")
+        missing = sorted(set(range(1, max(chars) + 1)) - chars)
+        if missing:
+            n = next(k for k, (c, _) in enumerate(entries) if c > missing[0])
+            raise err(f"entry {n + 1}: character {entries[n][0]} but character {missing[0]} has no entry; "
+                      f"the characters of a pattern are 1 to {max(chars)}, each with an entry", n=n)
         extra = set(table) - {"name", "sequence", "top_k", "weights", "r_absolute", *RANGE_KEYS}
         if extra:
             raise err(f"unknown key(s) {', '.join(sorted(extra))}")

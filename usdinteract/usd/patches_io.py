@@ -1,8 +1,9 @@
 """The library's patches layers and standalone patch export.
 
 ``LIB_patches.usda`` (small, readable) holds ``/Library/Patches`` with one
-``UsdInteractInteractionPatch`` per patch and its two ``UsdInteractPatchActor``
-children; each actor also holds a playable character ``Character`` (SkelRoot)
+``UsdInteractInteractionPatch`` per patch and its two to four
+``UsdInteractPatchActor`` children (a third or fourth actor holds its own
+r/theta1/theta2/delay relative to character 1); each actor also holds a playable character ``Character`` (SkelRoot)
 whose ``Skel`` (Skeleton) is bound to the ``Anim`` (SkelAnimation) baked by
 :func:`bake_patch`, with a skinned ``Body`` (a reference to the library's
 shared body of that skeleton, /Library/Bodies) in the palette colour of its
@@ -33,6 +34,7 @@ from ..atomic import atomic_dir_outputs
 from ..errors import SchemaError, UsdInteractError
 from ..patches.bake import bake_patch
 from ..patches.patch import InteractionPatch, PatchActor
+from ..patches.patterns import MAX_CHARACTERS
 from . import names as N
 from . import schema as S
 from .bodies import BODY, author_character_body, author_extents_hint, shared_body_paths
@@ -102,6 +104,9 @@ def _author_patch(layer: Sdf.Layer, path: str, patch: InteractionPatch, unit_pat
         apath = f"{path}/{N.actor_name(actor.char)}"
         a = define_prim(layer, apath, S.PATCH_ACTOR)
         attr(a, N.CHARACTER_ID, VT.Int, int(actor.char))
+        if actor.initial is not None:
+            for name, value in zip((N.R, N.THETA1, N.THETA2, N.DELAY), actor.initial, strict=True):
+                attr(a, name, VT.Float, float(value))
         # A relationship cannot list a target twice (a character may jab twice): the rel holds each
         # unit once, in first-use order, and unitOrder indexes it per played unit.
         distinct = list(dict.fromkeys(unit_paths[actor.char]))
@@ -128,6 +133,11 @@ def _author_character(layer: Sdf.Layer, actor_path: str, clip, bodies: dict[byte
     author_animation(layer, f"{skel}/{N.ANIM}", clip)
     author_character_body(layer, f"{actor_path}/{N.CHARACTER}", clip.skeleton, clip.rotations, clip.translations,
                           bodies, material)
+
+
+def actor_colours(patches: Sequence[InteractionPatch]) -> int:
+    """Palette colours the actors need: one per character of the largest patch (two at least)."""
+    return max([len(N.ACTOR_CHARACTERS), *(p.characters for p in patches)])
 
 
 def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatch],
@@ -157,7 +167,7 @@ def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatc
         define_prim(top, N.LIBRARY, "Scope")
         define_prim(top, N.PATCHES, "Scope")
         # the same materials as the motion layer's, so the layer stands on its own
-        looks = author_palette(anim, LIBRARY_LOOKS, len(N.ACTOR_CHARACTERS))
+        looks = author_palette(anim, LIBRARY_LOOKS, actor_colours(patches))
         for patch, pname, off, clips in zip(patches, prim_names, offsets, baked, strict=True):
             path = f"{N.PATCHES}/{pname}"
             try:
@@ -168,7 +178,7 @@ def build_patch_layers(library: MotionLibrary, patches: Sequence[InteractionPatc
             _author_patch(top, path, patch, upaths, pose_paths, off)
             for actor, clip in zip(patch.actors, clips, strict=True):
                 _author_character(anim, f"{path}/{N.actor_name(actor.char)}", clip, bodies or {},
-                                  looks[N.ACTOR_CHARACTERS.index(actor.char)])
+                                  looks[actor.char - 1])
     return top, anim
 
 
@@ -235,8 +245,24 @@ def _read_actor(stage: Usd.Stage, prim: Usd.Prim, where: str) -> PatchActor:
         names = _target_names(stage, prim, rel_name, S.STANDARD_POSE, where)
         return names[0] if names else str(_get(prim, fallback, where, required=False, default=""))
 
+    initial = None
+    if char > 2:
+        initial = tuple(float(_get(prim, name, where)) for name in (N.R, N.THETA1, N.THETA2, N.DELAY))
     return PatchActor(char=char, units=units, start_times=times, start_pose=pose(N.START_POSE, N.START_POSE_NAME),
-                      end_pose=pose(N.END_POSE, N.END_POSE_NAME))
+                      end_pose=pose(N.END_POSE, N.END_POSE_NAME), initial=initial)
+
+
+def actor_prims(prim: Usd.Prim, where: str) -> list[Usd.Prim]:
+    """The PatchActor children Actor1..ActorN of an InteractionPatch prim (N from 2 to MAX_CHARACTERS)."""
+    out = []
+    for c in range(1, MAX_CHARACTERS + 1):
+        child = prim.GetChild(N.actor_name(c))
+        if not child:
+            if c in N.ACTOR_CHARACTERS:
+                raise SchemaError(f"missing PatchActor '{N.actor_name(c)}'", where=where, prim=str(prim.GetPath()))
+            break
+        out.append(child)
+    return out
 
 
 def read_patch_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> InteractionPatch:
@@ -248,12 +274,7 @@ def read_patch_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> Interaction
         if not c.strip().isdigit() or not label:
             raise SchemaError(f"bad pattern entry {e!r} (expected 'char:label')", where=where, prim=path)
         entries.append((int(c), label))
-    actors = []
-    for c in N.ACTOR_CHARACTERS:
-        child = prim.GetChild(N.actor_name(c))
-        if not child:
-            raise SchemaError(f"missing PatchActor '{N.actor_name(c)}'", where=where, prim=path)
-        actors.append(_read_actor(stage, child, where))
+    actors = [_read_actor(stage, child, where) for child in actor_prims(prim, where)]
     terms = [str(t) for t in _get(prim, N.SCORE_TERMS, where)]
     values = [float(v) for v in _get(prim, N.SCORE_VALUES, where)]
     if len(terms) != len(values):
@@ -262,7 +283,7 @@ def read_patch_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> Interaction
         name=object_name(prim),
         pattern=str(_get(prim, N.PATTERN_NAME, where)),
         entries=entries,
-        actors=(actors[0], actors[1]),
+        actors=tuple(actors),
         r=float(_get(prim, N.R, where)),
         theta1=float(_get(prim, N.THETA1, where)),
         theta2=float(_get(prim, N.THETA2, where)),
@@ -352,9 +373,9 @@ def _copy_unit(src: Usd.Prim, layer: Sdf.Layer, path: str, start: int, anim: str
 
 
 def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path:
-    """A standalone two-character stage of patch ``name``, in the patch frame at the origin.
+    """A standalone stage of patch ``name`` (all its characters), in the patch frame at the origin.
 
-    Holds the InteractionPatch with its PatchActors, both characters (SkelRoot >
+    Holds the InteractionPatch with its PatchActors, every character (SkelRoot >
     Skeleton bound to the baked SkelAnimation), and copies of the used action
     units re-expressed in patch frames on each character's animation (and
     their standard poses), so it is self-contained and passes ``check``.
@@ -401,7 +422,7 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
             names = unique_names([u.GetName() for u, _ in actor_units[actor.char]])
             unit_paths[actor.char] = [f"{ppath}/{N.actor_name(actor.char)}/{N.UNITS_SCOPE}/{n}" for n in names]
         _author_patch(layer, ppath, patch, unit_paths, pose_paths, offset=None)
-        looks = author_palette(layer, looks_scope, len(N.ACTOR_CHARACTERS))
+        looks = author_palette(layer, looks_scope, actor_colours([patch]))
         define_prim(layer, poses_scope, "Scope")
         for n in pose_names:
             sp = pose_prims[n]
@@ -424,7 +445,7 @@ def export_patch(root_path: str | Path, name: str, out_path: str | Path) -> Path
                 body = f"{apath}/{N.CHARACTER}/{BODY}"
                 _copy_prim(body_src, layer, body)
                 rel(layer.GetPrimAtPath(body), "skel:skeleton", [skel])
-                bind_material(layer.GetPrimAtPath(body), looks[N.ACTOR_CHARACTERS.index(actor.char)])
+                bind_material(layer.GetPrimAtPath(body), looks[actor.char - 1])
             hint = char_src.GetAttribute("extentsHint")
             if hint and hint.HasAuthoredValue():
                 author_extents_hint(layer.GetPrimAtPath(f"{apath}/{N.CHARACTER}"), np.array(hint.Get()))

@@ -255,7 +255,12 @@ def patch_errors(stage: Usd.Stage) -> list[V.ValidationError]:
             continue
         path = patch.GetPath()
         played: dict[int, list[tuple[str, float]]] = {}
-        for c in N.ACTOR_CHARACTERS:
+        entries = list(patch.GetAttribute(N.PATTERN).Get() or [])
+        # two actors at least; as many as the pattern names or the patch holds (Actor3, Actor4)
+        named = [int(c) for c, _, _ in (str(e).partition(":") for e in entries) if c.strip().isdigit()]
+        held = [c for c in range(1, 5) if patch.GetChild(N.actor_name(c))]
+        n_actors = max([len(N.ACTOR_CHARACTERS), *named, *held])
+        for c in range(1, n_actors + 1):
             actor = patch.GetChild(N.actor_name(c))
             if not actor or actor.GetTypeName() != S.PATCH_ACTOR:
                 out.append(_err("MissingActor", stage, path, f"no {S.PATCH_ACTOR} child '{N.actor_name(c)}'"))
@@ -263,14 +268,19 @@ def patch_errors(stage: Usd.Stage) -> list[V.ValidationError]:
             cid = actor.GetAttribute(N.CHARACTER_ID).Get()
             if cid != c:
                 out.append(_err("BadCharacterId", stage, actor.GetPath(), f"characterId is {cid}, expected {c}"))
+            if c > 2:
+                missing = [n for n in (N.R, N.THETA1, N.THETA2, N.DELAY)
+                           if not (actor.GetAttribute(n) and actor.GetAttribute(n).HasAuthoredValue())]
+                if missing:
+                    out.append(_err("MissingPlacement", stage, actor.GetPath(), f"actor {c} has no "
+                                    f"{', '.join(missing)} (its placement relative to character 1)"))
             errs, played[c] = actor_errors(stage, actor)
             out.extend(errs)
-        entries = list(patch.GetAttribute(N.PATTERN).Get() or [])
         if not entries:
             out.append(_err("MissingPattern", stage, path, "pattern has no entries"))
-        if len(played) < 2 or not all(played.values()):
+        if len(played) < n_actors or not all(played.values()):
             continue
-        count = {1: 0, 2: 0}
+        count = dict.fromkeys(played, 0)
         prev = None
         for e in entries:
             c_s, _, label = str(e).partition(":")
@@ -286,8 +296,8 @@ def patch_errors(stage: Usd.Stage) -> list[V.ValidationError]:
                 out.append(_err("PatternOrder", stage, path, f"entry {e!r} starts at {t:g} s, before "
                                 f"{prev[0]!r} at {prev[1]:g} s"))
             prev = (e, t)
-        for c in (1, 2):
-            if c in count and count[c] != len(played[c]):
+        for c in played:
+            if count[c] != len(played[c]):
                 out.append(_err("PatternMismatch", stage, path, f"character {c} plays {len(played[c])} units, "
                                 f"the pattern names {count[c]}"))
     return out
