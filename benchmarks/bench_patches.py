@@ -40,7 +40,8 @@ from usdinteract.patches import generate as G
 from usdinteract.patches import search as S
 from usdinteract.patches.patterns import Pattern
 from usdinteract.patches.search import PathTrack
-from usdinteract.patches.tracks import P
+from usdinteract.patches.strikes import LAND_DISTANCE, is_hit
+from usdinteract.patches.tracks import BONE_POINTS, P
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILTIN_PATTERNS = ROOT / "examples" / "builtin" / "patterns.toml"
@@ -148,12 +149,21 @@ def naive_evaluate(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: fl
     order_ok = all(b >= a for a, b in zip(entry_t, entry_t[1:], strict=False))
 
     contact = timing = 0.0
+    lands = True
     for c, k, kr, label in pairs:
         att = paths[c].units[k]
         if att.effector < 0:
             continue
         t_key = min(max(starts[c][k] + max(att.key, 0), 0), total - 1)
         eff = pt(c, t_key, att.effector)
+        if kr >= 0 and is_hit(label):
+            # the blow must reach a bone of the struck region that is real in every unit of the defender's path
+            region = paths[3 - c].units[kr].region
+            near = math.inf
+            for b, (pa, pb) in enumerate(BONE_POINTS):
+                if all((u.head_bones if region == "head" else u.body_bones)[b] for u in paths[3 - c].units):
+                    near = min(near, _closest_segments(eff, eff, pt(3 - c, t_key, int(pa)), pt(3 - c, t_key, int(pb))))
+            lands = lands and near <= LAND_DISTANCE
         dd = min(float(np.linalg.norm(eff - pt(3 - c, t_key, P[n])))
                  for n in S.HIT_TARGET.get(label, S.BODY_TARGETS))
         if label in S.MISS_LABELS:
@@ -166,7 +176,8 @@ def naive_evaluate(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: fl
     costs = {"contact": contact, "distance": dist_cost / total, "orientation": orient_cost / total,
              "timing": timing}
     terms = {k: -pattern.weights[k] * v / S.SCALE[k] for k, v in costs.items()}
-    return {"valid": pen_free and order_ok, "order_ok": order_ok, "penetration_free": pen_free,
+    return {"valid": pen_free and order_ok and lands, "order_ok": order_ok, "penetration_free": pen_free,
+            "lands": lands,
             "terms": terms, "score": sum(terms.values())}
 
 

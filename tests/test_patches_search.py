@@ -68,6 +68,7 @@ def test_vectorized_equals_per_candidate_evaluator(lib):
             ref = bench.naive_evaluate(pat, p1, p2, library.fps, float(cand.r[i]), float(cand.theta1[i]),
                                        float(cand.theta2[i]), int(cand.delay[i]))
             assert ref["valid"] == bool(cand.valid[i])
+            assert ref["lands"] == bool(cand.lands[i])
             assert ref["order_ok"] == bool(cand.order_ok[i])
             assert ref["penetration_free"] == bool(cand.penetration_free[i])
             for k, v in ref["terms"].items():

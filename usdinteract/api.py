@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -257,13 +257,16 @@ def build_patches(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    say: Callable[[str], None] | None = None,
 ) -> list:
     """Find the best patches for every pattern and write the library's patches layer.
 
     The patterns file is fully validated against the library's labels before
-    any search starts; on any error the library is left untouched.
+    any search starts; on any error the library is left untouched. ``say``
+    gets one line per pattern that gave fewer patches than asked, and why.
     """
     from .patches import generate_patches, read_patterns
+    from .patches.strikes import pattern_shortfalls
     from .usd.library_io import read_library
     from .usd.patches_io import write_patches
 
@@ -271,6 +274,9 @@ def build_patches(
     library = read_library(library_path)
     pats = read_patterns(patterns, set(library.labels()))
     found = generate_patches(library, pats, top_k=top_k, workers=workers, scheduler=scheduler, progress=progress)
+    if say is not None:
+        for line in pattern_shortfalls(pats, found, top_k):
+            say(line)
     if not found:
         raise UsdInteractError("no pattern produced a patch (all candidates broke a hard constraint)", where=patterns)
     write_patches(library_path, library, found)

@@ -239,7 +239,8 @@ def patches_build(library_file: Path, patterns: Path, top_k, workers, scheduler)
     """Search every pattern and write the library's patches layer (replacing only that layer)."""
     if workers and scheduler:
         raise click.UsageError("--workers and --scheduler are exclusive")
-    found = api.build_patches(library_file, patterns, top_k=top_k, workers=workers, scheduler=scheduler)
+    found = api.build_patches(library_file, patterns, top_k=top_k, workers=workers, scheduler=scheduler,
+                              say=click.echo)
     n_pat = len({p.pattern for p in found})
     click.echo(f"wrote {len(found)} patches for {n_pat} patterns into {library_file}")
 

@@ -18,7 +18,8 @@ from ..ground import TORSO_RADIUS, rotate_xz, segment_distance, wrap_angle
 from .patch import InteractionPatch, PatchActor
 from .patterns import Pattern
 from .schedule import frame_index, schedule
-from .tracks import P, UnitTrack
+from .strikes import LAND_DISTANCE, is_hit, point_segment_distance
+from .tracks import BONE_POINTS, P, UnitTrack
 
 DISTANCE_BAND = (0.55, 1.9)  # m; root distance that still reads as an interaction
 MISS_BAND = (0.15, 0.40)     # m; an avoided strike passes this close to the target
@@ -155,6 +156,9 @@ class Candidates:
     terms: dict[str, np.ndarray]
     score: np.ndarray
     unit_starts: dict[int, np.ndarray]   # (N, m) global start frame of each unit, per character
+    # (N,) the largest distance (m) of a hit's blow to the struck region's bones (0: no hit to land)
+    land_distance: np.ndarray | None = None
+    lands: np.ndarray | None = None       # (N,) every hit lands within LAND_DISTANCE (a hard constraint)
 
 
 def _receive_map(pattern: Pattern, paths: dict[int, PathTrack]) -> dict:
@@ -273,6 +277,7 @@ def evaluate_pair(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: flo
     kinds = {c: [u.kind for u in paths[c].units] for c in (1, 2)}
     contact = np.zeros((D, G))
     timing = np.zeros((D, 1))
+    land = np.zeros((D, G))
     for pr in _pairings(pattern, kinds):
         att = paths[pr.attacker].units[pr.attack_unit]
         if att.effector < 0:
@@ -287,6 +292,8 @@ def evaluate_pair(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: flo
             eff = place_b([att.effector])[rows, :, t_key]                         # (D, G, 1, 3)
             tgt = a[rows, t_key][:, targets][:, None]                             # (D, 1, k, 3)
         dd = np.min(np.linalg.norm(eff - tgt, axis=-1), axis=-1)                  # (D, G)
+        if pr.reaction_unit >= 0 and is_hit(pr.reaction_label):
+            land = np.maximum(land, _bone_distance(pr, paths, eff, a, place_b, rows, t_key))
         if pr.reaction_label in MISS_LABELS:
             contact += np.maximum(0, MISS_BAND[0] - dd) + np.maximum(0, dd - MISS_BAND[1])
         else:
@@ -314,7 +321,8 @@ def evaluate_pair(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: flo
              "timing": np.broadcast_to(timing, (D, G))}
     terms = {k: -w[k] * v / SCALE[k] for k, v in costs.items()}
     score = sum(terms.values())
-    valid = pen_free & order_ok[:, None]
+    lands = land <= LAND_DISTANCE
+    valid = pen_free & order_ok[:, None] & lands
     dd_, gg = np.meshgrid(delays, np.arange(G), indexing="ij")
     flat = lambda v: np.ascontiguousarray(np.broadcast_to(v, (D, G))).ravel()  # noqa: E731
     return Candidates(
@@ -322,7 +330,30 @@ def evaluate_pair(pattern: Pattern, path1: PathTrack, path2: PathTrack, fps: flo
         valid=flat(valid), order_ok=flat(order_ok[:, None]), penetration_free=flat(pen_free),
         terms={k: flat(v) for k, v in terms.items()}, score=flat(score),
         unit_starts={c: np.repeat(starts_g[c], G, axis=0) for c in (1, 2)},
+        land_distance=flat(land), lands=flat(lands),
     )
+
+
+def _bone_distance(pr: _Pairing, paths: dict[int, PathTrack], eff: np.ndarray, a: np.ndarray, place_b,
+                   rows: np.ndarray, t_key: np.ndarray) -> np.ndarray:
+    """(D, G) distance of the attacking joint ``eff`` at the key frame to the struck region's bones.
+
+    Only bones real in every unit of the defender's path count, so this is never
+    below the distance to the skeleton's own bones of that region (the stage measure).
+    """
+    dfd = 3 - pr.attacker
+    region = paths[dfd].units[pr.reaction_unit].region
+    mask = np.logical_and.reduce([u.head_bones if region == "head" else u.body_bones for u in paths[dfd].units])
+    bones = BONE_POINTS[mask]
+    if len(bones) == 0:
+        return np.full(eff.shape[:2] if pr.attacker == 2 else (len(rows), 1), np.inf)
+    ends = [int(i) for i in bones.ravel()]
+    if pr.attacker == 1:
+        seg = place_b(ends)[rows, :, t_key]                                       # (D, G, 2B, 3)
+    else:
+        seg = a[rows, t_key][:, ends][:, None]                                    # (D, 1, 2B, 3)
+    seg = seg.reshape(*seg.shape[:-2], len(bones), 2, 3)
+    return np.min(point_segment_distance(eff, seg[..., 0, :], seg[..., 1, :]), axis=-1)
 
 
 def _config(p1: np.ndarray, h1: float, p2: np.ndarray, h2: float) -> np.ndarray:
@@ -350,7 +381,7 @@ def search_pattern(pattern: Pattern, tracks: dict[str, UnitTrack], fps: float,
         grid = pattern_grid(pattern, p1, p2, fps)
         coarse = evaluate_pair(pattern, p1, p2, fps, grid)
         batches = [coarse]
-        for i in _best(coarse, REFINE_SEEDS):
+        for i in _refine_seeds(coarse, REFINE_SEEDS):
             batches.append(evaluate_pair(pattern, p1, p2, fps, _local_grid(coarse, i, grid)))
         for cand in batches:
             for i in _best(cand, KEEP_PER_PAIR):
@@ -372,6 +403,16 @@ def search_pattern(pattern: Pattern, tracks: dict[str, UnitTrack], fps: float,
 def _best(cand: Candidates, n: int) -> np.ndarray:
     idx = np.nonzero(cand.valid)[0]
     return idx[np.argsort(-cand.score[idx], kind="stable")[:n]]
+
+
+def _refine_seeds(cand: Candidates, n: int) -> np.ndarray:
+    """The best valid candidates, then those whose only fault is a blow that misses, nearest first."""
+    best = _best(cand, n)
+    if len(best) >= n or cand.land_distance is None:
+        return best
+    near = np.nonzero(cand.penetration_free & cand.order_ok & ~cand.lands)[0]
+    near = near[np.argsort(cand.land_distance[near], kind="stable")[: n - len(best)]]
+    return np.concatenate([best, near])
 
 
 def _step(axis: np.ndarray, default: float) -> float:
