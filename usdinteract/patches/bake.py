@@ -31,8 +31,8 @@ def retime(clip: MotionClip, idx: np.ndarray) -> MotionClip:
                       clip.source, dict(clip.meta))
 
 
-def bake_patch(library: MotionLibrary, patch: InteractionPatch, blend_frames: int = 6) -> tuple[MotionClip, MotionClip]:
-    """Both actors' motion over the whole patch (frames 0..duration*fps), in the patch frame."""
+def bake_patch(library: MotionLibrary, patch: InteractionPatch, blend_frames: int = 6) -> tuple[MotionClip, ...]:
+    """Every actor's motion over the whole patch (frames 0..duration*fps), in the patch frame."""
     fps = library.fps
     total = int(round(patch.duration * fps)) + 1
     out = []
@@ -44,4 +44,4 @@ def bake_patch(library: MotionLibrary, patch: InteractionPatch, blend_frames: in
         frames = np.array([u.num_frames for u in units])
         seg = np.asarray(clip.meta["segment_starts"], dtype=np.int64)
         out.append(retime(clip, frame_index(starts, seg, frames, total)))
-    return out[0], out[1]
+    return tuple(out)

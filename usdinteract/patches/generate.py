@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from ..actions.library import MotionLibrary
 from ..errors import UsdInteractError, require_memory
+from .group_search import BEAM, GROUP_COUNTS, GROUP_PATHS
 from .patch import InteractionPatch
 from .patterns import Pattern
 from .search import MAX_PATHS, search_pattern
@@ -113,11 +114,19 @@ def cost_estimate(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
     for t in tracks.values():
         by_label.setdefault(t.label, []).append(t.frames)
     pairs, frames = 1.0, 1.0
-    for c in (1, 2):
+    group = len(pattern.characters) > 2
+    for c in pattern.characters:
         counts = [by_label.get(lab, [1]) for lab in pattern.labels_of(c)]
-        pairs *= min(MAX_PATHS, math.prod(len(n) for n in counts))
+        pairs *= min(GROUP_PATHS if group else MAX_PATHS, math.prod(len(n) for n in counts))
         frames = max(frames, sum(sum(n) / len(n) for n in counts))
-    return pairs * math.prod(n for _lo, _hi, n in pattern.ranges.values()) * frames
+    return pairs * _grid_size(pattern) * frames
+
+
+def _grid_size(pattern: Pattern) -> int:
+    """Initial conditions evaluated at once: the pattern's grid, or a beam step of a 3-4 character search."""
+    if len(pattern.characters) > 2:
+        return BEAM * math.prod(min(n, GROUP_COUNTS[k]) for k, (_lo, _hi, n) in pattern.ranges.items())
+    return math.prod(n for _lo, _hi, n in pattern.ranges.values())
 
 
 SEARCH_BYTES_PER_SAMPLE = 256
@@ -129,9 +138,8 @@ def search_memory(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
     by_label: dict[str, list[int]] = {}
     for t in tracks.values():
         by_label.setdefault(t.label, []).append(t.frames)
-    frames = max(sum(max(by_label.get(lab, [1])) for lab in pattern.labels_of(c)) for c in (1, 2))
-    grid = math.prod(n for _lo, _hi, n in pattern.ranges.values())
-    return float(grid) * frames * SEARCH_BYTES_PER_SAMPLE
+    frames = max(sum(max(by_label.get(lab, [1])) for lab in pattern.labels_of(c)) for c in pattern.characters)
+    return float(_grid_size(pattern)) * frames * SEARCH_BYTES_PER_SAMPLE
 
 
 def check_search_memory(patterns: Sequence[Pattern], tracks: dict[str, UnitTrack], n_workers: int = 1) -> None:

@@ -79,11 +79,12 @@ class InteractionPatch:
         if char == 1:
             return (0.0, 0.0, 0.0)
         r, theta1, theta2, _ = self.initial(char)
-        return placement_of(r, theta1, theta2)
+        x, z, h = placement_of(r, theta1, theta2)
+        return (float(x), float(z), float(h))
 
 
-def placement_of(r: float, theta1: float, theta2: float) -> tuple[float, float, float]:
-    """(x, z, heading) of a character at (r, theta1, theta2) from character 1 at the origin facing +Z."""
+def placement_of(r, theta1, theta2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, z, heading) of a character at (r, theta1, theta2) from character 1 at the origin facing +Z; broadcasts."""
     x, z = r * np.sin(theta1), r * np.cos(theta1)
     h = np.pi - np.mod(np.pi - (theta1 + np.pi - theta2), 2 * np.pi)
-    return (float(x), float(z), float(h))
+    return x, z, h

@@ -1,7 +1,8 @@
 """Search-tree expansion and vectorized evaluation of candidate interactions for one pattern.
 
 For each character the action graph is expanded into the unit paths whose
-labels follow its entries; candidates are the product of both characters'
+labels follow its entries (patterns of three or four characters:
+:mod:`usdinteract.patches.group_search`); candidates are the product of both characters'
 paths with a grid of initial conditions (r, theta1, theta2, delay) centred on
 the launch parameters. All candidates of a path pair are evaluated at once by
 broadcasting over (delay, placement, frame): no per-frame Python loop.
@@ -372,7 +373,15 @@ def _is_duplicate(c: tuple, kept: list[tuple]) -> bool:
 
 def search_pattern(pattern: Pattern, tracks: dict[str, UnitTrack], fps: float,
                    top_k: int | None = None) -> list[InteractionPatch]:
-    """The best ``top_k`` distinct patches for one pattern (fewer when few candidates survive)."""
+    """The best ``top_k`` distinct patches for one pattern (fewer when few candidates survive).
+
+    Patterns of three or four characters go to
+    :func:`usdinteract.patches.group_search.search_group_pattern`.
+    """
+    if len(pattern.characters) > 2:
+        from .group_search import search_group_pattern  # it builds on this module's paths and terms
+
+        return search_group_pattern(pattern, tracks, fps, top_k)
     k = top_k or pattern.top_k
     paths1 = enumerate_paths(pattern.labels_of(1), tracks)
     paths2 = enumerate_paths(pattern.labels_of(2), tracks)
