@@ -110,6 +110,7 @@ ENTRY_SOURCE = "source"
 ENTRY_TARGET = "target"
 ENTRY_CASE = "case"
 CHARACTER_MAP = "characterMap"
+CHARACTER_MAP_34 = "characterMap34"  # B's characters 3 and 4 (authored only when a patch has more than two)
 TIME_OFFSET = "timeOffset"
 PLACEMENT = "placement"
 R_TOLERANCE = "rTolerance"
