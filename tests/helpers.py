@@ -333,11 +333,12 @@ def assert_every_character_animated(m: StageMotion) -> None:
 
 
 def assert_valid_stage(path: str | Path, warnings: bool = True) -> list:
-    """``api.check`` finds no errors (nor any issue at all with ``warnings=False``); returns the issues."""
+    """``api.check`` finds no errors (nor any warning with ``warnings=False``; info lines only report
+    measures, such as the share of hits that land); returns the issues."""
     from usdinteract import api
 
     issues = api.check(path)
-    bad = [i for i in issues if i.is_error or not warnings]
+    bad = [i for i in issues if i.is_error or (not warnings and i.severity != "info")]
     assert not bad, api.format_issues(issues)
     return issues
 

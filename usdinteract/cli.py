@@ -216,7 +216,8 @@ def check_cmd(file: Path) -> None:
     errors = [i for i in issues if i.is_error]
     if issues:
         click.echo(api.format_issues(issues))
-    click.echo(f"{file}: {len(errors)} errors, {len(issues) - len(errors)} warnings")
+    warnings = [i for i in issues if i.severity == "warning"]
+    click.echo(f"{file}: {len(errors)} errors, {len(warnings)} warnings")
     if errors:
         sys.exit(1)
 
@@ -327,14 +328,25 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
               help="Instanceable characters: one instanced prototype in Hydra viewers (usdview), lighter for big "
                    "crowds, but Blender shows one static figure. Default: every character its own SkelRoot, played "
                    "by every UsdSkel consumer.")
+@click.option("--tile", type=float, default=None, metavar="SIZE",
+              help="Battle scale: an arena at least two tiles across is composed as SIZE m tiles separated by "
+                   "empty lanes, each tile's animation in its own layer (default 40).")
+@click.option("--workers", type=int, default=None,
+              help="Local processes composing and writing the tiles (default: all cores; 1 runs in this process).")
+@click.option("--scheduler", default=None, metavar="ADDR",
+              help="Dask distributed scheduler (tcp://host:port) composing and writing the tiles.")
 @_user_errors
 def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, prefer, hero, arena, weights,
-                baked, arrivals, departures, switching, eliminate, remove_after, density, instanceable) -> None:
+                baked, arrivals, departures, switching, eliminate, remove_after, density, instanceable, tile, workers,
+                scheduler) -> None:
     """Compose a crowd of interacting characters and write it as a layered USD scene."""
+    if workers is not None and scheduler is not None:
+        raise click.UsageError("--workers and --scheduler are exclusive")
     res = api.compose(library_file, output, characters=characters, seconds=seconds, seed=seed, prefer=list(prefer),
                       hero=hero, arena=_arena_option(arena), weights=_weights_option(weights), reuse=not baked,
                       instanceable=instanceable, arrivals=arrivals, departures=departures, switching=switching,
-                      eliminate=eliminate, remove_after=remove_after, density=density)
+                      eliminate=eliminate, remove_after=remove_after, density=density, tile=tile, workers=workers,
+                      scheduler=scheduler)
     r, sc = res.report, res.scene
     joins: dict[str, int] = {}
     for e in sc.events:

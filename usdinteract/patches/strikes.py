@@ -115,6 +115,36 @@ def bone_distance(point: np.ndarray, positions: np.ndarray, bones: np.ndarray) -
     return np.min(point_segment_distance(np.asarray(point)[..., None, :], a, b), axis=-1)
 
 
+def hit_pairings(entries, kinds: dict[int, list[str]]) -> list[tuple[int, int, int, int, str]]:
+    """(attacker, attack index, defender, reaction index, label) of every attack answered by a hit reaction.
+
+    As the search pairs them: an attack with the next reaction of another
+    character, not taken by an earlier attack, before the attacker attacks
+    again; indices count each character's own entries. ``kinds`` lists each
+    character's unit kinds in play order.
+    """
+    count: dict[int, int] = {}
+    occ = []
+    for c, _label in entries:
+        occ.append((c, count.get(c, 0)))
+        count[c] = count.get(c, 0) + 1
+    used, out = set(), []
+    for i, (c, k) in enumerate(occ):
+        if kinds.get(c, [])[k:k + 1] != ["attack"]:
+            continue
+        for j in range(i + 1, len(occ)):
+            c2, k2 = occ[j]
+            kind2 = kinds.get(c2, [])[k2:k2 + 1]
+            if c2 != c and kind2 == ["reaction"] and (c2, k2) not in used:
+                used.add((c2, k2))
+                if is_hit(entries[j][1]):
+                    out.append((c, k, c2, k2, entries[j][1]))
+                break
+            if c2 == c and kind2 == ["attack"]:
+                break
+    return out
+
+
 def pattern_shortfalls(patterns, found, top_k: int | None = None) -> list[str]:
     """One line per pattern that gave fewer patches than asked, saying why (hits that cannot land or not)."""
     got: dict[str, int] = {}

@@ -829,3 +829,33 @@ def scene_errors(stage: Usd.Stage) -> list[V.ValidationError]:
 
 _PROJECT = (*_PROJECT, (SCENE, "Scene stage: characters are bound SkelRoots; events' patch and characters resolve "
                         "and their times agree with the animation.", scene_errors))
+
+
+# --- hits that land (usdinteract.usd.strikes) ----------------------------------
+STRIKES = PREFIX + "HitsLand"
+
+
+def strike_errors(stage: Usd.Stage) -> list[V.ValidationError]:
+    """Info: the share of hit reactions whose blow lands within 0.15 m of the struck bones; a warning below 97 %."""
+    from ..patches.strikes import LAND_DISTANCE, LAND_SHARE
+    from .strikes import landing_share, patch_strikes, scene_strikes
+
+    scene = bool(stage.GetPrimAtPath(N.CHARACTERS))
+    strikes = scene_strikes(stage) if scene else patch_strikes(stage)
+    share = landing_share(strikes)
+    if share is None:
+        return []
+    what = "scene's" if scene else "patches'"
+    msg = (f"{sum(s.lands for s in strikes)} of the {what} {len(strikes)} hits ({100 * share:.1f} %) land within "
+           f"{LAND_DISTANCE:g} m of the struck bones")
+    if share >= LAND_SHARE:
+        return [V.ValidationError("HitsLand", V.ValidationErrorType.Info, [V.ValidationErrorSite(stage, Sdf.Path("/"))],
+                                  msg)]
+    worst = sorted((s for s in strikes if not s.lands), key=lambda s: -s.distance)[:3]
+    told = "; ".join(f"{s.where} ({s.attack} -> {s.reaction}) {s.distance:.2f} m" for s in worst)
+    return [_warn("HitsMiss", stage, "/", f"{msg}, below {100 * LAND_SHARE:g} %: the partner reacts to blows that "
+                  f"do not reach; worst: {told}")]
+
+
+_PROJECT = (*_PROJECT, (STRIKES, "Hit reactions play where the blow reaches: the share of hits within 0.15 m of "
+                        "the struck bone at the attack's key frame (warns below 97 %).", strike_errors))
