@@ -154,15 +154,31 @@ def info(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     stage = open_stage(path)
     if stage.GetPrimAtPath(CHARACTERS):
-        return scene_info(stage, path)
+        return {**scene_info(stage, path), "hits": _hits_info(stage)}
     library = read_library(path)
     data = library_info(library)
     findings = _library_findings(library)
     if findings:
         data["warnings"] = findings
     data["patches"] = _patches_info(path)
+    data["hits"] = _hits_info(stage) if data["patches"] else None
     data["connectivity"] = _connectivity_info(path)
     return data
+
+
+def _hits_info(stage) -> dict[str, Any] | None:
+    """Hit reactions and the share whose blow lands within LAND_DISTANCE of the struck bones (None: no hits)."""
+    from .patches.strikes import LAND_DISTANCE
+    from .usd.names import CHARACTERS
+    from .usd.strikes import landing_share, patch_strikes, scene_strikes
+
+    strikes = scene_strikes(stage) if stage.GetPrimAtPath(CHARACTERS) else patch_strikes(stage)
+    if not strikes:
+        return None
+    worst = max(strikes, key=lambda s: s.distance)
+    return {"count": len(strikes), "landing": sum(s.lands for s in strikes), "share": landing_share(strikes),
+            "within_m": LAND_DISTANCE, "worst": {"where": worst.where, "attack": worst.attack,
+                                                 "reaction": worst.reaction, "distance_m": worst.distance}}
 
 
 def _patches_info(path: Path) -> dict[str, Any] | None:

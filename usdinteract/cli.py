@@ -170,12 +170,21 @@ def _print_patches_info(data: dict) -> None:
                    f" ({con['scc_count']} components)")
 
 
+def _print_hits_info(data: dict) -> None:
+    hits = data.get("hits")
+    if hits:
+        w = hits["worst"]
+        click.echo(f"hits that land: {hits['landing']} of {hits['count']} ({100 * hits['share']:.1f} %) within "
+                   f"{hits['within_m']:g} m of the struck bones; farthest {w['distance_m']:.2f} m ({w['where']})")
+
+
 def _print_scene_info(data: dict) -> None:
     click.echo(f"scene {data['file']}  ({data['fps']:g} fps, frames {data['start']:g}..{data['end']:g})")
     click.echo(f"characters: {data['characters']}")
     joins = ", ".join(f"{k} {n}" for k, n in sorted(data["events_by_join"].items()))
     click.echo(f"events: {data['events']} ({joins}) using {data['patches_used']} patches")
     click.echo(f"character-time inside an interaction: {100 * data['interaction_share']:.1f} %")
+    _print_hits_info(data)
     for name, n in list(data["events_by_patch"].items())[:10]:
         click.echo(f"  {name:<32} {n}")
     opp = data["opponents_per_character"]
@@ -205,6 +214,7 @@ def info_cmd(file: Path, as_json: bool) -> None:
     else:
         _print_library_info(data)
         _print_patches_info(data)
+        _print_hits_info(data)
 
 
 @main.command("check")
