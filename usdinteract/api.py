@@ -267,7 +267,7 @@ def format_issues(issues: Sequence) -> str:
 
 def build_patches(
     library_path: str | Path,
-    patterns: str | Path,
+    patterns: str | Path | Sequence[str | Path],
     *,
     top_k: int | None = None,
     workers: int | None = None,
@@ -277,24 +277,26 @@ def build_patches(
 ) -> list:
     """Find the best patches for every pattern and write the library's patches layer.
 
-    The patterns file is fully validated against the library's labels before
-    any search starts; on any error the library is left untouched. ``say``
+    The patterns file (or files: their patterns together) is fully validated
+    against the library's labels before any search starts; on any error the library is left untouched. ``say``
     gets one line per pattern that gave fewer patches than asked, and why.
     """
-    from .patches import generate_patches, read_patterns
+    from .patches import generate_patches
+    from .patches.patterns import read_pattern_files
     from .patches.strikes import pattern_shortfalls
     from .usd.library_io import read_library
     from .usd.patches_io import write_patches
 
     library_path = Path(library_path)
     library = read_library(library_path)
-    pats = read_patterns(patterns, set(library.labels()))
+    pats = read_pattern_files(patterns, set(library.labels()))
     found = generate_patches(library, pats, top_k=top_k, workers=workers, scheduler=scheduler, progress=progress)
     if say is not None:
         for line in pattern_shortfalls(pats, found, top_k):
             say(line)
     if not found:
-        raise UsdInteractError("no pattern produced a patch (all candidates broke a hard constraint)", where=patterns)
+        raise UsdInteractError("no pattern produced a patch (all candidates broke a hard constraint)",
+                               where=patterns if isinstance(patterns, (str, Path)) else None)
     write_patches(library_path, library, found)
     return found
 
@@ -416,6 +418,9 @@ def compose(
     eliminate: float | None = None,
     remove_after: float | None = None,
     density: float | None = None,
+    tile: float | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
 ):
     """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
 
@@ -435,16 +440,26 @@ def compose(
     per-instance skeleton bindings) shows one static figure; by default
     every character is its own SkelRoot that every UsdSkel consumer plays. Returns the scene and the writer's
     report (layers, sizes reused against baked).
+
+    Battle scale (:mod:`usdinteract.compose.tiles`): an arena at least two
+    ``tile`` m across (None: 40 m) is composed as tiles separated by empty
+    lanes one interaction wide, each tile's animation in its own layer;
+    ``workers`` local processes (None: the machine's cores) or the Dask
+    ``scheduler`` compose and write the tiles, with the same bytes whichever
+    runs them. Hero mode composes one arena.
     """
     from .atomic import refuse_overwrite, stage_files
-    from .compose.composer import Composer, default_arena
+    from .compose.composer import default_arena
+    from .compose.executors import check_workers, dask_client
     from .compose.scoring import DEFAULT_WEIGHTS
+    from .compose.tiles import check_tile, compose_tiles, interaction_width, plan_tiles
     from .errors import require_memory
+    from .patches.tracks import library_tracks
     from .usd.connectivity_io import read_current_connectivity
     from .usd.library_io import read_library
     from .usd.patches_io import read_patches
     from .usd.scene_io import LAYER_KINDS as SCENE_LAYERS
-    from .usd.scene_io import scene_layer_path, write_scene
+    from .usd.scene_io import scene_layer_path, tile_layer_paths, write_scene
 
     library_path, output = Path(library_path), Path(output)
     if output.suffix != ".usda":
@@ -459,14 +474,14 @@ def compose(
         raise UsdInteractError(f"--weights needs three finite non-negative numbers, got {tuple(weights)}")
     _crowd_controls(arrivals=arrivals, departures=departures, switching=switching, eliminate=eliminate,
                     remove_after=remove_after, density=density)
+    n_workers = check_workers(workers)
+    check_tile(tile, 0.0)
     refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
                      [output, *(scene_layer_path(output, k) for k in SCENE_LAYERS)])
+    if scheduler is not None:
+        dask_client(scheduler).close()   # unreachable, or no workers: a one-line error before anything is read
     library = read_library(library_path)
     require_library_valid(library_path)
-    joints = max((c.skeleton.num_joints for c in library.clips.values()), default=1)
-    # the playback plan and the baked layer hold a rotation and a translation per joint and frame (float64)
-    require_memory(float(characters) * seconds * library.fps * joints * 7 * 8 * 2,
-                   f"--characters {characters} x --seconds {seconds:g} ({joints} joints)")
     found = read_patches(library_path)
     if not found:
         raise UsdInteractError("library has no interaction patches (run `usdinteract patches build`)",
@@ -484,12 +499,27 @@ def compose(
     elif prefer:
         for _t, step in prefer:
             _finite_preferences(step.items())
-    comp = Composer(library, found, table, characters=characters, seconds=seconds, arena=arena, seed=seed,
-                    weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
-                    hero=hero, arrivals=arrivals, departures=departures, switching=switching, eliminate=eliminate,
-                    remove_after=remove_after, density=density)
-    scene = comp.run(progress=progress)
-    report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable)
+    tracks = library_tracks(library)
+    lane = interaction_width(found, tracks)
+    try:   # the hero's ring is one arena
+        grid = plan_tiles(characters, arena, seed, max(arena) + 1.0 if hero else tile, lane)
+    except ValueError as err:
+        raise UsdInteractError(str(err)) from None
+    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
+                     tile_layer_paths(output, [t.name for t in grid.tiles]))
+    joints = max((c.skeleton.num_joints for c in library.clips.values()), default=1)
+    # the playback plan and the baked layer hold a rotation and a translation per joint and frame (float64),
+    # for as many tiles at once as there are workers
+    busy = sorted((t.characters for t in grid.tiles), reverse=True)[:1 if grid.single else n_workers]
+    require_memory(float(sum(busy)) * seconds * library.fps * joints * 7 * 8 * 2,
+                   f"--characters {characters} x --seconds {seconds:g} ({joints} joints)")
+    scene = compose_tiles(library, found, table, grid, seconds=seconds, seed=seed, tracks=tracks,
+                          workers=n_workers, scheduler=scheduler, progress=progress,
+                          weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
+                          hero=hero, arrivals=arrivals, departures=departures, switching=switching,
+                          eliminate=eliminate, remove_after=remove_after, density=density)
+    report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable,
+                         workers=n_workers, scheduler=scheduler)
     return ComposeResult(scene, report)
 
 

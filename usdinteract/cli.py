@@ -234,19 +234,20 @@ def check_cmd(file: Path) -> None:
 
 @main.group()
 def patches() -> None:
-    """Interaction patches: PatternLists searched into ranked two-character patches."""
+    """Interaction patches: PatternLists searched into ranked patches of two to four characters."""
 
 
 @patches.command("build")
 @click.argument("library_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--patterns", required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="TOML patterns file.")
+@click.option("--patterns", required=True, multiple=True,
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="TOML patterns file (repeat for several: their patterns together).")
 @click.option("--top", "top_k", type=click.IntRange(min=1), default=None, help="Best K patches per pattern.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Local worker processes (default: all cores; 1 runs in this process).")
 @click.option("--scheduler", default=None, help="Dask distributed scheduler address (tcp://host:port).")
 @_user_errors
-def patches_build(library_file: Path, patterns: Path, top_k, workers, scheduler) -> None:
+def patches_build(library_file: Path, patterns: tuple[Path, ...], top_k, workers, scheduler) -> None:
     """Search every pattern and write the library's patches layer (replacing only that layer)."""
     if workers and scheduler:
         raise click.UsageError("--workers and --scheduler are exclusive")

@@ -35,7 +35,7 @@ from .geometry import (
     patch_geometry,
     transform_xz,
 )
-from .table import SPATIAL, TEMPORAL, ConnectivityTable
+from .table import NEWCOMER, NO_CHARACTER, SPATIAL, TEMPORAL, ConnectivityTable
 
 FRAME_BUDGET = 1_000_000  # capsule-distance rows per chunk (~100 MB of temporaries)
 
@@ -110,6 +110,8 @@ def _temporal(g: PatchGeometry, r_tol: float, a_tol: float, thr: float) -> list[
             keys.append(ia.astype(np.int64) * n + ib)
     pair = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
     a, b = pair // n, pair % n
+    two = (g.n_chars[a] == 2) & (g.n_chars[b] == 2)   # the seed's two-character logic (else _group_temporal)
+    a, b = a[two], b[two]
     m = {(i, j): g.end_pose[a, i - 1] == g.start_pose[b, j - 1] for i in (1, 2) for j in (1, 2)}
     straight = L.config_agrees(g.end_config[a], g.start_config[b], False, r_tol, a_tol)
     crossed = L.config_agrees(g.end_config[a], g.start_config[b], True, r_tol, a_tol)
@@ -141,7 +143,7 @@ def _temporal(g: PatchGeometry, r_tol: float, a_tol: float, thr: float) -> list[
     out = []
     for case in range(L.N_TEMPORAL):
         rows = np.nonzero(holds[:, case])[0]
-        cmap = np.broadcast_to(np.array(L.TEMPORAL_MAP[case]), (rows.size, 2))
+        cmap = _widen(np.broadcast_to(np.array(L.TEMPORAL_MAP[case]), (rows.size, 2)), g.width)
         out.append((TEMPORAL, a[rows], b[rows], case, cmap, dur[a[rows]], placements[case][rows]))
     return out
 
@@ -152,7 +154,7 @@ def _runs(g: PatchGeometry):
     ids: dict[tuple, int] = {}
     a_rows, b_rows = [], []
     for p in range(len(g)):
-        for c in (1, 2):
+        for c in range(1, int(g.n_chars[p]) + 1):
             units = g.actors[p][c - 1].units
             fr = g.unit_start_frames(p, c)
             m = len(units)
@@ -192,6 +194,7 @@ def _spatial_candidates(g: PatchGeometry):
 
 def _spatial(g: PatchGeometry, thr: float) -> list[tuple]:
     cand = _spatial_candidates(g)
+    cand = cand[(g.n_chars[cand[:, 0]] == 2) & (g.n_chars[cand[:, 2]] == 2)]   # else _group_spatial
     a, ca, b, cb, fa0, fb0, is_sub = cand.T
     pl = align(g.root[g.offset[a] + fa0, ca - 1], g.root[g.offset[b] + fb0, cb - 1])
     off = fa0 - fb0
@@ -207,8 +210,92 @@ def _spatial(g: PatchGeometry, thr: float) -> list[tuple]:
     out = []
     for case in range(L.N_SPATIAL):
         rows = np.nonzero(holds[:, case])[0]
-        out.append((SPATIAL, a[rows], b[rows], case, maps[rows], off[rows] / g.fps, pl[rows]))
+        out.append((SPATIAL, a[rows], b[rows], case, _widen(maps[rows], g.width), off[rows] / g.fps, pl[rows]))
     return out
+
+
+# --- patches of three or four characters ------------------------------------
+# The seed's disjuncts relate two characters each side. With a patch of three or four characters on either
+# side, an entry carries one character on (the single-continue disjuncts, generalised): A(i) continues as B(j)
+# -- temporal: A(i) ends in B(j)'s start pose; spatial: END ACTION[A(i)] = START ACTION[B(j)] -- and no other
+# character of A collides with any other character of B (all pairs, where they overlap in time). B's other
+# characters are newcomers. Cases: temporal 6, spatial 5 (logic.GROUP_TEMPORAL_CASE / GROUP_SPATIAL_CASE).
+def _widen(cmap: np.ndarray, width: int) -> np.ndarray:
+    """Character maps (R, 2) padded to ``width`` columns with NO_CHARACTER."""
+    cmap = np.asarray(cmap).reshape(-1, 2)
+    if width == 2:
+        return cmap
+    return np.concatenate([cmap, np.full((len(cmap), width - 2), NO_CHARACTER, cmap.dtype)], axis=1)
+
+
+def _group_map(g: PatchGeometry, b: np.ndarray, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
+    """(R, W): B's character cb is A's ca, B's others newcomers, -1 past B's characters."""
+    cols = np.arange(1, g.width + 1)[None, :]
+    m = np.where(cols <= g.n_chars[b][:, None], NEWCOMER, NO_CHARACTER)
+    m[np.arange(len(b)), cb - 1] = ca
+    return m
+
+
+def _others_collide(g: PatchGeometry, a: np.ndarray, ca: np.ndarray, b: np.ndarray, cb: np.ndarray,
+                    fa: np.ndarray, a_step: int, fb: np.ndarray, length: np.ndarray, placement: np.ndarray,
+                    a_circles: np.ndarray, thr: float) -> np.ndarray:
+    """Per row: does any character of A but ``ca`` collide with any of B but ``cb`` (B placed in A's frame)?"""
+    rows, la, lb = [], [], []
+    for i in range(1, g.width + 1):
+        for j in range(1, g.width + 1):
+            r = np.nonzero((i != ca) & (j != cb) & (i <= g.n_chars[a]) & (j <= g.n_chars[b]))[0]
+            rows.append(r)
+            la.append(np.full(r.size, i - 1))
+            lb.append(np.full(r.size, j - 1))
+    r, la, lb = np.concatenate(rows), np.concatenate(la), np.concatenate(lb)
+    hit = collides(g, fa[r], a_step, la, fb[r], lb, length[r], placement[r], a_circles[a[r], la],
+                   g.circle[b[r], lb], thr)
+    return np.bincount(r[hit], minlength=len(a)) > 0
+
+
+def _group_temporal(g: PatchGeometry, thr: float) -> list[tuple]:
+    """Temporal entries with a patch of three or four characters on either side: one character carries on."""
+    if not np.any(g.n_chars > 2):
+        return []
+    parts = []
+    for i in range(1, g.width + 1):
+        for j in range(1, g.width + 1):
+            ea, sb = g.end_pose[:, i - 1], g.start_pose[:, j - 1]
+            ia, ib = equi_join(np.where(ea >= 0, ea, -2), np.where(sb >= 0, sb, -3))
+            keep = (g.n_chars[ia] > 2) | (g.n_chars[ib] > 2)
+            parts.append(np.stack([ia[keep], ib[keep], np.full(keep.sum(), i), np.full(keep.sum(), j)], axis=1))
+    c = np.concatenate(parts)
+    if not len(c):
+        return []
+    a, b, ca, cb = c.T
+    last_a = g.offset[a] + g.n_frames[a] - 1
+    first_b = g.offset[b]
+    pl = align(g.root[last_a, ca - 1], g.root[first_b, cb - 1])
+    hit = _others_collide(g, a, ca, b, cb, last_a, 0, first_b, g.n_frames[b], pl, g.end_circle, thr)
+    ok = ~hit
+    dur = (g.n_frames - 1) / g.fps
+    return [(TEMPORAL, a[ok], b[ok], L.GROUP_TEMPORAL_CASE, _group_map(g, b[ok], ca[ok], cb[ok]), dur[a[ok]],
+             pl[ok])]
+
+
+def _group_spatial(g: PatchGeometry, thr: float) -> list[tuple]:
+    """Spatial entries (END ACTION = START ACTION) with a patch of three or four characters on either side."""
+    if not np.any(g.n_chars > 2):
+        return []
+    cand = _spatial_candidates(g)
+    cand = cand[((g.n_chars[cand[:, 0]] > 2) | (g.n_chars[cand[:, 2]] > 2)) & (cand[:, 6] == 0)]
+    if not len(cand):
+        return []
+    a, ca, b, cb, fa0, fb0, _ = cand.T
+    pl = align(g.root[g.offset[a] + fa0, ca - 1], g.root[g.offset[b] + fb0, cb - 1])
+    off = fa0 - fb0
+    lo = np.maximum(0, off)
+    hi = np.minimum(g.n_frames[a] - 1, off + g.n_frames[b] - 1)
+    hit = _others_collide(g, a, ca, b, cb, g.offset[a] + lo, 1, g.offset[b] + lo - off, hi - lo + 1, pl, g.circle,
+                          thr)
+    ok = ~hit
+    return [(SPATIAL, a[ok], b[ok], L.GROUP_SPATIAL_CASE, _group_map(g, b[ok], ca[ok], cb[ok]), off[ok] / g.fps,
+             pl[ok])]
 
 
 # --- assembly ---------------------------------------------------------------
@@ -217,10 +304,10 @@ def _table(g: PatchGeometry, parts: list[tuple], r_tol: float, a_tol: float) -> 
     source = np.concatenate([p[1] for p in parts]).astype(np.int32)
     target = np.concatenate([p[2] for p in parts]).astype(np.int32)
     case = np.concatenate([np.full(len(p[1]), p[3], np.uint8) for p in parts])
-    cmap = np.concatenate([np.asarray(p[4]).reshape(-1, 2) for p in parts]).astype(np.int32)
+    cmap = np.concatenate([np.asarray(p[4]).reshape(-1, g.width) for p in parts]).astype(np.int32)
     toff = np.concatenate([p[5] for p in parts]).astype(np.float32)
     place = np.concatenate([np.asarray(p[6]).reshape(-1, 3) for p in parts]).astype(np.float32)
-    order = np.lexsort((toff, cmap[:, 1], cmap[:, 0], case, kind, target, source))
+    order = np.lexsort((toff, *(cmap[:, k] for k in range(cmap.shape[1] - 1, -1, -1)), case, kind, target, source))
     return ConnectivityTable(
         patches=list(g.names), kind=kind[order], source=source[order], target=target[order], case=case[order],
         character_map=cmap[order], time_offset=toff[order], placement=place[order],
@@ -234,9 +321,9 @@ def build_from_geometry(g: PatchGeometry, *, r_tolerance: float = 0.15, angle_to
     a_tol = float(np.radians(angle_tolerance_deg))
     thr = collision_threshold(margin)
     with tqdm(total=2, desc="connectivity", unit="stage", disable=not progress) as bar:
-        parts = _temporal(g, r_tolerance, a_tol, thr)
+        parts = _temporal(g, r_tolerance, a_tol, thr) + _group_temporal(g, thr)
         bar.update()
-        parts += _spatial(g, thr)
+        parts += _spatial(g, thr) + _group_spatial(g, thr)
         bar.update()
     return _table(g, parts, r_tolerance, a_tol)
 

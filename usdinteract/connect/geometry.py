@@ -28,16 +28,18 @@ COLLISION_MARGIN = 0.02  # m beyond touching capsules: mocap jitter and skinning
 class PatchGeometry:
     """Columnar view of N patches; frame arrays are ragged over ``offset``.
 
-    ``torso`` (F, 2, 2, 3) hips/neck of both characters per frame, ``root``
-    (F, 2, 3) each character's (x, z, heading), both in the patch frame;
-    ``start_pose``/``end_pose`` (N, 2) pose ids into ``pose_names``;
-    ``circle`` (N, 2, 3) a ground circle (cx, cz, radius) holding each
-    character's torso over the whole patch, ``end_circle`` the same for the
-    last frame (where a leaving character stands).
+    W is the most characters of a patch (2 when every patch has two):
+    ``torso`` (F, W, 2, 3) hips/neck of every character per frame, ``root``
+    (F, W, 3) each character's (x, z, heading), both in the patch frame;
+    ``start_pose``/``end_pose`` (N, W) pose ids into ``pose_names`` (-1 past
+    a patch's own characters, ``n_chars``); ``circle`` (N, W, 3) a ground
+    circle (cx, cz, radius) holding each character's torso over the whole
+    patch, ``end_circle`` the same for the last frame (where a leaving
+    character stands).
     """
 
     names: list[str]
-    actors: list[tuple[PatchActor, PatchActor]]
+    actors: list[tuple[PatchActor, ...]]
     fps: float
     n_frames: np.ndarray
     offset: np.ndarray
@@ -50,12 +52,22 @@ class PatchGeometry:
     pose_names: list[str]
     circle: np.ndarray
     end_circle: np.ndarray
+    n_chars: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.n_chars is None:
+            self.n_chars = np.array([len(a) for a in self.actors], np.int64)
+
+    @property
+    def width(self) -> int:
+        """W: characters per patch in the frame arrays."""
+        return int(self.start_pose.shape[1]) if self.start_pose.ndim == 2 else 2
 
     def __len__(self) -> int:
         return len(self.names)
 
     def unit_start_frames(self, p: int, c: int) -> np.ndarray:
-        """Start frame of each unit of patch ``p``'s character ``c`` (1 or 2)."""
+        """Start frame of each unit of patch ``p``'s character ``c`` (1..N)."""
         return np.round(np.asarray(self.actors[p][c - 1].start_times) * self.fps).astype(np.int64)
 
 
@@ -74,18 +86,19 @@ def patch_geometry(patches: Sequence[InteractionPatch], tracks: dict[str, UnitTr
     local: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
     pose_ids: dict[str, int] = {}
     n = len(patches)
+    w = max([2, *(len(p.actors) for p in patches)])
     n_frames = np.zeros(n, np.int64)
     torso_parts, root_parts = [], []
-    start_pose = np.zeros((n, 2), np.int64)
-    end_pose = np.zeros((n, 2), np.int64)
-    circle = np.zeros((n, 2, 3))
-    end_circle = np.zeros((n, 2, 3))
+    start_pose = np.full((n, w), -1, np.int64)
+    end_pose = np.full((n, w), -1, np.int64)
+    circle = np.zeros((n, w, 3))
+    end_circle = np.zeros((n, w, 3))
     pts_idx = [*TORSO_POINTS, P["root"]]
     for k, patch in enumerate(patches):
         total = int(round(patch.duration * fps)) + 1
         n_frames[k] = total
-        tor = np.zeros((total, 2, 2, 3))
-        roo = np.zeros((total, 2, 3))
+        tor = np.zeros((total, w, 2, 3))
+        roo = np.zeros((total, w, 3))
         for actor in patch.actors:
             c = actor.char - 1
             starts = np.round(np.asarray(actor.start_times) * fps).astype(np.int64)
@@ -116,8 +129,8 @@ def patch_geometry(patches: Sequence[InteractionPatch], tracks: dict[str, UnitTr
     return PatchGeometry(
         names=[p.name for p in patches], actors=[tuple(p.actors) for p in patches], fps=fps,
         n_frames=n_frames, offset=offset,
-        torso=np.concatenate(torso_parts).astype(np.float32) if n else np.zeros((0, 2, 2, 3), np.float32),
-        root=np.concatenate(root_parts) if n else np.zeros((0, 2, 3)),
+        torso=np.concatenate(torso_parts).astype(np.float32) if n else np.zeros((0, w, 2, 3), np.float32),
+        root=np.concatenate(root_parts) if n else np.zeros((0, w, 3)),
         start_config=np.array([p.start_config for p in patches], float).reshape(n, 3),
         end_config=np.array([p.end_config for p in patches], float).reshape(n, 3),
         start_pose=start_pose, end_pose=end_pose, pose_names=list(pose_ids),

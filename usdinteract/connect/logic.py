@@ -31,6 +31,10 @@ from ..ground import wrap_angle
 
 N_TEMPORAL = 6
 N_SPATIAL = 5
+# Entries with a patch of three or four characters on either side (connect.build): one character carries on
+# (temporal: its poses match; spatial: END ACTION = START ACTION), the others do not collide.
+GROUP_TEMPORAL_CASE = 6
+GROUP_SPATIAL_CASE = 5
 
 # Temporal disjuncts in the seed's order: (A char, B char) that continue, and
 # for the single-continue ones the (A char, B char) that must not collide.

@@ -9,6 +9,7 @@ import numpy as np
 TEMPORAL = 0
 SPATIAL = 1
 NEWCOMER = 0  # in character_map: B's character is not one of A's
+NO_CHARACTER = -1  # in character_map: B has fewer characters than the map's width
 
 
 @dataclass
@@ -17,9 +18,11 @@ class ConnectivityTable:
 
     ``kind`` TEMPORAL/SPATIAL; ``case`` which disjunct of the seed's
     TEMPORAL CONCATENATION (0-5, in the order the seed lists them) or SPATIAL
-    COMBINATION (0-4) holds; ``character_map[i] = (a_of_b1, a_of_b2)`` gives
-    for B's characters 1 and 2 the character of A they are (1 or 2), or
-    NEWCOMER; ``time_offset`` the start of B relative to the start of A (s);
+    COMBINATION (0-4) holds (6 and 5 for entries with a patch of three or
+    four characters, connect.build); ``character_map[i] = (a_of_b1, a_of_b2,
+    ...)`` gives for each of B's characters the character of A it is (1..4),
+    or NEWCOMER, and NO_CHARACTER past B's characters (the width is the most
+    characters of a patch: 2 when every patch has two); ``time_offset`` the start of B relative to the start of A (s);
     ``placement`` (dx, dz, yaw) places B's patch frame in A's patch frame.
     """
 

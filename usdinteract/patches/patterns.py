@@ -242,3 +242,19 @@ def read_patterns(path: str | Path, labels: set[str] | None = None) -> list[Patt
         patterns.append(Pattern(name=name, entries=tuple(entries), top_k=s["top_k"], ranges=s["ranges"],
                                 r_absolute=s["r_absolute"], weights=s["weights"], source=str(path), line=line))
     return patterns
+
+
+def read_pattern_files(paths, labels: set[str] | None = None) -> list[Pattern]:
+    """Patterns of one file or several, in order; a name given twice is an error naming its second place."""
+    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    out: list[Pattern] = []
+    seen: dict[str, Pattern] = {}
+    for path in paths:
+        for p in read_patterns(path, labels):
+            if p.name in seen:
+                first = seen[p.name]
+                raise PatternError(f"pattern {p.name!r}: duplicate pattern name (first in {first.source}"
+                                   f"{f':{first.line}' if first.line else ''})", where=path, line=p.line)
+            seen[p.name] = p
+            out.append(p)
+    return out

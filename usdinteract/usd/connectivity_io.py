@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, Vt
 
-from ..connect.table import ConnectivityTable
+from ..connect.table import NO_CHARACTER, ConnectivityTable
 from ..errors import SchemaError
 from . import names as N
 from . import schema as S
@@ -90,11 +90,23 @@ def build_connectivity_layer(table: ConnectivityTable, patch_paths: list[str], f
         rel(spec, N.TABLE_PATCHES, patch_paths)
         for name, (field, sdf_type, vt_type, dtype, width) in COLUMNS.items():
             a = np.ascontiguousarray(getattr(table, field), dtype=dtype)
+            if name == N.CHARACTER_MAP:
+                a = _author_wide_map(spec, a)
             a = a.reshape(-1, width) if width > 1 else a.reshape(-1)
             attr(spec, name, sdf_type, vt_type.FromNumpy(a))
         attr(spec, N.R_TOLERANCE, VT.Float, float(table.r_tolerance))
         attr(spec, N.ANGLE_TOLERANCE, VT.Float, float(table.angle_tolerance))
     return layer
+
+
+def _author_wide_map(spec: Sdf.PrimSpec, cmap: np.ndarray) -> np.ndarray:
+    """Author B's characters 3 and 4 of a wider character map as ``characterMap34``; the first two columns."""
+    cmap = cmap.reshape(len(cmap), -1)
+    if cmap.shape[1] > 2:
+        wide = np.full((len(cmap), 2), NO_CHARACTER, np.int32)
+        wide[:, :cmap.shape[1] - 2] = cmap[:, 2:4]
+        attr(spec, N.CHARACTER_MAP_34, VT.Int2Array, Vt.Vec2iArray.FromNumpy(np.ascontiguousarray(wide)))
+    return np.ascontiguousarray(cmap[:, :2])
 
 
 def write_connectivity(root_path: str | Path, table: ConnectivityTable) -> Path:
@@ -122,6 +134,13 @@ def table_from_prim(stage: Usd.Stage, prim: Usd.Prim, where: str) -> Connectivit
         v = a.Get() if a and a.HasAuthoredValue() else None
         arr = np.zeros((0, width) if width > 1 else 0, dtype) if v is None else np.asarray(v, dtype=dtype)
         cols[field] = arr.reshape(-1, width) if width > 1 else arr.reshape(-1)
+    a = prim.GetAttribute(N.CHARACTER_MAP_34)
+    if a and a.HasAuthoredValue():
+        wide = np.asarray(a.Get(), np.int32).reshape(-1, 2)
+        if len(wide) != len(cols["character_map"]):
+            raise SchemaError(f"{N.CHARACTER_MAP_34} has {len(wide)} entries, {N.CHARACTER_MAP} "
+                              f"{len(cols['character_map'])}", where=where, prim=path)
+        cols["character_map"] = np.concatenate([cols["character_map"], wide], axis=1)
     n = {len(v) for v in cols.values()}
     if len(n) != 1:
         raise SchemaError(f"entry arrays differ in length ({', '.join(f'{k}={len(v)}' for k, v in cols.items())})",

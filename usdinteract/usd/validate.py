@@ -435,7 +435,7 @@ def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.Valida
     """One ConnectivityTable's entries re-checked; each error names the prim and the entry index."""
     import numpy as np
 
-    from ..connect.logic import SPATIAL_SHARED, TEMPORAL_MAP, spatial_map
+    from ..connect.logic import GROUP_SPATIAL_CASE, GROUP_TEMPORAL_CASE, SPATIAL_SHARED, TEMPORAL_MAP, spatial_map
     from .connectivity_io import stale_reason, table_from_prim
 
     path = prim.GetPath()
@@ -457,7 +457,10 @@ def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.Valida
             patches.append(None)
         else:
             patches.append(p)
-    info = [None if p is None else (_actor_info(stage, p, 1), _actor_info(stage, p, 2)) for p in patches]
+    n_chars = [0 if p is None else max(2, sum(1 for c in range(1, 5) if p.GetChild(N.actor_name(c))))
+               for p in patches]
+    info = [None if p is None else tuple(_actor_info(stage, p, c) for c in range(1, k + 1))
+            for p, k in zip(patches, n_chars, strict=True)]
 
     def report(rule: str, bad: np.ndarray, why) -> None:
         idx = np.nonzero(bad)[0]
@@ -469,17 +472,31 @@ def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.Valida
     src, tgt, kind, case, cmap = t.source, t.target, t.kind, t.case, t.character_map
     bad_idx = (src < 0) | (src >= n) | (tgt < 0) | (tgt >= n)
     report("EntryIndexOutOfRange", bad_idx, lambda e: f"source {src[e]} / target {tgt[e]} outside 0..{n - 1}")
-    bad_kind = (kind > 1) | ((kind == 0) & (case > 5)) | ((kind == 1) & (case > 4))
+    group = ((kind == 0) & (case == GROUP_TEMPORAL_CASE)) | ((kind == 1) & (case == GROUP_SPATIAL_CASE))
+    bad_kind = (kind > 1) | (((kind == 0) & (case > 5)) | ((kind == 1) & (case > 4))) & ~group
     report("BadEntryCase", bad_kind, lambda e: f"kind {kind[e]} case {case[e]} is not a seed disjunct")
     ok = ~(bad_idx | bad_kind)
-    expected = np.zeros((len(t), 2), np.int32)
-    tm = ok & (kind == 0)
-    expected[tm] = np.array(TEMPORAL_MAP)[case[tm]]
-    sm = ok & (kind == 1) & (case < 4)
-    expected[sm] = np.array([spatial_map(*s) for s in SPATIAL_SHARED])[case[sm]]
-    sub = ok & (kind == 1) & (case == 4)
-    sub_ok = ((cmap[:, 0] == 0) ^ (cmap[:, 1] == 0)) & np.all((cmap >= 0) & (cmap <= 2), axis=1)
-    bad_map = (ok & ~sub & np.any(cmap != expected, axis=1)) | (sub & ~sub_ok)
+    # B's characters past the map's first two are -1 (none) for two-character B
+    width = cmap.shape[1]
+    nb = np.array([n_chars[b] if ok[e] else 2 for e, b in enumerate(tgt)], np.int64).reshape(-1)
+    na = np.array([n_chars[a] if ok[e] else 2 for e, a in enumerate(src)], np.int64).reshape(-1)
+    cols = np.arange(1, width + 1)[None, :]
+    inside = cols <= nb[:, None]
+    expected = np.full((len(t), width), -1, np.int32)
+    two = ok & ~group & (na == 2) & (nb == 2)
+    tm = two & (kind == 0)
+    expected[tm, :2] = np.array(TEMPORAL_MAP)[case[tm]]
+    sm = two & (kind == 1) & (case < 4)
+    expected[sm, :2] = np.array([spatial_map(*s) for s in SPATIAL_SHARED])[case[sm]]
+    sub = two & (kind == 1) & (case == 4)
+    head = cmap[:, :2]
+    sub_ok = ((head[:, 0] == 0) ^ (head[:, 1] == 0)) & np.all((head >= 0) & (head <= 2), axis=1) \
+        & np.all(cmap[:, 2:] == -1, axis=1)
+    # one of B's characters is one of A's, its others newcomers, none past B's characters
+    group_ok = (np.sum((cmap > 0) & inside, axis=1) == 1) & np.all(np.where(inside, cmap >= 0, cmap == -1), axis=1) \
+        & np.all(cmap <= na[:, None], axis=1)
+    bad_map = (two & ~sub & np.any(cmap != expected, axis=1)) | (sub & ~sub_ok) | (ok & group & ~group_ok) \
+        | (ok & ~group & ~two)
     report("BadCharacterMap", bad_map, lambda e: f"characterMap {tuple(cmap[e])} does not fit "
            f"{'temporal' if kind[e] == 0 else 'spatial'} case {case[e]}")
     ok &= ~bad_map
@@ -488,9 +505,9 @@ def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.Valida
         ia, ib = info[src[e]], info[tgt[e]]
         if ia is None or ib is None:
             return "a patch it names is missing"
-        for j in (1, 2):
+        for j in range(1, len(ib) + 1):
             i = int(cmap[e, j - 1])
-            if not i:
+            if i <= 0:
                 continue
             if kind[e] == 0 and ia[i - 1][1] != ib[j - 1][0]:
                 return f"A(char {i}) ends in {ia[i - 1][1] or '?'} but B(char {j}) starts in {ib[j - 1][0] or '?'}"
