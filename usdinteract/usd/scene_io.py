@@ -57,8 +57,10 @@ What plays when (units timelines, pieces, blends, baking) is planned by
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -68,7 +70,8 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
 from ..compose.body import union_bounds
-from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character, plan_playback
+from ..compose.executors import run_tasks
+from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character, plan_playback, skeleton_key
 from ..compose.scene import Scene, SceneCharacter, SceneEvent
 from ..errors import UsdInteractError
 from ..motion.skeleton import Skeleton
@@ -97,10 +100,28 @@ _BAKED_AUTO_LIMIT = 200_000  # character-frames above which the baked size is ex
 SCENE_LOOKS = f"{SCENE}/{LOOKS}"
 
 
+TILE_KINDS = ("anim", "units", "units_manifest")
+"""The layers a tiled scene writes once per tile (``SCENE_anim_t00.usdc``...); the others stay whole."""
+_TILED = re.compile(r"(anim|units|units_manifest)_t\d+")
+
+
 def scene_layer_path(root: str | Path, kind: str) -> Path:
-    """``SCENE.usda`` -> ``SCENE_<kind>.<ext>``."""
+    """``SCENE.usda`` -> ``SCENE_<kind>.<ext>`` (a tile's kind, ``anim_t03``, has its whole kind's extension)."""
     root = Path(root)
-    return root.with_name(f"{root.stem}_{kind}.{LAYER_KINDS[kind]}")
+    m = _TILED.fullmatch(kind)
+    return root.with_name(f"{root.stem}_{kind}.{LAYER_KINDS[m.group(1) if m else kind]}")
+
+
+def _tiled(kind: str, tile: str) -> str:
+    return f"{kind}_{tile}" if tile else kind
+
+
+def tile_layer_paths(root: str | Path, tiles: Iterable[str]) -> list[Path]:
+    """Every layer a scene at ``root`` may be written to with the tiles named ``tiles`` (root first)."""
+    root = Path(root)
+    tiles = list(tiles)
+    return [root, *(scene_layer_path(root, k) for k in LAYER_KINDS),
+            *(scene_layer_path(root, _tiled(k, t)) for t in tiles if len(tiles) > 1 for k in TILE_KINDS)]
 
 
 @dataclass
@@ -177,6 +198,10 @@ def _author_asset(layer: Sdf.Layer, path: str, skeleton: Skeleton) -> None:
 
 
 # --- layers ---------------------------------------------------------------------
+def _skeletons(plan: PlaybackPlan) -> list[Skeleton]:
+    return [tl.skeleton for tl in plan.timelines]
+
+
 def _new_layer(ext: str, fps: float, default_prim: str, frames: int, doc: str, root: bool = False) -> Sdf.Layer:
     layer = Sdf.Layer.CreateAnonymous(f".{ext}")
     set_layer_metadata(layer, fps, default_prim=default_prim, start=0.0, end=float(max(frames - 1, 0)),
@@ -184,9 +209,9 @@ def _new_layer(ext: str, fps: float, default_prim: str, frames: int, doc: str, r
     return layer
 
 
-def _root_layer(root: Path, scene: Scene) -> Sdf.Layer:
+def _root_layer(root: Path, scene: Scene, sublayers: Sequence[str] = _SUBLAYERS) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene stage", root=True)
-    layer.subLayerPaths = [f"./{scene_layer_path(root, k).name}" for k in _SUBLAYERS]
+    layer.subLayerPaths = [f"./{scene_layer_path(root, k).name}" for k in sublayers]
     spec = define_prim(layer, SCENE, "Xform")
     spec.SetInfo("kind", "assembly")
     attr(spec, N.SCENE_SEED, VT.Int, int(scene.seed), custom=True, uniform=True)
@@ -194,12 +219,12 @@ def _root_layer(root: Path, scene: Scene) -> Sdf.Layer:
     return layer
 
 
-def _character_layer(root: Path, scene: Scene, plan: PlaybackPlan) -> Sdf.Layer:
+def _character_layer(root: Path, scene: Scene, skeletons: Sequence[Skeleton]) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, f"{ASSET_PREFIX}0", scene.frames,
                        "usdinteract scene: character body assets (SkelRoot > Skeleton + skinned Mesh)")
     with Sdf.ChangeBlock():
-        for i, tl in enumerate(plan.timelines):
-            _author_asset(layer, f"/{ASSET_PREFIX}{i}", tl.skeleton)
+        for i, sk in enumerate(skeletons):
+            _author_asset(layer, f"/{ASSET_PREFIX}{i}", sk)
     return layer
 
 
@@ -225,20 +250,37 @@ def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool) -> list[np
     return out
 
 
-def _layout_layer(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, instanceable: bool) -> Sdf.Layer:
+@dataclass
+class _Placed:
+    """What the layout needs of one character: prim key, scene name, body asset, extents, placement keys."""
+
+    key: str
+    name: str
+    asset: int
+    extent: np.ndarray
+    placement: tuple[np.ndarray, np.ndarray, np.ndarray] | None   # (times, degrees, offsets); None: baked
+
+
+def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int] | None = None) -> list[_Placed]:
+    """The layout's view of ``plan``'s characters (``assets``: body asset per plan timeline; None: its index)."""
+    extents = _character_extents(scene, plan, reuse)
+    return [_Placed(cp.key, cp.name, cp.timeline if assets is None else assets[cp.timeline], extents[i],
+                    cp.placement_keys() if reuse else None) for i, cp in enumerate(plan.characters)]
+
+
+def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable: bool) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, "Scene", scene.frames,
                        "usdinteract scene: characters, placement, asset references, looks")
     asset_file = f"./{scene_layer_path(root, 'character').name}"
     by_name = {c.name: c for c in scene.characters}
-    extents = _character_extents(scene, plan, reuse)
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
-        looks = author_palette(layer, SCENE_LOOKS, len(plan.characters))
+        looks = author_palette(layer, SCENE_LOOKS, len(placed))
         grp = define_prim(layer, CHARACTERS, "Xform")
         grp.SetInfo("kind", "group")
-        for i, cp in enumerate(plan.characters):
+        for i, cp in enumerate(placed):
             spec = define_prim(layer, f"{CHARACTERS}/{cp.key}", "SkelRoot", apis=["SkelBindingAPI"])
-            spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.timeline}"))]
+            spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
             spec.SetInfo("kind", "component")
             if instanceable:
                 spec.SetInfo("instanceable", True)
@@ -247,9 +289,9 @@ def _layout_layer(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, ins
                 bind_material(Sdf.CreatePrimInLayer(layer, f"{CHARACTERS}/{cp.key}/{BODY}"), looks[i])
             rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.key}"])
             attr(spec, N.CHARACTER_NAME, VT.String, cp.name, custom=True, uniform=True)
-            author_extents_hint(spec, extents[i])
-            if reuse:
-                _author_placement(layer, spec, cp)
+            author_extents_hint(spec, cp.extent)
+            if cp.placement is not None:
+                _author_placement(layer, spec, *cp.placement)
             ch = by_name[cp.name]
             vis = []
             if ch.enter > 0:
@@ -265,9 +307,9 @@ def _layout_layer(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, ins
     return layer
 
 
-def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, cp: CharacterPlayback) -> None:
+def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,
+                      offsets: np.ndarray) -> None:
     """Translate + rotateY samples: each piece's placement held over the frames it owns."""
-    times, degrees, offsets = cp.placement_keys()
     t_spec = attr(spec, "xformOp:translate", VT.Double3)
     r_spec = attr(spec, "xformOp:rotateY", VT.Double)
     for t, off, deg in zip(times.tolist(), offsets.tolist(), degrees.tolist(), strict=True):
@@ -287,11 +329,11 @@ def _anim_spec(layer: Sdf.Layer, cp: CharacterPlayback, tokens: Vt.TokenArray) -
     return spec
 
 
-def _anim_layer_reused(root: Path, scene: Scene, plan: PlaybackPlan) -> Sdf.Layer:
+def _anim_layer_reused(root: Path, scene: Scene, plan: PlaybackPlan, tile: str = "") -> Sdf.Layer:
     layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
                        "usdinteract scene: SkelAnimation per character, sequenced from shared unit clips")
-    units = Sdf.AssetPathArray([Sdf.AssetPath(f"./{scene_layer_path(root, 'units').name}")])
-    manifest = Sdf.AssetPath(f"./{scene_layer_path(root, 'units_manifest').name}")
+    units = Sdf.AssetPathArray([Sdf.AssetPath(f"./{scene_layer_path(root, _tiled('units', tile)).name}")])
+    manifest = Sdf.AssetPath(f"./{scene_layer_path(root, _tiled('units_manifest', tile)).name}")
     tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
     active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
     with Sdf.ChangeBlock():
@@ -380,9 +422,9 @@ def _library_patch_prims(library_file: Path) -> dict[str, str]:
     return out
 
 
-def _events_layer(root: Path, scene: Scene, plan: PlaybackPlan, library_file: Path | None) -> Sdf.Layer:
+def _events_layer(root: Path, scene: Scene, keys: dict[str, str], library_file: Path | None) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene: interaction events")
-    char_prim = {c.name: f"{CHARACTERS}/{c.key}" for c in plan.characters}
+    char_prim = {name: f"{CHARACTERS}/{key}" for name, key in keys.items()}
     patch_prims = _library_patch_prims(library_file) if library_file is not None else {}
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
@@ -426,9 +468,10 @@ def _author_presence(layer: Sdf.Layer, scene: Scene, char_prim: dict[str, str]) 
 
 def _build(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, library_file: Path | None,
            instanceable: bool = False) -> dict[str, Sdf.Layer]:
-    layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, plan),
-              "layout": _layout_layer(root, scene, plan, reuse, instanceable),
-              "events": _events_layer(root, scene, plan, library_file)}
+    keys = {c.name: c.key for c in plan.characters}
+    layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, _skeletons(plan)),
+              "layout": _layout_layer(root, scene, _placed(scene, plan, reuse), instanceable),
+              "events": _events_layer(root, scene, keys, library_file)}
     if reuse:
         layers["anim"] = _anim_layer_reused(root, scene, plan)
         layers["units"], layers["units_manifest"] = _units_layers(root, scene, plan)
@@ -466,15 +509,129 @@ def _other_form_bytes(root: Path, scene: Scene, plan: PlaybackPlan, reuse_writte
             layers = _build(root, scene, plan, False, library_file, instanceable)
             return sum(_export_sizes(layers, root, folder).values()), "written"
         k = max(1, min(n, _BAKED_AUTO_LIMIT // max(scene.frames, 1)))
-        layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, plan),
-                  "layout": _layout_layer(root, scene, plan, False, instanceable),
-                  "events": _events_layer(root, scene, plan, library_file)}
+        layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, _skeletons(plan)),
+                  "layout": _layout_layer(root, scene, _placed(scene, plan, False), instanceable),
+                  "events": _events_layer(root, scene, {c.name: c.key for c in plan.characters}, library_file)}
         fixed = sum(_export_sizes(layers, root, folder).values())
         empty = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=[])}, root, folder)["anim"]
         part = _export_sizes({"anim": _anim_layer_baked(root, scene, plan, chars=plan.characters[:k])}, root,
                              folder)["anim"]
         anim = empty + (part - empty) * n / k
         return int(round(fixed + anim)), f"extrapolated from {k} characters"
+
+
+# --- tiled scenes: one animation layer per tile, written in parallel -------------------
+@dataclass
+class _TileTask:
+    """One tile's share of the write: its characters (a scene of them), prim keys, where its layers go."""
+
+    root: Path
+    tile: str
+    scene: Scene
+    keys: list[str]
+    reuse: bool
+    blend_frames: int
+    blend_tolerance: float
+    out: dict[str, Path]
+
+
+@dataclass
+class _TileWritten:
+    """What the whole-scene layers need back from a tile: skeletons, its characters' layout, counts."""
+
+    skeletons: list[Skeleton]
+    placed: list[_Placed]
+    units: set[str]
+    segments: int
+    blends: int
+    jump: float
+    jump_blended: float
+
+
+def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
+    """Plan a tile's playback and save its animation layers (and its clip asset) where ``task.out`` says."""
+    plan = plan_playback(task.scene, library, task.blend_frames, task.blend_tolerance, keys=task.keys)
+    anim = _tiled("anim", task.tile)
+    if task.reuse:
+        layers = {anim: _anim_layer_reused(task.root, task.scene, plan, task.tile)}
+        layers[_tiled("units", task.tile)], layers[_tiled("units_manifest", task.tile)] = \
+            _units_layers(task.root, task.scene, plan)
+    else:
+        layers = {anim: _anim_layer_baked(task.root, task.scene, plan)}
+    for kind, layer in layers.items():
+        save_layer_as(layer, task.out[kind.removesuffix(f"_{task.tile}")])
+    del layers
+    units = {r.name for tl in plan.timelines for r in tl.runs if not r.blend}
+    return _TileWritten(_skeletons(plan), _placed(task.scene, plan, task.reuse), units, plan.segment_count,
+                        plan.blend_count, plan.max_jump(), plan.max_jump(blended=True))
+
+
+def _scene_tiles(scene: Scene) -> list[tuple[str, list[str]]] | None:
+    """(tile name, its characters' names) of a scene composed in tiles (compose.tiles), None for one tile."""
+    tiles = scene.meta.get("tiles") if isinstance(scene.meta, dict) else None
+    if not tiles or len(tiles) < 2:
+        return None
+    return [(str(t["name"]), list(t["characters"])) for t in tiles]
+
+
+def _stale_tile_layers(root: Path, keep: Iterable[Path]) -> list[Path]:
+    """Tile layers beside ``root`` from an earlier write that ``keep`` (this write's layers) does not hold."""
+    keep = {p.name for p in keep}
+    pattern = re.compile(re.escape(root.stem) + r"_(anim|units|units_manifest)_t\d+\.(usdc|usda)")
+    return sorted(p for p in root.parent.iterdir() if pattern.fullmatch(p.name) and p.name not in keep)
+
+
+def _write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tuple[str, list[str]]],
+                 reuse: bool, lib_file: Path | None, blend_frames: int, blend_tolerance: float, instanceable: bool,
+                 workers: int | None, scheduler: str | None, progress: bool,
+                 t_start: float) -> SceneWriteReport:
+    names = [c.name for c in scene.characters]
+    key_of = dict(zip(names, unique_names(names), strict=True))
+    by_name = {c.name: c for c in scene.characters}
+    tiles = [(t, who) for t, who in tiles if who]
+    kinds = ["anim", "units", "units_manifest"] if reuse else ["anim"]
+    targets = {kind: _target(root, kind) for kind in ("root", "character", "layout", "events")}
+    targets.update({_tiled(k, t): scene_layer_path(root, _tiled(k, t)) for t, _ in tiles for k in kinds})
+    with atomic_dir_outputs(list(targets.values())) as tmp:
+        tasks = [_TileTask(root, t, Scene(scene.fps, scene.frames, [by_name[n] for n in who], [], scene.arena,
+                                          scene.seed, scene.library), [key_of[n] for n in who], reuse, blend_frames,
+                           blend_tolerance, {k: tmp[targets[_tiled(k, t)]] for k in kinds}) for t, who in tiles]
+        # pxr's thread pool does not survive a fork: the write's workers start from a clean process
+        done = run_tasks(_write_tile, tasks, library, workers=workers, scheduler=scheduler, progress=progress,
+                         desc="write tiles", unit="tile", what="the scene", start_method="forkserver")
+        skeletons: list[Skeleton] = []
+        asset_of: dict[tuple, int] = {}
+        placed: list[_Placed] = []
+        for w in done:
+            local = []
+            for sk in w.skeletons:
+                local.append(asset_of.setdefault(skeleton_key(sk), len(skeletons)))
+                if local[-1] == len(skeletons):
+                    skeletons.append(sk)
+            for p in w.placed:
+                p.asset = local[p.asset]
+                placed.append(p)
+        sublayers = ["events", "layout", *(_tiled("anim", t) for t, _ in tiles)]
+        layers = {"root": _root_layer(root, scene, sublayers), "character": _character_layer(root, scene, skeletons),
+                  "layout": _layout_layer(root, scene, placed, instanceable),
+                  "events": _events_layer(root, scene, key_of, lib_file)}
+        for kind, layer in layers.items():
+            save_layer_as(layer, tmp[targets[kind]])
+        del layers
+    # an earlier write's layers that this one does not list: single-tile animation, other tiles
+    for stale in [scene_layer_path(root, k) for k in TILE_KINDS] + _stale_tile_layers(root, targets.values()):
+        if stale.exists():
+            os.remove(stale)
+    sizes = {kind: p.stat().st_size for kind, p in targets.items()}
+    units = set().union(*(w.units for w in done))
+    return SceneWriteReport(
+        root=root, layers=targets, reuse=reuse, characters=len(placed), frames=int(scene.frames),
+        segments=sum(w.segments for w in done), units=len(units), blends=sum(w.blends for w in done),
+        events=len(scene.events), bytes_reused=sum(sizes.values()) if reuse else None,
+        bytes_baked=None if reuse else sum(sizes.values()), baked_size_method=None if reuse else "written",
+        max_junction_jump=max(w.jump for w in done), max_junction_jump_blended=max(w.jump_blended for w in done),
+        seconds=time.perf_counter() - t_start, layer_bytes=sizes, instanceable=instanceable,
+    )
 
 
 def write_scene(
@@ -489,6 +646,9 @@ def write_scene(
     baked_size: str = "auto",
     measure_other_form: bool = False,
     instanceable: bool = False,
+    workers: int | None = 1,
+    scheduler: str | None = None,
+    progress: bool = False,
 ) -> SceneWriteReport:
     """Write ``scene`` as a layered USD stage rooted at ``path`` (``SCENE.usda``), atomically.
 
@@ -499,6 +659,17 @@ def write_scene(
     form's size is measured when writing the reused form). ``instanceable``
     marks the characters instanceable (see the module notes: lighter in Hydra,
     static in Blender). Same inputs give byte-identical layers.
+
+    A scene composed in tiles (``scene.meta["tiles"]``, see
+    :mod:`usdinteract.compose.tiles`) is written with each tile's animation
+    in its own layer, ``SCENE_anim_t00.usdc``... (and, reused, its own clip
+    asset ``SCENE_units_t00.usdc``), sublayered by the root after the events
+    and layout, so muting one freezes that region and a viewer loads only the
+    tiles it shows. ``workers`` processes (None: the machine's cores) or the
+    Dask ``scheduler`` (whose workers see the output folder) plan and write
+    the tiles' layers; the bytes are the same whichever does.
+    ``measure_other_form`` is not done for a tiled scene. One-tile scenes keep
+    the whole-scene layout.
     """
     t_start = time.perf_counter()
     root = Path(path)
@@ -518,6 +689,10 @@ def write_scene(
             if library_path is not None:
                 raise UsdInteractError("no such library stage", where=lib_file)
             lib_file = None
+    tiles = _scene_tiles(scene)
+    if tiles is not None:
+        return _write_tiled(root, scene, library, tiles, reuse, lib_file, blend_frames, blend_tolerance,
+                            instanceable, workers, scheduler, progress, t_start)
     plan = plan_playback(scene, library, blend_frames, blend_tolerance,
                          keys=unique_names([c.name for c in scene.characters]))
     layers = _build(root, scene, plan, reuse, lib_file, instanceable)
@@ -530,6 +705,8 @@ def write_scene(
             stale = scene_layer_path(root, kind)
             if stale.exists():
                 os.remove(stale)
+    for stale in _stale_tile_layers(root, targets.values()):   # a tiled write's, before this one
+        os.remove(stale)
     sizes = {kind: p.stat().st_size for kind, p in targets.items()}
     del layers  # saved: free them before the other form is built for its size
     t_written = time.perf_counter() - t_start
@@ -633,10 +810,11 @@ def read_scene_timeline(path: str | Path) -> Scene:
 
 
 def layer_files(root: str | Path) -> list[Path]:
-    """The scene's layer files that exist on disk, root first."""
+    """The scene's layer files that exist on disk, root first (a tiled scene's tile layers after the others)."""
     root = Path(root)
-    return [root] + [p for k in LAYER_KINDS if (p := scene_layer_path(root, k)).exists()]
+    whole = [p for k in LAYER_KINDS if (p := scene_layer_path(root, k)).exists()]
+    return [root] + whole + (_stale_tile_layers(root, []) if root.parent.is_dir() else [])
 
 
-__all__ = ["SceneWriteReport", "layer_files", "read_scene_characters", "read_scene_timeline", "scene_layer_path",
-           "write_scene"]
+__all__ = ["TILE_KINDS", "SceneWriteReport", "layer_files", "read_scene_characters", "read_scene_timeline",
+           "scene_layer_path", "tile_layer_paths", "write_scene"]

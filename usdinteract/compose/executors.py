@@ -1,0 +1,239 @@
+"""Run independent tasks in this process, a local process pool or on a Dask cluster, results in task order.
+
+One entry point, :func:`run_tasks` (``fn(task, shared)`` per task): the
+tiles of a composition and their layers use it. ``shared`` (the library,
+patches, table...) travels once per worker — a pool worker's initializer
+installs it, Dask scatters it to every worker — not once per task. What a
+task returns depends only on the task and ``shared``, so whichever executor
+runs it the results are the same. The Dask client and the pool's hardening
+(workers die with their parent, SIGTERM ends them, a lost Dask worker's
+task is submitted again) follow ``patches.generate``'s.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from tqdm import tqdm
+
+from ..errors import UsdInteractError
+
+DASK_TIMEOUT = 5.0
+"""Seconds to reach a Dask scheduler, to wait for its first worker, or without any worker while running."""
+DASK_RETRIES = 3
+"""Times a task lost with its worker (a nanny restarts it) is submitted again."""
+
+_SHARED: Any = None   # what a pool worker's initializer installed (unused in the parent and on Dask)
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def check_workers(workers: int | None) -> int:
+    """``workers`` (None: the machine's cores) as a count of at least 1, else a one-line error naming --workers."""
+    if workers is None:
+        return available_cpus()
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise UsdInteractError(f"--workers must be a whole number of at least 1, got {workers!r}")
+    return workers
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def dask_client(address: str):
+    """A client of the scheduler at ``address`` with at least one worker, else a one-line error within seconds."""
+    from distributed import Client
+
+    if not isinstance(address, str) or ("://" not in address and ":" not in address):
+        raise UsdInteractError(f"--scheduler {address!r}: expected a Dask scheduler address like tcp://host:8786")
+    try:
+        client = Client(address, set_as_default=False, timeout=DASK_TIMEOUT)
+    except Exception as err:  # noqa: BLE001 - OSError, TimeoutError, ValueError from comms: all one line
+        raise UsdInteractError(f"--scheduler {address}: cannot reach a Dask scheduler ({type(err).__name__}: "
+                               f"{_one_line(err)})") from None
+    try:
+        client.wait_for_workers(1, timeout=DASK_TIMEOUT)
+    except Exception:  # noqa: BLE001 - distributed raises TimeoutError (its own or asyncio's)
+        client.close()
+        raise UsdInteractError(f"--scheduler {address}: the scheduler has no workers "
+                               f"(none joined within {DASK_TIMEOUT:g} s)") from None
+    return client
+
+
+def _scatter(client, shared: Any):
+    """``shared`` on every worker (one future), retried while a restarting worker comes back."""
+    for attempt in range(DASK_RETRIES + 1):
+        try:
+            client.wait_for_workers(1, timeout=DASK_TIMEOUT)
+            return client.scatter([shared], broadcast=True)[0]   # a list: the object travels whole, one future
+        except Exception:  # noqa: BLE001 - CommClosedError / OSError / TimeoutError while a worker restarts
+            if attempt == DASK_RETRIES:
+                raise
+            time.sleep(0.5)
+    raise AssertionError("unreachable")
+
+
+def _die_with_parent(parent: int | None) -> None:
+    """Linux: this pool worker gets SIGKILL when the process that started it dies (even by SIGKILL).
+
+    ``parent`` (forked workers: the pool's process) is checked too; a
+    forkserver's worker is its server's child, which dies with the pool's.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    if parent is not None and os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
+def _install(shared: Any, parent: int | None) -> None:
+    global _SHARED
+    _die_with_parent(parent)
+    _SHARED = shared
+
+
+def _run_installed(fn: Callable[[Any, Any], Any], task: Any) -> Any:
+    return fn(task, _SHARED)
+
+
+@contextlib.contextmanager
+def _shut_down_on_error(executor: Executor) -> Iterator[None]:
+    """``with executor`` that, on an error, cancels what is left instead of waiting for it."""
+    try:
+        yield
+    except BaseException:
+        if isinstance(executor, ProcessPoolExecutor):
+            executor.shutdown(wait=False, cancel_futures=True)
+            for child in multiprocessing.active_children():
+                child.kill()
+        else:
+            executor.shutdown(wait=False)
+        raise
+    executor.shutdown(wait=True)
+
+
+@contextlib.contextmanager
+def _pool_dies_on_sigterm() -> Iterator[None]:
+    """SIGTERM ends the pool's workers before this process dies of it (main thread only; else nothing)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        for child in multiprocessing.active_children():
+            child.kill()
+        signal.signal(signum, previous if callable(previous) else signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any = None, *, workers: int | None = 1,
+              scheduler: str | None = None, progress: bool = False, desc: str = "tasks", unit: str = "task",
+              what: str = "the output", start_method: str | None = None) -> list[Any]:
+    """``[fn(task, shared) for task in tasks]``, run by ``workers`` local processes or the Dask ``scheduler``.
+
+    ``fn`` must be a module-level function (it is pickled by name). One
+    worker (or one task) runs in this process. ``start_method`` picks the
+    pool's multiprocessing context (None: the platform's default). Failures
+    are one-line :class:`UsdInteractError` s; ``what`` names what is left
+    untouched ("the scene").
+    """
+    tasks = list(tasks)
+    n_workers = check_workers(workers)
+    if scheduler is None and (n_workers <= 1 or len(tasks) <= 1):
+        with tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress) as bar:
+            out = []
+            for t in tasks:
+                out.append(fn(t, shared))
+                bar.update()
+        return out
+
+    results: dict[int, Any] = {}
+    client = None
+    try:
+        executor: Executor
+        if scheduler is not None:
+            client = dask_client(scheduler)
+            remote = _scatter(client, shared)
+            executor = client.get_executor()
+
+            def submit(i: int):
+                return executor.submit(fn, tasks[i], remote)
+        else:
+            ctx = multiprocessing.get_context(start_method)
+            parent = os.getpid() if ctx.get_start_method() == "fork" else None
+            executor = ProcessPoolExecutor(max_workers=min(n_workers, len(tasks)), mp_context=ctx,
+                                           initializer=_install, initargs=(shared, parent))
+
+            def submit(i: int):
+                return executor.submit(_run_installed, fn, tasks[i])
+        with _shut_down_on_error(executor), _pool_dies_on_sigterm():
+            pending = {submit(i): (i, 0) for i in range(len(tasks))}
+            with tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress) as bar:
+                idle_since = time.monotonic()
+                while pending:
+                    done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        i, tries = pending.pop(fut)
+                        try:
+                            results[i] = fut.result()
+                        except BrokenProcessPool:
+                            raise UsdInteractError(f"a worker process died (out of memory or killed) on {desc} "
+                                                   f"{i}; {what} is untouched; try fewer --workers") from None
+                        except UsdInteractError:
+                            raise
+                        except Exception as err:  # noqa: BLE001 - a Dask worker lost with the task's data
+                            if client is None:
+                                raise
+                            if tries >= DASK_RETRIES:
+                                raise UsdInteractError(f"--scheduler {scheduler}: {desc} {i} failed {tries + 1} "
+                                                       f"times ({type(err).__name__}: {_one_line(err)}); {what} "
+                                                       "is untouched") from None
+                            remote = _scatter(client, shared)
+                            pending[submit(i)] = (i, tries + 1)
+                            continue
+                        bar.update()
+                    if client is not None:
+                        if client.nthreads():
+                            idle_since = time.monotonic()
+                        elif time.monotonic() - idle_since > DASK_TIMEOUT:
+                            raise UsdInteractError(f"--scheduler {scheduler}: the cluster lost every worker "
+                                                   f"(none for {DASK_TIMEOUT:g} s); {what} is untouched")
+    except UsdInteractError:
+        raise
+    except Exception as err:
+        if client is None:
+            raise
+        raise UsdInteractError(f"--scheduler {scheduler}: the Dask run failed ({type(err).__name__}: "
+                               f"{_one_line(err)}); {what} is untouched") from None
+    finally:
+        if client is not None:
+            client.close()
+    return [results[i] for i in range(len(tasks))]
+
+
+__all__ = ["DASK_RETRIES", "DASK_TIMEOUT", "available_cpus", "check_workers", "dask_client", "run_tasks"]
