@@ -22,6 +22,10 @@ HIT_LABELS = frozenset({"hit_head", "hit_body", "knockdown", "fall"})
 HEAD_ROLES = ("head", "neck")
 
 
+MISS_LABELS = frozenset({"avoid", "dodge", "block"})   # the blow passes close but misses (search MISS_BAND)
+MISS_TARGETS = ("head", "chest", "hips", "l_knee", "r_knee")   # the search's BODY_TARGETS
+
+
 def is_hit(label: str) -> bool:
     """Whether a reaction label is a blow taken (its attack must land)."""
     return label in HIT_LABELS or label.startswith("hit_")
@@ -75,8 +79,13 @@ def head_bones(skeleton: Skeleton) -> list[tuple[int, int]]:
 
 
 def struck_bones(skeleton: Skeleton, region: str) -> np.ndarray:
-    """(B, 2) parent-child joint indices of the struck region ('head': head and neck; 'body': all but the head)."""
+    """(B, 2) parent-child joint indices of the struck region ('head': head and neck; 'body': all but the head;
+    'miss': the joints an evaded blow passes close to, as zero-length bones, MISS_TARGETS as the search scores)."""
     par = skeleton.parents
+    if region == "miss":
+        roles = skeleton.roles
+        joints = {roles.get(r, roles.get("spine")) if r == "chest" else roles.get(r) for r in MISS_TARGETS}
+        return np.asarray([(j, j) for j in sorted(j for j in joints if j is not None)], dtype=np.int64).reshape(-1, 2)
     head = head_bones(skeleton)
     if region == "head":
         bones = set(head)
@@ -115,8 +124,9 @@ def bone_distance(point: np.ndarray, positions: np.ndarray, bones: np.ndarray) -
     return np.min(point_segment_distance(np.asarray(point)[..., None, :], a, b), axis=-1)
 
 
-def hit_pairings(entries, kinds: dict[int, list[str]]) -> list[tuple[int, int, int, int, str]]:
-    """(attacker, attack index, defender, reaction index, label) of every attack answered by a hit reaction.
+def hit_pairings(entries, kinds: dict[int, list[str]], answered=is_hit) -> list[tuple[int, int, int, int, str]]:
+    """(attacker, attack index, defender, reaction index, label) of every attack answered by a hit reaction
+    (or by any reaction label ``answered`` accepts, e.g. ``MISS_LABELS.__contains__``).
 
     As the search pairs them: an attack with the next reaction of another
     character, not taken by an earlier attack, before the attacker attacks
@@ -137,7 +147,7 @@ def hit_pairings(entries, kinds: dict[int, list[str]]) -> list[tuple[int, int, i
             kind2 = kinds.get(c2, [])[k2:k2 + 1]
             if c2 != c and kind2 == ["reaction"] and (c2, k2) not in used:
                 used.add((c2, k2))
-                if is_hit(entries[j][1]):
+                if answered(entries[j][1]):
                     out.append((c, k, c2, k2, entries[j][1]))
                 break
             if c2 == c and kind2 == ["attack"]:

@@ -21,8 +21,10 @@ from ..motion.skeleton import Skeleton
 from ..patches.patterns import MAX_CHARACTERS
 from ..patches.strikes import (
     LAND_DISTANCE,
+    MISS_LABELS,
     bone_distance,
     hit_pairings,
+    is_hit,
     joint_role,
     strike_region,
     struck_bones,
@@ -104,7 +106,7 @@ class _Bodies:
                     else {}
                 parents = np.asarray(q.GetTopology().GetParentIndices(), dtype=np.int64)
                 skel = Skeleton(names, parents, np.zeros((len(names), 3)), roles=roles)
-                self._found[root] = (prim, q, skel, {r: struck_bones(skel, r) for r in ("head", "body")})
+                self._found[root] = (prim, q, skel, {r: struck_bones(skel, r) for r in ("head", "body", "miss")})
         return self._found[root]
 
     def joints(self, root: Sdf.Path, time: float) -> np.ndarray:
@@ -123,7 +125,8 @@ def _joint(skel: Skeleton, name: str | None) -> int:
 
 
 def _measure(stage, bodies: _Bodies, where: str, patch: Usd.Prim, roots: dict[int, Sdf.Path], t0: float, fps: float,
-             units: dict, played: dict[int, set] | None = None, end: float | None = None) -> list[Strike]:
+             units: dict, played: dict[int, set] | None = None, end: float | None = None,
+             misses: bool = False) -> list[Strike]:
     """The strikes of one patch whose actor ``k`` is the character at ``roots[k]``, patch time 0 at ``t0``."""
     plans: dict[int, list[tuple[_Unit, float]]] = {}
     for k in roots:
@@ -142,7 +145,8 @@ def _measure(stage, bodies: _Bodies, where: str, patch: Usd.Prim, roots: dict[in
             entries.append((int(c), label))
     kinds = {k: [u.kind for u, _ in plan] for k, plan in plans.items()}
     out = []
-    for ca, ka, cd, kd, label in hit_pairings(entries, kinds):
+    answered = MISS_LABELS.__contains__ if misses else is_hit
+    for ca, ka, cd, kd, label in hit_pairings(entries, kinds, answered):
         if ca not in plans or cd not in plans or ka >= len(plans[ca]) or kd >= len(plans[cd]):
             continue
         (att, sa), (rea, sd) = plans[ca][ka], plans[cd][kd]
@@ -161,15 +165,19 @@ def _measure(stage, bodies: _Bodies, where: str, patch: Usd.Prim, roots: dict[in
         j = _joint(a[2], att.effector)
         if j < 0:
             continue
-        region = strike_region(label, joint_role(d[2], rea.effector))
+        region = "miss" if misses else strike_region(label, joint_role(d[2], rea.effector))
         dist = float(bone_distance(bodies.joints(roots[ca], t)[j], bodies.joints(roots[cd], t), d[3][region]))
         out.append(Strike(where, object_name(patch), str(roots[ca]), str(roots[cd]), att.name, rea.name, label,
                           region, t, dist))
     return out
 
 
-def patch_strikes(stage: Usd.Stage) -> list[Strike]:
-    """Every hit of the stage's InteractionPatch prims (a library's patches layer or an exported patch)."""
+def patch_strikes(stage: Usd.Stage, misses: bool = False) -> list[Strike]:
+    """Every hit of the stage's InteractionPatch prims (a library's patches layer or an exported patch).
+
+    ``misses``: instead every evaded blow (avoid, dodge, block), measured to the partner's nearest target joint
+    (head, chest, hips, knees) as the search's miss band is.
+    """
     bodies, units = _Bodies(stage), {}
     out = []
     for patch in (p for p in stage.Traverse() if p.GetTypeName() == S.INTERACTION_PATCH):
@@ -180,7 +188,7 @@ def patch_strikes(stage: Usd.Stage) -> list[Strike]:
             if not actor:
                 break
             roots[k] = actor.GetPath().AppendChild(N.CHARACTER)
-        out.extend(_measure(stage, bodies, str(patch.GetPath()), patch, roots, 0.0, fps, units))
+        out.extend(_measure(stage, bodies, str(patch.GetPath()), patch, roots, 0.0, fps, units, misses=misses))
     return out
 
 
@@ -195,9 +203,10 @@ def _segments(stage: Usd.Stage, char: Sdf.Path) -> set | None:
     return {(str(u), int(s)) for u, s in zip(units, starts, strict=False)}
 
 
-def scene_strikes(stage: Usd.Stage) -> list[Strike]:
+def scene_strikes(stage: Usd.Stage, misses: bool = False) -> list[Strike]:
     """Every hit that plays in a composed scene: its events' patches (through the events layer's library
-    reference) on the event's characters, skipping attacks a later event took over before they played."""
+    reference) on the event's characters, skipping attacks a later event took over before they played
+    (``misses``: every evaded blow instead)."""
     bodies, units = _Bodies(stage), {}
     fps = stage.GetTimeCodesPerSecond()
     end = stage.GetEndTimeCode()
@@ -220,16 +229,16 @@ def scene_strikes(stage: Usd.Stage) -> list[Strike]:
             if segments[c] is not None:
                 played[k] = segments[c]
         out.extend(_measure(stage, bodies, str(ev.GetPath()), patch, roots, float(t0), fps, units,
-                            played if len(played) == len(roots) else None, end))
+                            played if len(played) == len(roots) else None, end, misses))
     return out
 
 
-def stage_strikes(path: str | Path) -> list[Strike]:
-    """The hits of a library's patches or of a composed scene, by file."""
+def stage_strikes(path: str | Path, misses: bool = False) -> list[Strike]:
+    """The hits (``misses``: evaded blows) of a library's patches or of a composed scene, by file."""
     stage = Usd.Stage.Open(str(path))
     if stage.GetPrimAtPath(N.CHARACTERS):
-        return scene_strikes(stage)
-    return patch_strikes(stage)
+        return scene_strikes(stage, misses)
+    return patch_strikes(stage, misses)
 
 
 def landing_share(strikes: list[Strike]) -> float | None:
