@@ -155,7 +155,8 @@ def test_baked_motion_equals_reused_playback(plan, scene):
         assert np.abs(placed - _baked_world(plan, c)).max() < 1e-9, c.name
 
 
-def test_junction_blend_starts_at_the_previous_pose_and_ends_on_the_next_unit(lib, plan, scene):
+def test_junction_blend_starts_at_the_previous_pose_and_ends_on_the_next_unit(lib, scene):
+    plan = plan_playback(scene, lib, plant_feet=False)  # the blend alone (planted feet: test_planted_feet)
     c = plan.characters[2]
     tl = plan.timelines[c.timeline]
     assert len(c.jumps) == 1 and c.jumps[0] > 0.05
@@ -184,7 +185,7 @@ def test_blend_longer_than_a_held_segment_fades_over_the_hold(lib):
                               Segment("builtin_idle", 7, 0.0, 0.0, 0.0, first=10, count=2),
                               Segment("builtin_walk", 20, 0.0, 0.0, 0.0)])
     plan = plan_playback(Scene(lib.fps, 60, [ch], []), lib, tolerance=1e9)  # no blend: the reference pieces
-    blended = plan_playback(Scene(lib.fps, 60, [ch], []), lib, blend_frames=6)
+    blended = plan_playback(Scene(lib.fps, 60, [ch], []), lib, blend_frames=6, plant_feet=False)
     c = blended.characters[0]
     second = [p for p in c.pieces if p.start == 7]
     # the blend spans 2 played frames and 4 held ones, then holds its last frame up to the next segment
@@ -208,9 +209,62 @@ def test_bake_scene_matches_the_plan(lib, plan, scene):
 
 
 def test_keys_name_the_blend_runs(lib):
-    plan = plan_playback(Scene(lib.fps, 40, [_pop()], []), lib, keys=["Pop_0"])
+    plan = plan_playback(Scene(lib.fps, 40, [_pop()], []), lib, keys=["Pop_0"], plant_feet=False)
     assert plan.characters[0].key == "Pop_0"
     assert [r.name for r in plan.timelines[0].runs if r.blend] == ["blend_Pop_0_1"]
+    slid = plan_playback(Scene(lib.fps, 90, [_slide()], []), lib, keys=["Slide_0"])
+    assert [r.name for r in slid.timelines[0].runs if r.feet] == ["feet_Slide_0_1"]
+
+
+def _slide() -> SceneCharacter:
+    """Standing, then standing again 0.18 m away and turned: the blend moves the root under planted feet,
+    then a walk off (the plants end)."""
+    return SceneCharacter("slide", [Segment("builtin_idle", 0, 0.0, 0.0, 0.0),
+                                    Segment("builtin_idle", 30, 0.15, 0.1, 0.2),
+                                    Segment("builtin_walk", 76, 0.15, 0.1, 0.2)])
+
+
+def _feet_world(plan, c) -> tuple[np.ndarray, list[list[int]]]:
+    from usdinteract.motion.plants import foot_sides
+
+    return _baked_world(plan, c), list(foot_sides(plan.timelines[c.timeline].skeleton).values())
+
+
+def test_planted_feet_stay_put_through_a_placement_blend(lib):
+    from usdinteract.actions.skating import skating_counts
+
+    scene = Scene(lib.fps, 130, [_slide()], [])
+    off = plan_playback(scene, lib, plant_feet=False)
+    on = plan_playback(scene, lib)
+    w_off, feet = _feet_world(off, off.characters[0])
+    w_on, _ = _feet_world(on, on.characters[0])
+    ankles = [js[0] for js in feet]
+    slid = np.linalg.norm(w_off[29:70, ankles] - w_off[29, ankles], axis=-1).max()
+    held = np.linalg.norm(w_on[29:70, ankles] - w_on[29, ankles], axis=-1).max()
+    assert slid > 0.1 and held < 0.003, (slid, held)
+    assert skating_counts(w_on, lib.fps, feet)[0] < skating_counts(w_off, lib.fps, feet)[0]
+    assert np.abs(w_on[:29] - w_off[:29]).max() < 1e-9  # before the junction nothing changes
+    # nothing pops: the feet catch up with the moved body over the walk's swings (footplants.FADE_STEP a
+    # frame on average), so no joint moves much faster than the walk's own swing foot does
+    fastest = max(np.linalg.norm(np.diff(lib.unit_motion(lib.unit(u)).positions, axis=0), axis=-1).max()
+                  for u in ("builtin_idle", "builtin_walk"))
+    assert np.linalg.norm(np.diff(w_on, axis=0), axis=-1).max() <= 1.6 * fastest
+    # the walk's swings take the feet back to where the units place them (what is left is held at its end)
+    at_plant = np.linalg.norm(w_on[60, ankles] - w_off[60, ankles], axis=-1).max()
+    at_end = np.linalg.norm(w_on[-1, ankles] - w_off[-1, ankles], axis=-1).max()
+    assert at_plant > 0.1 and at_end < 0.25 * at_plant, (at_plant, at_end)
+    # the reused form (timeline frames by clip times, placement keys) shows the same
+    c = on.characters[0]
+    tl = on.timelines[c.timeline]
+    rot_all, tr_all = tl.arrays()
+    idx = c.frame_map(scene.frames)[0]
+    _, local = forward_kinematics(tl.skeleton, rot_all[idx], tr_all[idx])
+    times, degrees, offsets = c.placement_keys()
+    k = _held(times, np.arange(scene.frames))
+    placed = np.stack([turn_and_move(local[f], np.radians(degrees[k[f]]), offsets[k[f]])
+                       for f in range(scene.frames)])
+    assert np.abs(placed - w_on).max() < 1e-9
+    assert on.feet_count == 1 and on.blend_count == 0 and off.blend_count == 1  # the blend run is re-solved
 
 
 def test_bad_scenes_are_refused(lib):

@@ -3,18 +3,19 @@
 A foot joint (the lower of foot and toe, per side) within ``CONTACT_HEIGHT``
 of the ground is in contact; a contact frame skates when that joint moves
 faster than ``SKATE_SPEED`` horizontally. The share of contact frames that
-skate compares a composed scene with its library's own clips.
+skate compares a composed scene with its library's own clips. The bounds are
+:mod:`usdinteract.motion.plants`' (planted feet are detected the same way).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED
 from ..motion.skeleton import Skeleton
 from .library import MotionLibrary
 
-CONTACT_HEIGHT = 0.05  # m above the ground
-SKATE_SPEED = 0.25     # m/s horizontally
+__all__ = ["CONTACT_HEIGHT", "SKATE_SPEED", "foot_joints", "library_skating", "skating_counts"]
 
 
 def foot_joints(skeleton: Skeleton) -> list[list[int]]:

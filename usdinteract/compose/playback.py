@@ -35,8 +35,11 @@ from ..errors import UsdInteractError
 from ..ground import turn_and_move
 from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
+from ..motion.ik import leg_chains, place_feet
+from ..motion.plants import foot_sides, plant_mask
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
+from .footplants import corrected_ranges, planted_targets
 from .scene import Scene, SceneCharacter
 
 
@@ -44,8 +47,12 @@ from .scene import Scene, SceneCharacter
 class UnitRun:
     """A run of normalized local joint arrays in a units timeline, from timeline frame ``offset`` on.
 
-    ``blend`` marks a junction blend run (made by the planner) rather than a
-    library unit's motion.
+    ``blend`` marks a run the planner made (a junction blend, or with
+    ``feet`` a stretch re-solved to keep planted feet fixed) rather than a
+    library unit's motion. ``plants`` (n, S) are the source's foot plants at
+    each frame (:func:`usdinteract.motion.plants.plant_mask`, sides in
+    :func:`~usdinteract.motion.plants.foot_sides` order); ``source`` (n,) the
+    timeline frames whose unit pose a planner run is made over (None: its own).
     """
 
     name: str
@@ -53,6 +60,9 @@ class UnitRun:
     translations: np.ndarray  # (n, J, 3)
     offset: int = 0
     blend: bool = False
+    plants: np.ndarray | None = None
+    source: np.ndarray | None = None
+    feet: bool = False
 
     @property
     def num_frames(self) -> int:
@@ -100,6 +110,42 @@ class UnitsTimeline:
         """The whole timeline: (rotations (L, J, 4), translations (L, J, 3))."""
         return (np.concatenate([r.rotations for r in self.runs]),
                 np.concatenate([r.translations for r in self.runs]))
+
+    def source_frames(self) -> np.ndarray:
+        """Per timeline frame (L,), the timeline frame of the unit pose it is made over (its own for units)."""
+        return np.concatenate([r.source if r.source is not None else r.offset + np.arange(r.num_frames)
+                               for r in self.runs]).astype(np.int64)
+
+    def plant_flags(self) -> np.ndarray:
+        """Per timeline frame, the source's foot plants (L, S) bool."""
+        return np.concatenate([r.plants for r in self.runs])
+
+    def drop_unused(self, characters: Sequence[CharacterPlayback]) -> None:
+        """Remove planner runs no piece of ``characters`` (the ones playing this timeline) shows; pieces follow."""
+        shown = np.zeros(self.length + 1, dtype=np.int64)
+        for c in characters:
+            for p in c.pieces:
+                shown[p.frame] += 1
+                shown[p.frame + p.count] -= 1
+        used = np.cumsum(shown)[:-1] > 0
+        keep = [r for r in self.runs if not r.blend or used[r.offset:r.offset + r.num_frames].any()]
+        if len(keep) == len(self.runs):
+            return
+        starts = np.array([r.offset for r in self.runs])
+        shift = {}
+        at = 0
+        for r in keep:
+            shift[r.offset] = at - r.offset
+            at += r.num_frames
+        for c in characters:
+            for p in c.pieces:
+                p.frame += shift[int(starts[np.searchsorted(starts, p.frame, side="right") - 1])]
+        self.runs, self.by_name, self.length = [], {}, 0
+        for r in keep:
+            if r.source is not None:
+                r.source = r.source + np.array([shift[int(starts[i])] for i in
+                                                np.searchsorted(starts, r.source, side="right") - 1])
+            self.add(r)
 
 
 @dataclass
@@ -202,7 +248,17 @@ class PlaybackPlan:
     @property
     def blend_count(self) -> int:
         """Junction blend runs stored in the timelines."""
-        return sum(sum(r.blend for r in t.runs) for t in self.timelines)
+        return sum(sum(r.blend and not r.feet for r in t.runs) for t in self.timelines)
+
+    @property
+    def feet_count(self) -> int:
+        """Runs re-solved to keep planted feet fixed, stored in the timelines."""
+        return sum(sum(r.feet for r in t.runs) for t in self.timelines)
+
+    @property
+    def feet_frames(self) -> int:
+        """Frames of those runs."""
+        return sum(r.num_frames for t in self.timelines for r in t.runs if r.feet)
 
     @property
     def segment_count(self) -> int:
@@ -250,15 +306,19 @@ def _blend_run(sk: Skeleton, run: UnitRun, first: int, count: int, m: int, prev:
     # Weight just below 1 on the first frame: the previous pose is not repeated.
     fade = 1.0 - smoothstep((np.arange(m) + 1.0) / (m + 1.0))
     rot, tr = offset_crossfade(run.rotations[idx], run.translations[idx], pq, pt, fade)
-    return UnitRun(name, rot, tr, blend=True)
+    return UnitRun(name, rot, tr, blend=True, plants=run.plants[idx], source=run.offset + idx)
 
 
 def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, tolerance: float = 0.01, *,
-                  keys: Sequence[str] | None = None) -> PlaybackPlan:
+                  keys: Sequence[str] | None = None, plant_feet: bool = True) -> PlaybackPlan:
     """The playback of every character of ``scene``, from ``library``'s units.
 
     Junctions whose pose jump exceeds ``tolerance`` (m) get a blend run of up
-    to ``blend_frames`` frames (0: never blend). ``keys`` (default the
+    to ``blend_frames`` frames (0: never blend). With ``plant_feet`` a foot
+    planted in the source stays fixed in the world through blends and
+    placement changes (:mod:`usdinteract.compose.footplants`): the frames
+    whose legs that re-solves become runs of their own (``feet``) and the
+    blend runs no longer shown are dropped. ``keys`` (default the
     character names) name each character's blend runs. Raises
     :class:`UsdInteractError` on units missing from the library, duplicate
     character names, mixed skeletons in one character and segments outside
@@ -281,7 +341,8 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
             timeline_of_key[key] = len(timelines)
             timelines.append(UnitsTimeline(clip.skeleton))
         unit_timeline[name] = timeline_of_key[key]
-        timelines[unit_timeline[name]].add(UnitRun(name, clip.rotations, clip.translations))
+        plants = plant_mask(clip.positions, clip.fps, foot_sides(timelines[unit_timeline[name]].skeleton))
+        timelines[unit_timeline[name]].add(UnitRun(name, clip.rotations, clip.translations, plants=plants))
         ground[name] = (clip.root_positions(), clip.headings())
         world[name] = clip.positions
 
@@ -293,7 +354,93 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
     frames = int(scene.frames)
     chars = [_plan_character(ch, key, frames, timelines, unit_timeline, ground, world, blend_frames, tolerance)
              for ch, key in zip(scene.characters, keys, strict=True)]
+    if plant_feet:
+        for ti, tl in enumerate(timelines):
+            mine = [c for c in chars if c.timeline == ti]
+            shown = (tl.arrays(), tl.source_frames(), tl.plant_flags())
+            for c in mine:
+                _plant_character(c, tl, frames, *shown)
+            tl.drop_unused(mine)
     return PlaybackPlan(frames, timelines, chars)
+
+
+def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
+                  idx: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Timeline frames ``idx`` (F,) placed by pieces ``which`` (F,): local arrays, placement in the roots."""
+    rot, tr = rot_all[idx].copy(), tr_all[idx].copy()
+    yaws = np.array([p.yaw for p in pieces])[which]
+    offs = np.array([p.translation for p in pieces])[which]
+    ry = yaw_rotation(yaws)
+    for r in root_joints(skeleton):
+        rot[:, r] = (ry * Rotation.from_quat(rot[:, r])).as_quat()
+        tr[:, r] = ry.apply(tr[:, r]) + offs
+    return rot, tr
+
+
+def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[PlaybackPiece]) -> list[PlaybackPiece]:
+    """``pieces`` with scene frames ``a``..``b`` shown by the pieces ``new`` instead."""
+    before, after = [], []
+    for p in pieces:
+        if p.start < a:
+            before.append(p if p.until < a else
+                          PlaybackPiece(p.start, p.frame, min(p.count, a - p.start), a - 1, p.yaw, p.translation))
+        if p.until > b:
+            k = b + 1 - p.start
+            after.append(p if k <= 0 else PlaybackPiece(b + 1, p.frame + min(k, p.count - 1), max(1, p.count - k),
+                                                        p.until, p.yaw, p.translation))
+    return [*before, *new, *after]
+
+
+def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, arrays: tuple[np.ndarray, np.ndarray],
+                     source: np.ndarray, flags: np.ndarray) -> None:
+    """Re-solve ``cp``'s legs where its junction blends and placement changes move a planted foot."""
+    sk = tl.skeleton
+    chains = leg_chains(sk)
+    cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
+    sides = [side for side in foot_sides(sk) if side in chains]
+    if not cols or len(cp.pieces) < 2:
+        return
+    idx, which = cp.frame_map(frames)
+    src = source[idx]
+    played = _frames_baked(cp.pieces, sk, *arrays, idx, which)
+    unblended = _frames_baked(cp.pieces, sk, *arrays, src, which)
+    feet = [chains[side][2] for side in sides]
+    gq, gp = forward_kinematics(sk, *played)
+    sq, spos = forward_kinematics(sk, *unblended)
+    yaws = np.array([p.yaw for p in cp.pieces])[which]
+    offs = np.array([p.translation for p in cp.pieces])[which]
+    step = np.diff(src)
+    continuous = np.concatenate([[False], (step >= 0) & (step <= 1) & (np.diff(yaws) == 0)
+                                 & np.all(np.diff(offs, axis=0) == 0, axis=1)])
+    planted = flags[src][:, cols]
+    planted[:cp.pieces[0].start] = False
+    tp, tq, corrected = planted_targets((gp[:, feet], gq[:, feet]), (spos[:, feet], sq[:, feet]), planted,
+                                        continuous)
+    # a held frame with the same targets solves the same: such frames are held, not stored
+    same = np.concatenate([[False], (np.diff(idx) == 0) & (np.diff(which) == 0)
+                           & np.all(np.diff(tp, axis=0) == 0, axis=(1, 2))
+                           & np.all(np.diff(tq, axis=0) == 0, axis=(1, 2))])
+    homes = list(cp.pieces)
+    for n, (a, b) in enumerate(corrected_ranges(corrected)):
+        same[a] = False
+        keep = a + np.nonzero(~same[a:b + 1])[0]
+        rot, tr = place_feet(sk, played[0][keep], played[1][keep],
+                             {side: (tp[keep, k], tq[keep, k]) for k, side in enumerate(sides)})
+        home = homes[which[a]]
+        back = yaw_rotation(-home.yaw)
+        for r in root_joints(sk):
+            rot[:, r] = (back * Rotation.from_quat(rot[:, r])).as_quat()
+            tr[:, r] = back.apply(tr[:, r] - home.translation)
+        run = tl.add(UnitRun(f"feet_{cp.key}_{n + 1}", rot, tr, blend=True, plants=flags[src[keep]],
+                             source=src[keep], feet=True))
+        # a piece plays stored frames then holds its last one: one starts at each stored frame after a hold
+        first = keep[np.concatenate([[True], np.diff(keep) > 1])]
+        stops = np.append(first[1:] - 1, b)
+        stored = np.searchsorted(keep, first)
+        counts = np.diff(np.append(stored, len(keep)))
+        new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), home.yaw, home.translation)
+               for f, k, c, e in zip(first, stored, counts, stops, strict=True)]
+        cp.pieces[:] = _split_pieces(cp.pieces, a, b, new)
 
 
 def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[UnitsTimeline],
@@ -380,20 +527,13 @@ def bake_character(character: CharacterPlayback, timeline: UnitsTimeline, frames
     """
     rot_all, tr_all = arrays if arrays is not None else timeline.arrays()
     idx, which = character.frame_map(frames)
-    rot, tr = rot_all[idx].copy(), tr_all[idx].copy()
-    yaws = np.array([p.yaw for p in character.pieces])[which]
-    offs = np.array([p.translation for p in character.pieces])[which]
-    ry = yaw_rotation(yaws)
-    for r in root_joints(timeline.skeleton):
-        rot[:, r] = (ry * Rotation.from_quat(rot[:, r])).as_quat()
-        tr[:, r] = ry.apply(tr[:, r]) + offs
-    return rot, tr
+    return _frames_baked(character.pieces, timeline.skeleton, rot_all, tr_all, idx, which)
 
 
-def bake_scene(scene: Scene, library: MotionLibrary, blend_frames: int = 6,
-               blend_tolerance: float = 0.01) -> dict[str, tuple[Skeleton, np.ndarray, np.ndarray]]:
+def bake_scene(scene: Scene, library: MotionLibrary, blend_frames: int = 6, blend_tolerance: float = 0.01, *,
+               plant_feet: bool = True) -> dict[str, tuple[Skeleton, np.ndarray, np.ndarray]]:
     """Every character's fully baked local motion: name -> (skeleton, rotations, translations)."""
-    plan = plan_playback(scene, library, blend_frames, blend_tolerance)
+    plan = plan_playback(scene, library, blend_frames, blend_tolerance, plant_feet=plant_feet)
     arrays = [t.arrays() for t in plan.timelines]
     return {c.name: (plan.timelines[c.timeline].skeleton,
                      *bake_character(c, plan.timelines[c.timeline], plan.frames, arrays[c.timeline]))

@@ -1,9 +1,12 @@
-"""Analytic two-bone IK (hip-knee-ankle, shoulder-elbow-wrist), vectorized over frames."""
+"""Analytic two-bone IK (hip-knee-ankle, shoulder-elbow-wrist), vectorized over frames; feet on targets."""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from .fk import forward_kinematics
+from .skeleton import Skeleton
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -67,3 +70,94 @@ def two_bone_ik(
     upper = Rotation.from_matrix(_basis(d1, hinge) @ rest.T)
     lower = Rotation.from_matrix(_basis(d2, hinge) @ rest.T)
     return upper, lower, mid, end
+
+
+MAX_HIPS_DROP = 0.15  # m the hips may be lowered so that a leg reaches its target
+REACH = 0.999         # of a leg's length: the stretch it may reach to
+
+
+def shortest_arc(a: np.ndarray, b: np.ndarray) -> Rotation:
+    """The least rotations (F,) taking directions ``a`` (F, 3) onto ``b`` (F, 3)."""
+    a, b = _unit(a), _unit(b)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis, axis=-1)
+    angle = np.arctan2(s, np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
+    return Rotation.from_rotvec(axis / np.maximum(s, 1e-12)[:, None] * angle[:, None])
+
+
+def leg_chains(skeleton: Skeleton) -> dict[str, tuple[int, int, int]]:
+    """Side ("l", "r") -> (hip, knee, foot) joints, for sides whose roles form a plain parent chain."""
+    out = {}
+    r = skeleton.roles
+    for side in ("l", "r"):
+        try:
+            hip, knee, foot = r[f"{side}_hip"], r[f"{side}_knee"], r[f"{side}_foot"]
+        except KeyError:
+            continue
+        if skeleton.parents[knee] == hip and skeleton.parents[foot] == knee:
+            out[side] = (hip, knee, foot)
+    return out
+
+
+def _hips_drop(h: np.ndarray, target: np.ndarray, length: np.ndarray, max_drop: float) -> np.ndarray:
+    """How far (F,) <= 0 the hip joint ``h`` must go down so that ``target`` is within ``length``."""
+    d = target - h
+    horizontal = np.hypot(d[:, 0], d[:, 2])
+    vertical = np.sqrt(np.maximum(length * length - horizontal * horizontal, 0.0))
+    return np.clip(target[:, 1] + vertical - h[:, 1], -max_drop, 0.0)
+
+
+def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
+               targets: dict[str, tuple[np.ndarray, np.ndarray]], *, max_drop: float = MAX_HIPS_DROP
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Local (rotations (F, J, 4), translations (F, J, 3)) with feet on world targets, by two-bone leg IK.
+
+    ``targets[side]`` is (foot joint world positions (F, 3), foot world
+    rotations (F, 4)) for sides of :func:`leg_chains`. Each leg bends toward
+    where its knee points in the given pose (the pole: the knee off the
+    hip-foot line), thigh and shin turn by the least rotation onto the
+    solution (their twist kept), the foot takes the target rotation (its
+    children, the toes, follow). Only where a target is out of the leg's reach
+    are the hips lowered (by up to ``max_drop`` m); the legs without a target
+    are then solved back onto where their feet were. Targets still out of
+    reach are approached along the hip-target line.
+    """
+    rot = np.array(rotations, dtype=np.float64)
+    tr = np.array(translations, dtype=np.float64)
+    chains = leg_chains(skeleton)
+    targets = {s: t for s, t in targets.items() if s in chains}
+    if not targets or len(rot) == 0:
+        return rot, tr
+    gq, gp = forward_kinematics(skeleton, rot, tr)
+    goals = dict(targets)
+    pelvis = skeleton.roles.get("hips", int(np.nonzero(np.asarray(skeleton.parents) < 0)[0][0]))
+    lengths = {s: np.linalg.norm(tr[:, k], axis=-1) + np.linalg.norm(tr[:, f], axis=-1)
+               for s, (_, k, f) in chains.items()}
+    drop = np.zeros(len(rot))
+    for side, (pos, _) in targets.items():
+        drop = np.minimum(drop, _hips_drop(gp[:, chains[side][0]], pos, REACH * lengths[side], max_drop))
+    if np.any(drop < 0):
+        for side, (_, _, foot) in chains.items():
+            goals.setdefault(side, (gp[:, foot].copy(), gq[:, foot].copy()))
+        parent = skeleton.parents[pelvis]
+        down = np.zeros((len(rot), 3))
+        down[:, 1] = drop
+        if parent >= 0:
+            down = Rotation.from_quat(gq[:, parent]).inv().apply(down)
+        tr[:, pelvis] += down
+        gq, gp = forward_kinematics(skeleton, rot, tr)
+    for side, (pos, foot_rot) in goals.items():
+        hip, knee, foot = chains[side]
+        h, k, f = gp[:, hip], gp[:, knee], gp[:, foot]
+        _, _, new_k, new_f = two_bone_ik(h, pos, k - 0.5 * (h + f), np.linalg.norm(tr[:, knee], axis=-1).mean(),
+                                         np.linalg.norm(tr[:, foot], axis=-1).mean())
+        r1 = shortest_arc(k - h, new_k - h)
+        r2 = shortest_arc(r1.apply(f - k), new_f - new_k)
+        thigh = r1 * Rotation.from_quat(gq[:, hip])
+        shin = r2 * r1 * Rotation.from_quat(gq[:, knee])
+        parent = skeleton.parents[hip]
+        parent_w = Rotation.from_quat(gq[:, parent]) if parent >= 0 else Rotation.identity(len(h))
+        rot[:, hip] = (parent_w.inv() * thigh).as_quat()
+        rot[:, knee] = (thigh.inv() * shin).as_quat()
+        rot[:, foot] = (shin.inv() * Rotation.from_quat(foot_rot)).as_quat()
+    return rot, tr

@@ -1,0 +1,102 @@
+"""Planted feet through what composition adds: junction blends, placement changes, held poses.
+
+A composed character plays its units' own motion, except where the scene
+writer's junction blend spreads a pose jump (and a move of the root to where
+the next patch places it) over the frames after a unit change. A foot that is
+planted in the source there would slide with the blend. :func:`planted_targets`
+gives, per side, where the foot must be instead: over each plant interval (the
+source's plants, :mod:`usdinteract.motion.plants`, as the frames shown map to
+source frames) the foot follows the source foot's own motion from where it
+stood when the plant began, in the scene's world frame, so a plant crossing a
+junction stays fixed; after the plant the correction fades out over
+``FADE_FRAMES`` while the foot is in the air. Where the composed foot already is
+the target (a plant inside one unit's frames) nothing changes, so only frames
+around blended junctions are re-solved (:func:`usdinteract.motion.ik.place_feet`).
+Pure numpy; loops run over plant intervals and junctions, never frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..motion.clip import yaw_rotation
+from ..motion.plants import plant_intervals
+
+FADE_FRAMES = 8      # frames a foot's correction fades out over after its plant ends, at least ...
+FADE_STEP = 0.01     # m per frame on average (and 0.03 rad): ... longer for a larger correction
+MAX_FADE_FRAMES = 30
+TOLERANCE = 5e-4     # m of foot move (and 0.005 rad of turn, a toe's mm): less leaves the frame as it plays
+TURN_TOLERANCE = 5e-3
+MERGE_GAP = 4        # corrected frame ranges this close are one range
+
+
+def _yaw_of(r: Rotation) -> np.ndarray:
+    """Heading angles (n,) of rotations: where they turn +Z, on the ground."""
+    z = np.atleast_2d(r.apply(np.array([0.0, 0.0, 1.0])))
+    return np.arctan2(z[:, 0], z[:, 2])
+
+
+def _fade(m: int) -> np.ndarray:
+    t = (np.arange(m) + 1.0) / (m + 1.0)
+    return 1.0 - t * t * (3.0 - 2.0 * t)
+
+
+def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndarray, np.ndarray],
+                    planted: np.ndarray, continuous: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Foot targets per side where composition moved a planted foot.
+
+    ``played`` and ``source`` are (foot world positions (F, S, 3), foot world
+    rotations (F, S, 4)) as the scene plays them and as the source units
+    (placed, without blend offsets) would; ``planted`` (F, S) the source's
+    plants at each frame; ``continuous`` (F,) whether frame t continues frame
+    t-1 in the source (same unit and placement). Returns (positions (F, S, 3),
+    rotations (F, S, 4), corrected (F, S) bool): targets equal ``played``
+    where ``corrected`` is False.
+    """
+    cp, cq = played
+    sp, sq = source
+    n, sides = planted.shape
+    out_p, out_q = cp.copy(), cq.copy()
+    for k in range(sides):
+        c_rot, s_rot = Rotation.from_quat(cq[:, k]), Rotation.from_quat(sq[:, k])
+        for a, b in plant_intervals(planted[:, k]):
+            cuts = [a, *(a + 1 + np.nonzero(~continuous[a + 1:b + 1])[0]).tolist(), b + 1]
+            p0, q0 = out_p[a, k].copy(), Rotation.from_quat(out_q[a, k])
+            for s, e in zip(cuts[:-1], cuts[1:], strict=True):
+                turn = q0 * s_rot[s].inv()
+                fr = slice(s, e)
+                out_q[fr, k] = (turn * s_rot[fr]).as_quat()
+                out_p[fr, k] = p0 + yaw_rotation(_yaw_of(turn)[0]).apply(sp[fr, k] - sp[s, k])
+                p0, q0 = out_p[e - 1, k].copy(), Rotation.from_quat(out_q[e - 1, k])
+            dp = out_p[b, k] - cp[b, k]
+            dq = (Rotation.from_quat(out_q[b, k]) * c_rot[b].inv()).as_rotvec()
+            m = int(np.clip(np.ceil(max(np.linalg.norm(dp) / FADE_STEP, np.linalg.norm(dq) / (3 * FADE_STEP))),
+                            FADE_FRAMES, MAX_FADE_FRAMES))
+            m = min(m, n - 1 - b)
+            if m > 0:
+                w = _fade(m)
+                fr = slice(b + 1, b + 1 + m)
+                out_p[fr, k] = cp[fr, k] + w[:, None] * dp
+                out_q[fr, k] = (Rotation.from_rotvec(w[:, None] * dq) * c_rot[fr]).as_quat()
+    moved = np.linalg.norm(out_p - cp, axis=-1) > TOLERANCE
+    dots = np.abs(np.sum(out_q * cq, axis=-1))
+    turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
+    return out_p, out_q, moved | turned
+
+
+def corrected_ranges(corrected: np.ndarray, gap: int = MERGE_GAP) -> list[tuple[int, int]]:
+    """(first, last) frame ranges covering the frames of ``corrected`` (F,) or (F, S), near ranges merged."""
+    mask = np.asarray(corrected, dtype=bool)
+    if mask.ndim > 1:
+        mask = mask.any(axis=1)
+    out: list[list[int]] = []
+    for a, b in plant_intervals(mask):
+        if out and a - out[-1][1] <= gap:
+            out[-1][1] = b
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+__all__ = ["FADE_FRAMES", "corrected_ranges", "planted_targets"]
