@@ -8,8 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from helpers import assert_no_torso_penetration, assert_one_line_error, assert_root_speed, assert_valid_stage, \
-    read_stage_motion, torso_joints
+from helpers import (
+    assert_no_torso_penetration,
+    assert_one_line_error,
+    assert_root_speed,
+    assert_valid_stage,
+    read_stage_motion,
+    torso_joints,
+)
 from pxr import Sdf
 
 from usdinteract import api
