@@ -12,6 +12,8 @@ not flicker. Pure numpy, vectorised over frames.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from .skeleton import Skeleton
@@ -25,9 +27,14 @@ MIN_PLANT = 3           # frames: shorter plants are flicker
 
 def foot_sides(skeleton: Skeleton) -> dict[str, list[int]]:
     """Side ("l", "r") -> the foot and toe joints the skeleton has (sides without either left out)."""
+    return feet_of_roles(skeleton.roles)
+
+
+def feet_of_roles(roles: Mapping[str, int]) -> dict[str, list[int]]:
+    """:func:`foot_sides` from a role -> joint index map (as a stage stores it)."""
     out = {}
     for side in ("l", "r"):
-        js = [skeleton.roles[r] for r in (f"{side}_foot", f"{side}_toe") if r in skeleton.roles]
+        js = [int(roles[r]) for r in (f"{side}_foot", f"{side}_toe") if r in roles]
         if js:
             out[side] = js
     return out
@@ -99,4 +106,4 @@ def plant_intervals(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 __all__ = ["CONTACT_HEIGHT", "EXIT_HEIGHT", "EXIT_SPEED", "MIN_PLANT", "SKATE_SPEED", "contact_points",
-           "foot_sides", "plant_intervals", "plant_mask"]
+           "feet_of_roles", "foot_sides", "plant_intervals", "plant_mask"]

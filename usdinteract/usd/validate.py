@@ -876,3 +876,21 @@ def strike_errors(stage: Usd.Stage) -> list[V.ValidationError]:
 
 _PROJECT = (*_PROJECT, (STRIKES, "Hit reactions play where the blow reaches: the share of hits within 0.15 m of "
                         "the struck bone at the attack's key frame (warns below 97 %).", strike_errors))
+
+
+# --- scene skating (usd.scene_quality) -----------------------------------------
+SKATING = PREFIX + "SceneSkating"
+
+
+def skating_errors(stage: Usd.Stage) -> list[V.ValidationError]:
+    """A warning when the scene's feet slide more often than SKATING_RATIO times its library's own clips."""
+    from .scene_quality import SKATING_RATIO, scene_skating, skating_summary
+
+    m = scene_skating(stage)
+    if m is None or m.ratio is None or m.ratio <= SKATING_RATIO:
+        return []
+    return [_warn("FootSkating", stage, N.CHARACTERS, f"{skating_summary(m)}; more than {SKATING_RATIO:g} times")]
+
+
+_PROJECT = (*_PROJECT, (SKATING, "Composed scene: feet on the ground slide at most 1.1 times as often as in the "
+                        "library's own clips (warns above).", skating_errors))
