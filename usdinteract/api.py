@@ -208,6 +208,15 @@ def _connectivity_info(path: Path) -> dict[str, Any] | None:
     return analyze(read_connectivity(path))
 
 
+def _skating_info(stage) -> dict[str, Any] | None:
+    """Foot skating of the scene against its library's own clips (usd.scene_quality; None without a library)."""
+    from .usd.scene_quality import scene_skating
+
+    m = scene_skating(stage)
+    return None if m is None else {"scene": m.scene_share, "library": m.library_share, "ratio": m.ratio,
+                                   "scene_frames": list(m.scene), "library_frames": list(m.library)}
+
+
 def scene_info(stage, path: Path) -> dict[str, Any]:
     """Characters, frame range, events by join kind and patch, the share of character-time in events, distinct
     opponents per character, arrivals, departures and eliminations."""
@@ -226,6 +235,7 @@ def scene_info(stage, path: Path) -> dict[str, Any]:
         "events_by_join": by_join, "patches_used": len(by_patch),
         "events_by_patch": dict(sorted(by_patch.items(), key=lambda kv: (-kv[1], kv[0]))),
         "interaction_share": scene.interaction_share(),
+        "skating": _skating_info(stage),
         **_crowd_info(scene),
         "layers": [lay.identifier for lay in stage.GetLayerStack(includeSessionLayers=False)],
     }

@@ -184,6 +184,10 @@ def _print_scene_info(data: dict) -> None:
     joins = ", ".join(f"{k} {n}" for k, n in sorted(data["events_by_join"].items()))
     click.echo(f"events: {data['events']} ({joins}) using {data['patches_used']} patches")
     click.echo(f"character-time inside an interaction: {100 * data['interaction_share']:.1f} %")
+    if data.get("skating"):
+        sk = data["skating"]
+        click.echo(f"foot skating: {100 * sk['scene']:.1f} % of contact frames, library's own clips "
+                   f"{100 * sk['library']:.1f} %" + (f" ({sk['ratio']:.2f} times)" if sk["ratio"] is not None else ""))
     _print_hits_info(data)
     for name, n in list(data["events_by_patch"].items())[:10]:
         click.echo(f"  {name:<32} {n}")
