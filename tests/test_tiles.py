@@ -176,3 +176,22 @@ def test_root_points_of_a_tiled_scene_are_in_the_arena(tiled, builtin_tracks):
         root = segment_points(builtin_tracks, c, scene.frames)[:, P["root"]]
         root = root[~np.isnan(root[:, 0])]
         assert np.all((root[:, 0] > -1.0) & (root[:, 0] < w + 1.0) & (root[:, 2] > -1.0) & (root[:, 2] < d + 1.0))
+
+
+def test_a_tiled_scene_previews(tiled, tmp_path):
+    root, _two, _scene = tiled
+    out = api.preview(root, tmp_path / "pv", frames=(0, 1), size=(320, 180), sheet=True, workers=1, progress=False)
+    names = {p.name for p in out}
+    assert "sheet.png" in names and sum(n.startswith("frame_") for n in names) == 2, names
+    assert all(p.stat().st_size > 1000 for p in out)
+
+
+def test_a_tiled_scene_plays_in_blender(tiled, tmp_path):
+    from bpy_run import blender_python, round_trip
+    from test_blender import assert_plays_in_blender, skel_roots
+
+    py, why = blender_python()
+    if py is None:
+        pytest.skip(why)
+    root, _two, _scene = tiled
+    assert_plays_in_blender(round_trip(root, tmp_path), skel_roots(root))
