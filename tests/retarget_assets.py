@@ -172,6 +172,7 @@ def write_asset(path: str | Path, skeleton: Skeleton, *, z_up: bool = False, met
     skel.CreateBindTransformsAttr(Vt.Matrix4dArray.FromNumpy(rest_world_matrices(asset)))
     if mesh:
         pts, counts, faces, joints = body_mesh(asset)
+        UsdGeom.Xform.Define(stage, f"{root}/Geo")
         m = UsdGeom.Mesh.Define(stage, f"{root}/Geo/Body")
         m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
         m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts))

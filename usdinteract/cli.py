@@ -374,6 +374,32 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
         click.echo(f"  {kind:<15} {path}")
 
 
+@main.command("retarget")
+@click.argument("scene_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--character", "character", multiple=True, required=True, metavar="ASSET.usd[:/Prim][=WEIGHT]",
+              help="A UsdSkel character asset (SkelRoot with a Skeleton and skinned meshes) and its share of the "
+                   "crowd; repeatable.")
+@click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Role map (TOML) naming the assets' joints where names and topology do not tell.")
+@click.option("--height-range", default=None, metavar="LOW,HIGH",
+              help="Uniform height factor per character, e.g. 0.92,1.08 (deterministic from --seed).")
+@click.option("--seed", type=int, default=None, help="Seed of the asset and height choice (default: the scene's).")
+@click.option("--no-strikes", is_flag=True, help="Do not drive attacks onto the retargeted opponents (IK).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="New scene root layer (.usda); the original scene is left untouched.")
+@_user_errors
+def retarget_cmd(scene_file: Path, character, roles, height_range, seed, no_strikes, output: Path) -> None:
+    """Rebind a composed scene's characters to studio character assets, in new layers."""
+    res = api.retarget(scene_file, output, character=list(character), roles=roles, height_range=height_range,
+                       seed=seed, strikes=not no_strikes)
+    r = res.report
+    shares = ", ".join(f"{n} x {label}" for label, n in r.per_asset.items())
+    click.echo(f"retargeted {r.characters} characters x {r.frames} frames onto {shares} "
+               f"(heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; animation baked)")
+    for kind, path in r.layers.items():
+        click.echo(f"  {kind:<15} {path}")
+
+
 def _frames_option(value: str | None) -> tuple[int, int] | None:
     if value is None:
         return None

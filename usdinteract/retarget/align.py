@@ -40,13 +40,15 @@ class RestAlignment:
     rest (unmapped joints keep their own rest rotation relative to the parent),
     ``offsets`` role -> quaternion ``inv(source rest world) * target aligned
     world``, ``leg_scale`` the target's hips height over its feet divided by
-    the source's (in the aligned rests, legs straight down).
+    the source's (in the aligned rests, legs straight down), ``body_scale``
+    the same for the head (the body's size: torso capsule, reach).
     """
 
     rest_rotations: np.ndarray
     offsets: dict[str, np.ndarray]
     leg_scale: float
     facing: np.ndarray  # (4,) the turn that made the target's rest face as the source's
+    body_scale: float = 1.0  # standing height (head over feet) of the target over the source's
 
 
 def _frame(sk: Skeleton, pos: np.ndarray) -> np.ndarray:
@@ -74,6 +76,11 @@ def _hips_height(sk: Skeleton, pos: np.ndarray) -> float:
     return float(pos[r["hips"], 1] - min(pos[r["l_foot"], 1], pos[r["r_foot"], 1]))
 
 
+def _standing_height(sk: Skeleton, pos: np.ndarray) -> float:
+    r = sk.roles
+    return float(pos[r["head"], 1] - min(pos[r["l_foot"], 1], pos[r["r_foot"], 1]))
+
+
 def align_rest(jm: JointMap) -> RestAlignment:
     """Align ``jm.target``'s rest pose to ``jm.source``'s (see the module notes)."""
     src, tgt = jm.source, jm.target
@@ -99,7 +106,8 @@ def align_rest(jm: JointMap) -> RestAlignment:
     wq, wp = forward_kinematics(tgt, rot[None], trans[None])
     offsets = {role: qmul(qinv(sq[s]), wq[0, t]) for role, (s, t) in jm.roles.items()}
     leg = _hips_height(tgt, wp[0]) / max(_hips_height(src, sp), 1e-9)
-    return RestAlignment(rot, offsets, float(leg), turn.as_quat())
+    body = _standing_height(tgt, wp[0]) / max(_standing_height(src, sp), 1e-9)
+    return RestAlignment(rot, offsets, float(leg), turn.as_quat(), float(body))
 
 
 __all__ = ["RestAlignment", "align_rest"]

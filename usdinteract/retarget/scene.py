@@ -51,8 +51,8 @@ class StrikeContact:
 
 @dataclass
 class RetargetedScene:
-    """Key -> retargeted motion, the strikes' contacts, and each character's size (leg-length ratio times
-    height) relative to the library skeleton."""
+    """Key -> retargeted motion, the strikes' contacts, and each character's size (standing height ratio
+    times its height factor) relative to the library skeleton."""
 
     motions: dict[str, RetargetedMotion]
     contacts: list[StrikeContact]
@@ -86,7 +86,7 @@ def retarget_scene(characters: Sequence[SourceCharacter], targets: Sequence[Skel
         sq, sp = forward_kinematics(c.skeleton, c.rotations, c.translations)
         motions[c.key] = rt.transfer_world(sq, sp, fps, float(h), plant=plant)
         src_world[c.name] = sp
-        sizes[c.name] = rt.leg_scale * float(h)
+        sizes[c.name] = rt.body_scale * float(h)
     contacts: list[StrikeContact] = []
     if strikes and attack_units:
         keys = [k for c in characters for k in strike_keys(c.name, c.segments, attack_units, c.segment_units)]

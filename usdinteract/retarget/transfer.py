@@ -68,6 +68,11 @@ class Retargeter:
         """Target leg length over source leg length (at the asset's own size)."""
         return self.alignment.leg_scale
 
+    @property
+    def body_scale(self) -> float:
+        """Target standing height over source standing height (at the asset's own size)."""
+        return self.alignment.body_scale
+
     def transfer(self, rotations: np.ndarray, translations: np.ndarray, fps: float, scale: float = 1.0,
                  plant: bool = True) -> RetargetedMotion:
         """The target's motion for source local ``rotations`` (F, Js, 4) / ``translations`` (F, Js, 3).

@@ -1,0 +1,222 @@
+"""Retargeting a composed scene onto studio character assets: ``usdinteract retarget`` and its stage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import assert_valid_stage
+from pxr import Usd, UsdGeom, UsdShade, UsdSkel
+from retarget_assets import studio_skeleton, write_asset
+
+from usdinteract import api
+from usdinteract.actions.skating import foot_joints, skating_counts
+from usdinteract.errors import UsdInteractError
+from usdinteract.ground import TORSO_RADIUS, segment_distance
+from usdinteract.retarget.strikes import STRIKE_WINDOW
+
+
+@pytest.fixture(scope="module")
+def source_skeleton(builtin_lib):
+    return next(iter(builtin_lib.clips.values())).skeleton
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory, source_skeleton):
+    """An Unreal-named 1.1x rig (Y up, metres) and a Mixamo-named 0.9x rig with 1.15x legs (Z up, centimetres),
+    both in a T-pose with bone-aligned joint frames and a rigidly skinned box mesh."""
+    d = tmp_path_factory.mktemp("assets")
+    big = write_asset(d / "brute.usda", studio_skeleton(source_skeleton, "unreal", 1.1), root="/Brute")
+    small = write_asset(d / "scout.usda", studio_skeleton(source_skeleton, "mixamo", 0.9, legs=1.15), z_up=True,
+                        meters_per_unit=0.01, root="/Scout")
+    return big, small
+
+
+@pytest.fixture(scope="module")
+def retargeted(tmp_path_factory, small_scene, assets):
+    out = tmp_path_factory.mktemp("retargeted") / "new" / "SCENE.usda"
+    big, small = assets
+    res = api.retarget(small_scene, out, character=[f"{big}=3", f"{small}:/Scout=1"], height_range=(0.92, 1.08))
+    return out, res
+
+
+def _stage_joints(path, key):
+    stage = Usd.Stage.Open(str(path))
+    prim = stage.GetPrimAtPath(f"/Scene/Characters/{key}")
+    cache = UsdSkel.Cache()
+    cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
+    skel = next(p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton))
+    q = cache.GetSkelQuery(UsdSkel.Skeleton(skel))
+    xf = UsdGeom.XformCache()
+    frames = np.arange(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
+    out = np.empty((len(frames), len(q.GetJointOrder()), 3))
+    for i, t in enumerate(frames):
+        xf.SetTime(Usd.TimeCode(float(t)))
+        m = np.asarray(q.ComputeJointSkelTransforms(Usd.TimeCode(float(t)))) @ np.asarray(
+            xf.GetLocalToWorldTransform(skel))
+        out[i] = m[:, 3, :3]
+    names = [str(j).rsplit("/", 1)[-1] for j in q.GetJointOrder()]
+    return out * UsdGeom.GetStageMetersPerUnit(stage), names, prim
+
+
+def test_retargeted_stage_is_valid_and_references_the_assets(retargeted, small_scene, assets):
+    out, res = retargeted
+    assert_valid_stage(out)
+    rep = res.report
+    assert rep.characters == 12
+    assert sorted(rep.per_asset.values()) == [3, 9]  # weights 3:1 over 12 characters
+    lo, hi = rep.heights
+    assert 0.92 <= lo < hi <= 1.08
+    layout = (out.parent / "SCENE_layout.usda").read_text()
+    assert "brute.usda" in layout and "scout.usda" in layout
+    assert "def Mesh" not in layout and "points" not in layout  # the assets are referenced, not copied
+    root = (out.parent / "SCENE.usda").read_text()
+    assert "SCENE_events.usda" in root and "../" in root  # the original's events, by relative path
+    assert not (out.parent / "SCENE_character.usda").exists()
+
+
+def test_original_scene_untouched(tmp_path, small_scene, assets):
+    before = {p.name: p.read_bytes() for p in small_scene.parent.iterdir() if p.is_file()}
+    api.retarget(small_scene, tmp_path / "a" / "SCENE.usda", character=[str(assets[0])])
+    after = {p.name: p.read_bytes() for p in small_scene.parent.iterdir() if p.is_file()}
+    assert before == after
+
+
+def test_one_animation_per_character_on_the_asset_joint_order(retargeted, assets):
+    out, _ = retargeted
+    stage = Usd.Stage.Open(str(out))
+    anims = [p for p in stage.GetPrimAtPath("/Scene/Animations").GetChildren()]
+    assert len(anims) == 12
+    joint_sets = {tuple(a.GetAttribute("joints").Get()) for a in anims}
+    assert len(joint_sets) == 2
+    for a in assets:
+        st = Usd.Stage.Open(str(a))
+        skel = st.GetDefaultPrim().GetChild("Skeleton")
+        assert tuple(skel.GetAttribute("joints").Get()) in joint_sets
+
+
+def test_effectors_follow_the_source_and_feet_do_not_skate(retargeted, small_scene, builtin_lib):
+    out, res = retargeted
+    src = {}
+    from usdinteract.usd.retarget_io import read_scene_sources
+
+    sources = read_scene_sources(small_scene)
+    for c in sources.characters:
+        src[c.key] = c
+    fps = sources.fps
+    s_skate = s_contact = t_skate = t_contact = 0
+    for key, c in list(src.items())[:6]:
+        pos, names, prim = _stage_joints(out, key)
+        m = res.retargeted.motions[key]
+        sk = m.skeleton
+        tp = m.world()[1]
+        np.testing.assert_allclose(pos, tp, atol=2e-3)  # the stage plays what the retargeter computed
+        from usdinteract.motion.fk import forward_kinematics
+
+        _, sp = forward_kinematics(c.skeleton, c.rotations, c.translations)
+        hs, ht = sp[:, c.skeleton.roles["hips"]], pos[:, sk.roles["hips"]]
+        np.testing.assert_allclose(ht[:, [0, 2]], hs[:, [0, 2]], atol=2e-3)
+        i = [ch.key for ch in sources.characters].index(key)
+        size = (1.1, 0.9)[int(res.assignment[i])] * res.heights[i]  # the rigs' upper-body scale, times the height
+        # head and elbows relative to the hips: the source's scaled by the body size, away from the strikes' IK
+        free = np.ones(len(pos), dtype=bool)
+        for hit in res.retargeted.contacts:
+            if hit.attacker == c.name:
+                free[max(hit.frame - STRIKE_WINDOW, 0):hit.frame + STRIKE_WINDOW + 1] = False
+        for role in ("head", "l_elbow", "r_elbow"):
+            err = np.linalg.norm((pos[:, sk.roles[role]] - ht) - size * (sp[:, c.skeleton.roles[role]] - hs), axis=-1)
+            assert err[free].max() < 1e-3, (key, role, err[free].max())
+        a, b = skating_counts(sp, fps, foot_joints(c.skeleton))
+        s_skate, s_contact = s_skate + a, s_contact + b
+        a, b = skating_counts(pos, fps, foot_joints(sk))
+        t_skate, t_contact = t_skate + a, t_contact + b
+    assert t_skate / max(t_contact, 1) <= 1.1 * s_skate / max(s_contact, 1) + 1e-9
+
+
+def test_strikes_land_at_key_frames(retargeted):
+    _, res = retargeted
+    contacts = res.retargeted.contacts
+    assert contacts, "the small scene has attacks"
+    before = np.array([abs(c.before - c.expected) for c in contacts])
+    after = np.array([abs(c.after - c.expected) for c in contacts])
+    assert np.median(after) < 0.01
+    assert np.mean(after) <= np.mean(before)
+
+
+def test_no_torso_penetration_with_body_sizes(retargeted, small_scene):
+    """Hips-neck capsules of the retargeted characters, each its own radius (the library's times its size)."""
+    out, res = retargeted
+    keys = list(res.retargeted.motions)
+    hips, neck, radius = [], [], []
+    for key in keys:
+        m = res.retargeted.motions[key]
+        tp = m.world()[1]
+        hips.append(tp[:, m.skeleton.roles["hips"]])
+        neck.append(tp[:, m.skeleton.roles["neck"]])
+        radius.append(TORSO_RADIUS * res.retargeted.sizes[key])  # the small scene keys its characters by name
+    worst = np.inf
+    for i in range(len(keys)):
+        for j in range(i + 1, len(keys)):
+            d = segment_distance(hips[i], neck[i], hips[j], neck[j]) - (radius[i] + radius[j])
+            worst = min(worst, float(d.min()))
+    assert worst >= -1e-4, worst
+
+
+def test_look_variant_switches_the_material(retargeted):
+    out, _ = retargeted
+    stage = Usd.Stage.Open(str(out))
+    prim = stage.GetPrimAtPath("/Scene/Characters").GetChildren()[0]
+    vs = prim.GetVariantSets().GetVariantSet("look")
+    names = vs.GetVariantNames()
+    assert "asset" in names and "Color_00" in names and len(names) >= 13
+    mesh = next(p for p in Usd.PrimRange(prim) if p.IsA(UsdGeom.Mesh))
+
+    def bound():
+        return str(UsdShade.MaterialBindingAPI(mesh).ComputeBoundMaterial()[0].GetPath())
+
+    first = bound()
+    assert first.startswith("/Scene/Looks/Color_")
+    vs.SetVariantSelection("Color_05")
+    assert bound() == "/Scene/Looks/Color_05"
+    vs.SetVariantSelection("asset")
+    assert "/Materials/Skin" in bound()
+
+
+@pytest.mark.parametrize("case", ["no_skelroot", "no_mesh", "no_roles", "weight", "role_map", "overwrite"])
+def test_bad_assets_one_line_errors_nothing_written(tmp_path, small_scene, source_skeleton, case):
+    from usdinteract.motion.skeleton import Skeleton
+
+    out = tmp_path / "out" / "SCENE.usda"
+    sk = studio_skeleton(source_skeleton, "unreal", 1.0)
+    spec, roles, needle = None, None, None
+    if case == "no_skelroot":
+        spec = str(write_asset(tmp_path / "x.usda", sk, skel_root=False))
+        needle = "no SkelRoot"
+    elif case == "no_mesh":
+        spec = str(write_asset(tmp_path / "x.usda", sk, mesh=False))
+        needle = "no skinned Mesh"
+    elif case == "no_roles":
+        # a tail of eight bones: no names nor limbs to find roles in
+        blob = Skeleton([f"tail_{i}" for i in range(8)], np.arange(-1, 7), np.tile([0.0, 0.0, 0.1], (8, 1)),
+                        roles={"hips": 0})
+        spec = str(write_asset(tmp_path / "x.usda", blob))
+        needle = "roles not found"
+    elif case == "weight":
+        spec = f"{write_asset(tmp_path / 'x.usda', sk)}=0"
+        needle = "weight must be a positive number"
+    elif case == "role_map":
+        spec = str(write_asset(tmp_path / "x.usda", sk))
+        roles = tmp_path / "roles.toml"
+        roles.write_text('l_hand = "hand_left"\n')
+        needle = "no joint 'hand_left'"
+    elif case == "overwrite":
+        spec = str(write_asset(tmp_path / "x.usda", sk))
+        out = small_scene.parent / "SCENE_layout.usda"
+        out = out.with_name("SCENE.usda")
+        needle = "would overwrite"
+    with pytest.raises(UsdInteractError) as err:
+        api.retarget(small_scene, out, character=[spec], roles=roles)
+    msg = str(err.value)
+    assert "\n" not in msg and needle in msg, msg
+    if case != "overwrite":
+        assert "x.usda" in msg or "roles.toml" in msg, msg
+        assert not out.parent.exists() or not any(out.parent.iterdir())
