@@ -14,7 +14,11 @@ free. Its candidates:
   configuration is nearest to the two as they stand (Eq. 2 and 3); the other
   walks over, or (partners switching) it walks over to the other, or both
   walk to meet halfway: a character whose patch is ending may disengage and
-  go to someone else.
+  go to someone else;
+- new groups: a patch of three or four characters placed where it stands in
+  one of its roles, each other role's slot taken by the nearest free
+  character standing in that role's pose, who walks over (several movers,
+  each walk planned and collision-tested).
 
 When a patch use is committed, the characters free nearby are offered its
 spatial rows (:meth:`CandidateSearch.recruits`): one walks to a newcomer's
@@ -23,8 +27,9 @@ slot in time for the row's start, one against two.
 Candidates of one kind come as a :class:`CandidateBlock` of parallel arrays.
 They are scored together: Eq. 1 (density, usage, preference) minus a wait
 term per second the launch waits for its mover; with partners switching,
-plus a bonus for a partner not fought yet and one for a spatial join (or a
-patch a free character nearby could join spatially in time). Those that
+plus a bonus for a partner not fought yet, one for a spatial join (or a
+patch a free character nearby could join spatially in time) and one for a
+new group of three or four. Those that
 would keep a character waiting longer than ``max_wait`` are left out (it
 stays free for someone nearer; a character left alone grows more patient).
 Ties go to the earlier launch, then to a seeded random draw. A
@@ -59,7 +64,7 @@ class Instance:
     """One committed use of a patch: its characters (in role order), launch and end frames, placement."""
 
     patch: int
-    characters: tuple[int, int]
+    characters: tuple[int, ...]
     start: int
     end: int
     placement: np.ndarray
@@ -73,7 +78,7 @@ class Candidate:
     patch: int
     start: int                        # earliest launch frame
     placement: np.ndarray
-    roles: dict[int, int]             # patch role (1, 2) -> character
+    roles: dict[int, int]             # patch role (1..N) -> character
     movers: dict[int, int]            # character -> role it must walk to
     join: str                         # "new", "temporal" or "spatial"
     shared: int = -1                  # spatial: the character carried through
@@ -84,10 +89,11 @@ class Candidate:
 class CandidateBlock:
     """Candidates of one kind as parallel arrays (a :class:`Candidate` is made only for those tried)."""
 
-    FIELDS = ("join", "patch", "start", "role1", "role2", "mover", "mover2", "delay", "walk", "shared", "placement")
+    FIELDS = ("join", "patch", "start", "role1", "role2", "mover", "mover2", "delay", "walk", "shared", "placement",
+              "role3", "role4", "mover3", "mover4")
 
     def __init__(self, join: int, patch, start, placement, role1, role2, mover, delay, source: Instance | None = None,
-                 shared=-1, walk=None, mover2=-1) -> None:
+                 shared=-1, walk=None, mover2=-1, role3=-1, role4=-1, mover3=-1, mover4=-1) -> None:
         k = len(patch)
         self.join = np.full(k, join, np.int64)
         self.patch = np.asarray(patch, np.int64)
@@ -100,6 +106,11 @@ class CandidateBlock:
         self.delay = np.asarray(delay, float)          # s from the earliest launch until it can launch, plus the walk
         self.walk = np.zeros(k) if walk is None else np.asarray(walk, float)   # the mover's part of the delay
         self.shared = np.broadcast_to(np.asarray(shared, np.int64), (k,))
+        # a patch of three or four characters: its roles 3 and 4, and those walked over beside the first two
+        self.role3 = np.broadcast_to(np.asarray(role3, np.int64), (k,))
+        self.role4 = np.broadcast_to(np.asarray(role4, np.int64), (k,))
+        self.mover3 = np.broadcast_to(np.asarray(mover3, np.int64), (k,))
+        self.mover4 = np.broadcast_to(np.asarray(mover4, np.int64), (k,))
         self.source = [source] * k
 
     def __len__(self) -> int:
@@ -125,7 +136,10 @@ class CandidateBlock:
     def candidate(self, i: int, score: float = 0.0) -> Candidate:
         """Candidate ``i`` on its own."""
         roles = {1: int(self.role1[i]), 2: int(self.role2[i])}
-        movers = {m: 1 if roles[1] == m else 2 for m in (int(self.mover[i]), int(self.mover2[i])) if m >= 0}
+        roles.update({r: int(v[i]) for r, v in ((3, self.role3), (4, self.role4)) if v[i] >= 0})
+        role_of = {ch: r for r, ch in roles.items()}
+        movers = {int(m[i]): role_of[int(m[i])] for m in (self.mover, self.mover2, self.mover3, self.mover4)
+                  if m[i] >= 0}
         return Candidate(int(self.patch[i]), int(self.start[i]), self.placement[i], roles, movers,
                          JOINS[int(self.join[i])], int(self.shared[i]), self.source[i], float(score))
 
@@ -211,6 +225,7 @@ class CandidateSearch:
         out += self.spatial(c, t, free, here)
         if self.meet or (t >= free and (not out or not carries_on or last.end < t)):
             out += self.new_pair(c, t, here)
+            out += self.new_group(c, t, here)
         return out
 
     def temporal(self, c: int, t: int, last: Instance, only: int | None = None) -> list[CandidateBlock]:
@@ -399,7 +414,7 @@ class CandidateSearch:
             if not fits_c.any():
                 continue
             dist = configuration_distance(current[:, None, :], prepared.start_configs[None, :, :])   # (M, P)
-            valid = fits_c[None, :] & (prepared.start_poses[None, :, 2 - role] == ready[:, None])
+            valid = fits_c[None, :] & (prepared.start_poses[None, :, 2 - role] == ready[:, None]) & prepared.pairs[None]
             dist = np.where(valid, dist, np.inf)
             best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
             mi = np.repeat(np.arange(movers.size), best.shape[1])
@@ -454,6 +469,74 @@ class CandidateSearch:
                                       delay, walk=delay, mover2=np.full(patch.size, c)))
         return out
 
+    def new_group(self, c: int, t: int, here: np.ndarray) -> list[CandidateBlock]:
+        """``c`` and free characters nearby start a patch of three or four characters.
+
+        ``c`` takes each role whose start pose it stands in, the patch placed
+        where it stands; every other role's slot gets, in role order, the
+        nearest free character within ``mover_radius`` standing (or getting
+        up) in that role's pose and not already taken, who walks over. The
+        launch waits for the slowest walk.
+        """
+        tl, prepared, fps = self.timelines, self.prepared, self.fps
+        groups = prepared.groups
+        if not groups.size or self.strategy.hero or not tl.walkable[c]:
+            return []
+        combos = [(g, r) for g in groups.tolist() for r in range(prepared.data[g].characters)
+                  if prepared.data[g].start_pose[r] == tl.pose[c]]
+        if not combos:
+            return []
+        recruit = self.strategy.recruiting(c, None, None)
+        start = max(t, int(tl.busy_until[c]))
+        pool = self.movers_near(here[:2] - recruit.radius, here[:2] + recruit.radius, start + recruit.slack,
+                                recruit.exclude)
+        if pool.size < 2:
+            return []
+        free = np.maximum(tl.busy_until[pool], t)
+        where = tl.root[pool, np.minimum(free, tl.length - 1)]                              # (M, 3)
+        ready = self.ready_poses(pool)
+        k = len(combos)
+        patch = np.array([g for g, _ in combos], np.int64)
+        mine = np.array([r for _, r in combos], np.int64)
+        local = np.array([prepared.data[g].root[0, r] for g, r in combos])                 # (K, 3)
+        placement = align_pose(here, local)
+        roles = np.full((k, 4), -1, np.int64)
+        roles[np.arange(k), mine] = c
+        movers = np.full((k, 4), -1, np.int64)     # per role, the mover's index into pool
+        taken = np.zeros((k, pool.size), bool)
+        walk = np.zeros(k)
+        launch = np.full(k, start, np.int64)
+        ok = np.ones(k, bool)
+        for role in range(4):
+            need = ok & (roles[:, role] < 0) & (prepared.characters[patch] > role)
+            rows = np.nonzero(need)[0]
+            if not rows.size:
+                continue
+            slot = compose_pose(placement[rows],
+                                np.array([prepared.data[patch[i]].root[0, role] for i in rows]))   # (R, 3)
+            pose = np.array([prepared.data[patch[i]].start_pose[role] for i in rows], object)
+            dist = np.hypot(slot[:, None, 0] - where[None, :, 0], slot[:, None, 1] - where[None, :, 1])
+            dist = np.where((pose[:, None] == ready[None, :]) & ~taken[rows] & (dist <= recruit.radius), dist, np.inf)
+            best = np.argmin(dist, axis=1)
+            found = np.isfinite(dist[np.arange(rows.size), best])
+            ok[rows[~found]] = False
+            rows, best, slot = rows[found], best[found], slot[found]
+            roles[rows, role] = pool[best]
+            movers[rows, role] = best
+            taken[rows, best] = True
+            w = self.locomotion.travel_time(where[best], slot) + tl.ready_frames[pool[best]] / fps
+            walk[rows] = np.maximum(walk[rows], w)
+            launch[rows] = np.maximum(launch[rows], free[best] + np.round(w * fps))
+        ok = np.nonzero(ok)[0]
+        if not ok.size:
+            return []
+        delay = (launch[ok] - start) / fps + walk[ok]
+        mv = np.where(movers[ok] >= 0, pool[np.maximum(movers[ok], 0)], -1)
+        r = roles[ok]
+        return [CandidateBlock(NEW_PAIR, patch[ok], np.full(ok.size, start), placement[ok], r[:, 0], r[:, 1],
+                               mv[:, 0], delay, walk=walk[ok], mover2=mv[:, 1], role3=r[:, 2], role4=r[:, 3],
+                               mover3=mv[:, 2], mover4=mv[:, 3])]
+
     # --- ranking ---------------------------------------------------------------------------
     def rank(self, blocks: Sequence[CandidateBlock], c: int, t: int) -> tuple[np.ndarray, CandidateBlock, np.ndarray]:
         """Eq. 1 minus the wait term (plus the strategy's bonus) for all candidates: (order best first, them, scores).
@@ -474,7 +557,8 @@ class CandidateSearch:
         # preferences as they stand when c's next patch can launch (a lookahead decides ahead of that)
         when = max(t, int(self.timelines.busy_until[c])) / self.fps
         scores = self.scorer.score(block.patch, density, when) - self.settings.wait_weight * block.delay \
-            + self.strategy.score_bonus(block) + self.opponent_bonus(block) + self.join_bonus(block, c, t)
+            + self.strategy.score_bonus(block) + self.opponent_bonus(block) + self.join_bonus(block, c, t) \
+            + self.settings.switching * self.settings.group_weight * (block.role3 >= 0)
         tie = self.rng.random(len(block))
         order = np.lexsort((tie, block.start, -np.round(scores, 6)))
         return order, block, scores
@@ -534,5 +618,7 @@ class CandidateSearch:
             return np.zeros(len(block))
         where = tl.root[near[None, :], np.minimum(block.start, tl.length - 1)[:, None], :2]        # (K, M, 2)
         dist = np.hypot(where[..., 0] - centres[:, None, 0], where[..., 1] - centres[:, None, 1])
-        own = (near[None, :] == block.role1[:, None]) | (near[None, :] == block.role2[:, None])
+        own = np.zeros(dist.shape, bool)
+        for role in (block.role1, block.role2, block.role3, block.role4):
+            own |= near[None, :] == role[:, None]
         return np.sum((dist <= radius) & ~own, axis=1).astype(float)

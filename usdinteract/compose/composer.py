@@ -360,9 +360,9 @@ class Composer:
         """Plan ``cand`` at decision frame ``t`` and commit it if it fits (arena, walks, wait, collisions)."""
         self.stats["checks"] += 1
         patch = self.prepared.data[cand.patch]
-        chars = [cand.roles[1], cand.roles[2]]
+        chars = list(cand.roles.values())
         free = {ch: self.timelines.free_from(ch, t) for ch in chars}
-        patch_root = compose_pose(cand.placement, patch.root)                      # (T, 2, 3)
+        patch_root = compose_pose(cand.placement, patch.root)                      # (T, n, 3)
         if not self._inside_arena(patch_root):
             self.stats["rejected_arena"] += 1
             return False
@@ -435,7 +435,7 @@ class Composer:
 
         Rather than stand that long, they stay free: someone nearer may come (or take this one) soon.
         """
-        chars = [cand.roles[1], cand.roles[2]]
+        chars = list(cand.roles.values())
         stayers = [ch for ch in chars if ch not in cand.movers and ch != cand.shared]
         wait = launch - max([cand.start] + [free[ch] for ch in stayers])
         cap = self.strategy.wait_cap(chars)
@@ -445,15 +445,15 @@ class Composer:
 
     def _new_timelines(self, cand: Candidate, free: dict[int, int], launch: int, end: int, walks: dict,
                        patch_root: np.ndarray) -> dict[int, NewTimeline]:
-        """Both characters' futures with ``cand`` committed, each from where it first differs from its current one.
+        """Every character's future with ``cand`` committed, each from where it first differs from its current one.
 
         Movers walk just in time to arrive at the launch, the one carried
         through a spatial join switches at the launch, the others wait where
         they are from the frame they are free.
         """
         patch = self.prepared.data[cand.patch]
-        patch_torso = place_points(cand.placement, patch.torso)                   # (T, 2, 2, 3)
-        patch_disc = place_discs(cand.placement, patch.disc)                      # (T, 2, 3)
+        patch_torso = place_points(cand.placement, patch.torso)                   # (T, n, 2, 3)
+        patch_disc = place_discs(cand.placement, patch.disc)                      # (T, n, 3)
         new = {}
         for role, ch in cand.roles.items():
             walk = walks.get(ch)
@@ -474,13 +474,12 @@ class Composer:
     def _commit(self, cand: Candidate, t: int, launch: int, end: int, walks: dict,
                 new: dict[int, NewTimeline]) -> None:
         """Write ``cand``'s patch (and its movers' walks) into the timelines, schedule its characters' next looks."""
-        inst = Instance(cand.patch, (cand.roles[1], cand.roles[2]), launch, end, cand.placement)
+        inst = Instance(cand.patch, tuple(cand.roles[r] for r in sorted(cand.roles)), launch, end, cand.placement)
         for role, ch in cand.roles.items():
             self._commit_role(cand, inst, role, new[ch], walks.get(ch))
             self._push(ch, max(t, self._next_look(ch, cand.patch, role, end)))
-        a, b = inst.characters
-        self.timelines.met[a].add(b)
-        self.timelines.met[b].add(a)
+        for a in inst.characters:
+            self.timelines.met[a].update(b for b in inst.characters if b != a)
         self.strategy.committed(inst)
         self.instances.append(inst)
         self.events.append(SceneEvent(self.prepared.names[cand.patch], inst.characters, launch, end, cand.join))

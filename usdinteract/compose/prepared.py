@@ -5,12 +5,18 @@ its units' local placements (the chaining of ``patches.schedule``), and per
 connectivity-table row the fixed transform from the previous patch's
 placement to the next one's (and to the newcomer's slot): the composer only
 ever composes these with a placement.
+
+Patches of three or four characters (``PreparedPatches.groups``) are
+launched as new groups (:meth:`CandidateSearch.new_group`); the table rows
+into and out of them are not used here (they carry one character on and
+bring the rest as newcomers, which the composer's joins do not do yet), so
+``TableRows`` holds the rows between two-character patches only.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,20 +34,24 @@ UnitPlacement = tuple[str, int, np.ndarray, int]   # (unit, frame offset, local 
 class PreparedPatch:
     """A patch precomputed in its own frame."""
 
-    root: np.ndarray                 # (T, 2, 3) x, z, heading
-    torso: np.ndarray                # (T, 2, 2, 3)
-    segments: tuple[list[UnitPlacement], list[UnitPlacement]]   # per actor, its units in order
+    root: np.ndarray                 # (T, n, 3) x, z, heading of each of its n characters
+    torso: np.ndarray                # (T, n, 2, 3)
+    segments: tuple[list[UnitPlacement], ...]   # per actor, its units in order
     actions: frozenset[str]
-    start_pose: tuple[str, str]
-    end_pose: tuple[str, str]
-    disc: np.ndarray                 # (T, 2, 3) torso ground discs
+    start_pose: tuple[str, ...]
+    end_pose: tuple[str, ...]
+    disc: np.ndarray                 # (T, n, 3) torso ground discs
     centre: np.ndarray               # (3,) middle of the start configuration (density is counted around it)
-    segment_placements: tuple[np.ndarray, np.ndarray]   # per actor, its units' local placements stacked (k, 3)
-    lead: tuple[int, int] = (0, 0)   # per actor, the frame its first unit starts at (it holds that unit's first pose)
+    segment_placements: tuple[np.ndarray, ...]   # per actor, its units' local placements stacked (k, 3)
+    lead: tuple[int, ...] = (0, 0)   # per actor, the frame its first unit starts at (it holds that unit's first pose)
 
     @property
     def frames(self) -> int:
         return int(self.root.shape[0])
+
+    @property
+    def characters(self) -> int:
+        return int(self.root.shape[1])
 
 
 def actor_segments(patch: InteractionPatch, tracks: dict[str, UnitTrack], total: int) -> list[list[UnitPlacement]]:
@@ -82,8 +92,8 @@ def prepare_patch(patch: InteractionPatch, tracks: dict[str, UnitTrack]) -> Prep
     segments = tuple(actor_segments(patch, tracks, total))
     placements = tuple(np.array([s[2] for s in segs]).reshape(-1, 3) for segs in segments)
     lead = tuple(int(round(a.start_times[0] * patch.fps)) if a.start_times else 0 for a in patch.actors)
-    return PreparedPatch(root, torso, segments, acts, (patch.actors[0].start_pose, patch.actors[1].start_pose),
-                         (patch.actors[0].end_pose, patch.actors[1].end_pose), torso_discs(torso),
+    return PreparedPatch(root, torso, segments, acts, tuple(a.start_pose for a in patch.actors),
+                         tuple(a.end_pose for a in patch.actors), torso_discs(torso),
                          root[0].mean(axis=0), placements, lead)
 
 
@@ -141,8 +151,8 @@ class TableRows:
         src = np.asarray(table.source, np.int64)
         tgt = np.asarray(table.target, np.int64)
         kind = np.asarray(table.kind, np.int64)
-        a_end = np.array([d.root[-1] for d in data]).reshape(-1, 2, 3)
-        b_start = np.array([d.root[0] for d in data]).reshape(-1, 2, 3)
+        a_end = np.array([d.root[-1, :2] for d in data]).reshape(-1, 2, 3)    # rows join two-character patches
+        b_start = np.array([d.root[0, :2] for d in data]).reshape(-1, 2, 3)
         t_len = np.array([d.root.shape[0] for d in data], np.int64)
         # both carry on: B's role k is A's role cmap[k]
         if both.size:
@@ -156,7 +166,7 @@ class TableRows:
             spatial = kind[one] == SPATIAL
             b_frame = np.where(spatial, self.switch[one] - self.start[one], 0)
             frame = np.where(spatial, np.clip(self.switch[one], 0, t_len[src[one]] - 1), t_len[src[one]] - 1)
-            flat = np.concatenate([d.root for d in data])                       # all patches' frames
+            flat = np.concatenate([d.root[:, :2] for d in data])                # all patches' frames
             offset = np.concatenate([[0], np.cumsum(t_len)[:-1]])
             carried = flat[offset[src[one]] + frame, stay_a - 1]
             b_frame = np.minimum(b_frame, t_len[tgt[one]] - 1)
@@ -197,6 +207,18 @@ class TableRows:
         return self._successors.get((patch, SPATIAL, 0), self._none)
 
 
+def pair_rows(table: ConnectivityTable, characters: np.ndarray) -> ConnectivityTable:
+    """The table's rows between two-character patches (``characters`` per patch, table order), maps of width 2."""
+    if np.all(characters == 2) and table.character_map.reshape(len(table), -1).shape[1] == 2:
+        return table
+    keep = np.nonzero((characters[table.source] == 2) & (characters[table.target] == 2))[0] if len(table) else \
+        np.zeros(0, np.int64)
+    cmap = table.character_map.reshape(len(table), -1)[keep, :2]
+    return replace(table, kind=table.kind[keep], source=table.source[keep], target=table.target[keep],
+                   case=table.case[keep], character_map=cmap, time_offset=table.time_offset[keep],
+                   placement=table.placement[keep])
+
+
 class PreparedPatches:
     """The composer's patches (in table order) precomputed, with the table's rows."""
 
@@ -208,11 +230,15 @@ class PreparedPatches:
             self.patches = [have[n] for n in table.patches if n in have]
         self.names = [p.name for p in self.patches]
         self.data = [prepare_patch(p, tracks) for p in self.patches]
+        self.characters = np.array([d.characters for d in self.data], np.int64)
+        self.pairs = self.characters == 2                  # the patches new pairs and the table's rows use
+        self.groups = np.nonzero(self.characters > 2)[0]   # patches of three or four characters
         self.start_configs = np.array([p.start_config for p in self.patches], float).reshape(-1, 3)
-        self.start_poses = np.array([d.start_pose for d in self.data], object).reshape(-1, 2)
+        # characters 1 and 2 of every patch (new pairs mask the groups out with ``pairs``)
+        self.start_poses = np.array([d.start_pose[:2] for d in self.data], object).reshape(-1, 2)
         self.centres = np.array([d.centre for d in self.data]).reshape(-1, 3)
-        self.start_roots = np.array([d.root[0] for d in self.data]).reshape(-1, 2, 3)
-        self.rows = TableRows(table, self.data, fps, max_rows)
+        self.start_roots = np.array([d.root[0, :2] for d in self.data]).reshape(-1, 2, 3)
+        self.rows = TableRows(pair_rows(table, self.characters), self.data, fps, max_rows)
         self._standing: dict[str, np.ndarray] = {}
 
     def __len__(self) -> int:
@@ -238,7 +264,7 @@ class PreparedPatches:
 
     def opening_pair(self) -> tuple[tuple[str, str], list[int]]:
         """The commonest pair of start poses and the patches that start in it (scenes open with those)."""
-        pairs = [d.start_pose for d in self.data]
+        pairs = [d.start_pose for d in self.data if d.characters == 2]
         opening = max(sorted(set(pairs)), key=pairs.count) if pairs else ("", "")
         return opening, [i for i, d in enumerate(self.data) if d.start_pose == opening]
 

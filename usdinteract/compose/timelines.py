@@ -309,15 +309,15 @@ class Timelines:
         return any_contact(mine, torso_discs(mine), theirs, torso_discs(theirs))
 
     def pair_touches_before(self, new: dict[int, NewTimeline], launch: int) -> bool:
-        """Do the two characters of ``new`` touch each other before ``launch`` (while walking over or waiting)?
+        """Do any two characters of ``new`` touch each other before ``launch`` (while walking over or waiting)?
 
         From ``launch`` on they play their patch, which was checked when it was made.
         """
         lo = min(tl.first for tl in new.values())
         if launch <= lo:
             return False
-        (torso_a, disc_a), (torso_b, disc_b) = (self._until(c, tl, lo, launch) for c, tl in new.items())
-        return any_contact(torso_a, disc_a, torso_b, disc_b)
+        parts = [self._until(c, tl, lo, launch) for c, tl in new.items()]
+        return any(any_contact(*parts[i], *parts[j]) for i in range(len(parts)) for j in range(i + 1, len(parts)))
 
     def _until(self, c: int, tl: NewTimeline, lo: int, launch: int) -> tuple[np.ndarray, np.ndarray]:
         """``c``'s torso (k, 1, 2, 3) and discs (k, 1, 3) over ``lo``..``launch``-1 with ``tl`` in place."""

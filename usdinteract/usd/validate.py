@@ -435,7 +435,13 @@ def connectivity_table_errors(stage: Usd.Stage, prim: Usd.Prim) -> list[V.Valida
     """One ConnectivityTable's entries re-checked; each error names the prim and the entry index."""
     import numpy as np
 
-    from ..connect.logic import GROUP_SPATIAL_CASE, GROUP_TEMPORAL_CASE, SPATIAL_SHARED, TEMPORAL_MAP, spatial_map
+    from ..connect.logic import (
+        GROUP_SPATIAL_CASE,
+        GROUP_TEMPORAL_CASE,
+        SPATIAL_SHARED,
+        TEMPORAL_MAP,
+        spatial_map,
+    )
     from .connectivity_io import stale_reason, table_from_prim
 
     path = prim.GetPath()
@@ -753,8 +759,11 @@ def scene_event_errors(stage: Usd.Stage, event: Usd.Prim, index: _SceneIndex | N
     elif t0 < lo or t1 > hi:
         out.append(_err("BadEventTimes", stage, path, f"times [{t0:g}, {t1:g}] outside the stage's [{lo:g}, {hi:g}]"))
     chars = _targets(event, N.EVENT_CHARACTERS)
-    if len(chars) != 2:
-        out.append(_err("BadRelationship", stage, path, f"characters must target two characters, has {len(chars)}"))
+    # one scene character per PatchActor of the patch (two to four)
+    want = max(2, sum(1 for c in range(1, 5) if patch.GetChild(N.actor_name(c)))) if patch is not None else 2
+    if len(chars) != want:
+        out.append(_err("BadRelationship", stage, path, f"characters must target {want} characters (one per "
+                        f"PatchActor), has {len(chars)}"))
     patch_name = authored(event, N.PATCH_NAME)
     for k, c in enumerate(chars, start=1):
         cp = stage.GetPrimAtPath(c)
@@ -762,7 +771,7 @@ def scene_event_errors(stage: Usd.Stage, event: Usd.Prim, index: _SceneIndex | N
             out.append(_err("MissingTarget", stage, path, f"characters targets {c}, not a SkelRoot under "
                             f"{N.CHARACTERS}"))
             continue
-        if patch_name is None or t0 is None or len(chars) != 2:
+        if patch_name is None or t0 is None or len(chars) != want:
             continue
         out.extend(_event_character_errors(ix, event, k, c, patch, patch_name, float(t0), float(t1), hi))
     return out
