@@ -220,3 +220,32 @@ def test_bad_assets_one_line_errors_nothing_written(tmp_path, small_scene, sourc
     if case != "overwrite":
         assert "x.usda" in msg or "roles.toml" in msg, msg
         assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+def test_compose_with_characters(tmp_path, builtin_connected, assets):
+    """``compose --character A=2 --character B --height-range``: a valid stage of the assets, no box bodies."""
+    big, small = assets
+    out = tmp_path / "c" / "SCENE.usda"
+    res = api.compose(builtin_connected, out, characters=6, seconds=3.0, seed=1, progress=False,
+                      character=[f"{big}=2", f"{small}:/Scout"], height_range="0.95,1.05")
+    assert_valid_stage(out)
+    assert sorted(p.name for p in out.parent.iterdir()) == ["SCENE.usda", "SCENE_anim.usdc", "SCENE_events.usda",
+                                                            "SCENE_layout.usda"]
+    assert sorted(res.retarget.report.per_asset.values()) == [2, 4]
+    stage = Usd.Stage.Open(str(out))
+    for prim in stage.GetPrimAtPath("/Scene/Characters").GetChildren():
+        refs = prim.GetPrimStack()[-1].layer.identifier
+        assert refs.endswith(("brute.usda", "scout.usda")), refs
+    h = [prim.GetAttribute("usdinteract:height").Get() for prim in stage.GetPrimAtPath("/Scene/Characters").GetChildren()]
+    assert 0.95 <= min(h) < max(h) <= 1.05
+
+
+def test_compose_bad_character_writes_nothing(tmp_path, builtin_connected, source_skeleton):
+    bad = write_asset(tmp_path / "statue.usda", studio_skeleton(source_skeleton, "unreal", 1.0), mesh=False)
+    out = tmp_path / "c" / "SCENE.usda"
+    with pytest.raises(UsdInteractError, match=r"statue.usda <.*>: SkelRoot has no skinned Mesh"):
+        api.compose(builtin_connected, out, characters=4, seconds=2.0, progress=False, character=[str(bad)])
+    assert not out.parent.exists()
+    good = write_asset(tmp_path / "hero.usda", studio_skeleton(source_skeleton, "unreal", 1.0))
+    with pytest.raises(UsdInteractError, match="would overwrite the input"):
+        api.compose(builtin_connected, good, characters=4, seconds=2.0, progress=False, character=[str(good)])

@@ -350,10 +350,17 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
               help="Local processes composing and writing the tiles (default: all cores; 1 runs in this process).")
 @click.option("--scheduler", default=None, metavar="ADDR",
               help="Dask distributed scheduler (tcp://host:port) composing and writing the tiles.")
+@click.option("--character", "character", multiple=True, metavar="ASSET.usd[:/Prim][=WEIGHT]",
+              help="Retarget the characters onto this UsdSkel character asset (its share of the crowd by WEIGHT); "
+                   "repeatable.")
+@click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Role map (TOML) naming the --character assets' joints.")
+@click.option("--height-range", default=None, metavar="LOW,HIGH",
+              help="With --character: a uniform height factor per character, e.g. 0.92,1.08.")
 @_user_errors
 def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, prefer, hero, arena, weights,
                 baked, arrivals, departures, switching, eliminate, remove_after, density, instanceable, tile, workers,
-                scheduler) -> None:
+                scheduler, character, roles, height_range) -> None:
     """Compose a crowd of interacting characters and write it as a layered USD scene."""
     if workers is not None and scheduler is not None:
         raise click.UsageError("--workers and --scheduler are exclusive")
@@ -361,15 +368,21 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
                       hero=hero, arena=_arena_option(arena), weights=_weights_option(weights), reuse=not baked,
                       instanceable=instanceable, arrivals=arrivals, departures=departures, switching=switching,
                       eliminate=eliminate, remove_after=remove_after, density=density, tile=tile, workers=workers,
-                      scheduler=scheduler)
+                      scheduler=scheduler, character=list(character) or None, roles=roles, height_range=height_range)
     r, sc = res.report, res.scene
     joins: dict[str, int] = {}
     for e in sc.events:
         joins[e.join] = joins.get(e.join, 0) + 1
     click.echo(f"composed {len(sc.characters)} characters x {sc.frames} frames: {len(sc.events)} events ("
                + ", ".join(f"{k} {n}" for k, n in sorted(joins.items())) + ")")
-    form = "reused (value clips)" if r.reuse else "baked"
-    click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
+    if res.retarget is not None:
+        r = res.retarget.report
+        shares = ", ".join(f"{n} x {label}" for label, n in r.per_asset.items())
+        click.echo(f"wrote {r.root} [retargeted onto {shares}, heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; "
+                   f"animation baked]")
+    else:
+        form = "reused (value clips)" if r.reuse else "baked"
+        click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
     for kind, path in r.layers.items():
         click.echo(f"  {kind:<15} {path}")
 

@@ -32,7 +32,9 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
+from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
+from ..compose.scene import Scene
 from ..errors import UsdInteractError
 from ..palette import PALETTE_SRGB
 from ..retarget.scene import RetargetedScene, SourceCharacter
@@ -53,6 +55,7 @@ from .stage import (
     relative_asset_path,
     save_layer_as,
     set_layer_metadata,
+    unique_names,
 )
 
 VT = Sdf.ValueTypeNames
@@ -186,6 +189,52 @@ def read_scene_sources(path: str | Path) -> SceneSources:
                         _attack_units(stage, roles_of), ev_layer if ev_layer.is_file() else None,
                         None if seed is None else int(seed), None if arena is None else (float(arena[0]),
                                                                                           float(arena[1])))
+
+
+def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> SceneSources:
+    """:class:`SceneSources` of a composed Scene written at ``root`` (``write_scene``): the motion as the
+    playback planner bakes it (placement in the roots), exact segment frames, the events layer there."""
+    from ..compose.playback import bake_character, plan_playback
+
+    keys = unique_names([c.name for c in scene.characters])
+    plan = plan_playback(scene, library, keys=keys)
+    arrays = [tl.arrays() for tl in plan.timelines]
+    by_name = {c.name: c for c in scene.characters}
+    chars: list[SourceCharacter] = []
+    vis: dict[str, list[tuple[float, str]]] = {}
+    ends: dict[str, list[int]] = {}
+    frames = int(scene.frames)
+    for cp in plan.characters:
+        tl = plan.timelines[cp.timeline]
+        rot, tr = bake_character(cp, tl, frames, arrays[cp.timeline])
+        ch = by_name[cp.name]
+        segs = []
+        for unit, s, e, patch in zip(cp.segment_units, cp.segment_starts, cp.segment_ends, cp.segment_patches,
+                                     strict=True):
+            sg = next((g for g in ch.segments if g.unit == unit and (g.start == s or (g.start < 0 and s == 0))), None)
+            first = int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9
+            segs.append((int(s), first, int(e), patch))
+        chars.append(SourceCharacter(cp.key, cp.name, tl.skeleton, rot, tr, list(cp.segment_units), segs))
+        ends[cp.key] = list(cp.segment_ends)
+        v: list[tuple[float, str]] = []
+        if ch.enter > 0:
+            v += [(0.0, UsdGeom.Tokens.invisible), (float(ch.enter), UsdGeom.Tokens.inherited)]
+        if ch.exit is not None and ch.exit < frames - 1:
+            v += [] if v else [(0.0, UsdGeom.Tokens.inherited)]
+            v.append((float(ch.exit + 1), UsdGeom.Tokens.invisible))
+        vis[cp.key] = [(t, str(x)) for t, x in v]
+    attacks: dict[str, tuple[int, str]] = {}
+    for u in library.units:
+        if u.key_frame is None or not u.effector or u.clip not in library.clips:
+            continue
+        roles = {library.clips[u.clip].skeleton.joint_names[j]: r for r, j in library.clips[u.clip].skeleton.roles.items()}
+        if u.effector in roles:
+            attacks[u.name] = (int(u.key_frame) - int(u.start), roles[u.effector])
+    events = [(e.patch, tuple(e.characters), int(e.start), int(e.end)) for e in scene.events]
+    ev = scene_layer_path(root, "events")
+    arena = tuple(float(v) for v in scene.arena) if getattr(scene, "arena", None) is not None else None
+    return SceneSources(Path(root), float(scene.fps), frames, chars, vis, ends, events, attacks,
+                        ev if ev.is_file() else None, int(scene.seed), arena)
 
 
 def retarget_layers(output: str | Path) -> dict[str, Path]:
@@ -335,4 +384,4 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
 
 
 __all__ = ["ASSET_LOOK", "LOOK_SET", "RetargetWriteReport", "SceneSources", "read_scene_sources",
-           "retarget_layers", "write_retargeted_scene"]
+           "retarget_layers", "scene_sources", "write_retargeted_scene"]
