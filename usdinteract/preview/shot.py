@@ -359,9 +359,9 @@ def library_sheets(lib_path: str | Path, out_dir: str | Path, *, columns: int = 
     ``library_01.png`` ...: each unit at its key frame (or middle frame),
     labelled ``label @frame``, one character. ``patches_01.png`` ... (when
     ``patches`` and the stage has a patches layer): each patch at its key
-    frame (``patch_key_frame``: its first strike's impact), both actors in
-    their own colours (actor 1 the first palette colour, actor 2 the
-    second), framed on the pair, labelled ``name @frame``. ``columns`` x
+    frame (``patch_key_frame``: its first strike's impact), every actor in
+    its own colour (actor k the k-th palette colour), framed on them,
+    labelled ``name @frame``. ``columns`` x
     ``rows`` tiles per sheet. All files appear at once.
     """
     where = str(lib_path)
@@ -369,7 +369,10 @@ def library_sheets(lib_path: str | Path, out_dir: str | Path, *, columns: int = 
     units = _library_units(stage, where)
     if not units:
         raise UsdInteractError("no UsdInteractActionUnit prims on the stage", where=where)
-    keys = [patch_key_frame(stage, p, where) for p in patch_prims(stage)] if patches else []
+    prims = patch_prims(stage) if patches else []
+    keys = [patch_key_frame(stage, p, where) for p in prims]
+    # every actor of a patch (two to four), each in its own colour
+    actors = [sum(1 for c in p.GetChildren() if c.GetTypeName() == S.PATCH_ACTOR) for p in prims]
     out = Path(out_dir)
     _prepare_output(out)
     images, labels, p_images, p_labels = [], [], [], []
@@ -378,8 +381,8 @@ def library_sheets(lib_path: str | Path, out_dir: str | Path, *, columns: int = 
             images.append(_tile(stage, u.frame, u.root, 1, tile, where))
             labels.append(f"{u.label} @{u.frame}")
             bar.update(1)
-        for k in keys:
-            p_images.append(_tile(stage, k.frame, k.path, 2, tile, where))
+        for k, n_actors in zip(keys, actors, strict=True):
+            p_images.append(_tile(stage, k.frame, k.path, max(2, n_actors), tile, where))
             p_labels.append(f"{k.name} @{k.frame}")
             bar.update(1)
     sheets = _sheet_files(out, "library", images, labels, columns, rows, tile[0])
