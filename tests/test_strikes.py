@@ -15,7 +15,7 @@ from helpers import BUILTIN_PATTERNS_FILE, ROOT, segment_distance, skel_joint_ro
 from pxr import Gf, Usd
 
 from usdinteract.patches.search import MISS_BAND, enumerate_paths, evaluate_pair
-from usdinteract.patches.strikes import LAND_DISTANCE, LAND_SHARE, is_hit
+from usdinteract.patches.strikes import BLEND_SLACK, HIT_REACH, LAND_DISTANCE, LAND_SHARE, is_hit
 from usdinteract.usd.strikes import landing_share, stage_strikes
 from usdinteract.usd.validate import check_stage
 
@@ -59,7 +59,8 @@ def test_every_builtin_hit_lands_on_the_stage(builtin_patched, builtin_patches):
     assert set(HIT_PATTERNS) <= patterns
     assert {s.patch.rsplit("_", 1)[0] for s in strikes} >= set(HIT_PATTERNS)
     worst = max(strikes, key=lambda s: s.distance)
-    assert worst.distance <= LAND_DISTANCE, worst
+    # the search's constraint, a centimetre inside the measure's 0.15 m for playback's junction blends
+    assert worst.distance <= LAND_DISTANCE + 2e-3 < HIT_REACH, worst
     assert landing_share(strikes) == 1.0 and len(strikes) >= 50
     # knockdown takes the blow on the head (the built-in unit's annotated struck joint)
     assert {s.region for s in strikes if s.label == "knockdown"} == {"head"}
@@ -94,10 +95,17 @@ def test_search_distance_is_never_below_the_stage(builtin_lib, builtin_tracks, b
     assert checked >= 20
 
 
-def test_small_scene_hits_land(small_scene):
+def test_small_scene_hits_land(small_scene, builtin_connected):
     strikes = stage_strikes(small_scene)
     assert len(strikes) >= 5
     assert landing_share(strikes) >= LAND_SHARE, sorted(s.distance for s in strikes)[-5:]
+    # composition keeps each blow where its patch put it, within the slack the search keeps for playback's blends
+    in_patch: dict[tuple, list[float]] = {}
+    for s in stage_strikes(builtin_connected):
+        in_patch.setdefault((s.patch, s.attack, s.reaction), []).append(s.distance)
+    for s in strikes:
+        ref = in_patch[(s.patch, s.attack, s.reaction)]
+        assert min(abs(s.distance - r) for r in ref) <= BLEND_SLACK, s
     issues = check_stage(small_scene)
     assert any(i.validator.endswith("HitsLand") and i.severity == "info" for i in issues)
     assert not any("HitsMiss" in i.message or i.validator.endswith("HitsLand") and i.severity == "warning"
@@ -145,7 +153,8 @@ def test_patches_build_names_patterns_that_found_fewer(builtin_lib, builtin_patt
     found = search_pattern(near, {t.name: t for t in _tracks(builtin_lib)}, builtin_lib.fps)
     lines = pattern_shortfalls([near], found)
     assert len(found) < near.top_k and len(lines) == 1
-    assert "turn_and_strike" in lines[0] and "0.15 m" in lines[0] and str(BUILTIN_PATTERNS_FILE.name) in lines[0]
+    assert "turn_and_strike" in lines[0] and f"{LAND_DISTANCE:g} m" in lines[0]
+    assert BUILTIN_PATTERNS_FILE.name in lines[0]
 
 
 def _tracks(lib):
@@ -184,4 +193,4 @@ def test_bandai_fight_hits_land(bandai_lib, tmp_path):
     assert len(strikes) == len(patches)
     worst = max(strikes, key=lambda s: s.distance)
     print(f"bandai: {len(patches)} patches, hits land {landing_share(strikes):.0%}, worst {worst.distance:.3f} m")
-    assert worst.distance <= LAND_DISTANCE, worst
+    assert worst.distance <= HIT_REACH, worst

@@ -167,8 +167,8 @@ def info(path: str | Path) -> dict[str, Any]:
 
 
 def _hits_info(stage) -> dict[str, Any] | None:
-    """Hit reactions and the share whose blow lands within LAND_DISTANCE of the struck bones (None: no hits)."""
-    from .patches.strikes import LAND_DISTANCE
+    """Hit reactions and the share whose blow lands within HIT_REACH of the struck bones (None: no hits)."""
+    from .patches.strikes import HIT_REACH
     from .usd.names import CHARACTERS
     from .usd.strikes import landing_share, patch_strikes, scene_strikes
 
@@ -177,7 +177,7 @@ def _hits_info(stage) -> dict[str, Any] | None:
         return None
     worst = max(strikes, key=lambda s: s.distance)
     return {"count": len(strikes), "landing": sum(s.lands for s in strikes), "share": landing_share(strikes),
-            "within_m": LAND_DISTANCE, "worst": {"where": worst.where, "attack": worst.attack,
+            "within_m": HIT_REACH, "worst": {"where": worst.where, "attack": worst.attack,
                                                  "reaction": worst.reaction, "distance_m": worst.distance}}
 
 
@@ -406,7 +406,6 @@ class ComposeResult:
 
     scene: Any
     report: Any
-    retarget: Any = None  # a RetargetResult when characters were given
 
 
 def compose(
@@ -432,9 +431,6 @@ def compose(
     tile: float | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
-    character: Sequence[str] | None = None,
-    roles: str | Path | None = None,
-    height_range: str | Sequence[float] | None = None,
 ):
     """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
 
@@ -461,10 +457,6 @@ def compose(
     ``workers`` local processes (None: the machine's cores) or the Dask
     ``scheduler`` compose and write the tiles, with the same bytes whichever
     runs them. Hero mode composes one arena.
-
-    ``character`` (``ASSET.usd[:/Prim][=WEIGHT]`` specs, ``roles``,
-    ``height_range``): the characters are retargeted onto those assets, as
-    :func:`retarget` does, and the scene written with them.
     """
     from .atomic import refuse_overwrite, stage_files
     from .compose.composer import default_arena
@@ -494,10 +486,7 @@ def compose(
                     remove_after=remove_after, density=density)
     n_workers = check_workers(workers)
     check_tile(tile, 0.0)
-    hr = parse_height_range(height_range)
-    assets = _read_assets(character, roles) if character else []  # bad assets: an error before anything is written
-    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path),
-                      *(f for a in assets for f in stage_files(a.file))],
+    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
                      [output, *(scene_layer_path(output, k) for k in SCENE_LAYERS)])
     if scheduler is not None:
         dask_client(scheduler).close()   # unreachable, or no workers: a one-line error before anything is read
@@ -541,15 +530,7 @@ def compose(
                           eliminate=eliminate, remove_after=remove_after, density=density)
     report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable,
                          workers=n_workers, scheduler=scheduler)
-    if not assets:
-        return ComposeResult(scene, report)
-    from .usd.retarget_io import retarget_layers, scene_sources
-    from .usd.scene_io import layer_files
-
-    keep = {*retarget_layers(output).values(), scene_layer_path(output, "events")}
-    stale = tuple(p for p in layer_files(output) if p not in keep)
-    done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale)
-    return ComposeResult(scene, report, done)
+    return ComposeResult(scene, report)
 
 
 def _crowd_controls(**controls: float | None) -> None:

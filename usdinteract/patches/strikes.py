@@ -2,8 +2,9 @@
 
 A hit reaction (``hit_head``, ``hit_body``, ``knockdown``, ``fall``, any
 ``hit_*``) plays only where the blow reaches: at the attack's key frame the
-attacking joint must be within ``LAND_DISTANCE`` of a bone (a parent-child
-segment) of the struck region. ``hit_head`` strikes the head and neck; other
+attacking joint must be within ``HIT_REACH`` of a bone (a parent-child
+segment) of the struck region (the search asks for ``LAND_DISTANCE``, a
+little less, see ``BLEND_SLACK``). ``hit_head`` strikes the head and neck; other
 hits strike any bone but the head; ``knockdown`` and ``fall`` strike the
 head when the reaction unit's annotated effector (the joint that takes the
 blow, e.g. the built-in knockdown's ``Head``) is the head or neck, else the body.
@@ -16,7 +17,12 @@ import numpy as np
 
 from ..motion.skeleton import Skeleton
 
-LAND_DISTANCE = 0.15   # m; a blow farther than this from every bone of the struck region misses
+HIT_REACH = 0.15       # m; the measure: a blow farther than this from every bone of the struck region misses
+# Playback blends each unit change over a few frames; a reaction that starts 2 frames before the blow (the
+# built-in hit_head after a walk or an earlier unit) plays up to 7 mm off the baked patch. The search and the
+# composer keep this much in hand so a composed scene's hits still land within HIT_REACH.
+BLEND_SLACK = 0.01     # m
+LAND_DISTANCE = HIT_REACH - BLEND_SLACK   # m; the search's hard constraint
 LAND_SHARE = 0.97      # share of hits that must land in a library's patches and in a scene
 HIT_LABELS = frozenset({"hit_head", "hit_body", "knockdown", "fall"})
 HEAD_ROLES = ("head", "neck")

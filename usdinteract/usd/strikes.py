@@ -20,7 +20,7 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel
 from ..motion.skeleton import Skeleton
 from ..patches.patterns import MAX_CHARACTERS
 from ..patches.strikes import (
-    LAND_DISTANCE,
+    HIT_REACH,
     MISS_LABELS,
     bone_distance,
     hit_pairings,
@@ -54,7 +54,7 @@ class Strike:
 
     @property
     def lands(self) -> bool:
-        return self.distance <= LAND_DISTANCE
+        return self.distance <= HIT_REACH
 
 
 @dataclass(frozen=True)
@@ -242,5 +242,5 @@ def stage_strikes(path: str | Path, misses: bool = False) -> list[Strike]:
 
 
 def landing_share(strikes: list[Strike]) -> float | None:
-    """Share of the hits whose blow lands within LAND_DISTANCE of the struck bones (None: no hits)."""
+    """Share of the hits whose blow lands within HIT_REACH of the struck bones (None: no hits)."""
     return float(np.mean([s.lands for s in strikes])) if strikes else None

@@ -863,7 +863,7 @@ STRIKES = PREFIX + "HitsLand"
 
 def strike_errors(stage: Usd.Stage) -> list[V.ValidationError]:
     """Info: the share of hit reactions whose blow lands within 0.15 m of the struck bones; a warning below 97 %."""
-    from ..patches.strikes import LAND_DISTANCE, LAND_SHARE
+    from ..patches.strikes import HIT_REACH, LAND_SHARE
     from .strikes import landing_share, patch_strikes, scene_strikes
 
     scene = bool(stage.GetPrimAtPath(N.CHARACTERS))
@@ -873,7 +873,7 @@ def strike_errors(stage: Usd.Stage) -> list[V.ValidationError]:
         return []
     what = "scene's" if scene else "patches'"
     msg = (f"{sum(s.lands for s in strikes)} of the {what} {len(strikes)} hits ({100 * share:.1f} %) land within "
-           f"{LAND_DISTANCE:g} m of the struck bones")
+           f"{HIT_REACH:g} m of the struck bones")
     if share >= LAND_SHARE:
         return [V.ValidationError("HitsLand", V.ValidationErrorType.Info, [V.ValidationErrorSite(stage, Sdf.Path("/"))],
                                   msg)]
