@@ -7,6 +7,10 @@ vectorized ``evaluate_pair`` scores a whole grid of initial conditions at
 once; the ratio is what vectorization buys (aim: >= 50x). Also: wall time of
 the whole built-in patterns file with workers=1 and workers=2, and of a larger
 workload (the file twice over with a wider sampling grid: ~3x the work).
+Beside the 2-character rate, the candidates/s of patterns of three and four
+characters (``examples/builtin/group_patterns.toml``): every state the beam
+search of :mod:`usdinteract.patches.group_search` scores, per second of its
+``search_group`` (``--rates`` measures only these rates, in a few seconds).
 
 Wall times are the best of ``REPS`` interleaved runs (1, 2, 1, 2, ...): on a
 shared machine other jobs steal cores at random, and the minimum is the least
@@ -20,14 +24,16 @@ pool's overhead. The pool's own cost is measured alone: start the workers
 (each receives the unit tracks once, through the pool initializer), run one
 empty task per worker, shut down.
 
-    .venv/bin/python benchmarks/bench_patches.py
+    .venv/bin/python benchmarks/bench_patches.py [--rates]
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -45,6 +51,7 @@ from usdinteract.patches.tracks import BONE_POINTS, P
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILTIN_PATTERNS = ROOT / "examples" / "builtin" / "patterns.toml"
+GROUP_PATTERNS = ROOT / "examples" / "builtin" / "group_patterns.toml"
 REPS = 3
 # the larger workload: every pattern twice, on a grid of 7 x 7 x 7 x 13 = 4,459 coarse candidates (default 2,275)
 WIDE = {"r": (-0.4, 0.4, 7), "theta1": (-0.5, 0.5, 7), "theta2": (-0.5, 0.5, 7), "delay": (-0.4, 0.4, 13)}
@@ -194,6 +201,68 @@ def _pairs(library, patterns, tracks, n: int):
     return out
 
 
+def group_rates(library, tracks, reps: int = 3) -> dict[int, float]:
+    """Candidates (beam states scored) per second of the 3-4 character search, by character count."""
+    from usdinteract.patches import group_search as GS
+    from usdinteract.patches import read_patterns
+
+    counted = [0]
+    evaluate = GS.evaluate_group
+
+    def counting(pattern, chars, paths, poses, delays, fps):
+        counted[0] += len(delays)
+        return evaluate(pattern, chars, paths, poses, delays, fps)
+
+    done: dict[int, list[float]] = {}
+    GS.evaluate_group = counting
+    try:
+        for pat in read_patterns(GROUP_PATTERNS, set(library.labels())):
+            per_char = [GS.enumerate_paths(pat.labels_of(c), tracks, 1) for c in pat.characters]
+            for combo in itertools.islice(itertools.product(*per_char), 1):
+                paths = dict(zip(pat.characters, combo, strict=True))
+                counted[0] = 0
+                t0 = time.perf_counter()
+                for _ in range(reps):
+                    GS.search_group(pat, paths, library.fps)
+                n, t = counted[0], time.perf_counter() - t0
+                done.setdefault(len(pat.characters), [0.0, 0.0])
+                done[len(pat.characters)][0] += n
+                done[len(pat.characters)][1] += t
+    finally:
+        GS.evaluate_group = evaluate
+    return {k: n / t for k, (n, t) in sorted(done.items())}
+
+
+def pair_rate(library, tracks, reps: int = 3) -> float:
+    """Candidates per second of the 2-character vectorized evaluation (whole default grids)."""
+    from usdinteract.patches import read_patterns
+
+    pairs = _pairs(library, read_patterns(BUILTIN_PATTERNS, set(library.labels())), tracks, 6)
+    n_vec = 0
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        for pat, p1, p2 in pairs:
+            n_vec += evaluate_count(pat, p1, p2, library.fps)
+    return n_vec / (time.perf_counter() - t0)
+
+
+def rates() -> dict:
+    """Only the candidates/s of 2-, 3- and 4-character patterns, measured back to back."""
+    from usdinteract.actions.build import library_from_builtin
+    from usdinteract.patches.tracks import library_tracks
+
+    library = library_from_builtin()
+    tracks = library_tracks(library)
+    two = pair_rate(library, tracks)
+    groups = group_rates(library, tracks)
+    print(f"{'characters':<12}{'candidates/s':>14}{'vs 2':>8}")
+    print(f"{2:<12}{two:>14,.0f}{1.0:>8.2f}")
+    for k, v in groups.items():
+        print(f"{k:<12}{v:>14,.0f}{v / two:>8.2f}")
+    print(f"(load average {os.getloadavg()[0]:.2f})")
+    return {"candidates_per_s_2": two, **{f"candidates_per_s_{k}": v for k, v in groups.items()}}
+
+
 def main() -> dict:
     from usdinteract.actions.build import library_from_builtin
     from usdinteract.patches import read_patterns
@@ -214,6 +283,7 @@ def main() -> dict:
         for pat, p1, p2 in pairs:
             n_vec += evaluate_count(pat, p1, p2, fps)
     t_vec = time.perf_counter() - t0
+    group = group_rates(library, tracks)
 
     # naive: a fixed sample of the same grids' candidates
     rng = np.random.default_rng(0)
@@ -239,6 +309,7 @@ def main() -> dict:
         "vectorized_candidates_per_s": vec_rate,
         "naive_candidates_per_s": naive_rate,
         "speedup": vec_rate / naive_rate,
+        **{f"group_candidates_per_s_{k}": v for k, v in group.items()},
         "load_average_1min": os.getloadavg()[0],
         "patterns": len(patterns),
         "patches": len(found),
@@ -264,6 +335,8 @@ def main() -> dict:
     print(f"{'vectorized candidates/s':<34}{vec_rate:>14,.0f}")
     print(f"{'naive candidates/s (baseline)':<34}{naive_rate:>14,.0f}")
     print(f"{'speedup (vectorized / naive)':<34}{vec_rate / naive_rate:>13.0f}x")
+    for k, v in group.items():
+        print(f"{f'{k}-character candidates/s':<34}{v:>14,.0f}   {v / vec_rate:.2f}x the 2-character rate")
     print(f"{'load average before the runs':<34}{load0:>14.2f}")
     print(f"{'builtin patterns, workers=1 (s)':<34}{walls[1]:>14.2f}   cpu {cpu[1]:.2f} s, other jobs {other[1]:.2f} s")
     print(f"{'builtin patterns, workers=2 (s)':<34}{walls[2]:>14.2f}   cpu {cpu[2]:.2f} s, other jobs {other[2]:.2f} s")
@@ -333,4 +406,4 @@ def evaluate_count(pattern: Pattern, p1: PathTrack, p2: PathTrack, fps: float) -
 
 
 if __name__ == "__main__":
-    main()
+    rates() if "--rates" in sys.argv[1:] else main()

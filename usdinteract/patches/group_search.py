@@ -207,12 +207,19 @@ def evaluate_group(pattern: Pattern, chars: tuple[int, ...], paths: dict[int, Pa
         x, z = rotate_xz(q[..., 0], q[..., 2], h)
         return np.stack([x + pose[:, 0].reshape(shape), q[..., 1], z + pose[:, 1].reshape(shape)], axis=-1)
 
-    body = {c: place(c, paths[c].points[idx[c]][:, :, TORSO]) for c in chars}         # (S, T, 3, 3)
+    body = {c: place(c, paths[c].points[:, TORSO][idx[c]]) for c in chars}             # (S, T, 3, 3)
     heading = {c: wrap_angle(paths[c].heading[idx[c]] + poses[:, i, 2][:, None]) for i, c in enumerate(chars)}
     pen_free = np.ones(S, bool)
+    # ground discs first (midpoint, half the projected length): 3-D capsule distance is never below the gap
+    # between them, so only frames whose discs come within two radii need the exact distance
+    mid = {c: 0.5 * (body[c][:, :, 0, ::2] + body[c][:, :, 1, ::2]) for c in chars}
+    half = {c: 0.5 * np.hypot(*(body[c][:, :, 1, ::2] - body[c][:, :, 0, ::2]).transpose(2, 0, 1)) for c in chars}
     for a, b in itertools.combinations(chars, 2):
-        d = segment_distance(body[a][:, :, 0], body[a][:, :, 1], body[b][:, :, 0], body[b][:, :, 1])
-        pen_free &= np.all((d >= 2 * TORSO_RADIUS) | ~live, axis=1)
+        gap = np.hypot(*(mid[a] - mid[b]).transpose(2, 0, 1)) - half[a] - half[b]
+        s_, t_ = np.nonzero((gap < 2 * TORSO_RADIUS) & live)
+        if s_.size:
+            d = segment_distance(body[a][s_, t_, 0], body[a][s_, t_, 1], body[b][s_, t_, 0], body[b][s_, t_, 1])
+            pen_free[s_[d < 2 * TORSO_RADIUS]] = False
     entry_t = np.stack([starts[c][:, k] for c, k in occ], axis=1)
     order_ok = np.all(np.diff(entry_t, axis=1) >= 0, axis=1)
 
