@@ -218,21 +218,24 @@ def _skating_info(stage) -> dict[str, Any] | None:
 
 
 def scene_info(stage, path: Path) -> dict[str, Any]:
-    """Characters, frame range, events by join kind and patch, the share of character-time in events, distinct
+    """Characters, frame range, events by join kind, patch and character count, the share of character-time in events, distinct
     opponents per character, arrivals, departures and eliminations."""
     from .usd.scene_io import read_scene_timeline
 
     scene = read_scene_timeline(path)
     by_join: dict[str, int] = {}
     by_patch: dict[str, int] = {}
+    by_chars: dict[int, int] = {}
     for e in scene.events:
         by_join[e.join] = by_join.get(e.join, 0) + 1
         by_patch[e.patch] = by_patch.get(e.patch, 0) + 1
+        by_chars[len(e.characters)] = by_chars.get(len(e.characters), 0) + 1
     return {
         "kind": "scene", "file": str(path), "fps": scene.fps,
         "start": stage.GetStartTimeCode(), "end": stage.GetEndTimeCode(), "frames": scene.frames,
         "characters": len(scene.characters), "events": len(scene.events),
-        "events_by_join": by_join, "patches_used": len(by_patch),
+        "events_by_join": by_join, "events_by_characters": dict(sorted(by_chars.items())),
+        "patches_used": len(by_patch),
         "events_by_patch": dict(sorted(by_patch.items(), key=lambda kv: (-kv[1], kv[0]))),
         "interaction_share": scene.interaction_share(),
         "skating": _skating_info(stage),
@@ -632,7 +635,8 @@ def demo(output: str | Path = "demo_out", *, characters: int = 50, seconds: floa
          echo=print) -> dict[str, Any]:
     """The whole pipeline on the built-in library, writing stages and previews under ``output``.
 
-    library build -> info -> check -> patches build (examples/builtin/patterns.toml) -> connect ->
+    library build -> info -> check -> patches build (examples/builtin/patterns.toml and
+    group_patterns.toml) -> connect ->
     compose (``characters`` x ``seconds``) -> check -> preview (library sheets, scene GIF and sheet).
     """
     import json
@@ -659,10 +663,13 @@ def demo(output: str | Path = "demo_out", *, characters: int = 50, seconds: floa
     summary: dict[str, Any] = {"library": str(lib_path), "info": data}
     _check(lib_path)
 
-    patterns = EXAMPLES / "builtin" / "patterns.toml"
-    echo(f"== patches build {lib_path} --patterns {patterns}")
+    # two-character patterns and those of three and four (two on one, two against two)
+    patterns = [EXAMPLES / "builtin" / "patterns.toml", EXAMPLES / "builtin" / "group_patterns.toml"]
+    echo(f"== patches build {lib_path} " + " ".join(f"--patterns {p}" for p in patterns))
     found = build_patches(lib_path, patterns)
-    echo(f"{len(found)} patches from {len({p.pattern for p in found})} patterns")
+    by_chars = {k: sum(p.characters == k for p in found) for k in sorted({p.characters for p in found})}
+    echo(f"{len(found)} patches from {len({p.pattern for p in found})} patterns; by characters: "
+         + ", ".join(f"{n} of {k}" for k, n in by_chars.items()))
 
     echo(f"== connect {lib_path}")
     con = connect(lib_path)

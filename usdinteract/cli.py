@@ -183,6 +183,9 @@ def _print_scene_info(data: dict) -> None:
     click.echo(f"characters: {data['characters']}")
     joins = ", ".join(f"{k} {n}" for k, n in sorted(data["events_by_join"].items()))
     click.echo(f"events: {data['events']} ({joins}) using {data['patches_used']} patches")
+    by_chars = data.get("events_by_characters", {})
+    if len(by_chars) > 1 or any(k != 2 for k in by_chars):
+        click.echo("  by characters: " + ", ".join(f"{n} of {k}" for k, n in by_chars.items()))
     click.echo(f"character-time inside an interaction: {100 * data['interaction_share']:.1f} %")
     if data.get("skating"):
         sk = data["skating"]
