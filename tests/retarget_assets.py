@@ -17,7 +17,7 @@ import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 from scipy.spatial.transform import Rotation
 
-from usdinteract.compose.body import body_mesh
+from usdinteract.compose.body import body_mesh, vertex_normals
 from usdinteract.motion.fk import forward_kinematics
 from usdinteract.motion.skeleton import Skeleton
 from usdinteract.usd.skel_io import rest_world_matrices
@@ -173,21 +173,35 @@ def write_asset(path: str | Path, skeleton: Skeleton, *, z_up: bool = False, met
     if mesh:
         pts, counts, faces, joints = body_mesh(asset)
         UsdGeom.Xform.Define(stage, f"{root}/Geo")
-        m = UsdGeom.Mesh.Define(stage, f"{root}/Geo/Body")
-        m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
-        m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts))
-        m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces))
-        m.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.array([pts.min(0), pts.max(0)], dtype=np.float32)))
-        binding = UsdSkel.BindingAPI.Apply(m.GetPrim())
-        binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
-        binding.CreateJointIndicesPrimvar(False, 1).Set(Vt.IntArray.FromNumpy(joints))
-        binding.CreateJointWeightsPrimvar(False, 1).Set(Vt.FloatArray.FromNumpy(np.ones(len(joints), np.float32)))
-        binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
         mat = UsdShade.Material.Define(stage, f"{root}/Materials/Skin")
         shader = UsdShade.Shader.Define(stage, f"{root}/Materials/Skin/Surface")
         shader.CreateIdAttr("UsdPreviewSurface")
         shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(0.5, 0.5, 0.5))
         mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
-        UsdShade.MaterialBindingAPI.Apply(m.GetPrim()).Bind(mat)
+        # two skinned meshes, as assets have: the head (boxes of the neck and head joints) and the body
+        head = {j for j in range(asset.num_joints) if "neck" in asset.joint_names[j].lower()
+                or "head" in asset.joint_names[j].lower() and "index" not in asset.joint_names[j].lower()}
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        face_joint = joints[faces[starts]]
+        for part, keep in (("Body", ~np.isin(face_joint, list(head))), ("Head", np.isin(face_joint, list(head)))):
+            if not keep.any():
+                continue
+            sel = np.concatenate([faces[s:s + c] for s, c, k in zip(starts, counts, keep, strict=True) if k])
+            used, inverse = np.unique(sel, return_inverse=True)
+            p = pts[used]
+            m = UsdGeom.Mesh.Define(stage, f"{root}/Geo/{part}")
+            m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(p.astype(np.float32)))
+            m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts[keep]))
+            m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(inverse.astype(np.int32)))
+            m.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.array([p.min(0), p.max(0)], dtype=np.float32)))
+            normals = vertex_normals(p, counts[keep], inverse.astype(np.int32)).astype(np.float32)
+            m.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(normals))
+            m.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+            binding = UsdSkel.BindingAPI.Apply(m.GetPrim())
+            binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+            binding.CreateJointIndicesPrimvar(False, 1).Set(Vt.IntArray.FromNumpy(joints[used]))
+            binding.CreateJointWeightsPrimvar(False, 1).Set(Vt.FloatArray.FromNumpy(np.ones(len(used), np.float32)))
+            binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+            UsdShade.MaterialBindingAPI.Apply(m.GetPrim()).Bind(mat)
     stage.GetRootLayer().Save()
     return path

@@ -32,7 +32,7 @@ def skel_roots(path: Path) -> list[Usd.Prim]:
     return [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]
 
 
-def assert_plays_in_blender(rt, roots: list[Usd.Prim]) -> None:
+def assert_plays_in_blender(rt, roots: list[Usd.Prim], meshes: int = 1) -> None:
     """The RoundTrip assertions shared by every stage kind (see the module docstring)."""
     assert len(rt.report["armatures"]) == len(roots) == len(rt.pxr_joints), "one armature per character"
     assert all(len(f) >= 3 for f in rt.frames.values()), rt.frames
@@ -40,7 +40,7 @@ def assert_plays_in_blender(rt, roots: list[Usd.Prim]) -> None:
     assert not unanimated, f"armatures without an action: {unanimated[:5]}"
     err = rt.joint_error()
     assert err < TOLERANCE, f"Blender bone heads {err * 100:.2f} cm from pxr's joints"
-    assert len(rt.blender_points) == len(roots), "one skinned body per character"
+    assert len(rt.blender_points) == len(roots) * meshes, "every skinned mesh of every character"
     assert set(rt.mesh_skeleton.values()) == set(rt.pxr_joints), "every armature deforms its body"
     def travel(points: np.ndarray) -> float:  # the farthest any vertex gets from its place at the first frame
         return float(np.linalg.norm(points[1:] - points[:1], axis=-1).max())
@@ -88,3 +88,24 @@ def test_library_plays_in_blender(builtin_patched, tmp_path):
     # Blender plays the stage's range: it covers the longest patch
     last = max(f[-1] for f in rt.frames.values())
     assert rt.report["frame_end"] >= last
+
+
+def test_retargeted_scene_plays_in_blender(small_scene, tmp_path):
+    """The small scene retargeted onto a Z-up, centimetre, Unreal-named asset with bone-aligned joints and a
+    height range: every character plays and deforms its asset's mesh as pxr says, in its look's colour."""
+    from retarget_assets import studio_skeleton, write_asset
+
+    from usdinteract import api
+    from usdinteract.actions.builtin_rig import builtin_skeleton
+
+    asset = write_asset(tmp_path / "assets" / "brute.usda", studio_skeleton(builtin_skeleton(), "unreal", 1.1),
+                        z_up=True, meters_per_unit=0.01, root="/Brute")
+    out = tmp_path / "retargeted" / "SCENE.usda"
+    api.retarget(small_scene, out, character=[str(asset)], height_range=(0.92, 1.08))
+    rt = round_trip(out, tmp_path / "blender")
+    roots = skel_roots(out)
+    assert_plays_in_blender(rt, roots, meshes=2)
+    colors = character_colors(12, linear=True)
+    for i, root in enumerate(roots):
+        for mesh in ("Body", "Head"):
+            np.testing.assert_allclose(rt.colors[f"{root.GetPath()}/Geo/{mesh}"], colors[i % 12], atol=1e-6)

@@ -2,6 +2,8 @@
 
 ``NEW/SCENE.usda`` (defaultPrim /Scene) sublayers, strongest first:
 
+- the original scene's events layer, by relative path: events keep their
+  rels to the same character paths and the library.
 - ``SCENE_layout.usda``: /Scene/Characters/<key>, a SkelRoot (kind
   ``component``) *referencing* the character asset's SkelRoot (relative asset
   path, never a copy), with the asset's units and up axis taken to the
@@ -311,8 +313,8 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
 
     top = new("usda", "usdinteract scene stage (retargeted onto character assets)", True)
     subs = [f"./{targets['layout'].name}", f"./{targets['anim'].name}"]
-    if sources.events_layer is not None:
-        subs.append(relative_asset_path(sources.events_layer, root.parent))
+    if sources.events_layer is not None:  # strongest, as in the original: the same character order
+        subs.insert(0, relative_asset_path(sources.events_layer, root.parent))
     top.subLayerPaths = subs
     spec = define_prim(top, N.SCENE, "Xform")
     spec.SetInfo("kind", "assembly")
