@@ -51,7 +51,8 @@ def test_unmapped_joints_stay_at_rest(builtin_lib, source):
     assert set(rt.map.unmapped) >= {"root", "spine_02", "upperarm_twist_01_l", "index_01_r", "index_02_l"}
     clip = builtin_lib.clips[sorted(builtin_lib.clips)[0]]
     m = rt.transfer(clip.rotations, clip.translations, clip.fps)
-    for name in ("spine_02", "upperarm_twist_01_l", "index_01_r", "index_02_l", "clavicle_l"):
+    assert "l_clavicle" in rt.map.roles and "clavicle_l" not in rt.map.unmapped  # the shrug is carried over
+    for name in ("spine_02", "upperarm_twist_01_l", "index_01_r", "index_02_l"):
         j = target.joint_names.index(name)
         np.testing.assert_allclose(m.rotations[:, j], np.broadcast_to(target.rest_rotations[j], m.rotations[:, j].shape),
                                    atol=1e-12)
@@ -133,3 +134,30 @@ def test_variation_is_deterministic_and_follows_the_weights():
     assert h.min() >= 0.92 and h.max() <= 1.08 and np.ptp(h) > 0.1
     assert np.array_equal(h, character_heights(50, 3, (0.92, 1.08)))
     assert np.array_equal(character_heights(4, 3, None), np.ones(4))
+
+
+def test_bandai_actor_onto_studio_rigs(bandai_lib):
+    """The real mocap skeleton (a floor root above the hips, animated clavicles) onto an Unreal-named 1.15x and
+    a Mixamo-named 0.9x rig with 1.2x legs: effectors exact relative to the hips on the first, feet skating no
+    more than 1.1x the library's own clips on the second."""
+    source = next(iter(bandai_lib.clips.values())).skeleton
+    clips = list(bandai_lib.clips.values())[:8]
+    rt = Retargeter(source, studio_skeleton(source, "unreal", 1.15))
+    worst = 0.0
+    for clip in clips:
+        m = rt.transfer(clip.rotations, clip.translations, clip.fps, plant=False)
+        tp, sp = m.world()[1], clip.positions
+        hs, ht = sp[:, source.roles["hips"]], tp[:, rt.target.roles["hips"]]
+        for role in EFFECTORS:
+            err = (tp[:, rt.target.roles[role]] - ht) - 1.15 * (sp[:, source.roles[role]] - hs)
+            worst = max(worst, float(np.linalg.norm(err, axis=-1).max()))
+    assert worst < 1e-3  # the set's files differ in bone lengths by under a millimetre; the rig has the first's
+    target = studio_skeleton(source, "mixamo", 0.9, legs=1.2)
+    rt = Retargeter(source, target)
+    skate = contact = 0
+    for clip in clips:
+        tp = rt.transfer(clip.rotations, clip.translations, clip.fps).world()[1]
+        s, c = skating_counts(tp, clip.fps, foot_joints(target))
+        skate, contact = skate + s, contact + c
+    assert contact > 1000
+    assert skate / contact <= 1.1 * library_skating(bandai_lib)

@@ -27,6 +27,7 @@ from .reach import qinv, swing_quaternions
 _AIM = {
     "spine": ("chest", "neck", "head"), "chest": ("neck", "head"), "neck": ("head",),
     "l_shoulder": ("l_elbow",), "l_elbow": ("l_hand",), "r_shoulder": ("r_elbow",), "r_elbow": ("r_hand",),
+    "l_clavicle": ("l_shoulder",), "r_clavicle": ("r_shoulder",),
     "l_hip": ("l_knee",), "l_knee": ("l_foot",), "l_foot": ("l_toe",),
     "r_hip": ("r_knee",), "r_knee": ("r_foot",), "r_foot": ("r_toe",),
 }

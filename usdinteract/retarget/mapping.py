@@ -15,7 +15,8 @@ REQUIRED_ROLES = ("hips", "head", "l_shoulder", "l_elbow", "l_hand", "r_shoulder
 
 @dataclass(frozen=True)
 class JointMap:
-    """Role -> (source joint, target joint) for every role both skeletons have, in ``ROLES`` order.
+    """Role -> (source joint, target joint) for every role both skeletons have, in ``ROLES`` order, then
+    ``l_clavicle`` / ``r_clavicle`` (the joints above the upper arms) where both rigs have one.
 
     A joint takes at most one role on each side (where two roles share a
     joint, e.g. a rig whose chest is its spine, the first one keeps it).
@@ -61,6 +62,15 @@ def map_joints(source: Skeleton, target: Skeleton) -> JointMap:
             if s in used_s or t in used_t:
                 continue
             out[role] = (s, t)
+            used_s.add(s)
+            used_t.add(t)
+    # clavicles carry the shoulders' shrug: the joints right above both upper arms, where neither rig gives
+    # them another role
+    for side in "lr":
+        s = int(source.parents[source.roles[f"{side}_shoulder"]])
+        t = int(target.parents[target.roles[f"{side}_shoulder"]])
+        if s >= 0 and t >= 0 and s not in used_s and t not in used_t:
+            out[f"{side}_clavicle"] = (s, t)
             used_s.add(s)
             used_t.add(t)
     return JointMap(source, target, out)
