@@ -31,6 +31,11 @@
   material is then bound on the instance root, the one place an instance
   can differ.
 - ``SCENE_anim.usdc``: /Scene/Animations/<name> SkelAnimation per character.
+  A scene composed in tiles (:mod:`usdinteract.compose.tiles`) has one such
+  layer per tile instead, ``SCENE_anim_t00.usdc``..., each with its own clip
+  asset (``SCENE_units_t00.usdc`` + manifest), all sublayered after the
+  layout: muting a tile's layer freezes that region, and the tiles' layers
+  are planned and written in parallel.
 
 With ``reuse=True`` (default) no joint sample is baked per character: each
 used unit's motion, normalized to start at the origin facing +Z, is stored
@@ -138,7 +143,8 @@ class SceneWriteReport:
     a unit change before / after blending (m). ``seconds`` is planning +
     writing this form, ``seconds_other_form`` the size measurement of the
     other one (0 when not measured). ``instanceable``: the characters were
-    written instanceable.
+    written instanceable. ``tile_seconds``: a tiled scene's seconds planning and
+    writing each tile's layers, in the worker that did (empty for one tile).
     """
 
     root: Path
@@ -159,6 +165,7 @@ class SceneWriteReport:
     seconds_other_form: float = 0.0
     layer_bytes: dict[str, int] = field(default_factory=dict)
     instanceable: bool = False
+    tile_seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def bytes_written(self) -> int:
@@ -546,10 +553,12 @@ class _TileWritten:
     blends: int
     jump: float
     jump_blended: float
+    seconds: float
 
 
 def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
     """Plan a tile's playback and save its animation layers (and its clip asset) where ``task.out`` says."""
+    t0 = time.perf_counter()
     plan = plan_playback(task.scene, library, task.blend_frames, task.blend_tolerance, keys=task.keys)
     anim = _tiled("anim", task.tile)
     if task.reuse:
@@ -562,8 +571,9 @@ def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
         save_layer_as(layer, task.out[kind.removesuffix(f"_{task.tile}")])
     del layers
     units = {r.name for tl in plan.timelines for r in tl.runs if not r.blend}
-    return _TileWritten(_skeletons(plan), _placed(task.scene, plan, task.reuse), units, plan.segment_count,
-                        plan.blend_count, plan.max_jump(), plan.max_jump(blended=True))
+    placed = _placed(task.scene, plan, task.reuse)
+    return _TileWritten(_skeletons(plan), placed, units, plan.segment_count, plan.blend_count, plan.max_jump(),
+                        plan.max_jump(blended=True), time.perf_counter() - t0)
 
 
 def _scene_tiles(scene: Scene) -> list[tuple[str, list[str]]] | None:
@@ -631,6 +641,7 @@ def _write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[t
         bytes_baked=None if reuse else sum(sizes.values()), baked_size_method=None if reuse else "written",
         max_junction_jump=max(w.jump for w in done), max_junction_jump_blended=max(w.jump_blended for w in done),
         seconds=time.perf_counter() - t_start, layer_bytes=sizes, instanceable=instanceable,
+        tile_seconds={t: w.seconds for (t, _), w in zip(tiles, done, strict=True)},
     )
 
 

@@ -1,0 +1,287 @@
+"""Battle scale (issue 13): 10,000 characters x 60 s composed in tiles and written, on this machine's workers.
+
+Run: ``.venv/bin/python benchmarks/bench_battle.py`` (one command, unattended, about 10 minutes on an idle
+2-core machine); ``--quick`` (or ``USDINTERACT_BENCH_QUICK=1`` under ``benchmarks/run.py``) for a small run;
+``--characters N``, ``--seconds S``, ``--workers W`` (default 2), ``--out FILE`` (default
+``benchmarks/results/bench_battle.json``; the report is printed too).
+
+Every measurement runs in a fresh subprocess (peak memory per run), from the built-in library, its patches
+and connectivity table (as ``bench_scene_write``), seed 0, the default arena (4 m² per character) and the
+default tile size (``compose.tiles.DEFAULT_TILE``):
+
+- **battle**: N characters composed in tiles by W worker processes (each tile's compose seconds measured in
+  the worker), merged, and written (``write_scene(workers=W)``: each tile's layers planned and saved by a
+  worker). Wall seconds of each phase, peak memory of the whole process tree (the parent and its workers,
+  sampled every 0.1 s with psutil) per character-minute, and the bare-Sdf floor: the same characters' baked
+  joint samples written with bare Sdf calls (``bench_scene_write.floor_seconds``, on up to 100 characters,
+  scaled to N, one process). Targets: 5 min wall, 8 GiB peak, write <= 1.0 x floor.
+- **scale**: compose CPU seconds per character-minute (the tiles' seconds summed) at 100, 1,000 characters
+  (one process, one tile each) and at N (the battle run's): flat within 20 %.
+- **speed-up**: the same scene of ``SPEEDUP_CHARACTERS`` (several tiles) composed and written with one worker
+  and with W; the compose and write wall ratios (target >= 1.7 for W = 2).
+- **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
+  compose + write seconds from the battle run's per-character rates, tiles longest first on 32 workers
+  (LPT), plus the parent's serial share (merge, whole-scene layers) scaled linearly from the battle run.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+
+SEED = 0
+FULL = {"characters": 10_000, "seconds": 60.0, "tile": None, "scale": (100, 1000), "speedup": 2000}
+QUICK = {"characters": 400, "seconds": 20.0, "tile": 16.0, "scale": (50, 100), "speedup": 400}
+FLOOR_CHARS = 100
+PROJECT_CHARACTERS = 100_000
+PROJECT_WORKERS = 32
+TARGET_WALL_S, TARGET_PEAK_GIB, TARGET_FLOOR, TARGET_SPEEDUP, TARGET_FLAT = 300.0, 8.0, 1.0, 1.7, 0.20
+
+
+class TreeMemory:
+    """Peak memory of this process and all its descendants (PSS: pages forked workers share count once),
+    sampled in a thread; ``baseline`` is the tree's at the start, ``parent_peak`` this process's own."""
+
+    def __init__(self, every: float = 0.25) -> None:
+        import psutil
+
+        self._me = psutil.Process()
+        self._every = every
+        self.peak = self.parent_peak = 0
+        self.baseline = self._sample()[0]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    @staticmethod
+    def _size(p) -> int:
+        try:
+            info = p.memory_full_info()
+            return int(getattr(info, "pss", info.rss))
+        except Exception:  # noqa: BLE001 - a worker that just ended
+            return 0
+
+    def _sample(self) -> tuple[int, int]:
+        mine = self._size(self._me)
+        return mine + sum(self._size(p) for p in self._me.children(recursive=True)), mine
+
+    def _update(self) -> None:
+        tree, mine = self._sample()
+        self.peak, self.parent_peak = max(self.peak, tree), max(self.parent_peak, mine)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._update()
+            self._stop.wait(self._every)
+
+    def __enter__(self) -> TreeMemory:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._update()
+
+
+def timed_tile(task, shared):
+    """compose.tiles.compose_tile, and the CPU seconds it took in the worker (robust to other load)."""
+    from usdinteract.compose.tiles import compose_tile
+
+    t0 = time.process_time()
+    scene = compose_tile(task, shared)
+    return scene, time.process_time() - t0
+
+
+def compose_timed(lib, patches, table, n: int, seconds: float, tile: float | None, workers: int):
+    """(scene, grid, wall s, {tile: compose CPU s}): ``n`` characters' tiles composed by ``workers`` processes."""
+    from usdinteract.compose.executors import run_tasks
+    from usdinteract.compose.settings import default_arena
+    from usdinteract.compose.tiles import TileTask, interaction_width, merge_tiles, plan_tiles
+    from usdinteract.patches.tracks import library_tracks
+
+    t0 = time.perf_counter()
+    tracks = library_tracks(lib)
+    grid = plan_tiles(n, default_arena(n), SEED, tile, interaction_width(patches, tracks))
+    busy = sorted((t for t in grid.tiles if t.characters), key=lambda t: (-t.characters, t.index))
+    tasks = [TileTask(t, seconds, {}) for t in busy]
+    done = run_tasks(timed_tile, tasks, (lib, patches, table, tracks), workers=workers, desc="compose tiles")
+    by_index = {task.tile.index: sc for task, (sc, _s) in zip(tasks, done, strict=True)}
+    scene = merge_tiles(grid, [by_index.get(t.index) for t in grid.tiles], SEED)
+    per_tile = {task.tile.name: s for task, (_sc, s) in zip(tasks, done, strict=True)}
+    return scene, grid, time.perf_counter() - t0, per_tile
+
+
+def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int) -> dict:
+    from bench_scene_write import floor_seconds, prepare
+
+    from usdinteract.usd.scene_io import write_scene
+
+    lib, patches, table = prepare()
+    minutes = n * seconds / 60.0
+    out: dict = {"kind": kind, "characters": n, "seconds": seconds, "workers": workers}
+    with TreeMemory() as mem:
+        scene, grid, t_compose, per_tile = compose_timed(lib, patches, table, n, seconds, tile, workers)
+        out.update(tiles=len(grid.tiles), grid=[grid.columns, grid.rows], arena_m=list(grid.arena),
+                   lane_m=round(grid.lane, 2), compose_s=round(t_compose, 2),
+                   compose_cpu_s=round(sum(per_tile.values()), 2),
+                   compose_ms_per_char_min=round(1000 * sum(per_tile.values()) / minutes, 2),
+                   tile_characters={t.name: t.characters for t in grid.tiles},
+                   tile_compose_s={k: round(v, 3) for k, v in per_tile.items()},
+                   events=len(scene.events), interaction_share=round(scene.interaction_share(), 3))
+        peak_compose = mem.peak
+        if kind == "scale":
+            out["peak_mib"] = round(mem.peak / 2**20, 1)
+            return out
+        mem.parent_peak = 0   # the parent's own peak while writing (the merged scene, the whole-scene layers)
+        with tempfile.TemporaryDirectory(dir=os.environ.get("USDINTERACT_BENCH_TMP")) as d:
+            t0 = time.perf_counter()
+            rep = write_scene(scene, lib, Path(d) / "SCENE.usda", workers=workers)
+            t_write = time.perf_counter() - t0
+            out.update(write_s=round(t_write, 2), bytes=rep.bytes_written, layers=len(rep.layers),
+                       tile_write_s={k: round(v, 3) for k, v in rep.tile_seconds.items()})
+            peak_write = mem.peak
+            if kind == "battle":
+                k = min(len(scene.characters), FLOOR_CHARS)
+                f_author, f_save = floor_seconds(lib, scene, k, Path(d))
+                floor = (f_author + f_save) * len(scene.characters) / k
+                out.update(floor_s=round(floor, 2), floor_measured_on=k, write_over_floor=round(t_write / floor, 3))
+    out.update(wall_s=round(t_compose + t_write, 2), peak_mib=round(peak_write / 2**20, 1),
+               peak_compose_mib=round(peak_compose / 2**20, 1), baseline_mib=round(mem.baseline / 2**20, 1),
+               kib_per_char_min=round(peak_write / 1024 / minutes, 1),
+               growth_kib_per_char_min=round((peak_write - mem.baseline) / 1024 / minutes, 1),
+               parent_write_peak_mib=round(mem.parent_peak / 2**20, 1))
+    return out
+
+
+def _subprocess(kind: str, n: int, seconds: float, tile: float | None, workers: int) -> dict:
+    cmd = [sys.executable, __file__, "--one", kind, str(n), str(seconds), str(tile or 0), str(workers)]
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if res.returncode:
+        raise RuntimeError(f"{kind} {n} failed:\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def lpt_makespan(times: list[float], workers: int) -> float:
+    """Longest-processing-time-first schedule of ``times`` on ``workers``: when the last one ends."""
+    ends = [0.0] * workers
+    for t in sorted(times, reverse=True):
+        heapq.heapreplace(ends, ends[0] + t)
+    return max(ends)
+
+
+def project(battle: dict, characters: int = PROJECT_CHARACTERS, workers: int = PROJECT_WORKERS) -> dict:
+    """Wall seconds of ``characters`` on a ``workers`` Dask cluster, from the battle run's per-tile rates."""
+    from usdinteract.compose.settings import default_arena
+    from usdinteract.compose.tiles import plan_tiles
+
+    counts = battle["tile_characters"]
+    busy = [k for k in battle["tile_compose_s"]]
+    c_rate = sum(battle["tile_compose_s"][k] for k in busy) / sum(counts[k] for k in busy)   # s per character
+    w_rate = sum(battle["tile_write_s"].values()) / sum(counts[k] for k in battle["tile_write_s"])
+    # the parent's serial share: what the wall has beyond the tiles' work spread over the battle's workers
+    tile_work = lpt_makespan([battle["tile_compose_s"][k] for k in busy], battle["workers"]) + \
+        lpt_makespan(list(battle["tile_write_s"].values()), battle["workers"])
+    serial_per_char = max(0.0, battle["wall_s"] - tile_work) / battle["characters"]
+    grid = plan_tiles(characters, default_arena(characters), SEED, None, battle["lane_m"])
+    tiles = [t.characters * battle["seconds"] / 60.0 for t in grid.tiles]   # character-minutes per tile
+    per_min = 60.0 / battle["seconds"]
+    compose = lpt_makespan([m * c_rate * per_min for m in tiles], workers)
+    write = lpt_makespan([m * w_rate * per_min for m in tiles], workers)
+    serial = serial_per_char * characters
+    return {"characters": characters, "workers": workers, "tiles": len(grid.tiles), "grid": [grid.columns, grid.rows],
+            "compose_s": round(compose, 1), "write_s": round(write, 1), "serial_s": round(serial, 1),
+            "wall_s": round(compose + write + serial, 1),
+            # the parent holds the merged scene and the whole-scene layers: it grows with the crowd
+            "peak_parent_gib_estimate": round(battle["parent_write_peak_mib"] / battle["characters"] * characters
+                                              / 1024, 2)}
+
+
+def main(quick: bool | None = None, characters: int | None = None, seconds: float | None = None,
+         workers: int = 2, out_file: Path | None = None) -> dict:
+    if quick is None:
+        quick = os.environ.get("USDINTERACT_BENCH_QUICK", "") not in ("", "0")
+    cfg = dict(QUICK if quick else FULL)
+    n = characters or cfg["characters"]
+    s = seconds or cfg["seconds"]
+    tile = cfg["tile"]
+    report: dict = {"quick": quick, "machine_cpus": os.cpu_count(), "load_average": list(os.getloadavg())}
+    battle = _subprocess("battle", n, s, tile, workers)
+    report["battle"] = battle
+    report["scale"] = {str(m): _subprocess("scale", m, s, tile, 1) for m in cfg["scale"] if m < n}
+    report["scale"][str(n)] = {"compose_ms_per_char_min": battle["compose_ms_per_char_min"], "tiles": battle["tiles"]}
+    rates = [v["compose_ms_per_char_min"] for v in report["scale"].values()]
+    report["scale_spread"] = round(max(rates) / min(rates) - 1.0, 3)
+    m = min(cfg["speedup"], n)
+    one, many = _subprocess("speedup", m, s, tile, 1), _subprocess("speedup", m, s, tile, workers)
+    report["speedup"] = {"characters": m, "tiles": one["tiles"], "workers": workers,
+                         "compose": round(one["compose_s"] / many["compose_s"], 2),
+                         "write": round(one["write_s"] / many["write_s"], 2),
+                         "one": {k: one[k] for k in ("compose_s", "write_s", "peak_mib")},
+                         "many": {k: many[k] for k in ("compose_s", "write_s", "peak_mib")}}
+    report["projection"] = project(battle)
+    report["targets"] = {
+        "wall_s": [battle["wall_s"], TARGET_WALL_S, battle["wall_s"] <= TARGET_WALL_S],
+        "peak_gib": [round(battle["peak_mib"] / 1024, 2), TARGET_PEAK_GIB, battle["peak_mib"] / 1024 <= TARGET_PEAK_GIB],
+        "write_over_floor": [battle["write_over_floor"], TARGET_FLOOR, battle["write_over_floor"] <= TARGET_FLOOR],
+        "compose_flat": [report["scale_spread"], TARGET_FLAT, report["scale_spread"] <= TARGET_FLAT],
+        "speedup_compose": [report["speedup"]["compose"], TARGET_SPEEDUP, report["speedup"]["compose"] >= TARGET_SPEEDUP],
+        "speedup_write": [report["speedup"]["write"], TARGET_SPEEDUP, report["speedup"]["write"] >= TARGET_SPEEDUP],
+    }
+    print(format_report(report), flush=True)
+    out_file = out_file or HERE / "results" / "bench_battle.json"
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps(report, indent=2))
+    print(f"wrote {out_file}", flush=True)
+    return report
+
+
+def format_report(r: dict) -> str:
+    b, p, sp = r["battle"], r["projection"], r["speedup"]
+    lines = [
+        f"battle{' (quick)' if r['quick'] else ''}: {b['characters']} characters x {b['seconds']:g} s on "
+        f"{b['arena_m'][0]:g} m square, {b['tiles']} tiles ({b['grid'][0]}x{b['grid'][1]}, lanes {b['lane_m']} m), "
+        f"{b['workers']} workers; load average {r['load_average'][0]:.1f} on {r['machine_cpus']} CPUs",
+        f"  compose {b['compose_s']:.1f} s wall ({b['compose_cpu_s']:.1f} CPU s in the tiles, "
+        f"{b['compose_ms_per_char_min']:.1f} ms per character-minute), write {b['write_s']:.1f} s, "
+        f"total {b['wall_s']:.1f} s (target {TARGET_WALL_S:g})",
+        f"  peak memory {b['peak_mib'] / 1024:.2f} GiB over the process tree (PSS; target {TARGET_PEAK_GIB:g} GiB): "
+        f"{b['kib_per_char_min']:.0f} KiB per character-minute, {b['growth_kib_per_char_min']:.0f} KiB above the "
+        f"{b['baseline_mib']:.0f} MiB before composing (issue 13 measured ~1,000 before); the parent "
+        f"{b['parent_write_peak_mib']:.0f} MiB while writing",
+        f"  write {b['write_s']:.1f} s vs bare-Sdf floor {b['floor_s']:.1f} s (x{b['write_over_floor']:.2f}, target "
+        f"<= {TARGET_FLOOR:g}); {b['bytes'] / 2**20:.1f} MiB in {b['layers']} layers",
+        "  compose per character-minute: " + ", ".join(f"{k}: {v['compose_ms_per_char_min']:.1f} ms"
+                                                      for k, v in r["scale"].items())
+        + f" (spread {r['scale_spread']:.0%}, target <= {TARGET_FLAT:.0%})",
+        f"  {sp['workers']} workers vs 1 on {sp['characters']} characters ({sp['tiles']} tiles): compose "
+        f"x{sp['compose']:.2f}, write x{sp['write']:.2f} (target >= {TARGET_SPEEDUP:g})",
+        f"  projection: {p['characters']:,} characters on {p['workers']} Dask workers, {p['tiles']} tiles: compose "
+        f"{p['compose_s']:.0f} s + write {p['write_s']:.0f} s + parent {p['serial_s']:.0f} s = {p['wall_s']:.0f} s; "
+        f"parent memory ~{p['peak_parent_gib_estimate']:.1f} GiB at this run's rate",
+        "  targets met: " + ", ".join(f"{k} {'yes' if v[2] else 'NO'}" for k, v in r["targets"].items()),
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    argv = sys.argv[1:]
+    if argv[:1] == ["--one"]:
+        kind, n, s, tile, w = argv[1:6]
+        print(json.dumps(run_one(kind, int(n), float(s), float(tile) or None, int(w))))
+    else:
+        def opt(name: str, cast):
+            return cast(argv[argv.index(name) + 1]) if name in argv else None
+
+        main(quick="--quick" in argv or None, characters=opt("--characters", int), seconds=opt("--seconds", float),
+             workers=opt("--workers", int) or 2, out_file=opt("--out", Path))
