@@ -41,6 +41,7 @@ from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
 from .footplants import corrected_ranges, planted_targets
 from .scene import Scene, SceneCharacter
+from .strikes import release_strikes, strike_key_frames
 
 
 @dataclass
@@ -358,8 +359,10 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
         for ti, tl in enumerate(timelines):
             mine = [c for c in chars if c.timeline == ti]
             shown = (tl.arrays(), tl.source_frames(), tl.plant_flags())
+            # kicks strike where their patch put them (compose.strikes)
+            strikes = strike_key_frames(tl.runs, tl.skeleton, library, sorted(leg_chains(tl.skeleton)))
             for c in mine:
-                _plant_character(c, tl, frames, *shown)
+                _plant_character(c, tl, frames, *shown, strikes=strikes)
             tl.drop_unused(mine)
     return PlaybackPlan(frames, timelines, chars)
 
@@ -392,7 +395,8 @@ def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playbac
 
 
 def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, arrays: tuple[np.ndarray, np.ndarray],
-                     source: np.ndarray, flags: np.ndarray) -> None:
+                     source: np.ndarray, flags: np.ndarray,
+                     strikes: np.ndarray | None = None) -> None:
     """Re-solve ``cp``'s legs where its junction blends and placement changes move a planted foot."""
     sk = tl.skeleton
     chains = leg_chains(sk)
@@ -416,6 +420,9 @@ def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, arra
     planted[:cp.pieces[0].start] = False
     tp, tq, corrected = planted_targets((gp[:, feet], gq[:, feet]), (spos[:, feet], sq[:, feet]), planted,
                                         continuous)
+    if strikes is not None:
+        keys = strikes[src][:, [sorted(chains).index(side) for side in sides]]
+        tp, tq, corrected = release_strikes((tp, tq), (gp[:, feet], gq[:, feet]), corrected, keys, planted)
     # a held frame with the same targets solves the same: such frames are held, not stored
     same = np.concatenate([[False], (np.diff(idx) == 0) & (np.diff(which) == 0)
                            & np.all(np.diff(tp, axis=0) == 0, axis=(1, 2))
