@@ -18,7 +18,9 @@ free. Its candidates:
 - new groups: a patch of three or four characters placed where it stands in
   one of its roles, each other role's slot taken by the nearest free
   character standing in that role's pose, who walks over (several movers,
-  each walk planned and collision-tested).
+  each walk planned and collision-tested); and, after its patch, the table's
+  temporal rows into a group patch that it carries on into (a duel grows
+  into one against two), the other roles filled the same way.
 
 When a patch use is committed, the characters free nearby are offered its
 spatial rows (:meth:`CandidateSearch.recruits`): one walks to a newcomer's
@@ -231,14 +233,32 @@ class CandidateSearch:
     def temporal(self, c: int, t: int, last: Instance, only: int | None = None) -> list[CandidateBlock]:
         """Successors of ``last`` (temporal rows) in which ``c`` carries on (``only``: with that newcomer)."""
         tl = self.timelines
-        role = 1 if last.characters[0] == c else 2
-        other = last.characters[2 - role]
+        role = last.characters.index(c) + 1
+        pair = len(last.characters) == 2
+        other = last.characters[2 - role] if pair else -1
         out = []
         # both carry on: no walking, the other must still be free to (it plays A to its end)
-        if only is None and not self.strategy.involves_hero((c, other)) and tl.busy_until[other] == last.end \
+        if pair and only is None and not self.strategy.involves_hero((c, other)) and tl.busy_until[other] == last.end \
                 and tl.last[other] is last and tl.in_play(other) and not self.departing(other, last.end):
             out += self._both_continue(t, last, role)
+        if only is None:
+            out += self._into_group(c, t, last, role)
         return out + self._with_newcomer(c, t, last, role, other, only)
+
+    def _into_group(self, c: int, t: int, last: Instance, role: int) -> list[CandidateBlock]:
+        """Temporal rows after ``last`` into a patch of three or four characters that ``c`` carries on into, the
+        others brought over (one against two grows out of a duel)."""
+        rows = self.prepared.group_rows
+        r = rows.after(last.patch, role)
+        if not r.size or self.strategy.hero:
+            return []
+        if r.size > self.settings.max_rows:
+            # pre-ranked by Eq. 1 without the density term, as the rows with a newcomer are
+            pre = self.scorer.score(rows.target[r], np.zeros(r.size), t / self.fps)
+            r = r[np.argsort(-pre, kind="stable")[:self.settings.max_rows]]
+        start = np.maximum(last.start + rows.start[r], max(t, last.end))
+        placement = compose_pose(last.placement, rows.placement[r])
+        return self._group_block(TEMPORAL_JOIN, c, t, start, rows.target[r], rows.carried[r] - 1, placement)
 
     def _both_continue(self, t: int, last: Instance, role: int) -> list[CandidateBlock]:
         """Temporal rows after ``last`` that both its characters play on."""
@@ -473,48 +493,51 @@ class CandidateSearch:
         """``c`` and free characters nearby start a patch of three or four characters.
 
         ``c`` takes each role whose start pose it stands in, the patch placed
-        where it stands; every other role's slot gets, in role order, the
-        nearest free character within ``mover_radius`` standing (or getting
-        up) in that role's pose and not already taken, who walks over. The
-        launch waits for the slowest walk.
+        where it stands; the other roles are filled by :meth:`_group_block`.
         """
-        tl, prepared, fps = self.timelines, self.prepared, self.fps
-        groups = prepared.groups
-        if not groups.size or self.strategy.hero or not tl.walkable[c]:
+        tl, prepared = self.timelines, self.prepared
+        if not prepared.groups.size or self.strategy.hero or not tl.walkable[c]:
             return []
-        combos = [(g, r) for g in groups.tolist() for r in range(prepared.data[g].characters)
+        combos = [(g, r) for g in prepared.groups.tolist() for r in range(prepared.data[g].characters)
                   if prepared.data[g].start_pose[r] == tl.pose[c]]
         if not combos:
             return []
+        patch = np.array([g for g, _ in combos], np.int64)
+        mine = np.array([r for _, r in combos], np.int64)
+        placement = align_pose(here, np.array([prepared.data[g].root[0, r] for g, r in combos]))
+        start = np.full(len(combos), max(t, int(tl.busy_until[c])))
+        return self._group_block(NEW_PAIR, c, t, start, patch, mine, placement)
+
+    def _group_block(self, join: int, c: int, t: int, start: np.ndarray, patch: np.ndarray, mine: np.ndarray,
+                     placement: np.ndarray) -> list[CandidateBlock]:
+        """Candidates of group patches ``patch`` (K,) placed at ``placement`` with ``c`` in role ``mine`` (0-based):
+        every other role's slot gets, in role order, the nearest free character within ``mover_radius`` standing
+        (or getting up) in that role's pose and not already taken, who walks over; the launch (no earlier than
+        ``start``) waits for the slowest walk. Vectorised over the candidates, one pass per role."""
+        tl, prepared, fps = self.timelines, self.prepared, self.fps
         recruit = self.strategy.recruiting(c, None, None)
-        start = max(t, int(tl.busy_until[c]))
-        pool = self.movers_near(here[:2] - recruit.radius, here[:2] + recruit.radius, start + recruit.slack,
-                                recruit.exclude)
+        slots0 = placement[:, :2]
+        pool = self.movers_near(slots0.min(0) - recruit.radius, slots0.max(0) + recruit.radius,
+                                int(start.max()) + recruit.slack, recruit.exclude)
         if pool.size < 2:
             return []
         free = np.maximum(tl.busy_until[pool], t)
         where = tl.root[pool, np.minimum(free, tl.length - 1)]                              # (M, 3)
         ready = self.ready_poses(pool)
-        k = len(combos)
-        patch = np.array([g for g, _ in combos], np.int64)
-        mine = np.array([r for _, r in combos], np.int64)
-        local = np.array([prepared.data[g].root[0, r] for g, r in combos])                 # (K, 3)
-        placement = align_pose(here, local)
+        k = len(patch)
         roles = np.full((k, 4), -1, np.int64)
         roles[np.arange(k), mine] = c
         movers = np.full((k, 4), -1, np.int64)     # per role, the mover's index into pool
         taken = np.zeros((k, pool.size), bool)
         walk = np.zeros(k)
-        launch = np.full(k, start, np.int64)
+        launch = start.astype(np.int64).copy()
         ok = np.ones(k, bool)
         for role in range(4):
-            need = ok & (roles[:, role] < 0) & (prepared.characters[patch] > role)
-            rows = np.nonzero(need)[0]
+            rows = np.nonzero(ok & (roles[:, role] < 0) & (prepared.characters[patch] > role))[0]
             if not rows.size:
                 continue
-            slot = compose_pose(placement[rows],
-                                np.array([prepared.data[patch[i]].root[0, role] for i in rows]))   # (R, 3)
-            pose = np.array([prepared.data[patch[i]].start_pose[role] for i in rows], object)
+            slot = compose_pose(placement[rows], prepared.role_roots[patch[rows], role])
+            pose = prepared.role_poses[patch[rows], role]
             dist = np.hypot(slot[:, None, 0] - where[None, :, 0], slot[:, None, 1] - where[None, :, 1])
             dist = np.where((pose[:, None] == ready[None, :]) & ~taken[rows] & (dist <= recruit.radius), dist, np.inf)
             best = np.argmin(dist, axis=1)
@@ -530,12 +553,12 @@ class CandidateSearch:
         ok = np.nonzero(ok)[0]
         if not ok.size:
             return []
-        delay = (launch[ok] - start) / fps + walk[ok]
+        delay = (launch[ok] - start[ok]) / fps + walk[ok]
         mv = np.where(movers[ok] >= 0, pool[np.maximum(movers[ok], 0)], -1)
         r = roles[ok]
-        return [CandidateBlock(NEW_PAIR, patch[ok], np.full(ok.size, start), placement[ok], r[:, 0], r[:, 1],
-                               mv[:, 0], delay, walk=walk[ok], mover2=mv[:, 1], role3=r[:, 2], role4=r[:, 3],
-                               mover3=mv[:, 2], mover4=mv[:, 3])]
+        return [CandidateBlock(join, patch[ok], start[ok], placement[ok], r[:, 0], r[:, 1], mv[:, 0], delay,
+                               walk=walk[ok], mover2=mv[:, 1], role3=r[:, 2], role4=r[:, 3], mover3=mv[:, 2],
+                               mover4=mv[:, 3])]
 
     # --- ranking ---------------------------------------------------------------------------
     def rank(self, blocks: Sequence[CandidateBlock], c: int, t: int) -> tuple[np.ndarray, CandidateBlock, np.ndarray]:
@@ -546,7 +569,8 @@ class CandidateSearch:
         exactly once the walk is planned).
         """
         block = CandidateBlock.concatenate(blocks)
-        cap = np.where(block.join == NEW_PAIR, self.patience(c, t), self.settings.max_wait)
+        # gathering a new pair or a group, the one who stays waits as long as its patience
+        cap = np.where((block.join == NEW_PAIR) | (block.role3 >= 0), self.patience(c, t), self.settings.max_wait)
         cap = self.strategy.wait_caps(block, cap)
         keep = np.nonzero(block.delay - block.walk <= cap + 1e-9)[0]
         if keep.size < len(block):

@@ -440,7 +440,8 @@ class Composer:
         wait = launch - max([cand.start] + [free[ch] for ch in stayers])
         cap = self.strategy.wait_cap(chars)
         if cap is None:
-            cap = self.search.patience(stayers[0], t) if cand.join == "new" and stayers else self.settings.max_wait
+            gathering = cand.join == "new" or len(cand.roles) > 2
+            cap = self.search.patience(stayers[0], t) if gathering and stayers else self.settings.max_wait
         return wait > cap * self.fps
 
     def _new_timelines(self, cand: Candidate, free: dict[int, int], launch: int, end: int, walks: dict,

@@ -6,11 +6,11 @@ connectivity-table row the fixed transform from the previous patch's
 placement to the next one's (and to the newcomer's slot): the composer only
 ever composes these with a placement.
 
-Patches of three or four characters (``PreparedPatches.groups``) are
-launched as new groups (:meth:`CandidateSearch.new_group`); the table rows
-into and out of them are not used here (they carry one character on and
-bring the rest as newcomers, which the composer's joins do not do yet), so
-``TableRows`` holds the rows between two-character patches only.
+Patches of three or four characters (``PreparedPatches.groups``): the
+table's rows into a two-character patch (from any patch: one carries on, a
+newcomer comes; or a spatial join) are ``TableRows`` like any; the rows into
+a group patch (one carries on, the others are newcomers brought over) are
+``GroupRows``; a group is also launched afresh (:meth:`CandidateSearch.new_group`).
 """
 
 from __future__ import annotations
@@ -151,13 +151,14 @@ class TableRows:
         src = np.asarray(table.source, np.int64)
         tgt = np.asarray(table.target, np.int64)
         kind = np.asarray(table.kind, np.int64)
-        a_end = np.array([d.root[-1, :2] for d in data]).reshape(-1, 2, 3)    # rows join two-character patches
-        b_start = np.array([d.root[0, :2] for d in data]).reshape(-1, 2, 3)
+        width = max([2, *(d.characters for d in data)])
+        a_end = padded_roots(data, -1, width)
+        b_start = padded_roots(data, 0, width)
         t_len = np.array([d.root.shape[0] for d in data], np.int64)
         # both carry on: B's role k is A's role cmap[k]
         if both.size:
             world = a_end[src[both][:, None], cmap[both] - 1]              # (R, 2, 3)
-            self.placement[both] = fit_pose_pair(world, b_start[tgt[both]])
+            self.placement[both] = fit_pose_pair(world, b_start[tgt[both], :2])
         if one.size:
             newcomer = self.newcomer_role[one]
             stay_b = 3 - newcomer
@@ -166,7 +167,7 @@ class TableRows:
             spatial = kind[one] == SPATIAL
             b_frame = np.where(spatial, self.switch[one] - self.start[one], 0)
             frame = np.where(spatial, np.clip(self.switch[one], 0, t_len[src[one]] - 1), t_len[src[one]] - 1)
-            flat = np.concatenate([d.root[:, :2] for d in data])                # all patches' frames
+            flat = np.concatenate([_pad(d.root, width) for d in data])         # all patches' frames
             offset = np.concatenate([[0], np.cumsum(t_len)[:-1]])
             carried = flat[offset[src[one]] + frame, stay_a - 1]
             b_frame = np.minimum(b_frame, t_len[tgt[one]] - 1)
@@ -207,16 +208,58 @@ class TableRows:
         return self._successors.get((patch, SPATIAL, 0), self._none)
 
 
+def _pad(root: np.ndarray, width: int) -> np.ndarray:
+    """Root poses (T, n, 3) padded with NaN to (T, width, 3)."""
+    out = np.full((root.shape[0], width, 3), np.nan)
+    out[:, :root.shape[1]] = root
+    return out
+
+
+def padded_roots(data: Sequence[PreparedPatch], frame: int, width: int) -> np.ndarray:
+    """(N, width, 3) every patch's root poses at ``frame`` (0 first, -1 last), NaN past its characters."""
+    return np.array([_pad(d.root[frame][None], width)[0] for d in data]).reshape(-1, width, 3)
+
+
 def pair_rows(table: ConnectivityTable, characters: np.ndarray) -> ConnectivityTable:
-    """The table's rows between two-character patches (``characters`` per patch, table order), maps of width 2."""
+    """The table's rows into two-character patches (``characters`` per patch, table order), maps of width 2."""
     if np.all(characters == 2) and table.character_map.reshape(len(table), -1).shape[1] == 2:
         return table
-    keep = np.nonzero((characters[table.source] == 2) & (characters[table.target] == 2))[0] if len(table) else \
-        np.zeros(0, np.int64)
+    keep = np.nonzero(characters[table.target] == 2)[0] if len(table) else np.zeros(0, np.int64)
     cmap = table.character_map.reshape(len(table), -1)[keep, :2]
     return replace(table, kind=table.kind[keep], source=table.source[keep], target=table.target[keep],
                    case=table.case[keep], character_map=cmap, time_offset=table.time_offset[keep],
                    placement=table.placement[keep])
+
+
+class GroupRows:
+    """Temporal rows into patches of three or four characters: A's character ``stay_role`` carries on as B's
+    ``carried`` role, B's other roles are newcomers; B's placement in A's frame, the launch after A's start."""
+
+    def __init__(self, table: ConnectivityTable, data: Sequence[PreparedPatch], characters: np.ndarray,
+                 fps: float) -> None:
+        rows = np.nonzero((characters[table.target] > 2) & (table.kind == TEMPORAL))[0] if len(table) else \
+            np.zeros(0, np.int64)
+        cmap = table.character_map.reshape(len(table), -1)[rows]
+        self.source = np.asarray(table.source, np.int64)[rows]
+        self.target = np.asarray(table.target, np.int64)[rows]
+        self.start = np.round(np.asarray(table.time_offset, float)[rows] * fps).astype(np.int64)
+        self.carried = np.argmax(cmap > 0, axis=1).astype(np.int64) + 1 if rows.size else np.zeros(0, np.int64)
+        self.stay_role = cmap[np.arange(rows.size), self.carried - 1].astype(np.int64) if rows.size else \
+            np.zeros(0, np.int64)
+        width = max([2, *(d.characters for d in data)])
+        a_end = padded_roots(data, -1, width)
+        b_start = padded_roots(data, 0, width)
+        self.placement = align_pose(a_end[self.source, self.stay_role - 1], b_start[self.target, self.carried - 1]) \
+            if rows.size else np.zeros((0, 3))
+        order = np.lexsort((np.arange(rows.size), self.stay_role, self.source))
+        self._by: dict[tuple[int, int], np.ndarray] = {}
+        for i in order:
+            self._by.setdefault((int(self.source[i]), int(self.stay_role[i])), []).append(int(i))
+        self._by = {k: np.array(v, np.int64) for k, v in self._by.items()}
+
+    def after(self, patch: int, role: int) -> np.ndarray:
+        """Rows after ``patch`` in which its character of ``role`` carries on into a group."""
+        return self._by.get((patch, role), np.zeros(0, np.int64))
 
 
 class PreparedPatches:
@@ -239,6 +282,11 @@ class PreparedPatches:
         self.centres = np.array([d.centre for d in self.data]).reshape(-1, 3)
         self.start_roots = np.array([d.root[0, :2] for d in self.data]).reshape(-1, 2, 3)
         self.rows = TableRows(pair_rows(table, self.characters), self.data, fps, max_rows)
+        self.group_rows = GroupRows(table, self.data, self.characters, fps)
+        # every role's start pose (ground and standard), padded to four roles: for filling a group's roles at once
+        self.role_roots = padded_roots(self.data, 0, 4)
+        self.role_poses = np.array([tuple(d.start_pose) + ("",) * (4 - d.characters) for d in self.data],
+                                   object).reshape(-1, 4)
         self._standing: dict[str, np.ndarray] = {}
 
     def __len__(self) -> int:
