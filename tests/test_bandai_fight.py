@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 from helpers import (
     ROOT,
@@ -16,18 +17,26 @@ from helpers import (
     read_stage_motion,
     torso_joints,
 )
+from pxr import Usd
 
+from usdinteract.actions.skating import skating_counts
 from usdinteract.compose.composer import compose
+from usdinteract.compose.playback import bake_character, plan_playback
 from usdinteract.connect.build import build_connectivity
+from usdinteract.motion.fk import forward_kinematics
+from usdinteract.motion.plants import foot_sides
 from usdinteract.patches import generate_patches, read_patterns
 from usdinteract.patches.tracks import library_tracks
 from usdinteract.usd.connectivity_io import write_connectivity
 from usdinteract.usd.library_io import write_library
 from usdinteract.usd.patches_io import write_patches
 from usdinteract.usd.scene_io import write_scene
+from usdinteract.usd.scene_quality import SKATING_RATIO, scene_skating
 
 FIGHT = ROOT / "examples" / "bandai" / "fight.toml"
-PATTERNS = ("jab_step_back", "walk_in_straight", "slash_step_back")
+# how often a scene's feet slide depends on which units it plays (a step that drags its toes skates in the
+# source too): these three give about the unit mix of make demo-bandai's whole fight.toml
+PATTERNS = ("jab_step_back", "walk_in_jab", "straight_step_back")
 COARSE = {"r": (-0.3, 0.3, 3), "theta1": (-0.35, 0.35, 3), "theta2": (-0.35, 0.35, 3), "delay": (-0.3, 0.3, 3)}
 
 
@@ -72,9 +81,26 @@ def test_fight_crowd_interacts(fight, tmp_path):
         shares.append(scene.interaction_share())
         print(f"bandai fight seed {seed}: {len(scene.events)} events, share {shares[-1]:.1%}, "
               f"synthesised share of time {_synth_share(scene, lib):.1%}")
-    # without completion this library gives 6-9 %; with completion and partner switching 84-89 % here
+    # without completion this library gives 6-9 %; with completion and partner switching 84-92 % here
     assert min(shares) >= 0.5
     rep = write_scene(scene, lib, tmp_path / "scene" / "SCENE.usda", library_path=lib_path)
     assert_valid_stage(rep.root)
     m = read_stage_motion(rep.root, *torso_joints(lib))
     print(f"min torso distance {assert_no_torso_penetration(m):.3f} m")
+    # planted feet (compose.footplants): the scene's feet slide no more often than the mocap's own, read back
+    sk = scene_skating(Usd.Stage.Open(str(rep.root)))
+    print(f"skating {sk.scene_share:.1%} of {sk.scene[1]} contact frames, library {sk.library_share:.1%}, "
+          f"ratio {sk.ratio:.2f}")
+    assert sk.scene[1] > 1000 and sk.ratio <= SKATING_RATIO
+    # and what composition adds (blends, placement changes, held poses) is not what makes them slide: against
+    # the same units played as placed, without blends, the scene skates no more often
+    plan = plan_playback(scene, lib)
+    played, source = np.zeros(2), np.zeros(2)
+    for c in plan.characters:
+        tl = plan.timelines[c.timeline]
+        feet = list(foot_sides(tl.skeleton).values())
+        for out, unblended in ((played, False), (source, True)):
+            rot, tr = bake_character(c, tl, plan.frames, unblended=unblended)
+            out += skating_counts(forward_kinematics(tl.skeleton, rot, tr)[1], lib.fps, feet)
+    print(f"as played {played[0] / played[1]:.1%}, the units unblended {source[0] / source[1]:.1%}")
+    assert played[0] / played[1] <= SKATING_RATIO * source[0] / source[1]

@@ -248,11 +248,11 @@ def test_planted_feet_stay_put_through_a_placement_blend(lib):
     # frame on average), so no joint moves much faster than the walk's own swing foot does
     fastest = max(np.linalg.norm(np.diff(lib.unit_motion(lib.unit(u)).positions, axis=0), axis=-1).max()
                   for u in ("builtin_idle", "builtin_walk"))
-    assert np.linalg.norm(np.diff(w_on, axis=0), axis=-1).max() <= 1.6 * fastest
+    assert np.linalg.norm(np.diff(w_on, axis=0), axis=-1).max() <= 1.35 * fastest
     # the walk's swings take the feet back to where the units place them (what is left is held at its end)
     at_plant = np.linalg.norm(w_on[60, ankles] - w_off[60, ankles], axis=-1).max()
     at_end = np.linalg.norm(w_on[-1, ankles] - w_off[-1, ankles], axis=-1).max()
-    assert at_plant > 0.1 and at_end < 0.25 * at_plant, (at_plant, at_end)
+    assert at_plant > 0.1 and at_end < 0.5 * at_plant, (at_plant, at_end)
     # the reused form (timeline frames by clip times, placement keys) shows the same
     c = on.characters[0]
     tl = on.timelines[c.timeline]

@@ -37,30 +37,30 @@ def _yaw_of(r: Rotation) -> np.ndarray:
     return np.arctan2(z[:, 0], z[:, 2])
 
 
-def _fade(m: int) -> np.ndarray:
-    t = (np.arange(m) + 1.0) / (m + 1.0)
-    return 1.0 - t * t * (3.0 - 2.0 * t)
-
-
 def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndarray, np.ndarray],
-                    planted: np.ndarray, continuous: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    planted: np.ndarray, continuous: np.ndarray, lifted: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Foot targets per side where composition moved a planted foot.
 
     ``played`` and ``source`` are (foot world positions (F, S, 3), foot world
     rotations (F, S, 4)) as the scene plays them and as the source units
     (placed, without blend offsets) would; ``planted`` (F, S) the source's
     plants at each frame; ``continuous`` (F,) whether frame t continues frame
-    t-1 in the source (same unit and placement). Returns (positions (F, S, 3),
-    rotations (F, S, 4), corrected (F, S) bool): targets equal ``played``
-    where ``corrected`` is False.
+    t-1 in the source (same unit and placement); ``lifted`` (F, S) the frames
+    a foot is off the ground (default: all not planted), the only ones a
+    correction fades over, so a foot still near the ground does not slide.
+    Returns (positions (F, S, 3), rotations (F, S, 4), corrected (F, S)
+    bool): targets equal ``played`` where ``corrected`` is False.
     """
     cp, cq = played
     sp, sq = source
     n, sides = planted.shape
+    lifted = ~planted if lifted is None else lifted & ~planted
     out_p, out_q = cp.copy(), cq.copy()
     for k in range(sides):
         c_rot, s_rot = Rotation.from_quat(cq[:, k]), Rotation.from_quat(sq[:, k])
-        for a, b in plant_intervals(planted[:, k]):
+        spans = plant_intervals(planted[:, k])
+        for i, (a, b) in enumerate(spans):
             cuts = [a, *(a + 1 + np.nonzero(~continuous[a + 1:b + 1])[0]).tolist(), b + 1]
             p0, q0 = out_p[a, k].copy(), Rotation.from_quat(out_q[a, k])
             for s, e in zip(cuts[:-1], cuts[1:], strict=True):
@@ -69,16 +69,19 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
                 out_q[fr, k] = (turn * s_rot[fr]).as_quat()
                 out_p[fr, k] = p0 + yaw_rotation(_yaw_of(turn)[0]).apply(sp[fr, k] - sp[s, k])
                 p0, q0 = out_p[e - 1, k].copy(), Rotation.from_quat(out_q[e - 1, k])
+            # up to the next plant (which goes on from where it leaves the foot), the correction fades over
+            # the frames the foot is in the air
+            stop = spans[i + 1][0] + 1 if i + 1 < len(spans) else n
             dp = out_p[b, k] - cp[b, k]
             dq = (Rotation.from_quat(out_q[b, k]) * c_rot[b].inv()).as_rotvec()
             m = int(np.clip(np.ceil(max(np.linalg.norm(dp) / FADE_STEP, np.linalg.norm(dq) / (3 * FADE_STEP))),
                             FADE_FRAMES, MAX_FADE_FRAMES))
-            m = min(m, n - 1 - b)
-            if m > 0:
-                w = _fade(m)
-                fr = slice(b + 1, b + 1 + m)
-                out_p[fr, k] = cp[fr, k] + w[:, None] * dp
-                out_q[fr, k] = (Rotation.from_rotvec(w[:, None] * dq) * c_rot[fr]).as_quat()
+            fr = slice(b + 1, stop)
+            t = np.cumsum(lifted[fr, k]) / (m + 1.0)
+            w = 1.0 - t * t * (3.0 - 2.0 * t)
+            w[t >= 1.0] = 0.0
+            out_p[fr, k] = cp[fr, k] + w[:, None] * dp
+            out_q[fr, k] = (Rotation.from_rotvec(w[:, None] * dq) * c_rot[fr]).as_quat()
     moved = np.linalg.norm(out_p - cp, axis=-1) > TOLERANCE
     dots = np.abs(np.sum(out_q * cq, axis=-1))
     turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE

@@ -36,7 +36,7 @@ from ..ground import turn_and_move
 from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.ik import leg_chains, place_feet
-from ..motion.plants import foot_sides, plant_mask
+from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides, plant_mask
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
 from .footplants import corrected_ranges, planted_targets
@@ -362,7 +362,7 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
             # kicks strike where their patch put them (compose.strikes)
             strikes = strike_key_frames(tl.runs, tl.skeleton, library, sorted(leg_chains(tl.skeleton)))
             for c in mine:
-                _plant_character(c, tl, frames, *shown, strikes=strikes)
+                _plant_character(c, tl, frames, float(scene.fps), *shown, strikes=strikes)
             tl.drop_unused(mine)
     return PlaybackPlan(frames, timelines, chars)
 
@@ -394,8 +394,8 @@ def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playbac
     return [*before, *new, *after]
 
 
-def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, arrays: tuple[np.ndarray, np.ndarray],
-                     source: np.ndarray, flags: np.ndarray,
+def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, fps: float,
+                     arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
                      strikes: np.ndarray | None = None) -> None:
     """Re-solve ``cp``'s legs where its junction blends and placement changes move a planted foot."""
     sk = tl.skeleton
@@ -416,13 +416,18 @@ def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, arra
     step = np.diff(src)
     continuous = np.concatenate([[False], (step >= 0) & (step <= 1) & (np.diff(yaws) == 0)
                                  & np.all(np.diff(offs, axis=0) == 0, axis=1)])
-    planted = flags[src][:, cols]
-    planted[:cp.pieces[0].start] = False
-    tp, tq, corrected = planted_targets((gp[:, feet], gq[:, feet]), (spos[:, feet], sq[:, feet]), planted,
+    # a foot on the ground and slow (planted, or slow and low in the source) moves as the source moves it;
+    # a correction fades only where the source foot is in the air or fast already, so it adds no skating
+    low, slow = zip(*(contact_points(spos, js) for side, js in foot_sides(sk).items() if side in chains),
+                    strict=True)
+    grounded = flags[src][:, cols] | ((np.stack(low, axis=1) < CONTACT_HEIGHT)
+                                      & (np.stack(slow, axis=1) * fps < SKATE_SPEED))
+    grounded[:cp.pieces[0].start] = False
+    tp, tq, corrected = planted_targets((gp[:, feet], gq[:, feet]), (spos[:, feet], sq[:, feet]), grounded,
                                         continuous)
     if strikes is not None:
         keys = strikes[src][:, [sorted(chains).index(side) for side in sides]]
-        tp, tq, corrected = release_strikes((tp, tq), (gp[:, feet], gq[:, feet]), corrected, keys, planted)
+        tp, tq, corrected = release_strikes((tp, tq), (gp[:, feet], gq[:, feet]), corrected, keys, grounded)
     # a held frame with the same targets solves the same: such frames are held, not stored
     same = np.concatenate([[False], (np.diff(idx) == 0) & (np.diff(which) == 0)
                            & np.all(np.diff(tp, axis=0) == 0, axis=(1, 2))
@@ -526,14 +531,20 @@ def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[U
 
 
 def bake_character(character: CharacterPlayback, timeline: UnitsTimeline, frames: int,
-                   arrays: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   arrays: tuple[np.ndarray, np.ndarray] | None = None, *, unblended: bool = False
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Local (rotations (F, J, 4), translations (F, J, 3)) a character shows, its placement in the roots.
 
     ``arrays`` is ``timeline.arrays()`` when the caller already has it (baking
-    many characters of one timeline).
+    many characters of one timeline). ``unblended`` shows, for the frames of
+    blend and planted-feet runs, the unit frames they are made over: the
+    source motion as placed, without what composition adds (a baseline for
+    measures such as skating).
     """
     rot_all, tr_all = arrays if arrays is not None else timeline.arrays()
     idx, which = character.frame_map(frames)
+    if unblended:
+        idx = timeline.source_frames()[idx]
     return _frames_baked(character.pieces, timeline.skeleton, rot_all, tr_all, idx, which)
 
 

@@ -73,7 +73,9 @@ def two_bone_ik(
 
 
 MAX_HIPS_DROP = 0.15  # m the hips may be lowered so that a leg reaches its target
-REACH = 0.999         # of a leg's length: the stretch it may reach to
+REACH = 0.97          # of a leg's length: the hips go down rather than stretch a leg further than this ...
+SOFT = 0.96           # ... and from this stretch on a leg nears straight softly (no knee snap), unless the
+STRAIGHT = 0.9995     # pose itself has it straighter; never straighter than this
 
 
 def shortest_arc(a: np.ndarray, b: np.ndarray) -> Rotation:
@@ -107,6 +109,16 @@ def _hips_drop(h: np.ndarray, target: np.ndarray, length: np.ndarray, max_drop: 
     return np.clip(target[:, 1] + vertical - h[:, 1], -max_drop, 0.0)
 
 
+def _soft_reach(h: np.ndarray, target: np.ndarray, soft: np.ndarray, straight: np.ndarray) -> np.ndarray:
+    """``target`` (F, 3) pulled toward ``h`` where it lies beyond ``soft`` (F,): the distance eases toward
+    ``straight`` instead of reaching it, so the knee never snaps as a leg straightens."""
+    d = target - h
+    dist = np.linalg.norm(d, axis=-1)
+    room = np.maximum(straight - soft, 1e-9)
+    eased = np.where(dist > soft, soft + room * (1.0 - np.exp(-(dist - soft) / room)), dist)
+    return h + d * (eased / np.maximum(dist, 1e-12))[:, None]
+
+
 def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
                targets: dict[str, tuple[np.ndarray, np.ndarray]], *, max_drop: float = MAX_HIPS_DROP
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -117,10 +129,13 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     where its knee points in the given pose (the pole: the knee off the
     hip-foot line), thigh and shin turn by the least rotation onto the
     solution (their twist kept), the foot takes the target rotation (its
-    children, the toes, follow). Only where a target is out of the leg's reach
+    children, the toes, follow). Only where a target is further than
+    ``REACH`` of the leg's length (or the pose's own stretch, if straighter)
     are the hips lowered (by up to ``max_drop`` m); the legs without a target
-    are then solved back onto where their feet were. Targets still out of
-    reach are approached along the hip-target line.
+    are then solved back onto where their feet were. Beyond ``SOFT`` of its
+    length a leg straightens softly (the foot falls short by a few mm rather
+    than the knee snapping); targets out of reach are approached along the
+    hip-target line.
     """
     rot = np.array(rotations, dtype=np.float64)
     tr = np.array(translations, dtype=np.float64)
@@ -133,9 +148,13 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     pelvis = skeleton.roles.get("hips", int(np.nonzero(np.asarray(skeleton.parents) < 0)[0][0]))
     lengths = {s: np.linalg.norm(tr[:, k], axis=-1) + np.linalg.norm(tr[:, f], axis=-1)
                for s, (_, k, f) in chains.items()}
+    # how straight each leg already is: the pose's own stretch is never softened or dropped for
+    reach = {s: np.minimum(np.linalg.norm(gp[:, f] - gp[:, h], axis=-1), STRAIGHT * lengths[s])
+             for s, (h, _, f) in chains.items()}
     drop = np.zeros(len(rot))
     for side, (pos, _) in targets.items():
-        drop = np.minimum(drop, _hips_drop(gp[:, chains[side][0]], pos, REACH * lengths[side], max_drop))
+        limit = np.maximum(REACH * lengths[side], reach[side])
+        drop = np.minimum(drop, _hips_drop(gp[:, chains[side][0]], pos, limit, max_drop))
     if np.any(drop < 0):
         for side, (_, _, foot) in chains.items():
             goals.setdefault(side, (gp[:, foot].copy(), gq[:, foot].copy()))
@@ -149,6 +168,7 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     for side, (pos, foot_rot) in goals.items():
         hip, knee, foot = chains[side]
         h, k, f = gp[:, hip], gp[:, knee], gp[:, foot]
+        pos = _soft_reach(h, pos, np.maximum(SOFT * lengths[side], reach[side]), STRAIGHT * lengths[side])
         _, _, new_k, new_f = two_bone_ik(h, pos, k - 0.5 * (h + f), np.linalg.norm(tr[:, knee], axis=-1).mean(),
                                          np.linalg.norm(tr[:, foot], axis=-1).mean())
         r1 = shortest_arc(k - h, new_k - h)
