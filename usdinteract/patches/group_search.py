@@ -13,7 +13,8 @@ evaluate whole, so the actors are added one at a time (a beam search):
    over states and frames, against all actors placed so far, on the pattern's
    entries of those actors: torso penetration for every pair, contact per
    attacker and target, timing per reaction, distance and facing per
-   interacting pair, the entries' start order;
+   interacting pair, room (``SPACING``) between the others, the entries'
+   start order;
 3. the best ``BEAM`` states go on to the next actor; with the last actor the
    evaluation is the whole pattern's, and each actor's placement of the best
    states is then refined on a finer grid around it, holding the others.
@@ -54,6 +55,9 @@ REFINE = 3               # best final states whose placements are refined
 KEEP_PER_COMBO = 16      # candidates per path combination offered to the final choice
 GROUP_COUNTS = {"r": 5, "theta1": 5, "theta2": 3, "delay": 7}   # samples per range and actor (at most)
 TORSO = [P["hips"], P["neck"], P["root"]]
+FLANK = 1.4              # rad each way: bearings from a partner someone else already faces
+FLANK_COUNT = 9
+SPACING = 0.7            # m between the roots of two characters that do not fight each other (soft)
 DUPLICATE_DELAY = 6      # frames: patches closer than this in every launch (and 10 cm, 0.15 rad) are one
 
 
@@ -150,12 +154,18 @@ def launch_offsets(pair: Pairing | None, partner: int, paths: dict[int, PathTrac
 
 
 def actor_grid(pattern: Pattern, centre: tuple[float, float, float, float], fps: float,
-               counts: dict[str, int] = GROUP_COUNTS) -> np.ndarray:
-    """(G, 4) r, theta1, theta2, delay (frames) around ``centre``: the pattern's ranges, sampled coarsely."""
+               counts: dict[str, int] = GROUP_COUNTS, flank: bool = False) -> np.ndarray:
+    """(G, 4) r, theta1, theta2, delay (frames) around ``centre``: the pattern's ranges, sampled coarsely.
+
+    ``flank``: the partner already faces someone, so the bearing from it
+    (theta1) spans +-``FLANK`` instead (the second attacker comes from the side).
+    """
     axes = []
     for key, c in zip(("r", "theta1", "theta2", "delay"), centre, strict=True):
         lo, hi, n = pattern.ranges[key]
         offs = np.linspace(lo, hi, min(n, counts[key]))
+        if key == "theta1" and flank:
+            offs = np.linspace(-FLANK, FLANK, FLANK_COUNT)
         if key == "delay":
             axes.append(np.round(c + offs * fps))
         else:
@@ -261,9 +271,17 @@ def evaluate_group(pattern: Pattern, chars: tuple[int, ...], paths: dict[int, Pa
         th1 = wrap_angle(bearing - heading[a])
         th2 = wrap_angle(bearing + np.pi - heading[b])
         orientation += np.sum((np.abs(th1) + np.abs(th2)) * live, axis=1) / n_live / 2
+    # characters that do not fight each other keep a shoulder's width apart (the torso capsules alone let
+    # two attackers stand arm in arm): the shortfall counts as distance cost
+    spacing = np.zeros(S)
+    for a, b in itertools.combinations(chars, 2):
+        if (a, b) in interacting:
+            continue
+        rd = np.hypot(*(body[b][:, :, 2, ::2] - body[a][:, :, 2, ::2]).transpose(2, 0, 1))
+        spacing += np.sum(np.maximum(0, SPACING - rd) * live, axis=1) / n_live
     n_pairs = max(1, len(interacting))
     w = pattern.weights
-    costs = {"contact": contact, "distance": distance / n_pairs, "orientation": orientation / n_pairs,
+    costs = {"contact": contact, "distance": distance / n_pairs + spacing, "orientation": orientation / n_pairs,
              "timing": timing}
     terms = {k: -w[k] * v / SCALE[k] for k, v in costs.items()}
     # hits that land: every hit's blow reaches the struck region's bones (as the 2-character search)
@@ -322,7 +340,8 @@ def search_group(pattern: Pattern, paths: dict[int, PathTrack], fps: float) -> G
     grids = {}
     cand = None
     for n, (k, partner, pair) in enumerate(links, start=1):
-        grids[k] = actor_grid(pattern, launch_offsets(pair, partner, paths), fps)
+        engaged = any(p == partner or q == partner for q, p, _ in links[:n - 1])
+        grids[k] = actor_grid(pattern, launch_offsets(pair, partner, paths), fps, flank=engaged)
         poses, delays = _grow(poses, delays, order.index(partner), grids[k])
         cand = evaluate_group(pattern, order[:n + 1], paths, poses, delays, fps)
         poses, delays = _take(cand, _top(cand, BEAM))
