@@ -149,7 +149,9 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
             rep = write_scene(scene, lib, Path(d) / "SCENE.usda", workers=workers)
             t_write = time.perf_counter() - t0
             out.update(write_s=round(t_write, 2), bytes=rep.bytes_written, layers=len(rep.layers),
-                       tile_write_s={k: round(v, 3) for k, v in rep.tile_seconds.items()})
+                       tile_write_s={k: round(v, 3) for k, v in rep.tile_seconds.items()},
+                       plan_share=round(sum(rep.tile_plan_seconds.values()) / max(sum(rep.tile_seconds.values()),
+                                                                                   1e-9), 3))
             peak_write = mem.peak
             if kind == "battle":
                 k = min(len(scene.characters), FLOOR_CHARS)
@@ -260,7 +262,8 @@ def format_report(r: dict) -> str:
         f"{b['baseline_mib']:.0f} MiB before composing (issue 13 measured ~1,000 before); the parent "
         f"{b['parent_write_peak_mib']:.0f} MiB while writing",
         f"  write {b['write_s']:.1f} s vs bare-Sdf floor {b['floor_s']:.1f} s (x{b['write_over_floor']:.2f}, target "
-        f"<= {TARGET_FLOOR:g}); {b['bytes'] / 2**20:.1f} MiB in {b['layers']} layers",
+        f"<= {TARGET_FLOOR:g}); {b['plan_share']:.0%} of the tiles' write time is playback planning "
+        f"(compose.playback); {b['bytes'] / 2**20:.1f} MiB in {b['layers']} layers",
         "  compose per character-minute: " + ", ".join(f"{k}: {v['compose_ms_per_char_min']:.1f} ms"
                                                       for k, v in r["scale"].items())
         + f" (spread {r['scale_spread']:.0%}, target <= {TARGET_FLAT:.0%})",

@@ -144,7 +144,8 @@ class SceneWriteReport:
     writing this form, ``seconds_other_form`` the size measurement of the
     other one (0 when not measured). ``instanceable``: the characters were
     written instanceable. ``tile_seconds``: a tiled scene's seconds planning and
-    writing each tile's layers, in the worker that did (empty for one tile).
+    writing each tile's layers, in the worker that did (empty for one tile), of
+    which ``tile_plan_seconds`` planning its playback.
     """
 
     root: Path
@@ -166,6 +167,7 @@ class SceneWriteReport:
     layer_bytes: dict[str, int] = field(default_factory=dict)
     instanceable: bool = False
     tile_seconds: dict[str, float] = field(default_factory=dict)
+    tile_plan_seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def bytes_written(self) -> int:
@@ -554,12 +556,14 @@ class _TileWritten:
     jump: float
     jump_blended: float
     seconds: float
+    plan_seconds: float
 
 
 def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
     """Plan a tile's playback and save its animation layers (and its clip asset) where ``task.out`` says."""
     t0 = time.perf_counter()
     plan = plan_playback(task.scene, library, task.blend_frames, task.blend_tolerance, keys=task.keys)
+    planned = time.perf_counter() - t0
     anim = _tiled("anim", task.tile)
     if task.reuse:
         layers = {anim: _anim_layer_reused(task.root, task.scene, plan, task.tile)}
@@ -573,7 +577,7 @@ def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
     units = {r.name for tl in plan.timelines for r in tl.runs if not r.blend}
     placed = _placed(task.scene, plan, task.reuse)
     return _TileWritten(_skeletons(plan), placed, units, plan.segment_count, plan.blend_count, plan.max_jump(),
-                        plan.max_jump(blended=True), time.perf_counter() - t0)
+                        plan.max_jump(blended=True), time.perf_counter() - t0, planned)
 
 
 def _scene_tiles(scene: Scene) -> list[tuple[str, list[str]]] | None:
@@ -642,6 +646,7 @@ def _write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[t
         max_junction_jump=max(w.jump for w in done), max_junction_jump_blended=max(w.jump_blended for w in done),
         seconds=time.perf_counter() - t_start, layer_bytes=sizes, instanceable=instanceable,
         tile_seconds={t: w.seconds for (t, _), w in zip(tiles, done, strict=True)},
+        tile_plan_seconds={t: w.plan_seconds for (t, _), w in zip(tiles, done, strict=True)},
     )
 
 
