@@ -51,19 +51,25 @@ def _chain_parent(sk: Skeleton, j: int) -> int:
 
 
 def solve_limb(sk: Skeleton, rotations: np.ndarray, translations: np.ndarray, chain: tuple[int, int, int],
-               goals: np.ndarray, weights: np.ndarray) -> np.ndarray:
+               goals: np.ndarray, weights: np.ndarray,
+               world: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Local rotations (F, J, 4) with the limb ``chain`` (upper, middle, end joint) reaching ``goals`` (F, 3).
 
     ``weights`` (F,) in [0, 1] blend each frame's goal from where the end
     joint already is (0: the frame is left as it is). Only the three joints'
     local rotations change; the end joint keeps its world orientation.
+    ``world``: the motion's forward kinematics when the caller has it (limbs
+    on separate chains can share one).
     """
     out = np.array(rotations, dtype=np.float64, copy=True)
     idx = np.nonzero(weights > 1e-6)[0]
     if len(idx) == 0:
         return out
     a, b, c = chain
-    wq, wp = forward_kinematics(sk, out[idx], translations[idx])
+    if world is None:
+        wq, wp = forward_kinematics(sk, out[idx], translations[idx])
+    else:
+        wq, wp = world[0][idx], world[1][idx]
     w = weights[idx, None]
     goal = wp[:, c] + w * (goals[idx] - wp[:, c])
     pa, pb, pc = wp[:, a], wp[:, b], wp[:, c]
@@ -111,14 +117,15 @@ def plant_feet(target: Skeleton, rotations: np.ndarray, translations: np.ndarray
     out = rotations
     weights = {}
     r = target.roles
+    world = forward_kinematics(target, rotations, translations)  # the legs are separate chains: one pass serves both
     for side, js in source_feet.items():
         chain = (r[f"{side}_hip"], r[f"{side}_knee"], r[f"{side}_foot"])
         tjs = [r[k] for k in (f"{side}_foot", f"{side}_toe") if k in r]
         w = plant_weights(source_positions, js)
-        _, tp = forward_kinematics(target, out, translations)
+        tp = world[1]
         contact = _lowest(source_positions, js) * np.array([1.0, height_scale, 1.0])
         goal = tp[:, chain[2]] + contact - _lowest(tp, tjs)
-        out = solve_limb(target, out, translations, chain, goal, w)
+        out = solve_limb(target, out, translations, chain, goal, w, world)
         weights[side] = w
     return out, weights
 

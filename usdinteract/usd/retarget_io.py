@@ -57,7 +57,6 @@ from .stage import (
     relative_asset_path,
     save_layer_as,
     set_layer_metadata,
-    unique_names,
 )
 
 VT = Sdf.ValueTypeNames
@@ -194,49 +193,28 @@ def read_scene_sources(path: str | Path) -> SceneSources:
 
 
 def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> SceneSources:
-    """:class:`SceneSources` of a composed Scene written at ``root`` (``write_scene``): the motion as the
-    playback planner bakes it (placement in the roots), exact segment frames, the events layer there."""
-    from ..compose.playback import bake_character, plan_playback
-
-    keys = unique_names([c.name for c in scene.characters])
-    plan = plan_playback(scene, library, keys=keys)
-    arrays = [tl.arrays() for tl in plan.timelines]
+    """:class:`SceneSources` of a composed Scene just written at ``root`` (``write_scene``): the motion read
+    back as the stage plays it (cheaper than planning the playback again), each segment's first unit frame
+    from the Scene (the stage records only where segments start), the attack units from ``library``."""
+    src = read_scene_sources(root)
     by_name = {c.name: c for c in scene.characters}
-    chars: list[SourceCharacter] = []
-    vis: dict[str, list[tuple[float, str]]] = {}
-    ends: dict[str, list[int]] = {}
-    frames = int(scene.frames)
-    for cp in plan.characters:
-        tl = plan.timelines[cp.timeline]
-        rot, tr = bake_character(cp, tl, frames, arrays[cp.timeline])
-        ch = by_name[cp.name]
-        segs = []
-        for unit, s, e, patch in zip(cp.segment_units, cp.segment_starts, cp.segment_ends, cp.segment_patches,
-                                     strict=True):
-            sg = next((g for g in ch.segments if g.unit == unit and (g.start == s or (g.start < 0 and s == 0))), None)
-            first = int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9
-            segs.append((int(s), first, int(e), patch))
-        chars.append(SourceCharacter(cp.key, cp.name, tl.skeleton, rot, tr, list(cp.segment_units), segs))
-        ends[cp.key] = list(cp.segment_ends)
-        v: list[tuple[float, str]] = []
-        if ch.enter > 0:
-            v += [(0.0, UsdGeom.Tokens.invisible), (float(ch.enter), UsdGeom.Tokens.inherited)]
-        if ch.exit is not None and ch.exit < frames - 1:
-            v += [] if v else [(0.0, UsdGeom.Tokens.inherited)]
-            v.append((float(ch.exit + 1), UsdGeom.Tokens.invisible))
-        vis[cp.key] = [(t, str(x)) for t, x in v]
-    attacks: dict[str, tuple[int, str]] = {}
-    for u in library.units:
-        if u.key_frame is None or not u.effector or u.clip not in library.clips:
+    for c in src.characters:
+        ch = by_name.get(c.name)
+        if ch is None:
             continue
-        roles = {library.clips[u.clip].skeleton.joint_names[j]: r for r, j in library.clips[u.clip].skeleton.roles.items()}
+        segs = []
+        for unit, (s, _, e, patch) in zip(c.segment_units, c.segments, strict=True):
+            sg = next((g for g in ch.segments if g.unit == unit and (g.start == s or (g.start < 0 and s == 0))), None)
+            segs.append((s, int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9, e, patch))
+        c.segments = segs
+    for u in library.units:
+        clip = library.clips.get(u.clip)
+        if u.key_frame is None or not u.effector or clip is None:
+            continue
+        roles = {clip.skeleton.joint_names[j]: r for r, j in clip.skeleton.roles.items()}
         if u.effector in roles:
-            attacks[u.name] = (int(u.key_frame) - int(u.start), roles[u.effector])
-    events = [(e.patch, tuple(e.characters), int(e.start), int(e.end)) for e in scene.events]
-    ev = scene_layer_path(root, "events")
-    arena = tuple(float(v) for v in scene.arena) if getattr(scene, "arena", None) is not None else None
-    return SceneSources(Path(root), float(scene.fps), frames, chars, vis, ends, events, attacks,
-                        ev if ev.is_file() else None, int(scene.seed), arena)
+            src.attack_units[u.name] = (int(u.key_frame) - int(u.start), roles[u.effector])
+    return src
 
 
 def retarget_layers(output: str | Path) -> dict[str, Path]:

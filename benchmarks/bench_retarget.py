@@ -1,0 +1,166 @@
+"""Retargeting onto studio character assets: error per role, skating, strike contacts, compose+write time.
+
+Run: ``.venv/bin/python benchmarks/bench_retarget.py`` (``--quick``, or
+``USDINTERACT_BENCH_QUICK=1`` under ``benchmarks/run.py``: 30 characters x
+20 s instead of 100 x 60 s).
+
+Two assets built the way the tests build them (``tests/retarget_assets.py``)
+from the built-in fighter: ``brute`` (Unreal names, 1.15x, Y up, metres) and
+``scout`` (Mixamo names, 0.9x with 1.2x legs, Z up, centimetres), both in a
+T-pose with bone-aligned joint frames, twist, finger and root joints. Reported:
+
+- per role, the end effector's error relative to the hips against the source
+  scaled by the asset's proportions (arms and torso by its scale, legs by
+  scale x legs), over every clip of the library, without and with the IK;
+- foot skating (share of ground-contact frames that slide, the metric of
+  ``actions.skating``): the library's own clips, retargeted without and with
+  the plant IK, and the composed scene before and after retargeting;
+- strike contact distance at key frames (the attacker's effector to the
+  opponent's nearest torso/head joint) against the source's scaled by the
+  opponent's size, before and after the strike IK; torso penetrations of the
+  retargeted crowd with each character's capsule scaled by its size;
+- ``api.compose`` wall time without and with ``character=[brute=3, scout=1]``
+  and a 0.92-1.08 height range, in the same run (the machine is shared and
+  loaded: compare the ratio, not the seconds).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+FULL = (100, 60.0)
+QUICK = (30, 20.0)
+ASSETS = {"brute": ("unreal", 1.15, 1.0, False, 1.0), "scout": ("mixamo", 0.9, 1.2, True, 0.01)}
+LEG_ROLES = ("l_knee", "r_knee", "l_foot", "r_foot", "l_toe", "r_toe")
+ROLES = ("head", "l_elbow", "r_elbow", "l_hand", "r_hand", *LEG_ROLES)
+
+
+def role_errors(library, source, target, scale: float, legs: float) -> dict:
+    """Per role, (mean, max) effector error (m) relative to the hips, without and with the IK."""
+    from usdinteract.retarget import Retargeter
+
+    rt = Retargeter(source, target)
+    out: dict = {}
+    for plant in (False, True):
+        errs: dict[str, list[np.ndarray]] = {r: [] for r in ROLES}
+        for clip in library.clips.values():
+            tp = rt.transfer(clip.rotations, clip.translations, clip.fps, plant=plant).world()[1]
+            sp = clip.positions
+            hs, ht = sp[:, source.roles["hips"]], tp[:, target.roles["hips"]]
+            for r in ROLES:
+                k = scale * (legs if r in LEG_ROLES else 1.0)
+                errs[r].append(np.linalg.norm((tp[:, target.roles[r]] - ht) - k * (sp[:, source.roles[r]] - hs), axis=-1))
+        out["ik" if plant else "no_ik"] = {r: (float(np.concatenate(v).mean()), float(np.concatenate(v).max()))
+                                           for r, v in errs.items()}
+    return out
+
+
+def clip_skating(library, source, target) -> dict:
+    from usdinteract.actions.skating import foot_joints, library_skating, skating_counts
+    from usdinteract.retarget import Retargeter
+
+    rt = Retargeter(source, target)
+    res = {"library": library_skating(library)}
+    for plant in (False, True):
+        s = c = 0
+        for clip in library.clips.values():
+            tp = rt.transfer(clip.rotations, clip.translations, clip.fps, plant=plant).world()[1]
+            a, b = skating_counts(tp, clip.fps, foot_joints(target))
+            s, c = s + a, c + b
+        res["ik" if plant else "no_ik"] = s / max(c, 1)
+    return res
+
+
+def scene_measures(scene_res, sources) -> dict:
+    """Skating before/after, strike contacts before/after IK, torso penetrations with sized capsules."""
+    from usdinteract.actions.skating import foot_joints, skating_counts
+    from usdinteract.ground import TORSO_RADIUS, segment_distance
+    from usdinteract.motion.fk import forward_kinematics
+
+    done = scene_res.retargeted
+    s0 = c0 = s1 = c1 = 0
+    hips, neck, radius = [], [], []
+    for c in sources.characters:
+        sp = forward_kinematics(c.skeleton, c.rotations, c.translations)[1]
+        a, b = skating_counts(sp, sources.fps, foot_joints(c.skeleton))
+        s0, c0 = s0 + a, c0 + b
+        m = done.motions[c.key]
+        tp = m.world()[1]
+        a, b = skating_counts(tp, sources.fps, foot_joints(m.skeleton))
+        s1, c1 = s1 + a, c1 + b
+        hips.append(tp[:, m.skeleton.roles["hips"]])
+        neck.append(tp[:, m.skeleton.roles["neck"]])
+        radius.append(TORSO_RADIUS * done.sizes[c.name])
+    worst, pen = np.inf, 0
+    for i in range(len(hips)):
+        for j in range(i + 1, len(hips)):
+            d = segment_distance(hips[i], neck[i], hips[j], neck[j]) - (radius[i] + radius[j])
+            worst = min(worst, float(d.min()))
+            pen += int((d < -1e-4).sum())
+    before = np.array([abs(k.before - k.expected) for k in done.contacts])
+    after = np.array([abs(k.after - k.expected) for k in done.contacts])
+    return {"skating_source": s0 / max(c0, 1), "skating_retargeted": s1 / max(c1, 1),
+            "skating_ratio": (s1 / max(c1, 1)) / max(s0 / max(c0, 1), 1e-12),
+            "strikes": len(done.contacts),
+            "contact_error_before_ik_m": {"median": float(np.median(before)), "mean": float(before.mean()),
+                                          "max": float(before.max())} if len(before) else None,
+            "contact_error_after_ik_m": {"median": float(np.median(after)), "mean": float(after.mean()),
+                                         "max": float(after.max())} if len(after) else None,
+            "torso_clearance_min_m": worst, "torso_penetrating_frames": pen}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else argv
+    quick = "--quick" in argv or os.environ.get("USDINTERACT_BENCH_QUICK") == "1"
+    characters, seconds = QUICK if quick else FULL
+    from retarget_assets import studio_skeleton, write_asset
+
+    from usdinteract import api
+    from usdinteract.usd.library_io import read_library
+    from usdinteract.usd.retarget_io import scene_sources
+
+    out: dict = {"characters": characters, "seconds": seconds, "machine": "2 shared cores, loaded"}
+    with tempfile.TemporaryDirectory(prefix="bench-retarget-") as d:
+        work = Path(d)
+        lib_path = work / "lib" / "LIB.usda"
+        api.build_library(lib_path, builtin=True)
+        api.build_patches(lib_path, ROOT / "examples" / "builtin" / "patterns.toml", workers=1, progress=False)
+        api.connect(lib_path, progress=False)
+        library = read_library(lib_path)
+        source = next(iter(library.clips.values())).skeleton
+        specs = []
+        for name, (conv, scale, legs, z_up, mpu) in ASSETS.items():
+            sk = studio_skeleton(source, conv, scale, legs=legs)
+            path = write_asset(work / "assets" / f"{name}.usda", sk, z_up=z_up, meters_per_unit=mpu, root=f"/{name}")
+            specs.append(f"{path}={3 if name == 'brute' else 1}")
+            out[name] = {"role_error_m": role_errors(library, source, sk, scale, legs),
+                         "clip_skating": clip_skating(library, source, sk)}
+        t = time.perf_counter()
+        api.compose(lib_path, work / "plain" / "SCENE.usda", characters=characters, seconds=seconds, seed=0,
+                    progress=False)
+        plain = time.perf_counter() - t
+        t = time.perf_counter()
+        res = api.compose(lib_path, work / "cast" / "SCENE.usda", characters=characters, seconds=seconds, seed=0,
+                          progress=False, character=specs, height_range=(0.92, 1.08))
+        cast = time.perf_counter() - t
+        out["compose_write_s"] = {"without_asset": plain, "with_assets": cast, "ratio": cast / plain,
+                                  "retarget_write_s": res.retarget.report.seconds}
+        sources = scene_sources(res.scene, library, work / "cast" / "SCENE.usda")
+        out["scene"] = scene_measures(res.retarget, sources)
+        issues = api.check(work / "cast" / "SCENE.usda")
+        out["check_errors"] = sum(i.is_error for i in issues)
+    print(json.dumps(out, indent=1))
+    return out
+
+
+if __name__ == "__main__":
+    main()
