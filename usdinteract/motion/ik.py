@@ -115,7 +115,7 @@ def _soft_reach(h: np.ndarray, target: np.ndarray, soft: np.ndarray, straight: n
     d = target - h
     dist = np.linalg.norm(d, axis=-1)
     room = np.maximum(straight - soft, 1e-9)
-    eased = np.where(dist > soft, soft + room * (1.0 - np.exp(-(dist - soft) / room)), dist)
+    eased = np.where(dist > soft, soft + room * (1.0 - np.exp(-np.maximum(dist - soft, 0.0) / room)), dist)
     return h + d * (eased / np.maximum(dist, 1e-12))[:, None]
 
 
