@@ -249,3 +249,15 @@ def test_compose_bad_character_writes_nothing(tmp_path, builtin_connected, sourc
     good = write_asset(tmp_path / "hero.usda", studio_skeleton(source_skeleton, "unreal", 1.0))
     with pytest.raises(UsdInteractError, match="would overwrite the input"):
         api.compose(builtin_connected, good, characters=4, seconds=2.0, progress=False, character=[str(good)])
+
+
+def test_written_stage_skates_no_more_than_the_library(retargeted, small_scene):
+    """The project's own stage measure (the check's SceneSkating rule) on the retargeted stage: the assets'
+    feet, found through the roles the layout records, slide at most 1.1x as often as the library's clips."""
+    from usdinteract.usd.scene_quality import SKATING_RATIO, scene_skating
+
+    out, _ = retargeted
+    got = scene_skating(Usd.Stage.Open(str(out)))
+    before = scene_skating(Usd.Stage.Open(str(small_scene)))
+    assert got.scene[1] > 0.8 * before.scene[1]  # the assets' feet touch the ground about as often
+    assert got.ratio is not None and got.ratio <= SKATING_RATIO, (got, before)

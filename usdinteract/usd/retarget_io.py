@@ -324,6 +324,12 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
                 skel_over = Sdf.CreatePrimInLayer(layout, f"{path}/{skel_rel}")
                 apply_api(skel_over, "SkelBindingAPI")
                 rel(skel_over, "skel:animationSource", [f"{N.ANIMATIONS}/{c.key}"])
+                # the roles found for the asset, as the project's own skeletons carry them (info, check: feet)
+                roles = sorted(a.skeleton.roles.items())
+                attr(skel_over, N.ROLE_NAMES, VT.StringArray, Vt.StringArray([r for r, _ in roles]), custom=True,
+                     uniform=True)
+                attr(skel_over, N.ROLE_JOINTS, VT.IntArray, Vt.IntArray([int(j) for _, j in roles]), custom=True,
+                     uniform=True)
             attr(ch, N.CHARACTER_NAME, VT.String, c.name, custom=True, uniform=True)
             attr(ch, ASSET_ATTR, VT.Asset, Sdf.AssetPath(refs[int(assignment[i])]), custom=True, uniform=True)
             attr(ch, HEIGHT_ATTR, VT.Double, float(m.scale), custom=True, uniform=True)
