@@ -20,8 +20,9 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
 - **speed-up**: the same scene of ``SPEEDUP_CHARACTERS`` (several tiles) composed and written with one worker
   and with W; the compose and write wall ratios (target >= 1.7 for W = 2).
 - **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
-  compose + write seconds from the battle run's per-character rates, tiles longest first on 32 workers
-  (LPT), plus the parent's serial share (merge, whole-scene layers) scaled linearly from the battle run.
+  compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
+  (LPT), plus the parent's serial share (its own CPU seconds: merging, the whole-scene layers, sending the
+  tasks) scaled linearly from the battle run; no network or scatter time.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ class TreeMemory:
         self._me = psutil.Process()
         self._every = every
         self.peak = self.parent_peak = 0
-        self.baseline = self._sample()[0]
+        self.baseline, self.parent_baseline = self._sample()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -131,7 +132,9 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
     minutes = n * seconds / 60.0
     out: dict = {"kind": kind, "characters": n, "seconds": seconds, "workers": workers}
     with TreeMemory() as mem:
+        cpu0 = time.process_time()
         scene, grid, t_compose, per_tile = compose_timed(lib, patches, table, n, seconds, tile, workers)
+        out["parent_cpu_compose_s"] = round(time.process_time() - cpu0, 2)
         out.update(tiles=len(grid.tiles), grid=[grid.columns, grid.rows], arena_m=list(grid.arena),
                    lane_m=round(grid.lane, 2), compose_s=round(t_compose, 2),
                    compose_cpu_s=round(sum(per_tile.values()), 2),
@@ -145,9 +148,10 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
             return out
         mem.parent_peak = 0   # the parent's own peak while writing (the merged scene, the whole-scene layers)
         with tempfile.TemporaryDirectory(dir=os.environ.get("USDINTERACT_BENCH_TMP")) as d:
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time()
             rep = write_scene(scene, lib, Path(d) / "SCENE.usda", workers=workers)
             t_write = time.perf_counter() - t0
+            out["parent_cpu_write_s"] = round(time.process_time() - cpu0, 2)
             out.update(write_s=round(t_write, 2), bytes=rep.bytes_written, layers=len(rep.layers),
                        tile_write_s={k: round(v, 3) for k, v in rep.tile_seconds.items()},
                        plan_share=round(sum(rep.tile_plan_seconds.values()) / max(sum(rep.tile_seconds.values()),
@@ -162,7 +166,8 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
                peak_compose_mib=round(peak_compose / 2**20, 1), baseline_mib=round(mem.baseline / 2**20, 1),
                kib_per_char_min=round(peak_write / 1024 / minutes, 1),
                growth_kib_per_char_min=round((peak_write - mem.baseline) / 1024 / minutes, 1),
-               parent_write_peak_mib=round(mem.parent_peak / 2**20, 1))
+               parent_write_peak_mib=round(mem.parent_peak / 2**20, 1),
+               parent_baseline_mib=round(mem.parent_baseline / 2**20, 1))
     return out
 
 
@@ -190,23 +195,24 @@ def project(battle: dict, characters: int = PROJECT_CHARACTERS, workers: int = P
     counts = battle["tile_characters"]
     busy = [k for k in battle["tile_compose_s"]]
     c_rate = sum(battle["tile_compose_s"][k] for k in busy) / sum(counts[k] for k in busy)   # s per character
-    w_rate = sum(battle["tile_write_s"].values()) / sum(counts[k] for k in battle["tile_write_s"])
-    # the parent's serial share: what the wall has beyond the tiles' work spread over the battle's workers
-    tile_work = lpt_makespan([battle["tile_compose_s"][k] for k in busy], battle["workers"]) + \
-        lpt_makespan(list(battle["tile_write_s"].values()), battle["workers"])
-    serial_per_char = max(0.0, battle["wall_s"] - tile_work) / battle["characters"]
+    w_rate = (sum(battle["tile_write_s"].values()) / sum(counts[k] for k in battle["tile_write_s"])
+              if battle["tile_write_s"] else battle["write_s"] / battle["characters"])   # one tile: its whole write
+    # the parent's serial share (merging, the whole-scene layers, sending the tasks): its own CPU seconds
+    serial_per_char = (battle["parent_cpu_compose_s"] + battle["parent_cpu_write_s"]) / battle["characters"]
     grid = plan_tiles(characters, default_arena(characters), SEED, None, battle["lane_m"])
     tiles = [t.characters * battle["seconds"] / 60.0 for t in grid.tiles]   # character-minutes per tile
     per_min = 60.0 / battle["seconds"]
     compose = lpt_makespan([m * c_rate * per_min for m in tiles], workers)
     write = lpt_makespan([m * w_rate * per_min for m in tiles], workers)
     serial = serial_per_char * characters
+    # CPU seconds throughout: what a loaded machine's walls would blur
     return {"characters": characters, "workers": workers, "tiles": len(grid.tiles), "grid": [grid.columns, grid.rows],
             "compose_s": round(compose, 1), "write_s": round(write, 1), "serial_s": round(serial, 1),
             "wall_s": round(compose + write + serial, 1),
             # the parent holds the merged scene and the whole-scene layers: it grows with the crowd
-            "peak_parent_gib_estimate": round(battle["parent_write_peak_mib"] / battle["characters"] * characters
-                                              / 1024, 2)}
+            "peak_parent_gib_estimate": round((battle["parent_baseline_mib"] + (
+                battle["parent_write_peak_mib"] - battle["parent_baseline_mib"]) / battle["characters"] * characters)
+                / 1024, 2)}
 
 
 def main(quick: bool | None = None, characters: int | None = None, seconds: float | None = None,
@@ -271,7 +277,7 @@ def format_report(r: dict) -> str:
         f"x{sp['compose']:.2f}, write x{sp['write']:.2f} (target >= {TARGET_SPEEDUP:g})",
         f"  projection: {p['characters']:,} characters on {p['workers']} Dask workers, {p['tiles']} tiles: compose "
         f"{p['compose_s']:.0f} s + write {p['write_s']:.0f} s + parent {p['serial_s']:.0f} s = {p['wall_s']:.0f} s; "
-        f"parent memory ~{p['peak_parent_gib_estimate']:.1f} GiB at this run's rate",
+        f"parent memory ~{p['peak_parent_gib_estimate']:.1f} GiB (its growth per character in this run)",
         "  targets met: " + ", ".join(f"{k} {'yes' if v[2] else 'NO'}" for k, v in r["targets"].items()),
     ]
     return "\n".join(lines)

@@ -143,7 +143,7 @@ class SceneWriteReport:
     a unit change before / after blending (m). ``seconds`` is planning +
     writing this form, ``seconds_other_form`` the size measurement of the
     other one (0 when not measured). ``instanceable``: the characters were
-    written instanceable. ``tile_seconds``: a tiled scene's seconds planning and
+    written instanceable. ``tile_seconds``: a tiled scene's CPU seconds planning and
     writing each tile's layers, in the worker that did (empty for one tile), of
     which ``tile_plan_seconds`` planning its playback.
     """
@@ -561,9 +561,9 @@ class _TileWritten:
 
 def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
     """Plan a tile's playback and save its animation layers (and its clip asset) where ``task.out`` says."""
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     plan = plan_playback(task.scene, library, task.blend_frames, task.blend_tolerance, keys=task.keys)
-    planned = time.perf_counter() - t0
+    planned = time.process_time() - t0
     anim = _tiled("anim", task.tile)
     if task.reuse:
         layers = {anim: _anim_layer_reused(task.root, task.scene, plan, task.tile)}
@@ -577,7 +577,7 @@ def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
     units = {r.name for tl in plan.timelines for r in tl.runs if not r.blend}
     placed = _placed(task.scene, plan, task.reuse)
     return _TileWritten(_skeletons(plan), placed, units, plan.segment_count, plan.blend_count, plan.max_jump(),
-                        plan.max_jump(blended=True), time.perf_counter() - t0, planned)
+                        plan.max_jump(blended=True), time.process_time() - t0, planned)
 
 
 def _scene_tiles(scene: Scene) -> list[tuple[str, list[str]]] | None:
