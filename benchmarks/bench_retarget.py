@@ -44,6 +44,14 @@ LEG_ROLES = ("l_knee", "r_knee", "l_foot", "r_foot", "l_toe", "r_toe")
 ROLES = ("head", "l_elbow", "r_elbow", "l_hand", "r_hand", *LEG_ROLES)
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (tile workers)."""
+    import resource
+
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + kids.ru_utime + kids.ru_stime
+
+
 def role_errors(library, source, target, scale: float, legs: float) -> dict:
     """Per role, (mean, max) effector error (m) relative to the hips, without and with the IK."""
     from usdinteract.retarget import Retargeter
@@ -144,17 +152,20 @@ def main(argv: list[str] | None = None) -> dict:
             specs.append(f"{path}={3 if name == 'brute' else 1}")
             out[name] = {"role_error_m": role_errors(library, source, sk, scale, legs),
                          "clip_skating": clip_skating(library, source, sk)}
-        t = time.perf_counter()
+        t, c = time.perf_counter(), _cpu()
         api.compose(lib_path, work / "plain" / "SCENE.usda", characters=characters, seconds=seconds, seed=0,
                     progress=False)
-        plain = time.perf_counter() - t
-        t = time.perf_counter()
+        plain, plain_cpu = time.perf_counter() - t, _cpu() - c
+        t, c = time.perf_counter(), _cpu()
         res = api.compose(lib_path, work / "cast" / "SCENE.usda", characters=characters, seconds=seconds, seed=0,
                           progress=False, character=specs, height_range=(0.92, 1.08))
-        cast = time.perf_counter() - t
+        cast, cast_cpu = time.perf_counter() - t, _cpu() - c
+        # CPU seconds (this process and its workers): on the loaded shared machine wall time swings with the other jobs
         out["compose_write_s"] = {"without_asset": plain, "with_assets": cast, "ratio": cast / plain,
-                                  "retarget_write_s": res.retarget.report.seconds}
-        sources = scene_sources(res.scene, library, work / "cast" / "SCENE.usda")
+                                  "cpu_without_asset": plain_cpu, "cpu_with_assets": cast_cpu,
+                                  "cpu_ratio": cast_cpu / plain_cpu, "retarget_write_s": res.retarget.report.seconds}
+        # the same seed composes the same scene: its plain stage is the retarget's source
+        sources = scene_sources(res.scene, library, work / "plain" / "SCENE.usda")
         out["scene"] = scene_measures(res.retarget, sources)
         issues = api.check(work / "cast" / "SCENE.usda")
         out["check_errors"] = sum(i.is_error for i in issues)
