@@ -161,3 +161,23 @@ def test_bandai_actor_onto_studio_rigs(bandai_lib):
         skate, contact = skate + s, contact + c
     assert contact > 1000
     assert skate / contact <= 1.1 * library_skating(bandai_lib)
+
+
+def test_retarget_is_pure_numpy():
+    """The retarget package is a computation package: it never imports pxr nor the I/O packages."""
+    import ast
+    from pathlib import Path
+
+    import usdinteract.retarget as pkg
+
+    for path in Path(pkg.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                mods = [("usdinteract." if node.level else "") + (node.module or "")]
+            else:
+                continue
+            for m in mods:
+                parts = m.split(".")
+                assert parts[0] != "pxr" and parts[1:2] not in (["usd"], ["preview"]), (path.name, m)
