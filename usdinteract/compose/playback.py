@@ -35,11 +35,11 @@ from ..errors import UsdInteractError
 from ..ground import turn_and_move
 from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
-from ..motion.ik import leg_chains, place_feet
+from ..motion.ik import hips_drop_needed, leg_chains, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides, plant_mask
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
-from .footplants import corrected_ranges, planted_targets
+from .footplants import TOLERANCE, corrected_ranges, planted_targets
 from .scene import Scene, SceneCharacter
 from .strikes import release_strikes, strike_key_frames
 
@@ -394,6 +394,9 @@ def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playbac
     return [*before, *new, *after]
 
 
+HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
+
+
 def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, fps: float,
                      arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
                      strikes: np.ndarray | None = None) -> None:
@@ -425,11 +428,16 @@ def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, fps:
     grounded[:cp.pieces[0].start] = False
     tp, tq, corrected = planted_targets((gp[:, feet], gq[:, feet]), (spos[:, feet], sq[:, feet]), grounded,
                                         continuous)
+    # the hips go down where a leg cannot reach, and come up again, at most HIPS_RATE a frame
+    need = np.where(corrected.any(axis=1),
+                    hips_drop_needed(sk, gp, played[1], {side: tp[:, k] for k, side in enumerate(sides)}), 0.0)
+    drop = smooth_drop(need, HIPS_RATE)
+    corrected = corrected | (drop < -TOLERANCE)[:, None]
     if strikes is not None:
         keys = strikes[src][:, [sorted(chains).index(side) for side in sides]]
         tp, tq, corrected = release_strikes((tp, tq), (gp[:, feet], gq[:, feet]), corrected, keys, grounded)
     # a held frame with the same targets solves the same: such frames are held, not stored
-    same = np.concatenate([[False], (np.diff(idx) == 0) & (np.diff(which) == 0)
+    same = np.concatenate([[False], (np.diff(idx) == 0) & (np.diff(which) == 0) & (np.diff(drop) == 0)
                            & np.all(np.diff(tp, axis=0) == 0, axis=(1, 2))
                            & np.all(np.diff(tq, axis=0) == 0, axis=(1, 2))])
     homes = list(cp.pieces)
@@ -437,7 +445,7 @@ def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, fps:
         same[a] = False
         keep = a + np.nonzero(~same[a:b + 1])[0]
         rot, tr = place_feet(sk, played[0][keep], played[1][keep],
-                             {side: (tp[keep, k], tq[keep, k]) for k, side in enumerate(sides)})
+                             {side: (tp[keep, k], tq[keep, k]) for k, side in enumerate(sides)}, drop=drop[keep])
         home = homes[which[a]]
         back = yaw_rotation(-home.yaw)
         for r in root_joints(sk):

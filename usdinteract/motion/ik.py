@@ -119,9 +119,38 @@ def _soft_reach(h: np.ndarray, target: np.ndarray, soft: np.ndarray, straight: n
     return h + d * (eased / np.maximum(dist, 1e-12))[:, None]
 
 
+def _needed_drop(gp, chains, lengths, reach, targets, max_drop: float) -> np.ndarray:
+    drop = np.zeros(len(gp))
+    for side, (pos, _) in targets.items():
+        limit = np.maximum(REACH * lengths[side], reach[side])
+        drop = np.minimum(drop, _hips_drop(gp[:, chains[side][0]], pos, limit, max_drop))
+    return drop
+
+
+def hips_drop_needed(skeleton: Skeleton, positions: np.ndarray, translations: np.ndarray,
+                     targets: dict[str, np.ndarray], max_drop: float = MAX_HIPS_DROP) -> np.ndarray:
+    """How far (F,) <= 0 :func:`place_feet` lowers the hips for foot ``targets[side]`` (F, 3), from the
+    pose's world joint positions (F, J, 3) and local translations (F, J, 3)."""
+    chains = {s: c for s, c in leg_chains(skeleton).items()}
+    lengths = {s: np.linalg.norm(translations[:, k], axis=-1) + np.linalg.norm(translations[:, f], axis=-1)
+               for s, (_, k, f) in chains.items()}
+    reach = {s: np.minimum(np.linalg.norm(positions[:, f] - positions[:, h], axis=-1), STRAIGHT * lengths[s])
+             for s, (h, _, f) in chains.items()}
+    return _needed_drop(positions, chains, lengths, reach,
+                        {s: (t, None) for s, t in targets.items() if s in chains}, max_drop)
+
+
+def smooth_drop(drop: np.ndarray, rate: float) -> np.ndarray:
+    """The least lowering (F,) at least ``drop`` (F,) <= 0 deep that changes by at most ``rate`` per frame."""
+    t = np.arange(len(drop)) * rate
+    ahead = t + np.minimum.accumulate(drop - t)
+    behind = (-t + np.minimum.accumulate((drop + t)[::-1])[::-1])
+    return np.minimum(np.minimum(ahead, behind), 0.0)
+
+
 def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
-               targets: dict[str, tuple[np.ndarray, np.ndarray]], *, max_drop: float = MAX_HIPS_DROP
-               ) -> tuple[np.ndarray, np.ndarray]:
+               targets: dict[str, tuple[np.ndarray, np.ndarray]], *, max_drop: float = MAX_HIPS_DROP,
+               drop: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Local (rotations (F, J, 4), translations (F, J, 3)) with feet on world targets, by two-bone leg IK.
 
     ``targets[side]`` is (foot joint world positions (F, 3), foot world
@@ -135,7 +164,9 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     are then solved back onto where their feet were. Beyond ``SOFT`` of its
     length a leg straightens softly (the foot falls short by a few mm rather
     than the knee snapping); targets out of reach are approached along the
-    hip-target line.
+    hip-target line. ``drop`` (F,) <= 0 gives the hips' lowering instead
+    (:func:`hips_drop_needed` smoothed over time by the caller, whose frames
+    are in sequence).
     """
     rot = np.array(rotations, dtype=np.float64)
     tr = np.array(translations, dtype=np.float64)
@@ -151,10 +182,9 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     # how straight each leg already is: the pose's own stretch is never softened or dropped for
     reach = {s: np.minimum(np.linalg.norm(gp[:, f] - gp[:, h], axis=-1), STRAIGHT * lengths[s])
              for s, (h, _, f) in chains.items()}
-    drop = np.zeros(len(rot))
-    for side, (pos, _) in targets.items():
-        limit = np.maximum(REACH * lengths[side], reach[side])
-        drop = np.minimum(drop, _hips_drop(gp[:, chains[side][0]], pos, limit, max_drop))
+    if drop is None:
+        drop = _needed_drop(gp, chains, lengths, reach, targets, max_drop)
+    drop = np.clip(np.asarray(drop, dtype=np.float64), -max_drop, 0.0)
     if np.any(drop < 0):
         for side, (_, _, foot) in chains.items():
             goals.setdefault(side, (gp[:, foot].copy(), gq[:, foot].copy()))
