@@ -144,8 +144,10 @@ class Composer:
 
         Characters start in pairs, each pair at the start configuration (and
         standard poses) of a patch, so the first interactions launch at once
-        instead of after a walk across the arena; the ones that start alone
-        or walk in later stand in the commonest start pose they can walk in.
+        instead of after a walk across the arena; with patches of three or four
+        characters in the library, a ``group_openings`` share of the openings
+        stands in one of those instead. The ones that start alone or walk in
+        later stand in the commonest start pose they can walk in.
         """
         n = self.n
         n_enter = int(round(n * min(max(entering, 0.0), 1.0))) if n > 1 else 0
@@ -154,15 +156,21 @@ class Composer:
         pose = self.prepared.walk_pose(self.locomotion.moves)
         placed = np.zeros((0, 2))
         c = 0
+        groups = self.prepared.groups if not self.strategy.hero else np.zeros(0, np.int64)
         while c < inside:
             ring = self.strategy.waits_on_ring(c)
             pair = c + 1 < inside and bool(openers) and not ring and self.strategy.may_open_pair(c)
-            spots = self._opening_spots(c, pair, openers, placed)
+            group = None
+            if pair and groups.size and self.rng.random() < self.settings.group_openings:
+                g = int(groups[int(self.rng.integers(groups.size))])
+                group = g if c + self.prepared.data[g].characters <= inside else None
+            spots = self._opening_spots(c, pair, openers, placed, group)
             if spots is None:
                 break           # no room left: the rest walk in
             placed = np.vstack([placed, [q[:2] for q in spots]])
+            poses = self.prepared.data[group].start_pose if group is not None else opening if pair else (pose,)
             for k, q in enumerate(spots):
-                self.hold(c + k, 0, q, opening[k] if pair else pose)
+                self.hold(c + k, 0, q, poses[k])
                 self._push(c + k, 0)
             c += len(spots)
         # newcomers: staggered entries from the arena edge
@@ -183,16 +191,21 @@ class Composer:
         when = self.rng.uniform(lo, hi, who.size) * (self.frames - 1)
         self.timelines.departs[np.sort(who)] = np.round(when[np.argsort(who)]).astype(np.int64)
 
-    def _opening_spots(self, c: int, pair: bool, openers: list[int], placed: np.ndarray) -> list[np.ndarray] | None:
-        """Ground poses for ``c`` (and ``c + 1`` when ``pair``, in a random opener's start configuration), or None.
+    def _opening_spots(self, c: int, pair: bool, openers: list[int], placed: np.ndarray,
+                       group: int | None = None) -> list[np.ndarray] | None:
+        """Ground poses for ``c`` (and ``c + 1`` when ``pair``, in a random opener's start configuration; the
+        next characters in ``group``'s start configuration when given), or None.
 
-        Both inside the arena and clear of those ``placed`` (k, 2) already.
+        All inside the arena and clear of those ``placed`` (k, 2) already.
         """
         w, d = self.arena
         for _attempt in range(OPENING_TRIES):
             p3 = self.strategy.opening_pose(c, self.rng)
             spots = [p3]
-            if pair:
+            if group is not None:
+                at = align_pose(p3, self.prepared.data[group].root[0, 0])
+                spots += [self.prepared.role_slot(group, at, k) for k in range(2, self.prepared.data[group].characters + 1)]
+            elif pair:
                 b = openers[int(self.rng.integers(len(openers)))]
                 spots.append(self.prepared.role_slot(b, align_pose(p3, self.prepared.data[b].root[0, 0]), 2))
             xy = np.array([q[:2] for q in spots])
