@@ -17,7 +17,7 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   scaled to N, one process). Targets: 5 min wall, 8 GiB peak, write <= 1.0 x floor.
 - **scale**: compose CPU seconds per character-minute (the tiles' seconds summed) at 100, 1,000 characters
   (one process, one tile each) and at N (the battle run's): flat within 20 %.
-- **speed-up**: the same scene of ``SPEEDUP_CHARACTERS`` (several tiles) composed and written with one worker
+- **speed-up**: the same scene of 1,000 characters in 2 x 2 tiles (30 m) composed and written with one worker
   and with W; the compose and write wall ratios (target >= 1.7 for W = 2).
 - **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
   compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
@@ -42,8 +42,10 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 SEED = 0
-FULL = {"characters": 10_000, "seconds": 60.0, "tile": None, "scale": (100, 1000), "speedup": 2000}
-QUICK = {"characters": 400, "seconds": 20.0, "tile": 16.0, "scale": (50, 100), "speedup": 400}
+# the speed-up scene: 2 x 2 tiles (an even share for 2 workers)
+FULL = {"characters": 10_000, "seconds": 60.0, "tile": None, "scale": (100, 1000), "speedup": 1000,
+        "speedup_tile": 30.0}
+QUICK = {"characters": 400, "seconds": 20.0, "tile": 16.0, "scale": (50, 100), "speedup": 400, "speedup_tile": 16.0}
 FLOOR_CHARS = 100
 PROJECT_CHARACTERS = 100_000
 PROJECT_WORKERS = 32
@@ -231,7 +233,8 @@ def main(quick: bool | None = None, characters: int | None = None, seconds: floa
     rates = [v["compose_ms_per_char_min"] for v in report["scale"].values()]
     report["scale_spread"] = round(max(rates) / min(rates) - 1.0, 3)
     m = min(cfg["speedup"], n)
-    one, many = _subprocess("speedup", m, s, tile, 1), _subprocess("speedup", m, s, tile, workers)
+    st = cfg["speedup_tile"]
+    one, many = _subprocess("speedup", m, s, st, 1), _subprocess("speedup", m, s, st, workers)
     report["speedup"] = {"characters": m, "tiles": one["tiles"], "workers": workers,
                          "compose": round(one["compose_s"] / many["compose_s"], 2),
                          "write": round(one["write_s"] / many["write_s"], 2),
