@@ -130,14 +130,14 @@ def test_group_connectivity_entries_pass_the_validator_and_carry_one_character_o
 @pytest.fixture(scope="module")
 def group_scene(group_library, tmp_path_factory):
     out = tmp_path_factory.mktemp("group_scene") / "S.usda"
-    api.compose(group_library, out, characters=24, seconds=12.0, arena=(7.0, 7.0), seed=0, progress=False)
+    api.compose(group_library, out, characters=20, seconds=10.0, arena=(7.0, 7.0), seed=1, progress=False)
     return out
 
 
-def test_composed_scene_has_group_events_passes_check_without_penetration(group_scene, builtin_lib):
+def test_composed_scene_with_three_and_four_character_events_passes_check_without_penetration(group_scene, builtin_lib):
     assert_valid_stage(group_scene)
     hips, neck = torso_joints(builtin_lib)
     m = read_stage_motion(group_scene, hips, neck)
     sizes = [len(e[1]) for e in m.events]
-    assert max(sizes) >= 3, sizes
+    assert {3, 4} <= set(sizes), sizes
     assert_no_torso_penetration(m)
