@@ -141,3 +141,35 @@ def test_composed_scene_with_three_and_four_character_events_passes_check_withou
     sizes = [len(e[1]) for e in m.events]
     assert {3, 4} <= set(sizes), sizes
     assert_no_torso_penetration(m)
+
+
+def test_group_temporal_entries_keep_the_others_apart(group_library, builtin_tracks, builtin_lib):
+    """The rule itself, re-measured: A's characters that do not carry on (standing at A's end) never touch B's
+    newcomers (over B, placed by the entry), for a sample of the temporal entries with a group patch."""
+    from usdinteract.connect.geometry import collision_threshold, patch_geometry, transform_xz
+    from usdinteract.ground import segment_distance as capsule_distance
+
+    table = read_connectivity(group_library)
+    patches = {p.name: p for p in read_patches(group_library)}
+    g = patch_geometry([patches[n] for n in table.patches], builtin_tracks, builtin_lib.fps)
+    n = g.n_chars
+    rows = np.nonzero(((n[table.source] > 2) | (n[table.target] > 2)) & (table.kind == TEMPORAL))[0]
+    assert rows.size
+    thr = collision_threshold()
+    for e in rows[:: max(1, rows.size // 150)]:
+        a, b, m = int(table.source[e]), int(table.target[e]), table.character_map[e]
+        carried = int(np.argmax(m > 0))
+        last = g.offset[a] + g.n_frames[a] - 1
+        qb_all = g.torso[g.offset[b]:g.offset[b] + g.n_frames[b]]
+        for i in range(n[a]):
+            if i == m[carried] - 1:
+                continue
+            qa = g.torso[last, i]
+            for j in range(n[b]):
+                if j == carried:
+                    continue
+                qb = qb_all[:, j]
+                x, z = transform_xz(qb[..., 0], qb[..., 2], table.placement[e])
+                qb = np.stack([x, qb[..., 1], z], axis=-1)
+                d = capsule_distance(qa[0], qa[1], qb[:, 0], qb[:, 1])
+                assert d.min() >= thr - 1e-4, (table.patches[a], table.patches[b], i + 1, j + 1, float(d.min()))

@@ -357,7 +357,9 @@ def build_naive(g: PatchGeometry, *, r_tolerance: float = 0.15, angle_tolerance_
                 margin: float = COLLISION_MARGIN, sources: Sequence[int] | None = None) -> ConnectivityTable:
     """The same table by a plain double loop over pairs (benchmark baseline and cross-check).
 
-    ``sources`` restricts the outer loop to those A patches (a sample, for timing).
+    ``sources`` restricts the outer loop to those A patches (a sample, for timing). It holds the seed's
+    two-character disjuncts only: entries with a patch of three or four characters (temporal case 6, spatial
+    case 5) come from :func:`build_from_geometry` alone.
     """
     a_tol = float(np.radians(angle_tolerance_deg))
     thr = collision_threshold(margin)
