@@ -261,3 +261,13 @@ def test_written_stage_skates_no_more_than_the_library(retargeted, small_scene):
     before = scene_skating(Usd.Stage.Open(str(small_scene)))
     assert got.scene[1] > 0.8 * before.scene[1]  # the assets' feet touch the ground about as often
     assert got.ratio is not None and got.ratio <= SKATING_RATIO, (got, before)
+
+
+def test_same_inputs_same_bytes(tmp_path, small_scene, assets):
+    big, small = assets
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"r{k}" / "SCENE.usda"
+        api.retarget(small_scene, out, character=[f"{big}=2", str(small)], height_range="0.9,1.1", seed=4)
+        outs.append({p.name: p.read_bytes() for p in out.parent.iterdir()})
+    assert outs[0] == outs[1]

@@ -24,16 +24,6 @@ _LIMBS = {"l_hand": ("l", "arm"), "r_hand": ("r", "arm"), "l_foot": ("l", "leg")
 
 
 @dataclass(frozen=True)
-class Strike:
-    """``attacker``'s ``effector`` role reaches ``opponent`` at scene ``frame``."""
-
-    attacker: str
-    frame: int
-    effector: str
-    opponent: str
-
-
-@dataclass(frozen=True)
 class SegmentKey:
     """A played segment's attack: unit key frame, effector role and patch, in scene frames."""
 
@@ -100,5 +90,5 @@ def limb_of(effector: str) -> tuple[str, str]:
     return _LIMBS[effector]
 
 
-__all__ = ["STRIKE_WINDOW", "SegmentKey", "Strike", "hit_roles", "limb_of", "match_opponents", "strike_goal",
+__all__ = ["STRIKE_WINDOW", "SegmentKey", "hit_roles", "limb_of", "match_opponents", "strike_goal",
            "strike_keys", "window_weights"]
