@@ -4,16 +4,20 @@ Pure numpy, no USD: :mod:`.mapping` pairs joints through their roles,
 :mod:`.align` lines the target's rest pose up with the source's (joint frames
 may differ: DCC rigs orient joints along their bones), :mod:`.transfer`
 carries world rotations over and scales the root by leg length,
-:mod:`.reach` keeps planted feet and striking hands where the source had
-them (two-bone IK), :mod:`.variation` picks each character's asset and height.
+:mod:`.reach` keeps planted feet where the source had them (two-bone IK),
+:mod:`.strikes` puts attacks on the retargeted opponent, :mod:`.scene` runs
+a whole scene, :mod:`.variation` picks each character's asset and height.
+Reading assets and writing retargeted scenes is
+:mod:`usdinteract.usd.character_assets` / :mod:`usdinteract.usd.retarget_io`.
 """
 
 from .align import RestAlignment, align_rest
 from .mapping import REQUIRED_ROLES, JointMap, map_joints
 from .reach import plant_feet, reach_targets, swing_quaternions
+from .scene import RetargetedScene, SourceCharacter, StrikeContact, retarget_scene
 from .transfer import RetargetedMotion, Retargeter
 from .variation import character_heights, choose_assets
 
-__all__ = ["REQUIRED_ROLES", "JointMap", "RestAlignment", "RetargetedMotion", "Retargeter", "align_rest",
-           "character_heights", "choose_assets", "map_joints", "plant_feet", "reach_targets",
-           "swing_quaternions"]
+__all__ = ["REQUIRED_ROLES", "JointMap", "RestAlignment", "RetargetedMotion", "RetargetedScene", "Retargeter",
+           "SourceCharacter", "StrikeContact", "align_rest", "character_heights", "choose_assets", "map_joints",
+           "plant_feet", "reach_targets", "retarget_scene", "swing_quaternions"]
