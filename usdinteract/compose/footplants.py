@@ -18,10 +18,9 @@ Pure numpy; loops run over plant intervals and junctions, never frames.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from ..motion.clip import yaw_rotation
 from ..motion.plants import plant_intervals
+from ..motion.quat import qmul, qrotate
 
 FADE_FRAMES = 8      # frames a foot's correction fades out over after its plant ends, at least ...
 FADE_STEP = 0.01     # m per frame on average (and 0.03 rad): ... longer for a larger correction
@@ -31,10 +30,24 @@ TURN_TOLERANCE = 5e-3
 MERGE_GAP = 4        # corrected frame ranges this close are one range
 
 
-def _yaw_of(r: Rotation) -> np.ndarray:
-    """Heading angles (n,) of rotations: where they turn +Z, on the ground."""
-    z = np.atleast_2d(r.apply(np.array([0.0, 0.0, 1.0])))
-    return np.arctan2(z[:, 0], z[:, 2])
+def _inv(q: np.ndarray) -> np.ndarray:
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def _power(q: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``q`` (4,) raised to weights ``w`` (n,): the rotation scaled along its shortest arc."""
+    q = q if q[3] >= 0 else -q
+    half = np.arccos(np.clip(q[3], -1.0, 1.0))
+    axis = q[:3] / max(np.sin(half), 1e-12)
+    return np.concatenate([np.sin(w * half)[:, None] * axis, np.cos(w * half)[:, None]], axis=1)
+
+
+def _turn_xz(v: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` (n, 3) turned about +Y by the heading of rotation ``q`` (4,) (where it turns +Z)."""
+    z = qrotate(q, np.array([0.0, 0.0, 1.0]))
+    yaw = np.arctan2(z[0], z[2])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[:, 0] + s * v[:, 2], v[:, 1], -s * v[:, 0] + c * v[:, 2]], axis=1)
 
 
 def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndarray, np.ndarray],
@@ -57,31 +70,31 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
     n, sides = planted.shape
     lifted = ~planted if lifted is None else lifted & ~planted
     out_p, out_q = cp.copy(), cq.copy()
+    # raw quaternion arithmetic (motion.quat): the loops run per plant and junction, on a few frames each
     for k in range(sides):
-        c_rot, s_rot = Rotation.from_quat(cq[:, k]), Rotation.from_quat(sq[:, k])
         spans = plant_intervals(planted[:, k])
         for i, (a, b) in enumerate(spans):
             cuts = [a, *(a + 1 + np.nonzero(~continuous[a + 1:b + 1])[0]).tolist(), b + 1]
-            p0, q0 = out_p[a, k].copy(), Rotation.from_quat(out_q[a, k])
+            p0, q0 = out_p[a, k].copy(), out_q[a, k].copy()
             for s, e in zip(cuts[:-1], cuts[1:], strict=True):
-                turn = q0 * s_rot[s].inv()
-                fr = slice(s, e)
-                out_q[fr, k] = (turn * s_rot[fr]).as_quat()
-                out_p[fr, k] = p0 + yaw_rotation(_yaw_of(turn)[0]).apply(sp[fr, k] - sp[s, k])
-                p0, q0 = out_p[e - 1, k].copy(), Rotation.from_quat(out_q[e - 1, k])
+                turn = qmul(q0, _inv(sq[s, k]))
+                out_q[s:e, k] = qmul(turn[None], sq[s:e, k])
+                out_p[s:e, k] = p0 + _turn_xz(sp[s:e, k] - sp[s, k], turn)
+                p0, q0 = out_p[e - 1, k].copy(), out_q[e - 1, k].copy()
             # up to the next plant (which goes on from where it leaves the foot), the correction fades over
             # the frames the foot is in the air
             stop = spans[i + 1][0] + 1 if i + 1 < len(spans) else n
             dp = out_p[b, k] - cp[b, k]
-            dq = (Rotation.from_quat(out_q[b, k]) * c_rot[b].inv()).as_rotvec()
-            m = int(np.clip(np.ceil(max(np.linalg.norm(dp) / FADE_STEP, np.linalg.norm(dq) / (3 * FADE_STEP))),
+            dq = qmul(out_q[b, k], _inv(cq[b, k]))
+            angle = 2.0 * np.arccos(np.clip(abs(dq[3]), 0.0, 1.0))
+            m = int(np.clip(np.ceil(max(np.linalg.norm(dp) / FADE_STEP, angle / (3 * FADE_STEP))),
                             FADE_FRAMES, MAX_FADE_FRAMES))
             fr = slice(b + 1, stop)
             t = np.cumsum(lifted[fr, k]) / (m + 1.0)
             w = 1.0 - t * t * (3.0 - 2.0 * t)
             w[t >= 1.0] = 0.0
             out_p[fr, k] = cp[fr, k] + w[:, None] * dp
-            out_q[fr, k] = (Rotation.from_rotvec(w[:, None] * dq) * c_rot[fr]).as_quat()
+            out_q[fr, k] = qmul(_power(dq, w), cq[fr, k])
     moved = np.linalg.norm(out_p - cp, axis=-1) > TOLERANCE
     dots = np.abs(np.sum(out_q * cq, axis=-1))
     turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
