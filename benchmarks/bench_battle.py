@@ -98,12 +98,12 @@ class TreeMemory:
 
 
 def timed_tile(task, shared):
-    """compose.tiles.compose_tile, and the CPU seconds it took in the worker (robust to other load)."""
+    """compose.tiles.compose_tile, and its CPU seconds (this thread's: robust to other load and to the sampler)."""
     from usdinteract.compose.tiles import compose_tile
 
-    t0 = time.process_time()
+    t0 = time.thread_time()
     scene = compose_tile(task, shared)
-    return scene, time.process_time() - t0
+    return scene, time.thread_time() - t0
 
 
 def compose_timed(lib, patches, table, n: int, seconds: float, tile: float | None, workers: int):
@@ -134,9 +134,9 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
     minutes = n * seconds / 60.0
     out: dict = {"kind": kind, "characters": n, "seconds": seconds, "workers": workers}
     with TreeMemory() as mem:
-        cpu0 = time.process_time()
+        cpu0 = time.thread_time()
         scene, grid, t_compose, per_tile = compose_timed(lib, patches, table, n, seconds, tile, workers)
-        out["parent_cpu_compose_s"] = round(time.process_time() - cpu0, 2)
+        out["parent_cpu_compose_s"] = round(time.thread_time() - cpu0, 2)
         out.update(tiles=len(grid.tiles), grid=[grid.columns, grid.rows], arena_m=list(grid.arena),
                    lane_m=round(grid.lane, 2), compose_s=round(t_compose, 2),
                    compose_cpu_s=round(sum(per_tile.values()), 2),
@@ -150,10 +150,10 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
             return out
         mem.parent_peak = 0   # the parent's own peak while writing (the merged scene, the whole-scene layers)
         with tempfile.TemporaryDirectory(dir=os.environ.get("USDINTERACT_BENCH_TMP")) as d:
-            t0, cpu0 = time.perf_counter(), time.process_time()
+            t0, cpu0 = time.perf_counter(), time.thread_time()
             rep = write_scene(scene, lib, Path(d) / "SCENE.usda", workers=workers)
             t_write = time.perf_counter() - t0
-            out["parent_cpu_write_s"] = round(time.process_time() - cpu0, 2)
+            out["parent_cpu_write_s"] = round(time.thread_time() - cpu0, 2)
             out.update(write_s=round(t_write, 2), bytes=rep.bytes_written, layers=len(rep.layers),
                        tile_write_s={k: round(v, 3) for k, v in rep.tile_seconds.items()},
                        plan_share=round(sum(rep.tile_plan_seconds.values()) / max(sum(rep.tile_seconds.values()),
@@ -163,7 +163,9 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
                 k = min(len(scene.characters), FLOOR_CHARS)
                 f_author, f_save = floor_seconds(lib, scene, k, Path(d))
                 floor = (f_author + f_save) * len(scene.characters) / k
-                out.update(floor_s=round(floor, 2), floor_measured_on=k, write_over_floor=round(t_write / floor, 3))
+                out.update(floor_s=round(floor, 2), floor_measured_on=k, write_over_floor=round(t_write / floor, 3),
+                           # what the writer's own authoring costs beside the playback planning it calls
+                           write_without_planning_over_floor=round(t_write * (1 - out["plan_share"]) / floor, 3))
     out.update(wall_s=round(t_compose + t_write, 2), peak_mib=round(peak_write / 2**20, 1),
                peak_compose_mib=round(peak_compose / 2**20, 1), baseline_mib=round(mem.baseline / 2**20, 1),
                kib_per_char_min=round(peak_write / 1024 / minutes, 1),
@@ -272,7 +274,8 @@ def format_report(r: dict) -> str:
         f"{b['parent_write_peak_mib']:.0f} MiB while writing",
         f"  write {b['write_s']:.1f} s vs bare-Sdf floor {b['floor_s']:.1f} s (x{b['write_over_floor']:.2f}, target "
         f"<= {TARGET_FLOOR:g}); {b['plan_share']:.0%} of the tiles' write time is playback planning "
-        f"(compose.playback); {b['bytes'] / 2**20:.1f} MiB in {b['layers']} layers",
+        f"(compose.playback), without it x{b['write_without_planning_over_floor']:.2f}; "
+        f"{b['bytes'] / 2**20:.1f} MiB in {b['layers']} layers",
         "  compose per character-minute: " + ", ".join(f"{k}: {v['compose_ms_per_char_min']:.1f} ms"
                                                       for k, v in r["scale"].items())
         + f" (spread {r['scale_spread']:.0%}, target <= {TARGET_FLAT:.0%})",
