@@ -23,8 +23,19 @@ Reported per library and seed, then averaged:
   changes over the source's largest step for that joint (<= 1 wanted for both; root joints, which carry the
   ground placement, apart: a placement change moves the ground root faster than any source clip does).
 
-Measured on the 2-core shared machine while 3 other sessions ran (timings noisy; ratios from one run):
-see the report printed at the end and the issue's closing note.
+Measured on the 2-core shared machine while 3 other sessions ran (timings noisy; 26 min wall, 4.8 min CPU
+for both versions), ``--before afa154d`` (graph completion, no planted feet), 3 seeds:
+
+- before: completed library interaction 89.3 %, skating 10.9 % = 2.94 times the library's 3.7 %; without
+  completion interaction 7.2 % (characters who struck once cannot approach anyone again), skating 0.10 times
+  (they mostly stand); reused form 0.62 MB; 0 penetrations.
+- after: completed 89.3 % interaction (88.2-90.2 %), 5-6 synthesised units played for 54.8 % of scene time;
+  skating 3.1-3.2 % = 0.85 times the library (2.94 with planted feet off, 4.4 % for the units played
+  unblended); reused form 6.64 MB with planted feet against 0.62 MB without (the baked form is ~7 MB: most
+  frames near a blend keep a foot corrected until it lifts), write 3.4 s against 0.6 s; 0 penetrations;
+  joints at most 0.61 times the source's fastest speed, rotation steps at unit changes at most 0.32 times the
+  source's largest (the ground-level root, which carries the placement, moves up to 1.6 times the source's
+  fastest root during placement blends, with or without planted feet).
 """
 
 from __future__ import annotations
