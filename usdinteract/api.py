@@ -409,6 +409,7 @@ class ComposeResult:
 
     scene: Any
     report: Any
+    retarget: Any = None  # a RetargetResult when characters were given
 
 
 def compose(
@@ -434,6 +435,9 @@ def compose(
     tile: float | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
+    character: Sequence[str] | None = None,
+    roles: str | Path | None = None,
+    height_range: str | Sequence[float] | None = None,
 ):
     """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
 
@@ -460,6 +464,10 @@ def compose(
     ``workers`` local processes (None: the machine's cores) or the Dask
     ``scheduler`` compose and write the tiles, with the same bytes whichever
     runs them. Hero mode composes one arena.
+
+    ``character`` (``ASSET.usd[:/Prim][=WEIGHT]`` specs, ``roles``,
+    ``height_range``): the characters are retargeted onto those assets, as
+    :func:`retarget` does, and the scene written with them.
     """
     from .atomic import refuse_overwrite, stage_files
     from .compose.composer import default_arena
@@ -489,7 +497,10 @@ def compose(
                     remove_after=remove_after, density=density)
     n_workers = check_workers(workers)
     check_tile(tile, 0.0)
-    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
+    hr = parse_height_range(height_range)
+    assets = _read_assets(character, roles) if character else []  # bad assets: an error before anything is written
+    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path),
+                      *(f for a in assets for f in stage_files(a.file))],
                      [output, *(scene_layer_path(output, k) for k in SCENE_LAYERS)])
     if scheduler is not None:
         dask_client(scheduler).close()   # unreachable, or no workers: a one-line error before anything is read
@@ -533,7 +544,15 @@ def compose(
                           eliminate=eliminate, remove_after=remove_after, density=density)
     report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable,
                          workers=n_workers, scheduler=scheduler)
-    return ComposeResult(scene, report)
+    if not assets:
+        return ComposeResult(scene, report)
+    from .usd.retarget_io import retarget_layers, scene_sources
+    from .usd.scene_io import layer_files
+
+    keep = {*retarget_layers(output).values(), scene_layer_path(output, "events")}
+    stale = tuple(p for p in layer_files(output) if p not in keep)
+    done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale)
+    return ComposeResult(scene, report, done)
 
 
 def _crowd_controls(**controls: float | None) -> None:
