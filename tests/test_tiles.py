@@ -38,7 +38,7 @@ def lane(builtin_patches, builtin_tracks) -> float:
     return interaction_width(builtin_patches, builtin_tracks)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def tiled(tmp_path_factory, builtin_connected):
     """TILED composed and written with one worker and with two: (root 1, root 2, scene)."""
     out = tmp_path_factory.mktemp("tiled")

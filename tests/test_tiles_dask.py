@@ -9,12 +9,14 @@ import threading
 import time
 
 import pytest
+import test_tiles
 from test_tiles import TILED, layer_bytes
 
 from usdinteract import api
 from usdinteract.errors import UsdInteractError
 
 distributed = pytest.importorskip("distributed")
+tiled = test_tiles.tiled    # the session fixture: TILED composed once for both modules
 
 
 @pytest.fixture(scope="module")
@@ -25,14 +27,13 @@ def cluster():
 
 
 @pytest.fixture(scope="module")
-def one_process(tmp_path_factory, builtin_connected):
-    root = tmp_path_factory.mktemp("local") / "SCENE.usda"
-    api.compose(builtin_connected, root, workers=1, progress=False, **TILED)
-    return layer_bytes(root)
+def one_process(request):
+    """The bytes of TILED composed and written by one process (at tmp/<dir>/w1/SCENE.usda)."""
+    return layer_bytes(request.getfixturevalue("tiled")[0])
 
 
 def test_dask_writes_the_same_bytes_as_one_process(cluster, one_process, tmp_path, builtin_connected):
-    root = tmp_path / "SCENE.usda"
+    root = tmp_path / "w" / "SCENE.usda"    # as deep as one_process's: the same relative path to the library
     api.compose(builtin_connected, root, scheduler=cluster.scheduler_address, progress=False, **TILED)
     assert layer_bytes(root) == one_process
     assert "SCENE_anim_t01.usdc" in one_process
@@ -53,7 +54,7 @@ def _kill_a_busy_worker(address: str, killed: list, stop: threading.Event) -> No
 
 
 def test_a_worker_lost_mid_run_completes_or_fails_cleanly(cluster, one_process, tmp_path, builtin_connected):
-    root = tmp_path / "SCENE.usda"     # as deep as one_process's: the same relative path to the library
+    root = tmp_path / "w" / "SCENE.usda"    # as deep as one_process's: the same relative path to the library
     killed: list[int] = []
     stop = threading.Event()
     killer = threading.Thread(target=_kill_a_busy_worker, args=(cluster.scheduler_address, killed, stop))
@@ -63,7 +64,7 @@ def test_a_worker_lost_mid_run_completes_or_fails_cleanly(cluster, one_process, 
     except UsdInteractError as err:
         message = str(err)
         assert "\n" not in message and "--scheduler" in message and "untouched" in message, message
-        assert not list(tmp_path.glob("SCENE*")), "a partial scene"
+        assert not root.parent.exists() or not list(root.parent.glob("SCENE*")), "a partial scene"
     else:
         assert layer_bytes(root) == one_process    # the lost tile ran again, elsewhere: the same scene
     finally:
