@@ -202,3 +202,15 @@ def test_hero_mode_composes_one_arena(tmp_path, builtin_connected):
                       **{**TILED, "seconds": 4.0})
     assert "tiles" not in res.scene.meta and "hero" in {c.name for c in res.scene.characters}
     assert (tmp_path / "SCENE_anim.usdc").exists() and not list(tmp_path.glob("SCENE_anim_t*"))
+
+
+def test_rewriting_a_scene_drops_the_other_layout_s_layers(tmp_path, builtin_connected):
+    root = tmp_path / "SCENE.usda"
+    api.compose(builtin_connected, root, workers=1, progress=False, **{**TILED, "seconds": 2.0})
+    assert {p.name for p in tmp_path.glob("SCENE_anim*")} == {"SCENE_anim_t00.usdc", "SCENE_anim_t01.usdc"}
+    api.compose(builtin_connected, root, characters=8, seconds=2.0, progress=False)
+    assert {p.name for p in tmp_path.glob("SCENE_anim*")} == {"SCENE_anim.usdc"}
+    assert not list(tmp_path.glob("SCENE_units_*t0*"))
+    api.compose(builtin_connected, root, workers=1, progress=False, **{**TILED, "seconds": 2.0})
+    assert not (tmp_path / "SCENE_anim.usdc").exists() and not (tmp_path / "SCENE_units.usdc").exists()
+    assert_valid_stage(root)
