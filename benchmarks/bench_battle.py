@@ -283,7 +283,8 @@ def format_report(r: dict) -> str:
         f"x{sp['compose']:.2f}, write x{sp['write']:.2f} (target >= {TARGET_SPEEDUP:g})",
         f"  projection: {p['characters']:,} characters on {p['workers']} Dask workers, {p['tiles']} tiles: compose "
         f"{p['compose_s']:.0f} s + write {p['write_s']:.0f} s + parent {p['serial_s']:.0f} s = {p['wall_s']:.0f} s; "
-        f"parent memory ~{p['peak_parent_gib_estimate']:.1f} GiB (its growth per character in this run)",
+        f"parent memory at most ~{p['peak_parent_gib_estimate']:.1f} GiB (this run's growth, fixed costs included, "
+        "scaled with the crowd)",
         "  targets met: " + ", ".join(f"{k} {'yes' if v[2] else 'NO'}" for k, v in r["targets"].items()),
     ]
     return "\n".join(lines)
