@@ -386,8 +386,14 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
     else:
         form = "reused (value clips)" if r.reuse else "baked"
         click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
+    per_tile = [k for k in r.layers if k.rpartition("_t")[2].isdigit()]   # a tiled scene's anim_t00...
     for kind, path in r.layers.items():
-        click.echo(f"  {kind:<15} {path}")
+        if kind not in per_tile:
+            click.echo(f"  {kind:<15} {path}")
+    if per_tile:
+        anims = [r.layers[k] for k in per_tile if k.startswith("anim_")]
+        click.echo(f"  {'tiles':<15} {len(anims)}, each in its own layers: {anims[0].name} .. {anims[-1].name}"
+                   + (" (+ clip assets)" if len(per_tile) > len(anims) else ""))
 
 
 @main.command("retarget")
