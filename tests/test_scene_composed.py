@@ -141,8 +141,10 @@ def event_problems(m: StageMotion) -> list[str]:
                 out.append(f"{name}: {c.name} not present over [{t0:g}, {t1:g}]")
             if t1 - t0 >= 2 and c.moving[int(t0) - f0 + 1:int(t1) - f0 + 1].max() < 0.005:
                 still.append(c.name)
-        # Both act during an event; one that the stage's end cuts may end before the partner's first unit.
-        if len(still) == 2 or (still and t1 < f1):
+        # Both act during an event; one that the stage's end cuts may end before the partner's first unit, or
+        # within its first second before either's (a pattern opening on idle, e.g. face_off).
+        cut_early = t1 == f1 and t1 - t0 < m.fps
+        if (len(still) == 2 and not cut_early) or (still and t1 < f1):
             out.append(f"{name}: {', '.join(still)} do(es) not move during [{t0:g}, {t1:g}]")
         gap = np.hypot(a.hips[sl, 0] - b.hips[sl, 0], a.hips[sl, 2] - b.hips[sl, 2])
         if gap.max() >= INTERACTION_RANGE:
