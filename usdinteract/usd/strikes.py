@@ -64,6 +64,25 @@ class _Unit:
     kind: str
     key: int            # key frame relative to the unit's start (-1: none)
     effector: str | None
+    role: str | None    # the effector's role on the unit's own skeleton: finds it on a retargeted character
+
+
+def _effector_role(stage: Usd.Stage, animation: str | None, effector: str | None) -> str | None:
+    """The role of a unit's effector (a joint name or role) on the Skeleton its animation belongs to."""
+    if not effector or not animation:
+        return None
+    anim = stage.GetPrimAtPath(animation)
+    skel = anim.GetParent() if anim else None
+    rn, rj = authored(skel, N.ROLE_NAMES), authored(skel, N.ROLE_JOINTS)
+    if rn is None or rj is None:
+        return None
+    roles = {str(r): int(j) for r, j in zip(rn, rj, strict=True)}
+    if effector in roles:
+        return effector
+    names = authored(skel, N.JOINT_NAMES)
+    names = [str(n) for n in names] if names is not None else []
+    j = names.index(effector) if effector in names else -1
+    return next((r for r, i in roles.items() if i == j), None)
 
 
 def _unit(stage: Usd.Stage, path: Sdf.Path, cache: dict) -> _Unit | None:
@@ -75,8 +94,9 @@ def _unit(stage: Usd.Stage, path: Sdf.Path, cache: dict) -> _Unit | None:
             u = read_authored_unit(prim)
             eff = authored(prim, N.EFFECTOR) or authored(prim, N.LAUNCH_EFFECTOR)
             key = u.key_frame - u.start if u.key_frame is not None and u.start is not None else -1
-            cache[path] = _Unit(object_name(prim), u.label or "", u.kind or "", int(key),
-                                str(eff) if eff else None)
+            eff = str(eff) if eff else None
+            cache[path] = _Unit(object_name(prim), u.label or "", u.kind or "", int(key), eff,
+                                _effector_role(stage, u.animation, eff))
     return cache[path]
 
 
@@ -162,10 +182,11 @@ def _measure(stage, bodies: _Bodies, where: str, patch: Usd.Prim, roots: dict[in
         a, d = bodies.get(roots[ca]), bodies.get(roots[cd])
         if a is None or d is None:
             continue
-        j = _joint(a[2], att.effector)
+        j = _joint(a[2], att.role) if att.role else -1
+        j = j if j >= 0 else _joint(a[2], att.effector)
         if j < 0:
             continue
-        region = "miss" if misses else strike_region(label, joint_role(d[2], rea.effector))
+        region = "miss" if misses else strike_region(label, rea.role or joint_role(d[2], rea.effector))
         dist = float(bone_distance(bodies.joints(roots[ca], t)[j], bodies.joints(roots[cd], t), d[3][region]))
         out.append(Strike(where, object_name(patch), str(roots[ca]), str(roots[cd]), att.name, rea.name, label,
                           region, t, dist))
