@@ -237,6 +237,17 @@ def _character_layer(root: Path, scene: Scene, skeletons: Sequence[Skeleton]) ->
     return layer
 
 
+_BOUNDS_CHUNK = 2048  # units timeline frames skinned at once: the skinning's temporaries stay a few MB
+
+
+def _timeline_bounds(tl) -> np.ndarray:
+    """(F, 2, 3) body box at every frame of a units timeline, in chunks of frames (frames are independent, so
+    the boxes are the same as in one go; the timeline grows with the crowd's junction blends)."""
+    rot, tr = tl.arrays()
+    return np.concatenate([body_bounds(tl.skeleton, rot[i:i + _BOUNDS_CHUNK], tr[i:i + _BOUNDS_CHUNK])
+                           for i in range(0, max(len(rot), 1), _BOUNDS_CHUNK)])
+
+
 def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool) -> list[np.ndarray]:
     """Per character (plan order), the (2, 3) box its body fills over the scene, in its SkelRoot's space.
 
@@ -245,7 +256,7 @@ def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool) -> list[np
     transform places them) or over those frames placed on the ground (baked:
     the placement is in the animation).
     """
-    boxes = [body_bounds(tl.skeleton, *tl.arrays()) for tl in plan.timelines]
+    boxes = [_timeline_bounds(tl) for tl in plan.timelines]
     out = []
     for cp in plan.characters:
         idx, which = cp.frame_map(scene.frames)
