@@ -197,9 +197,10 @@ def test_a_tiled_scene_plays_in_blender(tiled, tmp_path):
     assert_plays_in_blender(round_trip(root, tmp_path), skel_roots(root))
 
 
-def test_hero_mode_composes_one_arena(tmp_path, builtin_connected):
-    res = api.compose(builtin_connected, tmp_path / "SCENE.usda", hero=True, progress=False,
-                      **{**TILED, "seconds": 4.0})
+@pytest.mark.parametrize("kw", [{**TILED, "seconds": 2.0}, dict(characters=12, seconds=2.0)],
+                         ids=["tiled-arena", "small-arena"])
+def test_hero_mode_composes_one_arena(tmp_path, builtin_connected, kw):
+    res = api.compose(builtin_connected, tmp_path / "SCENE.usda", hero=True, progress=False, **kw)
     assert "tiles" not in res.scene.meta and "hero" in {c.name for c in res.scene.characters}
     assert (tmp_path / "SCENE_anim.usdc").exists() and not list(tmp_path.glob("SCENE_anim_t*"))
 

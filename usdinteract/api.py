@@ -473,7 +473,7 @@ def compose(
     from .compose.composer import default_arena
     from .compose.executors import check_workers, dask_client
     from .compose.scoring import DEFAULT_WEIGHTS
-    from .compose.tiles import check_tile, compose_tiles, interaction_width, plan_tiles
+    from .compose.tiles import DEFAULT_TILE, check_tile, compose_tiles, interaction_width, plan_tiles
     from .errors import require_memory
     from .patches.tracks import library_tracks
     from .usd.connectivity_io import read_current_connectivity
@@ -525,8 +525,9 @@ def compose(
             _finite_preferences(step.items())
     tracks = library_tracks(library)
     lane = interaction_width(found, tracks)
-    try:   # the hero's ring is one arena
-        grid = plan_tiles(characters, arena, seed, max(arena) + 1.0 if hero else tile, lane)
+    try:   # the hero's ring is one arena; the default tile grows to hold a library's widest interaction
+        grid = plan_tiles(characters, arena, seed, max(arena) + 1.0, 0.0) if hero else \
+            plan_tiles(characters, arena, seed, tile if tile is not None else max(DEFAULT_TILE, 2 * lane), lane)
     except ValueError as err:
         raise UsdInteractError(str(err)) from None
     refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
