@@ -164,6 +164,7 @@ def test_auto_library_build_on_a_character_creator_take(tmp_path: Path, original
 
 @pytest.mark.parametrize(("name", "expected"), [
     ("mixamorig:LeftForeArm", ("forearm", "l")), ("mixamorig1:RightUpLeg", ("upleg", "r")),
+    ("mixamorig_LeftShoulder", ("shoulder", "l")), ("mixamorig1_RightArm", ("arm", "r")),
     ("CC_Base_L_Thigh", ("thigh", "l")), ("thigh_r", ("thigh", "r")), ("DEF-upper_arm.L", ("upperarm", "l")),
     ("Bip01 R Calf", ("calf", "r")), ("Bip001 L Toe0", ("toe0", "l")), ("L_Ankle", ("ankle", "l")),
     ("KneeLeft", ("knee", "l")), ("lHand", ("hand", "l")), ("spine_03", ("spine03", None)),
@@ -173,6 +174,17 @@ def test_auto_library_build_on_a_character_creator_take(tmp_path: Path, original
 ])
 def test_name_parts(name: str, expected: tuple) -> None:
     assert name_parts(name) == expected
+
+
+def test_mixamo_names_as_usd_writes_them_take_the_same_roles() -> None:
+    """USD joint names cannot hold ':': 'mixamorig_LeftShoulder' is still the clavicle, 'mixamorig_LeftArm' the
+    upper arm, as with the namespace."""
+    parents = np.array([-1, 0, 1, 2, 3, 4] + [3, 6, 7, 8] + [3, 10, 11, 12] + [1, 14, 15, 16] + [1, 18, 19, 20])
+    names = CONVENTIONS["mixamo"]
+    usd_names = [n.replace(":", "_") for n in names]
+    with_namespace = roles_from_names(names, parents)
+    assert roles_from_names(usd_names, parents) == with_namespace
+    assert usd_names[with_namespace["l_shoulder"]] == "mixamorig_LeftArm"
 
 
 def test_twist_ik_and_share_bones_take_no_role() -> None:

@@ -51,9 +51,10 @@ _ARM = ("shoulder", "elbow", "hand")
 _LEG = ("hip", "knee", "foot", "toe")
 
 # --- names -------------------------------------------------------------------
-# namespaces and DAG paths ("mixamorig:", "rig|"), then studio prefixes, repeatedly
+# namespaces and DAG paths ("mixamorig:", "rig|"), then studio prefixes, repeatedly; USD joint names cannot hold
+# ':', so a Mixamo rig exported to USD says "mixamorig_LeftArm"
 _NAMESPACE = re.compile(r"^.*[:|]")
-_PREFIX = re.compile(r"^(cc_base_|rl_|bip\d*[ _]|def[-_.]|org[-_.]|mch[-_.]|joint_|jnt_|j_)")
+_PREFIX = re.compile(r"^(mixamorig\d*_|cc_base_|rl_|bip\d*[ _]|def[-_.]|org[-_.]|mch[-_.]|joint_|jnt_|j_)")
 _SUFFIX = re.compile(r"([_.](jnt|joint|jt|bind|bnd))$")
 _SEPARATORS = re.compile(r"[_.\- ]+")
 _CENTRE_TOKEN = re.compile(r"(^|[_. \-])[cm]($|[_. \-])")
