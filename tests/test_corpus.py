@@ -110,7 +110,7 @@ CASES: dict[str, Case] = {
     "preview_huge_size": Case(lambda w: ["preview", _lib(w), "-o", str(w / "out"), "--size", "30000x30000"],
                               ("--size", "GB")),
     "compose_huge_crowd": Case(lambda w: ["compose", _lib(w), "-o", str(w / "out" / "S.usda"),
-                                          "--characters", "100000"], ("--characters", "GB")),
+                                          "--characters", "10000000"], ("--characters", "GB")),
     # 6. one-line errors
     "fps_zero": Case(lambda w: ["library", "build", "--bvh", str(w / "take.bvh"), "--auto", "--fps", "0", "-o",
                                 str(w / "out" / "LIB.usda")], ("--fps",)),

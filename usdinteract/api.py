@@ -403,6 +403,9 @@ def require_library_valid(path: str | Path) -> None:
         raise UsdInteractError(f"the library fails its checks: {errors[0].GetMessage()}{more}", where=path, prim=prim)
 
 
+SCENE_BYTES_PER_CHARACTER_SECOND = 750.0  # memory of a composed Scene held whole by the composing process
+
+
 @dataclass
 class ComposeResult:
     """What :func:`compose` made: the scene (characters, events, composer stats) and the writer's report."""
@@ -536,7 +539,10 @@ def compose(
     # the playback plan and the baked layer hold a rotation and a translation per joint and frame (float64),
     # for as many tiles at once as there are workers
     busy = sorted((t.characters for t in grid.tiles), reverse=True)[:1 if grid.single else n_workers]
-    require_memory(float(sum(busy)) * seconds * library.fps * joints * 7 * 8 * 2,
+    # and this process holds the merged Scene of every tile: 374 B per character-second measured (tracemalloc,
+    # built-in library), doubled for the merge's copies and the writer's per-character metadata
+    require_memory(float(sum(busy)) * seconds * library.fps * joints * 7 * 8 * 2
+                   + float(characters) * seconds * SCENE_BYTES_PER_CHARACTER_SECOND,
                    f"--characters {characters} x --seconds {seconds:g} ({joints} joints)")
     scene = compose_tiles(library, found, table, grid, seconds=seconds, seed=seed, tracks=tracks,
                           workers=n_workers, scheduler=scheduler, progress=progress,
