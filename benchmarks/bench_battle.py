@@ -108,9 +108,9 @@ def timed_tile(task, shared):
 
 def compose_timed(lib, patches, table, n: int, seconds: float, tile: float | None, workers: int):
     """(scene, grid, wall s, {tile: compose CPU s}): ``n`` characters' tiles composed by ``workers`` processes."""
-    from usdinteract.compose.executors import run_tasks
     from usdinteract.compose.settings import default_arena
     from usdinteract.compose.tiles import TileTask, interaction_width, merge_tiles, plan_tiles
+    from usdinteract.executors import run_tasks
     from usdinteract.patches.tracks import library_tracks
 
     t0 = time.perf_counter()

@@ -474,10 +474,10 @@ def compose(
     """
     from .atomic import refuse_overwrite, stage_files
     from .compose.composer import default_arena
-    from .compose.executors import check_workers, dask_client
     from .compose.scoring import DEFAULT_WEIGHTS
     from .compose.tiles import DEFAULT_TILE, check_tile, compose_tiles, interaction_width, plan_tiles
     from .errors import require_memory
+    from .executors import check_workers, dask_client
     from .patches.tracks import library_tracks
     from .usd.connectivity_io import read_current_connectivity
     from .usd.library_io import read_library

@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsdInteractError
+from ..executors import run_tasks
 from ..ground import place_points
 from ..patches.patch import InteractionPatch
 from ..patches.tracks import UnitTrack
-from .executors import run_tasks
 from .scene import Scene, SceneCharacter, SceneEvent
 
 DEFAULT_TILE = 40.0

@@ -12,15 +12,10 @@ last chunk to finish is a short one.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import multiprocessing
 import os
-import signal
-import sys
-import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
@@ -28,6 +23,17 @@ from tqdm import tqdm
 
 from ..actions.library import MotionLibrary
 from ..errors import UsdInteractError, require_memory
+from ..executors import (
+    DASK_RETRIES,
+    DASK_TIMEOUT,
+    available_cpus,
+    dask_client,
+    die_with_parent,
+    one_line,
+    pool_dies_on_sigterm,
+    scatter_shared,
+    shut_down_on_error,
+)
 from .group_search import BEAM, GROUP_COUNTS, GROUP_PATHS
 from .patch import InteractionPatch
 from .patterns import Pattern
@@ -44,59 +50,11 @@ def _search(pattern: Pattern, tracks: dict[str, UnitTrack], fps: float, top_k: i
     return search_pattern(pattern, tracks, fps, top_k)
 
 
-def _die_with_parent(parent: int) -> None:
-    """Linux: this pool worker gets SIGKILL when the process that started it dies (even by SIGKILL)."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        PR_SET_PDEATHSIG = 1
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    if os.getppid() != parent:  # the parent died before the request took effect
-        os._exit(1)
-
-
 def _init_worker(tracks: dict[str, UnitTrack], parent: int | None = None) -> None:
     global _WORKER_TRACKS
     if parent is not None:
-        _die_with_parent(parent)
+        die_with_parent(parent)
     _WORKER_TRACKS = tracks
-
-
-@contextlib.contextmanager
-def _shut_down_on_error(executor: Executor) -> Iterator[None]:
-    """``with executor`` that, on an error, cancels what is left instead of waiting for it."""
-    try:
-        yield
-    except BaseException:
-        if isinstance(executor, ProcessPoolExecutor):
-            executor.shutdown(wait=False, cancel_futures=True)
-            for child in multiprocessing.active_children():
-                child.kill()
-        else:
-            executor.shutdown(wait=False)
-        raise
-    executor.shutdown(wait=True)
-
-
-@contextlib.contextmanager
-def _pool_dies_on_sigterm() -> Iterator[None]:
-    """SIGTERM ends the pool's workers before this process dies of it (main thread only; else nothing)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, _frame):
-        for child in multiprocessing.active_children():
-            child.kill()
-        signal.signal(signum, previous if callable(previous) else signal.SIG_DFL)
-        os.kill(os.getpid(), signum)
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def run_chunk(chunk: list[tuple[int, Pattern]], fps: float, top_k: int | None,
@@ -166,57 +124,6 @@ def plan_chunks(patterns: Sequence[Pattern], tracks: dict[str, UnitTrack],
     return [chunks[j] for j in ranked if chunks[j]]
 
 
-def _available_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0)) or 1
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-DASK_TIMEOUT = 5.0
-"""Seconds to reach a Dask scheduler, to wait for its first worker, or without any worker while running."""
-DASK_RETRIES = 3
-"""Times a chunk lost with its worker (a nanny restarts it) is submitted again."""
-
-
-def _one_line(err: BaseException) -> str:
-    return " ".join(str(err).split()) or type(err).__name__
-
-
-def _dask_client(address: str):
-    """A client of the scheduler at ``address`` with at least one worker, else a one-line error within seconds."""
-    from distributed import Client
-
-    if not isinstance(address, str) or "://" not in address and ":" not in address:
-        raise UsdInteractError(f"--scheduler {address!r}: expected a Dask scheduler address like tcp://host:8786")
-    try:
-        client = Client(address, set_as_default=False, timeout=DASK_TIMEOUT)
-    except Exception as err:  # noqa: BLE001 - OSError, TimeoutError, ValueError from comms: all one line
-        raise UsdInteractError(f"--scheduler {address}: cannot reach a Dask scheduler ({type(err).__name__}: "
-                               f"{_one_line(err)})") from None
-    try:
-        client.wait_for_workers(1, timeout=DASK_TIMEOUT)
-    except Exception:  # noqa: BLE001 - distributed raises TimeoutError (its own or asyncio's)
-        client.close()
-        raise UsdInteractError(f"--scheduler {address}: the scheduler has no workers "
-                               f"(none joined within {DASK_TIMEOUT:g} s)") from None
-    return client
-
-
-def _scatter(client, tracks: dict[str, UnitTrack]):
-    """The tracks on every worker (one future), retried while a restarting worker comes back."""
-    for attempt in range(DASK_RETRIES + 1):
-        try:
-            client.wait_for_workers(1, timeout=DASK_TIMEOUT)
-            # a list, so the whole dict travels as one object: one future, replicated on every worker
-            return client.scatter([tracks], broadcast=True)[0]
-        except Exception:  # noqa: BLE001 - CommClosedError / OSError / TimeoutError while a worker restarts
-            if attempt == DASK_RETRIES:
-                raise
-            time.sleep(0.5)
-    raise AssertionError("unreachable")
-
-
 def generate_patches(
     library: MotionLibrary,
     patterns: Sequence[Pattern],
@@ -237,7 +144,7 @@ def generate_patches(
     fps = library.fps
     patterns = list(patterns)
     results: dict[int, list[InteractionPatch]] = {}
-    n_workers = max(1, workers or _available_cpus())
+    n_workers = max(1, workers or available_cpus())
     check_search_memory(patterns, tracks, 1 if scheduler else min(n_workers, max(1, len(patterns))))
     if scheduler is None and (n_workers <= 1 or len(patterns) <= 1):
         with tqdm(total=len(patterns), desc="patterns", unit="pattern", disable=not progress) as bar:
@@ -250,9 +157,9 @@ def generate_patches(
     try:
         executor: Executor
         if scheduler is not None:
-            client = _dask_client(scheduler)
+            client = dask_client(scheduler)
             n_workers = max(1, sum(client.nthreads().values()))
-            shared = _scatter(client, tracks)
+            shared = scatter_shared(client, tracks)
             executor = client.get_executor()
         else:
             n_workers = min(n_workers, len(patterns))
@@ -260,7 +167,7 @@ def generate_patches(
                                            initargs=(tracks, os.getpid()))
             shared = None
         chunks = plan_chunks(patterns, tracks, n_workers)
-        with _shut_down_on_error(executor), _pool_dies_on_sigterm():
+        with shut_down_on_error(executor), pool_dies_on_sigterm():
             pending = {executor.submit(run_chunk, chunk, fps, top_k, shared): (chunk, 0) for chunk in chunks}
             # the bar (and its monitor thread) only after the pool has forked its workers
             with tqdm(total=len(patterns), desc="patterns", unit="pattern", disable=not progress) as bar:
@@ -280,8 +187,8 @@ def generate_patches(
                                     raise
                                 raise UsdInteractError(f"--scheduler {scheduler}: a chunk failed "
                                                        f"{tries + 1} times ({type(err).__name__}: "
-                                                       f"{_one_line(err)})") from None
-                            shared = _scatter(client, tracks)
+                                                       f"{one_line(err)})") from None
+                            shared = scatter_shared(client, tracks)
                             pending[executor.submit(run_chunk, chunk, fps, top_k, shared)] = (chunk, tries + 1)
                             continue
                         results.update(got)
@@ -298,7 +205,7 @@ def generate_patches(
         if client is None:
             raise
         raise UsdInteractError(f"--scheduler {scheduler}: the Dask run failed ({type(err).__name__}: "
-                               f"{_one_line(err)}); the library is untouched") from None
+                               f"{one_line(err)}); the library is untouched") from None
     finally:
         if client is not None:
             client.close()

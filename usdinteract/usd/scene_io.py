@@ -75,10 +75,10 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
 from ..compose.body import union_bounds
-from ..compose.executors import run_tasks
 from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character, plan_playback, skeleton_key
 from ..compose.scene import Scene, SceneCharacter, SceneEvent
 from ..errors import UsdInteractError
+from ..executors import run_tasks
 from ..motion.skeleton import Skeleton
 from . import names as N
 from . import schema as S

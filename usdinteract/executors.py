@@ -1,13 +1,15 @@
 """Run independent tasks in this process, a local process pool or on a Dask cluster, results in task order.
 
 One entry point, :func:`run_tasks` (``fn(task, shared)`` per task): the
-tiles of a composition and their layers use it. ``shared`` (the library,
+tiles of a composition and their layers use it; the patch search
+(``patches.generate``) runs its own loop over the same client and pool
+hardening. ``shared`` (the library,
 patches, table...) travels once per worker — a pool worker's initializer
 installs it, Dask scatters it to every worker — not once per task. What a
 task returns depends only on the task and ``shared``, so whichever executor
 runs it the results are the same. The Dask client and the pool's hardening
 (workers die with their parent, SIGTERM ends them, a lost Dask worker's
-task is submitted again) follow ``patches.generate``'s.
+task is submitted again) live here once for both.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from ..errors import UsdInteractError
+from .errors import UsdInteractError
 
 DASK_TIMEOUT = 5.0
 """Seconds to reach a Dask scheduler, to wait for its first worker, or without any worker while running."""
@@ -53,7 +55,8 @@ def check_workers(workers: int | None) -> int:
     return workers
 
 
-def _one_line(err: BaseException) -> str:
+def one_line(err: BaseException) -> str:
+    """An exception's message on one line (its type name when it has none)."""
     return " ".join(str(err).split()) or type(err).__name__
 
 
@@ -67,7 +70,7 @@ def dask_client(address: str):
         client = Client(address, set_as_default=False, timeout=DASK_TIMEOUT)
     except Exception as err:  # noqa: BLE001 - OSError, TimeoutError, ValueError from comms: all one line
         raise UsdInteractError(f"--scheduler {address}: cannot reach a Dask scheduler ({type(err).__name__}: "
-                               f"{_one_line(err)})") from None
+                               f"{one_line(err)})") from None
     try:
         client.wait_for_workers(1, timeout=DASK_TIMEOUT)
     except Exception:  # noqa: BLE001 - distributed raises TimeoutError (its own or asyncio's)
@@ -77,7 +80,7 @@ def dask_client(address: str):
     return client
 
 
-def _scatter(client, shared: Any):
+def scatter_shared(client, shared: Any):
     """``shared`` on every worker (one future), retried while a restarting worker comes back."""
     for attempt in range(DASK_RETRIES + 1):
         try:
@@ -90,7 +93,7 @@ def _scatter(client, shared: Any):
     raise AssertionError("unreachable")
 
 
-def _die_with_parent(parent: int | None) -> None:
+def die_with_parent(parent: int | None) -> None:
     """Linux: this pool worker gets SIGKILL when the process that started it dies (even by SIGKILL).
 
     ``parent`` (forked workers: the pool's process) is checked too; a
@@ -107,7 +110,7 @@ def _die_with_parent(parent: int | None) -> None:
 
 def _install(shared: Any, parent: int | None) -> None:
     global _SHARED
-    _die_with_parent(parent)
+    die_with_parent(parent)
     _SHARED = shared
 
 
@@ -116,7 +119,7 @@ def _run_installed(fn: Callable[[Any, Any], Any], task: Any) -> Any:
 
 
 @contextlib.contextmanager
-def _shut_down_on_error(executor: Executor) -> Iterator[None]:
+def shut_down_on_error(executor: Executor) -> Iterator[None]:
     """``with executor`` that, on an error, cancels what is left instead of waiting for it."""
     try:
         yield
@@ -132,7 +135,7 @@ def _shut_down_on_error(executor: Executor) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _pool_dies_on_sigterm() -> Iterator[None]:
+def pool_dies_on_sigterm() -> Iterator[None]:
     """SIGTERM ends the pool's workers before this process dies of it (main thread only; else nothing)."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -178,7 +181,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any =
         executor: Executor
         if scheduler is not None:
             client = dask_client(scheduler)
-            remote = _scatter(client, shared)
+            remote = scatter_shared(client, shared)
             executor = client.get_executor()
 
             def submit(i: int):
@@ -191,7 +194,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any =
 
             def submit(i: int):
                 return executor.submit(_run_installed, fn, tasks[i])
-        with _shut_down_on_error(executor), _pool_dies_on_sigterm():
+        with shut_down_on_error(executor), pool_dies_on_sigterm():
             pending = {submit(i): (i, 0) for i in range(len(tasks))}
             with tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress) as bar:
                 idle_since = time.monotonic()
@@ -211,9 +214,9 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any =
                                 raise
                             if tries >= DASK_RETRIES:
                                 raise UsdInteractError(f"--scheduler {scheduler}: {desc} {i} failed {tries + 1} "
-                                                       f"times ({type(err).__name__}: {_one_line(err)}); {what} "
+                                                       f"times ({type(err).__name__}: {one_line(err)}); {what} "
                                                        "is untouched") from None
-                            remote = _scatter(client, shared)
+                            remote = scatter_shared(client, shared)
                             pending[submit(i)] = (i, tries + 1)
                             continue
                         bar.update()
@@ -229,11 +232,12 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any =
         if client is None:
             raise
         raise UsdInteractError(f"--scheduler {scheduler}: the Dask run failed ({type(err).__name__}: "
-                               f"{_one_line(err)}); {what} is untouched") from None
+                               f"{one_line(err)}); {what} is untouched") from None
     finally:
         if client is not None:
             client.close()
     return [results[i] for i in range(len(tasks))]
 
 
-__all__ = ["DASK_RETRIES", "DASK_TIMEOUT", "available_cpus", "check_workers", "dask_client", "run_tasks"]
+__all__ = ["DASK_RETRIES", "DASK_TIMEOUT", "available_cpus", "check_workers", "dask_client", "die_with_parent",
+           "one_line", "pool_dies_on_sigterm", "run_tasks", "scatter_shared", "shut_down_on_error"]
