@@ -53,6 +53,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from worktree import git_worktree  # noqa: E402 - beside this file
+
 CHARACTERS = 20
 SECONDS = 30.0
 ARENA = (8.0, 8.0)
@@ -332,14 +334,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{CHARACTERS} characters x {seconds:g} s in {ARENA[0]:g} x {ARENA[1]:g} m, seeds {list(seeds)}", flush=True)
     results: dict = {}
     if before is not None:
-        with tempfile.TemporaryDirectory(prefix="bench_bandai_tree_") as d:
-            tree = Path(d) / "tree"
-            subprocess.run(["git", "worktree", "add", "--detach", str(tree), before], cwd=ROOT, check=True,
-                           capture_output=True)
-            try:
-                rows = _run_tree(tree, seeds, seconds)
-            finally:
-                subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+        with git_worktree(before, "bench_bandai_tree_") as tree:
+            rows = _run_tree(tree, seeds, seconds)
         print(f"before ({before}): {json.dumps(summary(rows))}", flush=True)
         results["before"] = {"rev": before, "seeds": rows, "mean": summary(rows)}
     print("after:", flush=True)

@@ -33,6 +33,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from worktree import git_worktree  # noqa: E402 - beside this file
+
 CHARACTERS = 60
 SECONDS = 60.0
 SEEDS = range(5)
@@ -151,14 +154,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{CHARACTERS} characters x {seconds:g} s, seeds {list(seeds)}", flush=True)
     results: dict = {}
     if before is not None:
-        with tempfile.TemporaryDirectory(prefix="bench_crowd_tree_") as d:
-            tree = Path(d) / "tree"
-            subprocess.run(["git", "worktree", "add", "--detach", str(tree), before], cwd=ROOT, check=True,
-                           capture_output=True)
-            try:
-                rows = _run_tree(tree, seeds, seconds)
-            finally:
-                subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+        with git_worktree(before, "bench_crowd_tree_") as tree:
+            rows = _run_tree(tree, seeds, seconds)
         _print(f"before ({before})", rows)
         results["before"] = {"rev": before, "seeds": rows, "mean": summary(rows)}
     with tempfile.TemporaryDirectory(prefix="bench_crowd_") as d:
