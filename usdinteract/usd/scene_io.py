@@ -553,6 +553,7 @@ class _TileTask:
     blend_frames: int
     blend_tolerance: float
     out: dict[str, Path]
+    plant_feet: bool = True
 
 
 @dataclass
@@ -573,7 +574,8 @@ class _TileWritten:
 def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
     """Plan a tile's playback and save its animation layers (and its clip asset) where ``task.out`` says."""
     t0 = time.process_time()
-    plan = plan_playback(task.scene, library, task.blend_frames, task.blend_tolerance, keys=task.keys)
+    plan = plan_playback(task.scene, library, task.blend_frames, task.blend_tolerance, keys=task.keys,
+                         plant_feet=task.plant_feet)
     planned = time.process_time() - t0
     anim = _tiled("anim", task.tile)
     if task.reuse:
@@ -609,7 +611,7 @@ def _stale_tile_layers(root: Path, keep: Iterable[Path]) -> list[Path]:
 def _write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tuple[str, list[str]]],
                  reuse: bool, lib_file: Path | None, blend_frames: int, blend_tolerance: float, instanceable: bool,
                  workers: int | None, scheduler: str | None, progress: bool,
-                 t_start: float) -> SceneWriteReport:
+                 t_start: float, plant_feet: bool = True) -> SceneWriteReport:
     names = [c.name for c in scene.characters]
     key_of = dict(zip(names, unique_names(names), strict=True))
     by_name = {c.name: c for c in scene.characters}
@@ -620,7 +622,8 @@ def _write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[t
     with atomic_dir_outputs(list(targets.values())) as tmp:
         tasks = [_TileTask(root, t, Scene(scene.fps, scene.frames, [by_name[n] for n in who], [], scene.arena,
                                           scene.seed, scene.library), [key_of[n] for n in who], reuse, blend_frames,
-                           blend_tolerance, {k: tmp[targets[_tiled(k, t)]] for k in kinds}) for t, who in tiles]
+                           blend_tolerance, {k: tmp[targets[_tiled(k, t)]] for k in kinds}, plant_feet)
+                 for t, who in tiles]
         # pxr's thread pool does not survive a fork: the write's workers start from a clean process
         done = run_tasks(_write_tile, tasks, library, workers=workers, scheduler=scheduler, progress=progress,
                          desc="write tiles", unit="tile", what="the scene", start_method="forkserver")
@@ -676,6 +679,7 @@ def write_scene(
     workers: int | None = 1,
     scheduler: str | None = None,
     progress: bool = False,
+    plant_feet: bool = True,
 ) -> SceneWriteReport:
     """Write ``scene`` as a layered USD stage rooted at ``path`` (``SCENE.usda``), atomically.
 
@@ -695,6 +699,9 @@ def write_scene(
     tiles it shows. ``workers`` processes (None: the machine's cores) or the
     Dask ``scheduler`` (whose workers see the output folder) plan and write
     the tiles' layers; the bytes are the same whichever does.
+    ``plant_feet`` (default) keeps feet planted in the source fixed through
+    junction blends and placement changes (:func:`plan_playback`); False
+    plays the units' legs as they are: smaller clip files, more foot skating.
     ``measure_other_form`` is not done for a tiled scene. One-tile scenes keep
     the whole-scene layout.
     """
@@ -719,9 +726,9 @@ def write_scene(
     tiles = _scene_tiles(scene)
     if tiles is not None:
         return _write_tiled(root, scene, library, tiles, reuse, lib_file, blend_frames, blend_tolerance,
-                            instanceable, workers, scheduler, progress, t_start)
+                            instanceable, workers, scheduler, progress, t_start, plant_feet)
     plan = plan_playback(scene, library, blend_frames, blend_tolerance,
-                         keys=unique_names([c.name for c in scene.characters]))
+                         keys=unique_names([c.name for c in scene.characters]), plant_feet=plant_feet)
     layers = _build(root, scene, plan, reuse, lib_file, instanceable)
     targets = {kind: _target(root, kind) for kind in layers}
     with atomic_dir_outputs(list(targets.values())) as tmp:
