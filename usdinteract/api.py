@@ -441,6 +441,7 @@ def compose(
     character: Sequence[str] | None = None,
     roles: str | Path | None = None,
     height_range: str | Sequence[float] | None = None,
+    plant_feet: bool = True,
 ):
     """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
 
@@ -471,6 +472,10 @@ def compose(
     ``character`` (``ASSET.usd[:/Prim][=WEIGHT]`` specs, ``roles``,
     ``height_range``): the characters are retargeted onto those assets, as
     :func:`retarget` does, and the scene written with them.
+
+    ``plant_feet`` (default) keeps the feet planted in the source fixed through
+    junction blends and placement changes; False writes smaller clip files
+    whose feet skate more (``write_scene(plant_feet=)``).
     """
     from .atomic import refuse_overwrite, stage_files
     from .compose.composer import default_arena
@@ -550,7 +555,7 @@ def compose(
                           hero=hero, arrivals=arrivals, departures=departures, switching=switching,
                           eliminate=eliminate, remove_after=remove_after, density=density)
     report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable,
-                         workers=n_workers, scheduler=scheduler)
+                         workers=n_workers, scheduler=scheduler, plant_feet=plant_feet)
     if not assets:
         return ComposeResult(scene, report)
     from .usd.retarget_io import retarget_layers, scene_sources
