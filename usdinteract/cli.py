@@ -360,10 +360,13 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
               help="Role map (TOML) naming the --character assets' joints.")
 @click.option("--height-range", default=None, metavar="LOW,HIGH",
               help="With --character: a uniform height factor per character, e.g. 0.92,1.08.")
+@click.option("--plant-feet/--no-plant-feet", default=True, show_default=True,
+              help="Keep feet planted in the source fixed through junction blends and placement changes "
+                   "(--no-plant-feet: smaller clip files, more foot skating).")
 @_user_errors
 def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, prefer, hero, arena, weights,
                 baked, arrivals, departures, switching, eliminate, remove_after, density, instanceable, tile, workers,
-                scheduler, character, roles, height_range) -> None:
+                scheduler, character, roles, height_range, plant_feet) -> None:
     """Compose a crowd of interacting characters and write it as a layered USD scene."""
     if workers is not None and scheduler is not None:
         raise click.UsageError("--workers and --scheduler are exclusive")
@@ -371,7 +374,8 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
                       hero=hero, arena=_arena_option(arena), weights=_weights_option(weights), reuse=not baked,
                       instanceable=instanceable, arrivals=arrivals, departures=departures, switching=switching,
                       eliminate=eliminate, remove_after=remove_after, density=density, tile=tile, workers=workers,
-                      scheduler=scheduler, character=list(character) or None, roles=roles, height_range=height_range)
+                      scheduler=scheduler, character=list(character) or None, roles=roles, height_range=height_range,
+                      plant_feet=plant_feet)
     r, sc = res.report, res.scene
     joins: dict[str, int] = {}
     for e in sc.events:
