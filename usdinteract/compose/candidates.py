@@ -71,6 +71,7 @@ class Instance:
     end: int
     placement: np.ndarray
     extended: bool = False           # a spatial join already continues one of its characters
+    offsets: np.ndarray | None = None  # (n, 2) per role, the world shift its body size moved it by (None: none)
 
 
 @dataclass
@@ -162,6 +163,10 @@ class CandidateSearch:
         self.strategy = strategy
         self.meet = settings.switching > 0.0      # a character may walk over to a new partner (or meet it halfway)
         self.walk_pose = prepared.walk_pose(locomotion.moves)   # the pose walks are estimated in
+        # start poses as integer codes: comparing object arrays of names costs a Python call per element
+        self._codes = {p: i for i, p in enumerate(sorted({str(p) for p in prepared.start_poses.ravel()}))}
+        self.start_codes = np.vectorize(lambda p: self._codes[str(p)], otypes=[np.int64])(prepared.start_poses) \
+            if prepared.start_poses.size else np.zeros(prepared.start_poses.shape, np.int64)
 
     # --- who can come ------------------------------------------------------------------
     def patience(self, c: int, t: int) -> float:
@@ -206,6 +211,11 @@ class CandidateSearch:
     def ready_poses(self, movers: np.ndarray) -> np.ndarray:
         """The pose each of ``movers`` walks in (object array)."""
         return np.array([self.timelines.ready_pose[x] for x in movers], object)
+
+    def pose_codes(self, movers: np.ndarray) -> np.ndarray:
+        """The pose each of ``movers`` walks in, as :attr:`start_codes`' integer codes (-1: a pose no patch starts in)."""
+        code, ready = self._codes, self.timelines.ready_pose
+        return np.fromiter((code.get(ready[x], -1) for x in movers.tolist()), np.int64, len(movers))
 
     # --- generation ---------------------------------------------------------------------
     def for_character(self, c: int, t: int) -> list[CandidateBlock]:
@@ -616,20 +626,20 @@ class CandidateSearch:
             return weight * out
         free = np.maximum(tl.busy_until[pool], t)
         where = tl.root[pool, np.minimum(free, tl.length - 1)]
-        r = r[k]
-        valid = r >= 0
-        slots = compose_pose(block.placement[k][:, None, :], rows.newcomer_slot[r])                  # (K, R, 3)
-        lead = block.start[k][:, None, None] + rows.start[r][:, :, None] - free[None, None, :]     # (K, R, M)
-        fits = self.prepared.start_poses[rows.target[r], rows.newcomer_role[r] - 1][..., None] == \
-            self.ready_poses(pool)[None, None]
-        own = (pool[None, :] == block.role1[k][:, None]) | (pool[None, :] == block.role2[k][:, None])   # (K, M)
-        dist = np.hypot(slots[:, :, None, 0] - where[None, None, :, 0], slots[:, :, None, 1] - where[None, None, :, 1])
+        # the (candidate, row) pairs that exist (most patches have few spatial rows: the table pads to R)
+        vk, vr = np.nonzero(r[k] >= 0)
+        rid = r[k[vk], vr]                                                                         # (V,)
+        slots = compose_pose(block.placement[k[vk]], rows.newcomer_slot[rid])                         # (V, 3)
+        lead = (block.start[k[vk]] + rows.start[rid])[:, None] - free[None, :]                     # (V, M)
+        fits = self.start_codes[rows.target[rid], rows.newcomer_role[rid] - 1][:, None] == self.pose_codes(pool)[None]
+        own = (pool[None, :] == block.role1[k[vk]][:, None]) | (pool[None, :] == block.role2[k[vk]][:, None])
+        dist = np.hypot(slots[:, None, 0] - where[None, :, 0], slots[:, None, 1] - where[None, :, 1])
         # the walking speed alone rules most out: the estimate only for the rest
-        kk, rr, mm = np.nonzero((lead > 0) & ((lead * self.locomotion.fastest >= dist * fps) | (dist <= 0.15)) & fits
-                                & valid[..., None] & ~own[:, None, :])
-        if kk.size:
-            need = self.locomotion.walk_lower_bound(where[mm], slots[kk, rr], self.walk_pose) * fps
-            out[k[kk[lead[kk, rr, mm] >= need]]] = True
+        vv, mm = np.nonzero((lead > 0) & ((lead * self.locomotion.fastest >= dist * fps) | (dist <= 0.15)) & fits
+                            & ~own)
+        if vv.size:
+            need = self.locomotion.walk_lower_bound(where[mm], slots[vv], self.walk_pose) * fps
+            out[k[vk[vv[lead[vv, mm] >= need]]]] = True
         return weight * out
 
     def density(self, block: CandidateBlock) -> np.ndarray:
