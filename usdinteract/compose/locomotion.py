@@ -12,6 +12,7 @@ unit chains placed on the ground.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -64,6 +65,21 @@ class Moves:
 
     def __len__(self) -> int:
         return len(self.names)
+
+    @cached_property
+    def step(self) -> float:
+        """m the longest unit goes."""
+        return float(np.max(np.hypot(self.dx, self.dz)))
+
+    @cached_property
+    def fastest(self) -> float:
+        """m per frame no unit beats (end to end: what a chain's progress adds up from)."""
+        return float(max(np.max(np.hypot(self.dx, self.dz) / self.frames), 1e-6))
+
+    @cached_property
+    def fastest_turn(self) -> float:
+        """rad per frame no unit beats."""
+        return float(max(np.max(np.abs(self.dh) / self.frames), 1e-6))
 
 
 TRIM_YAW = np.radians(10.0)   # per-junction heading trim: turns come in fixed steps, targets do not
@@ -118,9 +134,17 @@ def _to_go(x, z, h, tx, tz, th, moves: Moves) -> np.ndarray:
     return np.where(d < 0.6, np.minimum(walk, near), walk)
 
 
+def _least_frames(dist, turn, moves: Moves, tol_pos: float, tol_heading: float):
+    """Frames no chain of ``moves`` can beat from ``dist`` m and ``turn`` rad (absolute) off its target, its
+    tolerances allowed for (+ a frame's margin: a bound the caller may compare with frame counts)."""
+    return np.maximum(np.maximum(dist - tol_pos, 0.0) / moves.fastest,
+                      np.maximum(turn - tol_heading, 0.0) / moves.fastest_turn) - 1.0
+
+
 def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: float = POSITION_TOLERANCE,
               tol_heading: float = HEADING_TOLERANCE, beam: int = 24, max_units: int = 24,
-              obstacles: np.ndarray | None = None, clearance: float = CLEARANCE) -> list[int] | None:
+              obstacles: np.ndarray | None = None, clearance: float = CLEARANCE,
+              max_frames: float = np.inf) -> list[int] | None:
     """Unit indices of ``moves`` taking ground pose ``start`` (x, z, h) to within tolerance of ``target``.
 
     A beam search over unit sequences (vectorized over beam x units), ranked
@@ -129,7 +153,10 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     frames win among states that arrive. ``obstacles`` (K, 2) are ground
     points the walk keeps ``clearance`` from (sampled along each unit); paths
     that do not are kept only when nothing else is left. None when no
-    sequence arrives in ``max_units`` or the target is out of reach.
+    sequence arrives in ``max_units`` or the target is out of reach, and
+    as soon as every state the beam holds needs more than ``max_frames`` to
+    arrive (a lower bound: the fastest unit's speed and turning rate), so a
+    walk too long for its caller costs a unit or two, not a whole search.
     """
     sx, sz, sh = (float(v) for v in start)
     tx, tz, th = (float(v) for v in target)
@@ -138,8 +165,11 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         return []
     if len(moves) == 0:
         return None
-    step = float(np.max(np.hypot(moves.dx, moves.dz)))
+    step = moves.step
     if dist0 > step * max_units:
+        return None
+    budget = np.isfinite(max_frames)
+    if budget and _least_frames(dist0, abs(float(wrap_angle(th - sh))), moves, tol_pos, tol_heading) > max_frames:
         return None
     obs = None
     if obstacles is not None and moves.samples is not None and len(obstacles):
@@ -168,6 +198,10 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         dist = np.hypot(tx - nx, tz - nz)
         blocked = np.repeat(pen, u)
         arrive = dist <= tol_pos
+        if budget:
+            least = nf + _least_frames(dist, np.abs(wrap_angle_fast(th - nh)), moves, tol_pos, tol_heading)
+            if least.min() > max_frames:
+                return None        # (the beam's paths only grow longer)
         if arrive.any():
             arrive &= np.abs(wrap_angle_fast(th - nh)) <= tol_heading
         done = np.nonzero(arrive)[0]

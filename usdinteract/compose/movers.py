@@ -32,6 +32,15 @@ EXIT_STRETCH = 8.0    # m walked at most in one go on the way out
 INWARD = (0.0, np.pi, np.pi / 2, -np.pi / 2)
 
 
+class _TooLong(NamedTuple):
+    """A cached walk the planner found none of within ``budget`` frames."""
+
+    budget: float
+
+
+_UNPLANNED = object()
+
+
 class WalkPlan(NamedTuple):
     """Units a mover plays (getting up first, then walking), their junction yaws, and the frames they take."""
 
@@ -50,17 +59,18 @@ class Movers:
         self.prepared = prepared
         self.stats = stats
         self.fps = locomotion.fps
-        self._paths: dict[tuple, list[int] | None] = {}
+        self._paths: dict[tuple, list[int] | _TooLong | None] = {}
 
     def plan(self, mover: int, start: np.ndarray, target: np.ndarray, sets_off: int,
-             arrives: int) -> WalkPlan | None:
+             arrives: int, max_frames: float = np.inf) -> WalkPlan | None:
         """The seed's locomotion planner for ``mover`` brought from ``start`` to ``target``.
 
         To the nearest standard pose it can walk in (getting up first when it
         is down), then unit by unit to the target, keeping clear of where the
         characters near its way are between ``sets_off`` and ``arrives``
         (frames, about). No units when it is already there; None when no walk
-        gets there.
+        gets there (or none in ``max_frames``, getting up included: the planner
+        gives up once every path it still follows must take longer).
         """
         tl, loco = self.timelines, self.locomotion
         getting_up = [] if tl.walkable[mover] else (loco.recovery_units(tl.pose[mover]) or [])
@@ -79,24 +89,32 @@ class Movers:
         # the same walk among the same obstacles is asked for again and again (candidates sharing a slot, retries)
         key = (tl.ready_pose[mover], np.asarray(start, float).tobytes(), np.asarray(target, float).tobytes(),
                None if obstacles is None else obstacles.tobytes())
-        if key in self._paths:
-            steps = self._paths[key]
-        else:
+        up = sum(loco.tracks[u].frames - 1 for u in getting_up)
+        budget = max_frames - up
+        steps = self._paths.get(key, _UNPLANNED)
+        if isinstance(steps, _TooLong):
+            # given up on within a budget: the same again for no more, planned anew for more
+            steps = None if budget <= steps.budget else _UNPLANNED
+        if steps is _UNPLANNED:
             if len(self._paths) >= PATH_CACHE:
                 self._paths.clear()
-            steps = self._paths[key] = plan_path(start, target, moves, obstacles=obstacles)
+            steps = plan_path(start, target, moves, obstacles=obstacles, max_frames=budget)
+            # None within a budget may be the budget's doing: it holds for that budget or less
+            self._paths[key] = _TooLong(budget) if steps is None and np.isfinite(budget) else steps
         if steps is None:
             return None
         units = getting_up + [moves.names[i] for i in steps]
-        frames = sum(loco.tracks[u].frames - 1 for u in units)
+        frames = up + sum(loco.tracks[moves.names[i]].frames - 1 for i in steps)
         return WalkPlan(units, [0.0] * len(getting_up) + [float(moves.yaw[i]) for i in steps], frames)
 
-    def plan_arrival(self, mover: int, free: int, target: np.ndarray, earliest: int) -> WalkPlan | None:
-        """Plan ``mover``'s walk from where it is free (frame ``free``) to ``target``, for a patch from ``earliest``."""
+    def plan_arrival(self, mover: int, free: int, target: np.ndarray, earliest: int,
+                     latest: float = np.inf) -> WalkPlan | None:
+        """Plan ``mover``'s walk from where it is free (frame ``free``) to ``target``, for a patch from ``earliest``
+        (None as well when it cannot arrive by frame ``latest``, or at all)."""
         start = self.timelines.pose_at(mover, free)
         walk_frames = int(self.locomotion.travel_time(start, target) * self.fps)
         eta = free + walk_frames + int(self.timelines.ready_frames[mover])
-        return self.plan(mover, start, target, free, max(earliest, eta))
+        return self.plan(mover, start, target, free, max(earliest, eta), latest - free)
 
     def get_up(self, c: int, t: int) -> SoloMotion | None:
         """``c``, in a pose it cannot walk from (knocked down), gets back up from frame ``t`` unless someone is in the way."""
