@@ -549,11 +549,15 @@ def compose(
     require_memory(float(sum(busy)) * seconds * library.fps * joints * 7 * 8 * 2
                    + float(characters) * seconds * SCENE_BYTES_PER_CHARACTER_SECOND,
                    f"--characters {characters} x --seconds {seconds:g} ({joints} joints)")
+    # each character's asset and height are known before composing: the composer sizes its collisions and
+    # patch distances to them (a tiled scene: the largest body for every tile, until tiles take a slice)
+    cast = _cast(library, assets, characters, seed, hr, grid.single) if assets else None
     scene = compose_tiles(library, found, table, grid, seconds=seconds, seed=seed, tracks=tracks,
                           workers=n_workers, scheduler=scheduler, progress=progress,
                           weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
                           hero=hero, arrivals=arrivals, departures=departures, switching=switching,
-                          eliminate=eliminate, remove_after=remove_after, density=density)
+                          eliminate=eliminate, remove_after=remove_after, density=density,
+                          **({"body_scale": cast[2]} if cast is not None else {}))
     report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable,
                          workers=n_workers, scheduler=scheduler, plant_feet=plant_feet)
     if not assets:
@@ -563,7 +567,8 @@ def compose(
 
     keep = {*retarget_layers(output).values(), scene_layer_path(output, "events")}
     stale = tuple(p for p in layer_files(output) if p not in keep)
-    done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale)
+    done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale,
+                             cast=cast)
     return ComposeResult(scene, report, done)
 
 
@@ -765,15 +770,34 @@ def _read_assets(character: Sequence[str] | str, roles: str | Path | None):
     return read_characters(specs, roles)
 
 
+def _cast(library, assets, characters: int, seed: int, height_range, per_character: bool):
+    """(assignment, heights, BodyScales) of the composer's ``characters`` (by composer index) for ``assets``;
+    the scales per character, or (not ``per_character``) the largest of each for everyone."""
+    from .compose.spatial import BodyScales
+    from .retarget import character_heights, character_sizes, choose_assets
+
+    assignment = choose_assets(characters, seed, [a.weight for a in assets])
+    heights = character_heights(characters, seed, height_range)
+    source = next(iter(library.clips.values())).skeleton
+    size, legs, torso = character_sizes(source, [a.skeleton for a in assets], assignment, heights)
+    body = BodyScales.of(size, legs, torso) if per_character else \
+        BodyScales.uniform(size.max(), legs.max(), torso.max())
+    return assignment, heights, body
+
+
 def _retarget_sources(sources, assets, output: Path, seed: int, height_range, strikes: bool,
-                      remove_stale: tuple[Path, ...] = ()) -> RetargetResult:
-    from .retarget import character_heights, choose_assets
+                      remove_stale: tuple[Path, ...] = (), cast=None) -> RetargetResult:
+    from .retarget import character_heights, character_index, choose_assets
     from .retarget.scene import retarget_scene
     from .usd.retarget_io import write_retargeted_scene
 
     n = len(sources.characters)
     assignment = choose_assets(n, seed, [a.weight for a in assets])
     heights = character_heights(n, seed, height_range)
+    index = [character_index(c.name) for c in sources.characters] if cast is not None else []
+    if cast is not None and all(i is not None and i < len(cast[0]) for i in index):
+        # composed with the assets: each character wears what the composer sized it for
+        assignment, heights = cast[0][index], cast[1][index]
     try:
         done = retarget_scene(sources.characters, [a.skeleton for a in assets], assignment, heights, sources.fps,
                               sources.attack_units, sources.events, strikes=strikes)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 from tqdm import tqdm
@@ -36,10 +37,11 @@ from .candidates import Candidate, CandidateSearch, Instance
 from .idle import Idle
 from .locomotion import Locomotion
 from .movers import Movers, WalkPlan
-from .prepared import PreparedPatches
+from .prepared import PreparedPatch, PreparedPatches, sized_patch
 from .scene import Scene, SceneCharacter, SceneEvent, Segment
 from .scoring import DEFAULT_WEIGHTS, Preferences, Scorer
 from .settings import DEFAULT_SETTINGS, ComposerSettings, default_arena, with_controls
+from .spatial import BodyScales
 from .strategy import CrowdStrategy, HeroStrategy
 from .timelines import BLEND_FRAMES, NewTimeline, SoloMotion, Timelines, junction_fade
 
@@ -90,6 +92,10 @@ class Composer:
     joining others' fights), ``eliminate`` (the chance a knocked-down
     character stays down) and ``remove_after`` (s it lies before it is
     removed), ``density`` (characters per m² of the default arena).
+    ``body_scale``: each character's body against the library skeleton's
+    (characters retargeted onto other assets): collision tests use its
+    torso, and patches place partners apart by their sizes (None: the
+    library's body for everyone).
     """
 
     def __init__(self, library: MotionLibrary, patches: Sequence[InteractionPatch], table: ConnectivityTable, *,
@@ -98,7 +104,7 @@ class Composer:
                  hero: bool = False, tracks: dict[str, UnitTrack] | None = None, arrivals: float | None = None,
                  departures: float | None = None, switching: float | None = None, eliminate: float | None = None,
                  remove_after: float | None = None, density: float | None = None, entering: float | None = None,
-                 settings: ComposerSettings = DEFAULT_SETTINGS) -> None:
+                 settings: ComposerSettings = DEFAULT_SETTINGS, body_scale: BodyScales | None = None) -> None:
         settings = with_controls(settings, arrivals=arrivals if arrivals is not None else entering,
                                  departures=departures, switching=switching, eliminate=eliminate,
                                  remove_after=remove_after, density=density)
@@ -119,7 +125,8 @@ class Composer:
         self.scorer = Scorer([d.actions for d in self.prepared.data], weights, prefer)
         self.n = int(characters)
         pad = int(round(settings.pad_seconds * self.fps))
-        self.timelines = Timelines(self.n, self.frames + pad, self.locomotion.readiness, settings.grid_cell)
+        self.timelines = Timelines(self.n, self.frames + pad, self.locomotion.readiness, settings.grid_cell,
+                                   body_scale)
         self.stats = {"decisions": 0, "checks": 0, "rejected_collision": 0, "rejected_arena": 0,
                       "rejected_plan": 0, "recoveries": 0, "departures": 0, "eliminations": 0,
                       "commits": {"new": 0, "temporal": 0, "spatial": 0}}
@@ -208,12 +215,22 @@ class Composer:
             elif pair:
                 b = openers[int(self.rng.integers(len(openers)))]
                 spots.append(self.prepared.role_slot(b, align_pose(p3, self.prepared.data[b].root[0, 0]), 2))
+            spots = self._sized_spots(c, spots)
             xy = np.array([q[:2] for q in spots])
             inside = np.all((xy > OPENING_MARGIN) & (xy < np.array([w, d]) - OPENING_MARGIN))
             if inside and (len(placed) == 0 or np.min(np.linalg.norm(
                     placed[:, None] - xy[None], axis=-1)) > OPENING_SPACING):
                 return spots
         return None
+
+    def _sized_spots(self, c: int, spots: list[np.ndarray]) -> list[np.ndarray]:
+        """Opening spots of ``c, c + 1, ...`` moved from the first as their patch's sizing moves them."""
+        body = self.timelines.body
+        if body is None or len(spots) < 2:
+            return spots
+        s = body.size[c:c + len(spots)]
+        m = 0.5 * (s[0] + s)
+        return [np.concatenate([q[:2] + (mk - 1.0) * (q[:2] - spots[0][:2]), q[2:]]) for q, mk in zip(spots, m, strict=True)]
 
     def hold(self, c: int, t: int, pose3: np.ndarray, pose: str) -> None:
         """Character ``c`` appears at frame ``t`` standing at ground pose ``pose3`` in standard pose ``pose``."""
@@ -372,7 +389,7 @@ class Composer:
     def try_candidate(self, cand: Candidate, t: int) -> bool:
         """Plan ``cand`` at decision frame ``t`` and commit it if it fits (arena, walks, wait, collisions)."""
         self.stats["checks"] += 1
-        patch = self.prepared.data[cand.patch]
+        patch, cand, shifts = self._sized(cand)
         chars = list(cand.roles.values())
         free = {ch: self.timelines.free_from(ch, t) for ch in chars}
         patch_root = compose_pose(cand.placement, patch.root)                      # (T, n, 3)
@@ -381,7 +398,7 @@ class Composer:
             return False
         if cand.start >= self.frames:
             return False
-        arrival = self._plan_arrivals(cand, free, t)
+        arrival = self._plan_arrivals(cand, free, t, patch)
         if arrival is None or self._waits_too_long(cand, t, arrival[0], free):
             self.stats["rejected_plan"] += 1
             return False
@@ -396,13 +413,45 @@ class Composer:
             if not self._inside_arena(walks[mover][0]):
                 self.stats["rejected_arena"] += 1
                 return False
-        new = self._new_timelines(cand, free, launch, end, walks, patch_root)
+        new = self._new_timelines(cand, free, launch, end, walks, patch_root, patch)
         bounds = np.concatenate([tl.root[:, :2] for tl in new.values()])
         if self.timelines.pair_touches_before(new, launch) or self.timelines.collides(new, end, bounds):
             self.stats["rejected_collision"] += 1
             return False
-        self._commit(cand, t, launch, end, walks, new)
+        self._commit(cand, t, launch, end, walks, new, patch, shifts)
         return True
+
+    def _sized(self, cand: Candidate) -> tuple[PreparedPatch, Candidate, np.ndarray | None]:
+        """``cand``'s patch for its characters' body sizes, the candidate re-placed to match, the actors' world
+        shifts (None: library-sized bodies, nothing changes).
+
+        The patch's actors move apart by their sizes (:func:`.prepared.sized_patch`);
+        the placement then moves so that those who do not walk over start
+        where they are: a character carried on from a patch use keeps that
+        use's shift, any other stands where its slot was.
+        """
+        data = self.prepared.data[cand.patch]
+        body = self.timelines.body
+        if body is None:
+            return data, cand, None
+        roles = sorted(cand.roles)
+        patch, local = sized_patch(data, body.size[[cand.roles[r] for r in roles]])
+        if patch is data:
+            return data, cand, None
+        world = np.stack(rotate_xz(local[:, 0], local[:, 1], cand.placement[2]), axis=-1)
+        moves = []
+        for r in roles:
+            ch = cand.roles[r]
+            if ch in cand.movers:
+                continue
+            src = cand.source if cand.join == "spatial" else self.timelines.last[ch] if cand.join == "temporal" else None
+            had = np.zeros(2)
+            if src is not None and src.offsets is not None and ch in src.characters:
+                had = src.offsets[src.characters.index(ch)]
+            moves.append(had - world[r - 1])
+        if moves:
+            cand = replace(cand, placement=cand.placement + np.concatenate([np.mean(moves, axis=0), [0.0]]))
+        return patch, cand, world
 
     def _inside_arena(self, root: np.ndarray) -> bool:
         """Are all ground poses ``root`` (..., 3) on the arena?"""
@@ -410,7 +459,8 @@ class Composer:
         x, z = root[..., 0], root[..., 1]
         return not (x.min() < 0 or x.max() > width or z.min() < 0 or z.max() > depth)
 
-    def _plan_arrivals(self, cand: Candidate, free: dict[int, int], t: int) -> tuple[int, dict[int, WalkPlan]] | None:
+    def _plan_arrivals(self, cand: Candidate, free: dict[int, int], t: int,
+                       patch: PreparedPatch) -> tuple[int, dict[int, WalkPlan]] | None:
         """The frame ``cand`` launches at once its movers have walked over, and their walks; None if one cannot
         (or the launch would be too late: a spatial join cannot wait, the others only so long)."""
         tl = self.timelines
@@ -425,18 +475,15 @@ class Composer:
         for mover, role in cand.movers.items():
             if tl.ready_pose[mover] != start_pose[role - 1]:
                 return None
-            targets[mover] = self.prepared.role_slot(cand.patch, cand.placement, role)
+            targets[mover] = compose_pose(cand.placement, patch.root[0, role - 1])
             least = self.locomotion.walk_lower_bound(tl.pose_at(mover, free[mover]), targets[mover])
             soonest = max(soonest, free[mover] + int(tl.ready_frames[mover]) + int(float(least) * self.fps))
         # what no walk can beat rules a candidate out before anything is planned
         if (cand.join == "spatial" and soonest > cand.start) or self._waits_too_long(cand, t, soonest, free):
             return None
-        base, most = self._wait_limit(cand, t, free)
-        # a walk that arrives after this is of no use: the planner gives up on it early
-        latest = min(cand.start, base + most) if cand.join == "spatial" else base + most
         plans = {}
         for mover, target in targets.items():
-            plan = self.movers.plan_arrival(mover, free[mover], target, cand.start, latest)
+            plan = self.movers.plan_arrival(mover, free[mover], target, cand.start)
             if plan is None:
                 return None
             if plan.units:
@@ -451,28 +498,23 @@ class Composer:
 
         Rather than stand that long, they stay free: someone nearer may come (or take this one) soon.
         """
-        base, most = self._wait_limit(cand, t, free)
-        return launch - base > most
-
-    def _wait_limit(self, cand: Candidate, t: int, free: dict[int, int]) -> tuple[int, float]:
-        """(the frame those who stay put are ready from, the frames they wait at most for the launch)."""
         chars = list(cand.roles.values())
         stayers = [ch for ch in chars if ch not in cand.movers and ch != cand.shared]
+        wait = launch - max([cand.start] + [free[ch] for ch in stayers])
         cap = self.strategy.wait_cap(chars)
         if cap is None:
             gathering = cand.join == "new" or len(cand.roles) > 2
             cap = self.search.patience(stayers[0], t) if gathering and stayers else self.settings.max_wait
-        return max([cand.start] + [free[ch] for ch in stayers]), cap * self.fps
+        return wait > cap * self.fps
 
     def _new_timelines(self, cand: Candidate, free: dict[int, int], launch: int, end: int, walks: dict,
-                       patch_root: np.ndarray) -> dict[int, NewTimeline]:
+                       patch_root: np.ndarray, patch: PreparedPatch) -> dict[int, NewTimeline]:
         """Every character's future with ``cand`` committed, each from where it first differs from its current one.
 
         Movers walk just in time to arrive at the launch, the one carried
         through a spatial join switches at the launch, the others wait where
         they are from the frame they are free.
         """
-        patch = self.prepared.data[cand.patch]
         patch_torso = place_points(cand.placement, patch.torso)                   # (T, n, 2, 3)
         patch_disc = place_discs(cand.placement, patch.disc)                      # (T, n, 3)
         new = {}
@@ -493,11 +535,13 @@ class Composer:
         return new
 
     def _commit(self, cand: Candidate, t: int, launch: int, end: int, walks: dict,
-                new: dict[int, NewTimeline]) -> None:
-        """Write ``cand``'s patch (and its movers' walks) into the timelines, schedule its characters' next looks."""
-        inst = Instance(cand.patch, tuple(cand.roles[r] for r in sorted(cand.roles)), launch, end, cand.placement)
+                new: dict[int, NewTimeline], patch: PreparedPatch, shifts: np.ndarray | None = None) -> None:
+        """Write ``cand``'s patch (and its movers' walks) into the timelines, schedule its characters' next looks;
+        ``shifts`` (n, 2) the world shift of each role by its body size (None: none)."""
+        inst = Instance(cand.patch, tuple(cand.roles[r] for r in sorted(cand.roles)), launch, end, cand.placement,
+                        offsets=shifts)
         for role, ch in cand.roles.items():
-            self._commit_role(cand, inst, role, new[ch], walks.get(ch))
+            self._commit_role(cand, inst, role, new[ch], walks.get(ch), patch)
             self._push(ch, max(t, self._next_look(ch, cand.patch, role, end)))
         for a in inst.characters:
             self.timelines.met[a].update(b for b in inst.characters if b != a)
@@ -521,10 +565,9 @@ class Composer:
                 return
 
     def _commit_role(self, cand: Candidate, inst: Instance, role: int, future: NewTimeline,
-                     walk: tuple | None) -> None:
+                     walk: tuple | None, patch: PreparedPatch) -> None:
         """The character of ``role`` in ``inst``: its new future, segments and how that future ends."""
         tl = self.timelines
-        patch = self.prepared.data[cand.patch]
         ch, launch, end = cand.roles[role], inst.start, inst.end
         tl.write(ch, future.first, end, future.root, future.torso, future.disc)
         units, placements = patch.segments[role - 1], patch.segment_placements[role - 1]

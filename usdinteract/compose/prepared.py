@@ -97,6 +97,42 @@ def prepare_patch(patch: InteractionPatch, tracks: dict[str, UnitTrack]) -> Prep
                          root[0].mean(axis=0), placements, lead)
 
 
+def patch_shifts(data: PreparedPatch, sizes: Sequence[float]) -> np.ndarray:
+    """(n, 2) ground shift (x, z, patch frame) of each actor of ``data`` played by characters of body ``sizes``
+    (role order, 1: the library skeleton's): the start distance of each actor from the first one scaled by the
+    mean size of the two (larger fighters stand further apart; their own steps are unchanged)."""
+    s = np.asarray(sizes, float)
+    start = data.root[0, :, :2]
+    m = 0.5 * (s[0] + s)
+    return (m - 1.0)[:, None] * (start - start[0])
+
+
+def sized_patch(data: PreparedPatch, sizes: Sequence[float]) -> tuple[PreparedPatch, np.ndarray]:
+    """``data`` with each actor moved by :func:`patch_shifts` for ``sizes``, and the shifts (n, 2).
+
+    Roots, torsos, discs and unit placements move together, so what the
+    composer tests is what the scene plays. Sizes all 1 give ``data`` itself.
+    """
+    shift = patch_shifts(data, sizes)
+    if not np.any(shift):
+        return data, shift
+    root = data.root.copy()
+    root[:, :, :2] += shift
+    torso = data.torso.copy()
+    torso[..., 0] += shift[:, 0, None].astype(np.float32)
+    torso[..., 2] += shift[:, 1, None].astype(np.float32)
+    disc = data.disc.copy()
+    disc[..., :2] += shift.astype(np.float32)
+    segments = tuple([(u, off, np.concatenate([local[:2] + shift[k], local[2:]]), cnt)
+                      for u, off, local, cnt in segs] for k, segs in enumerate(data.segments))
+    placements = tuple(np.concatenate([p[:, :2] + shift[k], p[:, 2:]], axis=1)
+                       for k, p in enumerate(data.segment_placements))
+    centre = data.centre.copy()
+    centre[:2] += shift.mean(axis=0)
+    return replace(data, root=root, torso=torso, disc=disc, segments=segments, centre=centre,
+                   segment_placements=placements), shift
+
+
 class TableRows:
     """Per connectivity-table row: launch offset, B's placement and its newcomer's slot in A's frame; successors.
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -79,19 +81,92 @@ def capsules_collide(a: np.ndarray, b: np.ndarray, margin: float = COLLISION_MAR
     return d < 2 * TORSO_RADIUS + margin
 
 
-def any_contact(a: np.ndarray, da: np.ndarray, b: np.ndarray, db: np.ndarray) -> bool:
+def any_contact(a: np.ndarray, da: np.ndarray, b: np.ndarray, db: np.ndarray,
+                ra: np.ndarray | None = None, rb: np.ndarray | None = None) -> bool:
     """Does any torso capsule of ``a`` (T, k, 2, 3) touch one of ``b`` (T, m, 2, 3) on the same frame?
 
     ``da``/``db`` are their :func:`torso_discs`; only the (frame, pair) entries
     whose discs are within reach get the exact segment distance. NaN never
-    touches.
+    touches. ``ra`` (k,) / ``rb`` (m,): each capsule's radius (characters of
+    other sizes, :class:`BodyScales`); None: the library's ``TORSO_RADIUS``.
     """
     dx = da[:, :, None, 0] - db[:, None, :, 0]
     dz = da[:, :, None, 1] - db[:, None, :, 1]
-    reach = da[:, :, None, 2] + db[:, None, :, 2] + REACH
+    if ra is None and rb is None:
+        gap: np.ndarray | float = REACH
+    else:
+        ra = np.full(a.shape[1], TORSO_RADIUS) if ra is None else np.asarray(ra, float)
+        rb = np.full(b.shape[1], TORSO_RADIUS) if rb is None else np.asarray(rb, float)
+        gap = (ra[:, None] + rb[None, :] + COLLISION_MARGIN)[None]            # (1, k, m)
+    reach = da[:, :, None, 2] + db[:, None, :, 2] + gap
     t, i, j = np.nonzero(dx * dx + dz * dz < reach * reach)
     if t.size == 0:
         return False
     p, q = a[t, i], b[t, j]
     d = segment_distance(p[:, 0], p[:, 1], q[:, 0], q[:, 1])
-    return bool(np.any(d < REACH))
+    limit = gap if np.isscalar(gap) else np.broadcast_to(gap, reach.shape)[t, i, j]
+    return bool(np.any(d < limit))
+
+
+@dataclass(frozen=True)
+class BodyScales:
+    """Each character's body against the library skeleton's (characters retargeted onto other assets).
+
+    ``size`` (n,) scales the torso capsule's radius and the distance a patch
+    puts it from its partners (its standing height over the library
+    skeleton's), ``legs`` (n,) the hips' height over the ground (leg length),
+    ``torso`` (n,) the hips-to-neck length. Arrays of length 1 apply to every
+    character. All 1: the library's own body (and the composer's behaviour
+    without assets, to the byte).
+    """
+
+    size: np.ndarray
+    legs: np.ndarray
+    torso: np.ndarray
+
+    @classmethod
+    def uniform(cls, size: float = 1.0, legs: float = 1.0, torso: float = 1.0) -> BodyScales:
+        """One body for every character."""
+        return cls(np.array([float(size)]), np.array([float(legs)]), np.array([float(torso)]))
+
+    @classmethod
+    def of(cls, size: Sequence[float], legs: Sequence[float], torso: Sequence[float]) -> BodyScales:
+        """Per-character scales (equal lengths)."""
+        arrays = [np.asarray(v, float).reshape(-1) for v in (size, legs, torso)]
+        if len({a.size for a in arrays}) != 1:
+            raise ValueError("body scales: size, legs and torso need one value per character each")
+        return cls(*arrays)
+
+    @property
+    def is_unit(self) -> bool:
+        """Every character has the library skeleton's body."""
+        return bool(np.all(self.size == 1.0) and np.all(self.legs == 1.0) and np.all(self.torso == 1.0))
+
+    def for_characters(self, characters: int) -> BodyScales:
+        """The scales of ``characters`` characters (length-1 arrays repeated); ValueError on another count."""
+        n = self.size.size
+        if n == characters:
+            return self
+        if n == 1:
+            return BodyScales(*(np.repeat(a, characters) for a in (self.size, self.legs, self.torso)))
+        raise ValueError(f"body scales for {n} characters given to a composer of {characters}")
+
+    def radius(self, chars: np.ndarray | Sequence[int] | int) -> np.ndarray:
+        """Torso capsule radii (m) of ``chars``."""
+        return TORSO_RADIUS * self.size[np.asarray(chars)]
+
+    def torsos(self, torso: np.ndarray, chars: np.ndarray | Sequence[int] | int, axis: int = 0) -> np.ndarray:
+        """Torso points (..., 2, 3) of the library skeleton resized for ``chars`` (along ``axis`` of ``torso``):
+        the hips stay over their ground point at their height times ``legs``, the neck ``torso`` times as far
+        from them (as the retargeted character's hips follow the composed ground path, see
+        :mod:`usdinteract.retarget.transfer`)."""
+        shape = [1] * (torso.ndim - 2)
+        chars = np.asarray(chars)
+        if chars.ndim:
+            shape[axis] = chars.size
+        legs = self.legs[chars].reshape(shape)
+        k = self.torso[chars].reshape(shape + [1])
+        hips = torso[..., 0, :].astype(np.float64)
+        hips[..., 1] *= legs
+        neck = hips + k * (torso[..., 1, :] - torso[..., 0, :])
+        return np.stack([hips, neck], axis=-2).astype(np.float32)

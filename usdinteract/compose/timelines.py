@@ -27,7 +27,7 @@ from ..patches.tracks import UnitTrack
 from .locomotion import Readiness
 from .prepared import UnitPlacement
 from .scene import Segment
-from .spatial import REACH, GridHash, any_contact, torso_discs
+from .spatial import COLLISION_MARGIN, REACH, BodyScales, GridHash, any_contact, torso_discs
 
 GRID_MARGIN = 0.6    # m a registered future box is grown by (torsos reach beyond the root)
 BLEND_FRAMES = 6     # frames the scene writer's junction blend spreads a pose jump over (write_scene's blend_frames)
@@ -65,9 +65,12 @@ class Timelines:
     """Per-frame committed futures of ``characters`` over ``length`` frames; ``readiness`` says what a pose allows."""
 
     def __init__(self, characters: int, length: int, readiness: Callable[[str], Readiness],
-                 grid_cell: float) -> None:
+                 grid_cell: float, body: BodyScales | None = None) -> None:
         n = int(characters)
         self.count = n
+        # characters of other sizes (retargeted assets): their torso capsules are resized in every collision
+        # query; the arrays keep the library skeleton's torso points (None: every body is the library's)
+        self.body = None if body is None or body.is_unit else body.for_characters(n)
         self.length = int(length)
         self.root = np.full((n, self.length, 3), np.nan)
         self.torso = np.full((n, self.length, 2, 3), np.nan, np.float32)
@@ -240,26 +243,37 @@ class Timelines:
         others = np.fromiter(sorted(near), np.int64, len(near))
         # others that still move after ``end`` are checked against our held end pose, until they too hold
         hi = min(self.length, max(end, int(self.busy_until[others].max())) + 2)
-        theirs_disc = self.disc[others, lo:hi].transpose(1, 0, 2)                   # (T, m, 3)
+        body = self.body
+        mine_torso = {c: tl.torso if body is None else body.torsos(tl.torso, c) for c, tl in new.items()}
+        if body is None:
+            theirs_disc = self.disc[others, lo:hi].transpose(1, 0, 2)                   # (T, m, 3)
+            gap: np.ndarray | float = REACH
+        else:
+            theirs_disc = torso_discs(body.torsos(self.torso[others, lo:hi], others)).transpose(1, 0, 2)
+            gap = (body.radius(chars)[:, None] + body.radius(others)[None, :] + COLLISION_MARGIN)[None]
         mine_disc = np.full((hi - lo, len(chars), 3), np.nan, np.float32)
-        for k, tl in enumerate(new.values()):
-            mine_disc[tl.first - lo: end - lo + 1, k] = tl.disc
-            mine_disc[end - lo + 1:, k] = tl.disc[-1]
+        for k, (c, tl) in enumerate(new.items()):
+            disc = tl.disc if body is None else torso_discs(mine_torso[c])
+            mine_disc[tl.first - lo: end - lo + 1, k] = disc
+            mine_disc[end - lo + 1:, k] = disc[-1]
         dx = mine_disc[:, :, None, 0] - theirs_disc[:, None, :, 0]
         dz = mine_disc[:, :, None, 1] - theirs_disc[:, None, :, 1]
-        reach = mine_disc[:, :, None, 2] + theirs_disc[:, None, :, 2] + REACH
+        reach = mine_disc[:, :, None, 2] + theirs_disc[:, None, :, 2] + gap
         frame, mine_k, other_k = np.nonzero(dx * dx + dz * dz < reach * reach)
         if not frame.size:
             return False
         mine = np.empty((frame.size, 2, 3), np.float32)
-        for k, tl in enumerate(new.values()):
+        for k, (c, tl) in enumerate(new.items()):
             sel = mine_k == k
             if sel.any():
                 f = frame[sel] + lo - tl.first
-                mine[sel] = tl.torso[np.minimum(f, tl.torso.shape[0] - 1)]
+                mine[sel] = mine_torso[c][np.minimum(f, tl.torso.shape[0] - 1)]
         theirs = self.torso[others[other_k], frame + lo]
+        if body is not None:
+            theirs = body.torsos(theirs, others[other_k])
         dist = segment_distance(mine[:, 0], mine[:, 1], theirs[:, 0], theirs[:, 1])
-        return bool(np.any(dist < REACH))
+        limit = gap if body is None else gap[0, mine_k, other_k]
+        return bool(np.any(dist < limit))
 
     def in_play(self, c: np.ndarray | int) -> np.ndarray | bool:
         """Is ``c`` (or each of an array) entered and neither eliminated nor gone?"""
@@ -306,7 +320,11 @@ class Timelines:
                     theirs[k, lo - first:hi - first] = q[lo - start:hi - start]
         theirs = theirs.transpose(1, 0, 2, 3)                                  # (n, m, 2, 3)
         mine = torso[:, None].astype(np.float32)
-        return any_contact(mine, torso_discs(mine), theirs, torso_discs(theirs))
+        if self.body is None:
+            return any_contact(mine, torso_discs(mine), theirs, torso_discs(theirs))
+        b = self.body
+        mine, theirs = b.torsos(mine, [c], axis=1), b.torsos(theirs, others, axis=1)
+        return any_contact(mine, torso_discs(mine), theirs, torso_discs(theirs), b.radius([c]), b.radius(others))
 
     def pair_touches_before(self, new: dict[int, NewTimeline], launch: int) -> bool:
         """Do any two characters of ``new`` touch each other before ``launch`` (while walking over or waiting)?
@@ -317,6 +335,12 @@ class Timelines:
         if launch <= lo:
             return False
         parts = [self._until(c, tl, lo, launch) for c, tl in new.items()]
+        if self.body is not None:
+            b, chars = self.body, list(new)
+            sized = [b.torsos(torso, [c], axis=1) for (torso, _), c in zip(parts, chars, strict=True)]
+            parts = [(q, torso_discs(q), b.radius([c])) for q, c in zip(sized, chars, strict=True)]
+            return any(any_contact(parts[i][0], parts[i][1], parts[j][0], parts[j][1], parts[i][2], parts[j][2])
+                       for i in range(len(parts)) for j in range(i + 1, len(parts)))
         return any(any_contact(*parts[i], *parts[j]) for i in range(len(parts)) for j in range(i + 1, len(parts)))
 
     def _until(self, c: int, tl: NewTimeline, lo: int, launch: int) -> tuple[np.ndarray, np.ndarray]:

@@ -16,8 +16,9 @@ from .mapping import REQUIRED_ROLES, JointMap, map_joints
 from .reach import plant_feet, reach_targets, swing_quaternions
 from .scene import RetargetedScene, SourceCharacter, StrikeContact, retarget_scene
 from .transfer import RetargetedMotion, Retargeter
-from .variation import character_heights, choose_assets
+from .variation import character_heights, character_index, character_sizes, choose_assets
 
 __all__ = ["REQUIRED_ROLES", "JointMap", "RestAlignment", "RetargetedMotion", "RetargetedScene", "Retargeter",
-           "SourceCharacter", "StrikeContact", "align_rest", "character_heights", "choose_assets", "map_joints",
+           "SourceCharacter", "StrikeContact", "align_rest", "character_heights", "character_index", "character_sizes",
+           "choose_assets", "map_joints",
            "plant_feet", "reach_targets", "retarget_scene", "swing_quaternions"]

@@ -42,7 +42,8 @@ class RestAlignment:
     ``offsets`` role -> quaternion ``inv(source rest world) * target aligned
     world``, ``leg_scale`` the target's hips height over its feet divided by
     the source's (in the aligned rests, legs straight down), ``body_scale``
-    the same for the head (the body's size: torso capsule, reach).
+    the same for the head (the body's size: torso capsule, reach),
+    ``torso_scale`` the hips-to-neck length over the source's.
     """
 
     rest_rotations: np.ndarray
@@ -50,6 +51,7 @@ class RestAlignment:
     leg_scale: float
     facing: np.ndarray  # (4,) the turn that made the target's rest face as the source's
     body_scale: float = 1.0  # standing height (head over feet) of the target over the source's
+    torso_scale: float = 1.0  # hips-to-neck length of the target over the source's
 
 
 def _frame(sk: Skeleton, pos: np.ndarray) -> np.ndarray:
@@ -82,6 +84,11 @@ def _standing_height(sk: Skeleton, pos: np.ndarray) -> float:
     return float(pos[r["head"], 1] - min(pos[r["l_foot"], 1], pos[r["r_foot"], 1]))
 
 
+def _torso_length(sk: Skeleton, pos: np.ndarray) -> float:
+    r = sk.roles
+    return float(np.linalg.norm(pos[r["neck" if "neck" in r else "head"]] - pos[r["hips"]]))
+
+
 def align_rest(jm: JointMap) -> RestAlignment:
     """Align ``jm.target``'s rest pose to ``jm.source``'s (see the module notes)."""
     src, tgt = jm.source, jm.target
@@ -108,7 +115,8 @@ def align_rest(jm: JointMap) -> RestAlignment:
     offsets = {role: qmul(qinv(sq[s]), wq[0, t]) for role, (s, t) in jm.roles.items()}
     leg = _hips_height(tgt, wp[0]) / max(_hips_height(src, sp), 1e-9)
     body = _standing_height(tgt, wp[0]) / max(_standing_height(src, sp), 1e-9)
-    return RestAlignment(rot, offsets, float(leg), turn.as_quat(), float(body))
+    torso = _torso_length(tgt, wp[0]) / max(_torso_length(src, sp), 1e-9)
+    return RestAlignment(rot, offsets, float(leg), turn.as_quat(), float(body), float(torso))
 
 
 __all__ = ["RestAlignment", "align_rest"]

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 import numpy as np
+
+from ..motion.skeleton import Skeleton
 
 _HEIGHT_STREAM = 0x4E16  # separate random streams: heights do not change when the asset weights do
 _ASSET_STREAM = 0xA55E
@@ -38,4 +41,35 @@ def choose_assets(count: int, seed: int, weights: Sequence[float]) -> np.ndarray
     return out[rng.permutation(count)]
 
 
-__all__ = ["character_heights", "choose_assets"]
+def character_sizes(source: Skeleton, targets: Sequence[Skeleton], assignment: np.ndarray, heights: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per character, its body against ``source``'s (the library skeleton): (size, legs, torso) (n,) each.
+
+    ``size`` is the standing height ratio (the torso capsule's radius and the
+    reach the retarget measures with), ``legs`` the hips height ratio,
+    ``torso`` the hips-to-neck ratio, each of asset ``targets[assignment[i]]``
+    times the character's height factor ``heights[i]``: what the composer
+    needs to know before it composes (:class:`usdinteract.compose.spatial.BodyScales`).
+    """
+    from .transfer import Retargeter
+
+    per = np.array([(rt.body_scale, rt.leg_scale, rt.alignment.torso_scale)
+                    for rt in (Retargeter(source, t) for t in targets)]).reshape(-1, 3)
+    h = np.asarray(heights, float)
+    k = per[np.asarray(assignment, np.int64)]
+    return k[:, 0] * h, k[:, 1] * h, k[:, 2] * h
+
+
+_INDEX = re.compile(r"char_(\d+)$")
+
+
+def character_index(name: str) -> int | None:
+    """The composer's index of a scene character named ``name`` (``char_0042`` -> 42, hero mode's ``hero`` -> 0),
+    None for another name."""
+    if name == "hero":
+        return 0
+    m = _INDEX.match(name)
+    return int(m.group(1)) if m else None
+
+
+__all__ = ["character_heights", "character_index", "character_sizes", "choose_assets"]
