@@ -481,9 +481,12 @@ class Composer:
         # what no walk can beat rules a candidate out before anything is planned
         if (cand.join == "spatial" and soonest > cand.start) or self._waits_too_long(cand, t, soonest, free):
             return None
+        base, most = self._wait_limit(cand, t, free)
+        # a walk that arrives after this is of no use: the planner gives up on it early
+        latest = min(cand.start, base + most) if cand.join == "spatial" else base + most
         plans = {}
         for mover, target in targets.items():
-            plan = self.movers.plan_arrival(mover, free[mover], target, cand.start)
+            plan = self.movers.plan_arrival(mover, free[mover], target, cand.start, latest)
             if plan is None:
                 return None
             if plan.units:
@@ -498,14 +501,18 @@ class Composer:
 
         Rather than stand that long, they stay free: someone nearer may come (or take this one) soon.
         """
+        base, most = self._wait_limit(cand, t, free)
+        return launch - base > most
+
+    def _wait_limit(self, cand: Candidate, t: int, free: dict[int, int]) -> tuple[int, float]:
+        """(the frame those who stay put are ready from, the frames they wait at most for the launch)."""
         chars = list(cand.roles.values())
         stayers = [ch for ch in chars if ch not in cand.movers and ch != cand.shared]
-        wait = launch - max([cand.start] + [free[ch] for ch in stayers])
         cap = self.strategy.wait_cap(chars)
         if cap is None:
             gathering = cand.join == "new" or len(cand.roles) > 2
             cap = self.search.patience(stayers[0], t) if gathering and stayers else self.settings.max_wait
-        return wait > cap * self.fps
+        return max([cand.start] + [free[ch] for ch in stayers]), cap * self.fps
 
     def _new_timelines(self, cand: Candidate, free: dict[int, int], launch: int, end: int, walks: dict,
                        patch_root: np.ndarray, patch: PreparedPatch) -> dict[int, NewTimeline]:
