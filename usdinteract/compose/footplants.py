@@ -12,7 +12,9 @@ junction stays fixed; after the plant the correction fades out over
 ``FADE_FRAMES`` while the foot is in the air. Where the composed foot already is
 the target (a plant inside one unit's frames) nothing changes, so only frames
 around blended junctions are re-solved (:func:`usdinteract.motion.ik.place_feet`).
-Pure numpy; loops run over plant intervals and junctions, never frames.
+Pure numpy, for many characters at once; loops run over the sides and the
+segments' rank within a character (each plant goes on from the one before),
+never over characters or frames.
 """
 
 from __future__ import annotations
@@ -35,19 +37,26 @@ def _inv(q: np.ndarray) -> np.ndarray:
 
 
 def _power(q: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``q`` (4,) raised to weights ``w`` (n,): the rotation scaled along its shortest arc."""
-    q = q if q[3] >= 0 else -q
-    half = np.arccos(np.clip(q[3], -1.0, 1.0))
-    axis = q[:3] / max(np.sin(half), 1e-12)
+    """Unit quaternions ``q`` (n, 4) raised to weights ``w`` (n,): each rotation scaled along its shortest arc."""
+    q = np.where(q[:, 3:] >= 0, q, -q)
+    half = np.arccos(np.clip(q[:, 3], -1.0, 1.0))
+    axis = q[:, :3] / np.maximum(np.sin(half), 1e-12)[:, None]
     return np.concatenate([np.sin(w * half)[:, None] * axis, np.cos(w * half)[:, None]], axis=1)
 
 
 def _turn_xz(v: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Vectors ``v`` (n, 3) turned about +Y by the heading of rotation ``q`` (4,) (where it turns +Z)."""
+    """Vectors ``v`` (n, 3) turned about +Y by the headings of rotations ``q`` (n, 4) (where each turns +Z)."""
     z = qrotate(q, np.array([0.0, 0.0, 1.0]))
-    yaw = np.arctan2(z[0], z[2])
+    yaw = np.arctan2(z[:, 0], z[:, 2])
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack([c * v[:, 0] + s * v[:, 2], v[:, 1], -s * v[:, 0] + c * v[:, 2]], axis=1)
+
+
+def _spans(starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frames of ranges ``starts[i]..stops[i]-1`` concatenated: (frames, the range of each)."""
+    n = np.maximum(stops - starts, 0)
+    which = np.repeat(np.arange(len(n)), n)
+    return starts[which] + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n), which
 
 
 def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndarray, np.ndarray],
@@ -62,43 +71,82 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
     t-1 in the source (same unit and placement); ``lifted`` (F, S) the frames
     a foot is off the ground (default: all not planted), the only ones a
     correction fades over, so a foot still near the ground does not slide.
-    Returns (positions (F, S, 3), rotations (F, S, 4), corrected (F, S)
-    bool): targets equal ``played`` where ``corrected`` is False.
+    Every array may have a leading axis of N characters (rows solved
+    independently, all at once). Returns (positions (F, S, 3), rotations
+    (F, S, 4), corrected (F, S) bool): targets equal ``played`` where
+    ``corrected`` is False.
     """
-    cp, cq = played
-    sp, sq = source
-    n, sides = planted.shape
+    single = planted.ndim == 2
+    cp, cq, sp, sq = (np.asarray(a, dtype=np.float64) for a in (*played, *source))
+    planted = np.asarray(planted, dtype=bool)
+    cont = np.array(continuous, dtype=bool)
+    if single:
+        cp, cq, sp, sq, planted, cont = (a[None] for a in (cp, cq, sp, sq, planted, cont))
+        lifted = None if lifted is None else np.asarray(lifted, dtype=bool)[None]
+    rows, n, sides = planted.shape
+    total = rows * n
+    cont[:, 0] = False
     lifted = ~planted if lifted is None else lifted & ~planted
+    cp, cq, sp, sq = (a.reshape(total, sides, -1) for a in (cp, cq, sp, sq))
+    planted, lifted, cont = planted.reshape(total, sides), lifted.reshape(total, sides), cont.reshape(total)
     out_p, out_q = cp.copy(), cq.copy()
-    # raw quaternion arithmetic (motion.quat): the loops run per plant and junction, on a few frames each
+    first = np.arange(total) % n == 0
+    last = np.roll(first, -1)
+    # every plant's segments (cut where the source jumps) chain, each going on from where the one before left
+    # the foot, and a plant from where the fade after the one before left it: one step per segment rank,
+    # all characters at once
     for k in range(sides):
-        spans = plant_intervals(planted[:, k])
-        for i, (a, b) in enumerate(spans):
-            cuts = [a, *(a + 1 + np.nonzero(~continuous[a + 1:b + 1])[0]).tolist(), b + 1]
-            p0, q0 = out_p[a, k].copy(), out_q[a, k].copy()
-            for s, e in zip(cuts[:-1], cuts[1:], strict=True):
-                turn = qmul(q0, _inv(sq[s, k]))
-                out_q[s:e, k] = qmul(turn[None], sq[s:e, k])
-                out_p[s:e, k] = p0 + _turn_xz(sp[s:e, k] - sp[s, k], turn)
-                p0, q0 = out_p[e - 1, k].copy(), out_q[e - 1, k].copy()
+        on = planted[:, k]
+        before = np.roll(on, 1) & ~first
+        a = np.nonzero(on & ~before)[0]
+        b = np.nonzero(on & ~(np.roll(on, -1) & ~last))[0]
+        if not len(a):
+            continue
+        row = a // n
+        nxt = np.append(a[1:], total)
+        stop = np.where(np.append(row[1:] == row[:-1], False), nxt + 1, (row + 1) * n)
+        s = np.nonzero(on & (~before | ~cont))[0]
+        plant = np.searchsorted(a, s, side="right") - 1
+        e = np.where(np.append(plant[1:] == plant[:-1], False), np.append(s[1:], 0), b[plant] + 1)
+        ends = e == b[plant] + 1
+        seg_row = s // n
+        rank = np.arange(len(s)) - np.searchsorted(seg_row, seg_row)
+        for r in range(int(rank.max()) + 1):
+            sel = np.nonzero(rank == r)[0]
+            ss, ee = s[sel], e[sel]
+            anchor = np.where(ss == a[plant[sel]], ss, ss - 1)
+            p0, q0 = out_p[anchor, k].copy(), out_q[anchor, k].copy()
+            turn = qmul(q0, _inv(sq[ss, k]))
+            fr, which = _spans(ss, ee)
+            out_q[fr, k] = qmul(turn[which], sq[fr, k])
+            out_p[fr, k] = p0[which] + _turn_xz(sp[fr, k] - sp[ss[which], k], turn[which])
             # up to the next plant (which goes on from where it leaves the foot), the correction fades over
             # the frames the foot is in the air
-            stop = spans[i + 1][0] + 1 if i + 1 < len(spans) else n
-            dp = out_p[b, k] - cp[b, k]
-            dq = qmul(out_q[b, k], _inv(cq[b, k]))
-            angle = 2.0 * np.arccos(np.clip(abs(dq[3]), 0.0, 1.0))
-            m = int(np.clip(np.ceil(max(np.linalg.norm(dp) / FADE_STEP, angle / (3 * FADE_STEP))),
-                            FADE_FRAMES, MAX_FADE_FRAMES))
-            fr = slice(b + 1, stop)
-            t = np.cumsum(lifted[fr, k]) / (m + 1.0)
+            done = plant[sel[ends[sel]]]
+            if not len(done):
+                continue
+            bb = b[done]
+            dp = out_p[bb, k] - cp[bb, k]
+            dq = qmul(out_q[bb, k], _inv(cq[bb, k]))
+            angle = 2.0 * np.arccos(np.clip(np.abs(dq[:, 3]), 0.0, 1.0))
+            m = np.clip(np.ceil(np.maximum(np.linalg.norm(dp, axis=-1) / FADE_STEP, angle / (3 * FADE_STEP))),
+                        FADE_FRAMES, MAX_FADE_FRAMES).astype(np.int64)
+            fr, which = _spans(bb + 1, stop[done])
+            if not len(fr):
+                continue
+            run = np.cumsum(lifted[fr, k])
+            size = np.maximum(stop[done] - bb - 1, 0)
+            before_run = np.concatenate([[0], run])[np.cumsum(size) - size]   # lifted frames before each range
+            t = (run - before_run[which]) / (m[which] + 1.0)
             w = 1.0 - t * t * (3.0 - 2.0 * t)
             w[t >= 1.0] = 0.0
-            out_p[fr, k] = cp[fr, k] + w[:, None] * dp
-            out_q[fr, k] = qmul(_power(dq, w), cq[fr, k])
+            out_p[fr, k] = cp[fr, k] + w[:, None] * dp[which]
+            out_q[fr, k] = qmul(_power(dq[which], w), cq[fr, k])
     moved = np.linalg.norm(out_p - cp, axis=-1) > TOLERANCE
     dots = np.abs(np.sum(out_q * cq, axis=-1))
     turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
-    return out_p, out_q, moved | turned
+    shape = (n, sides) if single else (rows, n, sides)
+    return out_p.reshape(*shape, 3), out_q.reshape(*shape, 4), (moved | turned).reshape(shape)
 
 
 def corrected_ranges(corrected: np.ndarray, gap: int = MERGE_GAP) -> list[tuple[int, int]]:

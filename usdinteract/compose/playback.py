@@ -35,11 +35,11 @@ from ..errors import UsdInteractError
 from ..ground import turn_and_move
 from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
-from ..motion.ik import hips_drop_needed, leg_chains, place_feet, smooth_drop
+from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides, plant_mask
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
-from .footplants import TOLERANCE, corrected_ranges, planted_targets
+from .footplants import MERGE_GAP, TOLERANCE, planted_targets
 from .scene import Scene, SceneCharacter
 from .strikes import release_strikes, strike_key_frames
 
@@ -361,23 +361,28 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
             shown = (tl.arrays(), tl.source_frames(), tl.plant_flags())
             # kicks strike where their patch put them (compose.strikes)
             strikes = strike_key_frames(tl.runs, tl.skeleton, library, sorted(leg_chains(tl.skeleton)))
-            for c in mine:
-                _plant_character(c, tl, frames, float(scene.fps), *shown, strikes=strikes)
+            _plant_characters(mine, tl, frames, float(scene.fps), *shown, strikes=strikes)
             tl.drop_unused(mine)
     return PlaybackPlan(frames, timelines, chars)
 
 
-def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
-                  idx: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Timeline frames ``idx`` (F,) placed by pieces ``which`` (F,): local arrays, placement in the roots."""
-    rot, tr = rot_all[idx].copy(), tr_all[idx].copy()
-    yaws = np.array([p.yaw for p in pieces])[which]
-    offs = np.array([p.translation for p in pieces])[which]
+def _placed_frames(skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray, idx: np.ndarray,
+                   yaws: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Timeline frames ``idx`` (F,) placed by turns ``yaws`` (F,) then ``offs`` (F, 3): local arrays, placement
+    in the roots."""
+    rot, tr = rot_all[idx], tr_all[idx]
     ry = yaw_rotation(yaws)
     for r in root_joints(skeleton):
         rot[:, r] = (ry * Rotation.from_quat(rot[:, r])).as_quat()
         tr[:, r] = ry.apply(tr[:, r]) + offs
     return rot, tr
+
+
+def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
+                  idx: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Timeline frames ``idx`` (F,) placed by pieces ``which`` (F,): local arrays, placement in the roots."""
+    return _placed_frames(skeleton, rot_all, tr_all, idx, np.array([p.yaw for p in pieces])[which],
+                          np.array([p.translation for p in pieces])[which])
 
 
 def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[PlaybackPiece]) -> list[PlaybackPiece]:
@@ -395,71 +400,137 @@ def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playbac
 
 
 HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
+PLANT_CHUNK = 16_384  # scene frames whose legs are measured or re-solved at once: temporaries stay tens of MB
 
 
-def _plant_character(cp: CharacterPlayback, tl: UnitsTimeline, frames: int, fps: float,
-                     arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
-                     strikes: np.ndarray | None = None) -> None:
-    """Re-solve ``cp``'s legs where its junction blends and placement changes move a planted foot."""
+def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(row, first, last) of the runs of True in each row of ``mask`` (N, F), runs of a row this close merged."""
+    n, f = mask.shape
+    flat = np.concatenate([mask, np.zeros((n, 1), dtype=bool)], axis=1).ravel()
+    d = np.diff(np.concatenate([[False], flat]).astype(np.int8))
+    a, b = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0] - 1
+    row = a // (f + 1)
+    new = np.concatenate([[True], (row[1:] != row[:-1]) | (a[1:] - b[:-1] > gap)])[:len(a)]
+    ends = np.append(np.nonzero(new)[0][1:] - 1, len(b) - 1)[:int(new.sum())]
+    row = row[new]
+    return row, a[new] - row * (f + 1), b[ends] - row * (f + 1)
+
+
+def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: int, fps: float,
+                      arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
+                      strikes: np.ndarray | None = None) -> None:
+    """Re-solve the legs of ``chars`` (all playing ``tl``) where junction blends and placement changes move a
+    planted foot, every character at once (in chunks of ``PLANT_CHUNK`` frames)."""
     sk = tl.skeleton
     chains = leg_chains(sk)
     cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
     sides = [side for side in foot_sides(sk) if side in chains]
-    if not cols or len(cp.pieces) < 2:
+    todo = [c for c in chars if len(c.pieces) >= 2]
+    if not cols or not todo:
         return
-    idx, which = cp.frame_map(frames)
-    src = source[idx]
-    played = _frames_baked(cp.pieces, sk, *arrays, idx, which)
-    unblended = _frames_baked(cp.pieces, sk, *arrays, src, which)
+    n, nf, ns = len(todo), int(frames), len(sides)
     feet = [chains[side][2] for side in sides]
-    gq, gp = forward_kinematics(sk, *played)
-    sq, spos = forward_kinematics(sk, *unblended)
-    yaws = np.array([p.yaw for p in cp.pieces])[which]
-    offs = np.array([p.translation for p in cp.pieces])[which]
-    step = np.diff(src)
-    continuous = np.concatenate([[False], (step >= 0) & (step <= 1) & (np.diff(yaws) == 0)
-                                 & np.all(np.diff(offs, axis=0) == 0, axis=1)])
+    toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
+    measured = [*(j for c in chains.values() for j in c), *toes]
+    maps = [c.frame_map(nf) for c in todo]
+    idx, which = np.stack([m[0] for m in maps]), np.stack([m[1] for m in maps])
+    counts = np.array([len(c.pieces) for c in todo])
+    own = which + (np.cumsum(counts) - counts)[:, None]          # each frame's piece among all characters'
+    yaw_all = np.array([p.yaw for c in todo for p in c.pieces])
+    off_all = np.array([p.translation for c in todo for p in c.pieces], dtype=np.float64)
+    yaws, offs = yaw_all[own], off_all[own]
+    src = source[idx]
+    step = np.diff(src, axis=1)
+    continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
+                                 & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
+                                axis=1)
+    # the feet as played and as the source units place them, and the legs' reach, a chunk of characters at once
+    total = n * nf
+    foot_p, foot_q, src_p, src_q = (np.empty((total, ns, d)) for d in (3, 4, 3, 4))
+    legs = {side: (np.empty((total, 3)), np.empty(total), np.empty(total)) for side in sides}
+    low, slow = np.empty((total, ns)), np.empty((total, ns))
+    rows = max(1, PLANT_CHUNK // max(nf, 1))
+    for r0 in range(0, n, rows):
+        fr = slice(r0 * nf, min(n, r0 + rows) * nf)
+        y, o = yaws[r0:r0 + rows].ravel(), offs[r0:r0 + rows].reshape(-1, 3)
+        played = _placed_frames(sk, *arrays, idx[r0:r0 + rows].ravel(), y, o)
+        gq, gp = limb_kinematics(sk, *played, measured)
+        sq, spos = limb_kinematics(sk, *_placed_frames(sk, *arrays, src[r0:r0 + rows].ravel(), y, o), measured)
+        foot_p[fr], foot_q[fr], src_p[fr], src_q[fr] = gp[:, feet], gq[:, feet], spos[:, feet], sq[:, feet]
+        for side, (hip, length, reach) in leg_reach(sk, gp, played[1]).items():
+            legs[side][0][fr], legs[side][1][fr], legs[side][2][fr] = hip, length, reach
+        for k, side in enumerate(sides):
+            low[fr, k], slow[fr, k] = contact_points(spos, foot_sides(sk)[side])
+    # a row's first frame has no frame before it: its speed is its second frame's (contact_points' rule)
+    low, slow = low.reshape(n, nf, ns), slow.reshape(n, nf, ns)
+    slow[:, 0] = slow[:, 1] if nf > 1 else 0.0
+    shape = (n, nf, ns)
+    foot_p, foot_q, src_p, src_q = (a.reshape(*shape, -1) for a in (foot_p, foot_q, src_p, src_q))
     # a foot on the ground and slow (planted, or slow and low in the source) moves as the source moves it;
     # a correction fades only where the source foot is in the air or fast already, so it adds no skating
-    low, slow = zip(*(contact_points(spos, js) for side, js in foot_sides(sk).items() if side in chains),
-                    strict=True)
-    grounded = flags[src][:, cols] | ((np.stack(low, axis=1) < CONTACT_HEIGHT)
-                                      & (np.stack(slow, axis=1) * fps < SKATE_SPEED))
-    grounded[:cp.pieces[0].start] = False
-    tp, tq, corrected = planted_targets((gp[:, feet], gq[:, feet]), (spos[:, feet], sq[:, feet]), grounded,
-                                        continuous)
+    grounded = flags[src][..., cols] | ((low < CONTACT_HEIGHT) & (slow * fps < SKATE_SPEED))
+    grounded &= (np.arange(nf)[None] >= np.array([c.pieces[0].start for c in todo])[:, None])[..., None]
+    tp, tq, corrected = planted_targets((foot_p, foot_q), (src_p, src_q), grounded, continuous)
     # the hips go down where a leg cannot reach, and come up again, at most HIPS_RATE a frame
-    need = np.where(corrected.any(axis=1),
-                    hips_drop_needed(sk, gp, played[1], {side: tp[:, k] for k, side in enumerate(sides)}), 0.0)
-    drop = smooth_drop(need, HIPS_RATE)
-    corrected = corrected | (drop < -TOLERANCE)[:, None]
+    need = drop_for_targets(legs, {side: tp[:, :, k].reshape(-1, 3) for k, side in enumerate(sides)})
+    drop = smooth_drop(np.where(corrected.any(axis=2), need.reshape(n, nf), 0.0), HIPS_RATE)
+    corrected = corrected | (drop < -TOLERANCE)[..., None]
     if strikes is not None:
-        keys = strikes[src][:, [sorted(chains).index(side) for side in sides]]
-        tp, tq, corrected = release_strikes((tp, tq), (gp[:, feet], gq[:, feet]), corrected, keys, grounded)
+        keys = strikes[src][..., [sorted(chains).index(side) for side in sides]]
+        tp, tq, corrected = release_strikes((tp, tq), (foot_p, foot_q), corrected, keys, grounded)
     # a held frame with the same targets solves the same: such frames are held, not stored
-    same = np.concatenate([[False], (np.diff(idx) == 0) & (np.diff(which) == 0) & (np.diff(drop) == 0)
-                           & np.all(np.diff(tp, axis=0) == 0, axis=(1, 2))
-                           & np.all(np.diff(tq, axis=0) == 0, axis=(1, 2))])
-    homes = list(cp.pieces)
-    for n, (a, b) in enumerate(corrected_ranges(corrected)):
-        same[a] = False
-        keep = a + np.nonzero(~same[a:b + 1])[0]
-        rot, tr = place_feet(sk, played[0][keep], played[1][keep],
-                             {side: (tp[keep, k], tq[keep, k]) for k, side in enumerate(sides)}, drop=drop[keep])
-        home = homes[which[a]]
-        back = yaw_rotation(-home.yaw)
-        for r in root_joints(sk):
-            rot[:, r] = (back * Rotation.from_quat(rot[:, r])).as_quat()
-            tr[:, r] = back.apply(tr[:, r] - home.translation)
-        run = tl.add(UnitRun(f"feet_{cp.key}_{n + 1}", rot, tr, blend=True, plants=flags[src[keep]],
-                             source=src[keep], feet=True))
+    same = np.concatenate([np.zeros((n, 1), dtype=bool),
+                           (np.diff(idx, axis=1) == 0) & (np.diff(which, axis=1) == 0) & (np.diff(drop, axis=1) == 0)
+                           & np.all(np.diff(tp, axis=1) == 0, axis=(2, 3))
+                           & np.all(np.diff(tq, axis=1) == 0, axis=(2, 3))], axis=1)
+    row, first, last = _row_ranges(corrected.any(axis=2))
+    if not len(row):
+        return
+    cover = np.zeros((n, nf + 1), dtype=np.int64)
+    np.add.at(cover, (row, first), 1)
+    np.add.at(cover, (row, last + 1), -1)
+    starts = np.zeros((n, nf), dtype=bool)
+    starts[row, first] = True
+    kept = np.nonzero(((np.cumsum(cover, axis=1)[:, :nf] > 0) & (~same | starts)).ravel())[0]
+    rng = np.searchsorted(row * nf + first, kept, side="right") - 1      # the range of each stored frame
+    kr, kt = kept // nf, kept % nf
+    # frames of a range share its bones' mean lengths, as one solve of the range would take them
+    bones = {}
+    for side in sides:
+        _, knee, foot = chains[side]
+        bone = [np.bincount(rng, weights=np.linalg.norm(arrays[1][idx[kr, kt], j], axis=-1)) / np.bincount(rng)
+                for j in (knee, foot)]
+        bones[side] = (bone[0][rng], bone[1][rng])
+    home = own[row, first]
+    rot = np.empty((len(kept), *arrays[0].shape[1:]))
+    tr = np.empty((len(kept), *arrays[1].shape[1:]))
+    for c0 in range(0, len(kept), PLANT_CHUNK):
+        ks = slice(c0, c0 + PLANT_CHUNK)
+        r_, t_ = kr[ks], kt[ks]
+        played = _placed_frames(sk, *arrays, idx[r_, t_], yaws[r_, t_], offs[r_, t_])
+        rot[ks], tr[ks] = place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
+                                     drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()})
+    # stored in the placement of the piece each range starts in
+    back = yaw_rotation(-yaw_all[home][rng])
+    for r in root_joints(sk):
+        rot[:, r] = (back * Rotation.from_quat(rot[:, r])).as_quat()
+        tr[:, r] = back.apply(tr[:, r] - off_all[home][rng])
+    bounds = np.searchsorted(rng, np.arange(len(row) + 1))
+    number = np.arange(len(row)) - np.searchsorted(row, row)
+    for g, (ci, a, b) in enumerate(zip(row.tolist(), first.tolist(), last.tolist(), strict=True)):
+        cp = todo[ci]
+        lo, hi = bounds[g], bounds[g + 1]
+        keep = kt[lo:hi]
+        yaw, off = float(yaw_all[home[g]]), off_all[home[g]]
+        run = tl.add(UnitRun(f"feet_{cp.key}_{number[g] + 1}", rot[lo:hi], tr[lo:hi], blend=True,
+                             plants=flags[src[ci, keep]], source=src[ci, keep], feet=True))
         # a piece plays stored frames then holds its last one: one starts at each stored frame after a hold
-        first = keep[np.concatenate([[True], np.diff(keep) > 1])]
-        stops = np.append(first[1:] - 1, b)
-        stored = np.searchsorted(keep, first)
+        begin = keep[np.concatenate([[True], np.diff(keep) > 1])]
+        stops = np.append(begin[1:] - 1, b)
+        stored = np.searchsorted(keep, begin)
         counts = np.diff(np.append(stored, len(keep)))
-        new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), home.yaw, home.translation)
-               for f, k, c, e in zip(first, stored, counts, stops, strict=True)]
+        new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), yaw, off)
+               for f, k, c, e in zip(begin, stored, counts, stops, strict=True)]
         cp.pieces[:] = _split_pieces(cp.pieces, a, b, new)
 
 

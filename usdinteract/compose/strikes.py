@@ -7,7 +7,7 @@ the kick itself, so the fading correction (up to the placement change, several
 centimetres) would move the striking foot off the spot the patch search made
 land (issue 11: hits within 0.15 m of the struck bone). :func:`release_strikes`
 finishes that fade by the key frame instead, so the foot strikes where the
-patch put it. Pure numpy; loops run over key frames, never over frames.
+patch put it. Pure numpy; the loop runs over key frames (of all characters), never over frames.
 """
 
 from __future__ import annotations
@@ -56,28 +56,33 @@ def release_strikes(targets: tuple[np.ndarray, np.ndarray], played: tuple[np.nda
     planted-foot targets, ``played`` the feet as composition plays them,
     ``corrected`` (F, S) where they differ, ``keys`` (F, S) the scene frames a
     foot strikes (:func:`strike_key_frames` through the frame map),
-    ``grounded`` (F, S) where a foot is on the ground. Over the foot's air time
+    ``grounded`` (F, S) where a foot is on the ground; every array may have a
+    leading axis of N characters. Over the foot's air time
     before a key the correction fades (smoothstep) from its value at lift-off
     to nothing at the key, and stays off until the foot is down again.
     """
+    single = corrected.ndim == 2
     tp, tq = targets[0].copy(), targets[1].copy()
     pp, pq = played
-    n = tp.shape[0]
-    for t, k in zip(*np.nonzero(keys & corrected & ~grounded), strict=True):
-        down = np.nonzero(grounded[:t, k])[0]
+    if single:
+        tp, tq, pp, pq, corrected, keys, grounded = (a[None] for a in (tp, tq, pp, pq, corrected, keys, grounded))
+    n = tp.shape[1]
+    for c, t, k in zip(*np.nonzero(keys & corrected & ~grounded), strict=True):
+        down = np.nonzero(grounded[c, :t, k])[0]
         lift = int(down[-1]) + 1 if down.size else 0
-        after = np.nonzero(grounded[t:, k])[0]
+        after = np.nonzero(grounded[c, t:, k])[0]
         land = t + int(after[0]) if after.size else n
         w = np.zeros(land - lift)
         w[: t - lift] = 1.0 - smoothstep((np.arange(lift, t) - lift + 1.0) / (t - lift + 1.0))
         fr = slice(lift, land)
-        tp[fr, k] = pp[fr, k] + w[:, None] * (tp[fr, k] - pp[fr, k])
-        rel = (Rotation.from_quat(tq[fr, k]) * Rotation.from_quat(pq[fr, k]).inv()).as_rotvec()
-        tq[fr, k] = (Rotation.from_rotvec(w[:, None] * rel) * Rotation.from_quat(pq[fr, k])).as_quat()
+        tp[c, fr, k] = pp[c, fr, k] + w[:, None] * (tp[c, fr, k] - pp[c, fr, k])
+        rel = (Rotation.from_quat(tq[c, fr, k]) * Rotation.from_quat(pq[c, fr, k]).inv()).as_rotvec()
+        tq[c, fr, k] = (Rotation.from_rotvec(w[:, None] * rel) * Rotation.from_quat(pq[c, fr, k])).as_quat()
     moved = np.linalg.norm(tp - pp, axis=-1) > tolerance
     dots = np.abs(np.sum(tq * pq, axis=-1))
     turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > 10 * tolerance
-    return tp, tq, corrected & (moved | turned)
+    out = corrected & (moved | turned)
+    return (tp[0], tq[0], out[0]) if single else (tp, tq, out)
 
 
 __all__ = ["release_strikes", "strike_key_frames"]

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .fk import forward_kinematics
+from .quat import qmul, qrotate
 from .skeleton import Skeleton
 
 
@@ -23,8 +25,8 @@ def two_bone_ik(
     start: np.ndarray,
     target: np.ndarray,
     pole: np.ndarray,
-    upper_len: float,
-    lower_len: float,
+    upper_len: float | np.ndarray,
+    lower_len: float | np.ndarray,
     rest_dir: np.ndarray | tuple[float, float, float] = (0.0, -1.0, 0.0),
     rest_pole: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 1.0),
     max_stretch: float = 0.9995,
@@ -37,17 +39,17 @@ def two_bone_ik(
     along ``rest_pole`` (a straight limb, as in a standing rest pose). Targets
     beyond ``max_stretch`` of the chain length are pulled in along the line, so
     the returned end position (F, 3) can differ from ``target``; callers check
-    it. Returns (upper world rotation, lower world rotation, middle joint
-    position, end position).
+    it. Bone lengths are floats or per frame (F,). Returns (upper world
+    rotation, lower world rotation, middle joint position, end position).
     """
     start = np.atleast_2d(np.asarray(start, dtype=np.float64))
     target = np.atleast_2d(np.asarray(target, dtype=np.float64))
     pole = np.atleast_2d(np.asarray(pole, dtype=np.float64))
-    a, b = float(upper_len), float(lower_len)
+    a, b = np.asarray(upper_len, dtype=np.float64), np.asarray(lower_len, dtype=np.float64)
     span = target - start
     dist = np.linalg.norm(span, axis=-1)
     u = _unit(span)
-    d = np.clip(dist, abs(a - b) + 1e-6, (a + b) * max_stretch)
+    d = np.clip(dist, np.abs(a - b) + 1e-6, (a + b) * max_stretch)
     along = (a * a - b * b + d * d) / (2.0 * d)
     height = np.sqrt(np.maximum(a * a - along * along, 0.0))
     # pole component perpendicular to the limb line; fall back to any perpendicular
@@ -101,12 +103,47 @@ def leg_chains(skeleton: Skeleton) -> dict[str, tuple[int, int, int]]:
     return out
 
 
+def limb_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
+                    joints: Iterable[int]) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (F, J, 4) and positions (F, J, 3) of ``joints`` and their ancestors, as
+    :func:`usdinteract.motion.fk.forward_kinematics` gives them; every other joint's entries are zero.
+
+    The legs' IK needs a few chains of a skeleton: the other joints are not
+    computed (parents precede their children in a skeleton's joint order).
+    """
+    rotations = np.asarray(rotations, dtype=np.float64)
+    translations = np.asarray(translations, dtype=np.float64)
+    parents = [int(p) for p in skeleton.parents]
+    need: set[int] = set()
+    for j in joints:
+        while j >= 0 and j not in need:
+            need.add(j)
+            j = parents[j]
+    nf, nj = rotations.shape[:2]
+    gq = np.zeros((nf, nj, 4))
+    gp = np.zeros((nf, nj, 3))
+    for j in sorted(need):
+        local = rotations[:, j] / np.linalg.norm(rotations[:, j], axis=-1, keepdims=True)
+        p = parents[j]
+        if p < 0:
+            gq[:, j] = local
+            gp[:, j] = translations[:, j]
+        else:
+            gq[:, j] = qmul(gq[:, p], local)
+            gp[:, j] = gp[:, p] + qrotate(gq[:, p], translations[:, j])
+    return gq, gp
+
+
+def _leg_joints(chains: dict[str, tuple[int, int, int]]) -> list[int]:
+    return [j for c in chains.values() for j in c]
+
+
 def _hips_drop(h: np.ndarray, target: np.ndarray, length: np.ndarray, max_drop: float) -> np.ndarray:
     """How far (F,) <= 0 the hip joint ``h`` must go down so that ``target`` is within ``length``."""
     d = target - h
-    horizontal = np.hypot(d[:, 0], d[:, 2])
+    horizontal = np.hypot(d[..., 0], d[..., 2])
     vertical = np.sqrt(np.maximum(length * length - horizontal * horizontal, 0.0))
-    return np.clip(target[:, 1] + vertical - h[:, 1], -max_drop, 0.0)
+    return np.clip(target[..., 1] + vertical - h[..., 1], -max_drop, 0.0)
 
 
 def _soft_reach(h: np.ndarray, target: np.ndarray, soft: np.ndarray, straight: np.ndarray) -> np.ndarray:
@@ -115,42 +152,65 @@ def _soft_reach(h: np.ndarray, target: np.ndarray, soft: np.ndarray, straight: n
     d = target - h
     dist = np.linalg.norm(d, axis=-1)
     room = np.maximum(straight - soft, 1e-9)
-    eased = np.where(dist > soft, soft + room * (1.0 - np.exp(-np.maximum(dist - soft, 0.0) / room)), dist)
+    beyond = np.maximum(dist - soft, 0.0)
+    # beyond / room overflows for a target far out of reach of a leg with no room left: the ease is then 1
+    eased = np.where(dist > soft, soft + room * -np.expm1(-np.minimum(beyond / room, 700.0)),
+                     dist)
     return h + d * (eased / np.maximum(dist, 1e-12))[:, None]
 
 
-def _needed_drop(gp, chains, lengths, reach, targets, max_drop: float) -> np.ndarray:
-    drop = np.zeros(len(gp))
-    for side, (pos, _) in targets.items():
-        limit = np.maximum(REACH * lengths[side], reach[side])
-        drop = np.minimum(drop, _hips_drop(gp[:, chains[side][0]], pos, limit, max_drop))
-    return drop
+def leg_reach(skeleton: Skeleton, positions: np.ndarray, translations: np.ndarray
+              ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Side -> (hip world positions (F, 3), leg length (F,), the pose's own reach (F,)) of each leg chain.
+
+    ``positions`` are world joint positions (F, J, 3) (only the legs' are
+    read), ``translations`` local (F, J, 3); the reach is the hip-foot
+    distance, never more than ``STRAIGHT`` of the leg's length: what
+    :func:`place_feet` never softens or lowers the hips for.
+    """
+    out = {}
+    for side, (h, k, f) in leg_chains(skeleton).items():
+        length = np.linalg.norm(translations[:, k], axis=-1) + np.linalg.norm(translations[:, f], axis=-1)
+        out[side] = (positions[:, h], length,
+                     np.minimum(np.linalg.norm(positions[:, f] - positions[:, h], axis=-1), STRAIGHT * length))
+    return out
+
+
+def drop_for_targets(legs: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], targets: dict[str, np.ndarray],
+                     max_drop: float = MAX_HIPS_DROP) -> np.ndarray:
+    """How far (F,) <= 0 the hips go down for foot ``targets[side]`` (F, 3), from :func:`leg_reach`'s ``legs``."""
+    drop = None
+    for side, pos in targets.items():
+        if side not in legs:
+            continue
+        hip, length, reach = legs[side]
+        d = _hips_drop(hip, pos, np.maximum(REACH * length, reach), max_drop)
+        drop = d if drop is None else np.minimum(drop, d)
+    if drop is None:
+        return np.zeros(len(next(iter(legs.values()))[0]) if legs else 0)
+    return np.minimum(drop, 0.0)
 
 
 def hips_drop_needed(skeleton: Skeleton, positions: np.ndarray, translations: np.ndarray,
                      targets: dict[str, np.ndarray], max_drop: float = MAX_HIPS_DROP) -> np.ndarray:
     """How far (F,) <= 0 :func:`place_feet` lowers the hips for foot ``targets[side]`` (F, 3), from the
     pose's world joint positions (F, J, 3) and local translations (F, J, 3)."""
-    chains = {s: c for s, c in leg_chains(skeleton).items()}
-    lengths = {s: np.linalg.norm(translations[:, k], axis=-1) + np.linalg.norm(translations[:, f], axis=-1)
-               for s, (_, k, f) in chains.items()}
-    reach = {s: np.minimum(np.linalg.norm(positions[:, f] - positions[:, h], axis=-1), STRAIGHT * lengths[s])
-             for s, (h, _, f) in chains.items()}
-    return _needed_drop(positions, chains, lengths, reach,
-                        {s: (t, None) for s, t in targets.items() if s in chains}, max_drop)
+    return drop_for_targets(leg_reach(skeleton, positions, translations), targets, max_drop)
 
 
 def smooth_drop(drop: np.ndarray, rate: float) -> np.ndarray:
-    """The least lowering (F,) at least ``drop`` (F,) <= 0 deep that changes by at most ``rate`` per frame."""
-    t = np.arange(len(drop)) * rate
-    ahead = t + np.minimum.accumulate(drop - t)
-    behind = (-t + np.minimum.accumulate((drop + t)[::-1])[::-1])
+    """The least lowering (F,) at least ``drop`` (F,) <= 0 deep that changes by at most ``rate`` per frame
+    (along the last axis: rows (N, F) are smoothed independently)."""
+    t = np.arange(drop.shape[-1]) * rate
+    ahead = t + np.minimum.accumulate(drop - t, axis=-1)
+    behind = (-t + np.minimum.accumulate((drop + t)[..., ::-1], axis=-1)[..., ::-1])
     return np.minimum(np.minimum(ahead, behind), 0.0)
 
 
 def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
                targets: dict[str, tuple[np.ndarray, np.ndarray]], *, max_drop: float = MAX_HIPS_DROP,
-               drop: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+               drop: np.ndarray | None = None, bones: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Local (rotations (F, J, 4), translations (F, J, 3)) with feet on world targets, by two-bone leg IK.
 
     ``targets[side]`` is (foot joint world positions (F, 3), foot world
@@ -166,7 +226,10 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     than the knee snapping); targets out of reach are approached along the
     hip-target line. ``drop`` (F,) <= 0 gives the hips' lowering instead
     (:func:`hips_drop_needed` smoothed over time by the caller, whose frames
-    are in sequence).
+    are in sequence). ``bones[side]`` gives the (thigh, shin) lengths (F,)
+    the IK solves with (default: their mean over the frames given), so
+    frames of many stretches are solved in one call as each alone would be.
+    Every frame is solved on its own.
     """
     rot = np.array(rotations, dtype=np.float64)
     tr = np.array(translations, dtype=np.float64)
@@ -174,16 +237,13 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     targets = {s: t for s, t in targets.items() if s in chains}
     if not targets or len(rot) == 0:
         return rot, tr
-    gq, gp = forward_kinematics(skeleton, rot, tr)
-    goals = dict(targets)
     pelvis = skeleton.roles.get("hips", int(np.nonzero(np.asarray(skeleton.parents) < 0)[0][0]))
-    lengths = {s: np.linalg.norm(tr[:, k], axis=-1) + np.linalg.norm(tr[:, f], axis=-1)
-               for s, (_, k, f) in chains.items()}
-    # how straight each leg already is: the pose's own stretch is never softened or dropped for
-    reach = {s: np.minimum(np.linalg.norm(gp[:, f] - gp[:, h], axis=-1), STRAIGHT * lengths[s])
-             for s, (h, _, f) in chains.items()}
+    legs = [*_leg_joints(chains), pelvis]
+    gq, gp = limb_kinematics(skeleton, rot, tr, legs)
+    goals = dict(targets)
+    reach = leg_reach(skeleton, gp, tr)
     if drop is None:
-        drop = _needed_drop(gp, chains, lengths, reach, targets, max_drop)
+        drop = drop_for_targets(reach, {s: t[0] for s, t in targets.items()}, max_drop)
     drop = np.clip(np.asarray(drop, dtype=np.float64), -max_drop, 0.0)
     if np.any(drop < 0):
         for side, (_, _, foot) in chains.items():
@@ -194,13 +254,17 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
         if parent >= 0:
             down = Rotation.from_quat(gq[:, parent]).inv().apply(down)
         tr[:, pelvis] += down
-        gq, gp = forward_kinematics(skeleton, rot, tr)
+        gq, gp = limb_kinematics(skeleton, rot, tr, legs)
     for side, (pos, foot_rot) in goals.items():
         hip, knee, foot = chains[side]
         h, k, f = gp[:, hip], gp[:, knee], gp[:, foot]
-        pos = _soft_reach(h, pos, np.maximum(SOFT * lengths[side], reach[side]), STRAIGHT * lengths[side])
-        _, _, new_k, new_f = two_bone_ik(h, pos, k - 0.5 * (h + f), np.linalg.norm(tr[:, knee], axis=-1).mean(),
-                                         np.linalg.norm(tr[:, foot], axis=-1).mean())
+        _, length, own = reach[side]
+        pos = _soft_reach(h, pos, np.maximum(SOFT * length, own), STRAIGHT * length)
+        if bones is not None and side in bones:
+            upper, lower = bones[side]
+        else:
+            upper, lower = np.linalg.norm(tr[:, knee], axis=-1).mean(), np.linalg.norm(tr[:, foot], axis=-1).mean()
+        _, _, new_k, new_f = two_bone_ik(h, pos, k - 0.5 * (h + f), upper, lower)
         r1 = shortest_arc(k - h, new_k - h)
         r2 = shortest_arc(r1.apply(f - k), new_f - new_k)
         thigh = r1 * Rotation.from_quat(gq[:, hip])
