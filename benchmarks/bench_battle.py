@@ -1,7 +1,7 @@
 """Battle scale (issue 13): 10,000 characters x 60 s composed in tiles and written, on this machine's workers.
 
 Run: ``.venv/bin/python benchmarks/bench_battle.py`` (one command, unattended, about 10 minutes on an idle
-2-core machine); ``--quick`` (or ``USDINTERACT_BENCH_QUICK=1`` under ``benchmarks/run.py``) for a small run;
+2-core machine); ``--compose-only`` for the compose alone (below); ``--quick`` (or ``USDINTERACT_BENCH_QUICK=1`` under ``benchmarks/run.py``) for a small run;
 ``--characters N``, ``--seconds S``, ``--workers W`` (default 2), ``--out FILE`` (default
 ``benchmarks/results/bench_battle.json``; the report is printed too).
 
@@ -19,6 +19,13 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   (one process, one tile each) and at N (the battle run's): flat within 20 %.
 - **speed-up**: the same scene of 1,000 characters in 2 x 2 tiles (30 m) composed and written with one worker
   and with W; the compose and write wall ratios (target >= 1.7 for W = 2).
+- **compose only** (``--compose-only [--sizes 100,1000,10000] [--tiles K] [--before REV]``): compose CPU
+  milliseconds per character-minute at each size, one process, no write: each size's default grid, its ``K``
+  largest tiles composed one after another (default all; ``--tiles 1`` measures one tile of 10,000's grid in
+  a minute or two instead of the whole crowd), each tile's CPU seconds, events and interaction share, and the
+  100,000-character / 32-worker compose makespan projected from the per-tile rate (as below, compose only).
+  With ``--before REV`` the code at git revision REV (a worktree, as ``bench_crowd --before``) is measured
+  too, size by size alternately with this tree's, and the ratios printed: both from one run.
 - **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
   compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
   (LPT), plus the parent's serial share (its own CPU seconds: merging, the whole-scene layers, sending the
@@ -175,9 +182,106 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
     return out
 
 
-def _subprocess(kind: str, n: int, seconds: float, tile: float | None, workers: int) -> dict:
-    cmd = [sys.executable, __file__, "--one", kind, str(n), str(seconds), str(tile or 0), str(workers)]
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+def compose_only(n: int, seconds: float, tile: float | None, tiles: int | None) -> dict:
+    """Compose CPU of ``n`` characters' ``tiles`` largest tiles (None: all), one after another in this process."""
+    from bench_scene_write import prepare
+
+    from usdinteract.compose.settings import default_arena
+    from usdinteract.compose.tiles import TileTask, interaction_width, plan_tiles
+    from usdinteract.patches.tracks import library_tracks
+
+    lib, patches, table = prepare()
+    tracks = library_tracks(lib)
+    grid = plan_tiles(n, default_arena(n), SEED, tile, interaction_width(patches, tracks))
+    busy = sorted((t for t in grid.tiles if t.characters), key=lambda t: (-t.characters, t.index))[:tiles]
+    per_tile, events, inside = {}, 0, 0.0
+    for t in busy:
+        scene, cpu = timed_tile(TileTask(t, seconds, {}), (lib, patches, table, tracks))
+        per_tile[t.name] = round(cpu, 3)
+        events += len(scene.events)
+        inside += scene.interaction_share() * t.characters
+    chars = sum(t.characters for t in busy)
+    return {"characters": n, "seconds": seconds, "tiles": len(grid.tiles), "grid": [grid.columns, grid.rows],
+            "lane_m": round(grid.lane, 2), "composed_tiles": len(busy), "composed_characters": chars,
+            "tile_characters": {t.name: t.characters for t in busy}, "tile_compose_s": per_tile,
+            "compose_cpu_s": round(sum(per_tile.values()), 2),
+            "compose_ms_per_char_min": round(1000 * sum(per_tile.values()) / (chars * seconds / 60.0), 2),
+            "events": events, "interaction_share": round(inside / max(chars, 1), 3)}
+
+
+def project_compose(run: dict, characters: int = PROJECT_CHARACTERS, workers: int = PROJECT_WORKERS) -> dict:
+    """Compose makespan of ``characters`` on ``workers`` (LPT over the default grid's tiles) from ``run``'s
+    per-tile rate (CPU s per character-minute of the tiles it composed); no write, no parent share."""
+    from usdinteract.compose.settings import default_arena
+    from usdinteract.compose.tiles import plan_tiles
+
+    rate = run["compose_cpu_s"] / (run["composed_characters"] * run["seconds"] / 60.0)
+    grid = plan_tiles(characters, default_arena(characters), SEED, None, run["lane_m"])
+    tiles = [t.characters * run["seconds"] / 60.0 * rate for t in grid.tiles]
+    return {"characters": characters, "workers": workers, "tiles": len(grid.tiles),
+            "largest_tile_s": round(max(tiles), 1), "compose_s": round(lpt_makespan(tiles, workers), 1)}
+
+
+def main_compose(sizes: list[int], seconds: float, tiles: int | None, before: str | None,
+                 out_file: Path | None) -> dict:
+    """The compose-only measurement (module docstring), this tree and optionally ``before``, printed and saved."""
+    from worktree import git_worktree
+
+    report: dict = {"mode": "compose_only", "seconds": seconds, "machine_cpus": os.cpu_count(),
+                    "load_average": list(os.getloadavg()), "before": before, "sizes": {}}
+
+    def run(tree: Path | None, n: int) -> dict:
+        return _subprocess("compose", n, seconds, None, 0, tiles=tiles, tree=tree)
+
+    def measure(tree: Path | None) -> None:
+        for n in sizes:
+            row = report["sizes"].setdefault(str(n), {})
+            if tree is not None:
+                row["before"] = run(tree, n)
+            row["after"] = run(None, n)
+            line = _compose_line(n, row)
+            print(line, flush=True)
+
+    if before is not None:
+        with git_worktree(before, "bench_battle_tree_") as tree:
+            measure(tree)
+    else:
+        measure(None)
+    for k in ("before", "after"):
+        rates = [row[k]["compose_ms_per_char_min"] for row in report["sizes"].values() if k in row]
+        if rates:
+            report[f"{k}_spread"] = round(max(rates) / min(rates) - 1.0, 3)
+    largest = report["sizes"][str(max(sizes))]
+    report["projection"] = {k: project_compose(largest[k]) for k in ("before", "after") if k in largest}
+    for k, p in report["projection"].items():
+        print(f"  {k}: spread over sizes {report[f'{k}_spread']:.0%} (target <= {TARGET_FLAT:.0%}); projection "
+              f"{p['characters']:,} characters on {p['workers']} workers, {p['tiles']} tiles: compose "
+              f"{p['compose_s']:.0f} s (largest tile {p['largest_tile_s']:.0f} s)", flush=True)
+    out_file = out_file or HERE / "results" / "bench_battle_compose.json"
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps(report, indent=2))
+    print(f"wrote {out_file}", flush=True)
+    return report
+
+
+def _compose_line(n: int, row: dict) -> str:
+    a = row["after"]
+    text = (f"{n:6d} characters x {a['seconds']:g} s ({a['composed_tiles']} of {a['tiles']} tiles, "
+            f"{a['composed_characters']} characters): compose {a['compose_ms_per_char_min']:.1f} ms CPU per "
+            f"character-minute, tiles {a['tile_compose_s']}, interaction {a['interaction_share']:.1%}")
+    if "before" in row:
+        b = row["before"]
+        text += (f"; before {b['compose_ms_per_char_min']:.1f} ms, interaction {b['interaction_share']:.1%}: "
+                 f"x{b['compose_ms_per_char_min'] / a['compose_ms_per_char_min']:.2f} faster")
+    return text
+
+
+def _subprocess(kind: str, n: int, seconds: float, tile: float | None, workers: int, tiles: int | None = None,
+                tree: Path | None = None) -> dict:
+    cmd = [sys.executable, __file__, "--one", kind, str(n), str(seconds), str(tile or 0), str(workers), str(tiles or 0)]
+    # another revision's package first on the path (this file's helpers still come from beside it)
+    env = dict(os.environ, PYTHONPATH=str(tree)) if tree is not None else None
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=tree or ROOT, env=env)
     if res.returncode:
         raise RuntimeError(f"{kind} {n} failed:\n{res.stderr[-3000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -293,11 +397,19 @@ def format_report(r: dict) -> str:
 if __name__ == "__main__":
     argv = sys.argv[1:]
     if argv[:1] == ["--one"]:
-        kind, n, s, tile, w = argv[1:6]
-        print(json.dumps(run_one(kind, int(n), float(s), float(tile) or None, int(w))))
+        kind, n, s, tile, w, k = argv[1:7]
+        if kind == "compose":
+            print(json.dumps(compose_only(int(n), float(s), float(tile) or None, int(k) or None)))
+        else:
+            print(json.dumps(run_one(kind, int(n), float(s), float(tile) or None, int(w))))
     else:
         def opt(name: str, cast):
             return cast(argv[argv.index(name) + 1]) if name in argv else None
 
-        main(quick="--quick" in argv or None, characters=opt("--characters", int), seconds=opt("--seconds", float),
-             workers=opt("--workers", int) or 2, out_file=opt("--out", Path))
+        if "--compose-only" in argv:
+            main_compose([int(v) for v in (opt("--sizes", str) or "100,1000,10000").split(",")],
+                         opt("--seconds", float) or FULL["seconds"], opt("--tiles", int), opt("--before", str),
+                         opt("--out", Path))
+        else:
+            main(quick="--quick" in argv or None, characters=opt("--characters", int),
+                 seconds=opt("--seconds", float), workers=opt("--workers", int) or 2, out_file=opt("--out", Path))

@@ -198,12 +198,13 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         dist = np.hypot(tx - nx, tz - nz)
         blocked = np.repeat(pen, u)
         arrive = dist <= tol_pos
+        turn = np.abs(wrap_angle_fast(th - nh)) if budget or arrive.any() else None
         if budget:
-            least = nf + _least_frames(dist, np.abs(wrap_angle_fast(th - nh)), moves, tol_pos, tol_heading)
+            least = nf + _least_frames(dist, turn, moves, tol_pos, tol_heading)
             if least.min() > max_frames:
                 return None        # (the beam's paths only grow longer)
-        if arrive.any():
-            arrive &= np.abs(wrap_angle_fast(th - nh)) <= tol_heading
+        if turn is not None:
+            arrive &= turn <= tol_heading
         done = np.nonzero(arrive)[0]
         if dist.min() > step * (max_units - it - 1) + tol_pos:
             return None
@@ -222,7 +223,8 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         if obs is not None:
             test = np.concatenate([pre, done]) if done.size else pre
             par, unit = test // u, test % u
-            near = (np.abs(obs[:, 0, None] - x[par]) < reach) & (np.abs(obs[:, 1, None] - z[par]) < reach)
+            # obstacles out of reach of every state of the beam cannot come within clearance of a unit from one
+            near = (np.abs(obs[:, 0, None] - x) < reach) & (np.abs(obs[:, 1, None] - z) < reach)
             o = obs[near.any(axis=1)]
             if len(o):
                 cp, sp = c[par], s[par]                                                     # (P, 1)
