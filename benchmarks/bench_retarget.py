@@ -17,8 +17,11 @@ T-pose with bone-aligned joint frames, twist, finger and root joints. Reported:
   the plant IK, and the composed scene before and after retargeting;
 - strike contact distance at key frames (the attacker's effector to the
   opponent's nearest torso/head joint) against the source's scaled by the
-  opponent's size, before and after the strike IK; torso penetrations of the
-  retargeted crowd with each character's capsule scaled by its size;
+  opponent's size, before and after the strike IK;
+- read back from the written stage (UsdSkel): torso penetrations of the
+  retargeted crowd (hips-neck capsules, each of radius ``TORSO_RADIUS`` times
+  the character's size, while both are visible) and foot skating against the
+  library's own clips (``check``'s SceneSkating);
 - ``api.compose`` wall time without and with ``character=[brute=3, scout=1]``
   and a 0.92-1.08 height range, in the same run (the machine is shared and
   loaded: compare the ratio, not the seconds).
@@ -88,6 +91,39 @@ def clip_skating(library, source, target) -> dict:
     return res
 
 
+def stage_torsos(path: Path, sizes: dict[str, float]) -> dict:
+    """Torso penetration read from the written stage: pair-frames and the deepest overlap (m), hips-neck capsules
+    of radius TORSO_RADIUS x each character's size, frames where both are visible."""
+    from usdinteract.ground import TORSO_RADIUS, segment_distance
+    from usdinteract.usd.retarget_io import stage_role_paths
+
+    paths = stage_role_paths(path, ("hips", "neck"))
+    names = sorted(n for n in paths if n in sizes)
+    worst, pen, pairs = np.inf, 0, 0
+    for i, a in enumerate(names):
+        pa, va = paths[a]
+        for b in names[i + 1:]:
+            pb, vb = paths[b]
+            both = va & vb
+            if not both.any():
+                continue
+            d = segment_distance(pa[both, 0], pa[both, 1], pb[both, 0], pb[both, 1]) - \
+                TORSO_RADIUS * (sizes[a] + sizes[b])
+            worst = min(worst, float(d.min()))
+            k = int((d < -1e-4).sum())
+            pen, pairs = pen + k, pairs + (k > 0)
+    return {"characters": len(names), "torso_clearance_min_m": worst, "torso_penetrating_pair_frames": pen,
+            "penetrating_pairs": pairs}
+
+
+def stage_skating(path: Path) -> dict:
+    from usdinteract.usd.scene_quality import scene_skating
+    from usdinteract.usd.stage import open_stage
+
+    m = scene_skating(open_stage(path))
+    return {"scene_share": m.scene_share, "library_share": m.library_share, "ratio": m.ratio} if m else {}
+
+
 def scene_measures(scene_res, sources) -> dict:
     """Skating before/after, strike contacts before/after IK, torso penetrations with sized capsules."""
     from usdinteract.actions.skating import foot_joints, skating_counts
@@ -101,7 +137,9 @@ def scene_measures(scene_res, sources) -> dict:
         sp = forward_kinematics(c.skeleton, c.rotations, c.translations)[1]
         a, b = skating_counts(sp, sources.fps, foot_joints(c.skeleton))
         s0, c0 = s0 + a, c0 + b
-        m = done.motions[c.key]
+        m = done.motions.get(c.key)
+        if m is None:
+            continue
         tp = m.world()[1]
         a, b = skating_counts(tp, sources.fps, foot_joints(m.skeleton))
         s1, c1 = s1 + a, c1 + b
@@ -164,9 +202,13 @@ def main(argv: list[str] | None = None) -> dict:
         out["compose_write_s"] = {"without_asset": plain, "with_assets": cast, "ratio": cast / plain,
                                   "cpu_without_asset": plain_cpu, "cpu_with_assets": cast_cpu,
                                   "cpu_ratio": cast_cpu / plain_cpu, "retarget_write_s": res.retarget.report.seconds}
-        # the same seed composes the same scene: its plain stage is the retarget's source
+        # the plain stage (same seed, library-sized bodies) as the retargeted motions' reference for skating and
+        # strikes; the composer with assets places characters by their sizes, so the scenes differ where sizes do
         sources = scene_sources(res.scene, library, work / "plain" / "SCENE.usda")
         out["scene"] = scene_measures(res.retarget, sources)
+        out["stage"] = {**stage_torsos(work / "cast" / "SCENE.usda", res.retarget.retargeted.sizes),
+                        "skating": stage_skating(work / "cast" / "SCENE.usda"),
+                        "skating_plain": stage_skating(work / "plain" / "SCENE.usda")}
         issues = api.check(work / "cast" / "SCENE.usda")
         out["check_errors"] = sum(i.is_error for i in issues)
     print(json.dumps(out, indent=1))

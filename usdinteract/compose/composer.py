@@ -435,7 +435,7 @@ class Composer:
         if body is None:
             return data, cand, None
         roles = sorted(cand.roles)
-        patch, local = sized_patch(data, body.size[[cand.roles[r] for r in roles]])
+        patch, local = sized_patch(data, body, [cand.roles[r] for r in roles])
         if patch is data:
             return data, cand, None
         world = np.stack(rotate_xz(local[:, 0], local[:, 1], cand.placement[2]), axis=-1)

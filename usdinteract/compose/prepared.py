@@ -21,11 +21,19 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..connect.table import NEWCOMER, SPATIAL, TEMPORAL, ConnectivityTable
-from ..ground import align_pose, compose_pose, fit_pose_pair, place_points, rotate_xz, wrap_angle
+from ..ground import (
+    align_pose,
+    compose_pose,
+    fit_pose_pair,
+    place_points,
+    rotate_xz,
+    segment_distance,
+    wrap_angle,
+)
 from ..patches.patch import InteractionPatch
 from ..patches.tracks import P, UnitTrack
 from ..patches.trajectory import patch_points
-from .spatial import TORSO, torso_discs
+from .spatial import COLLISION_MARGIN, TORSO, BodyScales, torso_discs
 
 UnitPlacement = tuple[str, int, np.ndarray, int]   # (unit, frame offset, local (x, z, yaw), frames used)
 
@@ -97,23 +105,48 @@ def prepare_patch(patch: InteractionPatch, tracks: dict[str, UnitTrack]) -> Prep
                          root[0].mean(axis=0), placements, lead)
 
 
-def patch_shifts(data: PreparedPatch, sizes: Sequence[float]) -> np.ndarray:
-    """(n, 2) ground shift (x, z, patch frame) of each actor of ``data`` played by characters of body ``sizes``
-    (role order, 1: the library skeleton's): the start distance of each actor from the first one scaled by the
-    mean size of the two (larger fighters stand further apart; their own steps are unchanged)."""
-    s = np.asarray(sizes, float)
+def patch_shifts(data: PreparedPatch, body: BodyScales, chars: Sequence[int]) -> np.ndarray:
+    """(n, 2) ground shift (x, z, patch frame) of each actor of ``data`` played by characters ``chars`` (role
+    order) of bodies ``body``: each actor's start distance from the first one scaled by the mean size of the
+    two (larger fighters stand further apart; their own steps are unchanged), then, where the resized torso
+    capsules would still come closer than touching plus ``COLLISION_MARGIN`` at some frame (partners of
+    different sizes, a patch that turns them), moved further out along that start line until they do not."""
+    chars = list(chars)
+    s = body.size[chars]
     start = data.root[0, :, :2]
-    m = 0.5 * (s[0] + s)
-    return (m - 1.0)[:, None] * (start - start[0])
+    shift = (0.5 * (s[0] + s) - 1.0)[:, None] * (start - start[0])
+    if not np.any(shift):
+        return shift
+    torsos = [body.torsos(data.torso[:, k], c) for k, c in enumerate(chars)]
+    for k in range(1, len(chars)):
+        away = start[k] - start[0]
+        away = away / max(float(np.hypot(*away)), 1e-9)
+        for _ in range(4):
+            q = torsos[k].copy()
+            q[..., 0] += shift[k, 0]
+            q[..., 2] += shift[k, 1]
+            gap = min(float(np.min(segment_distance(q[:, 0], q[:, 1], torsos[j][:, 0] + _ground(shift[j]),
+                                                    torsos[j][:, 1] + _ground(shift[j]))
+                                   - body.radius(chars[j]) - body.radius(chars[k]) - COLLISION_MARGIN))
+                      for j in range(k))
+            if gap >= 0.0:
+                break
+            shift[k] += (0.005 - gap) * away
+    return shift
 
 
-def sized_patch(data: PreparedPatch, sizes: Sequence[float]) -> tuple[PreparedPatch, np.ndarray]:
-    """``data`` with each actor moved by :func:`patch_shifts` for ``sizes``, and the shifts (n, 2).
+def _ground(shift: np.ndarray) -> np.ndarray:
+    """A ground shift (x, z) as a 3-D offset."""
+    return np.array([shift[0], 0.0, shift[1]], np.float32)
+
+
+def sized_patch(data: PreparedPatch, body: BodyScales, chars: Sequence[int]) -> tuple[PreparedPatch, np.ndarray]:
+    """``data`` with each actor moved by :func:`patch_shifts` for characters ``chars``, and the shifts (n, 2).
 
     Roots, torsos, discs and unit placements move together, so what the
     composer tests is what the scene plays. Sizes all 1 give ``data`` itself.
     """
-    shift = patch_shifts(data, sizes)
+    shift = patch_shifts(data, body, chars)
     if not np.any(shift):
         return data, shift
     root = data.root.copy()

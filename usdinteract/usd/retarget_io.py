@@ -217,6 +217,40 @@ def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> Sce
     return src
 
 
+def stage_role_paths(path: str | Path, roles: tuple[str, ...] = ("hips", "neck")
+                     ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per scene character (its ``usdinteract:characterName``), the world paths (F, len(roles), 3) in metres of
+    the joints of ``roles`` as the stage plays them (UsdSkel, the roles its Skeleton records), and whether it
+    is visible (F,) at each frame. Characters whose Skeleton records none of those roles are left out."""
+    from .skel_io import joint_world_positions, skeleton_queries
+
+    stage = open_stage(path)
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    frames = np.arange(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
+    cache, xf = UsdSkel.Cache(), UsdGeom.XformCache()
+    out = {}
+    root = stage.GetPrimAtPath(N.CHARACTERS)
+    for prim in root.GetChildren() if root else []:
+        if not prim.IsA(UsdSkel.Root):
+            continue
+        found = skeleton_queries(stage, cache, prim.GetPath())
+        if not found:
+            continue
+        skel_prim, query = found[0]
+        names, joints = authored(skel_prim, N.ROLE_NAMES), authored(skel_prim, N.ROLE_JOINTS)
+        have = dict(zip((str(n) for n in names), (int(j) for j in joints), strict=False)) \
+            if names is not None and joints is not None else {}
+        if not all(r in have for r in roles):
+            continue
+        img = UsdGeom.Imageable(prim)
+        shown = np.array([img.ComputeVisibility(Usd.TimeCode(float(t))) != UsdGeom.Tokens.invisible
+                          for t in frames])
+        pos = joint_world_positions(query, skel_prim, frames, xf)[:, [have[r] for r in roles]] * mpu
+        name = authored(prim, N.CHARACTER_NAME)
+        out[str(name) if name is not None else prim.GetName()] = (pos, shown)
+    return out
+
+
 def retarget_layers(output: str | Path) -> dict[str, Path]:
     """The layers a retargeted scene writes: root, layout, anim."""
     root = Path(output)
@@ -370,4 +404,4 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
 
 
 __all__ = ["ASSET_LOOK", "LOOK_SET", "RetargetWriteReport", "SceneSources", "read_scene_sources",
-           "retarget_layers", "scene_sources", "write_retargeted_scene"]
+           "retarget_layers", "scene_sources", "stage_role_paths", "write_retargeted_scene"]
