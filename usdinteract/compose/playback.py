@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..actions.blend import offset_crossfade, smoothstep
+from ..actions.blend import smoothstep
 from ..actions.library import MotionLibrary
 from ..errors import UsdInteractError
 from ..ground import turn_and_move
@@ -37,6 +37,7 @@ from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides, plant_mask
+from ..motion.quat import qmul, qrotate
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
 from .footplants import MERGE_GAP, TOLERANCE, planted_targets
@@ -286,28 +287,76 @@ def root_joints(skeleton: Skeleton) -> np.ndarray:
     return np.nonzero(np.asarray(skeleton.parents) < 0)[0]
 
 
-def _blend_run(sk: Skeleton, run: UnitRun, first: int, count: int, m: int, prev: tuple[np.ndarray, np.ndarray],
-               prev_place: tuple[float, np.ndarray], place: tuple[float, np.ndarray], name: str) -> UnitRun:
-    """``m`` frames of what the segment shows (``count`` frames of ``run`` from ``first``, then its last one
-    held) plus an offset to ``prev`` (local pose) decaying to zero.
+@dataclass
+class _BlendAsk:
+    """A junction to blend: ``m`` frames of what a segment shows (``count`` frames of ``run`` from ``first``,
+    then its last one held) plus the offset to the previous local pose ``prev`` decaying to zero; the blend
+    run becomes the timeline frames of ``plan.pieces[piece]``."""
 
-    The previous pose is re-expressed in this segment's normalized frame first
-    (only root joints carry the placement), so the offset is a pure pose delta.
-    A segment shorter than the blend (a unit cut to a few frames, then held)
-    still gets the whole blend: the offset decays over the held frames too.
+    plan: CharacterPlayback
+    piece: int
+    jump: int
+    run: UnitRun
+    first: int
+    count: int
+    m: int
+    prev: tuple[np.ndarray, np.ndarray]
+    prev_place: tuple[float, np.ndarray]
+    place: tuple[float, np.ndarray]
+    name: str
+    prev_world: np.ndarray
+
+
+def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk]) -> None:
+    """Append the blend runs of ``asks`` (junctions of characters playing ``tl``, in order) to ``tl``, all at once.
+
+    Each previous pose is re-expressed in its segment's normalized frame first
+    (only root joints carry the placement), so the offset is a pure pose delta
+    (:func:`usdinteract.actions.blend.offset_crossfade`, over every blend's
+    frames together). A segment shorter than the blend (a unit cut to a few
+    frames, then held) still gets the whole blend: the offset decays over the
+    held frames too. Sets each blend's piece's timeline frame and the
+    junction's jump left after blending.
     """
-    pq, pt = prev[0].copy(), prev[1].copy()
-    rel_yaw = prev_place[0] - place[0]
-    ry_rel = yaw_rotation(rel_yaw)
-    ry_inv = yaw_rotation(-place[0])
+    if not asks:
+        return
+    sk = tl.skeleton
+    rot_all, tr_all = tl.arrays()
+    flags = tl.plant_flags()
+    pq = np.stack([a.prev[0] for a in asks])
+    pt = np.stack([a.prev[1] for a in asks])
+    p_yaw = np.array([a.prev_place[0] for a in asks])
+    yaw = np.array([a.place[0] for a in asks])
+    p_off = np.array([a.prev_place[1] for a in asks], dtype=np.float64)
+    off = np.array([a.place[1] for a in asks], dtype=np.float64)
+    ry_rel, ry_inv, ry_prev = yaw_rotation(p_yaw - yaw), yaw_rotation(-yaw), yaw_rotation(p_yaw)
     for r in root_joints(sk):
-        pq[r] = (ry_rel * Rotation.from_quat(pq[r][None])).as_quat()[0]
-        pt[r] = ry_inv.apply(yaw_rotation(prev_place[0]).apply(pt[r][None]) + prev_place[1] - place[1])[0]
-    idx = first + np.minimum(np.arange(m), count - 1)
+        pq[:, r] = (ry_rel * Rotation.from_quat(pq[:, r])).as_quat()
+        pt[:, r] = ry_inv.apply(ry_prev.apply(pt[:, r]) + p_off - off)
+    m = np.array([a.m for a in asks])
+    ask = np.repeat(np.arange(len(asks)), m)
+    pos = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
+    src = (np.array([a.run.offset + a.first for a in asks])[ask]
+           + np.minimum(pos, np.array([a.count for a in asks])[ask] - 1))
     # Weight just below 1 on the first frame: the previous pose is not repeated.
-    fade = 1.0 - smoothstep((np.arange(m) + 1.0) / (m + 1.0))
-    rot, tr = offset_crossfade(run.rotations[idx], run.translations[idx], pq, pt, fade)
-    return UnitRun(name, rot, tr, blend=True, plants=run.plants[idx], source=run.offset + idx)
+    fade = 1.0 - smoothstep((pos + 1.0) / (m[ask] + 1.0))
+    first = src[pos == 0]
+    delta = (Rotation.from_quat(pq.reshape(-1, 4)) * Rotation.from_quat(rot_all[first].reshape(-1, 4)).inv()
+             ).as_rotvec().reshape(pt.shape)
+    dt = pt - tr_all[first]
+    turn = Rotation.from_rotvec((fade[:, None, None] * delta[ask]).reshape(-1, 3))
+    rot = (turn * Rotation.from_quat(rot_all[src].reshape(-1, 4))).as_quat().reshape(len(src), *rot_all.shape[1:])
+    tr = tr_all[src] + fade[:, None, None] * dt[ask]
+    bounds = np.append(np.cumsum(m) - m, len(src))
+    for k, a in enumerate(asks):
+        fr = slice(bounds[k], bounds[k + 1])
+        run = tl.add(UnitRun(a.name, rot[fr], tr[fr], blend=True, plants=flags[src[fr]], source=src[fr]))
+        a.plan.pieces[a.piece].frame = run.offset
+    # the jump left after blending: every blend's first frame in one FK pass
+    _, bw = forward_kinematics(sk, rot[bounds[:-1]], tr[bounds[:-1]])
+    for a, w in zip(asks, bw, strict=True):
+        a.plan.jumps_blended[a.jump] = float(np.linalg.norm(turn_and_move(w, a.place[0], a.place[1])
+                                                            - a.prev_world, axis=-1).max())
 
 
 def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, tolerance: float = 0.01, *,
@@ -353,8 +402,11 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
     if len(set(c.name for c in scene.characters)) != len(scene.characters):
         raise UsdInteractError("scene character names must be unique")
     frames = int(scene.frames)
-    chars = [_plan_character(ch, key, frames, timelines, unit_timeline, ground, world, blend_frames, tolerance)
+    asks: list[_BlendAsk] = []
+    chars = [_plan_character(ch, key, frames, timelines, unit_timeline, ground, world, blend_frames, tolerance, asks)
              for ch, key in zip(scene.characters, keys, strict=True)]
+    for ti, tl in enumerate(timelines):
+        _add_blends(tl, [a for a in asks if a.plan.timeline == ti])
     if plant_feet:
         for ti, tl in enumerate(timelines):
             mine = [c for c in chars if c.timeline == ti]
@@ -444,25 +496,27 @@ def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames:
     continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
                                  & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
                                 axis=1)
-    # the feet as played and as the source units place them, and the legs' reach, a chunk of characters at once
-    total = n * nf
-    foot_p, foot_q, src_p, src_q = (np.empty((total, ns, d)) for d in (3, 4, 3, 4))
-    legs = {side: (np.empty((total, 3)), np.empty(total), np.empty(total)) for side in sides}
-    low, slow = np.empty((total, ns)), np.empty((total, ns))
-    rows = max(1, PLANT_CHUNK // max(nf, 1))
-    for r0 in range(0, n, rows):
-        fr = slice(r0 * nf, min(n, r0 + rows) * nf)
-        y, o = yaws[r0:r0 + rows].ravel(), offs[r0:r0 + rows].reshape(-1, 3)
-        played = _placed_frames(sk, *arrays, idx[r0:r0 + rows].ravel(), y, o)
-        gq, gp = limb_kinematics(sk, *played, measured)
-        sq, spos = limb_kinematics(sk, *_placed_frames(sk, *arrays, src[r0:r0 + rows].ravel(), y, o), measured)
-        foot_p[fr], foot_q[fr], src_p[fr], src_q[fr] = gp[:, feet], gq[:, feet], spos[:, feet], sq[:, feet]
-        for side, (hip, length, reach) in leg_reach(sk, gp, played[1]).items():
-            legs[side][0][fr], legs[side][1][fr], legs[side][2][fr] = hip, length, reach
-        for k, side in enumerate(sides):
-            low[fr, k], slow[fr, k] = contact_points(spos, foot_sides(sk)[side])
+    # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
+    # kinematics once, each scene frame's the rigid placement of its timeline frame's
+    tq_all, tp_all = limb_kinematics(sk, *arrays, measured)
+    reach = leg_reach(sk, tp_all, arrays[1])
+    y, o = yaws.ravel(), offs.reshape(-1, 3)
+    half = 0.5 * y
+    turn = np.stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)], axis=-1)
+
+    def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        q, p = tq_all[frames_idx[:, None], joints], tp_all[frames_idx[:, None], joints]
+        return qmul(turn[:, None], q), qrotate(turn[:, None], p) + o[:, None]
+
+    foot_q, foot_p = placed(idx.ravel(), feet)
+    src_q, src_p = placed(src.ravel(), feet)
+    legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
+            for side, (hip, length, stretch) in reach.items()}
+    _, spos = placed(src.ravel(), toes)
+    low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
+                    strict=True)
     # a row's first frame has no frame before it: its speed is its second frame's (contact_points' rule)
-    low, slow = low.reshape(n, nf, ns), slow.reshape(n, nf, ns)
+    low, slow = np.stack(low, axis=-1).reshape(n, nf, ns), np.stack(slow, axis=-1).reshape(n, nf, ns)
     slow[:, 0] = slow[:, 1] if nf > 1 else 0.0
     shape = (n, nf, ns)
     foot_p, foot_q, src_p, src_q = (a.reshape(*shape, -1) for a in (foot_p, foot_q, src_p, src_q))
@@ -536,7 +590,7 @@ def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames:
 
 def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[UnitsTimeline],
                     unit_timeline: dict[str, int], ground: dict, world: dict, blend_frames: int,
-                    tol: float) -> CharacterPlayback:
+                    tol: float, asks: list[_BlendAsk]) -> CharacterPlayback:
     if not ch.segments:
         raise UsdInteractError(f"character {ch.name!r} has no segments")
     segs = sorted(ch.segments, key=lambda s: s.start)  # stable: equal starts keep their order
@@ -545,7 +599,6 @@ def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[U
         raise UsdInteractError(f"character {ch.name!r} plays units of different skeletons")
     ti = tidx.pop()
     tl = timelines[ti]
-    sk = tl.skeleton
     plan = CharacterPlayback(ch.name, key, ti)
     pieces = plan.pieces
     rows = []
@@ -573,7 +626,6 @@ def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[U
     if not rows:
         raise UsdInteractError(f"character {ch.name!r} has no segment inside frames 0..{frames - 1}")
     prev = None
-    blended: list[tuple[int, UnitRun, float, np.ndarray, np.ndarray]] = []  # (jump index, blend, yaw, off, prev)
     for sg, run, s, f, n, until, yaw, off in rows:
         t0 = run.offset + f
         if prev is not None:
@@ -585,11 +637,10 @@ def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[U
             plan.jumps_blended.append(jump)
             if blend_frames > 0 and jump > tol:
                 m = min(int(blend_frames), until - s + 1)  # over the frames shown: played, then held
-                prev_pose = (p_run.rotations[p_local], p_run.translations[p_local])
-                b = tl.add(_blend_run(sk, run, f, n, m, prev_pose, (p_yaw, p_off), (yaw, off),
-                                      f"blend_{key}_{len(plan.jumps)}"))
-                blended.append((len(plan.jumps) - 1, b, yaw, off, p_world))
-                pieces.append(PlaybackPiece(s, b.offset, m, until if m >= n else s + m - 1, yaw, off))
+                asks.append(_BlendAsk(plan, len(pieces), len(plan.jumps) - 1, run, f, n, m,
+                                      (p_run.rotations[p_local], p_run.translations[p_local]), (p_yaw, p_off),
+                                      (yaw, off), f"blend_{key}_{len(plan.jumps)}", p_world))
+                pieces.append(PlaybackPiece(s, -1, m, until if m >= n else s + m - 1, yaw, off))
                 if n > m:
                     pieces.append(PlaybackPiece(s + m, t0 + m, n - m, until, yaw, off))
             else:
@@ -601,11 +652,6 @@ def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[U
         plan.segment_starts.append(s)
         plan.segment_ends.append(until)
         plan.segment_patches.append(sg.patch or "")
-    if blended:  # the jump left after blending: every blend's first frame in one FK pass
-        _, bw = forward_kinematics(sk, np.stack([b.rotations[0] for _, b, *_ in blended]),
-                                   np.stack([b.translations[0] for _, b, *_ in blended]))
-        for (i, _, yaw, off, p_world), w in zip(blended, bw, strict=True):
-            plan.jumps_blended[i] = float(np.linalg.norm(turn_and_move(w, yaw, off) - p_world, axis=-1).max())
     return plan
 
 
