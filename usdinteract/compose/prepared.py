@@ -112,7 +112,7 @@ def patch_shifts(data: PreparedPatch, body: BodyScales, chars: Sequence[int]) ->
     capsules would still come closer than touching plus ``COLLISION_MARGIN`` at some frame (partners of
     different sizes, a patch that turns them), moved further out along that start line until they do not."""
     chars = list(chars)
-    s = body.size[chars]
+    s = body.sizes(chars)
     start = data.root[0, :, :2]
     shift = (0.5 * (s[0] + s) - 1.0)[:, None] * (start - start[0])
     if not np.any(shift):

@@ -151,9 +151,18 @@ class BodyScales:
             return BodyScales(*(np.repeat(a, characters) for a in (self.size, self.legs, self.torso)))
         raise ValueError(f"body scales for {n} characters given to a composer of {characters}")
 
+    @staticmethod
+    def _at(values: np.ndarray, chars: np.ndarray | Sequence[int] | int) -> np.ndarray:
+        chars = np.asarray(chars)
+        return values[np.zeros_like(chars)] if values.size == 1 else values[chars]
+
+    def sizes(self, chars: np.ndarray | Sequence[int] | int) -> np.ndarray:
+        """``size`` of ``chars``."""
+        return self._at(self.size, chars)
+
     def radius(self, chars: np.ndarray | Sequence[int] | int) -> np.ndarray:
         """Torso capsule radii (m) of ``chars``."""
-        return TORSO_RADIUS * self.size[np.asarray(chars)]
+        return TORSO_RADIUS * self._at(self.size, chars)
 
     def torsos(self, torso: np.ndarray, chars: np.ndarray | Sequence[int] | int, axis: int = 0) -> np.ndarray:
         """Torso points (..., 2, 3) of the library skeleton resized for ``chars`` (along ``axis`` of ``torso``):
@@ -164,8 +173,8 @@ class BodyScales:
         chars = np.asarray(chars)
         if chars.ndim:
             shape[axis] = chars.size
-        legs = self.legs[chars].reshape(shape)
-        k = self.torso[chars].reshape(shape + [1])
+        legs = self._at(self.legs, chars).reshape(shape)
+        k = self._at(self.torso, chars).reshape(shape + [1])
         hips = torso[..., 0, :].astype(np.float64)
         hips[..., 1] *= legs
         neck = hips + k * (torso[..., 1, :] - torso[..., 0, :])

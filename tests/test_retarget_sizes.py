@@ -1,0 +1,91 @@
+"""The composer knows each character's body: torso capsules and patch distances sized to the assets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SMALL_SCENE
+from retarget_assets import studio_skeleton, write_asset
+
+from usdinteract import api
+from usdinteract.compose.composer import compose
+from usdinteract.compose.prepared import prepare_patch, sized_patch
+from usdinteract.compose.spatial import BodyScales, any_contact, torso_discs
+from usdinteract.ground import TORSO_RADIUS, segment_distance
+from usdinteract.usd.retarget_io import stage_role_paths
+
+BIG = 1.25   # an asset this much larger than the library skeleton: library-sized patches let its torsos overlap
+
+
+@pytest.fixture(scope="module")
+def big_asset(tmp_path_factory, builtin_lib):
+    source = next(iter(builtin_lib.clips.values())).skeleton
+    return write_asset(tmp_path_factory.mktemp("big") / "big.usda", studio_skeleton(source, "unreal", BIG),
+                       root="/Big")
+
+
+def _clearance(path, sizes: dict[str, float]) -> float:
+    """The smallest gap (m) between any two characters' hips-neck capsules, each of radius TORSO_RADIUS times
+    its size, read back from the written stage over the frames both are visible (negative: they overlap)."""
+    paths = stage_role_paths(path, ("hips", "neck"))
+    names = sorted(paths)
+    assert len(names) >= 2
+    worst = np.inf
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            (pa, va), (pb, vb) = paths[a], paths[b]
+            both = va & vb
+            if both.any():
+                d = segment_distance(pa[both, 0], pa[both, 1], pb[both, 0], pb[both, 1])
+                worst = min(worst, float((d - TORSO_RADIUS * (sizes[a] + sizes[b])).min()))
+    return worst
+
+
+def test_resized_capsules_touch_where_library_sized_ones_do_not():
+    """Two upright torsos 0.25 m apart clear the library's 2 x 0.11 m + 2 cm, not two 1.15x bodies' radii."""
+    a = np.array([[[[0.0, 1.0, 0.0], [0.0, 1.5, 0.0]]]], np.float32)      # (T=1, k=1, 2, 3)
+    b = a + np.array([0.25, 0.0, 0.0], np.float32)
+    assert not any_contact(a, torso_discs(a), b, torso_discs(b))
+    r = np.array([TORSO_RADIUS * 1.15])
+    assert any_contact(a, torso_discs(a), b, torso_discs(b), r, r)
+    body = BodyScales.of([1.15, 1.0], [1.2, 1.0], [1.1, 1.0])
+    sized = body.torsos(a[0], [0])                                          # hips 1.2x as high, torso 1.1x long
+    assert np.allclose(sized[0, 0], [0.0, 1.2, 0.0]) and np.allclose(sized[0, 1], [0.0, 1.2 + 0.55, 0.0])
+
+
+def test_sized_patch_stands_larger_partners_further_apart(builtin_patches, builtin_tracks):
+    patch = next(p for p in builtin_patches if len(p.actors) == 2)
+    data = prepare_patch(patch, builtin_tracks)
+    same, shift = sized_patch(data, BodyScales.uniform(), [0, 1])
+    assert same is data and not shift.any()
+    body = BodyScales.of([1.2, 1.2], [1.2, 1.2], [1.2, 1.2])
+    big, shift = sized_patch(data, body, [0, 1])
+    r0 = np.hypot(*(data.root[0, 1, :2] - data.root[0, 0, :2]))
+    r1 = np.hypot(*(big.root[0, 1, :2] - big.root[0, 0, :2]))
+    assert r1 >= 1.2 * r0 - 1e-9
+    assert np.allclose(big.root[:, 1, :2] - data.root[:, 1, :2], shift[1])          # the actor's own steps kept
+    assert np.allclose(big.segment_placements[1][:, :2] - data.segment_placements[1][:, :2], shift[1])
+    ta, tb = body.torsos(big.torso[:, 0], 0), body.torsos(big.torso[:, 1], 1)
+    gap = segment_distance(ta[:, 0], ta[:, 1], tb[:, 0], tb[:, 1]) - 2 * TORSO_RADIUS * 1.2
+    assert gap.min() >= 0.0
+
+
+def test_library_sized_bodies_compose_the_same_scene(builtin_lib, builtin_patches, builtin_table, builtin_tracks):
+    plain = compose(builtin_lib, builtin_patches, builtin_table, tracks=builtin_tracks, **SMALL_SCENE)
+    unit = compose(builtin_lib, builtin_patches, builtin_table, tracks=builtin_tracks, **SMALL_SCENE,
+                   body_scale=BodyScales.uniform())
+    assert plain.events == unit.events
+    assert [c.segments for c in plain.characters] == [c.segments for c in unit.characters]
+
+
+def test_big_characters_composed_with_their_size_do_not_penetrate(tmp_path, builtin_connected, small_scene,
+                                                                 big_asset):
+    """Composed knowing the 1.25x asset: no torso overlap on the stage; the same asset retargeted onto a scene
+    composed for library-sized bodies overlaps (what the sizing is for)."""
+    out = tmp_path / "sized" / "SCENE.usda"
+    res = api.compose(builtin_connected, out, progress=False, character=[str(big_asset)], **SMALL_SCENE)
+    sizes = res.retarget.retargeted.sizes
+    assert min(sizes.values()) == pytest.approx(max(sizes.values())) and min(sizes.values()) > 1.2
+    assert _clearance(out, sizes) >= -1e-4
+    blind = api.retarget(small_scene, tmp_path / "blind" / "SCENE.usda", character=[str(big_asset)])
+    assert _clearance(tmp_path / "blind" / "SCENE.usda", blind.retargeted.sizes) < -0.005
