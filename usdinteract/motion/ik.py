@@ -43,6 +43,24 @@ def two_bone_ik(
     rotation, lower world rotation, middle joint position, end position).
     """
     start = np.atleast_2d(np.asarray(start, dtype=np.float64))
+    mid, end, p = _two_bone_points(start, target, pole, upper_len, lower_len, max_stretch)
+    d1 = _unit(mid - start)
+    d2 = _unit(end - mid)
+    hinge = _unit(np.cross(d1, p))
+    rd = _unit(np.asarray(rest_dir, dtype=np.float64))
+    rp = np.asarray(rest_pole, dtype=np.float64)
+    rp = _unit(rp - np.dot(rp, rd) * rd)
+    rest = _basis(rd, _unit(np.cross(rd, rp)))
+    upper = Rotation.from_matrix(_basis(d1, hinge) @ rest.T)
+    lower = Rotation.from_matrix(_basis(d2, hinge) @ rest.T)
+    return upper, lower, mid, end
+
+
+def _two_bone_points(start: np.ndarray, target: np.ndarray, pole: np.ndarray, upper_len: float | np.ndarray,
+                     lower_len: float | np.ndarray, max_stretch: float = 0.9995
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`two_bone_ik`'s middle and end joint positions (F, 3), and the unit bend direction (F, 3)."""
+    start = np.atleast_2d(np.asarray(start, dtype=np.float64))
     target = np.atleast_2d(np.asarray(target, dtype=np.float64))
     pole = np.atleast_2d(np.asarray(pole, dtype=np.float64))
     a, b = np.asarray(upper_len, dtype=np.float64), np.asarray(lower_len, dtype=np.float64)
@@ -62,16 +80,7 @@ def two_bone_ik(
     p = _unit(p)
     mid = start + u * along[:, None] + p * height[:, None]
     end = start + u * d[:, None]
-    d1 = _unit(mid - start)
-    d2 = _unit(end - mid)
-    hinge = _unit(np.cross(d1, p))
-    rd = _unit(np.asarray(rest_dir, dtype=np.float64))
-    rp = np.asarray(rest_pole, dtype=np.float64)
-    rp = _unit(rp - np.dot(rp, rd) * rd)
-    rest = _basis(rd, _unit(np.cross(rd, rp)))
-    upper = Rotation.from_matrix(_basis(d1, hinge) @ rest.T)
-    lower = Rotation.from_matrix(_basis(d2, hinge) @ rest.T)
-    return upper, lower, mid, end
+    return mid, end, p
 
 
 MAX_HIPS_DROP = 0.15  # m the hips may be lowered so that a leg reaches its target
@@ -87,6 +96,10 @@ def shortest_arc(a: np.ndarray, b: np.ndarray) -> Rotation:
     s = np.linalg.norm(axis, axis=-1)
     angle = np.arctan2(s, np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
     return Rotation.from_rotvec(axis / np.maximum(s, 1e-12)[:, None] * angle[:, None])
+
+
+def _conj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
 def leg_chains(skeleton: Skeleton) -> dict[str, tuple[int, int, int]]:
@@ -245,16 +258,18 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     if drop is None:
         drop = drop_for_targets(reach, {s: t[0] for s, t in targets.items()}, max_drop)
     drop = np.clip(np.asarray(drop, dtype=np.float64), -max_drop, 0.0)
-    if np.any(drop < 0):
+    low = drop < 0
+    if np.any(low):
         for side, (_, _, foot) in chains.items():
             goals.setdefault(side, (gp[:, foot].copy(), gq[:, foot].copy()))
         parent = skeleton.parents[pelvis]
         down = np.zeros((len(rot), 3))
         down[:, 1] = drop
         if parent >= 0:
-            down = Rotation.from_quat(gq[:, parent]).inv().apply(down)
+            down = qrotate(_conj(gq[:, parent]), down)
         tr[:, pelvis] += down
-        gq, gp = limb_kinematics(skeleton, rot, tr, legs)
+        # only the lowered frames move
+        gq[low], gp[low] = limb_kinematics(skeleton, rot[low], tr[low], legs)
     for side, (pos, foot_rot) in goals.items():
         hip, knee, foot = chains[side]
         h, k, f = gp[:, hip], gp[:, knee], gp[:, foot]
@@ -264,14 +279,15 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
             upper, lower = bones[side]
         else:
             upper, lower = np.linalg.norm(tr[:, knee], axis=-1).mean(), np.linalg.norm(tr[:, foot], axis=-1).mean()
-        _, _, new_k, new_f = two_bone_ik(h, pos, k - 0.5 * (h + f), upper, lower)
-        r1 = shortest_arc(k - h, new_k - h)
-        r2 = shortest_arc(r1.apply(f - k), new_f - new_k)
-        thigh = r1 * Rotation.from_quat(gq[:, hip])
-        shin = r2 * r1 * Rotation.from_quat(gq[:, knee])
+        new_k, new_f, _ = _two_bone_points(h, pos, k - 0.5 * (h + f), upper, lower)
+        # raw quaternion products (motion.quat): a scipy Rotation product costs more than its arithmetic
+        r1 = shortest_arc(k - h, new_k - h).as_quat()
+        r2 = shortest_arc(qrotate(r1, f - k), new_f - new_k).as_quat()
+        thigh = qmul(r1, gq[:, hip])
+        shin = qmul(qmul(r2, r1), gq[:, knee])
         parent = skeleton.parents[hip]
-        parent_w = Rotation.from_quat(gq[:, parent]) if parent >= 0 else Rotation.identity(len(h))
-        rot[:, hip] = (parent_w.inv() * thigh).as_quat()
-        rot[:, knee] = (thigh.inv() * shin).as_quat()
-        rot[:, foot] = (shin.inv() * Rotation.from_quat(foot_rot)).as_quat()
+        rot[:, hip] = qmul(_conj(gq[:, parent]), thigh) if parent >= 0 else thigh
+        rot[:, knee] = qmul(_conj(thigh), shin)
+        foot_rot = np.asarray(foot_rot, dtype=np.float64)
+        rot[:, foot] = qmul(_conj(shin), foot_rot / np.linalg.norm(foot_rot, axis=-1, keepdims=True))
     return rot, tr
