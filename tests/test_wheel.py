@@ -47,6 +47,9 @@ def test_wheel_install_runs_the_demo_from_any_folder(tmp_path):
     wheel = next((tmp_path / "dist").glob("usdinteract-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert "usdinteract/examples/builtin/patterns.toml" in names
+    # every package of the source tree ships (pyproject lists them by hand)
+    packages = sorted(str(f.parent.relative_to(ROOT)) for f in (ROOT / "usdinteract").rglob("__init__.py"))
+    assert [p for p in packages if f"{p}/__init__.py" not in names] == [], names
     assert "usdinteract/schemas/plugInfo.json" in names and "usdinteract/schemas/generatedSchema.usda" in names
 
     venv = tmp_path / "fresh"
