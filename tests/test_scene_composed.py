@@ -123,32 +123,41 @@ def interaction_share(m: StageMotion) -> float:
 
 
 def event_problems(m: StageMotion) -> list[str]:
-    """Events whose characters are missing, absent, frozen or out of interaction range during them."""
+    """Events whose characters are missing, absent, frozen or out of interaction range during them.
+
+    An event holds 2-4 characters (patterns of 3-4 characters): each must act and stand within range of
+    the nearest of the others.
+    """
     out = []
     f0, f1 = int(m.frames[0]), int(m.frames[-1])
     for name, who, t0, t1 in m.events:
-        if len(who) != 2 or any(n not in m.chars for n in who) or who[0] == who[1]:
+        if not 2 <= len(who) <= 4 or any(n not in m.chars for n in who) or len(set(who)) != len(who):
             out.append(f"{name}: characters {who}")
             continue
         if not (f0 <= t0 <= t1 <= f1) or float(t0) != int(t0) or float(t1) != int(t1):
             out.append(f"{name}: times [{t0}, {t1}] not whole frames in [{f0}, {f1}]")
             continue
         sl = slice(int(t0) - f0, int(t1) - f0 + 1)
-        a, b = (m.chars[n] for n in who)
+        chars = [m.chars[n] for n in who]
         still = []
-        for c in (a, b):
+        for c in chars:
             if not c.present[sl].all():
                 out.append(f"{name}: {c.name} not present over [{t0:g}, {t1:g}]")
             if t1 - t0 >= 2 and c.moving[int(t0) - f0 + 1:int(t1) - f0 + 1].max() < 0.005:
                 still.append(c.name)
-        # Both act during an event; one that the stage's end cuts may end before the partner's first unit, or
-        # within its first second before either's (a pattern opening on idle, e.g. face_off).
+        # All act during an event; one that the stage's end cuts may end before a partner's first unit, or
+        # within its first second before any's (a pattern opening on idle, e.g. face_off).
         cut_early = t1 == f1 and t1 - t0 < m.fps
-        if (len(still) == 2 and not cut_early) or (still and t1 < f1):
+        if (len(still) == len(chars) and not cut_early) or (still and t1 < f1):
             out.append(f"{name}: {', '.join(still)} do(es) not move during [{t0:g}, {t1:g}]")
-        gap = np.hypot(a.hips[sl, 0] - b.hips[sl, 0], a.hips[sl, 2] - b.hips[sl, 2])
-        if gap.max() >= INTERACTION_RANGE:
-            out.append(f"{name}: {a.name}-{b.name} {gap.max():.2f} m apart at frame {int(t0) + int(np.argmax(gap))}")
+        hips = np.stack([c.hips[sl] for c in chars])                                   # (N, T, 3)
+        gap = np.hypot(hips[:, None, :, 0] - hips[None, :, :, 0], hips[:, None, :, 2] - hips[None, :, :, 2])
+        gap[np.arange(len(chars)), np.arange(len(chars))] = np.inf
+        nearest = gap.min(axis=1)                                                      # (N, T)
+        i, k = np.unravel_index(int(np.argmax(nearest)), nearest.shape)
+        if nearest[i, k] >= INTERACTION_RANGE:
+            j = int(np.argmin(gap[i, :, k]))
+            out.append(f"{name}: {chars[i].name}-{chars[j].name} {nearest[i, k]:.2f} m apart at frame {int(t0) + k}")
     return out
 
 
