@@ -1,0 +1,455 @@
+"""The scene stage's layers (see :mod:`usdinteract.usd.scene_io` for the layout): their file names, the
+Sdf builders of each (root, body assets, layout, events, animation, the units clip asset), and the report of
+a write. Authoring only: the caller plans the playback and saves the layers.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, UsdGeom, Vt
+
+from ..compose.body import union_bounds
+from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character
+from ..compose.scene import Scene
+from ..errors import UsdInteractError
+from ..motion.skeleton import Skeleton
+from . import names as N
+from . import schema as S
+from .bodies import BODY, author_body, author_extents_hint, body_bounds, padded
+from .looks import LOOKS, author_palette, bind_material
+from .names import ANIMATIONS, ASSET_PREFIX, CHARACTERS, EVENTS, LIBRARY_REF, SCENE, UNITS
+from .skel_io import author_skeleton, joint_tokens
+from .stage import (
+    attr,
+    define_prim,
+    rel,
+    relative_asset_path,
+    set_layer_metadata,
+    unique_names,
+)
+
+VT = Sdf.ValueTypeNames
+
+LAYER_KINDS = {"events": "usda", "layout": "usda", "anim": "usdc", "character": "usda",
+               "units": "usdc", "units_manifest": "usda"}
+_SUBLAYERS = ("events", "layout", "anim")  # strongest first
+SCENE_LOOKS = f"{SCENE}/{LOOKS}"
+
+
+TILE_KINDS = ("anim", "units", "units_manifest")
+"""The layers a tiled scene writes once per tile (``SCENE_anim_t00.usdc``...); the others stay whole."""
+_TILED = re.compile(r"(anim|units|units_manifest)_t\d+")
+
+
+def scene_layer_path(root: str | Path, kind: str) -> Path:
+    """``SCENE.usda`` -> ``SCENE_<kind>.<ext>`` (a tile's kind, ``anim_t03``, has its whole kind's extension)."""
+    root = Path(root)
+    m = _TILED.fullmatch(kind)
+    return root.with_name(f"{root.stem}_{kind}.{LAYER_KINDS[m.group(1) if m else kind]}")
+
+
+def _tiled(kind: str, tile: str) -> str:
+    return f"{kind}_{tile}" if tile else kind
+
+
+def tile_layer_paths(root: str | Path, tiles: Iterable[str]) -> list[Path]:
+    """Every layer a scene at ``root`` may be written to with the tiles named ``tiles`` (root first)."""
+    root = Path(root)
+    tiles = list(tiles)
+    return [root, *(scene_layer_path(root, k) for k in LAYER_KINDS),
+            *(scene_layer_path(root, _tiled(k, t)) for t in tiles if len(tiles) > 1 for k in TILE_KINDS)]
+
+
+
+@dataclass
+class SceneWriteReport:
+    """What :func:`write_scene` wrote, and what the other form would weigh when that was measured.
+
+    ``bytes_reused`` / ``bytes_baked`` are the total bytes of every layer of
+    each form; the form not written is None unless ``write_scene`` was asked
+    to measure it. ``baked_size_method`` says how the baked figure was
+    obtained ("written" or "extrapolated from k characters": the baked
+    animation layer of the first k characters written to a temp dir, scaled
+    by N/k, plus the other baked layers written in full; None when not
+    measured). Junction jumps are the largest joint world displacement across
+    a unit change before / after blending (m). ``seconds`` is planning +
+    writing this form, ``seconds_other_form`` the size measurement of the
+    other one (0 when not measured). ``instanceable``: the characters were
+    written instanceable. ``tile_seconds``: a tiled scene's CPU seconds planning and
+    writing each tile's layers, in the worker that did (empty for one tile), of
+    which ``tile_plan_seconds`` planning its playback.
+    """
+
+    root: Path
+    layers: dict[str, Path]
+    reuse: bool
+    characters: int
+    frames: int
+    segments: int
+    units: int
+    blends: int
+    events: int
+    bytes_reused: int | None
+    bytes_baked: int | None
+    baked_size_method: str | None
+    max_junction_jump: float
+    max_junction_jump_blended: float
+    seconds: float
+    seconds_other_form: float = 0.0
+    layer_bytes: dict[str, int] = field(default_factory=dict)
+    instanceable: bool = False
+    tile_seconds: dict[str, float] = field(default_factory=dict)
+    tile_plan_seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def bytes_written(self) -> int:
+        """Total bytes of the layers written."""
+        return sum(self.layer_bytes.values())
+
+    @property
+    def size_ratio(self) -> float | None:
+        """Baked bytes over reused bytes (None when the other form was not measured)."""
+        if self.bytes_reused is None or self.bytes_baked is None:
+            return None
+        return self.bytes_baked / max(self.bytes_reused, 1)
+
+    def size_summary(self) -> str:
+        """The written form's size, then the other form's if it was measured: "1.78 MB reused vs 11.53 MB baked"."""
+        if self.reuse:
+            form, other, other_bytes = "reused", "baked", self.bytes_baked
+        else:
+            form, other, other_bytes = "baked", "reused", self.bytes_reused
+        text = f"{self.bytes_written / 1e6:.2f} MB {form}"
+        if other_bytes is not None:
+            text += f" vs {other_bytes / 1e6:.2f} MB {other}"
+            if self.reuse:  # the reused form, when measured, is always written in full
+                text += f" ({self.baked_size_method})"
+        return text
+
+
+
+# --- the body asset -------------------------------------------------------------
+def _author_asset(layer: Sdf.Layer, path: str, skeleton: Skeleton) -> None:
+    root = define_prim(layer, path, "SkelRoot")
+    root.SetInfo("kind", "component")
+    skel_path = f"{path}/{N.SKEL}"
+    author_skeleton(layer, skel_path, skeleton)
+    author_body(layer, f"{path}/{BODY}", skeleton, skel_path)
+    rest = body_bounds(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
+    author_extents_hint(root, padded(rest[0]))
+
+
+# --- layers ---------------------------------------------------------------------
+def _skeletons(plan: PlaybackPlan) -> list[Skeleton]:
+    return [tl.skeleton for tl in plan.timelines]
+
+
+def _new_layer(ext: str, fps: float, default_prim: str, frames: int, doc: str, root: bool = False) -> Sdf.Layer:
+    layer = Sdf.Layer.CreateAnonymous(f".{ext}")
+    set_layer_metadata(layer, fps, default_prim=default_prim, start=0.0, end=float(max(frames - 1, 0)),
+                       root=root, doc=doc)
+    return layer
+
+
+def _root_layer(root: Path, scene: Scene, sublayers: Sequence[str] = _SUBLAYERS) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene stage", root=True)
+    layer.subLayerPaths = [f"./{scene_layer_path(root, k).name}" for k in sublayers]
+    spec = define_prim(layer, SCENE, "Xform")
+    spec.SetInfo("kind", "assembly")
+    attr(spec, N.SCENE_SEED, VT.Int, int(scene.seed), custom=True, uniform=True)
+    attr(spec, N.SCENE_ARENA, VT.Float2, Gf.Vec2f(*(float(v) for v in scene.arena)), custom=True, uniform=True)
+    return layer
+
+
+def _character_layer(root: Path, scene: Scene, skeletons: Sequence[Skeleton]) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, f"{ASSET_PREFIX}0", scene.frames,
+                       "usdinteract scene: character body assets (SkelRoot > Skeleton + skinned Mesh)")
+    with Sdf.ChangeBlock():
+        for i, sk in enumerate(skeletons):
+            _author_asset(layer, f"/{ASSET_PREFIX}{i}", sk)
+    return layer
+
+
+_BOUNDS_CHUNK = 2048  # units timeline frames skinned at once: the skinning's temporaries stay a few MB
+
+
+def _timeline_bounds(tl) -> np.ndarray:
+    """(F, 2, 3) body box at every frame of a units timeline, in chunks of frames (frames are independent, so
+    the boxes are the same as in one go; the timeline grows with the crowd's junction blends)."""
+    rot, tr = tl.arrays()
+    return np.concatenate([body_bounds(tl.skeleton, rot[i:i + _BOUNDS_CHUNK], tr[i:i + _BOUNDS_CHUNK])
+                           for i in range(0, max(len(rot), 1), _BOUNDS_CHUNK)])
+
+
+def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool) -> list[np.ndarray]:
+    """Per character (plan order), the (2, 3) box its body fills over the scene, in its SkelRoot's space.
+
+    Each timeline's per-frame body boxes are computed once; a character's box
+    is the union over the timeline frames it shows (reused: the SkelRoot's
+    transform places them) or over those frames placed on the ground (baked:
+    the placement is in the animation).
+    """
+    boxes = [_timeline_bounds(tl) for tl in plan.timelines]
+    out = []
+    for cp in plan.characters:
+        idx, which = cp.frame_map(scene.frames)
+        frames = boxes[cp.timeline][idx]
+        if reuse:
+            out.append(padded(union_bounds(frames)))
+        else:
+            yaw = np.array([p.yaw for p in cp.pieces])[which]
+            off = np.array([p.translation for p in cp.pieces], dtype=np.float64)[which]
+            out.append(padded(union_bounds(frames, yaw, off)))
+    return out
+
+
+@dataclass
+class _Placed:
+    """What the layout needs of one character: prim key, scene name, body asset, extents, placement keys."""
+
+    key: str
+    name: str
+    asset: int
+    extent: np.ndarray
+    placement: tuple[np.ndarray, np.ndarray, np.ndarray] | None   # (times, degrees, offsets); None: baked
+
+
+def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int] | None = None) -> list[_Placed]:
+    """The layout's view of ``plan``'s characters (``assets``: body asset per plan timeline; None: its index)."""
+    extents = _character_extents(scene, plan, reuse)
+    return [_Placed(cp.key, cp.name, cp.timeline if assets is None else assets[cp.timeline], extents[i],
+                    cp.placement_keys() if reuse else None) for i, cp in enumerate(plan.characters)]
+
+
+def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable: bool) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, "Scene", scene.frames,
+                       "usdinteract scene: characters, placement, asset references, looks")
+    asset_file = f"./{scene_layer_path(root, 'character').name}"
+    by_name = {c.name: c for c in scene.characters}
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        looks = author_palette(layer, SCENE_LOOKS, len(placed))
+        grp = define_prim(layer, CHARACTERS, "Xform")
+        grp.SetInfo("kind", "group")
+        for i, cp in enumerate(placed):
+            spec = define_prim(layer, f"{CHARACTERS}/{cp.key}", "SkelRoot", apis=["SkelBindingAPI"])
+            spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
+            spec.SetInfo("kind", "component")
+            if instanceable:
+                spec.SetInfo("instanceable", True)
+                bind_material(spec, looks[i])  # an instance's own opinions stop at its root
+            else:
+                bind_material(Sdf.CreatePrimInLayer(layer, f"{CHARACTERS}/{cp.key}/{BODY}"), looks[i])
+            rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.key}"])
+            attr(spec, N.CHARACTER_NAME, VT.String, cp.name, custom=True, uniform=True)
+            author_extents_hint(spec, cp.extent)
+            if cp.placement is not None:
+                _author_placement(layer, spec, *cp.placement)
+            ch = by_name[cp.name]
+            vis = []
+            if ch.enter > 0:
+                vis += [(0.0, UsdGeom.Tokens.invisible), (float(ch.enter), UsdGeom.Tokens.inherited)]
+            if ch.exit is not None and ch.exit < scene.frames - 1:
+                if not vis:
+                    vis.append((0.0, UsdGeom.Tokens.inherited))
+                vis.append((float(ch.exit + 1), UsdGeom.Tokens.invisible))
+            if vis:
+                v = attr(spec, "visibility", VT.Token)
+                for t, val in vis:
+                    layer.SetTimeSample(v.path, t, val)
+    return layer
+
+
+def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,
+                      offsets: np.ndarray) -> None:
+    """Translate + rotateY samples: each piece's placement held over the frames it owns."""
+    t_spec = attr(spec, "xformOp:translate", VT.Double3)
+    r_spec = attr(spec, "xformOp:rotateY", VT.Double)
+    for t, off, deg in zip(times.tolist(), offsets.tolist(), degrees.tolist(), strict=True):
+        layer.SetTimeSample(t_spec.path, t, Gf.Vec3d(*off))
+        layer.SetTimeSample(r_spec.path, t, deg)
+    attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate", "xformOp:rotateY"]), uniform=True)
+
+
+def _anim_spec(layer: Sdf.Layer, cp: CharacterPlayback, tokens: Vt.TokenArray) -> Sdf.PrimSpec:
+    spec = define_prim(layer, f"{ANIMATIONS}/{cp.key}", "SkelAnimation")
+    attr(spec, "joints", VT.TokenArray, tokens, uniform=True)
+    attr(spec, N.SEGMENT_UNITS, VT.StringArray, Vt.StringArray(cp.segment_units), custom=True, uniform=True)
+    attr(spec, N.SEGMENT_STARTS, VT.IntArray, Vt.IntArray(cp.segment_starts), custom=True, uniform=True)
+    attr(spec, N.SEGMENT_ENDS, VT.IntArray, Vt.IntArray(cp.segment_ends), custom=True, uniform=True)
+    attr(spec, N.SEGMENT_PATCHES, VT.StringArray, Vt.StringArray(cp.segment_patches), custom=True,
+         uniform=True)
+    return spec
+
+
+def _anim_layer_reused(root: Path, scene: Scene, plan: PlaybackPlan, tile: str = "") -> Sdf.Layer:
+    layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
+                       "usdinteract scene: SkelAnimation per character, sequenced from shared unit clips")
+    units = Sdf.AssetPathArray([Sdf.AssetPath(f"./{scene_layer_path(root, _tiled('units', tile)).name}")])
+    manifest = Sdf.AssetPath(f"./{scene_layer_path(root, _tiled('units_manifest', tile)).name}")
+    tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
+    active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        define_prim(layer, ANIMATIONS, "Scope")
+        for cp in plan.characters:
+            spec = _anim_spec(layer, cp, tokens[cp.timeline])
+            spec.SetInfo("clips", {"default": {
+                "assetPaths": units, "primPath": f"{UNITS}/Anim_{cp.timeline}", "active": active,
+                "times": Vt.Vec2dArray.FromNumpy(cp.clip_times()), "manifestAssetPath": manifest,
+            }})
+    return layer
+
+
+def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: np.ndarray, start: int = 0) -> None:
+    t_spec = attr(spec, "translations", VT.Float3Array)
+    r_spec = attr(spec, "rotations", VT.QuatfArray)
+    s_spec = attr(spec, "scales", VT.Half3Array)
+    trans = np.ascontiguousarray(tr, dtype=np.float32)
+    rots = np.ascontiguousarray(rot, dtype=np.float32)
+    ones = Vt.Vec3hArray.FromNumpy(np.ones((rot.shape[1], 3), dtype=np.float16))
+    tp, rp, sp = t_spec.path, r_spec.path, s_spec.path
+    # One sample per frame is inherent to USD time samples; each one is a bulk numpy copy.
+    for f in range(rot.shape[0]):
+        t = float(start + f)
+        layer.SetTimeSample(tp, t, Vt.Vec3fArray.FromNumpy(trans[f]))
+        layer.SetTimeSample(rp, t, Vt.QuatfArray.FromNumpy(rots[f]))
+        layer.SetTimeSample(sp, t, ones)
+
+
+def _anim_layer_baked(root: Path, scene: Scene, plan: PlaybackPlan,
+                      chars: list[CharacterPlayback] | None = None) -> Sdf.Layer:
+    layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
+                       "usdinteract scene: SkelAnimation per character, fully baked")
+    tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
+    arrays = [tl.arrays() for tl in plan.timelines]
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        define_prim(layer, ANIMATIONS, "Scope")
+        for cp in plan.characters if chars is None else chars:
+            spec = _anim_spec(layer, cp, tokens[cp.timeline])
+            rot, tr = bake_character(cp, plan.timelines[cp.timeline], scene.frames, arrays[cp.timeline])
+            _author_samples(layer, spec, rot, tr)
+    return layer
+
+
+def _units_layers(root: Path, scene: Scene, plan: PlaybackPlan) -> tuple[Sdf.Layer, Sdf.Layer]:
+    end = max(tl.length for tl in plan.timelines) - 1
+    layer = _new_layer("usdc", scene.fps, "Units", end + 1,
+                       "usdinteract scene: each used unit's motion once, normalized (value clip asset)")
+    manifest = _new_layer("usda", scene.fps, "Units", end + 1, "usdinteract scene: value clip manifest")
+    with Sdf.ChangeBlock():
+        define_prim(layer, UNITS, "Scope")
+        define_prim(manifest, UNITS, "Scope")
+        for i, tl in enumerate(plan.timelines):
+            path = f"{UNITS}/Anim_{i}"
+            spec = define_prim(layer, path, "SkelAnimation")
+            attr(spec, "joints", VT.TokenArray, Vt.TokenArray(joint_tokens(tl.skeleton)), uniform=True)
+            rot, tr = tl.arrays()
+            _author_samples(layer, spec, rot, tr)
+            attr(spec, N.SOURCE_NAMES, VT.StringArray, Vt.StringArray([r.name for r in tl.runs]),
+                 custom=True, uniform=True)
+            attr(spec, N.SOURCE_OFFSETS, VT.IntArray, Vt.IntArray([r.offset for r in tl.runs]),
+                 custom=True, uniform=True)
+            attr(spec, N.SOURCE_LENGTHS, VT.IntArray, Vt.IntArray([r.num_frames for r in tl.runs]),
+                 custom=True, uniform=True)
+            m = define_prim(manifest, path, "SkelAnimation")
+            attr(m, "translations", VT.Float3Array)
+            attr(m, "rotations", VT.QuatfArray)
+            attr(m, "scales", VT.Half3Array)
+    return layer, manifest
+
+
+def _library_patch_prims(library_file: Path) -> dict[str, str]:
+    """Patch name -> prim name under /Library/Patches, read from the patches layer (Sdf only, no composition)."""
+    from .library_io import layer_path
+
+    out: dict[str, str] = {}
+    layer = Sdf.Layer.FindOrOpen(str(layer_path(library_file, "patches")))
+    spec = layer.GetPrimAtPath(N.PATCHES) if layer else None
+    if spec is None:
+        return out
+    for child in spec.nameChildren:
+        a = child.attributes.get(N.NAME)
+        out[str(a.default) if a is not None and a.default else child.name] = child.name
+    return out
+
+
+def _events_layer(root: Path, scene: Scene, keys: dict[str, str], library_file: Path | None) -> Sdf.Layer:
+    layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene: interaction events")
+    char_prim = {name: f"{CHARACTERS}/{key}" for name, key in keys.items()}
+    patch_prims = _library_patch_prims(library_file) if library_file is not None else {}
+    with Sdf.ChangeBlock():
+        define_prim(layer, SCENE, "Xform")
+        if library_file is not None:
+            lib = Sdf.CreatePrimInLayer(layer, LIBRARY_REF)
+            lib.specifier = Sdf.SpecifierClass
+            lib.referenceList.prependedItems = [
+                Sdf.Reference(relative_asset_path(library_file, root.parent), Sdf.Path(N.LIBRARY))]
+        define_prim(layer, EVENTS, "Scope")
+        names = unique_names([f"Event_{i:04d}_{e.patch}" for i, e in enumerate(scene.events)])
+        for e, n in zip(scene.events, names, strict=True):
+            spec = define_prim(layer, f"{EVENTS}/{n}", S.INTERACTION_EVENT)
+            if library_file is not None:
+                pname = patch_prims.get(e.patch)
+                if pname is None:
+                    raise UsdInteractError(f"event uses patch {e.patch!r}, not in the library", where=library_file)
+                rel(spec, N.EVENT_PATCH, [f"{LIBRARY_REF}/Patches/{pname}"])
+            try:
+                rel(spec, N.EVENT_CHARACTERS, [char_prim[c] for c in e.characters])
+            except KeyError as err:
+                raise UsdInteractError(f"event {e.patch!r} names unknown character {err.args[0]!r}") from None
+            attr(spec, N.START_TIME, VT.Double, float(e.start))
+            attr(spec, N.END_TIME, VT.Double, float(e.end))
+            attr(spec, N.PATCH_NAME, VT.String, e.patch, custom=True, uniform=True)
+            attr(spec, N.JOIN, VT.Token, e.join, custom=True, uniform=True)
+        _author_presence(layer, scene, char_prim)
+    return layer
+
+
+def _author_presence(layer: Sdf.Layer, scene: Scene, char_prim: dict[str, str]) -> None:
+    # when a character walks in, leaves, is knocked out for good: over its prim, in the events layer
+    for ch in scene.characters:
+        times = [(N.ENTRY_TIME, ch.enter if ch.enter > 0 else None), (N.EXIT_TIME, ch.exit),
+                 (N.ELIMINATED_TIME, ch.eliminated)]
+        times = [(name, t) for name, t in times if t is not None]
+        if times:
+            spec = Sdf.CreatePrimInLayer(layer, char_prim[ch.name])
+            for name, t in times:
+                attr(spec, name, VT.Double, float(t), custom=True, uniform=True)
+
+
+def _build(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, library_file: Path | None,
+           instanceable: bool = False) -> dict[str, Sdf.Layer]:
+    keys = {c.name: c.key for c in plan.characters}
+    layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, _skeletons(plan)),
+              "layout": _layout_layer(root, scene, _placed(scene, plan, reuse), instanceable),
+              "events": _events_layer(root, scene, keys, library_file)}
+    if reuse:
+        layers["anim"] = _anim_layer_reused(root, scene, plan)
+        layers["units"], layers["units_manifest"] = _units_layers(root, scene, plan)
+    else:
+        layers["anim"] = _anim_layer_baked(root, scene, plan)
+    return layers
+
+
+def _target(root: Path, kind: str) -> Path:
+    return root if kind == "root" else scene_layer_path(root, kind)
+
+
+
+def _stale_tile_layers(root: Path, keep: Iterable[Path]) -> list[Path]:
+    """Tile layers beside ``root`` from an earlier write that ``keep`` (this write's layers) does not hold."""
+    keep = {p.name for p in keep}
+    pattern = re.compile(re.escape(root.stem) + r"_(anim|units|units_manifest)_t\d+\.(usdc|usda)")
+    return sorted(p for p in root.parent.iterdir() if pattern.fullmatch(p.name) and p.name not in keep)
+
+
+
+
+__all__ = ["LAYER_KINDS", "TILE_KINDS", "SceneWriteReport", "scene_layer_path", "tile_layer_paths"]
