@@ -72,6 +72,12 @@ class Moves:
         return float(np.max(np.hypot(self.dx, self.dz)))
 
     @cached_property
+    def sample_reach(self) -> float:
+        """m from a unit's start to the farthest of its clearance samples."""
+        return float(np.max(np.hypot(self.samples[..., 0], self.samples[..., 1]))) if self.samples is not None \
+            else 0.0
+
+    @cached_property
     def fastest(self) -> float:
         """m per frame no unit beats (end to end: what a chain's progress adds up from)."""
         return float(max(np.max(np.hypot(self.dx, self.dz) / self.frames), 1e-6))
@@ -180,8 +186,7 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         dt = np.hypot(obs[:, 0] - tx, obs[:, 1] - tz)
         keep = (ds > clearance) & (dt > clearance) & (np.minimum(ds, dt) < dist0 + step)
         obs = obs[keep] if keep.any() else None
-    reach = float(np.max(np.hypot(moves.samples[..., 0], moves.samples[..., 1]))) + clearance if obs is not None \
-        else 0.0
+    reach = moves.sample_reach + clearance if obs is not None else 0.0
     x, z, h = np.array([sx]), np.array([sz]), np.array([sh])
     frames = np.zeros(1)
     pen = np.zeros(1)              # units of the path so far that came too close to an obstacle
@@ -189,26 +194,33 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     u = len(moves)
     c2 = clearance * clearance
     best_to_go, stalled = np.inf, 0
+    mdx, mdz, mdh, mframes = moves.dx, moves.dz, moves.dh, moves.frames
+    w, speed, step_speed = moves.turn_rate, moves.speed, moves.step_speed
     for it in range(max_units):
         c, s = np.cos(h)[:, None], np.sin(h)[:, None]
-        nx = (x[:, None] + c * moves.dx + s * moves.dz).ravel()
-        nz = (z[:, None] - s * moves.dx + c * moves.dz).ravel()
-        nh = wrap_angle_fast(h[:, None] + moves.dh).ravel()
-        nf = (frames[:, None] + moves.frames).ravel()
-        dist = np.hypot(tx - nx, tz - nz)
+        nx = (x[:, None] + c * mdx + s * mdz).ravel()
+        nz = (z[:, None] - s * mdx + c * mdz).ravel()
+        nh = wrap_angle_fast(h[:, None] + mdh).ravel()
+        nf = (frames[:, None] + mframes).ravel()
+        ex, ez = tx - nx, tz - nz
+        dist = np.hypot(ex, ez)
         blocked = np.repeat(pen, u)
         arrive = dist <= tol_pos
-        turn = np.abs(wrap_angle_fast(th - nh)) if budget or arrive.any() else None
+        turn = np.abs(wrap_angle_fast(th - nh))
         if budget:
             least = nf + _least_frames(dist, turn, moves, tol_pos, tol_heading)
             if least.min() > max_frames:
                 return None        # (the beam's paths only grow longer)
-        if turn is not None:
-            arrive &= turn <= tol_heading
+        arrive &= turn <= tol_heading
         done = np.nonzero(arrive)[0]
         if dist.min() > step * (max_units - it - 1) + tol_pos:
             return None
-        to_go = _to_go(nx, nz, nh, tx, tz, th, moves)
+        # _to_go on these states, its differences, distance and turn shared with the tests above
+        bearing = np.arctan2(ex, ez)
+        to_go = (np.abs(wrap_angle_fast(bearing - nh)) + np.abs(wrap_angle_fast(th - bearing))) / w + dist / speed
+        close = dist < 0.6
+        if close.any():
+            to_go = np.where(close, np.minimum(to_go, turn / w + dist / step_speed), to_go)
         # no unit brings the target any closer for a while: it is out of this unit set's reach
         best = float(to_go.min())
         if best < best_to_go - 0.5:
