@@ -22,10 +22,17 @@ and frame, then ``Export`` to a .usdc), measured in the same run on up to 100
 characters and scaled linearly to N: the least it costs to get the crowd's
 baked motion on disk through Sdf. ``write_over_floor`` < 1 means writing the
 whole reused stage is cheaper than merely dumping the baked samples.
+``units_mib`` is the value-clip files (``SCENE_units*.usdc`` + manifests).
+
+``--before REV`` measures the code at git revision REV too, size by size
+just before the current code (same script, same method, one run): a
+``before`` entry and ``write_speedup`` (before's write seconds over now's)
+per size.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -133,31 +140,60 @@ def run_one(n: int, seconds: float) -> dict:
     }
 
 
-def main(quick: bool | None = None) -> dict:
+def _measure(n: int, seconds: float, tree: Path | None = None) -> dict:
+    """:func:`run_one` in a fresh subprocess, on this checkout's package or on ``tree``'s."""
+    env = dict(os.environ, PYTHONPATH=str(tree)) if tree is not None else None
+    res = subprocess.run([sys.executable, __file__, "--one", str(n), str(seconds)], capture_output=True,
+                         text=True, cwd=tree or ROOT, env=env)
+    if res.returncode:
+        raise RuntimeError(f"{n} characters failed{f' at {tree}' if tree else ''}:\n{res.stderr[-3000:]}")
+    r = json.loads(res.stdout.strip().splitlines()[-1])
+    r["units_mib"] = round(sum(b for k, b in r["layer_bytes"].items() if k.startswith("units")) / 2 ** 20, 3)
+    return r
+
+
+def main(quick: bool | None = None, before: str | None = None) -> dict:
     if quick is None:
         quick = os.environ.get("USDINTERACT_BENCH_QUICK", "") not in ("", "0")
     sizes, seconds = (QUICK_SIZES, QUICK_SECONDS) if quick else (SIZES, SECONDS)
     out = {}
-    for n in sizes:
-        res = subprocess.run([sys.executable, __file__, "--one", str(n), str(seconds)], capture_output=True,
-                             text=True, cwd=ROOT)
-        if res.returncode:
-            raise RuntimeError(f"{n} characters failed:\n{res.stderr[-3000:]}")
-        r = json.loads(res.stdout.strip().splitlines()[-1])
-        out[str(n)] = r
-        mib = 2 ** 20
-        print(f"{r['characters']:5d} chars x {r['frames']} frames on {r['arena_m'][0]:g} m square: "
-              f"compose {r['compose_s']:.1f} s ({r['events']} events, share {r['interaction_share']:.0%}), "
-              f"write {r['write_s']:.2f} s (+{r['baked_size_s']:.2f} s sizing the baked form) vs floor "
-              f"{r['floor_baked_sdf_s']:.2f} s (x{r['write_over_floor']:.2f}); peak RSS "
-              f"{r['peak_rss_compose_mib']:.0f} MiB after compose, {r['peak_rss_write_mib']:.0f} after write, "
-              f"{r['peak_rss_mib']:.0f} with the floor; reused {r['bytes_reused'] / mib:.2f} MiB vs baked "
-              f"{r['bytes_baked'] / mib:.1f} MiB (x{r['size_ratio']}, {r['baked_size_method']})", flush=True)
+    if before:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from worktree import git_worktree  # beside this file
+        where = git_worktree(before, "bench_scene_write_tree_")
+    else:
+        where = contextlib.nullcontext()
+    with where as tree:
+        for n in sizes:
+            if tree is not None:
+                b = _measure(n, seconds, tree)
+                print(f"  before ({before}): write {b['write_s']:.2f} s vs floor {b['floor_baked_sdf_s']:.2f} s "
+                      f"(x{b['write_over_floor']:.2f}), value clips {b['units_mib']:.2f} MiB", flush=True)
+            r = _measure(n, seconds)
+            if tree is not None:
+                r["before"] = {"rev": before, **b}
+                r["write_speedup"] = round(b["write_s"] / max(r["write_s"], 1e-9), 2)
+            out[str(n)] = r
+            _print(r)
     return out
+
+
+def _print(r: dict) -> None:
+    mib = 2 ** 20
+    print(f"{r['characters']:5d} chars x {r['frames']} frames on {r['arena_m'][0]:g} m square: "
+          f"compose {r['compose_s']:.1f} s ({r['events']} events, share {r['interaction_share']:.0%}), "
+          f"write {r['write_s']:.2f} s (+{r['baked_size_s']:.2f} s sizing the baked form) vs floor "
+          f"{r['floor_baked_sdf_s']:.2f} s (x{r['write_over_floor']:.2f}); peak RSS "
+          f"{r['peak_rss_compose_mib']:.0f} MiB after compose, {r['peak_rss_write_mib']:.0f} after write, "
+          f"{r['peak_rss_mib']:.0f} with the floor; reused {r['bytes_reused'] / mib:.2f} MiB vs baked "
+          f"{r['bytes_baked'] / mib:.1f} MiB (x{r['size_ratio']}, {r['baked_size_method']}); value clips "
+          f"{r['units_mib']:.2f} MiB" + (f"; write x{r['write_speedup']} faster than before"
+                                        if "write_speedup" in r else ""), flush=True)
 
 
 if __name__ == "__main__":
     if len(sys.argv) == 4 and sys.argv[1] == "--one":
         print(json.dumps(run_one(int(sys.argv[2]), float(sys.argv[3]))))
     else:
-        main(quick="--quick" in sys.argv[1:] or None)
+        argv = sys.argv[1:]
+        main(quick="--quick" in argv or None, before=argv[argv.index("--before") + 1] if "--before" in argv else None)
