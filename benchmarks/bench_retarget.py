@@ -91,19 +91,21 @@ def clip_skating(library, source, target) -> dict:
     return res
 
 
-def stage_torsos(path: Path, sizes: dict[str, float]) -> dict:
+def stage_torsos(path: Path, sizes: dict[str, float] | None = None) -> dict:
     """Torso penetration read from the written stage: pair-frames and the deepest overlap (m), hips-neck capsules
-    of radius TORSO_RADIUS x each character's size, frames where both are visible."""
+    of radius TORSO_RADIUS x each character's size (``sizes``, else its ``usdinteract:bodySize`` on the stage),
+    frames where both are visible."""
     from usdinteract.ground import TORSO_RADIUS, segment_distance
     from usdinteract.usd.retarget_io import stage_role_paths
 
     paths = stage_role_paths(path, ("hips", "neck"))
+    sizes = sizes if sizes is not None else {n: p[2] for n, p in paths.items()}
     names = sorted(n for n in paths if n in sizes)
     worst, pen, pairs = np.inf, 0, 0
     for i, a in enumerate(names):
-        pa, va = paths[a]
+        pa, va, _ = paths[a]
         for b in names[i + 1:]:
-            pb, vb = paths[b]
+            pb, vb, _ = paths[b]
             both = va & vb
             if not both.any():
                 continue
@@ -206,9 +208,13 @@ def main(argv: list[str] | None = None) -> dict:
         # strikes; the composer with assets places characters by their sizes, so the scenes differ where sizes do
         sources = scene_sources(res.scene, library, work / "plain" / "SCENE.usda")
         out["scene"] = scene_measures(res.retarget, sources)
-        out["stage"] = {**stage_torsos(work / "cast" / "SCENE.usda", res.retarget.retargeted.sizes),
+        out["stage"] = {**stage_torsos(work / "cast" / "SCENE.usda"),
                         "skating": stage_skating(work / "cast" / "SCENE.usda"),
                         "skating_plain": stage_skating(work / "plain" / "SCENE.usda")}
+        # value-clip reuse per asset is not written: the baked anim layer against the plain scene's layers
+        out["layer_bytes"] = {"retargeted": {k: int(v) for k, v in res.retarget.report.layer_bytes.items()},
+                              "plain": {p.name: p.stat().st_size for p in sorted((work / "plain").iterdir())
+                                        if p.is_file()}}
         issues = api.check(work / "cast" / "SCENE.usda")
         out["check_errors"] = sum(i.is_error for i in issues)
     print(json.dumps(out, indent=1))

@@ -24,21 +24,22 @@ def big_asset(tmp_path_factory, builtin_lib):
                        root="/Big")
 
 
-def _clearance(path, sizes: dict[str, float]) -> float:
+def _clearance(path) -> tuple[float, list[float]]:
     """The smallest gap (m) between any two characters' hips-neck capsules, each of radius TORSO_RADIUS times
-    its size, read back from the written stage over the frames both are visible (negative: they overlap)."""
+    its ``usdinteract:bodySize``, read back from the written stage over the frames both are visible (negative:
+    they overlap), and the sizes."""
     paths = stage_role_paths(path, ("hips", "neck"))
     names = sorted(paths)
     assert len(names) >= 2
     worst = np.inf
     for i, a in enumerate(names):
         for b in names[i + 1:]:
-            (pa, va), (pb, vb) = paths[a], paths[b]
+            (pa, va, sa), (pb, vb, sb) = paths[a], paths[b]
             both = va & vb
             if both.any():
                 d = segment_distance(pa[both, 0], pa[both, 1], pb[both, 0], pb[both, 1])
-                worst = min(worst, float((d - TORSO_RADIUS * (sizes[a] + sizes[b])).min()))
-    return worst
+                worst = min(worst, float((d - TORSO_RADIUS * (sa + sb)).min()))
+    return worst, [paths[n][2] for n in names]
 
 
 def test_resized_capsules_touch_where_library_sized_ones_do_not():
@@ -84,8 +85,10 @@ def test_big_characters_composed_with_their_size_do_not_penetrate(tmp_path, buil
     composed for library-sized bodies overlaps (what the sizing is for)."""
     out = tmp_path / "sized" / "SCENE.usda"
     res = api.compose(builtin_connected, out, progress=False, character=[str(big_asset)], **SMALL_SCENE)
-    sizes = res.retarget.retargeted.sizes
-    assert min(sizes.values()) == pytest.approx(max(sizes.values())) and min(sizes.values()) > 1.2
-    assert _clearance(out, sizes) >= -1e-4
-    blind = api.retarget(small_scene, tmp_path / "blind" / "SCENE.usda", character=[str(big_asset)])
-    assert _clearance(tmp_path / "blind" / "SCENE.usda", blind.retargeted.sizes) < -0.005
+    worst, sizes = _clearance(out)
+    assert sizes == pytest.approx([res.retarget.retargeted.sizes[n] for n in sorted(res.retarget.retargeted.sizes)])
+    assert min(sizes) == pytest.approx(max(sizes)) and min(sizes) > 1.2
+    assert worst >= -1e-4
+    api.retarget(small_scene, tmp_path / "blind" / "SCENE.usda", character=[str(big_asset)])
+    worst, sizes = _clearance(tmp_path / "blind" / "SCENE.usda")
+    assert min(sizes) > 1.2 and worst < -0.005

@@ -12,7 +12,9 @@
   ``asset`` (the asset's own materials) and one variant per preview palette
   colour (``Color_00`` ...), each binding a /Scene/Looks UsdPreviewSurface to
   every skinned mesh of the asset; each character starts on its own colour.
-  ``usdinteract:asset`` / ``usdinteract:height`` record the choice.
+  ``usdinteract:asset`` / ``usdinteract:height`` record the choice,
+  ``usdinteract:bodySize`` the body against the library skeleton's (the
+  size the composer gave its torso capsule).
 - ``SCENE_anim.usdc``: /Scene/Animations/<key>, one SkelAnimation per
   character on the asset's joint order, baked (one sample per frame, in the
   asset's own skeleton space and units; a character's height is the root
@@ -64,6 +66,7 @@ LOOK_SET = "look"
 ASSET_LOOK = "asset"  # the look variant that keeps the asset's own materials
 ASSET_ATTR = N.NS + "asset"
 HEIGHT_ATTR = N.NS + "height"
+BODY_SIZE_ATTR = N.NS + "bodySize"  # standing height over the library skeleton's: its torso capsule's radius factor
 _PAD = 0.01
 
 
@@ -218,10 +221,11 @@ def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> Sce
 
 
 def stage_role_paths(path: str | Path, roles: tuple[str, ...] = ("hips", "neck")
-                     ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+                     ) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
     """Per scene character (its ``usdinteract:characterName``), the world paths (F, len(roles), 3) in metres of
-    the joints of ``roles`` as the stage plays them (UsdSkel, the roles its Skeleton records), and whether it
-    is visible (F,) at each frame. Characters whose Skeleton records none of those roles are left out."""
+    the joints of ``roles`` as the stage plays them (UsdSkel, the roles its Skeleton records), whether it is
+    visible (F,) at each frame, and its ``usdinteract:bodySize`` (1: the library skeleton's body). Characters
+    whose Skeleton records none of those roles are left out."""
     from .skel_io import joint_world_positions, skeleton_queries
 
     stage = open_stage(path)
@@ -247,7 +251,8 @@ def stage_role_paths(path: str | Path, roles: tuple[str, ...] = ("hips", "neck")
                           for t in frames])
         pos = joint_world_positions(query, skel_prim, frames, xf)[:, [have[r] for r in roles]] * mpu
         name = authored(prim, N.CHARACTER_NAME)
-        out[str(name) if name is not None else prim.GetName()] = (pos, shown)
+        size = authored(prim, BODY_SIZE_ATTR)
+        out[str(name) if name is not None else prim.GetName()] = (pos, shown, float(size) if size is not None else 1.0)
     return out
 
 
@@ -367,6 +372,8 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
             attr(ch, N.CHARACTER_NAME, VT.String, c.name, custom=True, uniform=True)
             attr(ch, ASSET_ATTR, VT.Asset, Sdf.AssetPath(refs[int(assignment[i])]), custom=True, uniform=True)
             attr(ch, HEIGHT_ATTR, VT.Double, float(m.scale), custom=True, uniform=True)
+            if c.name in result.sizes:
+                attr(ch, BODY_SIZE_ATTR, VT.Double, float(result.sizes[c.name]), custom=True, uniform=True)
             attr(ch, "xformOp:transform", VT.Matrix4d, Gf.Matrix4d(*a.root_xform.ravel().tolist()))
             attr(ch, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
             _, wp = m.world()
