@@ -89,6 +89,11 @@ class Candidate:
     score: float = 0.0
 
 
+def _column(v, k: int) -> np.ndarray:
+    """``v`` (one value or ``k``) as ``k`` int64 values (np.full: broadcast_to costs microseconds a call)."""
+    return np.full(k, v, np.int64) if isinstance(v, int | np.integer) else np.broadcast_to(np.asarray(v, np.int64), (k,))
+
+
 class CandidateBlock:
     """Candidates of one kind as parallel arrays (a :class:`Candidate` is made only for those tried)."""
 
@@ -105,15 +110,15 @@ class CandidateBlock:
         self.role1 = np.asarray(role1, np.int64)
         self.role2 = np.asarray(role2, np.int64)
         self.mover = np.asarray(mover, np.int64)        # the character walked over (-1: nobody)
-        self.mover2 = np.broadcast_to(np.asarray(mover2, np.int64), (k,))   # a second one (both walk to meet)
+        self.mover2 = _column(mover2, k)   # a second one (both walk to meet)
         self.delay = np.asarray(delay, float)          # s from the earliest launch until it can launch, plus the walk
         self.walk = np.zeros(k) if walk is None else np.asarray(walk, float)   # the mover's part of the delay
-        self.shared = np.broadcast_to(np.asarray(shared, np.int64), (k,))
+        self.shared = _column(shared, k)
         # a patch of three or four characters: its roles 3 and 4, and those walked over beside the first two
-        self.role3 = np.broadcast_to(np.asarray(role3, np.int64), (k,))
-        self.role4 = np.broadcast_to(np.asarray(role4, np.int64), (k,))
-        self.mover3 = np.broadcast_to(np.asarray(mover3, np.int64), (k,))
-        self.mover4 = np.broadcast_to(np.asarray(mover4, np.int64), (k,))
+        self.role3 = _column(role3, k)
+        self.role4 = _column(role4, k)
+        self.mover3 = _column(mover3, k)
+        self.mover4 = _column(mover4, k)
         self.source = [source] * k
 
     def __len__(self) -> int:
