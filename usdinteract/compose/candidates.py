@@ -313,7 +313,7 @@ class CandidateSearch:
             return []
         slot, mover, free, where = self.nearest(slots, pool, t, reach, self.settings.max_movers)
         ok = (free <= base[slot] + recruit.slack) & \
-            (self.prepared.start_poses[patch[slot], newcomer[slot] - 1] == self.ready_poses(mover))
+            (self.start_codes[patch[slot], newcomer[slot] - 1] == self.pose_codes(mover))
         slot, mover, free, where = slot[ok], mover[ok], free[ok], where[ok]
         if not slot.size:
             return []
@@ -368,7 +368,7 @@ class CandidateSearch:
         newcomer = rows.newcomer_role[r]
         patch = rows.target[r]
         ok = (start > free) & (tl.busy_until[shared] == inst.end)
-        ok &= self.prepared.start_poses[patch, newcomer - 1] == tl.pose[c]
+        ok &= self.start_codes[patch, newcomer - 1] == self._codes.get(tl.pose[c], -1)
         if not ok.any():
             return None
         r, start, shared, newcomer, patch = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok]
@@ -413,7 +413,7 @@ class CandidateSearch:
         # short walks take less than travel_time says (it is fitted on longer ones): the planner has the last word
         walk = self.locomotion.walk_lower_bound(where, slots[slot], self.walk_pose) + tl.ready_frames[mover] / fps
         ok = (free + np.round(walk * fps) <= start[slot]) & \
-            (self.prepared.start_poses[patch[slot], newcomer[slot] - 1] == self.ready_poses(mover))
+            (self.start_codes[patch[slot], newcomer[slot] - 1] == self.pose_codes(mover))
         slot, mover, walk = slot[ok], mover[ok], walk[ok]
         if not slot.size:
             return []
@@ -441,15 +441,15 @@ class CandidateSearch:
             return []
         out = []
         per_mover = self.settings.new_patches // 2
-        ready = self.ready_poses(movers)
+        ready = self.pose_codes(movers)
         meet = self.meet and only is None and bool(tl.walkable[c]) and not self.strategy.stays_put(c)
         for role in (1, 2):
             current = relative_configuration(here, where) if role == 1 else relative_configuration(where, here)
-            fits_c = prepared.start_poses[:, role - 1] == tl.pose[c]
+            fits_c = self.start_codes[:, role - 1] == self._codes.get(tl.pose[c], -1)
             if not fits_c.any():
                 continue
             dist = configuration_distance(current[:, None, :], prepared.start_configs[None, :, :])   # (M, P)
-            valid = fits_c[None, :] & (prepared.start_poses[None, :, 2 - role] == ready[:, None]) & prepared.pairs[None]
+            valid = fits_c[None, :] & (self.start_codes[None, :, 2 - role] == ready[:, None]) & prepared.pairs[None]
             dist = np.where(valid, dist, np.inf)
             best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
             mi = np.repeat(np.arange(movers.size), best.shape[1])
