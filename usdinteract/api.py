@@ -568,7 +568,7 @@ def compose(
     keep = {*retarget_layers(output).values(), scene_layer_path(output, "events")}
     stale = tuple(p for p in layer_files(output) if p not in keep)
     done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale,
-                             cast=cast)
+                             cast=cast, shifts=scene.meta.get("body_shifts"))
     return ComposeResult(scene, report, done)
 
 
@@ -786,7 +786,7 @@ def _cast(library, assets, characters: int, seed: int, height_range, per_charact
 
 
 def _retarget_sources(sources, assets, output: Path, seed: int, height_range, strikes: bool,
-                      remove_stale: tuple[Path, ...] = (), cast=None) -> RetargetResult:
+                      remove_stale: tuple[Path, ...] = (), cast=None, shifts=None) -> RetargetResult:
     from .retarget import character_heights, character_index, choose_assets
     from .retarget.scene import retarget_scene
     from .usd.retarget_io import write_retargeted_scene
@@ -800,7 +800,7 @@ def _retarget_sources(sources, assets, output: Path, seed: int, height_range, st
         assignment, heights = cast[0][index], cast[1][index]
     try:
         done = retarget_scene(sources.characters, [a.skeleton for a in assets], assignment, heights, sources.fps,
-                              sources.attack_units, sources.events, strikes=strikes)
+                              sources.attack_units, sources.events, strikes=strikes, shifts=shifts)
     except UsdInteractError as err:
         raise UsdInteractError(err.message, where=sources.path) from None
     report = write_retargeted_scene(output, sources, assets, assignment, done, remove_stale=remove_stale)

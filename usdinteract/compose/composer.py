@@ -139,6 +139,7 @@ class Composer:
         # one that never fought leaves this long after its departure time anyway
         self._departure_grace = int(round(settings.departure_grace * self.fps))
         self.events: list[SceneEvent] = []
+        self.body_shifts: dict[tuple[tuple[int, ...], int], np.ndarray] = {}   # (characters, launch) -> (n, 2)
         self.instances: list[Instance] = []
         self.now = 0
         self._queue = DecisionQueue(self.n)
@@ -294,6 +295,12 @@ class Composer:
                 "controls": {"arrivals": st.arrivals, "departures": st.departures, "switching": st.switching,
                              "eliminate": st.eliminate, "remove_after": st.remove_after,
                              "density": 1.0 / st.arena_area}}
+        if self.body_shifts:
+            # how far each body's size moved it from its place in the library patch (the retarget's strike IK
+            # takes it out again): (event characters, start) -> character -> (dx, dz)
+            meta["body_shifts"] = {(tuple(name(int(x)) for x in who), start): {name(int(x)): tuple(map(float, d))
+                                                                                for x, d in zip(who, sh, strict=True)}
+                                   for (who, start), sh in self.body_shifts.items() if start < self.frames}
         return Scene(self.fps, self.frames, chars, events, self.arena, self.seed, self.library.name, meta)
 
     def _standing(self) -> dict[int, list[Segment]]:
@@ -547,6 +554,8 @@ class Composer:
         ``shifts`` (n, 2) the world shift of each role by its body size (None: none)."""
         inst = Instance(cand.patch, tuple(cand.roles[r] for r in sorted(cand.roles)), launch, end, cand.placement,
                         offsets=shifts)
+        if shifts is not None:
+            self.body_shifts[(inst.characters, launch)] = shifts
         for role, ch in cand.roles.items():
             self._commit_role(cand, inst, role, new[ch], walks.get(ch), patch)
             self._push(ch, max(t, self._next_look(ch, cand.patch, role, end)))

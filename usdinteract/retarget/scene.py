@@ -16,7 +16,15 @@ import numpy as np
 from ..motion.fk import forward_kinematics
 from ..motion.skeleton import Skeleton
 from .reach import reach_targets
-from .strikes import hit_roles, limb_of, match_opponents, strike_goal, strike_keys, window_weights
+from .strikes import (
+    hit_roles,
+    limb_of,
+    match_opponents,
+    placement_correction,
+    strike_goal,
+    strike_keys,
+    window_weights,
+)
 from .transfer import RetargetedMotion, Retargeter
 
 
@@ -66,12 +74,15 @@ def _skeleton_key(sk: Skeleton) -> tuple:
 def retarget_scene(characters: Sequence[SourceCharacter], targets: Sequence[Skeleton], assignment: Sequence[int],
                    heights: Sequence[float], fps: float, attack_units: dict[str, tuple[int, str]] | None = None,
                    events: Sequence[tuple[str, Sequence[str], int, int]] = (), strikes: bool = True,
-                   plant: bool = True) -> RetargetedScene:
+                   plant: bool = True,
+                   shifts: dict[tuple[tuple[str, ...], int], dict[str, np.ndarray]] | None = None) -> RetargetedScene:
     """Retarget every character onto ``targets[assignment[i]]`` scaled by ``heights[i]``.
 
     ``attack_units`` unit -> (key frame from the unit's first frame, effector
     role) and ``events`` (patch, character names, start, end) feed the strike
-    IK (skipped when ``strikes`` is False or they are missing).
+    IK (skipped when ``strikes`` is False or they are missing); ``shifts``
+    (event characters, start) -> character -> ground shift (x, z) the
+    composer gave it for its size (the Scene's ``meta["body_shifts"]``).
     """
     retargeters: dict[tuple, Retargeter] = {}
     motions: dict[str, RetargetedMotion] = {}
@@ -111,7 +122,8 @@ def retarget_scene(characters: Sequence[SourceCharacter], targets: Sequence[Skel
                     tj = [om.skeleton.roles[r] for r in roles]
                     _, op = forward_kinematics(om.skeleton, om.rotations[k.frame:k.frame + 1],
                                                om.translations[k.frame:k.frame + 1])
-                    goal, dist = strike_goal(s_eff, src_world[o][k.frame], op[0], sj, tj, sizes[o])
+                    corr = placement_correction(k, o, events, shifts)
+                    goal, dist = strike_goal(s_eff - corr, src_world[o][k.frame], op[0], sj, tj, sizes[o])
                     if best is None or dist < best[1]:
                         best = (goal, dist, op[0], tj, sizes[o])
                 goal, dist, op, tj, size = best

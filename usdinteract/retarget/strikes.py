@@ -6,7 +6,9 @@ at an offset. On the retargeted pair that joint has moved (the opponent is
 another size) and the attacker's limb is another length, so the effector
 is driven, by two-bone IK over a short window around the key frame, to the
 same offset from the opponent's retargeted joint, scaled by the opponent's
-size. Pure numpy.
+size. Where the composer stood the pair further apart for their sizes, the
+offset is the library patch's (the placement shift taken out), so the blow
+lands as it did there. Pure numpy.
 """
 
 from __future__ import annotations
@@ -60,6 +62,24 @@ def match_opponents(keys: Sequence[SegmentKey], events: Sequence[tuple[str, Sequ
     return out
 
 
+def placement_correction(key: SegmentKey, opponent: str, events: Sequence[tuple[str, Sequence[str], int, int]],
+                         shifts: dict[tuple[tuple[str, ...], int], dict[str, np.ndarray]] | None) -> np.ndarray:
+    """(3,) how much further the attacker of ``key`` stands from ``opponent`` than in the library's patch: the
+    difference of the ground shifts (x, z) the composer gave both for their bodies' sizes in the event that
+    holds the key (``shifts`` (characters, start) -> character -> shift), zero when it gave none."""
+    out = np.zeros(3)
+    if not shifts:
+        return out
+    for patch, chars, t0, t1 in events:
+        if patch == key.patch and key.character in chars and opponent in chars and t0 <= key.frame <= t1:
+            got = shifts.get((tuple(chars), int(t0)))
+            if got is not None and key.character in got and opponent in got:
+                dx, dz = np.asarray(got[key.character], float) - np.asarray(got[opponent], float)
+                out[:] = (dx, 0.0, dz)
+            break
+    return out
+
+
 def hit_roles(*roles: dict[str, int]) -> list[str]:
     """The roles a strike can land near (torso and head) that every one of ``roles`` has."""
     return [r for r in _HIT_ROLES if all(r in rs for rs in roles)]
@@ -90,5 +110,5 @@ def limb_of(effector: str) -> tuple[str, str]:
     return _LIMBS[effector]
 
 
-__all__ = ["STRIKE_WINDOW", "SegmentKey", "hit_roles", "limb_of", "match_opponents", "strike_goal",
-           "strike_keys", "window_weights"]
+__all__ = ["STRIKE_WINDOW", "SegmentKey", "hit_roles", "limb_of", "match_opponents", "placement_correction",
+           "strike_goal", "strike_keys", "window_weights"]
