@@ -304,10 +304,10 @@ class _BlendAsk:
     prev_place: tuple[float, np.ndarray]
     place: tuple[float, np.ndarray]
     name: str
-    prev_world: np.ndarray
+    prev_frame: tuple[str, int]     # (unit, frame) of the previous pose, for the jump left after blending
 
 
-def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk]) -> None:
+def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.ndarray]) -> None:
     """Append the blend runs of ``asks`` (junctions of characters playing ``tl``, in order) to ``tl``, all at once.
 
     Each previous pose is re-expressed in its segment's normalized frame first
@@ -354,9 +354,11 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk]) -> None:
         a.plan.pieces[a.piece].frame = run.offset
     # the jump left after blending: every blend's first frame in one FK pass
     _, bw = forward_kinematics(sk, rot[bounds[:-1]], tr[bounds[:-1]])
-    for a, w in zip(asks, bw, strict=True):
-        a.plan.jumps_blended[a.jump] = float(np.linalg.norm(turn_and_move(w, a.place[0], a.place[1])
-                                                            - a.prev_world, axis=-1).max())
+    p_world = turn_and_move(np.stack([world[u][f] for u, f in (a.prev_frame for a in asks)]), p_yaw[:, None],
+                            p_off[:, None])
+    left = np.linalg.norm(turn_and_move(bw, yaw[:, None], off[:, None]) - p_world, axis=-1).max(axis=-1)
+    for a, j in zip(asks, left.tolist(), strict=True):
+        a.plan.jumps_blended[a.jump] = j
 
 
 def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, tolerance: float = 0.01, *,
@@ -403,10 +405,12 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
         raise UsdInteractError("scene character names must be unique")
     frames = int(scene.frames)
     asks: list[_BlendAsk] = []
-    chars = [_plan_character(ch, key, frames, timelines, unit_timeline, ground, world, blend_frames, tolerance, asks)
-             for ch, key in zip(scene.characters, keys, strict=True)]
+    rows = [_segment_rows(ch, frames, timelines, unit_timeline) for ch in scene.characters]
+    places, jumps = _placements_and_jumps(rows, timelines, ground, world)
+    chars = [_plan_character(ch, key, ti, timelines[ti], r, p, j, blend_frames, tolerance, asks)
+             for ch, key, (ti, r), p, j in zip(scene.characters, keys, rows, places, jumps, strict=True)]
     for ti, tl in enumerate(timelines):
-        _add_blends(tl, [a for a in asks if a.plan.timeline == ti])
+        _add_blends(tl, [a for a in asks if a.plan.timeline == ti], world)
     if plant_feet:
         for ti, tl in enumerate(timelines):
             mine = [c for c in chars if c.timeline == ti]
@@ -588,9 +592,10 @@ def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames:
         cp.pieces[:] = _split_pieces(cp.pieces, a, b, new)
 
 
-def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[UnitsTimeline],
-                    unit_timeline: dict[str, int], ground: dict, world: dict, blend_frames: int,
-                    tol: float, asks: list[_BlendAsk]) -> CharacterPlayback:
+def _segment_rows(ch: SceneCharacter, frames: int, timelines: list[UnitsTimeline], unit_timeline: dict[str, int]
+                  ) -> tuple[int, list[tuple]]:
+    """A character's timeline and its segments kept, in time order: (segment, unit run, first scene frame,
+    first unit frame, frames played, last scene frame shown); segments checked."""
     if not ch.segments:
         raise UsdInteractError(f"character {ch.name!r} has no segments")
     segs = sorted(ch.segments, key=lambda s: s.start)  # stable: equal starts keep their order
@@ -599,8 +604,6 @@ def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[U
         raise UsdInteractError(f"character {ch.name!r} plays units of different skeletons")
     ti = tidx.pop()
     tl = timelines[ti]
-    plan = CharacterPlayback(ch.name, key, ti)
-    pieces = plan.pieces
     rows = []
     for k, sg in enumerate(segs):
         run = tl.by_name[sg.unit]
@@ -619,27 +622,63 @@ def _plan_character(ch: SceneCharacter, key: str, frames: int, timelines: list[U
         until = min(until, frames - 1)
         if until < s or s > frames - 1:
             continue  # fully overridden by the next segment, or after the end
-        g, h = ground[sg.unit]
-        yaw = float(sg.yaw) - float(h[f])
-        off = np.array([sg.x, 0.0, sg.z]) - yaw_rotation(yaw).apply(g[f][None])[0]
-        rows.append((sg, run, s, f, min(c, until - s + 1), until, yaw, off))
+        rows.append((sg, run, s, f, min(c, until - s + 1), until))
     if not rows:
         raise UsdInteractError(f"character {ch.name!r} has no segment inside frames 0..{frames - 1}")
+    return ti, rows
+
+
+def _placements_and_jumps(rows: list[tuple[int, list[tuple]]], timelines: list[UnitsTimeline], ground: dict,
+                          world: dict) -> tuple[list[list[tuple[float, np.ndarray]]], list[np.ndarray]]:
+    """Per character, each kept segment's ground placement (yaw, translation (3,)) and each junction's pose
+    jump (the largest joint world displacement from the last frame shown to the next segment's first), every
+    character's at once."""
+    flat = [(ti, r) for ti, rs in rows for r in rs]
+    if not flat:
+        return [], []
+    heading = np.array([float(ground[r[0].unit][1][r[3]]) for _, r in flat])
+    start = np.array([ground[r[0].unit][0][r[3]] for _, r in flat])
+    yaws = np.array([float(r[0].yaw) for _, r in flat]) - heading
+    offs = np.array([[r[0].x, 0.0, r[0].z] for _, r in flat], dtype=np.float64) - yaw_rotation(yaws).apply(start)
+    counts = np.array([len(rs) for _, rs in rows])
+    ends = np.cumsum(counts)
+    nxt = np.ones(len(flat), dtype=bool)
+    nxt[ends - counts] = False                      # a character's first segment has no junction before it
+    jump = np.zeros(len(flat))
+    for ti, tl in enumerate(timelines):
+        at = np.nonzero(nxt & np.array([t == ti for t, _ in flat]))[0]
+        if not len(at):
+            continue
+        units = [r for r in tl.runs if not r.blend]
+        poses = np.concatenate([world[r.name] for r in units])
+        base = {r.name: i for r, i in zip(units, np.cumsum([0] + [r.num_frames for r in units[:-1]]), strict=True)}
+        before = np.array([base[flat[i - 1][1][1].name] + flat[i - 1][1][3] + flat[i - 1][1][4] - 1 for i in at])
+        after = np.array([base[flat[i][1][1].name] + flat[i][1][3] for i in at])
+        p_world = turn_and_move(poses[before], yaws[at - 1][:, None], offs[at - 1][:, None])
+        n_world = turn_and_move(poses[after], yaws[at][:, None], offs[at][:, None])
+        jump[at] = np.linalg.norm(n_world - p_world, axis=-1).max(axis=-1)
+    places = [[(float(y), o) for y, o in zip(yaws[e - c:e], offs[e - c:e], strict=True)]
+              for c, e in zip(counts, ends, strict=True)]
+    return places, [jump[e - c:e] for c, e in zip(counts, ends, strict=True)]
+
+
+def _plan_character(ch: SceneCharacter, key: str, ti: int, tl: UnitsTimeline, rows: list[tuple],
+                    places: list[tuple[float, np.ndarray]], jumps: np.ndarray, blend_frames: int, tol: float,
+                    asks: list[_BlendAsk]) -> CharacterPlayback:
+    plan = CharacterPlayback(ch.name, key, ti)
+    pieces = plan.pieces
     prev = None
-    for sg, run, s, f, n, until, yaw, off in rows:
+    for (sg, run, s, f, n, until), (yaw, off), jump in zip(rows, places, jumps.tolist(), strict=True):
         t0 = run.offset + f
         if prev is not None:
             p_run, p_local, p_yaw, p_off = prev
-            p_world = turn_and_move(world[p_run.name][p_local], p_yaw, p_off)
-            n_world = turn_and_move(world[run.name][f], yaw, off)
-            jump = float(np.linalg.norm(n_world - p_world, axis=-1).max())
             plan.jumps.append(jump)
             plan.jumps_blended.append(jump)
             if blend_frames > 0 and jump > tol:
                 m = min(int(blend_frames), until - s + 1)  # over the frames shown: played, then held
                 asks.append(_BlendAsk(plan, len(pieces), len(plan.jumps) - 1, run, f, n, m,
                                       (p_run.rotations[p_local], p_run.translations[p_local]), (p_yaw, p_off),
-                                      (yaw, off), f"blend_{key}_{len(plan.jumps)}", p_world))
+                                      (yaw, off), f"blend_{key}_{len(plan.jumps)}", (p_run.name, p_local)))
                 pieces.append(PlaybackPiece(s, -1, m, until if m >= n else s + m - 1, yaw, off))
                 if n > m:
                     pieces.append(PlaybackPiece(s + m, t0 + m, n - m, until, yaw, off))
