@@ -295,3 +295,17 @@ def test_body_mesh_is_boxes_around_the_bind_pose(lib):
     _, rest = forward_kinematics(sk, sk.rest_rotations[None], sk.rest_translations[None])
     # each box's first ring is centred on the bind position of the joint it is bound to
     assert np.abs(boxes[:, :4].mean(axis=1) - rest[0][joints[::8]]).max() < 1e-9
+
+
+def test_characters_planned_together_play_as_each_planned_alone(small_scene_object, builtin_lib):
+    """The planner solves every character's blends and planted feet at once (characters x frames); the rows
+    stay independent: each character's motion is the one it gets planned alone."""
+    scene = small_scene_object
+    together = plan_playback(scene, builtin_lib)
+    assert together.feet_count > 0 and together.blend_count + together.feet_count > len(scene.characters) // 2
+    for c in together.characters:
+        ch = next(x for x in scene.characters if x.name == c.name)
+        alone = plan_playback(Scene(scene.fps, scene.frames, [ch], []), builtin_lib)
+        a, b = _baked_world(together, c), _baked_world(alone, alone.characters[0])
+        assert np.abs(a - b).max() < 1e-9, c.name
+        assert c.jumps_blended == pytest.approx(alone.characters[0].jumps_blended, abs=1e-12)
