@@ -12,7 +12,9 @@ from usdinteract.compose.composer import compose
 from usdinteract.compose.prepared import prepare_patch, sized_patch
 from usdinteract.compose.spatial import BodyScales, any_contact, torso_discs
 from usdinteract.ground import TORSO_RADIUS, segment_distance
+from usdinteract.retarget.strikes import SegmentKey, placement_correction
 from usdinteract.usd.retarget_io import stage_role_paths
+from usdinteract.usd.strikes import landing_share, stage_strikes
 
 BIG = 1.25   # an asset this much larger than the library skeleton: library-sized patches let its torsos overlap
 
@@ -89,6 +91,19 @@ def test_big_characters_composed_with_their_size_do_not_penetrate(tmp_path, buil
     assert sizes == pytest.approx([res.retarget.retargeted.sizes[n] for n in sorted(res.retarget.retargeted.sizes)])
     assert min(sizes) == pytest.approx(max(sizes)) and min(sizes) > 1.2
     assert worst >= -1e-4
+    hits = stage_strikes(out)
+    assert hits and landing_share(hits) >= 0.9, [round(h.distance, 3) for h in hits]
     api.retarget(small_scene, tmp_path / "blind" / "SCENE.usda", character=[str(big_asset)])
     worst, sizes = _clearance(tmp_path / "blind" / "SCENE.usda")
     assert min(sizes) > 1.2 and worst < -0.005
+
+
+def test_strike_offset_takes_out_the_size_shift():
+    """The attacker stood 0.1 m further along x from its opponent than in the library patch: the correction is
+    that difference; another event, frame or no shifts give none."""
+    events = [("/Lib/p", ("a", "b"), 10, 40), ("/Lib/q", ("a", "c"), 41, 90)]
+    shifts = {(("a", "b"), 10): {"a": (0.0, 0.0), "b": (-0.1, 0.02)}}
+    key = SegmentKey("a", 20, "r_hand", "/Lib/p")
+    assert np.allclose(placement_correction(key, "b", events, shifts), [0.1, 0.0, -0.02])
+    assert not placement_correction(SegmentKey("a", 50, "r_hand", "/Lib/q"), "c", events, shifts).any()
+    assert not placement_correction(key, "b", events, None).any()
