@@ -427,11 +427,18 @@ def _placed_frames(skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray, 
     """Timeline frames ``idx`` (F,) placed by turns ``yaws`` (F,) then ``offs`` (F, 3): local arrays, placement
     in the roots."""
     rot, tr = rot_all[idx], tr_all[idx]
-    ry = yaw_rotation(yaws)
+    turn = _yaw_quats(yaws)
     for r in root_joints(skeleton):
-        rot[:, r] = (ry * Rotation.from_quat(rot[:, r])).as_quat()
-        tr[:, r] = ry.apply(tr[:, r]) + offs
+        rot[:, r] = qmul(turn, rot[:, r])
+        tr[:, r] = qrotate(turn, tr[:, r]) + offs
     return rot, tr
+
+
+def _yaw_quats(yaws: np.ndarray) -> np.ndarray:
+    """Quaternions (F, 4) of turns by ``yaws`` (F,) about +Y (as ``motion.clip.yaw_rotation``)."""
+    half = 0.5 * np.asarray(yaws, dtype=np.float64)
+    zero = np.zeros_like(half)
+    return np.stack([zero, np.sin(half), zero, np.cos(half)], axis=-1)
 
 
 def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
@@ -504,9 +511,8 @@ def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames:
     # kinematics once, each scene frame's the rigid placement of its timeline frame's
     tq_all, tp_all = limb_kinematics(sk, *arrays, measured)
     reach = leg_reach(sk, tp_all, arrays[1])
-    y, o = yaws.ravel(), offs.reshape(-1, 3)
-    half = 0.5 * y
-    turn = np.stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)], axis=-1)
+    o = offs.reshape(-1, 3)
+    turn = _yaw_quats(yaws.ravel())
 
     def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
         q, p = tq_all[frames_idx[:, None], joints], tp_all[frames_idx[:, None], joints]
@@ -569,10 +575,10 @@ def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames:
         rot[ks], tr[ks] = place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
                                      drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()})
     # stored in the placement of the piece each range starts in
-    back = yaw_rotation(-yaw_all[home][rng])
+    back = _yaw_quats(-yaw_all[home][rng])
     for r in root_joints(sk):
-        rot[:, r] = (back * Rotation.from_quat(rot[:, r])).as_quat()
-        tr[:, r] = back.apply(tr[:, r] - off_all[home][rng])
+        rot[:, r] = qmul(back, rot[:, r])
+        tr[:, r] = qrotate(back, tr[:, r] - off_all[home][rng])
     bounds = np.searchsorted(rng, np.arange(len(row) + 1))
     number = np.arange(len(row)) - np.searchsorted(row, row)
     for g, (ci, a, b) in enumerate(zip(row.tolist(), first.tolist(), last.tolist(), strict=True)):
