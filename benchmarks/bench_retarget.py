@@ -126,6 +126,17 @@ def stage_skating(path: Path) -> dict:
     return {"scene_share": m.scene_share, "library_share": m.library_share, "ratio": m.ratio} if m else {}
 
 
+def stage_hits(path: Path) -> dict:
+    """Hits that land read from the written stage (usd.strikes: the attacking joint to the struck bones at each
+    hit reaction's key frame, joints by role): share within HIT_REACH, median and worst distance."""
+    from usdinteract.usd.strikes import landing_share, stage_strikes
+
+    hits = stage_strikes(path)
+    d = np.array([h.distance for h in hits])
+    return {"hits": len(hits), "landing_share": landing_share(hits),
+            "median_m": float(np.median(d)) if d.size else None, "max_m": float(d.max()) if d.size else None}
+
+
 def scene_measures(scene_res, sources) -> dict:
     """Skating before/after, strike contacts before/after IK, torso penetrations with sized capsules."""
     from usdinteract.actions.skating import foot_joints, skating_counts
@@ -210,6 +221,8 @@ def main(argv: list[str] | None = None) -> dict:
         out["scene"] = scene_measures(res.retarget, sources)
         out["stage"] = {**stage_torsos(work / "cast" / "SCENE.usda"),
                         "skating": stage_skating(work / "cast" / "SCENE.usda"),
+                        "hits": stage_hits(work / "cast" / "SCENE.usda"),
+                        "hits_plain": stage_hits(work / "plain" / "SCENE.usda"),
                         "skating_plain": stage_skating(work / "plain" / "SCENE.usda")}
         # value-clip reuse per asset is not written: the baked anim layer against the plain scene's layers
         out["layer_bytes"] = {"retargeted": {k: int(v) for k, v in res.retarget.report.layer_bytes.items()},
