@@ -270,8 +270,8 @@ def travel_estimate(start: np.ndarray, target: np.ndarray, speed: float = 0.6, t
     s, g = np.asarray(start, float), np.asarray(target, float)
     dx, dz = g[..., 0] - s[..., 0], g[..., 1] - s[..., 1]
     d = np.hypot(dx, dz)
-    turn = np.where(d > 0.3, np.abs(wrap_angle(np.arctan2(dx, dz) - s[..., 2])), 0.0)
-    return d / speed + (turn + np.abs(wrap_angle(g[..., 2] - s[..., 2]))) / turn_rate
+    turn = np.where(d > 0.3, np.abs(wrap_angle_fast(np.arctan2(dx, dz) - s[..., 2])), 0.0)   # (float64 already)
+    return d / speed + (turn + np.abs(wrap_angle_fast(g[..., 2] - s[..., 2]))) / turn_rate
 
 
 class Readiness(NamedTuple):
@@ -384,12 +384,11 @@ class Locomotion:
         """
         s, g = np.asarray(start, float), np.asarray(target, float)
         d = np.hypot(g[..., 0] - s[..., 0], g[..., 1] - s[..., 1])
-        turn = np.abs(wrap_angle(g[..., 2] - s[..., 2]))
+        turn = np.abs(wrap_angle_fast(g[..., 2] - s[..., 2]))
         there = (d <= POSITION_TOLERANCE) & (turn <= HEADING_TOLERANCE)
         least = np.maximum(np.maximum(d / self.fastest, (turn - HEADING_TOLERANCE) / self.turn_rate), self.shortest_unit)
         moves = self.moves.get(pose) if pose is not None else None
         if moves is not None:
-            s, g = np.broadcast_arrays(s, g)
             est = _to_go(s[..., 0], s[..., 1], s[..., 2], g[..., 0], g[..., 1], g[..., 2], moves) / self.fps
             least = np.maximum(least, LOW_ESTIMATE * est)
         return np.where(there, 0.0, least)
