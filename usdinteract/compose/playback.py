@@ -350,7 +350,9 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     bounds = np.append(np.cumsum(m) - m, len(src))
     for k, a in enumerate(asks):
         fr = slice(bounds[k], bounds[k + 1])
-        run = tl.add(UnitRun(a.name, rot[fr], tr[fr], blend=True, plants=flags[src[fr]], source=src[fr]))
+        # copies: a blend no character shows once feet are planted is dropped, and frees its frames
+        run = tl.add(UnitRun(a.name, rot[fr].copy(), tr[fr].copy(), blend=True, plants=flags[src[fr]],
+                             source=src[fr]))
         a.plan.pieces[a.piece].frame = run.offset
     # the jump left after blending: every blend's first frame in one FK pass
     _, bw = forward_kinematics(sk, rot[bounds[:-1]], tr[bounds[:-1]])
@@ -463,7 +465,8 @@ def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playbac
 
 
 HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
-PLANT_CHUNK = 16_384  # scene frames whose legs are measured or re-solved at once: temporaries stay tens of MB
+PLANT_CHUNK = 8_192  # frames whose legs are re-solved at once: the IK's temporaries stay tens of MB
+PLANT_GROUP = 32_768  # scene frames (characters x frames) planned at once: about 2 kB each while they are
 
 
 def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -483,18 +486,34 @@ def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames:
                       arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
                       strikes: np.ndarray | None = None) -> None:
     """Re-solve the legs of ``chars`` (all playing ``tl``) where junction blends and placement changes move a
-    planted foot, every character at once (in chunks of ``PLANT_CHUNK`` frames)."""
+    planted foot, many characters at once (``PLANT_GROUP`` scene frames of them; their legs re-solved
+    ``PLANT_CHUNK`` frames at a time)."""
+    sk = tl.skeleton
+    chains = leg_chains(sk)
+    todo = [c for c in chars if len(c.pieces) >= 2]
+    if not chains or not todo:
+        return
+    toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
+    # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
+    # kinematics once, each scene frame's the rigid placement of its timeline frame's
+    kin = limb_kinematics(sk, *arrays, [*(j for c in chains.values() for j in c), *toes])
+    rows = max(1, PLANT_GROUP // max(int(frames), 1))
+    for g in range(0, len(todo), rows):
+        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, kin)
+
+
+def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
+                 arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
+                 strikes: np.ndarray | None, kin: tuple[np.ndarray, np.ndarray]) -> None:
+    """:func:`_plant_characters` for the characters ``todo``, all at once; ``kin`` is the timeline's
+    :func:`limb_kinematics` (world rotations, positions) of the legs."""
     sk = tl.skeleton
     chains = leg_chains(sk)
     cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
     sides = [side for side in foot_sides(sk) if side in chains]
-    todo = [c for c in chars if len(c.pieces) >= 2]
-    if not cols or not todo:
-        return
-    n, nf, ns = len(todo), int(frames), len(sides)
+    n, ns = len(todo), len(sides)
     feet = [chains[side][2] for side in sides]
     toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
-    measured = [*(j for c in chains.values() for j in c), *toes]
     maps = [c.frame_map(nf) for c in todo]
     idx, which = np.stack([m[0] for m in maps]), np.stack([m[1] for m in maps])
     counts = np.array([len(c.pieces) for c in todo])
@@ -507,9 +526,7 @@ def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames:
     continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
                                  & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
                                 axis=1)
-    # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
-    # kinematics once, each scene frame's the rigid placement of its timeline frame's
-    tq_all, tp_all = limb_kinematics(sk, *arrays, measured)
+    tq_all, tp_all = kin
     reach = leg_reach(sk, tp_all, arrays[1])
     o = offs.reshape(-1, 3)
     turn = _yaw_quats(yaws.ravel())
