@@ -422,7 +422,8 @@ class Composer:
                 return False
         new = self._new_timelines(cand, free, launch, end, walks, patch_root, patch)
         bounds = np.concatenate([tl.root[:, :2] for tl in new.values()])
-        if self.timelines.pair_touches_before(new, launch) or self.timelines.collides(new, end, bounds):
+        if self.timelines.pair_touches_before(new, launch) or self.timelines.partners_touch(new, end) or \
+                self.timelines.collides(new, end, bounds):
             self.stats["rejected_collision"] += 1
             return False
         self._commit(cand, t, launch, end, walks, new, patch, shifts)

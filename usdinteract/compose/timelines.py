@@ -343,6 +343,18 @@ class Timelines:
                        for i in range(len(parts)) for j in range(i + 1, len(parts)))
         return any(any_contact(*parts[i], *parts[j]) for i in range(len(parts)) for j in range(i + 1, len(parts)))
 
+    def partners_touch(self, new: dict[int, NewTimeline], end: int) -> bool:
+        """Do any two characters of ``new`` touch each other up to ``end`` (their walks over, the junction blends
+        into the patch and the patch itself, with the bodies' sizes)?
+
+        A patch was made collision-free for the library skeleton's bodies;
+        with characters of other sizes (:class:`BodyScales`) its partners are
+        tested too. Without sizes: :meth:`pair_touches_before` the launch.
+        """
+        if self.body is None:
+            return False
+        return self.pair_touches_before(new, min(end + 1, self.length))
+
     def _until(self, c: int, tl: NewTimeline, lo: int, launch: int) -> tuple[np.ndarray, np.ndarray]:
         """``c``'s torso (k, 1, 2, 3) and discs (k, 1, 3) over ``lo``..``launch``-1 with ``tl`` in place."""
         torso = self.torso[c, lo:launch].copy()
