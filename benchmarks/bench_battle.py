@@ -25,7 +25,11 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   a minute or two instead of the whole crowd), each tile's CPU seconds, events and interaction share, and the
   100,000-character / 32-worker compose makespan projected from the per-tile rate (as below, compose only).
   With ``--before REV`` the code at git revision REV (a worktree, as ``bench_crowd --before``) is measured
-  too, size by size alternately with this tree's, and the ratios printed: both from one run.
+  too, size by size alternately with this tree's, and the ratios printed: both from one run. Measured
+  (``--compose-only --sizes 100,1000,10000 --tiles 1 --before 5e364a6``, the 2-core machine loaded by other
+  work, load average 4-5): 142 -> 88 ms per character-minute at 100 characters, 143 -> 91 at 1,000, 143 -> 90
+  on one of 10,000's 25 tiles (435 characters, 39.2 s CPU); the same events and interaction share; spread
+  over the sizes 4 %; 100,000 on 32 workers: compose 504 -> 318 s.
 - **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
   compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
   (LPT), plus the parent's serial share (its own CPU seconds: merging, the whole-scene layers, sending the
