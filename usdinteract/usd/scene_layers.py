@@ -178,15 +178,15 @@ def _character_layer(root: Path, scene: Scene, skeletons: Sequence[Skeleton]) ->
 _BOUNDS_CHUNK = 2048  # units timeline frames skinned at once: the skinning's temporaries stay a few MB
 
 
-def _timeline_bounds(tl) -> np.ndarray:
+def _timeline_bounds(tl, arrays: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(F, 2, 3) body box at every frame of a units timeline, in chunks of frames (frames are independent, so
     the boxes are the same as in one go; the timeline grows with the crowd's junction blends)."""
-    rot, tr = tl.arrays()
+    rot, tr = tl.arrays() if arrays is None else arrays
     return np.concatenate([body_bounds(tl.skeleton, rot[i:i + _BOUNDS_CHUNK], tr[i:i + _BOUNDS_CHUNK])
                            for i in range(0, max(len(rot), 1), _BOUNDS_CHUNK)])
 
 
-def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool) -> list[np.ndarray]:
+def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool, arrays: list | None = None) -> list[np.ndarray]:
     """Per character (plan order), the (2, 3) box its body fills over the scene, in its SkelRoot's space.
 
     Each timeline's per-frame body boxes are computed once; a character's box
@@ -194,7 +194,7 @@ def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool) -> list[np
     transform places them) or over those frames placed on the ground (baked:
     the placement is in the animation).
     """
-    boxes = [_timeline_bounds(tl) for tl in plan.timelines]
+    boxes = [_timeline_bounds(tl, None if arrays is None else arrays[i]) for i, tl in enumerate(plan.timelines)]
     out = []
     for cp in plan.characters:
         idx, which = cp.frame_map(scene.frames)
@@ -219,9 +219,10 @@ class _Placed:
     placement: tuple[np.ndarray, np.ndarray, np.ndarray] | None   # (times, degrees, offsets); None: baked
 
 
-def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int] | None = None) -> list[_Placed]:
+def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int] | None = None,
+            arrays: list | None = None) -> list[_Placed]:
     """The layout's view of ``plan``'s characters (``assets``: body asset per plan timeline; None: its index)."""
-    extents = _character_extents(scene, plan, reuse)
+    extents = _character_extents(scene, plan, reuse, arrays)
     return [_Placed(cp.key, cp.name, cp.timeline if assets is None else assets[cp.timeline], extents[i],
                     cp.placement_keys() if reuse else None) for i, cp in enumerate(plan.characters)]
 
@@ -323,11 +324,11 @@ def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: n
 
 
 def _anim_layer_baked(root: Path, scene: Scene, plan: PlaybackPlan,
-                      chars: list[CharacterPlayback] | None = None) -> Sdf.Layer:
+                      chars: list[CharacterPlayback] | None = None, arrays: list | None = None) -> Sdf.Layer:
     layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
                        "usdinteract scene: SkelAnimation per character, fully baked")
     tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
-    arrays = [tl.arrays() for tl in plan.timelines]
+    arrays = [tl.arrays() for tl in plan.timelines] if arrays is None else arrays
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
         define_prim(layer, ANIMATIONS, "Scope")
@@ -338,7 +339,8 @@ def _anim_layer_baked(root: Path, scene: Scene, plan: PlaybackPlan,
     return layer
 
 
-def _units_layers(root: Path, scene: Scene, plan: PlaybackPlan) -> tuple[Sdf.Layer, Sdf.Layer]:
+def _units_layers(root: Path, scene: Scene, plan: PlaybackPlan, arrays: list | None = None
+                  ) -> tuple[Sdf.Layer, Sdf.Layer]:
     end = max(tl.length for tl in plan.timelines) - 1
     layer = _new_layer("usdc", scene.fps, "Units", end + 1,
                        "usdinteract scene: each used unit's motion once, normalized (value clip asset)")
@@ -350,7 +352,7 @@ def _units_layers(root: Path, scene: Scene, plan: PlaybackPlan) -> tuple[Sdf.Lay
             path = f"{UNITS}/Anim_{i}"
             spec = define_prim(layer, path, "SkelAnimation")
             attr(spec, "joints", VT.TokenArray, Vt.TokenArray(joint_tokens(tl.skeleton)), uniform=True)
-            rot, tr = tl.arrays()
+            rot, tr = tl.arrays() if arrays is None else arrays[i]
             _author_samples(layer, spec, rot, tr)
             attr(spec, N.SOURCE_NAMES, VT.StringArray, Vt.StringArray([r.name for r in tl.runs]),
                  custom=True, uniform=True)
@@ -427,14 +429,15 @@ def _author_presence(layer: Sdf.Layer, scene: Scene, char_prim: dict[str, str]) 
 def _build(root: Path, scene: Scene, plan: PlaybackPlan, reuse: bool, library_file: Path | None,
            instanceable: bool = False) -> dict[str, Sdf.Layer]:
     keys = {c.name: c.key for c in plan.characters}
+    arrays = [tl.arrays() for tl in plan.timelines]   # each timeline's frames concatenated once for all layers
     layers = {"root": _root_layer(root, scene), "character": _character_layer(root, scene, _skeletons(plan)),
-              "layout": _layout_layer(root, scene, _placed(scene, plan, reuse), instanceable),
+              "layout": _layout_layer(root, scene, _placed(scene, plan, reuse, arrays=arrays), instanceable),
               "events": _events_layer(root, scene, keys, library_file)}
     if reuse:
         layers["anim"] = _anim_layer_reused(root, scene, plan)
-        layers["units"], layers["units_manifest"] = _units_layers(root, scene, plan)
+        layers["units"], layers["units_manifest"] = _units_layers(root, scene, plan, arrays)
     else:
-        layers["anim"] = _anim_layer_baked(root, scene, plan)
+        layers["anim"] = _anim_layer_baked(root, scene, plan, arrays=arrays)
     return layers
 
 

@@ -83,17 +83,18 @@ def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
                          plant_feet=task.plant_feet)
     planned = time.process_time() - t0
     anim = _tiled("anim", task.tile)
+    arrays = [tl.arrays() for tl in plan.timelines]   # each timeline's frames concatenated once for all layers
     if task.reuse:
         layers = {anim: _anim_layer_reused(task.root, task.scene, plan, task.tile)}
         layers[_tiled("units", task.tile)], layers[_tiled("units_manifest", task.tile)] = \
-            _units_layers(task.root, task.scene, plan)
+            _units_layers(task.root, task.scene, plan, arrays)
     else:
-        layers = {anim: _anim_layer_baked(task.root, task.scene, plan)}
+        layers = {anim: _anim_layer_baked(task.root, task.scene, plan, arrays=arrays)}
     for kind, layer in layers.items():
         save_layer_as(layer, task.out[kind.removesuffix(f"_{task.tile}")])
     del layers
     units = {r.name for tl in plan.timelines for r in tl.runs if not r.blend}
-    placed = _placed(task.scene, plan, task.reuse)
+    placed = _placed(task.scene, plan, task.reuse, arrays=arrays)
     return _TileWritten(_skeletons(plan), placed, units, plan.segment_count, plan.blend_count, plan.max_jump(),
                         plan.max_jump(blended=True), time.process_time() - t0, planned)
 
