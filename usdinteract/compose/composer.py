@@ -230,7 +230,7 @@ class Composer:
         if body is None or len(spots) < 2:
             return spots
         s = body.sizes(np.arange(c, c + len(spots)))
-        m = 0.5 * (s[0] + s)
+        m = np.minimum(s[0], s)
         return [np.concatenate([q[:2] + (mk - 1.0) * (q[:2] - spots[0][:2]), q[2:]]) for q, mk in zip(spots, m, strict=True)]
 
     def hold(self, c: int, t: int, pose3: np.ndarray, pose: str) -> None:

@@ -107,14 +107,16 @@ def prepare_patch(patch: InteractionPatch, tracks: dict[str, UnitTrack]) -> Prep
 
 def patch_shifts(data: PreparedPatch, body: BodyScales, chars: Sequence[int]) -> np.ndarray:
     """(n, 2) ground shift (x, z, patch frame) of each actor of ``data`` played by characters ``chars`` (role
-    order) of bodies ``body``: each actor's start distance from the first one scaled by the mean size of the
-    two (larger fighters stand further apart; their own steps are unchanged), then, where the resized torso
-    capsules would still come closer than touching plus ``COLLISION_MARGIN`` at some frame (partners of
-    different sizes, a patch that turns them), moved further out along that start line until they do not."""
+    order) of bodies ``body``: each actor's start distance from the first one scaled by the smaller size of
+    the two (larger fighters stand further apart, as far as the shorter arms still reach; their own steps are
+    unchanged), then, where the resized torso capsules would still come closer than touching plus
+    ``COLLISION_MARGIN`` at some frame (partners of different sizes, a patch that turns them), moved further
+    out along that start line until they do not. (The mean size of the two instead: hits within 0.15 m read
+    from the stage 84 % against 91 %, 100 characters x 60 s, bench_retarget.)"""
     chars = list(chars)
     s = body.sizes(chars)
     start = data.root[0, :, :2]
-    shift = (0.5 * (s[0] + s) - 1.0)[:, None] * (start - start[0])
+    shift = (np.minimum(s[0], s) - 1.0)[:, None] * (start - start[0])
     if not np.any(shift):
         return shift
     torsos = [body.torsos(data.torso[:, k], c) for k, c in enumerate(chars)]
