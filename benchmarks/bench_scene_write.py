@@ -19,8 +19,8 @@ its characters in memory), the bytes of both forms, and the floor.
 The floor is the same baked joint samples written with bare Sdf calls (one
 SkelAnimation spec per character, one ``layer.SetTimeSample`` per attribute
 and frame, then ``Export`` to a .usdc), measured in the same run on up to 100
-characters and scaled linearly to N: the least it costs to get the crowd's
-baked motion on disk through Sdf. ``write_over_floor`` < 1 means writing the
+characters (best of ``FLOOR_REPEATS`` runs) and scaled linearly to N: the
+least it costs to get the crowd's baked motion on disk through Sdf. ``write_over_floor`` < 1 means writing the
 whole reused stage is cheaper than merely dumping the baked samples.
 ``units_mib`` is the value-clip files (``SCENE_units*.usdc`` + manifests).
 
@@ -48,6 +48,7 @@ SECONDS = 60.0
 QUICK_SIZES = (20, 50)
 QUICK_SECONDS = 10.0
 FLOOR_CHARS = 100
+FLOOR_REPEATS = 3
 SEED = 0
 
 
@@ -120,7 +121,9 @@ def run_one(n: int, seconds: float) -> dict:
         t_write_call = time.perf_counter() - t0
         rss_write = _rss_mib()
         k = min(len(scene.characters), FLOOR_CHARS)
-        f_author, f_save = floor_seconds(lib, scene, k, Path(d))
+        # the floor's best of FLOOR_REPEATS (a sub-second run is at the mercy of other load): the lowest
+        # floor never flatters the write
+        f_author, f_save = min((floor_seconds(lib, scene, k, Path(d)) for _ in range(FLOOR_REPEATS)), key=sum)
     scale = len(scene.characters) / k
     floor = (f_author + f_save) * scale
     return {
