@@ -132,12 +132,19 @@ def _to_go(x, z, h, tx, tz, th, moves: Moves) -> np.ndarray:
     """Estimated frames from states (x, z, h) to the target: turn to it, walk, turn to its heading;
     close to it, a side or back step and a turn in place may do instead (the search's A* heuristic)."""
     dx, dz = tx - x, tz - z
-    d = np.hypot(dx, dz)
+    return _estimate(dx, dz, np.hypot(dx, dz), h, th, np.abs(wrap_angle_fast(th - h)), moves)
+
+
+def _estimate(dx, dz, d, h, th, turn, moves: Moves) -> np.ndarray:
+    """:func:`_to_go` from the states' offsets to the target ``dx, dz``, their length ``d`` and the turn left to
+    its heading ``turn`` (absolute): what the planner's own tests have computed already."""
     bearing = np.arctan2(dx, dz)
     w = moves.turn_rate
     walk = (np.abs(wrap_angle_fast(bearing - h)) + np.abs(wrap_angle_fast(th - bearing))) / w + d / moves.speed
-    near = np.abs(wrap_angle_fast(th - h)) / w + d / moves.step_speed
-    return np.where(d < 0.6, np.minimum(walk, near), walk)
+    close = d < 0.6
+    if not np.any(close):
+        return walk
+    return np.where(close, np.minimum(walk, turn / w + d / moves.step_speed), walk)
 
 
 def _least_frames(dist, turn, moves: Moves, tol_pos: float, tol_heading: float):
@@ -195,7 +202,6 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     c2 = clearance * clearance
     best_to_go, stalled = np.inf, 0
     mdx, mdz, mdh, mframes = moves.dx, moves.dz, moves.dh, moves.frames
-    w, speed, step_speed = moves.turn_rate, moves.speed, moves.step_speed
     for it in range(max_units):
         c, s = np.cos(h)[:, None], np.sin(h)[:, None]
         nx = (x[:, None] + c * mdx + s * mdz).ravel()
@@ -215,12 +221,7 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         done = np.nonzero(arrive)[0]
         if dist.min() > step * (max_units - it - 1) + tol_pos:
             return None
-        # _to_go on these states, its differences, distance and turn shared with the tests above
-        bearing = np.arctan2(ex, ez)
-        to_go = (np.abs(wrap_angle_fast(bearing - nh)) + np.abs(wrap_angle_fast(th - bearing))) / w + dist / speed
-        close = dist < 0.6
-        if close.any():
-            to_go = np.where(close, np.minimum(to_go, turn / w + dist / step_speed), to_go)
+        to_go = _estimate(ex, ez, dist, nh, th, turn, moves)
         # no unit brings the target any closer for a while: it is out of this unit set's reach
         best = float(to_go.min())
         if best < best_to_go - 0.5:
