@@ -471,7 +471,9 @@ def compose(
 
     ``character`` (``ASSET.usd[:/Prim][=WEIGHT]`` specs, ``roles``,
     ``height_range``): the characters are retargeted onto those assets, as
-    :func:`retarget` does, and the scene written with them.
+    :func:`retarget` does, and the scene written with them; the composer
+    knows each one's body beforehand (torso collisions, patch distances;
+    a tiled scene gives every character the largest body).
 
     ``plant_feet`` (default) keeps the feet planted in the source fixed through
     junction blends and placement changes; False writes smaller clip files
