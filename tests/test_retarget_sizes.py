@@ -52,6 +52,7 @@ def test_resized_capsules_touch_where_library_sized_ones_do_not():
     r = np.array([TORSO_RADIUS * 1.15])
     assert any_contact(a, torso_discs(a), b, torso_discs(b), r, r)
     body = BodyScales.of([1.15, 1.0], [1.2, 1.0], [1.1, 1.0])
+    assert body.part(1, 1).size.tolist() == [1.0] and BodyScales.uniform(1.1).part(5, 3).size.tolist() == [1.1]
     sized = body.torsos(a[0], [0])                                          # hips 1.2x as high, torso 1.1x long
     assert np.allclose(sized[0, 0], [0.0, 1.2, 0.0]) and np.allclose(sized[0, 1], [0.0, 1.2 + 0.55, 0.0])
 

@@ -151,6 +151,12 @@ class BodyScales:
             return BodyScales(*(np.repeat(a, characters) for a in (self.size, self.legs, self.torso)))
         raise ValueError(f"body scales for {n} characters given to a composer of {characters}")
 
+    def part(self, first: int, count: int) -> BodyScales:
+        """The scales of characters ``first`` .. ``first + count - 1`` (a tile's; length-1 scales stay as they are)."""
+        if self.size.size == 1:
+            return self
+        return BodyScales(*(a[first:first + count] for a in (self.size, self.legs, self.torso)))
+
     @staticmethod
     def _at(values: np.ndarray, chars: np.ndarray | Sequence[int] | int) -> np.ndarray:
         chars = np.asarray(chars)
