@@ -11,6 +11,7 @@ same whichever executor runs the tiles.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 from dataclasses import dataclass
@@ -126,7 +127,9 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
                                           scene.seed, scene.library), [key_of[n] for n in who], reuse, blend_frames,
                            blend_tolerance, {k: tmp[targets[_tiled(k, t)]] for k in kinds}, plant_feet)
                  for t, who in tiles]
-        # pxr's thread pool does not survive a fork: the write's workers start from a clean process
+        # pxr's thread pool does not survive a fork: the write's workers start from a clean process, forked by
+        # a server that has imported numpy and scipy once (fork-safe, and a third of a worker's start)
+        multiprocessing.get_context("forkserver").set_forkserver_preload(["numpy", "scipy.spatial.transform"])
         done = run_tasks(_write_tile, tasks, library, workers=workers, scheduler=scheduler, progress=progress,
                          desc="write tiles", unit="tile", what="the scene", start_method="forkserver")
         skeletons: list[Skeleton] = []
