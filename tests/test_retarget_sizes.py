@@ -108,3 +108,26 @@ def test_strike_offset_takes_out_the_size_shift():
     assert np.allclose(placement_correction(key, "b", events, shifts), [0.1, 0.0, -0.02])
     assert not placement_correction(SegmentKey("a", 50, "r_hand", "/Lib/q"), "c", events, shifts).any()
     assert not placement_correction(key, "b", events, None).any()
+
+
+def test_tiles_compose_with_their_own_characters_sizes(builtin_lib, builtin_patches, builtin_table, builtin_tracks):
+    """Each tile is sized to its own characters: a tile of library-sized characters composes as without sizes,
+    while its neighbour of 1.3x characters does not (a crowd's largest body is not imposed on every tile)."""
+    from usdinteract.compose.tiles import compose_tiles, interaction_width, plan_tiles
+
+    lane = interaction_width(builtin_patches, builtin_tracks)
+    grid = plan_tiles(24, (4 * lane, 2 * lane), 3, 2 * lane, lane)
+    assert len(grid.tiles) == 2 and all(t.characters for t in grid.tiles)
+    first = grid.tiles[0].characters
+    size = np.where(np.arange(24) < first, 1.3, 1.0)
+    kw = dict(seconds=4.0, seed=3, tracks=builtin_tracks, workers=1)
+    sized = compose_tiles(builtin_lib, builtin_patches, builtin_table, grid, **kw,
+                          body_scale=BodyScales.of(size, size, size))
+    plain = compose_tiles(builtin_lib, builtin_patches, builtin_table, grid, **kw)
+
+    def of_tile(scene, t):
+        return [c.segments for c in scene.characters[t.first:t.first + t.characters]]
+
+    big, small = grid.tiles
+    assert of_tile(sized, small) == of_tile(plain, small)
+    assert of_tile(sized, big) != of_tile(plain, big)

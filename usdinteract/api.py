@@ -473,7 +473,7 @@ def compose(
     ``height_range``): the characters are retargeted onto those assets, as
     :func:`retarget` does, and the scene written with them; the composer
     knows each one's body beforehand (torso collisions, patch distances;
-    a tiled scene gives every character the largest body).
+    in a tiled scene too, each tile its own characters').
 
     ``plant_feet`` (default) keeps the feet planted in the source fixed through
     junction blends and placement changes; False writes smaller clip files
@@ -552,8 +552,8 @@ def compose(
                    + float(characters) * seconds * SCENE_BYTES_PER_CHARACTER_SECOND,
                    f"--characters {characters} x --seconds {seconds:g} ({joints} joints)")
     # each character's asset and height are known before composing: the composer sizes its collisions and
-    # patch distances to them (a tiled scene: the largest body for every tile, until tiles take a slice)
-    cast = _cast(library, assets, characters, seed, hr, grid.single) if assets else None
+    # patch distances to them (each tile composes with its own characters' slice)
+    cast = _cast(library, assets, characters, seed, hr) if assets else None
     scene = compose_tiles(library, found, table, grid, seconds=seconds, seed=seed, tracks=tracks,
                           workers=n_workers, scheduler=scheduler, progress=progress,
                           weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
@@ -772,9 +772,8 @@ def _read_assets(character: Sequence[str] | str, roles: str | Path | None):
     return read_characters(specs, roles)
 
 
-def _cast(library, assets, characters: int, seed: int, height_range, per_character: bool):
-    """(assignment, heights, BodyScales) of the composer's ``characters`` (by composer index) for ``assets``;
-    the scales per character, or (not ``per_character``) the largest of each for everyone."""
+def _cast(library, assets, characters: int, seed: int, height_range):
+    """(assignment, heights, BodyScales) of the composer's ``characters`` (by scene index) for ``assets``."""
     from .compose.spatial import BodyScales
     from .retarget import character_heights, character_sizes, choose_assets
 
@@ -782,9 +781,7 @@ def _cast(library, assets, characters: int, seed: int, height_range, per_charact
     heights = character_heights(characters, seed, height_range)
     source = next(iter(library.clips.values())).skeleton
     size, legs, torso = character_sizes(source, [a.skeleton for a in assets], assignment, heights)
-    body = BodyScales.of(size, legs, torso) if per_character else \
-        BodyScales.uniform(size.max(), legs.max(), torso.max())
-    return assignment, heights, body
+    return assignment, heights, BodyScales.of(size, legs, torso)
 
 
 def _retarget_sources(sources, assets, output: Path, seed: int, height_range, strikes: bool,

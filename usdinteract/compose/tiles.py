@@ -237,6 +237,12 @@ def merge_tiles(grid: TileGrid, scenes: Sequence[Scene], seed: int) -> Scene:
     return Scene(fps, frames, chars, [e[3] for e in events], grid.arena, int(seed), library, meta)
 
 
+def _tile_controls(controls: dict, t: Tile) -> dict:
+    """``controls`` for tile ``t``: per-character body sizes cut to its characters (scene indices first..)."""
+    body = controls.get("body_scale")
+    return {**controls, "body_scale": body.part(t.first, t.characters)} if body is not None else dict(controls)
+
+
 def compose_tiles(library: Any, patches: Sequence[InteractionPatch], table: Any, grid: TileGrid, *,
                   seconds: float, seed: int, tracks: dict[str, UnitTrack] | None = None,
                   workers: int | None = 1, scheduler: str | None = None, progress: bool = False,
@@ -260,7 +266,7 @@ def compose_tiles(library: Any, patches: Sequence[InteractionPatch], table: Any,
     busy = [t for t in grid.tiles if t.characters > 0]
     # big tiles first: the pool's last task is a short one
     order = sorted(busy, key=lambda t: (-t.characters, t.index))
-    tasks = [TileTask(t, float(seconds), dict(controls)) for t in order]
+    tasks = [TileTask(t, float(seconds), _tile_controls(controls, t)) for t in order]
     done = run_tasks(compose_tile, tasks, (library, patches, table, tracks), workers=workers, scheduler=scheduler,
                      progress=progress, desc="compose tiles", unit="tile", what="the scene")
     by_index: dict[int, Scene | None] = {t.index: None for t in grid.tiles}
