@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from usdinteract.actions.build import library_from_builtin
-from usdinteract.compose import body, playback
+from usdinteract.compose import body, planted_runs, playback, playback_data
 from usdinteract.compose.body import body_mesh
 from usdinteract.compose.playback import bake_character, bake_scene, plan_playback, root_joints
 from usdinteract.compose.scene import Scene, SceneCharacter, Segment
@@ -91,7 +91,7 @@ def _held(times: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def test_modules_need_no_usd():
-    for mod in (playback, body):
+    for mod in (playback, playback_data, planted_runs, body):
         tree = ast.parse(Path(mod.__file__).read_text())
         names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
         names += [("." * n.level) + (n.module or "") for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]

@@ -14,17 +14,22 @@ a renderer plays, without USD:
 - a junction whose pose jump (largest joint world displacement) exceeds the
   tolerance gets a blend run appended to the same timeline: the next unit's
   first frames plus an offset to the previous pose decaying by smoothstep
-  (:func:`usdinteract.actions.blend.offset_crossfade`, the crossfade
-  :func:`~usdinteract.actions.blend.blend_clips` uses too).
+  (the crossfade of :func:`usdinteract.actions.blend.offset_crossfade`,
+  every junction of a timeline in one pass);
+- feet planted in the source stay put through those blends and placement
+  changes (:mod:`usdinteract.compose.planted_runs`: re-solved legs stored as
+  runs of the timeline).
 
 :func:`bake_character` / :func:`bake_scene` give the fully baked local
-motion (placement folded into the roots) that the pieces describe.
+motion (placement folded into the roots) that the pieces describe. The data
+(runs, pieces, timelines, plans) is :mod:`usdinteract.compose.playback_data`'s,
+re-exported here. Every step runs over all characters of a timeline at once.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -35,256 +40,23 @@ from ..errors import UsdInteractError
 from ..ground import turn_and_move
 from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
-from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
-from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides, plant_mask
-from ..motion.quat import qmul, qrotate
+from ..motion.ik import leg_chains
+from ..motion.plants import foot_sides, plant_mask
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
-from .footplants import MERGE_GAP, TOLERANCE, planted_targets
+from .planted_runs import plant_characters
+from .playback_data import (
+    CharacterPlayback,
+    PlaybackPiece,
+    PlaybackPlan,
+    UnitRun,
+    UnitsTimeline,
+    _frames_baked,
+    root_joints,
+    skeleton_key,
+)
 from .scene import Scene, SceneCharacter
-from .strikes import release_strikes, strike_key_frames
-
-
-@dataclass
-class UnitRun:
-    """A run of normalized local joint arrays in a units timeline, from timeline frame ``offset`` on.
-
-    ``blend`` marks a run the planner made (a junction blend, or with
-    ``feet`` a stretch re-solved to keep planted feet fixed) rather than a
-    library unit's motion. ``plants`` (n, S) are the source's foot plants at
-    each frame (:func:`usdinteract.motion.plants.plant_mask`, sides in
-    :func:`~usdinteract.motion.plants.foot_sides` order); ``source`` (n,) the
-    timeline frames whose unit pose a planner run is made over (None: its own).
-    """
-
-    name: str
-    rotations: np.ndarray     # (n, J, 4)
-    translations: np.ndarray  # (n, J, 3)
-    offset: int = 0
-    blend: bool = False
-    plants: np.ndarray | None = None
-    source: np.ndarray | None = None
-    feet: bool = False
-
-    @property
-    def num_frames(self) -> int:
-        return int(self.rotations.shape[0])
-
-
-@dataclass
-class PlaybackPiece:
-    """Scene frames ``start``..``until`` play timeline frames ``frame``..``frame+count-1`` (then hold the last).
-
-    The piece is placed on the ground by a turn of ``yaw`` (radians about +Y)
-    then ``translation`` (3,), applied to the root joints.
-    """
-
-    start: int
-    frame: int
-    count: int
-    until: int
-    yaw: float
-    translation: np.ndarray
-
-
-@dataclass
-class UnitsTimeline:
-    """The runs of one skeleton topology, concatenated along time (a writer stores it once).
-
-    ``skeleton`` (the first used unit's) is the bind pose of the body that
-    plays it.
-    """
-
-    skeleton: Skeleton
-    runs: list[UnitRun] = field(default_factory=list)
-    by_name: dict[str, UnitRun] = field(default_factory=dict)
-    length: int = 0
-
-    def add(self, run: UnitRun) -> UnitRun:
-        """Append ``run`` at the end of the timeline (sets its ``offset``)."""
-        run.offset = self.length
-        self.length += run.num_frames
-        self.runs.append(run)
-        self.by_name[run.name] = run
-        return run
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """The whole timeline: (rotations (L, J, 4), translations (L, J, 3))."""
-        return (np.concatenate([r.rotations for r in self.runs]),
-                np.concatenate([r.translations for r in self.runs]))
-
-    def source_frames(self) -> np.ndarray:
-        """Per timeline frame (L,), the timeline frame of the unit pose it is made over (its own for units)."""
-        return np.concatenate([r.source if r.source is not None else r.offset + np.arange(r.num_frames)
-                               for r in self.runs]).astype(np.int64)
-
-    def plant_flags(self) -> np.ndarray:
-        """Per timeline frame, the source's foot plants (L, S) bool."""
-        return np.concatenate([r.plants for r in self.runs])
-
-    def drop_unused(self, characters: Sequence[CharacterPlayback]) -> None:
-        """Remove planner runs no piece of ``characters`` (the ones playing this timeline) shows; pieces follow."""
-        shown = np.zeros(self.length + 1, dtype=np.int64)
-        for c in characters:
-            for p in c.pieces:
-                shown[p.frame] += 1
-                shown[p.frame + p.count] -= 1
-        used = np.cumsum(shown)[:-1] > 0
-        keep = [r for r in self.runs if not r.blend or used[r.offset:r.offset + r.num_frames].any()]
-        if len(keep) == len(self.runs):
-            return
-        starts = np.array([r.offset for r in self.runs])
-        shift = {}
-        at = 0
-        for r in keep:
-            shift[r.offset] = at - r.offset
-            at += r.num_frames
-        for c in characters:
-            for p in c.pieces:
-                p.frame += shift[int(starts[np.searchsorted(starts, p.frame, side="right") - 1])]
-        self.runs, self.by_name, self.length = [], {}, 0
-        for r in keep:
-            if r.source is not None:
-                r.source = r.source + np.array([shift[int(starts[i])] for i in
-                                                np.searchsorted(starts, r.source, side="right") - 1])
-            self.add(r)
-
-
-@dataclass
-class CharacterPlayback:
-    """One character's playback: pieces of timeline ``timeline`` covering every scene frame.
-
-    ``key`` is the identifier the planner was given for the character (a
-    writer's prim name; blend runs are named after it). The ``segment_*``
-    lists describe the segments kept (in time order): unit, first and last
-    scene frame shown, patch ("" for none). ``jumps`` holds each junction's
-    pose jump (m) before blending, ``jumps_blended`` after.
-    """
-
-    name: str
-    key: str
-    timeline: int
-    pieces: list[PlaybackPiece] = field(default_factory=list)
-    segment_units: list[str] = field(default_factory=list)
-    segment_starts: list[int] = field(default_factory=list)
-    segment_ends: list[int] = field(default_factory=list)
-    segment_patches: list[str] = field(default_factory=list)
-    jumps: list[float] = field(default_factory=list)
-    jumps_blended: list[float] = field(default_factory=list)
-
-    def frame_map(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
-        """Timeline frame and piece index shown at each of scene frames 0..frames-1 (holds included)."""
-        pieces = self.pieces
-        idx = np.empty(frames, dtype=np.int64)
-        which = np.empty(frames, dtype=np.int64)
-        idx[: pieces[0].start] = pieces[0].frame
-        which[: pieces[0].start] = 0
-        for i, p in enumerate(pieces):
-            t = np.arange(p.start, p.until + 1)
-            idx[p.start:p.until + 1] = p.frame + np.minimum(t - p.start, p.count - 1)
-            which[p.start:p.until + 1] = i
-        return idx, which
-
-    def clip_times(self) -> np.ndarray:
-        """(K, 2) (scene frame, timeline frame) keys: linear while playing, flat while holding, jumps at changes.
-
-        Read with linear interpolation, they give the frame map's timeline
-        frame at every scene frame; a unit change is a jump (two keys at one
-        scene frame: the held pose as left limit, then the next piece), so
-        sub-frame times never pass through other runs of the timeline.
-        """
-        out: list[tuple[float, float]] = []
-        first = self.pieces[0]
-        if first.start > 0:
-            out.append((0.0, float(first.frame)))
-        last = None
-        for p in self.pieces:
-            if last is not None:
-                out.append((float(p.start), float(last)))  # left limit: the held pose up to the jump
-            out.append((float(p.start), float(p.frame)))
-            end = p.start + p.count - 1
-            last = p.frame + p.count - 1
-            if p.count > 1:
-                out.append((float(end), float(last)))
-            if p.until > end:
-                out.append((float(p.until), float(last)))
-        return np.array(out, dtype=np.float64)
-
-    def placement_keys(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Held ground placement: (scene frames (K,), yaw unwrapped in degrees (K,), translations (K, 3)).
-
-        Each run of pieces with one placement (a unit split by its blend run,
-        or a composer that keeps placing at the same spot) is keyed at its
-        first and last frame only; the first run starts at frame 0.
-        """
-        runs: list[list] = []
-        for i, p in enumerate(self.pieces):
-            if runs and runs[-1][2] == p.yaw and np.array_equal(runs[-1][3], p.translation):
-                runs[-1][1] = p.until
-            else:
-                runs.append([0 if i == 0 else p.start, p.until, p.yaw, p.translation])
-        times: list[float] = []
-        yaws: list[float] = []
-        offs: list[np.ndarray] = []
-        for start, until, yaw, off in runs:
-            for t in (start, until) if until > start else (start,):
-                times.append(float(t))
-                yaws.append(yaw)
-                offs.append(off)
-        return np.array(times), np.degrees(np.unwrap(np.array(yaws))), np.array(offs, dtype=np.float64)
-
-
-@dataclass
-class PlaybackPlan:
-    """Every character's playback over scene frames 0..frames-1, and the timelines they play."""
-
-    frames: int
-    timelines: list[UnitsTimeline]
-    characters: list[CharacterPlayback]
-
-    @property
-    def unit_count(self) -> int:
-        """Library units stored in the timelines."""
-        return sum(sum(not r.blend for r in t.runs) for t in self.timelines)
-
-    @property
-    def blend_count(self) -> int:
-        """Junction blend runs stored in the timelines."""
-        return sum(sum(r.blend and not r.feet for r in t.runs) for t in self.timelines)
-
-    @property
-    def feet_count(self) -> int:
-        """Runs re-solved to keep planted feet fixed, stored in the timelines."""
-        return sum(sum(r.feet for r in t.runs) for t in self.timelines)
-
-    @property
-    def feet_frames(self) -> int:
-        """Frames of those runs."""
-        return sum(r.num_frames for t in self.timelines for r in t.runs if r.feet)
-
-    @property
-    def segment_count(self) -> int:
-        return sum(len(c.segment_units) for c in self.characters)
-
-    def max_jump(self, blended: bool = False) -> float:
-        """Largest junction pose jump (m) of any character, before (or after) blending; 0 without junctions."""
-        return max((j for c in self.characters for j in (c.jumps_blended if blended else c.jumps)), default=0.0)
-
-
-def skeleton_key(skeleton: Skeleton) -> tuple:
-    """Units share a timeline (and a body) when their skeletons share a topology.
-
-    Rest offsets may differ between the clips of one mocap set (each BVH file
-    stores its own root offset and bone lengths): the joint translations are
-    animated, so each unit still plays its own clip's offsets exactly; the
-    timeline's bind pose (and body mesh) is the first used unit's skeleton.
-    """
-    return (tuple(skeleton.joint_names), tuple(int(p) for p in skeleton.parents))
-
-
-def root_joints(skeleton: Skeleton) -> np.ndarray:
-    """Indices of the joints without a parent: they carry a piece's ground placement."""
-    return np.nonzero(np.asarray(skeleton.parents) < 0)[0]
+from .strikes import strike_key_frames
 
 
 @dataclass
@@ -419,200 +191,9 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
             shown = (tl.arrays(), tl.source_frames(), tl.plant_flags())
             # kicks strike where their patch put them (compose.strikes)
             strikes = strike_key_frames(tl.runs, tl.skeleton, library, sorted(leg_chains(tl.skeleton)))
-            _plant_characters(mine, tl, frames, float(scene.fps), *shown, strikes=strikes)
+            plant_characters(mine, tl, frames, float(scene.fps), *shown, strikes=strikes)
             tl.drop_unused(mine)
     return PlaybackPlan(frames, timelines, chars)
-
-
-def _placed_frames(skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray, idx: np.ndarray,
-                   yaws: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Timeline frames ``idx`` (F,) placed by turns ``yaws`` (F,) then ``offs`` (F, 3): local arrays, placement
-    in the roots."""
-    rot, tr = rot_all[idx], tr_all[idx]
-    turn = _yaw_quats(yaws)
-    for r in root_joints(skeleton):
-        rot[:, r] = qmul(turn, rot[:, r])
-        tr[:, r] = qrotate(turn, tr[:, r]) + offs
-    return rot, tr
-
-
-def _yaw_quats(yaws: np.ndarray) -> np.ndarray:
-    """Quaternions (F, 4) of turns by ``yaws`` (F,) about +Y (as ``motion.clip.yaw_rotation``)."""
-    half = 0.5 * np.asarray(yaws, dtype=np.float64)
-    zero = np.zeros_like(half)
-    return np.stack([zero, np.sin(half), zero, np.cos(half)], axis=-1)
-
-
-def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
-                  idx: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Timeline frames ``idx`` (F,) placed by pieces ``which`` (F,): local arrays, placement in the roots."""
-    return _placed_frames(skeleton, rot_all, tr_all, idx, np.array([p.yaw for p in pieces])[which],
-                          np.array([p.translation for p in pieces])[which])
-
-
-def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[PlaybackPiece]) -> list[PlaybackPiece]:
-    """``pieces`` with scene frames ``a``..``b`` shown by the pieces ``new`` instead."""
-    before, after = [], []
-    for p in pieces:
-        if p.start < a:
-            before.append(p if p.until < a else
-                          PlaybackPiece(p.start, p.frame, min(p.count, a - p.start), a - 1, p.yaw, p.translation))
-        if p.until > b:
-            k = b + 1 - p.start
-            after.append(p if k <= 0 else PlaybackPiece(b + 1, p.frame + min(k, p.count - 1), max(1, p.count - k),
-                                                        p.until, p.yaw, p.translation))
-    return [*before, *new, *after]
-
-
-HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
-PLANT_CHUNK = 8_192  # frames whose legs are re-solved at once: the IK's temporaries stay tens of MB
-PLANT_GROUP = 32_768  # scene frames (characters x frames) planned at once: about 2 kB each while they are
-
-
-def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(row, first, last) of the runs of True in each row of ``mask`` (N, F), runs of a row this close merged."""
-    n, f = mask.shape
-    flat = np.concatenate([mask, np.zeros((n, 1), dtype=bool)], axis=1).ravel()
-    d = np.diff(np.concatenate([[False], flat]).astype(np.int8))
-    a, b = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0] - 1
-    row = a // (f + 1)
-    new = np.concatenate([[True], (row[1:] != row[:-1]) | (a[1:] - b[:-1] > gap)])[:len(a)]
-    ends = np.append(np.nonzero(new)[0][1:] - 1, len(b) - 1)[:int(new.sum())]
-    row = row[new]
-    return row, a[new] - row * (f + 1), b[ends] - row * (f + 1)
-
-
-def _plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: int, fps: float,
-                      arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
-                      strikes: np.ndarray | None = None) -> None:
-    """Re-solve the legs of ``chars`` (all playing ``tl``) where junction blends and placement changes move a
-    planted foot, many characters at once (``PLANT_GROUP`` scene frames of them; their legs re-solved
-    ``PLANT_CHUNK`` frames at a time)."""
-    sk = tl.skeleton
-    chains = leg_chains(sk)
-    todo = [c for c in chars if len(c.pieces) >= 2]
-    if not chains or not todo:
-        return
-    toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
-    # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
-    # kinematics once, each scene frame's the rigid placement of its timeline frame's
-    kin = limb_kinematics(sk, *arrays, [*(j for c in chains.values() for j in c), *toes])
-    rows = max(1, PLANT_GROUP // max(int(frames), 1))
-    for g in range(0, len(todo), rows):
-        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, kin)
-
-
-def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
-                 arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
-                 strikes: np.ndarray | None, kin: tuple[np.ndarray, np.ndarray]) -> None:
-    """:func:`_plant_characters` for the characters ``todo``, all at once; ``kin`` is the timeline's
-    :func:`limb_kinematics` (world rotations, positions) of the legs."""
-    sk = tl.skeleton
-    chains = leg_chains(sk)
-    cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
-    sides = [side for side in foot_sides(sk) if side in chains]
-    n, ns = len(todo), len(sides)
-    feet = [chains[side][2] for side in sides]
-    toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
-    maps = [c.frame_map(nf) for c in todo]
-    idx, which = np.stack([m[0] for m in maps]), np.stack([m[1] for m in maps])
-    counts = np.array([len(c.pieces) for c in todo])
-    own = which + (np.cumsum(counts) - counts)[:, None]          # each frame's piece among all characters'
-    yaw_all = np.array([p.yaw for c in todo for p in c.pieces])
-    off_all = np.array([p.translation for c in todo for p in c.pieces], dtype=np.float64)
-    yaws, offs = yaw_all[own], off_all[own]
-    src = source[idx]
-    step = np.diff(src, axis=1)
-    continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
-                                 & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
-                                axis=1)
-    tq_all, tp_all = kin
-    reach = leg_reach(sk, tp_all, arrays[1])
-    o = offs.reshape(-1, 3)
-    turn = _yaw_quats(yaws.ravel())
-
-    def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        q, p = tq_all[frames_idx[:, None], joints], tp_all[frames_idx[:, None], joints]
-        return qmul(turn[:, None], q), qrotate(turn[:, None], p) + o[:, None]
-
-    foot_q, foot_p = placed(idx.ravel(), feet)
-    src_q, src_p = placed(src.ravel(), feet)
-    legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
-            for side, (hip, length, stretch) in reach.items()}
-    _, spos = placed(src.ravel(), toes)
-    low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
-                    strict=True)
-    # a row's first frame has no frame before it: its speed is its second frame's (contact_points' rule)
-    low, slow = np.stack(low, axis=-1).reshape(n, nf, ns), np.stack(slow, axis=-1).reshape(n, nf, ns)
-    slow[:, 0] = slow[:, 1] if nf > 1 else 0.0
-    shape = (n, nf, ns)
-    foot_p, foot_q, src_p, src_q = (a.reshape(*shape, -1) for a in (foot_p, foot_q, src_p, src_q))
-    # a foot on the ground and slow (planted, or slow and low in the source) moves as the source moves it;
-    # a correction fades only where the source foot is in the air or fast already, so it adds no skating
-    grounded = flags[src][..., cols] | ((low < CONTACT_HEIGHT) & (slow * fps < SKATE_SPEED))
-    grounded &= (np.arange(nf)[None] >= np.array([c.pieces[0].start for c in todo])[:, None])[..., None]
-    tp, tq, corrected = planted_targets((foot_p, foot_q), (src_p, src_q), grounded, continuous)
-    # the hips go down where a leg cannot reach, and come up again, at most HIPS_RATE a frame
-    need = drop_for_targets(legs, {side: tp[:, :, k].reshape(-1, 3) for k, side in enumerate(sides)})
-    drop = smooth_drop(np.where(corrected.any(axis=2), need.reshape(n, nf), 0.0), HIPS_RATE)
-    corrected = corrected | (drop < -TOLERANCE)[..., None]
-    if strikes is not None:
-        keys = strikes[src][..., [sorted(chains).index(side) for side in sides]]
-        tp, tq, corrected = release_strikes((tp, tq), (foot_p, foot_q), corrected, keys, grounded)
-    # a held frame with the same targets solves the same: such frames are held, not stored
-    same = np.concatenate([np.zeros((n, 1), dtype=bool),
-                           (np.diff(idx, axis=1) == 0) & (np.diff(which, axis=1) == 0) & (np.diff(drop, axis=1) == 0)
-                           & np.all(np.diff(tp, axis=1) == 0, axis=(2, 3))
-                           & np.all(np.diff(tq, axis=1) == 0, axis=(2, 3))], axis=1)
-    row, first, last = _row_ranges(corrected.any(axis=2))
-    if not len(row):
-        return
-    cover = np.zeros((n, nf + 1), dtype=np.int64)
-    np.add.at(cover, (row, first), 1)
-    np.add.at(cover, (row, last + 1), -1)
-    starts = np.zeros((n, nf), dtype=bool)
-    starts[row, first] = True
-    kept = np.nonzero(((np.cumsum(cover, axis=1)[:, :nf] > 0) & (~same | starts)).ravel())[0]
-    rng = np.searchsorted(row * nf + first, kept, side="right") - 1      # the range of each stored frame
-    kr, kt = kept // nf, kept % nf
-    # frames of a range share its bones' mean lengths, as one solve of the range would take them
-    bones = {}
-    for side in sides:
-        _, knee, foot = chains[side]
-        bone = [np.bincount(rng, weights=np.linalg.norm(arrays[1][idx[kr, kt], j], axis=-1)) / np.bincount(rng)
-                for j in (knee, foot)]
-        bones[side] = (bone[0][rng], bone[1][rng])
-    home = own[row, first]
-    rot = np.empty((len(kept), *arrays[0].shape[1:]))
-    tr = np.empty((len(kept), *arrays[1].shape[1:]))
-    for c0 in range(0, len(kept), PLANT_CHUNK):
-        ks = slice(c0, c0 + PLANT_CHUNK)
-        r_, t_ = kr[ks], kt[ks]
-        played = _placed_frames(sk, *arrays, idx[r_, t_], yaws[r_, t_], offs[r_, t_])
-        rot[ks], tr[ks] = place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
-                                     drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()})
-    # stored in the placement of the piece each range starts in
-    back = _yaw_quats(-yaw_all[home][rng])
-    for r in root_joints(sk):
-        rot[:, r] = qmul(back, rot[:, r])
-        tr[:, r] = qrotate(back, tr[:, r] - off_all[home][rng])
-    bounds = np.searchsorted(rng, np.arange(len(row) + 1))
-    number = np.arange(len(row)) - np.searchsorted(row, row)
-    for g, (ci, a, b) in enumerate(zip(row.tolist(), first.tolist(), last.tolist(), strict=True)):
-        cp = todo[ci]
-        lo, hi = bounds[g], bounds[g + 1]
-        keep = kt[lo:hi]
-        yaw, off = float(yaw_all[home[g]]), off_all[home[g]]
-        run = tl.add(UnitRun(f"feet_{cp.key}_{number[g] + 1}", rot[lo:hi], tr[lo:hi], blend=True,
-                             plants=flags[src[ci, keep]], source=src[ci, keep], feet=True))
-        # a piece plays stored frames then holds its last one: one starts at each stored frame after a hold
-        begin = keep[np.concatenate([[True], np.diff(keep) > 1])]
-        stops = np.append(begin[1:] - 1, b)
-        stored = np.searchsorted(keep, begin)
-        counts = np.diff(np.append(stored, len(keep)))
-        new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), yaw, off)
-               for f, k, c, e in zip(begin, stored, counts, stops, strict=True)]
-        cp.pieces[:] = _split_pieces(cp.pieces, a, b, new)
 
 
 def _segment_rows(ch: SceneCharacter, frames: int, timelines: list[UnitsTimeline], unit_timeline: dict[str, int]

@@ -1,0 +1,184 @@
+"""Planted feet through what composition adds, as runs of a units timeline.
+
+For the characters playing one units timeline, where junction blends and
+placement changes move a foot the source has planted
+(:mod:`usdinteract.compose.footplants` gives where it must be instead), the
+legs are re-solved (:func:`usdinteract.motion.ik.place_feet`) and the frames
+stored as runs of the timeline (``feet``), the pieces that show them split
+in. Many characters at once: a group's characters x frames in one pass, the
+legs of every stored frame re-solved together; no per-character or
+per-frame loop in the hot path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
+from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides
+from ..motion.quat import qmul, qrotate
+from .footplants import MERGE_GAP, TOLERANCE, planted_targets
+from .playback_data import (
+    CharacterPlayback,
+    PlaybackPiece,
+    UnitRun,
+    UnitsTimeline,
+    _placed_frames,
+    _split_pieces,
+    _yaw_quats,
+    root_joints,
+)
+from .strikes import release_strikes
+
+HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
+PLANT_CHUNK = 8_192  # frames whose legs are re-solved at once: the IK's temporaries stay tens of MB
+PLANT_GROUP = 32_768  # scene frames (characters x frames) planned at once: about 2 kB each while they are
+
+
+def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(row, first, last) of the runs of True in each row of ``mask`` (N, F), runs of a row this close merged."""
+    n, f = mask.shape
+    flat = np.concatenate([mask, np.zeros((n, 1), dtype=bool)], axis=1).ravel()
+    d = np.diff(np.concatenate([[False], flat]).astype(np.int8))
+    a, b = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0] - 1
+    row = a // (f + 1)
+    new = np.concatenate([[True], (row[1:] != row[:-1]) | (a[1:] - b[:-1] > gap)])[:len(a)]
+    ends = np.append(np.nonzero(new)[0][1:] - 1, len(b) - 1)[:int(new.sum())]
+    row = row[new]
+    return row, a[new] - row * (f + 1), b[ends] - row * (f + 1)
+
+
+def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: int, fps: float,
+                      arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
+                      strikes: np.ndarray | None = None) -> None:
+    """Re-solve the legs of ``chars`` (all playing ``tl``) where junction blends and placement changes move a
+    planted foot, many characters at once (``PLANT_GROUP`` scene frames of them; their legs re-solved
+    ``PLANT_CHUNK`` frames at a time)."""
+    sk = tl.skeleton
+    chains = leg_chains(sk)
+    todo = [c for c in chars if len(c.pieces) >= 2]
+    if not chains or not todo:
+        return
+    toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
+    # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
+    # kinematics once, each scene frame's the rigid placement of its timeline frame's
+    kin = limb_kinematics(sk, *arrays, [*(j for c in chains.values() for j in c), *toes])
+    rows = max(1, PLANT_GROUP // max(int(frames), 1))
+    for g in range(0, len(todo), rows):
+        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, kin)
+
+
+def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
+                 arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
+                 strikes: np.ndarray | None, kin: tuple[np.ndarray, np.ndarray]) -> None:
+    """:func:`plant_characters` for the characters ``todo``, all at once; ``kin`` is the timeline's
+    :func:`limb_kinematics` (world rotations, positions) of the legs."""
+    sk = tl.skeleton
+    chains = leg_chains(sk)
+    cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
+    sides = [side for side in foot_sides(sk) if side in chains]
+    n, ns = len(todo), len(sides)
+    feet = [chains[side][2] for side in sides]
+    toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
+    maps = [c.frame_map(nf) for c in todo]
+    idx, which = np.stack([m[0] for m in maps]), np.stack([m[1] for m in maps])
+    counts = np.array([len(c.pieces) for c in todo])
+    own = which + (np.cumsum(counts) - counts)[:, None]          # each frame's piece among all characters'
+    yaw_all = np.array([p.yaw for c in todo for p in c.pieces])
+    off_all = np.array([p.translation for c in todo for p in c.pieces], dtype=np.float64)
+    yaws, offs = yaw_all[own], off_all[own]
+    src = source[idx]
+    step = np.diff(src, axis=1)
+    continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
+                                 & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
+                                axis=1)
+    tq_all, tp_all = kin
+    reach = leg_reach(sk, tp_all, arrays[1])
+    o = offs.reshape(-1, 3)
+    turn = _yaw_quats(yaws.ravel())
+
+    def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        q, p = tq_all[frames_idx[:, None], joints], tp_all[frames_idx[:, None], joints]
+        return qmul(turn[:, None], q), qrotate(turn[:, None], p) + o[:, None]
+
+    foot_q, foot_p = placed(idx.ravel(), feet)
+    src_q, src_p = placed(src.ravel(), feet)
+    legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
+            for side, (hip, length, stretch) in reach.items()}
+    _, spos = placed(src.ravel(), toes)
+    low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
+                    strict=True)
+    # a row's first frame has no frame before it: its speed is its second frame's (contact_points' rule)
+    low, slow = np.stack(low, axis=-1).reshape(n, nf, ns), np.stack(slow, axis=-1).reshape(n, nf, ns)
+    slow[:, 0] = slow[:, 1] if nf > 1 else 0.0
+    shape = (n, nf, ns)
+    foot_p, foot_q, src_p, src_q = (a.reshape(*shape, -1) for a in (foot_p, foot_q, src_p, src_q))
+    # a foot on the ground and slow (planted, or slow and low in the source) moves as the source moves it;
+    # a correction fades only where the source foot is in the air or fast already, so it adds no skating
+    grounded = flags[src][..., cols] | ((low < CONTACT_HEIGHT) & (slow * fps < SKATE_SPEED))
+    grounded &= (np.arange(nf)[None] >= np.array([c.pieces[0].start for c in todo])[:, None])[..., None]
+    tp, tq, corrected = planted_targets((foot_p, foot_q), (src_p, src_q), grounded, continuous)
+    # the hips go down where a leg cannot reach, and come up again, at most HIPS_RATE a frame
+    need = drop_for_targets(legs, {side: tp[:, :, k].reshape(-1, 3) for k, side in enumerate(sides)})
+    drop = smooth_drop(np.where(corrected.any(axis=2), need.reshape(n, nf), 0.0), HIPS_RATE)
+    corrected = corrected | (drop < -TOLERANCE)[..., None]
+    if strikes is not None:
+        keys = strikes[src][..., [sorted(chains).index(side) for side in sides]]
+        tp, tq, corrected = release_strikes((tp, tq), (foot_p, foot_q), corrected, keys, grounded)
+    # a held frame with the same targets solves the same: such frames are held, not stored
+    same = np.concatenate([np.zeros((n, 1), dtype=bool),
+                           (np.diff(idx, axis=1) == 0) & (np.diff(which, axis=1) == 0) & (np.diff(drop, axis=1) == 0)
+                           & np.all(np.diff(tp, axis=1) == 0, axis=(2, 3))
+                           & np.all(np.diff(tq, axis=1) == 0, axis=(2, 3))], axis=1)
+    row, first, last = _row_ranges(corrected.any(axis=2))
+    if not len(row):
+        return
+    cover = np.zeros((n, nf + 1), dtype=np.int64)
+    np.add.at(cover, (row, first), 1)
+    np.add.at(cover, (row, last + 1), -1)
+    starts = np.zeros((n, nf), dtype=bool)
+    starts[row, first] = True
+    kept = np.nonzero(((np.cumsum(cover, axis=1)[:, :nf] > 0) & (~same | starts)).ravel())[0]
+    rng = np.searchsorted(row * nf + first, kept, side="right") - 1      # the range of each stored frame
+    kr, kt = kept // nf, kept % nf
+    # frames of a range share its bones' mean lengths, as one solve of the range would take them
+    bones = {}
+    for side in sides:
+        _, knee, foot = chains[side]
+        bone = [np.bincount(rng, weights=np.linalg.norm(arrays[1][idx[kr, kt], j], axis=-1)) / np.bincount(rng)
+                for j in (knee, foot)]
+        bones[side] = (bone[0][rng], bone[1][rng])
+    home = own[row, first]
+    rot = np.empty((len(kept), *arrays[0].shape[1:]))
+    tr = np.empty((len(kept), *arrays[1].shape[1:]))
+    for c0 in range(0, len(kept), PLANT_CHUNK):
+        ks = slice(c0, c0 + PLANT_CHUNK)
+        r_, t_ = kr[ks], kt[ks]
+        played = _placed_frames(sk, *arrays, idx[r_, t_], yaws[r_, t_], offs[r_, t_])
+        rot[ks], tr[ks] = place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
+                                     drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()})
+    # stored in the placement of the piece each range starts in
+    back = _yaw_quats(-yaw_all[home][rng])
+    for r in root_joints(sk):
+        rot[:, r] = qmul(back, rot[:, r])
+        tr[:, r] = qrotate(back, tr[:, r] - off_all[home][rng])
+    bounds = np.searchsorted(rng, np.arange(len(row) + 1))
+    number = np.arange(len(row)) - np.searchsorted(row, row)
+    for g, (ci, a, b) in enumerate(zip(row.tolist(), first.tolist(), last.tolist(), strict=True)):
+        cp = todo[ci]
+        lo, hi = bounds[g], bounds[g + 1]
+        keep = kt[lo:hi]
+        yaw, off = float(yaw_all[home[g]]), off_all[home[g]]
+        run = tl.add(UnitRun(f"feet_{cp.key}_{number[g] + 1}", rot[lo:hi], tr[lo:hi], blend=True,
+                             plants=flags[src[ci, keep]], source=src[ci, keep], feet=True))
+        # a piece plays stored frames then holds its last one: one starts at each stored frame after a hold
+        begin = keep[np.concatenate([[True], np.diff(keep) > 1])]
+        stops = np.append(begin[1:] - 1, b)
+        stored = np.searchsorted(keep, begin)
+        counts = np.diff(np.append(stored, len(keep)))
+        new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), yaw, off)
+               for f, k, c, e in zip(begin, stored, counts, stops, strict=True)]
+        cp.pieces[:] = _split_pieces(cp.pieces, a, b, new)
+
+
+__all__ = ["HIPS_RATE", "plant_characters"]

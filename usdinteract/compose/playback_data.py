@@ -1,0 +1,299 @@
+"""The playback's data: unit runs, pieces, units timelines, character playbacks and plans, and the placing of
+timeline frames on the ground (:mod:`usdinteract.compose.playback` plans them; writers store them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..motion.quat import qmul, qrotate
+from ..motion.skeleton import Skeleton
+
+
+@dataclass
+class UnitRun:
+    """A run of normalized local joint arrays in a units timeline, from timeline frame ``offset`` on.
+
+    ``blend`` marks a run the planner made (a junction blend, or with
+    ``feet`` a stretch re-solved to keep planted feet fixed) rather than a
+    library unit's motion. ``plants`` (n, S) are the source's foot plants at
+    each frame (:func:`usdinteract.motion.plants.plant_mask`, sides in
+    :func:`~usdinteract.motion.plants.foot_sides` order); ``source`` (n,) the
+    timeline frames whose unit pose a planner run is made over (None: its own).
+    """
+
+    name: str
+    rotations: np.ndarray     # (n, J, 4)
+    translations: np.ndarray  # (n, J, 3)
+    offset: int = 0
+    blend: bool = False
+    plants: np.ndarray | None = None
+    source: np.ndarray | None = None
+    feet: bool = False
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.rotations.shape[0])
+
+
+@dataclass
+class PlaybackPiece:
+    """Scene frames ``start``..``until`` play timeline frames ``frame``..``frame+count-1`` (then hold the last).
+
+    The piece is placed on the ground by a turn of ``yaw`` (radians about +Y)
+    then ``translation`` (3,), applied to the root joints.
+    """
+
+    start: int
+    frame: int
+    count: int
+    until: int
+    yaw: float
+    translation: np.ndarray
+
+
+@dataclass
+class UnitsTimeline:
+    """The runs of one skeleton topology, concatenated along time (a writer stores it once).
+
+    ``skeleton`` (the first used unit's) is the bind pose of the body that
+    plays it.
+    """
+
+    skeleton: Skeleton
+    runs: list[UnitRun] = field(default_factory=list)
+    by_name: dict[str, UnitRun] = field(default_factory=dict)
+    length: int = 0
+
+    def add(self, run: UnitRun) -> UnitRun:
+        """Append ``run`` at the end of the timeline (sets its ``offset``)."""
+        run.offset = self.length
+        self.length += run.num_frames
+        self.runs.append(run)
+        self.by_name[run.name] = run
+        return run
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The whole timeline: (rotations (L, J, 4), translations (L, J, 3))."""
+        return (np.concatenate([r.rotations for r in self.runs]),
+                np.concatenate([r.translations for r in self.runs]))
+
+    def source_frames(self) -> np.ndarray:
+        """Per timeline frame (L,), the timeline frame of the unit pose it is made over (its own for units)."""
+        return np.concatenate([r.source if r.source is not None else r.offset + np.arange(r.num_frames)
+                               for r in self.runs]).astype(np.int64)
+
+    def plant_flags(self) -> np.ndarray:
+        """Per timeline frame, the source's foot plants (L, S) bool."""
+        return np.concatenate([r.plants for r in self.runs])
+
+    def drop_unused(self, characters: Sequence[CharacterPlayback]) -> None:
+        """Remove planner runs no piece of ``characters`` (the ones playing this timeline) shows; pieces follow."""
+        shown = np.zeros(self.length + 1, dtype=np.int64)
+        for c in characters:
+            for p in c.pieces:
+                shown[p.frame] += 1
+                shown[p.frame + p.count] -= 1
+        used = np.cumsum(shown)[:-1] > 0
+        keep = [r for r in self.runs if not r.blend or used[r.offset:r.offset + r.num_frames].any()]
+        if len(keep) == len(self.runs):
+            return
+        starts = np.array([r.offset for r in self.runs])
+        shift = {}
+        at = 0
+        for r in keep:
+            shift[r.offset] = at - r.offset
+            at += r.num_frames
+        for c in characters:
+            for p in c.pieces:
+                p.frame += shift[int(starts[np.searchsorted(starts, p.frame, side="right") - 1])]
+        self.runs, self.by_name, self.length = [], {}, 0
+        for r in keep:
+            if r.source is not None:
+                r.source = r.source + np.array([shift[int(starts[i])] for i in
+                                                np.searchsorted(starts, r.source, side="right") - 1])
+            self.add(r)
+
+
+@dataclass
+class CharacterPlayback:
+    """One character's playback: pieces of timeline ``timeline`` covering every scene frame.
+
+    ``key`` is the identifier the planner was given for the character (a
+    writer's prim name; blend runs are named after it). The ``segment_*``
+    lists describe the segments kept (in time order): unit, first and last
+    scene frame shown, patch ("" for none). ``jumps`` holds each junction's
+    pose jump (m) before blending, ``jumps_blended`` after.
+    """
+
+    name: str
+    key: str
+    timeline: int
+    pieces: list[PlaybackPiece] = field(default_factory=list)
+    segment_units: list[str] = field(default_factory=list)
+    segment_starts: list[int] = field(default_factory=list)
+    segment_ends: list[int] = field(default_factory=list)
+    segment_patches: list[str] = field(default_factory=list)
+    jumps: list[float] = field(default_factory=list)
+    jumps_blended: list[float] = field(default_factory=list)
+
+    def frame_map(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """Timeline frame and piece index shown at each of scene frames 0..frames-1 (holds included)."""
+        pieces = self.pieces
+        idx = np.empty(frames, dtype=np.int64)
+        which = np.empty(frames, dtype=np.int64)
+        idx[: pieces[0].start] = pieces[0].frame
+        which[: pieces[0].start] = 0
+        for i, p in enumerate(pieces):
+            t = np.arange(p.start, p.until + 1)
+            idx[p.start:p.until + 1] = p.frame + np.minimum(t - p.start, p.count - 1)
+            which[p.start:p.until + 1] = i
+        return idx, which
+
+    def clip_times(self) -> np.ndarray:
+        """(K, 2) (scene frame, timeline frame) keys: linear while playing, flat while holding, jumps at changes.
+
+        Read with linear interpolation, they give the frame map's timeline
+        frame at every scene frame; a unit change is a jump (two keys at one
+        scene frame: the held pose as left limit, then the next piece), so
+        sub-frame times never pass through other runs of the timeline.
+        """
+        out: list[tuple[float, float]] = []
+        first = self.pieces[0]
+        if first.start > 0:
+            out.append((0.0, float(first.frame)))
+        last = None
+        for p in self.pieces:
+            if last is not None:
+                out.append((float(p.start), float(last)))  # left limit: the held pose up to the jump
+            out.append((float(p.start), float(p.frame)))
+            end = p.start + p.count - 1
+            last = p.frame + p.count - 1
+            if p.count > 1:
+                out.append((float(end), float(last)))
+            if p.until > end:
+                out.append((float(p.until), float(last)))
+        return np.array(out, dtype=np.float64)
+
+    def placement_keys(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Held ground placement: (scene frames (K,), yaw unwrapped in degrees (K,), translations (K, 3)).
+
+        Each run of pieces with one placement (a unit split by its blend run,
+        or a composer that keeps placing at the same spot) is keyed at its
+        first and last frame only; the first run starts at frame 0.
+        """
+        runs: list[list] = []
+        for i, p in enumerate(self.pieces):
+            if runs and runs[-1][2] == p.yaw and np.array_equal(runs[-1][3], p.translation):
+                runs[-1][1] = p.until
+            else:
+                runs.append([0 if i == 0 else p.start, p.until, p.yaw, p.translation])
+        times: list[float] = []
+        yaws: list[float] = []
+        offs: list[np.ndarray] = []
+        for start, until, yaw, off in runs:
+            for t in (start, until) if until > start else (start,):
+                times.append(float(t))
+                yaws.append(yaw)
+                offs.append(off)
+        return np.array(times), np.degrees(np.unwrap(np.array(yaws))), np.array(offs, dtype=np.float64)
+
+
+@dataclass
+class PlaybackPlan:
+    """Every character's playback over scene frames 0..frames-1, and the timelines they play."""
+
+    frames: int
+    timelines: list[UnitsTimeline]
+    characters: list[CharacterPlayback]
+
+    @property
+    def unit_count(self) -> int:
+        """Library units stored in the timelines."""
+        return sum(sum(not r.blend for r in t.runs) for t in self.timelines)
+
+    @property
+    def blend_count(self) -> int:
+        """Junction blend runs stored in the timelines."""
+        return sum(sum(r.blend and not r.feet for r in t.runs) for t in self.timelines)
+
+    @property
+    def feet_count(self) -> int:
+        """Runs re-solved to keep planted feet fixed, stored in the timelines."""
+        return sum(sum(r.feet for r in t.runs) for t in self.timelines)
+
+    @property
+    def feet_frames(self) -> int:
+        """Frames of those runs."""
+        return sum(r.num_frames for t in self.timelines for r in t.runs if r.feet)
+
+    @property
+    def segment_count(self) -> int:
+        return sum(len(c.segment_units) for c in self.characters)
+
+    def max_jump(self, blended: bool = False) -> float:
+        """Largest junction pose jump (m) of any character, before (or after) blending; 0 without junctions."""
+        return max((j for c in self.characters for j in (c.jumps_blended if blended else c.jumps)), default=0.0)
+
+
+def skeleton_key(skeleton: Skeleton) -> tuple:
+    """Units share a timeline (and a body) when their skeletons share a topology.
+
+    Rest offsets may differ between the clips of one mocap set (each BVH file
+    stores its own root offset and bone lengths): the joint translations are
+    animated, so each unit still plays its own clip's offsets exactly; the
+    timeline's bind pose (and body mesh) is the first used unit's skeleton.
+    """
+    return (tuple(skeleton.joint_names), tuple(int(p) for p in skeleton.parents))
+
+
+def root_joints(skeleton: Skeleton) -> np.ndarray:
+    """Indices of the joints without a parent: they carry a piece's ground placement."""
+    return np.nonzero(np.asarray(skeleton.parents) < 0)[0]
+
+
+def _placed_frames(skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray, idx: np.ndarray,
+                   yaws: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Timeline frames ``idx`` (F,) placed by turns ``yaws`` (F,) then ``offs`` (F, 3): local arrays, placement
+    in the roots."""
+    rot, tr = rot_all[idx], tr_all[idx]
+    turn = _yaw_quats(yaws)
+    for r in root_joints(skeleton):
+        rot[:, r] = qmul(turn, rot[:, r])
+        tr[:, r] = qrotate(turn, tr[:, r]) + offs
+    return rot, tr
+
+
+def _yaw_quats(yaws: np.ndarray) -> np.ndarray:
+    """Quaternions (F, 4) of turns by ``yaws`` (F,) about +Y (as ``motion.clip.yaw_rotation``)."""
+    half = 0.5 * np.asarray(yaws, dtype=np.float64)
+    zero = np.zeros_like(half)
+    return np.stack([zero, np.sin(half), zero, np.cos(half)], axis=-1)
+
+
+def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
+                  idx: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Timeline frames ``idx`` (F,) placed by pieces ``which`` (F,): local arrays, placement in the roots."""
+    return _placed_frames(skeleton, rot_all, tr_all, idx, np.array([p.yaw for p in pieces])[which],
+                          np.array([p.translation for p in pieces])[which])
+
+
+def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[PlaybackPiece]) -> list[PlaybackPiece]:
+    """``pieces`` with scene frames ``a``..``b`` shown by the pieces ``new`` instead."""
+    before, after = [], []
+    for p in pieces:
+        if p.start < a:
+            before.append(p if p.until < a else
+                          PlaybackPiece(p.start, p.frame, min(p.count, a - p.start), a - 1, p.yaw, p.translation))
+        if p.until > b:
+            k = b + 1 - p.start
+            after.append(p if k <= 0 else PlaybackPiece(b + 1, p.frame + min(k, p.count - 1), max(1, p.count - k),
+                                                        p.until, p.yaw, p.translation))
+    return [*before, *new, *after]
+
+
+__all__ = ["CharacterPlayback", "PlaybackPiece", "PlaybackPlan", "UnitRun", "UnitsTimeline", "root_joints",
+           "skeleton_key"]
