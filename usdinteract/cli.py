@@ -314,6 +314,26 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
     return w
 
 
+def _character_options(required: bool):
+    """--character, --roles and --height-range, as compose and retarget share them."""
+    def apply(f):
+        for opt in reversed((
+            click.option("--character", "character", multiple=True, required=required,
+                         metavar="ASSET.usd[:/Prim][=WEIGHT]",
+                         help="A UsdSkel character asset (SkelRoot with a Skeleton and skinned meshes) the "
+                              "characters are retargeted onto, its share of the crowd by WEIGHT; repeatable."),
+            click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path), default=None,
+                         help="Role map (TOML) naming the --character assets' joints where names and topology do "
+                              "not tell."),
+            click.option("--height-range", default=None, metavar="LOW,HIGH",
+                         help="With --character: a uniform height factor per character, e.g. 0.92,1.08 "
+                              "(deterministic from the seed)."),
+        )):
+            f = opt(f)
+        return f
+    return apply
+
+
 @main.command("compose")
 @click.argument("library_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
@@ -353,13 +373,7 @@ def _weights_option(value: str | None) -> tuple[float, float, float] | None:
               help="Local processes composing and writing the tiles (default: all cores; 1 runs in this process).")
 @click.option("--scheduler", default=None, metavar="ADDR",
               help="Dask distributed scheduler (tcp://host:port) composing and writing the tiles.")
-@click.option("--character", "character", multiple=True, metavar="ASSET.usd[:/Prim][=WEIGHT]",
-              help="Retarget the characters onto this UsdSkel character asset (its share of the crowd by WEIGHT); "
-                   "repeatable.")
-@click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Role map (TOML) naming the --character assets' joints.")
-@click.option("--height-range", default=None, metavar="LOW,HIGH",
-              help="With --character: a uniform height factor per character, e.g. 0.92,1.08.")
+@_character_options(required=False)
 @click.option("--plant-feet/--no-plant-feet", default=True, show_default=True,
               help="Keep feet planted in the source fixed through junction blends and placement changes "
                    "(--no-plant-feet: smaller clip files, more foot skating).")
@@ -402,13 +416,7 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
 
 @main.command("retarget")
 @click.argument("scene_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--character", "character", multiple=True, required=True, metavar="ASSET.usd[:/Prim][=WEIGHT]",
-              help="A UsdSkel character asset (SkelRoot with a Skeleton and skinned meshes) and its share of the "
-                   "crowd; repeatable.")
-@click.option("--roles", "roles", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Role map (TOML) naming the assets' joints where names and topology do not tell.")
-@click.option("--height-range", default=None, metavar="LOW,HIGH",
-              help="Uniform height factor per character, e.g. 0.92,1.08 (deterministic from --seed).")
+@_character_options(required=True)
 @click.option("--seed", type=int, default=None, help="Seed of the asset and height choice (default: the scene's).")
 @click.option("--no-strikes", is_flag=True, help="Do not drive attacks onto the retargeted opponents (IK).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
