@@ -28,6 +28,15 @@ whole reused stage is cheaper than merely dumping the baked samples.
 just before the current code (same script, same method, one run): a
 ``before`` entry and ``write_speedup`` (before's write seconds over now's)
 per size.
+
+Measured (issue 13, planted feet batched over characters x frames; ``--before
+5e364a6``, one run each, a machine loaded by other work, so the floor swings):
+100 / 300 / 1,000 characters x 60 s: write 52.1 -> 11.5 s (12.7x -> 3.3x the
+floor), 77.2 -> 31.6 s (4.2x -> 2.9x), 229 -> 73 s (7.9x -> 4.1x); value clips
+57.7 / 170 / 551 MiB before and after (a corrected frame still stores every
+joint: value clips resolve each array attribute whole from one clip).
+``--quick``: 9.2x -> 4.1x and 8.3x -> 3.1x. In CPU seconds (robust to the
+load), 100 x 60 s: 11.6 -> 5.4 s against a floor of 2.1 s (5.4x -> 2.6x).
 """
 
 from __future__ import annotations
