@@ -199,7 +199,8 @@ def test_settings_are_the_tunables(world):
     with pytest.raises(dataclasses.FrozenInstanceError):
         DEFAULT_SETTINGS.max_wait = 1.0
     stats = compose(lib, pats, table, settings=dataclasses.replace(DEFAULT_SETTINGS, max_checks=1), **kw).meta["stats"]
-    assert 0 < stats["checks"] <= stats["decisions"]       # one candidate tried per decision at most
+    # one candidate tried per decision at most, and per recruiting after a commit (joins onto the new patch)
+    assert 0 < stats["checks"] <= stats["decisions"] + stats["recruits"]
 
 
 def test_default_arena_scales_with_the_crowd():

@@ -72,6 +72,8 @@ class Instance:
     placement: np.ndarray
     extended: bool = False           # a spatial join already continues one of its characters
     offsets: np.ndarray | None = None  # (n, 2) per role, the world shift its body size moved it by (None: none)
+    carried: int = -1                # the character a spatial join carried into it (-1: none) ...
+    carried_until: int = -1          # ... playing the unit(s) it shares with its old patch until this frame
 
 
 @dataclass
@@ -330,7 +332,8 @@ class CandidateSearch:
         """Join an ongoing patch nearby through one of its characters (``c`` walks to the newcomer's slot)."""
         tl, rows, fps = self.timelines, self.rows, self.fps
         out = []
-        if not tl.walkable[c] or self.strategy.stays_put(c):
+        # without switching pairs stay locked in their duel: joining one takes its character from its partner
+        if self.settings.switching <= 0.0 or not tl.walkable[c] or self.strategy.stays_put(c):
             return out
         radius = self.settings.mover_radius
         near = tl.nearby(here[:2] - radius, here[:2] + radius)
@@ -367,7 +370,7 @@ class CandidateSearch:
         shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
         newcomer = rows.newcomer_role[r]
         patch = rows.target[r]
-        ok = (start > free) & (tl.busy_until[shared] == inst.end)
+        ok = (start > free) & (tl.busy_until[shared] == inst.end) & self._unshared(inst, r, shared)
         ok &= self.start_codes[patch, newcomer - 1] == self._codes.get(tl.pose[c], -1)
         if not ok.any():
             return None
@@ -384,6 +387,11 @@ class CandidateSearch:
         return CandidateBlock(SPATIAL_JOIN, patch, start, placement, role1, role2, np.full(r.size, c), walk, inst,
                               shared, walk)
 
+    def _unshared(self, inst: Instance, r: np.ndarray, shared: np.ndarray) -> np.ndarray:
+        """Rows that do not carry ``inst``'s carried character on while it still plays the unit it shares with
+        its old patch: one reaction answers the blows of two patches, not of a chain of them."""
+        return (shared != inst.carried) | (inst.start + self.rows.switch[r] >= inst.carried_until)
+
     def recruits(self, inst: Instance, t: int) -> list[CandidateBlock]:
         """Spatial joins onto ``inst`` (just committed at ``t``) by characters free nearby, one against two.
 
@@ -397,7 +405,7 @@ class CandidateSearch:
             return []
         start = inst.start + rows.start[r]
         shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
-        ok = (start > t) & (tl.busy_until[shared] == inst.end)
+        ok = (start > t) & (tl.busy_until[shared] == inst.end) & self._unshared(inst, r, shared)
         if not ok.any():
             return []
         r, start, shared = r[ok], start[ok], shared[ok]

@@ -128,7 +128,7 @@ class Composer:
         self.timelines = Timelines(self.n, self.frames + pad, self.locomotion.readiness, settings.grid_cell,
                                    body_scale)
         self.stats = {"decisions": 0, "checks": 0, "rejected_collision": 0, "rejected_arena": 0,
-                      "rejected_plan": 0, "recoveries": 0, "departures": 0, "eliminations": 0,
+                      "rejected_plan": 0, "recoveries": 0, "departures": 0, "eliminations": 0, "recruits": 0,
                       "commits": {"new": 0, "temporal": 0, "spatial": 0}}
         self.movers = Movers(self.locomotion, self.timelines, self.prepared, self.stats)
         strategy = HeroStrategy if hero else CrowdStrategy
@@ -557,6 +557,8 @@ class Composer:
                         offsets=shifts)
         if shifts is not None:
             self.body_shifts[(inst.characters, launch)] = shifts
+        if cand.join == "spatial":
+            inst.carried, inst.carried_until = cand.shared, min(cand.source.end, end)
         for role, ch in cand.roles.items():
             self._commit_role(cand, inst, role, new[ch], walks.get(ch), patch)
             self._push(ch, max(t, self._next_look(ch, cand.patch, role, end)))
@@ -576,6 +578,7 @@ class Composer:
         blocks = self.search.recruits(inst, t)
         if not blocks:
             return
+        self.stats["recruits"] += 1
         order, ranked, scores = self.search.rank(blocks, inst.characters[0], t)
         for i in order[:max(1, self.settings.max_checks // 2)]:
             if self.try_candidate(ranked.candidate(i, scores[i]), t):
