@@ -22,6 +22,7 @@ from helpers import BUILTIN_PATTERNS_FILE, DATA, TESTS, copy_stage
 
 from usdinteract import api
 from usdinteract.cli import main
+from usdinteract.patches.patterns import read_patterns
 
 CORPUS = TESTS / "corpus"
 TAKE = DATA / "bvh" / "humanoid_cm.bvh"
@@ -237,6 +238,6 @@ def test_dask_worker_restarted_by_its_nanny_is_retried(tmp_path, builtin_library
     finally:
         timer.cancel()
     assert result.exit_code == 0, (result.exception, result.stderr)
-    assert len(api.info(lib)["patches"]["by_pattern"]) == 25
+    assert len(api.info(lib)["patches"]["by_pattern"]) == len(read_patterns(BUILTIN_PATTERNS_FILE))
     with Client(nanny_cluster.scheduler_address, set_as_default=False) as client:
         assert set(client.run(os.getpid).values()).isdisjoint(pids)  # the worker was killed and restarted

@@ -60,7 +60,7 @@ class ComposerSettings:
 
     # partner switching
     opponent_weight: float = 3000.0   # score (times ``switching``) of a partner a character has not fought yet
-    join_weight: float = 20000.0      # score (times ``switching``) of a patch a free character nearby can join
+    join_weight: float = 10000.0      # score (times ``switching``) of a patch a free character nearby can join
     join_delay: float = 8.0           # s: ... when it would not wait longer than this to launch (walks included)
     group_weight: float = 30000.0     # score (times ``switching``) of a patch of three or four characters (a new group)
     group_openings: float = 0.2       # share of the opening groups that stand in a 3-4 character patch's start
