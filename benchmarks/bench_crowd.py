@@ -4,10 +4,10 @@ Run: ``.venv/bin/python benchmarks/bench_crowd.py`` (``--quick``, or
 ``USDINTERACT_BENCH_QUICK=1`` under ``benchmarks/run.py``: 2 seeds x 20 s).
 ``--before REV`` also measures the code at git revision REV (default: none),
 checked out in a ``git worktree`` under the system temp folder and run in a
-subprocess with that tree first on ``sys.path``; the library is the same
+subprocess with that tree first on ``sys.path``; the library is the
 built-in one, built by that code the way ``make demo`` does
-(``api.build_library(builtin=True)``, ``examples/builtin/patterns.toml``,
-``api.connect``), read back from its stage.
+(``api.build_library(builtin=True)``, that tree's ``examples/builtin/patterns.toml``,
+``api.connect``), read back from its stage; the metrics are this file's.
 
 Reported per version and seed, then averaged: distinct opponents per
 character (over the characters that take part in an event at all, and over
@@ -93,8 +93,9 @@ def scene_metrics(scene, tracks) -> dict:
             "closest_torsos_m": None if worst == np.inf else round(worst, 4)}
 
 
-def measure(seeds, seconds: float, workdir: Path) -> list[dict]:
-    """This code's numbers: build the built-in library in ``workdir``, compose every seed."""
+def measure(seeds, seconds: float, workdir: Path, examples: Path = ROOT / "examples") -> list[dict]:
+    """This code's numbers: build the built-in library in ``workdir`` (patterns from ``examples``), compose every
+    seed."""
     from usdinteract import api
     from usdinteract.compose.composer import Composer
     from usdinteract.patches.tracks import library_tracks
@@ -104,7 +105,7 @@ def measure(seeds, seconds: float, workdir: Path) -> list[dict]:
 
     lib_path = workdir / "LIB.usda"
     api.build_library(lib_path, builtin=True)
-    api.build_patches(lib_path, ROOT / "examples" / "builtin" / "patterns.toml", workers=1, progress=False)
+    api.build_patches(lib_path, examples / "builtin" / "patterns.toml", workers=1, progress=False)
     api.connect(lib_path, progress=False)
     library, patches, table = read_library(lib_path), read_patches(lib_path), read_connectivity(lib_path)
     tracks = library_tracks(library)
@@ -128,7 +129,7 @@ def _run_tree(tree: Path, seeds, seconds: float) -> list[dict]:
     code = (f"import sys, json; sys.path.insert(0, {str(tree)!r}); sys.path.insert(1, {str(ROOT / 'benchmarks')!r})\n"
             "import bench_crowd as b, pathlib, tempfile\n"
             f"d = pathlib.Path(tempfile.mkdtemp(prefix='bench_crowd_'))\n"
-            f"print(json.dumps(b.measure({list(seeds)!r}, {seconds!r}, d)))")
+            f"print(json.dumps(b.measure({list(seeds)!r}, {seconds!r}, d, pathlib.Path({str(tree / 'examples')!r}))))")
     env = dict(os.environ, PYTHONPATH=str(tree))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tree, env=env, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
