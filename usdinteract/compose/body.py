@@ -106,29 +106,85 @@ def _quat_matrices(q: np.ndarray) -> np.ndarray:
     ], axis=-1).reshape(q.shape[:-1] + (3, 3))
 
 
+def _rotation_columns(q: np.ndarray) -> np.ndarray:
+    """(B, 3, 3 F): the rotation matrices of unit quaternions ``q`` (F, B, 4), frames last; ``[b, c, r F + f]``
+    is element (r, c) of box b's matrix at frame f (the entries of :func:`_quat_matrices`)."""
+    x, y, z, w = np.ascontiguousarray(q.transpose(2, 1, 0))  # each (B, F)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, xw, yw, zw = x * y, x * z, y * z, x * w, y * w, z * w
+    return np.stack([1 - 2 * (yy + zz), 2 * (xy + zw), 2 * (xz - yw),
+                     2 * (xy - zw), 1 - 2 * (xx + zz), 2 * (yz + xw),
+                     2 * (xz + yw), 2 * (yz - xw), 1 - 2 * (xx + yy)], axis=1).reshape(q.shape[1], 3, 3 * q.shape[0])
+
+
+# Corner k of a body box is centre + signs[k] . (its three half edges): body_mesh's order, the ring's four
+# corners around the bone's start, then the same four around its end.
+_CORNER_SIGNS = np.array([(-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1),
+                          (-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)], dtype=np.float64)
+_BOX_TOLERANCE = 1e-9  # m: eight corners this close to an exact box are bounded as that box
+
+
+def _split_boxes(points: np.ndarray, joints: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The boxes among rigidly skinned ``points``: (joint (B,), centre (B, 3), half edges (B, 3, 3), the
+    vertices that are in no box (V,) bool).
+
+    A box is eight consecutive vertices on one joint in :func:`body_mesh`'s corner order; anything else
+    (another mesh's parts, a sheared or partial group) is left to the per-vertex path.
+    """
+    n = len(points) // 8
+    g = points[:8 * n].reshape(n, 8, 3)
+    jg = joints[:8 * n].reshape(n, 8)
+    centre = (g[:, 0] + g[:, 6]) / 2
+    half = np.stack([g[:, 1] - g[:, 0], g[:, 3] - g[:, 0], g[:, 4] - g[:, 0]], axis=1) / 2
+    exact = np.abs(centre[:, None] + _CORNER_SIGNS @ half - g).max(axis=(1, 2), initial=0.0) <= _BOX_TOLERANCE
+    ok = (jg == jg[:, :1]).all(axis=1) & exact
+    loose = np.ones(len(points), dtype=bool)
+    loose[:8 * n] = ~np.repeat(ok, 8)
+    return jg[ok, 0], centre[ok], half[ok], loose
+
+
 def skinned_bounds(skeleton: Skeleton, points: np.ndarray, joints: np.ndarray, rotations: np.ndarray,
                    translations: np.ndarray) -> np.ndarray:
     """(F, 2, 3) per-frame (min, max) of the body ``points`` rigidly skinned to ``joints`` (one per vertex).
 
     ``rotations`` (F, J, 4) / ``translations`` (F, J, 3) are local joint
     motion; the box is in skeleton space (the SkelRoot's local space when
-    the Skeleton has no transform of its own).
+    the Skeleton has no transform of its own). Boxes (all of
+    :func:`body_mesh`) are bounded without moving their corners; any other
+    vertices are moved one by one.
     """
     rest_q, rest_p = forward_kinematics(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
     wq, wp = forward_kinematics(skeleton, np.asarray(rotations), np.asarray(translations))
-    mats = _quat_matrices(wq)  # (F, J, 3, 3)
     rest = _quat_matrices(rest_q[0])
     joints = np.asarray(joints)
-    points = np.asarray(points)
+    points = np.asarray(points, dtype=np.float64)
     lo = np.full((wq.shape[0], 3), np.inf)
     hi = np.full((wq.shape[0], 3), -np.inf)
-    # One pass per joint (not per frame): its vertices' offsets in the joint's bind frame, turned by the
-    # joint's world rotation at every frame at once.
-    for j in np.unique(joints):
-        offsets = (points[joints == j] - rest_p[0, j]) @ rest[j]  # R_bind^T (p - t_bind), as rows
-        moved = mats[:, j] @ offsets.T  # (F, 3, n)
-        lo = np.minimum(lo, moved.min(axis=2) + wp[:, j])
-        hi = np.maximum(hi, moved.max(axis=2) + wp[:, j])
+    bj, centre, half, loose = _split_boxes(points, joints)
+    if len(bj):
+        # A box c + sum_k s_k e_k turned by R spans R c +- sum_k |R e_k| on each axis. Its centre and half
+        # edges in the joint's bind frame (R_bind^T (c - t_bind), R_bind^T e_k, as rows) are turned at every
+        # box and frame in one product, frames last so every step runs over long contiguous rows.
+        local = np.concatenate([(centre - rest_p[0, bj])[:, None], half], axis=1)  # (B, 4, 3)
+        local = np.einsum("bkj,bji->bki", local, rest[bj])
+        nf = wq.shape[0]
+        moved = (local @ _rotation_columns(wq[:, bj])).reshape(len(bj), 4, 3, nf)  # (B, 4, 3, F)
+        mid = moved[:, 0] + wp[:, bj].transpose(1, 2, 0)
+        reach = np.abs(moved[:, 1])
+        reach += np.abs(moved[:, 2])
+        reach += np.abs(moved[:, 3])
+        lo = np.minimum(lo, (mid - reach).min(axis=0).T)
+        hi = np.maximum(hi, (mid + reach).max(axis=0).T)
+    # One pass per joint (not per frame) for the rest: its vertices' offsets in the joint's bind frame,
+    # turned by the joint's world rotation at every frame at once.
+    loose_joints = np.unique(joints[loose])
+    mats = _quat_matrices(wq[:, loose_joints])  # (F, J', 3, 3)
+    for m, j in enumerate(loose_joints):
+        offsets = (points[loose & (joints == j)] - rest_p[0, j]) @ rest[j]  # R_bind^T (p - t_bind), as rows
+        moved_pts = mats[:, m] @ offsets.T  # (F, 3, n)
+        lo = np.minimum(lo, moved_pts.min(axis=2) + wp[:, j])
+        hi = np.maximum(hi, moved_pts.max(axis=2) + wp[:, j])
     return np.stack([lo, hi], axis=1)
 
 
