@@ -30,6 +30,10 @@ MAX_FADE_FRAMES = 30
 TOLERANCE = 5e-4     # m of foot move (and 0.005 rad of turn, a toe's mm): less leaves the frame as it plays
 TURN_TOLERANCE = 5e-3
 MERGE_GAP = 4        # corrected frame ranges this close are one range
+# A foot held farther than this from where the body plays it: junction jumps add up while the feet never lift
+# (fighters in guard, a hold after a knockdown), until the legs fold by 50 deg and the hips sink by the IK's
+# 15 cm. Beyond it the foot goes with the body (a slide) rather than dragging the legs.
+MAX_CORRECTION = 0.25  # m
 
 
 def _inv(q: np.ndarray) -> np.ndarray:
@@ -119,7 +123,7 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
             turn = qmul(q0, _inv(sq[ss, k]))
             fr, which = _spans(ss, ee)
             out_q[fr, k] = qmul(turn[which], sq[fr, k])
-            out_p[fr, k] = p0[which] + _turn_xz(sp[fr, k] - sp[ss[which], k], turn[which])
+            out_p[fr, k] = _within_reach(p0[which] + _turn_xz(sp[fr, k] - sp[ss[which], k], turn[which]), cp[fr, k])
             # up to the next plant (which goes on from where it leaves the foot), the correction fades over
             # the frames the foot is in the air
             done = plant[sel[ends[sel]]]
@@ -147,6 +151,13 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
     turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
     shape = (n, sides) if single else (rows, n, sides)
     return out_p.reshape(*shape, 3), out_q.reshape(*shape, 4), (moved | turned).reshape(shape)
+
+
+def _within_reach(target: np.ndarray, played: np.ndarray) -> np.ndarray:
+    """``target`` (n, 3) moved toward ``played`` until at most MAX_CORRECTION from it."""
+    d = target - played
+    dist = np.linalg.norm(d, axis=-1, keepdims=True)
+    return played + d * np.minimum(1.0, MAX_CORRECTION / np.maximum(dist, 1e-12))
 
 
 def corrected_ranges(corrected: np.ndarray, gap: int = MERGE_GAP) -> list[tuple[int, int]]:
