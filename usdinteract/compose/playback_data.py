@@ -12,6 +12,8 @@ import numpy as np
 from ..motion.quat import qmul, qrotate
 from ..motion.skeleton import Skeleton
 
+JUMP_LEAD = 0.5   # frames before a piece's first frame that the clip times jump to it (see CharacterPlayback.clip_times)
+
 
 @dataclass
 class UnitRun:
@@ -158,8 +160,11 @@ class CharacterPlayback:
 
         Read with linear interpolation, they give the frame map's timeline
         frame at every scene frame; a unit change is a jump (two keys at one
-        scene frame: the held pose as left limit, then the next piece), so
-        sub-frame times never pass through other runs of the timeline.
+        time: the held pose as left limit, then the next piece's first frame),
+        so sub-frame times never pass through other runs of the timeline. The
+        jump sits half a frame before the piece's first frame, which is held
+        from there: at a jump exactly on a frame Blender's USD importer shows
+        the left limit's pose (a one-frame pop of a planted foot, 2.7 cm).
         """
         out: list[tuple[float, float]] = []
         first = self.pieces[0]
@@ -168,7 +173,9 @@ class CharacterPlayback:
         last = None
         for p in self.pieces:
             if last is not None:
-                out.append((float(p.start), float(last)))  # left limit: the held pose up to the jump
+                at = p.start - JUMP_LEAD        # the piece before owns frames up to p.start - 1 at most
+                out.append((at, float(last)))          # left limit: the held pose up to the jump
+                out.append((at, float(p.frame)))
             out.append((float(p.start), float(p.frame)))
             end = p.start + p.count - 1
             last = p.frame + p.count - 1
