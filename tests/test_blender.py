@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bpy_run import blender_python, round_trip
+from bpy_run import blender_python, default_frames, round_trip, skeletons
 from pxr import Usd, UsdSkel
 
 from usdinteract.palette import character_colors
@@ -80,8 +80,11 @@ def test_patch_export_plays_in_blender(builtin_patched, tmp_path):
 
 
 def test_library_plays_in_blender(builtin_patched, tmp_path):
-    # every clip and every patch actor; frames on a 6-frame grid keep the ones Blender evaluates few
-    rt = round_trip(builtin_patched, tmp_path, vertex_step=8, grid=6)
+    # every clip and every patch actor; frames on a 6-frame grid keep the ones Blender evaluates few, five per
+    # skeleton: an actor whose part is over early (a flank attacker's jab) holds still from the middle on
+    stage = Usd.Stage.Open(str(builtin_patched))
+    frames = {str(s.GetPath()): default_frames(stage, s, count=5, grid=6) for s in skeletons(stage)}
+    rt = round_trip(builtin_patched, tmp_path, frames=frames, vertex_step=8)
     roots = skel_roots(builtin_patched)
     assert len([r for r in roots if "/Motion/" in str(r.GetPath())]) == 16
     assert_plays_in_blender(rt, roots)
