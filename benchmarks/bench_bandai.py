@@ -173,16 +173,21 @@ def _synth(scene, library) -> tuple[int, float]:
 
 
 def _write(scene, library, path: Path, lib_path: Path, plant_feet: bool | None) -> tuple[float, int]:
-    """Seconds and bytes of the reused form; ``plant_feet`` False writes through plan_playback(plant_feet=False)
-    (write_scene has no switch for it)."""
+    """Seconds and bytes of the reused form, planted feet on (None, True) or off (False)."""
+    import inspect
+
     import usdinteract.usd.scene_io as sio
 
     original = sio.plan_playback
+    kw = {}
     if plant_feet is False:
-        sio.plan_playback = functools.partial(original, plant_feet=False)
+        if "plant_feet" in inspect.signature(sio.write_scene).parameters:
+            kw["plant_feet"] = False
+        else:   # an older revision (--before) without the switch plans through scene_io's plan_playback
+            sio.plan_playback = functools.partial(original, plant_feet=False)
     try:
         t0 = time.perf_counter()
-        rep = sio.write_scene(scene, library, path, library_path=lib_path)
+        rep = sio.write_scene(scene, library, path, library_path=lib_path, **kw)
         return time.perf_counter() - t0, rep.bytes_written
     finally:
         sio.plan_playback = original
