@@ -34,6 +34,14 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
   (LPT), plus the parent's serial share (its own CPU seconds: merging, the whole-scene layers, sending the
   tasks) scaled linearly from the battle run; no network or scatter time.
+
+Measured on the idle 2-core machine (load average 0.8), the whole run (17 min), at 03c1161: 10,000 x 60 s
+in 25 tiles on 2 workers, compose 423 s wall (78.3 ms CPU per character-minute) + write 262 s = 685 s (target
+300: not met); peak 4.62 GiB over the process tree, 484 KiB per character-minute (target 8 GiB: met); write
+x1.14 the bare-Sdf floor (not met; x0.61 without playback planning, 47 % of the tiles' write); compose per
+character-minute 70.7 / 83.0 / 78.3 ms at 100 / 1,000 / 10,000 (spread 17 %: met); 2 workers against 1 on
+1,000 characters in 4 tiles: compose x2.15, write x1.84 (met); 100,000 on 32 Dask workers projected at
+611 s (compose 276 + write 156 + the parent's serial 180).
 """
 
 from __future__ import annotations
