@@ -20,6 +20,10 @@ Measured on the 2-core shared machine (issue 10), ``--before c9904e0``:
 before 1.60 distinct opponents per character, spatial joins 0.9 %,
 interaction 66.6 %, 0 penetrations, compose 2.3 s; after 3.95, 13.6 %
 (10.9-18.4 % per seed), 64.2 % (61.7-67.3 %), 0, 9.1 s.
+
+Since hits land (issue 11) the spatial share had fallen to 9.9 % (7.2-13.0 % per seed; 4.41 opponents, 67.7 %,
+``--before 5e364a6``); with the flank patterns and join_weight 10,000: 4.77 distinct opponents (4.33-5.13),
+spatial joins 11.9 % (11.3-12.6 %), interaction 70.4 % (69.6-71.3 %), 0 penetrations, compose 4.5 s (idle).
 """
 
 from __future__ import annotations
