@@ -19,7 +19,7 @@ def test_dask_matches_pool_and_in_process(builtin_lib, builtin_patterns):
     pats = [p for p in builtin_patterns if p.name in NAMES]
     local = generate_patches(builtin_lib, pats, top_k=2, workers=1, progress=False)
     pool = generate_patches(builtin_lib, pats, top_k=2, workers=2, progress=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                                   host="127.0.0.1") as cluster:
         dask = generate_patches(builtin_lib, pats, top_k=2, scheduler=cluster.scheduler_address, progress=False)
     assert len(local) == 2 * len(NAMES)
