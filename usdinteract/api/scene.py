@@ -1,0 +1,241 @@
+"""``compose``: a crowd (or a hero and challengers) composed from a connected library and written as a layered scene."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..errors import UsdInteractError
+from .assets import _cast, _read_assets, _retarget_sources, parse_height_range
+from .library import library_outputs, require_library_valid
+
+
+def parse_preferences(items: Sequence[str], labels: Sequence[str]) -> dict[str, float] | list:
+    """``ACTION=W`` (from the start) or ``T:ACTION=W`` (from T seconds on) -> a composer preference schedule."""
+    steps: dict[float, dict[str, float]] = {}
+    known = set(labels)
+    for item in items:
+        text = item
+        t = 0.0
+        if ":" in text.split("=", 1)[0]:
+            ts, text = text.split(":", 1)
+            try:
+                t = float(ts)
+            except ValueError:
+                raise UsdInteractError(f"--prefer {item!r}: time {ts!r} is not a number of seconds") from None
+        if "=" not in text:
+            raise UsdInteractError(f"--prefer {item!r}: expected ACTION=WEIGHT or T:ACTION=WEIGHT")
+        action, w = text.split("=", 1)
+        if action not in known:
+            raise UsdInteractError(f"--prefer {item!r}: unknown action {action!r}; the library has: "
+                                   + ", ".join(sorted(known)))
+        try:
+            weight = float(w)
+        except ValueError:
+            raise UsdInteractError(f"--prefer {item!r}: weight {w!r} is not a number") from None
+        steps.setdefault(t, {})[action] = weight
+    if not steps:
+        return {}
+    if list(steps) == [0.0]:
+        return steps[0.0]
+    return sorted(steps.items())
+
+
+MIN_ARENA_SIDE = 2.0
+"""m: newcomers walk in from 1 m inside each edge."""
+
+
+def _finite_preferences(items) -> None:
+    for action, w in items:
+        if not math.isfinite(float(w)):
+            raise UsdInteractError(f"--prefer {action}={w}: the weight must be a finite number")
+
+
+SCENE_BYTES_PER_CHARACTER_SECOND = 750.0  # memory of a composed Scene held whole by the composing process
+
+
+@dataclass
+class ComposeResult:
+    """What :func:`compose` made: the scene (characters, events, composer stats) and the writer's report."""
+
+    scene: Any
+    report: Any
+    retarget: Any = None  # a RetargetResult when characters were given
+
+
+def compose(
+    library_path: str | Path,
+    output: str | Path,
+    *,
+    characters: int = 50,
+    seconds: float = 20.0,
+    seed: int = 0,
+    prefer: dict[str, float] | list | Sequence[str] | None = None,
+    hero: bool = False,
+    arena: tuple[float, float] | None = None,
+    weights: Sequence[float] | None = None,
+    reuse: bool = True,
+    progress: bool = True,
+    instanceable: bool = False,
+    arrivals: float | None = None,
+    departures: float | None = None,
+    switching: float | None = None,
+    eliminate: float | None = None,
+    remove_after: float | None = None,
+    density: float | None = None,
+    tile: float | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    character: Sequence[str] | None = None,
+    roles: str | Path | None = None,
+    height_range: str | Sequence[float] | None = None,
+    plant_feet: bool = True,
+):
+    """Compose a scene from a library's patches and connectivity table and write it as a layered stage.
+
+    The crowd's controls (None: the composer's default): ``arrivals`` the
+    share of characters that walk in from an arena edge after the start
+    (0.2), ``departures`` the share that walk off once a fight is over (0),
+    ``switching`` how much characters change partners and join others'
+    fights (0..1, 0.5), ``eliminate`` the chance a knocked-down character
+    stays down (0; in hero mode any defeated challenger), ``remove_after``
+    the seconds it lies before it is removed (None: it stays), ``density``
+    characters per m² of the default arena (0.25).
+
+    ``prefer`` is {action: weight}, a [(time_s, {action: weight})] schedule,
+    or CLI-style strings ("high_kick=2", "10:jab=1"). ``instanceable`` marks
+    the characters instanceable: one instanced prototype in Hydra viewers,
+    lighter for big crowds, but Blender (and other tools that drop
+    per-instance skeleton bindings) shows one static figure; by default
+    every character is its own SkelRoot that every UsdSkel consumer plays. Returns the scene and the writer's
+    report (layers, sizes reused against baked).
+
+    Battle scale (:mod:`usdinteract.compose.tiles`): an arena at least two
+    ``tile`` m across (None: 40 m) is composed as tiles separated by empty
+    lanes one interaction wide, each tile's animation in its own layer;
+    ``workers`` local processes (None: the machine's cores) or the Dask
+    ``scheduler`` compose and write the tiles, with the same bytes whichever
+    runs them. Hero mode composes one arena.
+
+    ``character`` (``ASSET.usd[:/Prim][=WEIGHT]`` specs, ``roles``,
+    ``height_range``): the characters are retargeted onto those assets, as
+    :func:`retarget` does, and the scene written with them; the composer
+    knows each one's body beforehand (torso collisions, patch distances;
+    in a tiled scene too, each tile its own characters').
+
+    ``plant_feet`` (default) keeps the feet planted in the source fixed through
+    junction blends and placement changes; False writes smaller clip files
+    whose feet skate more (``write_scene(plant_feet=)``).
+    """
+    from ..atomic import refuse_overwrite, stage_files
+    from ..compose.composer import default_arena
+    from ..compose.scoring import DEFAULT_WEIGHTS
+    from ..compose.tiles import DEFAULT_TILE, check_tile, compose_tiles, interaction_width, plan_tiles
+    from ..errors import require_memory
+    from ..executors import check_workers, dask_client
+    from ..patches.tracks import library_tracks
+    from ..usd.connectivity_io import read_current_connectivity
+    from ..usd.library_io import read_library
+    from ..usd.patches_io import read_patches
+    from ..usd.scene_io import LAYER_KINDS as SCENE_LAYERS
+    from ..usd.scene_io import scene_layer_path, tile_layer_paths, write_scene
+
+    library_path, output = Path(library_path), Path(output)
+    if output.suffix != ".usda":
+        raise UsdInteractError("the scene root layer must be a .usda file", where=output)
+    if isinstance(characters, bool) or not isinstance(characters, int) or characters < 2:
+        raise UsdInteractError(f"--characters: a scene needs at least 2 characters, got {characters!r}")
+    if not isinstance(seconds, int | float) or not math.isfinite(seconds) or seconds <= 0:
+        raise UsdInteractError(f"--seconds must be a positive finite number, got {seconds!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+        raise UsdInteractError(f"--seed must be an integer in 0..{2**31 - 1}, got {seed!r}")
+    if weights is not None and (len(weights) != 3 or not all(math.isfinite(float(w)) and w >= 0 for w in weights)):
+        raise UsdInteractError(f"--weights needs three finite non-negative numbers, got {tuple(weights)}")
+    _crowd_controls(arrivals=arrivals, departures=departures, switching=switching, eliminate=eliminate,
+                    remove_after=remove_after, density=density)
+    n_workers = check_workers(workers)
+    check_tile(tile, 0.0)
+    hr = parse_height_range(height_range)
+    assets = _read_assets(character, roles) if character else []  # bad assets: an error before anything is written
+    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path),
+                      *(f for a in assets for f in stage_files(a.file))],
+                     [output, *(scene_layer_path(output, k) for k in SCENE_LAYERS)])
+    if scheduler is not None:
+        dask_client(scheduler).close()   # unreachable, or no workers: a one-line error before anything is read
+    library = read_library(library_path)
+    require_library_valid(library_path)
+    found = read_patches(library_path)
+    if not found:
+        raise UsdInteractError("library has no interaction patches (run `usdinteract patches build`)",
+                               where=library_path)
+    table = read_current_connectivity(library_path)
+    if prefer and not isinstance(prefer, dict) and all(isinstance(p, str) for p in prefer):
+        prefer = parse_preferences(list(prefer), library.labels())
+    arena = tuple(float(v) for v in arena) if arena is not None else \
+        default_arena(characters, *(() if density is None else (1.0 / density,)))
+    if len(arena) != 2 or not all(math.isfinite(v) and v >= MIN_ARENA_SIDE for v in arena):
+        raise UsdInteractError(f"--arena needs two sizes W,D of at least {MIN_ARENA_SIDE:g} m (characters enter "
+                               f"1 m from the edges), got {','.join(f'{v:g}' for v in arena)}")
+    if isinstance(prefer, dict):
+        _finite_preferences(prefer.items())
+    elif prefer:
+        for _t, step in prefer:
+            _finite_preferences(step.items())
+    tracks = library_tracks(library)
+    lane = interaction_width(found, tracks)
+    try:   # the hero's ring is one arena; the default tile grows to hold a library's widest interaction
+        grid = plan_tiles(characters, arena, seed, max(arena) + 1.0, 0.0) if hero else \
+            plan_tiles(characters, arena, seed, tile if tile is not None else max(DEFAULT_TILE, 2 * lane), lane)
+    except ValueError as err:
+        raise UsdInteractError(str(err)) from None
+    refuse_overwrite([*stage_files(library_path), *library_outputs(library_path)],
+                     tile_layer_paths(output, [t.name for t in grid.tiles]))
+    joints = max((c.skeleton.num_joints for c in library.clips.values()), default=1)
+    # the playback plan and the baked layer hold a rotation and a translation per joint and frame (float64),
+    # for as many tiles at once as there are workers
+    busy = sorted((t.characters for t in grid.tiles), reverse=True)[:1 if grid.single else n_workers]
+    # and this process holds the merged Scene of every tile: 374 B per character-second measured (tracemalloc,
+    # built-in library), doubled for the merge's copies and the writer's per-character metadata
+    require_memory(float(sum(busy)) * seconds * library.fps * joints * 7 * 8 * 2
+                   + float(characters) * seconds * SCENE_BYTES_PER_CHARACTER_SECOND,
+                   f"--characters {characters} x --seconds {seconds:g} ({joints} joints)")
+    # each character's asset and height are known before composing: the composer sizes its collisions and
+    # patch distances to them (each tile composes with its own characters' slice)
+    cast = _cast(library, assets, characters, seed, hr) if assets else None
+    scene = compose_tiles(library, found, table, grid, seconds=seconds, seed=seed, tracks=tracks,
+                          workers=n_workers, scheduler=scheduler, progress=progress,
+                          weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
+                          hero=hero, arrivals=arrivals, departures=departures, switching=switching,
+                          eliminate=eliminate, remove_after=remove_after, density=density,
+                          **({"body_scale": cast[2]} if cast is not None else {}))
+    report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable,
+                         workers=n_workers, scheduler=scheduler, plant_feet=plant_feet)
+    if not assets:
+        return ComposeResult(scene, report)
+    from ..usd.retarget_io import retarget_layers, scene_sources
+    from ..usd.scene_io import layer_files
+
+    keep = {*retarget_layers(output).values(), scene_layer_path(output, "events")}
+    stale = tuple(p for p in layer_files(output) if p not in keep)
+    done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale,
+                             cast=cast, shifts=scene.meta.get("body_shifts"))
+    return ComposeResult(scene, report, done)
+
+
+def _crowd_controls(**controls: float | None) -> None:
+    """The composer's crowd controls that are given are in range (one-line errors naming the option)."""
+    for name, value in controls.items():
+        if value is None:
+            continue
+        option = "--" + name.replace("_", "-")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise UsdInteractError(f"{option} must be a finite number, got {value!r}")
+        if name in ("arrivals", "departures", "switching", "eliminate") and not 0.0 <= value <= 1.0:
+            raise UsdInteractError(f"{option} must be a share between 0 and 1, got {value:g}")
+        if name == "remove_after" and value < 0.0:
+            raise UsdInteractError(f"{option} must be zero or more seconds, got {value:g}")
+        if name == "density" and value <= 0.0:
+            raise UsdInteractError(f"{option} must be a positive number of characters per m², got {value:g}")
