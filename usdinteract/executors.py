@@ -154,26 +154,39 @@ def pool_dies_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any = None, *, workers: int | None = 1,
-              scheduler: str | None = None, progress: bool = False, desc: str = "tasks", unit: str = "task",
-              what: str = "the output", start_method: str | None = None) -> list[Any]:
+def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[int], Sequence[Any]],
+              shared: Any = None, *, workers: int | None = 1, scheduler: str | None = None, progress: bool = False,
+              desc: str = "tasks", unit: str = "task", what: str = "the output", start_method: str | None = None,
+              weight: Callable[[Any], int] | None = None) -> list[Any]:
     """``[fn(task, shared) for task in tasks]``, run by ``workers`` local processes or the Dask ``scheduler``.
 
     ``fn`` must be a module-level function (it is pickled by name). One
-    worker (or one task) runs in this process. ``start_method`` picks the
-    pool's multiprocessing context (None: the platform's default). Failures
-    are one-line :class:`UsdInteractError` s; ``what`` names what is left
-    untouched ("the scene").
+    worker (or one task) runs in this process. ``tasks`` may be a function
+    of the worker count (1 in this process, the pool's size, or the Dask
+    cluster's threads) that plans them. ``weight(task)`` is how many of the
+    progress bar's units a task counts (default 1). ``start_method`` picks
+    the pool's multiprocessing context (None: the platform's default).
+    Failures are one-line :class:`UsdInteractError` s; ``what`` names what
+    is left untouched ("the scene").
     """
-    tasks = list(tasks)
     n_workers = check_workers(workers)
-    if scheduler is None and (n_workers <= 1 or len(tasks) <= 1):
-        with tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress) as bar:
-            out = []
-            for t in tasks:
-                out.append(fn(t, shared))
-                bar.update()
-        return out
+    plan = tasks if callable(tasks) else (lambda _n, given=list(tasks): given)
+
+    def step(t: Any) -> int:
+        return weight(t) if weight else 1
+
+    def bar_for(planned: list) -> tqdm:
+        return tqdm(total=sum(step(t) for t in planned), desc=desc, unit=unit, disable=not progress)
+
+    if scheduler is None:
+        tasks = list(plan(n_workers))
+        if n_workers <= 1 or len(tasks) <= 1:
+            with bar_for(tasks) as bar:
+                out = []
+                for t in tasks:
+                    out.append(fn(t, shared))
+                    bar.update(step(t))
+            return out
 
     results: dict[int, Any] = {}
     client = None
@@ -181,6 +194,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any =
         executor: Executor
         if scheduler is not None:
             client = dask_client(scheduler)
+            tasks = list(plan(max(1, sum(client.nthreads().values()))))
             remote = scatter_shared(client, shared)
             executor = client.get_executor()
 
@@ -196,7 +210,8 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any =
                 return executor.submit(_run_installed, fn, tasks[i])
         with shut_down_on_error(executor), pool_dies_on_sigterm():
             pending = {submit(i): (i, 0) for i in range(len(tasks))}
-            with tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress) as bar:
+            # the bar (and its monitor thread) only after the pool has forked its workers
+            with bar_for(tasks) as bar:
                 idle_since = time.monotonic()
                 while pending:
                     done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
@@ -205,21 +220,21 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any], shared: Any =
                         try:
                             results[i] = fut.result()
                         except BrokenProcessPool:
-                            raise UsdInteractError(f"a worker process died (out of memory or killed) on {desc} "
-                                                   f"{i}; {what} is untouched; try fewer --workers") from None
+                            raise UsdInteractError(f"a worker process died (out of memory or killed) on task {i} of "
+                                                   f"{desc}; {what} is untouched; try fewer --workers") from None
                         except UsdInteractError:
                             raise
                         except Exception as err:  # noqa: BLE001 - a Dask worker lost with the task's data
                             if client is None:
                                 raise
                             if tries >= DASK_RETRIES:
-                                raise UsdInteractError(f"--scheduler {scheduler}: {desc} {i} failed {tries + 1} "
-                                                       f"times ({type(err).__name__}: {one_line(err)}); {what} "
+                                raise UsdInteractError(f"--scheduler {scheduler}: task {i} of {desc} failed "
+                                                       f"{tries + 1} times ({type(err).__name__}: {one_line(err)}); {what} "
                                                        "is untouched") from None
                             remote = scatter_shared(client, shared)
                             pending[submit(i)] = (i, tries + 1)
                             continue
-                        bar.update()
+                        bar.update(step(tasks[i]))
                     if client is not None:
                         if client.nthreads():
                             idle_since = time.monotonic()

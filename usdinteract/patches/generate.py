@@ -13,26 +13,14 @@ last chunk to finish is a short one.
 from __future__ import annotations
 
 import math
-import os
-import time
 from collections.abc import Sequence
-from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
-
-from tqdm import tqdm
 
 from ..actions.library import MotionLibrary
-from ..errors import UsdInteractError, require_memory
+from ..errors import require_memory
 from ..executors import (
-    DASK_RETRIES,
-    DASK_TIMEOUT,
     available_cpus,
-    dask_client,
     die_with_parent,
-    one_line,
-    pool_dies_on_sigterm,
-    scatter_shared,
-    shut_down_on_error,
+    run_tasks,
 )
 from .group_search import BEAM, GROUP_COUNTS, GROUP_PATHS
 from .patch import InteractionPatch
@@ -64,6 +52,13 @@ def run_chunk(chunk: list[tuple[int, Pattern]], fps: float, top_k: int | None,
     if tr is None:
         raise RuntimeError("pool worker started without its unit tracks")
     return [(i, _search(p, tr, fps, top_k)) for i, p in chunk]
+
+
+def _chunk_task(task: tuple[list[tuple[int, Pattern]], float, int | None],
+                tracks: dict[str, UnitTrack]) -> list[tuple[int, list[InteractionPatch]]]:
+    """:func:`run_chunk` as a :func:`~usdinteract.executors.run_tasks` task: (chunk, fps, top_k), the tracks."""
+    chunk, fps, top_k = task
+    return run_chunk(chunk, fps, top_k, tracks)
 
 
 def cost_estimate(pattern: Pattern, tracks: dict[str, UnitTrack]) -> float:
@@ -141,72 +136,16 @@ def generate_patches(
     distributed cluster through its ``concurrent.futures`` executor.
     """
     tracks = library_tracks(library)
-    fps = library.fps
     patterns = list(patterns)
-    results: dict[int, list[InteractionPatch]] = {}
     n_workers = max(1, workers or available_cpus())
     check_search_memory(patterns, tracks, 1 if scheduler else min(n_workers, max(1, len(patterns))))
-    if scheduler is None and (n_workers <= 1 or len(patterns) <= 1):
-        with tqdm(total=len(patterns), desc="patterns", unit="pattern", disable=not progress) as bar:
-            for i, p in enumerate(patterns):
-                results[i] = _search(p, tracks, fps, top_k)
-                bar.update()
-        return [patch for i in range(len(patterns)) for patch in results[i]]
 
-    client = None
-    try:
-        executor: Executor
-        if scheduler is not None:
-            client = dask_client(scheduler)
-            n_workers = max(1, sum(client.nthreads().values()))
-            shared = scatter_shared(client, tracks)
-            executor = client.get_executor()
-        else:
-            n_workers = min(n_workers, len(patterns))
-            executor = ProcessPoolExecutor(max_workers=n_workers, initializer=_init_worker,
-                                           initargs=(tracks, os.getpid()))
-            shared = None
-        chunks = plan_chunks(patterns, tracks, n_workers)
-        with shut_down_on_error(executor), pool_dies_on_sigterm():
-            pending = {executor.submit(run_chunk, chunk, fps, top_k, shared): (chunk, 0) for chunk in chunks}
-            # the bar (and its monitor thread) only after the pool has forked its workers
-            with tqdm(total=len(patterns), desc="patterns", unit="pattern", disable=not progress) as bar:
-                idle_since = time.monotonic()
-                while pending:
-                    done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        chunk, tries = pending.pop(fut)
-                        try:
-                            got = fut.result()
-                        except BrokenProcessPool:
-                            raise UsdInteractError("a patch search worker process died (out of memory or "
-                                                   "killed); try fewer --workers") from None
-                        except Exception as err:  # noqa: BLE001 - a Dask worker lost with the chunk's data
-                            if client is None or tries >= DASK_RETRIES or isinstance(err, UsdInteractError):
-                                if client is None:
-                                    raise
-                                raise UsdInteractError(f"--scheduler {scheduler}: a chunk failed "
-                                                       f"{tries + 1} times ({type(err).__name__}: "
-                                                       f"{one_line(err)})") from None
-                            shared = scatter_shared(client, tracks)
-                            pending[executor.submit(run_chunk, chunk, fps, top_k, shared)] = (chunk, tries + 1)
-                            continue
-                        results.update(got)
-                        bar.update(len(got))
-                    if client is not None:
-                        if client.nthreads():
-                            idle_since = time.monotonic()
-                        elif time.monotonic() - idle_since > DASK_TIMEOUT:
-                            raise UsdInteractError(f"--scheduler {scheduler}: the cluster lost every worker "
-                                                   f"(none for {DASK_TIMEOUT:g} s); the library is untouched")
-    except UsdInteractError:
-        raise
-    except Exception as err:
-        if client is None:
-            raise
-        raise UsdInteractError(f"--scheduler {scheduler}: the Dask run failed ({type(err).__name__}: "
-                               f"{one_line(err)}); the library is untouched") from None
-    finally:
-        if client is not None:
-            client.close()
+    def plan(n: int) -> list[tuple[list[tuple[int, Pattern]], float, int | None]]:
+        # one pattern a task in this process (the bar counts each), balanced chunks for a pool or a cluster
+        chunks = [[(i, p)] for i, p in enumerate(patterns)] if n <= 1 else plan_chunks(patterns, tracks, n)
+        return [(chunk, library.fps, top_k) for chunk in chunks]
+
+    done = run_tasks(_chunk_task, plan, tracks, workers=n_workers, scheduler=scheduler, progress=progress,
+                     desc="patterns", unit="pattern", what="the library", weight=lambda task: len(task[0]))
+    results = dict(pair for got in done for pair in got)
     return [patch for i in range(len(patterns)) for patch in results[i]]
