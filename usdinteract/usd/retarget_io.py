@@ -226,29 +226,18 @@ def stage_role_paths(path: str | Path, roles: tuple[str, ...] = ("hips", "neck")
     the joints of ``roles`` as the stage plays them (UsdSkel, the roles its Skeleton records), whether it is
     visible (F,) at each frame, and its ``usdinteract:bodySize`` (1: the library skeleton's body). Characters
     whose Skeleton records none of those roles are left out."""
-    from .skel_io import joint_world_positions, skeleton_queries
+    from .skel_io import joint_world_positions, recorded_roles, scene_skeletons, visible_frames
 
     stage = open_stage(path)
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
     frames = np.arange(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
     cache, xf = UsdSkel.Cache(), UsdGeom.XformCache()
     out = {}
-    root = stage.GetPrimAtPath(N.CHARACTERS)
-    for prim in root.GetChildren() if root else []:
-        if not prim.IsA(UsdSkel.Root):
-            continue
-        found = skeleton_queries(stage, cache, prim.GetPath())
-        if not found:
-            continue
-        skel_prim, query = found[0]
-        names, joints = authored(skel_prim, N.ROLE_NAMES), authored(skel_prim, N.ROLE_JOINTS)
-        have = dict(zip((str(n) for n in names), (int(j) for j in joints), strict=False)) \
-            if names is not None and joints is not None else {}
+    for prim, skel_prim, query in scene_skeletons(stage, cache):
+        have = recorded_roles(skel_prim)
         if not all(r in have for r in roles):
             continue
-        img = UsdGeom.Imageable(prim)
-        shown = np.array([img.ComputeVisibility(Usd.TimeCode(float(t))) != UsdGeom.Tokens.invisible
-                          for t in frames])
+        shown = visible_frames(prim, frames)
         pos = joint_world_positions(query, skel_prim, frames, xf)[:, [have[r] for r in roles]] * mpu
         name = authored(prim, N.CHARACTER_NAME)
         size = authored(prim, BODY_SIZE_ATTR)

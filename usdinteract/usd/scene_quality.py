@@ -22,7 +22,7 @@ from . import names as N
 from . import schema as S
 from .library_io import read_authored_unit
 from .names import CHARACTERS, LIBRARY_REF
-from .skel_io import joint_world_positions, skeleton_queries
+from .skel_io import joint_world_positions, recorded_roles, scene_skeletons, visible_frames
 from .stage import authored
 
 SKATING_RATIO = 1.1  # a composed scene may skate this many times as often as its library's own clips
@@ -52,11 +52,8 @@ class SkatingMeasure:
 
 
 def _feet(skel_prim: Usd.Prim) -> list[list[int]]:
-    names = authored(skel_prim, N.ROLE_NAMES)
-    joints = authored(skel_prim, N.ROLE_JOINTS)
-    if names is None or joints is None:
-        return []
-    return list(feet_of_roles(dict(zip((str(n) for n in names), (int(j) for j in joints), strict=False))).values())
+    roles = recorded_roles(skel_prim)
+    return list(feet_of_roles(roles).values()) if roles else []
 
 
 def _counts(positions: np.ndarray, fps: float, feet: list[list[int]], shown: np.ndarray) -> tuple[int, int]:
@@ -70,22 +67,13 @@ def _counts(positions: np.ndarray, fps: float, feet: list[list[int]], shown: np.
 
 
 def _scene_counts(stage: Usd.Stage, frames: np.ndarray, fps: float, mpu: float) -> tuple[int, int, int]:
-    root = stage.GetPrimAtPath(CHARACTERS)
     cache, xf = UsdSkel.Cache(), UsdGeom.XformCache()
     skate = contact = n = 0
-    for prim in root.GetChildren() if root else []:
-        if not prim.IsA(UsdSkel.Root):
-            continue
-        found = skeleton_queries(stage, cache, prim.GetPath())
-        if not found:
-            continue
-        skel_prim, query = found[0]
+    for prim, skel_prim, query in scene_skeletons(stage, cache):
         feet = _feet(skel_prim)
         if not feet:
             continue
-        img = UsdGeom.Imageable(prim)
-        shown = np.array([img.ComputeVisibility(Usd.TimeCode(float(t))) != UsdGeom.Tokens.invisible
-                          for t in frames])
+        shown = visible_frames(prim, frames)
         pos = joint_world_positions(query, skel_prim, frames, xf) * mpu
         s, c = _counts(pos, fps, feet, shown)
         skate, contact, n = skate + s, contact + c, n + 1

@@ -170,6 +170,34 @@ def skeleton_queries(stage: Usd.Stage, cache: UsdSkel.Cache, under: Sdf.Path | N
     return out
 
 
+def recorded_roles(skel_prim: Usd.Prim | None) -> dict[str, int]:
+    """The role map a Skeleton prim records (``usdinteract:roleNames`` / ``roleJoints``): role -> joint index
+    ({} when it records none)."""
+    names = authored(skel_prim, N.ROLE_NAMES) if skel_prim else None
+    joints = authored(skel_prim, N.ROLE_JOINTS) if skel_prim else None
+    if names is None or joints is None:
+        return {}
+    return {str(r): int(j) for r, j in zip(names, joints, strict=True)}
+
+
+def scene_skeletons(stage: Usd.Stage, cache: UsdSkel.Cache):
+    """(SkelRoot, Skeleton prim, its query) of every scene character (under /Scene/Characters) with a valid
+    Skeleton, in the stage's order."""
+    root = stage.GetPrimAtPath(N.CHARACTERS)
+    for prim in root.GetChildren() if root else []:
+        if not prim.IsA(UsdSkel.Root):
+            continue
+        found = skeleton_queries(stage, cache, prim.GetPath())
+        if found:
+            yield (prim, *found[0])
+
+
+def visible_frames(prim: Usd.Prim, frames) -> np.ndarray:
+    """(F,) whether ``prim`` is visible (its computed visibility, the layout's entries and exits) at ``frames``."""
+    img = UsdGeom.Imageable(prim)
+    return np.array([img.ComputeVisibility(Usd.TimeCode(float(t))) != UsdGeom.Tokens.invisible for t in frames])
+
+
 def joint_world_positions(query: UsdSkel.SkeletonQuery, skel_prim: Usd.Prim, times, xf: UsdGeom.XformCache
                           ) -> np.ndarray:
     """(F, J, 3) joint world positions at time codes ``times``, in stage units and axes.
@@ -204,9 +232,7 @@ def _skeleton_from_prim(
     if ends is not None and end_off is not None:
         end_off = np.array(end_off, dtype=float).reshape(-1, 3) * scale
         end_sites = {int(j): end_off[i] for i, j in enumerate(ends)}
-    role_names = authored(skel_prim, N.ROLE_NAMES)
-    role_joints = authored(skel_prim, N.ROLE_JOINTS)
-    roles = {str(r): int(j) for r, j in zip(role_names, role_joints, strict=True)} if role_names else {}
+    roles = recorded_roles(skel_prim)
     return Skeleton(
         joint_names=names,
         parents=topology_parents,

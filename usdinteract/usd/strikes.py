@@ -33,7 +33,7 @@ from . import names as N
 from . import schema as S
 from .library_io import read_authored_unit
 from .patches_io import played_units
-from .skel_io import joint_world_positions, skeleton_queries
+from .skel_io import joint_world_positions, recorded_roles, skeleton_queries
 from .stage import authored, object_name
 
 
@@ -73,10 +73,9 @@ def _effector_role(stage: Usd.Stage, animation: str | None, effector: str | None
         return None
     anim = stage.GetPrimAtPath(animation)
     skel = anim.GetParent() if anim else None
-    rn, rj = authored(skel, N.ROLE_NAMES), authored(skel, N.ROLE_JOINTS)
-    if rn is None or rj is None:
+    roles = recorded_roles(skel)
+    if not roles:
         return None
-    roles = {str(r): int(j) for r, j in zip(rn, rj, strict=True)}
     if effector in roles:
         return effector
     names = authored(skel, N.JOINT_NAMES)
@@ -121,9 +120,7 @@ class _Bodies:
                 names = authored(prim, N.JOINT_NAMES)
                 names = [str(n) for n in names] if names is not None and len(names) == len(tokens) \
                     else [t.split("/")[-1] for t in tokens]
-                rn, rj = authored(prim, N.ROLE_NAMES), authored(prim, N.ROLE_JOINTS)
-                roles = {str(r): int(j) for r, j in zip(rn, rj, strict=True)} if rn is not None and rj is not None \
-                    else {}
+                roles = recorded_roles(prim)
                 parents = np.asarray(q.GetTopology().GetParentIndices(), dtype=np.int64)
                 skel = Skeleton(names, parents, np.zeros((len(names), 3)), roles=roles)
                 self._found[root] = (prim, q, skel, {r: struck_bones(skel, r) for r in ("head", "body", "miss")})
