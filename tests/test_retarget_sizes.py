@@ -12,7 +12,7 @@ from usdinteract.compose.composer import compose
 from usdinteract.compose.prepared import prepare_patch, sized_patch
 from usdinteract.compose.spatial import BodyScales, any_contact, torso_discs
 from usdinteract.ground import TORSO_RADIUS, segment_distance
-from usdinteract.retarget.strikes import SegmentKey, placement_correction
+from usdinteract.retarget.strikes import SegmentKey, patch_space, to_patch_space
 from usdinteract.usd.retarget_io import stage_role_paths
 from usdinteract.usd.strikes import landing_share, stage_strikes
 
@@ -67,8 +67,12 @@ def test_sized_patch_stands_larger_partners_further_apart(builtin_patches, built
     r0 = np.hypot(*(data.root[0, 1, :2] - data.root[0, 0, :2]))
     r1 = np.hypot(*(big.root[0, 1, :2] - big.root[0, 0, :2]))
     assert r1 >= 1.2 * r0 - 1e-9
-    assert np.allclose(big.root[:, 1, :2] - data.root[:, 1, :2], shift[1])          # the actor's own steps kept
-    assert np.allclose(big.segment_placements[1][:, :2] - data.segment_placements[1][:, :2], shift[1])
+    # each actor's own steps 1.2x as long (its legs), from where it starts, then the whole actor shifted
+    o = data.segment_placements[1][0, :2]
+    assert np.allclose(big.root[:, 1, :2] - shift[1], o + 1.2 * (data.root[:, 1, :2] - o))
+    assert np.allclose(big.segment_placements[1][:, :2] - shift[1], o + 1.2 * (data.segment_placements[1][:, :2] - o))
+    travel = np.hypot(*(data.root[-1, 1, :2] - data.root[0, 1, :2]))
+    assert np.isclose(np.hypot(*(big.root[-1, 1, :2] - big.root[0, 1, :2])), 1.2 * travel)
     ta, tb = body.torsos(big.torso[:, 0], 0), body.torsos(big.torso[:, 1], 1)
     gap = segment_distance(ta[:, 0], ta[:, 1], tb[:, 0], tb[:, 1]) - 2 * TORSO_RADIUS * 1.2
     assert gap.min() >= 0.0
@@ -102,14 +106,30 @@ def test_big_characters_composed_with_their_size_do_not_penetrate(tmp_path, buil
 
 
 def test_strike_offset_takes_out_the_size_shift():
-    """The attacker stood 0.1 m further along x from its opponent than in the library patch: the correction is
-    that difference; another event, frame or no shifts give none."""
+    """The attacker stood 0.1 m further along x from its opponent than in the library patch: mapped back into the
+    patch's space that difference is gone; another event, frame or no shifts change nothing."""
     events = [("/Lib/p", ("a", "b"), 10, 40), ("/Lib/q", ("a", "c"), 41, 90)]
     shifts = {(("a", "b"), 10): {"a": (0.0, 0.0), "b": (-0.1, 0.02)}}
     key = SegmentKey("a", 20, "r_hand", "/Lib/p")
-    assert np.allclose(placement_correction(key, "b", events, shifts), [0.1, 0.0, -0.02])
-    assert not placement_correction(SegmentKey("a", 50, "r_hand", "/Lib/q"), "c", events, shifts).any()
-    assert not placement_correction(key, "b", events, None).any()
+    pa, pb = np.array([1.0, 1.2, 2.0]), np.array([1.5, 1.4, 2.0])
+    ma, mb = to_patch_space(pa, *patch_space(key, "a", events, shifts)), to_patch_space(pb, *patch_space(key, "b",
+                                                                                                       events, shifts))
+    assert np.allclose((mb - ma) - (pb - pa), [0.1, 0.0, -0.02])
+    other = SegmentKey("a", 50, "r_hand", "/Lib/q")
+    assert np.allclose(to_patch_space(pb, *patch_space(other, "c", events, shifts)), pb)
+    assert np.allclose(to_patch_space(pb, *patch_space(key, "b", events, None)), pb)
+
+
+def test_strike_offset_takes_out_longer_strides():
+    """A 1.25x character that started at (2, 3) (shifted 0.1 m along x for its size) and stepped 0.5 m along z
+    in its own strides stood, in the library's patch, 0.4 m further along at 1/1.25 of the height."""
+    events = [("/Lib/p", ("a", "b"), 10, 40)]
+    shifts = {(("a", "b"), 10): {"a": (0.1, 0.0, 2.0, 3.0, 1.25), "b": (0.0, 0.0, 2.0, 4.0, 1.0)}}
+    key = SegmentKey("a", 20, "r_hand", "/Lib/p")
+    got = to_patch_space(np.array([2.0, 1.25, 3.5]), *patch_space(key, "a", events, shifts))
+    assert np.allclose(got, [1.9, 1.0, 3.4])
+    assert np.allclose(to_patch_space(np.array([2.0, 1.0, 4.2]), *patch_space(key, "b", events, shifts)),
+                       [2.0, 1.0, 4.2])
 
 
 def test_tiles_compose_with_their_own_characters_sizes(builtin_lib, builtin_patches, builtin_table, builtin_tracks):

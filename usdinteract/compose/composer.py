@@ -286,7 +286,8 @@ class Composer:
             if 0 <= tl.enter[c] < self.frames:
                 exit_ = int(tl.exit[c]) if 0 <= tl.exit[c] < self.frames - 1 else None
                 down = int(tl.eliminated[c]) if 0 <= tl.eliminated[c] < self.frames else None
-                chars.append(SceneCharacter(name(c), segs, enter=int(tl.enter[c]), exit=exit_, eliminated=down))
+                chars.append(SceneCharacter(name(c), segs, enter=int(tl.enter[c]), exit=exit_, eliminated=down,
+                                            stride=self.movers.stride(c)))
         events = [SceneEvent(e.patch, tuple(name(int(x)) for x in e.characters), e.start,
                              min(e.end, self.frames - 1), e.join) for e in self.events if e.start < self.frames]
         st = self.settings
@@ -296,8 +297,9 @@ class Composer:
                              "eliminate": st.eliminate, "remove_after": st.remove_after,
                              "density": 1.0 / st.arena_area}}
         if self.body_shifts:
-            # how far each body's size moved it from its place in the library patch (the retarget's strike IK
-            # takes it out again): (event characters, start) -> character -> (dx, dz)
+            # how far each body's size moved it from its place in the library patch, where it started and its
+            # stride (the retarget's strike IK takes them out again): (event characters, start) -> character ->
+            # (dx, dz, start x, start z, stride)
             meta["body_shifts"] = {(tuple(name(int(x)) for x in who), start): {name(int(x)): tuple(map(float, d))
                                                                                 for x, d in zip(who, sh, strict=True)}
                                    for (who, start), sh in self.body_shifts.items() if start < self.frames}
@@ -320,7 +322,8 @@ class Composer:
             pose, add = tl.pose[c], []
             loop = self.idle.loop_frames(pose)
             if loop and self.frames - last > loop:
-                _root, torso, placed = self.idle.loops(pose, tl.pose_at(c, last), self.frames - last)
+                _root, torso, placed = self.idle.loops(pose, tl.pose_at(c, last), self.frames - last,
+                                                             self.movers.stride(c))
                 if not tl.touches_anyone(c, last, torso, replaced):
                     replaced[c] = (last, torso)
                     add = [Segment(u, last + off, float(w[0]), float(w[1]), float(w[2]), 0, count)
@@ -416,7 +419,7 @@ class Composer:
         walks = {}
         for mover, plan in plans.items():
             walks[mover] = self.locomotion.chain_points(plan.units, self.timelines.pose_at(mover, free[mover]),
-                                                        plan.yaws)
+                                                        plan.yaws, self.movers.stride(mover))
             if not self._inside_arena(walks[mover][0]):
                 self.stats["rejected_arena"] += 1
                 return False
@@ -430,13 +433,14 @@ class Composer:
         return True
 
     def _sized(self, cand: Candidate) -> tuple[PreparedPatch, Candidate, np.ndarray | None]:
-        """``cand``'s patch for its characters' body sizes, the candidate re-placed to match, the actors' world
-        shifts (None: library-sized bodies, nothing changes).
+        """``cand``'s patch for its characters' bodies, the candidate re-placed to match, and per role (n, 5) its
+        world shift for its size, where it starts (x, z) and its stride (None: library bodies, nothing changes).
 
-        The patch's actors move apart by their sizes (:func:`.prepared.sized_patch`);
-        the placement then moves so that those who do not walk over start
-        where they are: a character carried on from a patch use keeps that
-        use's shift, any other stands where its slot was.
+        The patch's actors step as far as their legs reach and move apart by
+        their sizes (:func:`.prepared.sized_patch`); the placement then moves
+        so that those who do not walk over start where their timelines have
+        them (a character carried on from a patch use ends where its own
+        strides and size took it, not where the library's patch ends).
         """
         data = self.prepared.data[cand.patch]
         body = self.timelines.body
@@ -446,20 +450,22 @@ class Composer:
         patch, local = sized_patch(data, body, [cand.roles[r] for r in roles])
         if patch is data:
             return data, cand, None
-        world = np.stack(rotate_xz(local[:, 0], local[:, 1], cand.placement[2]), axis=-1)
+        tl = self.timelines
         moves = []
         for r in roles:
             ch = cand.roles[r]
             if ch in cand.movers:
                 continue
-            src = cand.source if cand.join == "spatial" else self.timelines.last[ch] if cand.join == "temporal" else None
-            had = np.zeros(2)
-            if src is not None and src.offsets is not None and ch in src.characters:
-                had = src.offsets[src.characters.index(ch)]
-            moves.append(had - world[r - 1])
+            # the shared character of a spatial join switches patches where both play the unit they share
+            k = patch.lead[r - 1] if cand.join == "spatial" and ch == cand.shared else 0
+            at = cand.start + k if k else tl.free_from(ch, cand.start)
+            moves.append(tl.pose_at(ch, at)[:2] - compose_pose(cand.placement, patch.root[k, r - 1])[:2])
         if moves:
             cand = replace(cand, placement=cand.placement + np.concatenate([np.mean(moves, axis=0), [0.0]]))
-        return patch, cand, world
+        world = np.stack(rotate_xz(local[:, 0], local[:, 1], cand.placement[2]), axis=-1)
+        starts = compose_pose(cand.placement, patch.root[0])[:, :2]
+        return patch, cand, np.concatenate([world, starts, body.strides([cand.roles[r] for r in roles])[:, None]],
+                                           axis=1)
 
     def _inside_arena(self, root: np.ndarray) -> bool:
         """Are all ground poses ``root`` (..., 3) on the arena?"""
@@ -484,7 +490,8 @@ class Composer:
             if tl.ready_pose[mover] != start_pose[role - 1]:
                 return None
             targets[mover] = compose_pose(cand.placement, patch.root[0, role - 1])
-            least = self.locomotion.walk_lower_bound(tl.pose_at(mover, free[mover]), targets[mover])
+            least = self.locomotion.walk_lower_bound(tl.pose_at(mover, free[mover]), targets[mover],
+                                                     stride=self.movers.stride(mover))
             soonest = max(soonest, free[mover] + int(tl.ready_frames[mover]) + int(float(least) * self.fps))
         # what no walk can beat rules a candidate out before anything is planned
         if (cand.join == "spatial" and soonest > cand.start) or self._waits_too_long(cand, t, soonest, free):
@@ -554,7 +561,7 @@ class Composer:
         """Write ``cand``'s patch (and its movers' walks) into the timelines, schedule its characters' next looks;
         ``shifts`` (n, 2) the world shift of each role by its body size (None: none)."""
         inst = Instance(cand.patch, tuple(cand.roles[r] for r in sorted(cand.roles)), launch, end, cand.placement,
-                        offsets=shifts)
+                        offsets=None if shifts is None else shifts[:, :2])
         if shifts is not None:
             self.body_shifts[(inst.characters, launch)] = shifts
         if cand.join == "spatial":
@@ -651,7 +658,7 @@ def segment_points(library_or_tracks: MotionLibrary | dict[str, UnitTrack], char
     """Placed track points (frames, P, 3) of ``character`` over the scene; NaN before it enters.
 
     Each segment is placed rigidly (start root at (x, z) facing yaw, as
-    patches.bake.place_clip) and shows until the next one starts, holding its
+    patches.bake.place_clip; scaled by the character's ``stride``) and shows until the next one starts, holding its
     last pose. A unit change whose points jump more than ``blend_tolerance``
     (m) has the jump fade out over ``blend_frames`` frames, as the scene
     writer's junction blend does (0: no blend), so the points are what plays.
@@ -671,6 +678,8 @@ def segment_points(library_or_tracks: MotionLibrary | dict[str, UnitTrack], char
             o = tr.points[s.first, P["root"]]
             x, z = rotate_xz(pts[..., 0] - o[0], pts[..., 2] - o[2], -tr.heading[s.first])
             pts = np.stack([x, pts[..., 1], z], axis=-1)
+        if character.stride != 1.0:
+            pts = pts * character.stride     # the library body scaled about the unit's start (see SceneCharacter)
         placed = place_points(np.array([s.x, s.z, s.yaw]), pts)
         n = min(cnt, until - s.start + 1)
         out[s.start:s.start + n] = placed[:n]

@@ -41,14 +41,16 @@ class Idle:
         name = self.loop.get(pose)
         return self.locomotion.tracks[name].frames - 1 if name else 0
 
-    def loops(self, pose: str, start3: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray, list[UnitPlacement]]:
+    def loops(self, pose: str, start3: np.ndarray, frames: int, stride: float = 1.0
+              ) -> tuple[np.ndarray, np.ndarray, list[UnitPlacement]]:
         """Root (n, 3), torso (n, 2, 3) and placed units of idle loops from ground pose ``start3`` over ``frames``.
 
-        Whole loops, the last one cut at ``frames`` (only where nothing follows it, as at the end of the scene).
+        Whole loops, the last one cut at ``frames`` (only where nothing follows it, as at the end of the scene);
+        ``stride`` as for :meth:`.Locomotion.chain_points`.
         """
         name = self.loop[pose]
         k = max(1, -(-(frames - 1) // self.loop_frames(pose)))
-        root, torso, placed = self.locomotion.chain_points([name] * k, start3)
+        root, torso, placed = self.locomotion.chain_points([name] * k, start3, stride=stride)
         n = min(frames, root.shape[0])
         kept = [(u, off, where, min(count, n - off)) for u, off, where, count in placed if off < n]
         return root[:n], torso[:n], kept

@@ -87,6 +87,16 @@ class Moves:
         """rad per frame no unit beats."""
         return float(max(np.max(np.abs(self.dh) / self.frames), 1e-6))
 
+    def strided(self, stride: float) -> Moves:
+        """These moves for a body whose strides are ``stride`` times the library's (longer legs): every ground
+        displacement scaled, turns and frames unchanged."""
+        if stride == 1.0:
+            return self
+        k = float(stride)
+        return Moves(self.names, self.dx * k, self.dz * k, self.dh, self.frames, self.yaw,
+                     None if self.samples is None else self.samples * k, self.speed * k, self.step_speed * k,
+                     self.turn_rate)
+
 
 TRIM_YAW = np.radians(10.0)   # per-junction heading trim: turns come in fixed steps, targets do not
 SAMPLES = 3                   # root samples per unit tested for clearance
@@ -299,6 +309,18 @@ class Locomotion:
         self._recovery: dict[str, list[str] | None] = {}
         self._readiness: dict[str, Readiness] = {}
         self._unit_local: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._strided: dict[tuple[str, float], Moves] = {}
+
+    def moves_for(self, pose: str, stride: float = 1.0) -> Moves | None:
+        """The locomotion units of ``pose`` for a body of strides ``stride`` times the library's (None: none)."""
+        moves = self.moves.get(pose)
+        if moves is None or stride == 1.0:
+            return moves
+        key = (pose, float(stride))
+        got = self._strided.get(key)
+        if got is None:
+            got = self._strided[key] = moves.strided(stride)
+        return got
 
     def recovery_units(self, pose: str) -> list[str] | None:
         """Shortest unit chain (breadth first, by name) from ``pose`` to a pose the planner can walk from."""
@@ -346,13 +368,16 @@ class Locomotion:
             got = self._unit_local[name] = (root, tr.points[:, TORSO].astype(np.float64))
         return got
 
-    def chain_points(self, names: list[str], start3: np.ndarray,
-                     yaws: list[float] | None = None) -> tuple[np.ndarray, np.ndarray, list]:
+    def chain_points(self, names: list[str], start3: np.ndarray, yaws: list[float] | None = None,
+                     stride: float = 1.0) -> tuple[np.ndarray, np.ndarray, list]:
         """Root (n, 3) and torso (n, 2, 3) of a chain of units from ground pose ``start3``, and its placed units.
 
         Unit k is placed where unit k-1 ended, turned by ``yaws[k]`` (the
         planner's junction trim); consecutive units share their junction frame.
         The placed units are (name, frame offset, placement (x, z, yaw), frames).
+        ``stride``: the body's strides over the library's; each unit's ground
+        displacement is scaled by it (the torso goes with the root), so the
+        chain is the library's scaled about its start on the ground.
         """
         yaws = yaws or [0.0] * len(names)
         pose = np.array(start3, float)
@@ -363,6 +388,12 @@ class Locomotion:
             pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2] + trim))])
             after_junction = slice(1 if k else 0, None)
             r, q = local_root[after_junction], local_torso[after_junction]
+            if stride != 1.0:
+                step = (stride - 1.0) * r[:, :2]
+                r = np.concatenate([r[:, :2] + step, r[:, 2:]], axis=1)
+                q = q.copy()
+                q[..., 0] += step[:, None, 0]
+                q[..., 2] += step[:, None, 1]
             x, z = rotate_xz(r[:, 0], r[:, 1], pose[2])
             root = np.stack([x + pose[0], z + pose[1], wrap_angle(r[:, 2] + pose[2])], -1)
             x, z = rotate_xz(q[..., 0], q[..., 2], pose[2])
@@ -374,7 +405,8 @@ class Locomotion:
             pose = root[-1]
         return np.concatenate(roots), np.concatenate(torsos).astype(np.float32), placed
 
-    def walk_lower_bound(self, start: np.ndarray, target: np.ndarray, pose: str | None = None) -> np.ndarray:
+    def walk_lower_bound(self, start: np.ndarray, target: np.ndarray, pose: str | None = None,
+                         stride: float = 1.0) -> np.ndarray:
         """Seconds a walk from ``start`` to ``target`` (..., 3) takes at the least, about (0 when it is there).
 
         Straight there at the library's fastest walking speed, turning at its
@@ -382,24 +414,26 @@ class Locomotion:
         ``LOW_ESTIMATE`` of the planner's own estimate for that pose's units
         (most planned walks take longer): for ranking before planning, where
         travel_time (fitted on longer walks) would leave short ones out.
+        ``stride``: the walker's strides over the library's (it walks that much faster).
         """
         s, g = np.asarray(start, float), np.asarray(target, float)
         d = np.hypot(g[..., 0] - s[..., 0], g[..., 1] - s[..., 1])
         turn = np.abs(wrap_angle_fast(g[..., 2] - s[..., 2]))
         there = (d <= POSITION_TOLERANCE) & (turn <= HEADING_TOLERANCE)
-        least = np.maximum(np.maximum(d / self.fastest, (turn - HEADING_TOLERANCE) / self.turn_rate), self.shortest_unit)
-        moves = self.moves.get(pose) if pose is not None else None
+        least = np.maximum(np.maximum(d / (self.fastest * stride), (turn - HEADING_TOLERANCE) / self.turn_rate),
+                           self.shortest_unit)
+        moves = self.moves_for(pose, stride) if pose is not None else None
         if moves is not None:
             est = _to_go(s[..., 0], s[..., 1], s[..., 2], g[..., 0], g[..., 1], g[..., 2], moves) / self.fps
             least = np.maximum(least, LOW_ESTIMATE * est)
         return np.where(there, 0.0, least)
 
-    def travel_time(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def travel_time(self, start: np.ndarray, target: np.ndarray, stride: float = 1.0) -> np.ndarray:
         """Seconds a planned walk from ``start`` to ``target`` (..., 3) takes, about.
 
         The rough turn-walk-turn estimate, corrected for walks coming in whole
         units (fitted on the planner's walks: about two units more, and the
-        trims make turns a little cheaper).
+        trims make turns a little cheaper); ``stride`` as for :meth:`walk_lower_bound`.
         """
-        est = travel_estimate(start, target)
+        est = travel_estimate(start, target, 0.6 * stride)
         return np.where(est > 0.3, 0.8 * est + 2.0 * self.unit_seconds, est)

@@ -61,6 +61,11 @@ class Movers:
         self.fps = locomotion.fps
         self._paths: dict[tuple, list[int] | _TooLong | None] = {}
 
+    def stride(self, c: int) -> float:
+        """``c``'s strides over the library's (its legs' length over the library skeleton's; 1 for its body)."""
+        body = self.timelines.body
+        return 1.0 if body is None else float(body.legs[c])
+
     def plan(self, mover: int, start: np.ndarray, target: np.ndarray, sets_off: int,
              arrives: int, max_frames: float = np.inf) -> WalkPlan | None:
         """The seed's locomotion planner for ``mover`` brought from ``start`` to ``target``.
@@ -73,10 +78,11 @@ class Movers:
         gives up once every path it still follows must take longer).
         """
         tl, loco = self.timelines, self.locomotion
+        stride = self.stride(mover)
         getting_up = [] if tl.walkable[mover] else (loco.recovery_units(tl.pose[mover]) or [])
         if getting_up:
-            start = loco.chain_points(getting_up, start)[0][-1]
-        moves = loco.moves.get(tl.ready_pose[mover])
+            start = loco.chain_points(getting_up, start, stride=stride)[0][-1]
+        moves = loco.moves_for(tl.ready_pose[mover], stride)
         if moves is None:
             return None
         near = tl.nearby(np.minimum(start[:2], target[:2]) - CORRIDOR, np.maximum(start[:2], target[:2]) + CORRIDOR)
@@ -87,7 +93,7 @@ class Movers:
             obstacles = tl.disc[near[:, None], times[None, :], :2].reshape(-1, 2)
             obstacles = obstacles[~np.isnan(obstacles[:, 0])]
         # the same walk among the same obstacles is asked for again and again (candidates sharing a slot, retries)
-        key = (tl.ready_pose[mover], np.asarray(start, float).tobytes(), np.asarray(target, float).tobytes(),
+        key = (tl.ready_pose[mover], stride, np.asarray(start, float).tobytes(), np.asarray(target, float).tobytes(),
                None if obstacles is None else obstacles.tobytes())
         up = sum(loco.tracks[u].frames - 1 for u in getting_up)
         budget = max_frames - up
@@ -112,7 +118,7 @@ class Movers:
         """Plan ``mover``'s walk from where it is free (frame ``free``) to ``target``, for a patch from ``earliest``
         (None as well when it cannot arrive by frame ``latest``, or at all)."""
         start = self.timelines.pose_at(mover, free)
-        walk_frames = int(self.locomotion.travel_time(start, target) * self.fps)
+        walk_frames = int(self.locomotion.travel_time(start, target, self.stride(mover)) * self.fps)
         eta = free + walk_frames + int(self.timelines.ready_frames[mover])
         return self.plan(mover, start, target, free, max(earliest, eta), latest - free)
 
@@ -121,7 +127,7 @@ class Movers:
         units = self.locomotion.recovery_units(self.timelines.pose[c])
         if not units:
             return None
-        root, torso, placed = self.locomotion.chain_points(units, self.timelines.pose_at(c, t))
+        root, torso, placed = self.locomotion.chain_points(units, self.timelines.pose_at(c, t), stride=self.stride(c))
         end = t + root.shape[0] - 1
         if end >= self.timelines.length:
             return None
@@ -136,11 +142,11 @@ class Movers:
         """``c`` walks from frame ``t`` to the first of ``targets`` it can reach without touching anyone."""
         start = self.timelines.pose_at(c, t)
         for target in targets:
-            eta = t + int(self.locomotion.travel_time(start, target) * self.fps)
+            eta = t + int(self.locomotion.travel_time(start, target, self.stride(c)) * self.fps)
             plan = self.plan(c, start, target, t, eta)
             if plan is None or not plan.units:
                 continue
-            root, torso, placed = self.locomotion.chain_points(plan.units, start, plan.yaws)
+            root, torso, placed = self.locomotion.chain_points(plan.units, start, plan.yaws, self.stride(c))
             end = t + root.shape[0] - 1
             if end >= self.timelines.length:
                 return None
@@ -200,7 +206,7 @@ class Movers:
                 # walk units drift off their heading (a bladed guard), so aim the walk's displacement inward
                 drift = float(np.arctan2(moves.dx[walk], moves.dz[walk]))
                 start3 = np.array([x, z, float(wrap_angle(inward - drift))])
-                root, torso, placed = loco.chain_points([moves.names[walk]] * 2, start3)
+                root, torso, placed = loco.chain_points([moves.names[walk]] * 2, start3, stride=self.stride(c))
             inside = (root[:, 0] >= 0) & (root[:, 0] <= width) & (root[:, 1] >= 0) & (root[:, 1] <= depth)
             if not inside[-1]:
                 continue

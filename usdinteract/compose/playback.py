@@ -29,7 +29,7 @@ re-exported here. Every step runs over all characters of a timeline at once.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -179,7 +179,9 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
         raise UsdInteractError("scene character names must be unique")
     frames = int(scene.frames)
     asks: list[_BlendAsk] = []
-    rows = [_segment_rows(ch, frames, timelines, unit_timeline) for ch in scene.characters]
+    # a character of stride s is the library body scaled by s (compose.scene.SceneCharacter): planned in its own
+    # space, the scene's ground divided by s, where its units play at the library's size; writers scale it back
+    rows = [_segment_rows(_own_space(ch), frames, timelines, unit_timeline) for ch in scene.characters]
     places, jumps = _placements_and_jumps(rows, timelines, ground, world)
     chars = [_plan_character(ch, key, ti, timelines[ti], r, p, j, blend_frames, tolerance, asks)
              for ch, key, (ti, r), p, j in zip(scene.characters, keys, rows, places, jumps, strict=True)]
@@ -194,6 +196,14 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
             plant_characters(mine, tl, frames, float(scene.fps), *shown, strikes=strikes)
             tl.drop_unused(mine)
     return PlaybackPlan(frames, timelines, chars)
+
+
+def _own_space(ch: SceneCharacter) -> SceneCharacter:
+    """``ch`` with its segments' ground placements divided by its stride (itself at stride 1)."""
+    k = float(ch.stride)
+    if k == 1.0:
+        return ch
+    return replace(ch, segments=[replace(sg, x=sg.x / k, z=sg.z / k) for sg in ch.segments])
 
 
 def _segment_rows(ch: SceneCharacter, frames: int, timelines: list[UnitsTimeline], unit_timeline: dict[str, int]
@@ -269,7 +279,7 @@ def _placements_and_jumps(rows: list[tuple[int, list[tuple]]], timelines: list[U
 def _plan_character(ch: SceneCharacter, key: str, ti: int, tl: UnitsTimeline, rows: list[tuple],
                     places: list[tuple[float, np.ndarray]], jumps: np.ndarray, blend_frames: int, tol: float,
                     asks: list[_BlendAsk]) -> CharacterPlayback:
-    plan = CharacterPlayback(ch.name, key, ti)
+    plan = CharacterPlayback(ch.name, key, ti, scale=float(ch.stride))
     pieces = plan.pieces
     prev = None
     for (sg, run, s, f, n, until), (yaw, off), jump in zip(rows, places, jumps.tolist(), strict=True):

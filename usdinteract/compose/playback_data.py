@@ -128,7 +128,10 @@ class CharacterPlayback:
     writer's prim name; blend runs are named after it). The ``segment_*``
     lists describe the segments kept (in time order): unit, first and last
     scene frame shown, patch ("" for none). ``jumps`` holds each junction's
-    pose jump (m) before blending, ``jumps_blended`` after.
+    pose jump (m) before blending, ``jumps_blended`` after. ``scale``: the
+    character's size (its stride, ``SceneCharacter.stride``); its pieces and
+    runs are at the library's size in a space ``scale`` times smaller than
+    the scene's, and a writer scales the character up by it as a whole.
     """
 
     name: str
@@ -141,6 +144,7 @@ class CharacterPlayback:
     segment_patches: list[str] = field(default_factory=list)
     jumps: list[float] = field(default_factory=list)
     jumps_blended: list[float] = field(default_factory=list)
+    scale: float = 1.0   # the body's size over the library's: pieces are placed in its own space (the scene's / scale)
 
     def frame_map(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
         """Timeline frame and piece index shown at each of scene frames 0..frames-1 (holds included)."""

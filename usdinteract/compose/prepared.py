@@ -142,12 +142,38 @@ def _ground(shift: np.ndarray) -> np.ndarray:
     return np.array([shift[0], 0.0, shift[1]], np.float32)
 
 
-def sized_patch(data: PreparedPatch, body: BodyScales, chars: Sequence[int]) -> tuple[PreparedPatch, np.ndarray]:
-    """``data`` with each actor moved by :func:`patch_shifts` for characters ``chars``, and the shifts (n, 2).
+def strided_patch(data: PreparedPatch, strides: np.ndarray) -> PreparedPatch:
+    """``data`` with each actor's ground motion scaled by its ``strides`` (n,) about where it starts (bodies with
+    longer legs take longer steps: the actor's units chained with their displacements scaled, its torso
+    carried along). All 1 gives ``data`` itself."""
+    k = np.asarray(strides, float).reshape(-1)
+    if np.all(k == 1.0):
+        return data
+    origin = np.stack([p[0, :2] for p in data.segment_placements])                  # (n, 2)
+    root = data.root.copy()
+    step = (k[:, None] - 1.0) * (root[:, :, :2] - origin)                            # (T, n, 2)
+    root[:, :, :2] += step
+    torso = data.torso.copy()
+    torso[..., 0] += step[:, :, None, 0].astype(np.float32)
+    torso[..., 2] += step[:, :, None, 1].astype(np.float32)
+    disc = data.disc.copy()
+    disc[..., :2] += step.astype(np.float32)
+    placements = tuple(np.concatenate([o + k[a] * (p[:, :2] - o), p[:, 2:]], axis=1)
+                       for a, (p, o) in enumerate(zip(data.segment_placements, origin, strict=True)))
+    segments = tuple([(u, off, np.concatenate([origin[a] + k[a] * (local[:2] - origin[a]), local[2:]]), cnt)
+                      for u, off, local, cnt in segs] for a, segs in enumerate(data.segments))
+    return replace(data, root=root, torso=torso, disc=disc, segments=segments, segment_placements=placements)
 
-    Roots, torsos, discs and unit placements move together, so what the
-    composer tests is what the scene plays. Sizes all 1 give ``data`` itself.
+
+def sized_patch(data: PreparedPatch, body: BodyScales, chars: Sequence[int]) -> tuple[PreparedPatch, np.ndarray]:
+    """``data`` for characters ``chars`` of bodies ``body``, and the actors' shifts (n, 2).
+
+    Each actor steps ``body.legs`` times as far (:func:`strided_patch`), then
+    moves by :func:`patch_shifts`; roots, torsos, discs and unit placements
+    move together, so what the composer tests is what the scene plays. Sizes
+    all 1 give ``data`` itself.
     """
+    data = strided_patch(data, body.strides(list(chars)))
     shift = patch_shifts(data, body, chars)
     if not np.any(shift):
         return data, shift

@@ -31,13 +31,20 @@ class Segment:
 
 @dataclass
 class SceneCharacter:
-    """A character's timeline: segments in time order; between them it holds its last pose."""
+    """A character's timeline: segments in time order; between them it holds its last pose.
+
+    ``stride``: its body plays every unit scaled by this about the unit's
+    start on the ground (a character of longer legs, composed for a retarget
+    asset): the segments' placements are where its own strides take it, and
+    writers show the library body scaled by ``stride`` (1: the library's).
+    """
 
     name: str
     segments: list[Segment] = field(default_factory=list)
     enter: int = 0      # first scene frame it is in the scene
     exit: int | None = None  # last frame (None: to the end)
     eliminated: int | None = None  # knocked out for good: the frame it stays down from (None: never)
+    stride: float = 1.0
 
 
 @dataclass

@@ -166,6 +166,10 @@ class BodyScales:
         """``size`` of ``chars``."""
         return self._at(self.size, chars)
 
+    def strides(self, chars: np.ndarray | Sequence[int] | int) -> np.ndarray:
+        """Stride scale of ``chars``: their legs' (a longer leg steps further in the same motion)."""
+        return self._at(self.legs, chars)
+
     def radius(self, chars: np.ndarray | Sequence[int] | int) -> np.ndarray:
         """Torso capsule radii (m) of ``chars``."""
         return TORSO_RADIUS * self._at(self.size, chars)

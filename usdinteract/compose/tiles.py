@@ -206,6 +206,7 @@ def merge_tiles(grid: TileGrid, scenes: Sequence[Scene], seed: int) -> Scene:
     events: list[tuple[int, int, int, SceneEvent]] = []
     stats: dict = {}
     tiles_meta = []
+    shifts: dict = {}
     first = next((s for s in scenes if s is not None), None)
     for t, sc in zip(grid.tiles, scenes, strict=True):
         names: list[str] = []
@@ -218,17 +219,26 @@ def merge_tiles(grid: TileGrid, scenes: Sequence[Scene], seed: int) -> Scene:
             ox, oz = t.origin
             for c in sc.characters:
                 segs = [replace(s, x=s.x + ox, z=s.z + oz) for s in c.segments]
-                chars.append(SceneCharacter(rename[c.name], segs, c.enter, c.exit, c.eliminated))
+                chars.append(SceneCharacter(rename[c.name], segs, c.enter, c.exit, c.eliminated, c.stride))
                 names.append(rename[c.name])
             for k, e in enumerate(sc.events):
                 events.append((e.start, t.index, k, SceneEvent(e.patch, tuple(rename[n] for n in e.characters),
                                                                e.start, e.end, e.join)))
             _add_stats(stats, sc.meta.get("stats", {}))
+            for (who, start), per in sc.meta.get("body_shifts", {}).items():
+                # scene names, and starts on the scene's ground (shift and stride stay as they are)
+                shifts[(tuple(rename[n] for n in who), start)] = {
+                    rename[n]: (v[0], v[1], v[2] + ox, v[3] + oz, *v[4:]) if len(v) >= 4 else tuple(v)
+                    for n, v in per.items()}
         tiles_meta.append({"name": t.name, "index": t.index, "origin": list(t.origin), "size": list(t.size),
                            "seed": t.seed, "characters": names})
     events.sort(key=lambda e: e[:3])
     meta = dict(first.meta) if first is not None else {}
     meta["stats"] = stats
+    if shifts:
+        meta["body_shifts"] = shifts
+    else:
+        meta.pop("body_shifts", None)
     meta["tiles"] = tiles_meta
     meta["tiling"] = {"tile": grid.tile, "lane": grid.lane, "columns": grid.columns, "rows": grid.rows}
     fps = first.fps if first is not None else 30.0

@@ -20,9 +20,10 @@ from .strikes import (
     hit_roles,
     limb_of,
     match_opponents,
-    placement_correction,
+    patch_space,
     strike_goal,
     strike_keys,
+    to_patch_space,
     window_weights,
 )
 from .transfer import RetargetedMotion, Retargeter
@@ -32,7 +33,8 @@ from .transfer import RetargetedMotion, Retargeter
 class SourceCharacter:
     """One scene character's played motion on the library skeleton: local rotations (F, J, 4) and
     translations (F, J, 3) with the ground placement in the roots; ``segments`` (start, first, until, patch)
-    of ``segment_units``, as the writer recorded them."""
+    of ``segment_units``, as the writer recorded them. ``size``: the library body was played scaled by it as a
+    whole (a character composed with longer strides), its translations already so."""
 
     key: str
     name: str
@@ -41,6 +43,7 @@ class SourceCharacter:
     translations: np.ndarray
     segment_units: list[str] = field(default_factory=list)
     segments: list[tuple[int, int, int, str]] = field(default_factory=list)
+    size: float = 1.0
 
 
 @dataclass
@@ -82,7 +85,9 @@ def retarget_scene(characters: Sequence[SourceCharacter], targets: Sequence[Skel
     role) and ``events`` (patch, character names, start, end) feed the strike
     IK (skipped when ``strikes`` is False or they are missing); ``shifts``
     (event characters, start) -> character -> ground shift (x, z) the
-    composer gave it for its size (the Scene's ``meta["body_shifts"]``).
+    composer gave it for its size[, where it started (x, z) and its stride]
+    (the Scene's ``meta["body_shifts"]``): the strike IK reproduces each
+    blow's contact of the library's patch, scaled by the opponent's size.
     """
     retargeters: dict[tuple, Retargeter] = {}
     motions: dict[str, RetargetedMotion] = {}
@@ -95,7 +100,7 @@ def retarget_scene(characters: Sequence[SourceCharacter], targets: Sequence[Skel
             retargeters[key] = Retargeter(c.skeleton, targets[int(a)])
         rt = retargeters[key]
         sq, sp = forward_kinematics(c.skeleton, c.rotations, c.translations)
-        motions[c.key] = rt.transfer_world(sq, sp, fps, float(h), plant=plant)
+        motions[c.key] = rt.transfer_world(sq, sp, fps, float(h), plant=plant, source_size=c.size)
         src_world[c.name] = sp
         sizes[c.name] = rt.body_scale * float(h)
     contacts: list[StrikeContact] = []
@@ -113,7 +118,9 @@ def retarget_scene(characters: Sequence[SourceCharacter], targets: Sequence[Skel
                 if not others:
                     continue
                 side, limb = limb_of(k.effector)
-                s_eff = src_world[name][k.frame, c.skeleton.roles[k.effector]]
+                # the blow as the library's patch has it: each body's size, shift and strides taken out
+                s_eff = to_patch_space(src_world[name][k.frame, c.skeleton.roles[k.effector]],
+                                       *patch_space(k, name, events, shifts))
                 best = None
                 for o in others:
                     oc, om = by_name[o], motions[by_name[o].key]
@@ -122,8 +129,8 @@ def retarget_scene(characters: Sequence[SourceCharacter], targets: Sequence[Skel
                     tj = [om.skeleton.roles[r] for r in roles]
                     _, op = forward_kinematics(om.skeleton, om.rotations[k.frame:k.frame + 1],
                                                om.translations[k.frame:k.frame + 1])
-                    corr = placement_correction(k, o, events, shifts)
-                    goal, dist = strike_goal(s_eff - corr, src_world[o][k.frame], op[0], sj, tj, sizes[o])
+                    o_src = to_patch_space(src_world[o][k.frame], *patch_space(k, o, events, shifts))
+                    goal, dist = strike_goal(s_eff, o_src, op[0], sj, tj, sizes[o])
                     if best is None or dist < best[1]:
                         best = (goal, dist, op[0], tj, sizes[o])
                 goal, dist, op, tj, size = best

@@ -62,22 +62,39 @@ def match_opponents(keys: Sequence[SegmentKey], events: Sequence[tuple[str, Sequ
     return out
 
 
-def placement_correction(key: SegmentKey, opponent: str, events: Sequence[tuple[str, Sequence[str], int, int]],
-                         shifts: dict[tuple[tuple[str, ...], int], dict[str, np.ndarray]] | None) -> np.ndarray:
-    """(3,) how much further the attacker of ``key`` stands from ``opponent`` than in the library's patch: the
-    difference of the ground shifts (x, z) the composer gave both for their bodies' sizes in the event that
-    holds the key (``shifts`` (characters, start) -> character -> shift), zero when it gave none."""
-    out = np.zeros(3)
+def patch_space(key: SegmentKey, character: str, events: Sequence[tuple[str, Sequence[str], int, int]],
+                shifts: dict[tuple[tuple[str, ...], int], dict[str, Sequence[float]]] | None
+                ) -> tuple[np.ndarray, np.ndarray, float]:
+    """How ``character`` of the event holding ``key`` sits in the library's patch: (where it started (x, z), its
+    ground shift (x, z) for its size, its stride), from ``shifts`` (characters, start) -> character ->
+    (dx, dz[, start x, start z, stride]) (the Scene's ``meta["body_shifts"]``); no shift, stride 1 when
+    nothing was recorded. See :func:`to_patch_space`."""
+    none = (np.zeros(2), np.zeros(2), 1.0)
     if not shifts:
-        return out
+        return none
     for patch, chars, t0, t1 in events:
-        if patch == key.patch and key.character in chars and opponent in chars and t0 <= key.frame <= t1:
+        if patch == key.patch and key.character in chars and character in chars and t0 <= key.frame <= t1:
             got = shifts.get((tuple(chars), int(t0)))
-            if got is not None and key.character in got and opponent in got:
-                dx, dz = np.asarray(got[key.character], float) - np.asarray(got[opponent], float)
-                out[:] = (dx, 0.0, dz)
-            break
-    return out
+            if got is None or character not in got:
+                return none
+            v = [float(x) for x in got[character]]
+            if len(v) >= 5:
+                return np.array(v[2:4]), np.array(v[:2]), v[4]
+            return np.zeros(2), np.array(v[:2]), 1.0
+    return none
+
+
+def to_patch_space(points: np.ndarray, start: np.ndarray, shift: np.ndarray, stride: float) -> np.ndarray:
+    """World points (..., 3) of a character placed as :func:`patch_space` says, where the library's patch has
+    them: its size's shift taken out and its body (played ``stride`` times the library's, about where it
+    started) brought back to the library's size."""
+    p = np.array(points, dtype=np.float64, copy=True)
+    p[..., [0, 2]] -= shift
+    if stride != 1.0:
+        origin = start - shift
+        p[..., [0, 2]] = origin + (p[..., [0, 2]] - origin) / stride
+        p[..., 1] /= stride
+    return p
 
 
 def hit_roles(*roles: dict[str, int]) -> list[str]:
@@ -110,5 +127,5 @@ def limb_of(effector: str) -> tuple[str, str]:
     return _LIMBS[effector]
 
 
-__all__ = ["STRIKE_WINDOW", "SegmentKey", "hit_roles", "limb_of", "match_opponents", "placement_correction",
-           "strike_goal", "strike_keys", "window_weights"]
+__all__ = ["STRIKE_WINDOW", "SegmentKey", "hit_roles", "limb_of", "match_opponents", "patch_space",
+           "strike_goal", "to_patch_space", "strike_keys", "window_weights"]

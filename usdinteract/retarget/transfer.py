@@ -85,8 +85,10 @@ class Retargeter:
         return self.transfer_world(sq, sp, fps, scale, plant)
 
     def transfer_world(self, sq: np.ndarray, sp: np.ndarray, fps: float, scale: float = 1.0,
-                       plant: bool = True) -> RetargetedMotion:
-        """:meth:`transfer` from the source's world rotations (F, Js, 4) and positions (F, Js, 3)."""
+                       plant: bool = True, source_size: float = 1.0) -> RetargetedMotion:
+        """:meth:`transfer` from the source's world rotations (F, Js, 4) and positions (F, Js, 3);
+        ``source_size``: the source skeleton was played scaled by it as a whole (a character composed with
+        longer strides), so its hips and feet are that much higher already."""
         tgt = self.target if scale == 1.0 else self.target.scaled(scale)
         nf, nj = sq.shape[0], tgt.num_joints
         rest = self.alignment.rest_rotations
@@ -102,7 +104,7 @@ class Retargeter:
                 rot[:, j] = world[:, j] if p < 0 else qmul(qinv(world[:, p]), world[:, j])
             else:
                 world[:, j] = rot[:, j] if p < 0 else qmul(world[:, p], rot[:, j])
-        k = self.leg_scale * scale
+        k = self.leg_scale * scale / source_size
         hips_at = sp[:, self.source.roles["hips"]] * np.array([1.0, k, 1.0])
         self._place_hips(tgt, rot, trans, world, hips_at)
         plants: dict[str, np.ndarray] = {}

@@ -158,6 +158,12 @@ def read_scene_sources(path: str | Path) -> SceneSources:
         roots = np.nonzero(parents < 0)[0]
         local[:, roots] = local[:, roots] @ place[:, None]
         rot, tr, _ = _from_matrices(local)
+        # a character of another size (compose.scene.SceneCharacter.stride) is scaled as a whole by its root's
+        # transform: its joints' offsets below the roots grow with it
+        size = float(np.median(np.linalg.norm(place[:, 0, :3], axis=-1)))
+        if abs(size - 1.0) > 1e-9:
+            below = parents >= 0
+            tr[:, below] *= size
         tr *= mpu
         name = str(authored(prim, N.CHARACTER_NAME, prim.GetName()))
         anim = stage.GetPrimAtPath(q.GetAnimQuery().GetPrim().GetPath())
@@ -170,7 +176,8 @@ def read_scene_sources(path: str | Path) -> SceneSources:
         # the scene records where each segment starts, not from which unit frame: a segment cut at frame 0
         # may have started earlier, so only later ones say where their key frames fall
         segs = [(s, 0 if s > 0 else 10**9, e, p) for s, e, p in zip(starts, seg_ends, patches, strict=True)]
-        chars.append(SourceCharacter(prim.GetName(), name, sk, rot, tr, units, segs))
+        chars.append(SourceCharacter(prim.GetName(), name, sk, rot, tr, units, segs,
+                                     size if abs(size - 1.0) > 1e-9 else 1.0))
         v = prim.GetAttribute("visibility")
         vis[prim.GetName()] = [(float(t), str(v.Get(t))) for t in v.GetTimeSamples()] if v else []
         ends[prim.GetName()] = seg_ends

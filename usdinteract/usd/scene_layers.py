@@ -217,6 +217,7 @@ class _Placed:
     asset: int
     extent: np.ndarray
     placement: tuple[np.ndarray, np.ndarray, np.ndarray] | None   # (times, degrees, offsets); None: baked
+    scale: float = 1.0   # the body's size (CharacterPlayback.scale): its root's uniform scale
 
 
 def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int] | None = None,
@@ -224,7 +225,7 @@ def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int]
     """The layout's view of ``plan``'s characters (``assets``: body asset per plan timeline; None: its index)."""
     extents = _character_extents(scene, plan, reuse, arrays)
     return [_Placed(cp.key, cp.name, cp.timeline if assets is None else assets[cp.timeline], extents[i],
-                    cp.placement_keys() if reuse else None) for i, cp in enumerate(plan.characters)]
+                    cp.placement_keys() if reuse else None, cp.scale) for i, cp in enumerate(plan.characters)]
 
 
 def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable: bool) -> Sdf.Layer:
@@ -250,7 +251,10 @@ def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable:
             attr(spec, N.CHARACTER_NAME, VT.String, cp.name, custom=True, uniform=True)
             author_extents_hint(spec, cp.extent)
             if cp.placement is not None:
-                _author_placement(layer, spec, *cp.placement)
+                _author_placement(layer, spec, *cp.placement, scale=cp.scale)
+            elif cp.scale != 1.0:
+                attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(cp.scale, cp.scale, cp.scale))
+                attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:scale"]), uniform=True)
             ch = by_name[cp.name]
             vis = []
             if ch.enter > 0:
@@ -267,14 +271,20 @@ def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable:
 
 
 def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,
-                      offsets: np.ndarray) -> None:
-    """Translate + rotateY samples: each piece's placement held over the frames it owns."""
+                      offsets: np.ndarray, scale: float = 1.0) -> None:
+    """Translate + rotateY samples: each piece's placement held over the frames it owns; a body of another
+    size (``scale``) also gets a uniform scale applied first, its own-space offsets scaled to the scene's."""
     t_spec = attr(spec, "xformOp:translate", VT.Double3)
     r_spec = attr(spec, "xformOp:rotateY", VT.Double)
+    offsets = np.asarray(offsets, dtype=np.float64) * scale if scale != 1.0 else offsets
     for t, off, deg in zip(times.tolist(), offsets.tolist(), degrees.tolist(), strict=True):
         layer.SetTimeSample(t_spec.path, t, Gf.Vec3d(*off))
         layer.SetTimeSample(r_spec.path, t, deg)
-    attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate", "xformOp:rotateY"]), uniform=True)
+    ops = ["xformOp:translate", "xformOp:rotateY"]
+    if scale != 1.0:
+        attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(scale, scale, scale))
+        ops.append("xformOp:scale")
+    attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(ops), uniform=True)
 
 
 def _anim_spec(layer: Sdf.Layer, cp: CharacterPlayback, tokens: Vt.TokenArray) -> Sdf.PrimSpec:
