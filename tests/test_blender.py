@@ -112,3 +112,25 @@ def test_retargeted_scene_plays_in_blender(small_scene, tmp_path):
     for i, root in enumerate(roots):
         for mesh in ("Body", "Head"):
             np.testing.assert_allclose(rt.colors[f"{root.GetPath()}/Geo/{mesh}"], colors[i % 12], atol=1e-6)
+
+
+def test_composed_cast_plays_in_blender(builtin_connected, tmp_path):
+    """Composed onto two assets (Z-up centimetres, Unreal names; Mixamo names with 1.2x legs) with a height range:
+    each asset's units are one shared value clip, each character scaled by its stride on its root; Blender
+    plays every character and deforms its mesh as pxr says."""
+    from conftest import SMALL_SCENE
+    from retarget_assets import studio_skeleton, write_asset
+
+    from usdinteract import api
+    from usdinteract.actions.builtin_rig import builtin_skeleton
+
+    brute = write_asset(tmp_path / "assets" / "brute.usda", studio_skeleton(builtin_skeleton(), "unreal", 1.1),
+                        z_up=True, meters_per_unit=0.01, root="/Brute")
+    scout = write_asset(tmp_path / "assets" / "scout.usda",
+                        studio_skeleton(builtin_skeleton(), "mixamo", 0.9, legs=1.2), root="/Scout")
+    out = tmp_path / "cast" / "SCENE.usda"
+    res = api.compose(builtin_connected, out, progress=False, character=[f"{brute}=2", str(scout)],
+                      height_range=(0.92, 1.08), **SMALL_SCENE)
+    assert res.retarget.report.reuse and (out.parent / "SCENE_units.usdc").is_file()
+    rt = round_trip(out, tmp_path / "blender")
+    assert_plays_in_blender(rt, skel_roots(out), meshes=2)

@@ -230,7 +230,8 @@ def test_compose_with_characters(tmp_path, builtin_connected, assets):
                       character=[f"{big}=2", f"{small}:/Scout"], height_range="0.95,1.05")
     assert_valid_stage(out)
     assert sorted(p.name for p in out.parent.iterdir()) == ["SCENE.usda", "SCENE_anim.usdc", "SCENE_events.usda",
-                                                            "SCENE_layout.usda"]
+                                                            "SCENE_layout.usda", "SCENE_units.usdc",
+                                                            "SCENE_units_manifest.usda"]
     assert sorted(res.retarget.report.per_asset.values()) == [2, 4]
     stage = Usd.Stage.Open(str(out))
     for prim in stage.GetPrimAtPath("/Scene/Characters").GetChildren():
@@ -238,6 +239,46 @@ def test_compose_with_characters(tmp_path, builtin_connected, assets):
         assert refs.endswith(("brute.usda", "scout.usda")), refs
     h = [prim.GetAttribute("usdinteract:height").Get() for prim in stage.GetPrimAtPath("/Scene/Characters").GetChildren()]
     assert 0.95 <= min(h) < max(h) <= 1.05
+
+
+def test_compose_with_characters_shares_each_assets_units(tmp_path, builtin_connected, assets):
+    """Value clips per asset: each asset's retargeted units are stored once (one clip prim per asset), every
+    character's SkelAnimation only sequences its asset's clip (no samples of its own) and its root carries its
+    placement and size; played through UsdSkel the joints are where the baked form (``reuse=False``) puts them,
+    in a fraction of the bytes."""
+    from pxr import Sdf
+
+    from usdinteract.usd.retarget_io import stage_role_paths
+
+    big, small = assets
+    spec = dict(characters=8, seconds=4.0, seed=2, progress=False, character=[f"{big}=2", f"{small}:/Scout"],
+                height_range="0.92,1.08")
+    out = tmp_path / "clips" / "SCENE.usda"
+    res = api.compose(builtin_connected, out, **spec)
+    baked = tmp_path / "baked" / "SCENE.usda"
+    ref = api.compose(builtin_connected, baked, reuse=False, **spec)
+    assert res.retarget.report.reuse and not ref.retarget.report.reuse
+    units = Sdf.Layer.FindOrOpen(str(out.parent / "SCENE_units.usdc"))
+    clips = [c.name for c in units.GetPrimAtPath("/Units").nameChildren]
+    assert clips == ["Asset_0", "Asset_1"]
+    anim = Sdf.Layer.FindOrOpen(str(out.parent / "SCENE_anim.usdc"))
+    assert not any(anim.ListTimeSamplesForPath(p.path.AppendProperty("rotations"))
+                   for p in anim.GetPrimAtPath("/Scene/Animations").nameChildren)
+    stage = Usd.Stage.Open(str(out))
+    for prim in stage.GetPrimAtPath("/Scene/Characters").GetChildren():
+        anim_prim = stage.GetPrimAtPath(f"/Scene/Animations/{prim.GetName()}")
+        assert anim_prim.GetMetadata("clips")["default"]["primPath"] in ("/Units/Asset_0", "/Units/Asset_1")
+        ops = [op.GetOpName() for op in UsdGeom.Xformable(prim).GetOrderedXformOps()]
+        assert ops == ["xformOp:translate", "xformOp:rotateY", "xformOp:scale", "xformOp:transform"]
+    a = stage_role_paths(out, ("hips", "head", "l_hand", "r_foot"))
+    b = stage_role_paths(baked, ("hips", "head", "l_hand", "r_foot"))
+    assert sorted(a) == sorted(b)
+    worst = max(float(np.abs(a[n][0] - b[n][0]).max()) for n in a)
+    assert worst < 0.005, worst                      # float32 and half-float root scales in both forms
+    assert [c.after for c in res.retarget.retargeted.contacts] == pytest.approx(
+        [c.after for c in ref.retarget.retargeted.contacts], abs=0.005)
+    # the characters' own layer only sequences (the shared clips' bytes grow with the library, not the crowd)
+    assert (out.parent / "SCENE_anim.usdc").stat().st_size < 0.1 * (baked.parent / "SCENE_anim.usdc").stat().st_size
 
 
 def test_compose_bad_character_writes_nothing(tmp_path, builtin_connected, source_skeleton):

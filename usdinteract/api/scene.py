@@ -215,14 +215,44 @@ def compose(
                          workers=n_workers, scheduler=scheduler, plant_feet=plant_feet)
     if not assets:
         return ComposeResult(scene, report)
-    from ..usd.retarget_io import retarget_layers, scene_sources
+    from ..usd.retarget_io import retarget_layers, reused_layers, scene_sources
     from ..usd.scene_io import layer_files
 
+    if reuse:
+        # each asset's units retargeted once and shared by value clips (the scene's own playback, planned again)
+        keep = {*reused_layers(output).values(), scene_layer_path(output, "events")}
+        stale = tuple(p for p in layer_files(output) if p not in keep)
+        done = _retarget_reused(scene, library, assets, output, cast, stale, plant_feet)
+        return ComposeResult(scene, report, done)
     keep = {*retarget_layers(output).values(), scene_layer_path(output, "events")}
     stale = tuple(p for p in layer_files(output) if p not in keep)
     done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale,
                              cast=cast, shifts=scene.meta.get("body_shifts"))
     return ComposeResult(scene, report, done)
+
+
+def _retarget_reused(scene, library, assets, output: Path, cast, stale: tuple[Path, ...], plant_feet: bool):
+    """``compose --character`` with value clips: the scene's playback retargeted once per asset
+    (:func:`usdinteract.retarget.playback.retarget_playback`) and written with each character sequencing its
+    asset's clip."""
+    from ..compose.playback import plan_playback
+    from ..retarget import character_index
+    from ..retarget.playback import retarget_playback
+    from ..retarget.strikes import library_attack_units
+    from ..usd.retarget_io import write_retargeted_reused
+    from ..usd.scene_io import scene_layer_path
+    from .assets import RetargetResult
+
+    plan = plan_playback(scene, library, plant_feet=plant_feet)
+    index = [character_index(c.name) for c in plan.characters]
+    assignment, heights = cast[0][index], cast[1][index]
+    done = retarget_playback(plan, scene, [a.skeleton for a in assets], assignment, heights, scene.fps,
+                             library_attack_units(library), [(e.patch, e.characters, e.start, e.end) for e in scene.events],
+                             shifts=scene.meta.get("body_shifts"))
+    events = scene_layer_path(output, "events")
+    report = write_retargeted_reused(output, scene, events if events.is_file() else None, assets, done,
+                                     remove_stale=stale)
+    return RetargetResult(report, done, assignment, heights)
 
 
 def _crowd_controls(**controls: float | None) -> None:

@@ -35,6 +35,19 @@ class SegmentKey:
     patch: str
 
 
+def library_attack_units(library) -> dict[str, tuple[int, str]]:
+    """unit -> (key frame from the unit's first frame, effector role) of a MotionLibrary's attack units."""
+    out = {}
+    for u in library.units:
+        clip = library.clips.get(u.clip)
+        if u.key_frame is None or not u.effector or clip is None:
+            continue
+        roles = {clip.skeleton.joint_names[j]: r for r, j in clip.skeleton.roles.items()}
+        if u.effector in roles:
+            out[u.name] = (int(u.key_frame) - int(u.start), roles[u.effector])
+    return out
+
+
 def strike_keys(character: str, segments: Sequence[tuple[int, int, int, str]], units: dict[str, tuple[int, str]],
                 segment_units: Sequence[str]) -> list[SegmentKey]:
     """Attack key frames of one character: ``segments`` (start, first, until, patch) playing ``segment_units``;
@@ -127,5 +140,5 @@ def limb_of(effector: str) -> tuple[str, str]:
     return _LIMBS[effector]
 
 
-__all__ = ["STRIKE_WINDOW", "SegmentKey", "hit_roles", "limb_of", "match_opponents", "patch_space",
+__all__ = ["STRIKE_WINDOW", "SegmentKey", "hit_roles", "library_attack_units", "limb_of", "match_opponents", "patch_space",
            "strike_goal", "to_patch_space", "strike_keys", "window_weights"]

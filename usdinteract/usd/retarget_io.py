@@ -40,8 +40,11 @@ from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
 from ..compose.scene import Scene
 from ..errors import UsdInteractError
+from ..motion.fk import forward_kinematics
 from ..palette import PALETTE_SRGB
+from ..retarget.playback import RetargetedPlayback
 from ..retarget.scene import RetargetedScene, SourceCharacter
+from ..retarget.strikes import library_attack_units
 from . import names as N
 from . import schema as S
 from .bodies import author_extents_hint
@@ -217,13 +220,7 @@ def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> Sce
             sg = next((g for g in ch.segments if g.unit == unit and (g.start == s or (g.start < 0 and s == 0))), None)
             segs.append((s, int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9, e, patch))
         c.segments = segs
-    for u in library.units:
-        clip = library.clips.get(u.clip)
-        if u.key_frame is None or not u.effector or clip is None:
-            continue
-        roles = {clip.skeleton.joint_names[j]: r for r, j in clip.skeleton.roles.items()}
-        if u.effector in roles:
-            src.attack_units[u.name] = (int(u.key_frame) - int(u.start), roles[u.effector])
+    src.attack_units.update(library_attack_units(library))
     return src
 
 
@@ -301,10 +298,99 @@ def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: n
         layer.SetTimeSample(s_spec.path, t, Vt.Vec3hArray.FromNumpy(scales[f]))
 
 
+@dataclass
+class _Cast:
+    """One retargeted character as the layout needs it: prim key, scene name, asset index, height factor, body
+    size, visibility samples, and the segment records of its SkelAnimation."""
+
+    key: str
+    name: str
+    asset: int
+    height: float
+    size: float | None
+    visibility: list[tuple[float, str]]
+    segment_units: list[str]
+    segment_starts: list[int]
+    segment_ends: list[int]
+    segment_patches: list[str]
+
+
+def _new_layer_fn(fps: float, frames: int):
+    end = float(max(frames - 1, 0))
+
+    def new(ext: str, doc: str, is_root: bool = False, default: str = "Scene", last: float = end) -> Sdf.Layer:
+        layer = Sdf.Layer.CreateAnonymous(f".{ext}")
+        set_layer_metadata(layer, fps, default_prim=default, start=0.0, end=last, root=is_root, doc=doc)
+        return layer
+    return new
+
+
+def _root_and_layout(root: Path, new, events_layer: Path | None, seed, arena, subs: list[str]):
+    top = new("usda", "usdinteract scene stage (retargeted onto character assets)", True)
+    if events_layer is not None:  # strongest, as in the original: the same character order
+        subs = [relative_asset_path(events_layer, root.parent), *subs]
+    top.subLayerPaths = subs
+    spec = define_prim(top, N.SCENE, "Xform")
+    spec.SetInfo("kind", "assembly")
+    if seed is not None:
+        attr(spec, N.SCENE_SEED, VT.Int, int(seed), custom=True, uniform=True)
+    if arena is not None:
+        attr(spec, N.SCENE_ARENA, VT.Float2, Gf.Vec2f(*arena), custom=True, uniform=True)
+    return top
+
+
+def _author_cast(layout: Sdf.Layer, anim: Sdf.Layer, c: _Cast, a: CharacterAsset, ref: str, looks: list[str],
+                 colour: int) -> tuple[Sdf.PrimSpec, Sdf.PrimSpec]:
+    """The character's SkelRoot over its asset (binding, roles, records, visibility, looks) and its
+    SkelAnimation spec (joints and segment records; the motion is the caller's)."""
+    path = f"{N.CHARACTERS}/{c.key}"
+    ch = define_prim(layout, path, "SkelRoot", apis=["SkelBindingAPI"])
+    ch.referenceList.prependedItems = [Sdf.Reference(ref, Sdf.Path(a.prim))]
+    ch.SetInfo("kind", "component")
+    rel(ch, "skel:animationSource", [f"{N.ANIMATIONS}/{c.key}"])
+    skel_rel = str(Sdf.Path(a.skel_path).MakeRelativePath(Sdf.Path(a.prim)))
+    if skel_rel != ".":  # the asset's Skeleton may bind an animation of its own: this one wins
+        skel_over = Sdf.CreatePrimInLayer(layout, f"{path}/{skel_rel}")
+        apply_api(skel_over, "SkelBindingAPI")
+        rel(skel_over, "skel:animationSource", [f"{N.ANIMATIONS}/{c.key}"])
+        # the roles found for the asset, as the project's own skeletons carry them (info, check: feet)
+        roles = sorted(a.skeleton.roles.items())
+        attr(skel_over, N.ROLE_NAMES, VT.StringArray, Vt.StringArray([r for r, _ in roles]), custom=True,
+             uniform=True)
+        attr(skel_over, N.ROLE_JOINTS, VT.IntArray, Vt.IntArray([int(j) for _, j in roles]), custom=True,
+             uniform=True)
+    attr(ch, N.CHARACTER_NAME, VT.String, c.name, custom=True, uniform=True)
+    attr(ch, ASSET_ATTR, VT.Asset, Sdf.AssetPath(ref), custom=True, uniform=True)
+    attr(ch, HEIGHT_ATTR, VT.Double, float(c.height), custom=True, uniform=True)
+    if c.size is not None:
+        attr(ch, BODY_SIZE_ATTR, VT.Double, float(c.size), custom=True, uniform=True)
+    if c.visibility:
+        v = attr(ch, "visibility", VT.Token)
+        for t, val in c.visibility:
+            layout.SetTimeSample(v.path, t, val)
+    _author_looks(ch, a.meshes, looks, colour)
+    aspec = define_prim(anim, f"{N.ANIMATIONS}/{c.key}", "SkelAnimation")
+    attr(aspec, "joints", VT.TokenArray, Vt.TokenArray(a.joint_tokens), uniform=True)
+    attr(aspec, N.SEGMENT_UNITS, VT.StringArray, Vt.StringArray(c.segment_units), custom=True, uniform=True)
+    attr(aspec, N.SEGMENT_STARTS, VT.IntArray, Vt.IntArray(c.segment_starts), custom=True, uniform=True)
+    attr(aspec, N.SEGMENT_ENDS, VT.IntArray, Vt.IntArray(c.segment_ends), custom=True, uniform=True)
+    attr(aspec, N.SEGMENT_PATCHES, VT.StringArray, Vt.StringArray(c.segment_patches), custom=True, uniform=True)
+    return ch, aspec
+
+
+def _save(layers: dict[str, Sdf.Layer], targets: dict[str, Path], remove_stale: tuple[Path, ...]) -> None:
+    with atomic_dir_outputs(list(targets.values())) as tmp:
+        for kind, layer in layers.items():
+            save_layer_as(layer, tmp[targets[kind]])
+    for stale in remove_stale:
+        if stale.exists() and stale not in targets.values():
+            os.remove(stale)
+
+
 def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: list[CharacterAsset],
                            assignment: np.ndarray, result: RetargetedScene,
                            remove_stale: tuple[Path, ...] = ()) -> RetargetWriteReport:
-    """Write the retargeted scene at ``output`` (root, layout, anim; events by reference), atomically.
+    """Write the retargeted scene at ``output`` (root, layout, anim baked; events by reference), atomically.
 
     ``assignment[i]`` is the asset of ``sources.characters[i]``;
     ``remove_stale`` are files of an earlier write the new root no longer
@@ -317,25 +403,9 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
     root.parent.mkdir(parents=True, exist_ok=True)
     targets = retarget_layers(root)
     fps, frames = sources.fps, sources.frames
-    end = float(max(frames - 1, 0))
-
-    def new(ext: str, doc: str, is_root: bool = False) -> Sdf.Layer:
-        layer = Sdf.Layer.CreateAnonymous(f".{ext}")
-        set_layer_metadata(layer, fps, default_prim="Scene", start=0.0, end=end, root=is_root, doc=doc)
-        return layer
-
-    top = new("usda", "usdinteract scene stage (retargeted onto character assets)", True)
-    subs = [f"./{targets['layout'].name}", f"./{targets['anim'].name}"]
-    if sources.events_layer is not None:  # strongest, as in the original: the same character order
-        subs.insert(0, relative_asset_path(sources.events_layer, root.parent))
-    top.subLayerPaths = subs
-    spec = define_prim(top, N.SCENE, "Xform")
-    spec.SetInfo("kind", "assembly")
-    if sources.seed is not None:
-        attr(spec, N.SCENE_SEED, VT.Int, int(sources.seed), custom=True, uniform=True)
-    if sources.arena is not None:
-        attr(spec, N.SCENE_ARENA, VT.Float2, Gf.Vec2f(*sources.arena), custom=True, uniform=True)
-
+    new = _new_layer_fn(fps, frames)
+    top = _root_and_layout(root, new, sources.events_layer, sources.seed, sources.arena,
+                           [f"./{targets['layout'].name}", f"./{targets['anim'].name}"])
     layout = new("usda", "usdinteract scene: characters referencing their assets, placement, looks")
     anim = new("usdc", "usdinteract scene: retargeted SkelAnimation per character (baked, asset joint order)")
     refs = [relative_asset_path(a.file, root.parent) for a in assets]
@@ -349,56 +419,17 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
         for i, c in enumerate(sources.characters):
             a = assets[int(assignment[i])]
             m = result.motions[c.key]
-            path = f"{N.CHARACTERS}/{c.key}"
-            ch = define_prim(layout, path, "SkelRoot", apis=["SkelBindingAPI"])
-            ch.referenceList.prependedItems = [Sdf.Reference(refs[int(assignment[i])], Sdf.Path(a.prim))]
-            ch.SetInfo("kind", "component")
-            rel(ch, "skel:animationSource", [f"{N.ANIMATIONS}/{c.key}"])
-            skel_rel = str(Sdf.Path(a.skel_path).MakeRelativePath(Sdf.Path(a.prim)))
-            if skel_rel != ".":  # the asset's Skeleton may bind an animation of its own: this one wins
-                skel_over = Sdf.CreatePrimInLayer(layout, f"{path}/{skel_rel}")
-                apply_api(skel_over, "SkelBindingAPI")
-                rel(skel_over, "skel:animationSource", [f"{N.ANIMATIONS}/{c.key}"])
-                # the roles found for the asset, as the project's own skeletons carry them (info, check: feet)
-                roles = sorted(a.skeleton.roles.items())
-                attr(skel_over, N.ROLE_NAMES, VT.StringArray, Vt.StringArray([r for r, _ in roles]), custom=True,
-                     uniform=True)
-                attr(skel_over, N.ROLE_JOINTS, VT.IntArray, Vt.IntArray([int(j) for _, j in roles]), custom=True,
-                     uniform=True)
-            attr(ch, N.CHARACTER_NAME, VT.String, c.name, custom=True, uniform=True)
-            attr(ch, ASSET_ATTR, VT.Asset, Sdf.AssetPath(refs[int(assignment[i])]), custom=True, uniform=True)
-            attr(ch, HEIGHT_ATTR, VT.Double, float(m.scale), custom=True, uniform=True)
-            if c.name in result.sizes:
-                attr(ch, BODY_SIZE_ATTR, VT.Double, float(result.sizes[c.name]), custom=True, uniform=True)
+            cast = _Cast(c.key, c.name, int(assignment[i]), float(m.scale), result.sizes.get(c.name),
+                         sources.visibility.get(c.key, []), c.segment_units, [s[0] for s in c.segments],
+                         sources.segment_ends.get(c.key, [s[2] for s in c.segments]), [s[3] for s in c.segments])
+            ch, aspec = _author_cast(layout, anim, cast, a, refs[int(assignment[i])], looks, i)
             attr(ch, "xformOp:transform", VT.Matrix4d, Gf.Matrix4d(*a.root_xform.ravel().tolist()))
             attr(ch, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
             _, wp = m.world()
             author_extents_hint(ch, _local_box(a, wp, float(a.joint_radius.max()) * m.scale))
-            samples = sources.visibility.get(c.key, [])
-            if samples:
-                v = attr(ch, "visibility", VT.Token)
-                for t, val in samples:
-                    layout.SetTimeSample(v.path, t, val)
-            _author_looks(ch, a.meshes, looks, i)
-            aspec = define_prim(anim, f"{N.ANIMATIONS}/{c.key}", "SkelAnimation")
-            attr(aspec, "joints", VT.TokenArray, Vt.TokenArray(a.joint_tokens), uniform=True)
             rot, tr, sc = asset_matrices(a, m.rotations, m.translations, m.scale)
             _author_samples(anim, aspec, rot, tr, sc)
-            attr(aspec, N.SEGMENT_UNITS, VT.StringArray, Vt.StringArray(c.segment_units), custom=True, uniform=True)
-            attr(aspec, N.SEGMENT_STARTS, VT.IntArray, Vt.IntArray([s[0] for s in c.segments]), custom=True,
-                 uniform=True)
-            attr(aspec, N.SEGMENT_ENDS, VT.IntArray, Vt.IntArray(sources.segment_ends.get(c.key, [s[2] for s in
-                                                                                              c.segments])),
-                 custom=True, uniform=True)
-            attr(aspec, N.SEGMENT_PATCHES, VT.StringArray, Vt.StringArray([s[3] for s in c.segments]), custom=True,
-                 uniform=True)
-    layers = {"root": top, "layout": layout, "anim": anim}
-    with atomic_dir_outputs(list(targets.values())) as tmp:
-        for kind, layer in layers.items():
-            save_layer_as(layer, tmp[targets[kind]])
-    for stale in remove_stale:
-        if stale.exists() and stale not in targets.values():
-            os.remove(stale)
+    _save({"root": top, "layout": layout, "anim": anim}, targets, remove_stale)
     per_asset = {a.label: int(np.sum(np.asarray(assignment) == k)) for k, a in enumerate(assets)}
     hs = [result.motions[c.key].scale for c in sources.characters]
     return RetargetWriteReport(root, targets, len(sources.characters), frames, [a.label for a in assets], per_asset,
@@ -406,5 +437,126 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
                                layer_bytes={k: p.stat().st_size for k, p in targets.items()})
 
 
+def reused_layers(output: str | Path) -> dict[str, Path]:
+    """The layers a retargeted scene with per-asset value clips writes: root, layout, anim, units, manifest."""
+    root = Path(output)
+    return {**retarget_layers(root), "units": scene_layer_path(root, "units"),
+            "units_manifest": scene_layer_path(root, "units_manifest")}
+
+
+def _visibility(ch, frames: int) -> list[tuple[float, str]]:
+    """A Scene character's visibility samples (as the scene writer authors them)."""
+    vis: list[tuple[float, str]] = []
+    if ch.enter > 0:
+        vis += [(0.0, "invisible"), (float(ch.enter), "inherited")]
+    if ch.exit is not None and ch.exit < frames - 1:
+        if not vis:
+            vis.append((0.0, "inherited"))
+        vis.append((float(ch.exit + 1), "invisible"))
+    return vis
+
+
+def write_retargeted_reused(output: str | Path, scene: Scene, events_layer: Path | None,
+                            assets: list[CharacterAsset], playback: RetargetedPlayback,
+                            remove_stale: tuple[Path, ...] = ()) -> RetargetWriteReport:
+    """Write a retargeted scene whose characters play their asset's shared clip (value clips), atomically.
+
+    Each asset's retargeted units (``playback.clips``) are stored once in
+    ``SCENE_units.usdc`` (/Units/Asset_<k>, the asset's joint order and
+    units, its root joints at the clip's scale); each character's
+    SkelAnimation sequences its clip by ``clipTimes``, and its SkelRoot
+    carries its placement (translate + rotateY per piece, as the scene
+    writer's), its size (a uniform scale) and the asset's axes and units.
+    """
+    from ..compose.playback_data import CharacterPlayback
+
+    t_start = time.perf_counter()
+    root = Path(output)
+    if root.suffix != ".usda":
+        raise UsdInteractError("the scene root layer must be a .usda file", where=root)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    targets = reused_layers(root)
+    fps, frames = scene.fps, playback.frames
+    new = _new_layer_fn(fps, frames)
+    top = _root_and_layout(root, new, events_layer, scene.seed, scene.arena,
+                           [f"./{targets['layout'].name}", f"./{targets['anim'].name}"])
+    layout = new("usda", "usdinteract scene: characters referencing their assets, placement, looks")
+    anim = new("usdc", "usdinteract scene: SkelAnimation per character, sequenced from its asset's shared clip")
+    length = max(c.length for c in playback.clips)
+    units = new("usdc", "usdinteract scene: each asset's retargeted units once (value clip asset)", default="Units",
+                last=float(length - 1))
+    manifest = new("usda", "usdinteract scene: value clip manifest", default="Units", last=float(length - 1))
+    refs = [relative_asset_path(a.file, root.parent) for a in assets]
+    by_name = {c.name: c for c in scene.characters}
+    clip_paths = Sdf.AssetPathArray([Sdf.AssetPath(f"./{targets['units'].name}")])
+    manifest_path = Sdf.AssetPath(f"./{targets['units_manifest'].name}")
+    active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
+    boxes = []
+    with Sdf.ChangeBlock():
+        define_prim(units, N.UNITS, "Scope")
+        define_prim(manifest, N.UNITS, "Scope")
+        for k, clip in enumerate(playback.clips):
+            a = assets[clip.asset]
+            path = f"{N.UNITS}/Asset_{k}"
+            spec = define_prim(units, path, "SkelAnimation")
+            attr(spec, "joints", VT.TokenArray, Vt.TokenArray(a.joint_tokens), uniform=True)
+            rot, tr = clip.arrays()
+            q, t, sc = asset_matrices(a, rot, tr, clip.scale)
+            _author_samples(units, spec, q, t, sc)
+            attr(spec, N.SOURCE_NAMES, VT.StringArray, Vt.StringArray([r[0] for r in clip.runs]), custom=True,
+                 uniform=True)
+            attr(spec, N.SOURCE_OFFSETS, VT.IntArray, Vt.IntArray([r[1] for r in clip.runs]), custom=True,
+                 uniform=True)
+            attr(spec, N.SOURCE_LENGTHS, VT.IntArray, Vt.IntArray([r[2] for r in clip.runs]), custom=True,
+                 uniform=True)
+            m = define_prim(manifest, path, "SkelAnimation")
+            attr(m, "translations", VT.Float3Array)
+            attr(m, "rotations", VT.QuatfArray)
+            attr(m, "scales", VT.Half3Array)
+            # every clip frame's joints in the characters' own space: each one's box is over the frames it shows
+            boxes.append(forward_kinematics(clip.skeleton, rot, tr)[1])
+        define_prim(layout, N.SCENE, "Xform")
+        looks = author_palette(layout, f"{N.SCENE}/{LOOKS}", len(PALETTE_SRGB))
+        grp = define_prim(layout, N.CHARACTERS, "Xform")
+        grp.SetInfo("kind", "group")
+        define_prim(anim, N.SCENE, "Xform")
+        define_prim(anim, N.ANIMATIONS, "Scope")
+        for i, c in enumerate(playback.characters):
+            clip = playback.clips[c.clip]
+            a = assets[clip.asset]
+            cast = _Cast(c.key, c.name, clip.asset, c.height, playback.sizes.get(c.name),
+                         _visibility(by_name[c.name], frames) if c.name in by_name else [], c.segment_units,
+                         c.segment_starts, c.segment_ends, c.segment_patches)
+            ch, aspec = _author_cast(layout, anim, cast, a, refs[clip.asset], looks, i)
+            cp = CharacterPlayback(c.name, c.key, c.clip, pieces=c.pieces)
+            times, degrees, offs = cp.placement_keys()
+            t_spec = attr(ch, "xformOp:translate", VT.Double3)
+            r_spec = attr(ch, "xformOp:rotateY", VT.Double)
+            for t, off, deg in zip(times.tolist(), (offs * c.size).tolist(), degrees.tolist(), strict=True):
+                layout.SetTimeSample(t_spec.path, t, Gf.Vec3d(*off))
+                layout.SetTimeSample(r_spec.path, t, deg)
+            attr(ch, "xformOp:scale", VT.Double3, Gf.Vec3d(c.size, c.size, c.size))
+            attr(ch, "xformOp:transform", VT.Matrix4d, Gf.Matrix4d(*a.root_xform.ravel().tolist()))
+            attr(ch, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate", "xformOp:rotateY",
+                                                                   "xformOp:scale", "xformOp:transform"]),
+                 uniform=True)
+            idx, _ = cp.frame_map(frames)
+            author_extents_hint(ch, _local_box(a, boxes[c.clip][np.unique(idx)],
+                                               float(a.joint_radius.max()) * clip.scale))
+            aspec.SetInfo("clips", {"default": {
+                "assetPaths": clip_paths, "primPath": f"{N.UNITS}/Asset_{c.clip}", "active": active,
+                "times": Vt.Vec2dArray.FromNumpy(cp.clip_times()), "manifestAssetPath": manifest_path,
+            }})
+    _save({"root": top, "layout": layout, "anim": anim, "units": units, "units_manifest": manifest}, targets,
+          remove_stale)
+    per_asset = {a.label: sum(playback.clips[c.clip].asset == k for c in playback.characters)
+                 for k, a in enumerate(assets)}
+    hs = [c.height for c in playback.characters]
+    return RetargetWriteReport(root, targets, len(playback.characters), frames, [a.label for a in assets],
+                               per_asset, (float(min(hs)), float(max(hs))), time.perf_counter() - t_start,
+                               reuse=True, layer_bytes={k: p.stat().st_size for k, p in targets.items()})
+
+
 __all__ = ["ASSET_LOOK", "LOOK_SET", "RetargetWriteReport", "SceneSources", "read_scene_sources",
-           "retarget_layers", "scene_sources", "stage_role_paths", "write_retargeted_scene"]
+           "retarget_layers", "reused_layers", "scene_sources", "stage_role_paths", "write_retargeted_reused",
+           "write_retargeted_scene"]

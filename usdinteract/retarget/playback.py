@@ -1,0 +1,294 @@
+"""A composed scene's playback retargeted once per asset: the units the crowd shares, on each asset's skeleton.
+
+The scene's playback (:func:`usdinteract.compose.playback.plan_playback`)
+plays every character from shared units timelines, each piece placed on the
+ground, each character at its own size (its stride: the library body scaled
+as a whole, :class:`usdinteract.compose.scene.SceneCharacter`). Rotations
+transfer through the roles whatever the size, and a character of asset *a*
+at height *h* has stride ``leg_scale(a) * h``: in the character's own space
+(the scene's divided by its stride) its body is asset *a* at
+``1 / leg_scale(a)`` whatever *h*. So each units timeline is retargeted once
+per asset, planted feet included (:class:`.transfer.Retargeter`), and every
+character of that asset plays it through its own pieces, scaled up by its
+stride: value clips shared per asset. What differs per character, the strike
+IK that lands its blows on the opponent it has, becomes short runs of its
+own appended to its asset's timeline (the pieces of those frames point at
+them), as the scene's own planted-feet runs are. Pure numpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..compose.playback_data import (
+    CharacterPlayback,
+    PlaybackPiece,
+    PlaybackPlan,
+    UnitsTimeline,
+    _placed_frames,
+    _split_pieces,
+)
+from ..compose.scene import Scene
+from ..motion.fk import forward_kinematics
+from ..motion.skeleton import Skeleton
+from .reach import reach_targets
+from .scene import StrikeContact
+from .strikes import (
+    hit_roles,
+    limb_of,
+    match_opponents,
+    patch_space,
+    strike_goal,
+    strike_keys,
+    to_patch_space,
+    window_weights,
+)
+from .transfer import Retargeter
+
+
+@dataclass
+class AssetClip:
+    """One units timeline retargeted onto one asset, in the characters' own space: the asset at ``scale`` (its
+    leg length over the library's, inverted), local rotations (L, J, 4) / translations (L, J, 3) in metres, Y
+    up; ``runs`` (name, offset, frames) what each stretch is (the units timeline's runs, then strike runs)."""
+
+    asset: int
+    timeline: int
+    skeleton: Skeleton
+    scale: float
+    rotations: np.ndarray
+    translations: np.ndarray
+    runs: list[tuple[str, int, int]] = field(default_factory=list)
+    _extra: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)
+
+    @property
+    def length(self) -> int:
+        return int(self.rotations.shape[0]) + sum(int(r.shape[0]) for r, _ in self._extra)
+
+    def take(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Local frames ``idx`` (F,), appended runs included."""
+        idx = np.asarray(idx, dtype=np.int64)
+        base = int(self.rotations.shape[0])
+        if not self._extra or idx.max(initial=-1) < base:
+            return self.rotations[idx], self.translations[idx]
+        rot = np.concatenate([self.rotations[:0], *[r for r, _ in self._extra]])
+        tr = np.concatenate([self.translations[:0], *[t for _, t in self._extra]])
+        low = idx < base
+        out_r = np.empty((idx.size,) + self.rotations.shape[1:])
+        out_t = np.empty((idx.size,) + self.translations.shape[1:])
+        out_r[low], out_t[low] = self.rotations[idx[low]], self.translations[idx[low]]
+        out_r[~low], out_t[~low] = rot[idx[~low] - base], tr[idx[~low] - base]
+        return out_r, out_t
+
+    def append(self, name: str, rot: np.ndarray, tr: np.ndarray) -> int:
+        """Add a run at the end (kept aside until :meth:`arrays`); its first frame's index."""
+        at = self.length
+        self._extra.append((rot, tr))
+        self.runs.append((name, at, int(rot.shape[0])))
+        return at
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The whole clip: rotations (L, J, 4), translations (L, J, 3)."""
+        if self._extra:
+            self.rotations = np.concatenate([self.rotations, *[r for r, _ in self._extra]])
+            self.translations = np.concatenate([self.translations, *[t for _, t in self._extra]])
+            self._extra = []
+        return self.rotations, self.translations
+
+
+@dataclass
+class CharacterClip:
+    """One character on its asset's clip: ``pieces`` into ``clips[clip]`` (placed in its own space), ``size`` its
+    stride (the root's uniform scale), ``height`` its height factor on the asset."""
+
+    key: str
+    name: str
+    clip: int
+    pieces: list[PlaybackPiece]
+    size: float
+    height: float
+    segment_units: list[str]
+    segment_starts: list[int]
+    segment_ends: list[int]
+    segment_patches: list[str]
+
+    def frame_map(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """Clip frame and piece index at each scene frame (as :meth:`CharacterPlayback.frame_map`)."""
+        return CharacterPlayback("", "", 0, pieces=self.pieces).frame_map(frames)
+
+
+@dataclass
+class RetargetedPlayback:
+    """Every character of a scene on its asset's shared clip, the strikes' contacts, and each character's size
+    (standing height over the library skeleton's: asset ratio times height factor)."""
+
+    frames: int
+    clips: list[AssetClip]
+    characters: list[CharacterClip]
+    contacts: list[StrikeContact]
+    sizes: dict[str, float]
+
+
+def _world(skeleton: Skeleton, rot: np.ndarray, tr: np.ndarray, pieces: list[PlaybackPiece], which: np.ndarray,
+           size: float) -> np.ndarray:
+    """World joint positions (F, J, 3) of local frames placed by ``pieces[which]``, scaled by ``size``."""
+    yaws = np.array([p.yaw for p in pieces])[which]
+    offs = np.array([p.translation for p in pieces], dtype=np.float64)[which]
+    r, t = _placed_frames(skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
+    return forward_kinematics(skeleton, r, t)[1] * size
+
+
+def retarget_playback(plan: PlaybackPlan, scene: Scene, targets: Sequence[Skeleton], assignment: Sequence[int],
+                      heights: Sequence[float], fps: float, attack_units: dict[str, tuple[int, str]] | None = None,
+                      events: Sequence[tuple[str, Sequence[str], int, int]] = (), strikes: bool = True,
+                      shifts: dict | None = None) -> RetargetedPlayback:
+    """``plan``'s characters (the playback of ``scene``) on ``targets[assignment[i]]`` at ``heights[i]``, each units
+    timeline retargeted once per asset; strikes as :func:`.scene.retarget_scene` lands them (``attack_units``,
+    ``events``, ``shifts``)."""
+    frames = plan.frames
+    clips: list[AssetClip] = []
+    clip_of: dict[tuple[int, int], int] = {}
+    rts: dict[tuple[int, int], Retargeter] = {}
+    chars: list[CharacterClip] = []
+    sizes: dict[str, float] = {}
+    mine: dict[tuple[int, int], list[CharacterPlayback]] = {}
+    for cp, a in zip(plan.characters, assignment, strict=True):
+        # each character's own copy of its pieces: its asset's timeline renumbers them
+        mine.setdefault((int(a), cp.timeline), []).append(
+            replace(cp, pieces=[replace(p) for p in cp.pieces]))
+    own = {id(cp): k for k, cps in mine.items() for cp in cps}
+    for (a, ti), cps in mine.items():
+        tl = plan.timelines[ti]
+        part = UnitsTimeline(tl.skeleton)
+        for r in tl.runs:
+            part.add(replace(r))
+        part.drop_unused(cps)      # the planner's runs (blends, planted feet) of other assets' characters go
+        rt = rts[(a, ti)] = Retargeter(tl.skeleton, targets[a])
+        rot_all, tr_all = part.arrays()
+        sq, sp = forward_kinematics(tl.skeleton, rot_all, tr_all)
+        m = rt.transfer_world(sq, sp, fps, 1.0 / rt.leg_scale)
+        clip_of[(a, ti)] = len(clips)
+        clips.append(AssetClip(a, ti, m.skeleton, m.scale, m.rotations, m.translations,
+                               [(r.name, r.offset, r.num_frames) for r in part.runs]))
+    copies = [cp for cps in mine.values() for cp in cps]
+    order = {cp.key: cp for cp in copies}
+    for cp, h in zip(plan.characters, heights, strict=True):
+        mine_cp = order[cp.key]
+        key = own[id(mine_cp)]
+        sizes[cp.name] = rts[key].body_scale * float(h)
+        chars.append(CharacterClip(cp.key, cp.name, clip_of[key], mine_cp.pieces, float(cp.scale), float(h),
+                                   list(cp.segment_units), list(cp.segment_starts), list(cp.segment_ends),
+                                   list(cp.segment_patches)))
+    contacts: list[StrikeContact] = []
+    if strikes and attack_units:
+        contacts = _land_strikes(plan, scene, clips, chars, sizes, attack_units, events, shifts)
+    return RetargetedPlayback(frames, clips, chars, contacts, sizes)
+
+
+def _land_strikes(plan: PlaybackPlan, scene: Scene, clips: list[AssetClip], chars: list[CharacterClip], sizes: dict[str, float],
+                  attack_units: dict[str, tuple[int, str]], events, shifts) -> list[StrikeContact]:
+    """Drive each attack's effector onto its opponent at the key frame: per character runs in its asset's clip."""
+    frames = plan.frames
+    by_name = {c.name: i for i, c in enumerate(chars)}
+    source_arrays = [tl.arrays() for tl in plan.timelines]
+
+    def source_at(i: int, f: int) -> np.ndarray:
+        """Character i's library-skeleton world joints at scene frame f (as the plain scene plays them)."""
+        cp = plan.characters[i]
+        idx, which = cp.frame_map(frames)
+        tl = plan.timelines[cp.timeline]
+        rot, tr = source_arrays[cp.timeline]
+        return _world(tl.skeleton, rot[idx[f:f + 1]], tr[idx[f:f + 1]], cp.pieces, which[f:f + 1], cp.scale)[0]
+
+    def target_at(i: int, f: int) -> np.ndarray:
+        c = chars[i]
+        clip = clips[c.clip]
+        idx, which = c.frame_map(frames)
+        rot, tr = clip.take(idx[f:f + 1])
+        return _world(clip.skeleton, rot, tr, c.pieces, which[f:f + 1], c.size)[0]
+
+    keys = []
+    for cp in plan.characters:
+        keys += strike_keys(cp.name, _segment_records(cp, scene), attack_units, cp.segment_units)
+    out: list[StrikeContact] = []
+    plans: dict[str, list] = {}
+    for k, others in match_opponents(keys, events):
+        plans.setdefault(k.character, []).append((k, [o for o in others if o in by_name]))
+    for name, items in plans.items():
+        i = by_name[name]
+        c = chars[i]
+        clip = clips[c.clip]
+        sk = clip.skeleton
+        src_sk = plan.timelines[plan.characters[i].timeline].skeleton
+        for k, others in items:
+            if not others:
+                continue
+            side, limb = limb_of(k.effector)
+            s_eff = to_patch_space(source_at(i, k.frame)[src_sk.roles[k.effector]], *patch_space(k, name, events,
+                                                                                               shifts))
+            best = None
+            for o in others:
+                j = by_name[o]
+                o_src_sk = plan.timelines[plan.characters[j].timeline].skeleton
+                o_sk = clips[chars[j].clip].skeleton
+                roles = hit_roles(o_src_sk.roles, o_sk.roles)
+                sj = [o_src_sk.roles[r] for r in roles]
+                tj = [o_sk.roles[r] for r in roles]
+                op = target_at(j, k.frame)
+                o_src = to_patch_space(source_at(j, k.frame), *patch_space(k, o, events, shifts))
+                goal, dist = strike_goal(s_eff, o_src, op, sj, tj, sizes[o])
+                if best is None or dist < best[1]:
+                    best = (goal, dist, op, tj, sizes[o])
+            goal, dist, op, tj, size = best
+            eff = sk.roles[k.effector]
+            w_all = window_weights(frames, k.frame)
+            span = np.nonzero(w_all > 1e-6)[0]
+            a, b = int(span[0]), int(span[-1])
+            idx, which = c.frame_map(frames)
+            rot, tr = clip.take(idx[a:b + 1])
+            # the IK in the character's own space, placed: a goal in the scene is its size smaller there
+            yaws = np.array([p.yaw for p in c.pieces])[which[a:b + 1]]
+            offs = np.array([p.translation for p in c.pieces], dtype=np.float64)[which[a:b + 1]]
+            pr, pt = _placed_frames(sk, rot, tr, np.arange(b - a + 1), yaws, offs)
+            before = forward_kinematics(sk, pr, pt)[1]
+            kf = k.frame - a
+            goals = before[:, eff] + (goal / c.size - before[kf, eff])
+            solved = reach_targets(sk, pr, pt, side, limb, goals, w_all[a:b + 1])
+            new_rot = rot.copy()
+            roots = sk.parents < 0
+            new_rot[:, ~roots] = solved[:, ~roots]     # the limb's joints; the roots keep the clip's own placement
+            after = forward_kinematics(sk, solved[kf:kf + 1], pt[kf:kf + 1])[1][0] * c.size
+            at = clip.append(f"strike_{c.key}_{k.frame}", new_rot, tr)
+            pieces = []
+            for f in range(a, b + 1):
+                p = c.pieces[which[f]]
+                if pieces and pieces[-1][0] is p and pieces[-1][2] == f - 1:
+                    pieces[-1][2] = f
+                else:
+                    pieces.append([p, f, f])
+            c.pieces = _split_pieces(c.pieces, a, b, [
+                PlaybackPiece(f0, at + f0 - a, f1 - f0 + 1, f1, p.yaw, p.translation) for p, f0, f1 in pieces])
+            out.append(StrikeContact(
+                name, k.frame, k.effector, dist, dist * size,
+                float(np.linalg.norm(op[tj] - before[kf, eff] * c.size, axis=-1).min()),
+                float(np.linalg.norm(op[tj] - after[eff], axis=-1).min())))
+    return out
+
+
+def _segment_records(cp, scene: Scene) -> list[tuple[int, int, int, str]]:
+    """A character playback's segments as (start, first unit frame shown there, until, patch), the first frames
+    from the Scene's segments (as :func:`usdinteract.usd.retarget_io.scene_sources` reads them)."""
+    ch = next((c for c in scene.characters if c.name == cp.name), None)
+    out = []
+    for unit, s, e, patch in zip(cp.segment_units, cp.segment_starts, cp.segment_ends, cp.segment_patches,
+                                 strict=True):
+        sg = None if ch is None else next((g for g in ch.segments if g.unit == unit and
+                                           (g.start == s or (g.start < 0 and s == 0))), None)
+        out.append((s, int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9, e, patch))
+    return out
+
+
+__all__ = ["AssetClip", "CharacterClip", "RetargetedPlayback", "retarget_playback"]
