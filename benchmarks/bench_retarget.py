@@ -137,6 +137,30 @@ def stage_hits(path: Path) -> dict:
             "median_m": float(np.median(d)) if d.size else None, "max_m": float(d.max()) if d.size else None}
 
 
+def stage_strides(path: Path, scene, tracks) -> dict:
+    """Strides read from the written stage: each whole walk unit a character plays on its way somewhere, its hips'
+    ground travel over the library unit's, against the character's stride (its legs over the library's)."""
+    from usdinteract.usd.retarget_io import stage_role_paths
+
+    hips = {n: p[0][:, 0] for n, p in stage_role_paths(path, ("hips",)).items()}
+    ratio, legs = [], []
+    for ch in scene.characters:
+        segs = sorted(ch.segments, key=lambda s: s.start)
+        for a, b in zip(segs, segs[1:], strict=False):
+            tr = tracks[a.unit]
+            whole = a.first == 0 and (a.count is None or a.count == tr.frames)
+            if tr.label != "walk" or not whole or a.patch or b.patch or b.start != a.start + tr.frames - 1 \
+                    or ch.name not in hips:
+                continue
+            travel = float(np.hypot(*(hips[ch.name][b.start, [0, 2]] - hips[ch.name][a.start, [0, 2]])))
+            ratio.append(travel / float(np.hypot(tr.end[0], tr.end[1])) / ch.stride)
+            legs.append(ch.stride)
+    r = np.array(ratio)
+    return {"walks": len(ratio), "strides": [float(min(legs, default=1)), float(max(legs, default=1))],
+            "travel_over_library_per_stride": {"median": float(np.median(r)), "p5": float(np.percentile(r, 5)),
+                                               "p95": float(np.percentile(r, 95))} if r.size else None}
+
+
 def scene_measures(scene_res, sources) -> dict:
     """Skating before/after, strike contacts before/after IK, torso penetrations with sized capsules."""
     from usdinteract.actions.skating import foot_joints, skating_counts
@@ -211,21 +235,31 @@ def main(argv: list[str] | None = None) -> dict:
         res = api.compose(lib_path, work / "cast" / "SCENE.usda", characters=characters, seconds=seconds, seed=0,
                           progress=False, character=specs, height_range=(0.92, 1.08))
         cast, cast_cpu = time.perf_counter() - t, _cpu() - c
+        t, c = time.perf_counter(), _cpu()
+        baked = api.compose(lib_path, work / "baked" / "SCENE.usda", characters=characters, seconds=seconds, seed=0,
+                            progress=False, character=specs, height_range=(0.92, 1.08), reuse=False)
+        baked_s, baked_cpu = time.perf_counter() - t, _cpu() - c
         # CPU seconds (this process and its workers): on the loaded shared machine wall time swings with the other jobs
         out["compose_write_s"] = {"without_asset": plain, "with_assets": cast, "ratio": cast / plain,
                                   "cpu_without_asset": plain_cpu, "cpu_with_assets": cast_cpu,
-                                  "cpu_ratio": cast_cpu / plain_cpu, "retarget_write_s": res.retarget.report.seconds}
+                                  "cpu_ratio": cast_cpu / plain_cpu, "retarget_write_s": res.retarget.report.seconds,
+                                  "baked_with_assets": baked_s, "cpu_baked_with_assets": baked_cpu,
+                                  "cpu_ratio_baked": baked_cpu / plain_cpu}
         # the plain stage (same seed, library-sized bodies) as the retargeted motions' reference for skating and
         # strikes; the composer with assets places characters by their sizes, so the scenes differ where sizes do
         sources = scene_sources(res.scene, library, work / "plain" / "SCENE.usda")
-        out["scene"] = scene_measures(res.retarget, sources)
+        out["scene"] = scene_measures(baked.retarget, sources)
+        from usdinteract.patches.tracks import library_tracks
+
+        out["stage_strides"] = stage_strides(work / "cast" / "SCENE.usda", res.scene, library_tracks(library))
         out["stage"] = {**stage_torsos(work / "cast" / "SCENE.usda"),
                         "skating": stage_skating(work / "cast" / "SCENE.usda"),
                         "hits": stage_hits(work / "cast" / "SCENE.usda"),
                         "hits_plain": stage_hits(work / "plain" / "SCENE.usda"),
                         "skating_plain": stage_skating(work / "plain" / "SCENE.usda")}
-        # value-clip reuse per asset is not written: the baked anim layer against the plain scene's layers
+        # value clips per asset (the default) against the baked form and the plain scene's layers
         out["layer_bytes"] = {"retargeted": {k: int(v) for k, v in res.retarget.report.layer_bytes.items()},
+                              "retargeted_baked": {k: int(v) for k, v in baked.retarget.report.layer_bytes.items()},
                               "plain": {p.name: p.stat().st_size for p in sorted((work / "plain").iterdir())
                                         if p.is_file()}}
         issues = api.check(work / "cast" / "SCENE.usda")

@@ -281,6 +281,30 @@ def test_compose_with_characters_shares_each_assets_units(tmp_path, builtin_conn
     assert (out.parent / "SCENE_anim.usdc").stat().st_size < 0.1 * (baked.parent / "SCENE_anim.usdc").stat().st_size
 
 
+def test_retarget_shares_each_assets_units(tmp_path, small_scene, assets):
+    """``retarget`` of a value-clip scene without a height range reads the scene's playback back from its clips
+    and writes the assets' clips the same way; joints where the baked form puts them."""
+    from usdinteract.api.assets import _read_assets, _retarget_sources
+    from usdinteract.usd.retarget_io import read_scene_sources, stage_role_paths
+
+    big, small = assets
+    out = tmp_path / "clips" / "SCENE.usda"
+    res = api.retarget(small_scene, out, character=[f"{big}=3", f"{small}:/Scout"])
+    assert res.report.reuse and (out.parent / "SCENE_units.usdc").is_file()
+    assert_valid_stage(out)
+    baked = tmp_path / "baked" / "SCENE.usda"
+    sources = read_scene_sources(small_scene)
+    _retarget_sources(sources, _read_assets([f"{big}=3", f"{small}:/Scout"], None), baked, sources.seed or 0, None,
+                      True)
+    a = stage_role_paths(out, ("hips", "head", "r_hand", "l_foot"))
+    b = stage_role_paths(baked, ("hips", "head", "r_hand", "l_foot"))
+    assert sorted(a) == sorted(b)
+    assert max(float(np.abs(a[n][0] - b[n][0]).max()) for n in a) < 0.005
+    with_range = api.retarget(small_scene, tmp_path / "range" / "SCENE.usda", character=[str(big)],
+                              height_range=(0.9, 1.1))
+    assert not with_range.report.reuse         # heights against the composed strides: baked
+
+
 def test_compose_bad_character_writes_nothing(tmp_path, builtin_connected, source_skeleton):
     bad = write_asset(tmp_path / "statue.usda", studio_skeleton(source_skeleton, "unreal", 1.0), mesh=False)
     out = tmp_path / "c" / "SCENE.usda"

@@ -99,7 +99,7 @@ def retarget(
     assets. ``strikes`` drives attacks onto the retargeted opponents (IK).
     """
     from ..atomic import refuse_overwrite, stage_files
-    from ..usd.retarget_io import read_scene_sources, retarget_layers
+    from ..usd.retarget_io import read_scene_playback, read_scene_sources, retarget_layers, reused_layers
 
     scene, output = Path(scene), Path(output)
     if output.suffix != ".usda":
@@ -112,5 +112,27 @@ def retarget(
     assets = _read_assets(character, roles)
     inputs = [*stage_files(scene), *(f for a in assets for f in stage_files(a.file))]
     refuse_overwrite(inputs, retarget_layers(output).values())
+    # value clips: each asset's units retargeted once, every character sequencing its asset's clip; heights that
+    # vary against the strides the scene was composed with would make a clip per character: baked instead
+    played = read_scene_playback(scene) if hr is None else None
+    if played is not None:
+        refuse_overwrite(inputs, reused_layers(output).values())
+        return _retarget_played(played, assets, output, played.seed or 0 if seed is None else seed, hr, strikes)
     sources = read_scene_sources(scene)
     return _retarget_sources(sources, assets, output, sources.seed or 0 if seed is None else seed, hr, strikes)
+
+
+def _retarget_played(played, assets, output: Path, seed: int, height_range, strikes: bool) -> RetargetResult:
+    from ..retarget import character_heights, choose_assets
+    from ..retarget.playback import retarget_playback
+    from ..usd.retarget_io import write_retargeted_reused
+
+    plan = played.plan
+    n = len(plan.characters)
+    assignment = choose_assets(n, seed, [a.weight for a in assets])
+    heights = character_heights(n, seed, height_range)
+    done = retarget_playback(plan, played.records, [a.skeleton for a in assets], assignment, heights, played.fps,
+                             played.attack_units, played.events, strikes=strikes)
+    report = write_retargeted_reused(output, done, assets, played.fps, played.events_layer, played.seed,
+                                     played.arena, played.visibility)
+    return RetargetResult(report, done, assignment, heights)

@@ -237,20 +237,22 @@ def _retarget_reused(scene, library, assets, output: Path, cast, stale: tuple[Pa
     asset's clip."""
     from ..compose.playback import plan_playback
     from ..retarget import character_index
-    from ..retarget.playback import retarget_playback
+    from ..retarget.playback import retarget_playback, segment_records
     from ..retarget.strikes import library_attack_units
-    from ..usd.retarget_io import write_retargeted_reused
+    from ..usd.retarget_io import scene_visibility, write_retargeted_reused
     from ..usd.scene_io import scene_layer_path
     from .assets import RetargetResult
 
     plan = plan_playback(scene, library, plant_feet=plant_feet)
     index = [character_index(c.name) for c in plan.characters]
     assignment, heights = cast[0][index], cast[1][index]
-    done = retarget_playback(plan, scene, [a.skeleton for a in assets], assignment, heights, scene.fps,
+    done = retarget_playback(plan, segment_records(plan, scene), [a.skeleton for a in assets], assignment, heights, scene.fps,
                              library_attack_units(library), [(e.patch, e.characters, e.start, e.end) for e in scene.events],
                              shifts=scene.meta.get("body_shifts"))
     events = scene_layer_path(output, "events")
-    report = write_retargeted_reused(output, scene, events if events.is_file() else None, assets, done,
+    report = write_retargeted_reused(output, done, assets, scene.fps, events if events.is_file() else None,
+                                     scene.seed, scene.arena,
+                                     scene_visibility(scene, {c.name: c.key for c in plan.characters}),
                                      remove_stale=stale)
     return RetargetResult(report, done, assignment, heights)
 

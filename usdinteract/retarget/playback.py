@@ -46,7 +46,7 @@ from .strikes import (
     to_patch_space,
     window_weights,
 )
-from .transfer import Retargeter
+from .transfer import RetargetedMotion, Retargeter
 
 
 @dataclass
@@ -130,6 +130,36 @@ class RetargetedPlayback:
     characters: list[CharacterClip]
     contacts: list[StrikeContact]
     sizes: dict[str, float]
+    _motions: dict[str, RetargetedMotion] | None = field(default=None, repr=False)
+
+    def motion(self, c: CharacterClip) -> RetargetedMotion:
+        """``c``'s motion as its stage plays it, baked: the asset at its height, placement in the roots."""
+        clip = self.clips[c.clip]
+        idx, which = c.frame_map(self.frames)
+        rot, tr = clip.take(idx)
+        yaws = np.array([p.yaw for p in c.pieces])[which]
+        offs = np.array([p.translation for p in c.pieces], dtype=np.float64)[which]
+        rot, tr = _placed_frames(clip.skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
+        return RetargetedMotion(clip.skeleton.scaled(c.size), rot, tr * c.size, c.height)
+
+    @property
+    def motions(self) -> dict[str, RetargetedMotion]:
+        """Prim key -> :meth:`motion` of every character (computed once, on first use: for checks and measures)."""
+        if self._motions is None:
+            self._motions = {c.key: self.motion(c) for c in self.characters}
+        return self._motions
+
+
+def _ratio(height: float, size: float, rts: dict, targets: Sequence[Skeleton], plan: PlaybackPlan, asset: int,
+           timeline: int) -> float:
+    """The asset's size in a character's own space (its height over the size it is played at), rounded so that
+    characters composed for their legs share it exactly; builds the asset's Retargeter on first use."""
+    if (asset, timeline) not in rts:
+        rts[(asset, timeline)] = Retargeter(plan.timelines[timeline].skeleton, targets[asset])
+    rt = rts[(asset, timeline)]
+    ratio = height / size
+    # composed with strides (size = leg scale x height): 1 / leg scale for every height
+    return 1.0 / rt.leg_scale if abs(size - rt.leg_scale * height) < 1e-9 * max(size, 1.0) else round(ratio, 9)
 
 
 def _world(skeleton: Skeleton, rot: np.ndarray, tr: np.ndarray, pieces: list[PlaybackPiece], which: np.ndarray,
@@ -141,54 +171,55 @@ def _world(skeleton: Skeleton, rot: np.ndarray, tr: np.ndarray, pieces: list[Pla
     return forward_kinematics(skeleton, r, t)[1] * size
 
 
-def retarget_playback(plan: PlaybackPlan, scene: Scene, targets: Sequence[Skeleton], assignment: Sequence[int],
+def retarget_playback(plan: PlaybackPlan, records: dict[str, list[tuple[int, int, int, str]]],
+                      targets: Sequence[Skeleton], assignment: Sequence[int],
                       heights: Sequence[float], fps: float, attack_units: dict[str, tuple[int, str]] | None = None,
                       events: Sequence[tuple[str, Sequence[str], int, int]] = (), strikes: bool = True,
                       shifts: dict | None = None) -> RetargetedPlayback:
-    """``plan``'s characters (the playback of ``scene``) on ``targets[assignment[i]]`` at ``heights[i]``, each units
-    timeline retargeted once per asset; strikes as :func:`.scene.retarget_scene` lands them (``attack_units``,
-    ``events``, ``shifts``)."""
+    """``plan``'s characters on ``targets[assignment[i]]`` at ``heights[i]``, each units timeline retargeted once
+    per asset; strikes as :func:`.scene.retarget_scene` lands them (``attack_units``, ``events``, ``shifts``;
+    ``records`` name -> the character's segments (start, first unit frame, until, patch), see
+    :func:`segment_records`)."""
     frames = plan.frames
     clips: list[AssetClip] = []
     clip_of: dict[tuple[int, int], int] = {}
     rts: dict[tuple[int, int], Retargeter] = {}
     chars: list[CharacterClip] = []
     sizes: dict[str, float] = {}
-    mine: dict[tuple[int, int], list[CharacterPlayback]] = {}
-    for cp, a in zip(plan.characters, assignment, strict=True):
-        # each character's own copy of its pieces: its asset's timeline renumbers them
-        mine.setdefault((int(a), cp.timeline), []).append(
-            replace(cp, pieces=[replace(p) for p in cp.pieces]))
-    own = {id(cp): k for k, cps in mine.items() for cp in cps}
-    for (a, ti), cps in mine.items():
+    # a character of height h played at size s (its stride) is the asset at h / s in its own space: characters
+    # sharing asset, units timeline and that ratio share one clip (compose --character: 1 / leg scale for all)
+    mine: dict[tuple[int, int, float], list[CharacterPlayback]] = {}
+    for cp, a, h in zip(plan.characters, assignment, heights, strict=True):
+        # each character's own copy of its pieces: its clip renumbers them
+        mine.setdefault((int(a), cp.timeline, _ratio(float(h), cp.scale, rts, targets, plan, int(a), cp.timeline)),
+                        []).append(replace(cp, pieces=[replace(p) for p in cp.pieces]))
+    own = {cp.key: (k, cp) for k, cps in mine.items() for cp in cps}
+    for (a, ti, ratio), cps in mine.items():
         tl = plan.timelines[ti]
         part = UnitsTimeline(tl.skeleton)
         for r in tl.runs:
             part.add(replace(r))
-        part.drop_unused(cps)      # the planner's runs (blends, planted feet) of other assets' characters go
-        rt = rts[(a, ti)] = Retargeter(tl.skeleton, targets[a])
+        part.drop_unused(cps)      # the planner's runs (blends, planted feet) of other clips' characters go
+        rt = rts[(a, ti)]
         rot_all, tr_all = part.arrays()
         sq, sp = forward_kinematics(tl.skeleton, rot_all, tr_all)
-        m = rt.transfer_world(sq, sp, fps, 1.0 / rt.leg_scale)
-        clip_of[(a, ti)] = len(clips)
+        m = rt.transfer_world(sq, sp, fps, ratio)
+        clip_of[(a, ti, ratio)] = len(clips)
         clips.append(AssetClip(a, ti, m.skeleton, m.scale, m.rotations, m.translations,
                                [(r.name, r.offset, r.num_frames) for r in part.runs]))
-    copies = [cp for cps in mine.values() for cp in cps]
-    order = {cp.key: cp for cp in copies}
     for cp, h in zip(plan.characters, heights, strict=True):
-        mine_cp = order[cp.key]
-        key = own[id(mine_cp)]
-        sizes[cp.name] = rts[key].body_scale * float(h)
+        key, mine_cp = own[cp.key]
+        sizes[cp.name] = rts[key[:2]].body_scale * float(h)
         chars.append(CharacterClip(cp.key, cp.name, clip_of[key], mine_cp.pieces, float(cp.scale), float(h),
                                    list(cp.segment_units), list(cp.segment_starts), list(cp.segment_ends),
                                    list(cp.segment_patches)))
     contacts: list[StrikeContact] = []
     if strikes and attack_units:
-        contacts = _land_strikes(plan, scene, clips, chars, sizes, attack_units, events, shifts)
+        contacts = _land_strikes(plan, records, clips, chars, sizes, attack_units, events, shifts)
     return RetargetedPlayback(frames, clips, chars, contacts, sizes)
 
 
-def _land_strikes(plan: PlaybackPlan, scene: Scene, clips: list[AssetClip], chars: list[CharacterClip], sizes: dict[str, float],
+def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], chars: list[CharacterClip], sizes: dict[str, float],
                   attack_units: dict[str, tuple[int, str]], events, shifts) -> list[StrikeContact]:
     """Drive each attack's effector onto its opponent at the key frame: per character runs in its asset's clip."""
     frames = plan.frames
@@ -212,7 +243,7 @@ def _land_strikes(plan: PlaybackPlan, scene: Scene, clips: list[AssetClip], char
 
     keys = []
     for cp in plan.characters:
-        keys += strike_keys(cp.name, _segment_records(cp, scene), attack_units, cp.segment_units)
+        keys += strike_keys(cp.name, records.get(cp.name, []), attack_units, cp.segment_units)
     out: list[StrikeContact] = []
     plans: dict[str, list] = {}
     for k, others in match_opponents(keys, events):
@@ -278,17 +309,22 @@ def _land_strikes(plan: PlaybackPlan, scene: Scene, clips: list[AssetClip], char
     return out
 
 
-def _segment_records(cp, scene: Scene) -> list[tuple[int, int, int, str]]:
-    """A character playback's segments as (start, first unit frame shown there, until, patch), the first frames
-    from the Scene's segments (as :func:`usdinteract.usd.retarget_io.scene_sources` reads them)."""
-    ch = next((c for c in scene.characters if c.name == cp.name), None)
-    out = []
-    for unit, s, e, patch in zip(cp.segment_units, cp.segment_starts, cp.segment_ends, cp.segment_patches,
-                                 strict=True):
-        sg = None if ch is None else next((g for g in ch.segments if g.unit == unit and
-                                           (g.start == s or (g.start < 0 and s == 0))), None)
-        out.append((s, int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9, e, patch))
+def segment_records(plan: PlaybackPlan, scene: Scene) -> dict[str, list[tuple[int, int, int, str]]]:
+    """Per character of ``plan`` (the playback of ``scene``), its segments as (start, first unit frame shown
+    there, until, patch), the first frames from the Scene's segments (as
+    :func:`usdinteract.usd.retarget_io.scene_sources` reads them)."""
+    by_name = {c.name: c for c in scene.characters}
+    out = {}
+    for cp in plan.characters:
+        ch = by_name.get(cp.name)
+        rows = []
+        for unit, s, e, patch in zip(cp.segment_units, cp.segment_starts, cp.segment_ends, cp.segment_patches,
+                                     strict=True):
+            sg = None if ch is None else next((g for g in ch.segments if g.unit == unit and
+                                               (g.start == s or (g.start < 0 and s == 0))), None)
+            rows.append((s, int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9, e, patch))
+        out[cp.name] = rows
     return out
 
 
-__all__ = ["AssetClip", "CharacterClip", "RetargetedPlayback", "retarget_playback"]
+__all__ = ["AssetClip", "CharacterClip", "RetargetedPlayback", "retarget_playback", "segment_records"]

@@ -38,6 +38,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
+from ..compose.playback_data import PlaybackPiece, PlaybackPlan
 from ..compose.scene import Scene
 from ..errors import UsdInteractError
 from ..motion.fk import forward_kinematics
@@ -187,7 +188,15 @@ def read_scene_sources(path: str | Path) -> SceneSources:
         roles_of.update({sk.joint_names[j]: r for r, j in sk.roles.items()})
     if not chars:
         raise UsdInteractError("the scene has no characters", where=where, prim=N.CHARACTERS)
-    name_of = {c.key: c.name for c in chars}
+    events, ev_layer, seed, arena = _scene_extras(stage, path, {c.key: c.name for c in chars})
+    return SceneSources(Path(path), stage.GetTimeCodesPerSecond(), len(times), chars, vis, ends, events,
+                        _attack_units(stage, roles_of), ev_layer, seed, arena)
+
+
+def _scene_extras(stage: Usd.Stage, path: str | Path, name_of: dict[str, str]):
+    """A scene stage's events (patch, character names, start, end), events layer (None if absent), seed and
+    arena."""
+    t0 = stage.GetStartTimeCode()
     events = []
     ev_root = stage.GetPrimAtPath(N.EVENTS)
     for e in (ev_root.GetChildren() if ev_root else []):
@@ -199,10 +208,153 @@ def read_scene_sources(path: str | Path) -> SceneSources:
     top = stage.GetPrimAtPath(N.SCENE)
     seed = authored(top, N.SCENE_SEED)
     arena = authored(top, N.SCENE_ARENA)
-    return SceneSources(Path(path), stage.GetTimeCodesPerSecond(), len(times), chars, vis, ends, events,
-                        _attack_units(stage, roles_of), ev_layer if ev_layer.is_file() else None,
-                        None if seed is None else int(seed), None if arena is None else (float(arena[0]),
-                                                                                          float(arena[1])))
+    return (events, ev_layer if ev_layer.is_file() else None, None if seed is None else int(seed),
+            None if arena is None else (float(arena[0]), float(arena[1])))
+
+
+@dataclass
+class ScenePlayback:
+    """A composed scene's playback read back from its value clips (:func:`read_scene_playback`): the plan (units
+    timelines from the clip assets, every character's pieces, placement and size), each character's segment
+    records (start, first unit frame, until, patch), and the scene's visibility by prim key."""
+
+    plan: PlaybackPlan
+    records: dict[str, list[tuple[int, int, int, str]]]
+    visibility: dict[str, list[tuple[float, str]]]
+    fps: float
+    events: list[tuple[str, tuple[str, ...], int, int]]
+    attack_units: dict[str, tuple[int, str]]
+    events_layer: Path | None
+    seed: int | None
+    arena: tuple[float, float] | None
+
+
+def _clip_arrays(layer: Sdf.Layer, prim: str) -> tuple[np.ndarray, np.ndarray, list[tuple[str, int, int]]]:
+    """A clip prim's rotations (L, J, 4) / translations (L, J, 3) over its frames and its runs' records."""
+    spec = layer.GetPrimAtPath(prim)
+    r_path, t_path = spec.path.AppendProperty("rotations"), spec.path.AppendProperty("translations")
+    times = sorted(layer.ListTimeSamplesForPath(r_path))
+    rot = np.array([np.asarray(layer.QueryTimeSample(r_path, t)) for t in times], dtype=np.float64)
+    tr = np.array([np.asarray(layer.QueryTimeSample(t_path, t)) for t in times], dtype=np.float64)
+
+    def get(name):
+        a = spec.attributes.get(name)
+        return list(a.default) if a is not None and a.default is not None else []
+
+    runs = list(zip(get(N.SOURCE_NAMES), [int(v) for v in get(N.SOURCE_OFFSETS)], [int(v) for v in
+                                                                                   get(N.SOURCE_LENGTHS)],
+                    strict=False))
+    return rot, tr, runs
+
+
+def _held(attr_obj: Usd.Attribute, frames: int, default) -> np.ndarray:
+    """An attribute's value held from each time sample to the next, at frames 0..frames-1."""
+    times = attr_obj.GetTimeSamples() if attr_obj else []
+    if not times:
+        value = attr_obj.Get() if attr_obj and attr_obj.HasAuthoredValue() else default
+        return np.broadcast_to(np.asarray(value, dtype=np.float64), (frames,) + np.shape(value)).copy()
+    values = np.array([np.asarray(attr_obj.Get(t), dtype=np.float64) for t in times])
+    at = np.clip(np.searchsorted(np.asarray(times), np.arange(frames) + 1e-6, side="right") - 1, 0, None)
+    return values[at]
+
+
+def _pieces(idx: np.ndarray, yaw: np.ndarray, off: np.ndarray) -> list[PlaybackPiece]:
+    """Pieces (each playing its frames one by one, then holding) with one placement each, from per-frame timeline
+    frames ``idx`` and placements ``yaw`` (radians) / ``off`` (F, 3)."""
+    n = idx.size
+    d = np.diff(idx)
+    moved = np.any(np.diff(off, axis=0) != 0, axis=1) | (np.diff(yaw) != 0)
+    held_before = np.concatenate([[False], d[:-1] == 0])
+    new = np.concatenate([[True], moved | ((d != 0) & (d != 1)) | ((d == 1) & held_before)])
+    starts = np.nonzero(new)[0]
+    untils = np.concatenate([starts[1:] - 1, [n - 1]])
+    out = []
+    for a, b in zip(starts.tolist(), untils.tolist(), strict=True):
+        seg = idx[a:b + 1]
+        count = int(np.count_nonzero(np.diff(seg))) + 1
+        out.append(PlaybackPiece(a, int(seg[0]), count, b, float(yaw[a]), off[a].copy()))
+    return out
+
+
+def read_scene_playback(path: str | Path) -> ScenePlayback | None:
+    """The playback of a scene written with value clips (the default form), read back from its clip assets and
+    each character's clip times and placement; None for a baked scene (no clips)."""
+    from ..compose.playback_data import CharacterPlayback, PlaybackPlan, UnitRun, UnitsTimeline
+
+    where = str(path)
+    stage = open_stage(path)
+    chars_root = stage.GetPrimAtPath(N.CHARACTERS)
+    if not chars_root:
+        raise UsdInteractError(f"not a scene stage (no {N.CHARACTERS})", where=where)
+    t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    frames = int(round(t1 - t0)) + 1
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    cache = UsdSkel.Cache()
+    timelines: list[UnitsTimeline] = []
+    timeline_of: dict[tuple[str, str], int] = {}
+    chars: list[CharacterPlayback] = []
+    records: dict[str, list[tuple[int, int, int, str]]] = {}
+    visibility: dict[str, list[tuple[float, str]]] = {}
+    grid = np.arange(frames, dtype=np.float64) + t0
+    for prim in chars_root.GetChildren():
+        if not prim.IsA(UsdSkel.Root):
+            continue
+        cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
+        skel = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton)), None)
+        q = cache.GetSkelQuery(UsdSkel.Skeleton(skel)) if skel else None
+        if not q or not q.GetAnimQuery():
+            raise UsdInteractError("character has no animated Skeleton", where=where, prim=str(prim.GetPath()))
+        anim = stage.GetPrimAtPath(q.GetAnimQuery().GetPrim().GetPath())
+        clips = Usd.ClipsAPI(anim)
+        assets, clip_prim, times = clips.ComputeClipAssetPaths(), clips.GetClipPrimPath(), clips.GetClipTimes()
+        if not assets or not clip_prim or not times:
+            return None
+        key = (assets[0].resolvedPath, str(clip_prim))
+        if key not in timeline_of:
+            parents = np.asarray(q.GetTopology().GetParentIndices(), dtype=np.int64)
+            rq, rt, _ = _from_matrices(np.array(q.ComputeJointLocalTransforms(Usd.TimeCode.Default(), True)))
+            exact = authored(skel, N.REST_ROTATIONS)
+            if exact is not None and len(exact) == len(parents):
+                rq = np.array(exact, dtype=np.float64)
+            sk = _skeleton_from_prim(skel, parents, rq, rt * mpu, mpu)
+            rot, tr, runs = _clip_arrays(Sdf.Layer.FindOrOpen(key[0]), key[1])
+            tl = UnitsTimeline(sk)
+            for name, off, n in runs or [("units", 0, len(rot))]:
+                tl.add(UnitRun(name, rot[off:off + n], tr[off:off + n] * mpu, blend=not _is_unit(name)))
+            timeline_of[key] = len(timelines)
+            timelines.append(tl)
+        ct = np.asarray(times, dtype=np.float64)
+        idx = np.rint(np.interp(grid, ct[:, 0], ct[:, 1])).astype(np.int64)
+        xf = UsdGeom.Xformable(prim)
+        ops = {op.GetOpName(): op.GetAttr() for op in xf.GetOrderedXformOps()}
+        scale = float(_held(ops.get("xformOp:scale"), 1, (1.0, 1.0, 1.0))[0][0])
+        yaw = np.radians(_held(ops.get("xformOp:rotateY"), frames, 0.0))
+        off = _held(ops.get("xformOp:translate"), frames, (0.0, 0.0, 0.0)) * (mpu / scale)
+        name = str(authored(prim, N.CHARACTER_NAME, prim.GetName()))
+        cp = CharacterPlayback(name, prim.GetName(), timeline_of[key], pieces=_pieces(idx, yaw, off), scale=scale)
+        cp.segment_units = [str(u) for u in authored(anim, N.SEGMENT_UNITS, [])]
+        cp.segment_starts = [int(v) for v in authored(anim, N.SEGMENT_STARTS, [])]
+        cp.segment_ends = [int(v) for v in authored(anim, N.SEGMENT_ENDS, [])]
+        cp.segment_patches = [str(v) for v in authored(anim, N.SEGMENT_PATCHES, [])]
+        if not (len(cp.segment_units) == len(cp.segment_starts) == len(cp.segment_ends) == len(cp.segment_patches)):
+            cp.segment_units, cp.segment_starts, cp.segment_ends, cp.segment_patches = [], [], [], []
+        # only segments that start after frame 0 say where their key frames fall (see read_scene_sources)
+        records[name] = [(s, 0 if s > 0 else 10**9, e, p) for s, e, p in
+                         zip(cp.segment_starts, cp.segment_ends, cp.segment_patches, strict=True)]
+        chars.append(cp)
+        v = prim.GetAttribute("visibility")
+        visibility[prim.GetName()] = [(float(t), str(v.Get(t))) for t in v.GetTimeSamples()] if v else []
+    if not chars:
+        raise UsdInteractError("the scene has no characters", where=where, prim=N.CHARACTERS)
+    roles_of = {tl.skeleton.joint_names[j]: r for tl in timelines for r, j in tl.skeleton.roles.items()}
+    events, ev_layer, seed, arena = _scene_extras(stage, path, {c.key: c.name for c in chars})
+    return ScenePlayback(PlaybackPlan(frames, timelines, chars), records, visibility, stage.GetTimeCodesPerSecond(),
+                         events, _attack_units(stage, roles_of), ev_layer, seed, arena)
+
+
+def _is_unit(run: str) -> bool:
+    """Is a clip run a library unit's (not one the playback planner made: junction blends, planted feet)?"""
+    return not run.startswith(("blend_", "feet_"))
 
 
 def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> SceneSources:
@@ -456,8 +608,15 @@ def _visibility(ch, frames: int) -> list[tuple[float, str]]:
     return vis
 
 
-def write_retargeted_reused(output: str | Path, scene: Scene, events_layer: Path | None,
-                            assets: list[CharacterAsset], playback: RetargetedPlayback,
+def scene_visibility(scene: Scene, keys: dict[str, str]) -> dict[str, list[tuple[float, str]]]:
+    """Prim key -> visibility samples of each Scene character (``keys`` name -> key), as the scene writer
+    authors them."""
+    return {keys[c.name]: _visibility(c, scene.frames) for c in scene.characters if c.name in keys}
+
+
+def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, assets: list[CharacterAsset],
+                            fps: float, events_layer: Path | None, seed: int | None,
+                            arena: tuple[float, float] | None, visibility: dict[str, list[tuple[float, str]]],
                             remove_stale: tuple[Path, ...] = ()) -> RetargetWriteReport:
     """Write a retargeted scene whose characters play their asset's shared clip (value clips), atomically.
 
@@ -476,9 +635,9 @@ def write_retargeted_reused(output: str | Path, scene: Scene, events_layer: Path
         raise UsdInteractError("the scene root layer must be a .usda file", where=root)
     root.parent.mkdir(parents=True, exist_ok=True)
     targets = reused_layers(root)
-    fps, frames = scene.fps, playback.frames
+    frames = playback.frames
     new = _new_layer_fn(fps, frames)
-    top = _root_and_layout(root, new, events_layer, scene.seed, scene.arena,
+    top = _root_and_layout(root, new, events_layer, seed, arena,
                            [f"./{targets['layout'].name}", f"./{targets['anim'].name}"])
     layout = new("usda", "usdinteract scene: characters referencing their assets, placement, looks")
     anim = new("usdc", "usdinteract scene: SkelAnimation per character, sequenced from its asset's shared clip")
@@ -487,7 +646,6 @@ def write_retargeted_reused(output: str | Path, scene: Scene, events_layer: Path
                 last=float(length - 1))
     manifest = new("usda", "usdinteract scene: value clip manifest", default="Units", last=float(length - 1))
     refs = [relative_asset_path(a.file, root.parent) for a in assets]
-    by_name = {c.name: c for c in scene.characters}
     clip_paths = Sdf.AssetPathArray([Sdf.AssetPath(f"./{targets['units'].name}")])
     manifest_path = Sdf.AssetPath(f"./{targets['units_manifest'].name}")
     active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
@@ -525,7 +683,7 @@ def write_retargeted_reused(output: str | Path, scene: Scene, events_layer: Path
             clip = playback.clips[c.clip]
             a = assets[clip.asset]
             cast = _Cast(c.key, c.name, clip.asset, c.height, playback.sizes.get(c.name),
-                         _visibility(by_name[c.name], frames) if c.name in by_name else [], c.segment_units,
+                         visibility.get(c.key, []), c.segment_units,
                          c.segment_starts, c.segment_ends, c.segment_patches)
             ch, aspec = _author_cast(layout, anim, cast, a, refs[clip.asset], looks, i)
             cp = CharacterPlayback(c.name, c.key, c.clip, pieces=c.pieces)
@@ -558,5 +716,5 @@ def write_retargeted_reused(output: str | Path, scene: Scene, events_layer: Path
 
 
 __all__ = ["ASSET_LOOK", "LOOK_SET", "RetargetWriteReport", "SceneSources", "read_scene_sources",
-           "retarget_layers", "reused_layers", "scene_sources", "stage_role_paths", "write_retargeted_reused",
+           "read_scene_playback", "retarget_layers", "reused_layers", "scene_sources", "stage_role_paths", "write_retargeted_reused",
            "write_retargeted_scene"]
