@@ -22,9 +22,19 @@ T-pose with bone-aligned joint frames, twist, finger and root joints. Reported:
   retargeted crowd (hips-neck capsules, each of radius ``TORSO_RADIUS`` times
   the character's size, while both are visible) and foot skating against the
   library's own clips (``check``'s SceneSkating);
-- ``api.compose`` wall time without and with ``character=[brute=3, scout=1]``
-  and a 0.92-1.08 height range, in the same run (the machine is shared and
-  loaded: compare the ratio, not the seconds).
+- strides read from the stage: each whole walk unit's hips travel over the
+  library unit's, per the character's stride (its legs over the library's);
+- ``api.compose`` wall and CPU time without and with ``character=[brute=3,
+  scout=1]`` and a 0.92-1.08 height range, with each asset's units shared by
+  value clips (the default) and baked (``reuse=False``), in the same run (the
+  machine is shared: compare the ratios), and the layers' bytes.
+
+Measured (100 x 60 s, 2 shared cores, this change): 0 torso overlaps (gap
+1.6 cm), skating 0.57x the library's clips, 843 hits 93.6 % within 0.15 m
+(the same seed before strides: 90.3 % of 729), strides 1.00-1.23 with walks
+0.985 (0.974-1.000) of library length x stride; compose + write CPU 2.75x the
+plain scene's with clips, 3.39x baked; 84.6 MB of layers with clips against
+94.9 MB baked.
 """
 
 from __future__ import annotations

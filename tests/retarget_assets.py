@@ -114,7 +114,8 @@ def studio_skeleton(source: Skeleton, convention: str = "unreal", scale: float =
     if bone_aligned:
         for j in range(len(names)):
             kids = [k for k in range(len(names)) if parents[k] == j and "twist" not in names[k]]
-            if kids:
+            # a joint on its child (the Bandai floor root under the hips' start) has no bone to follow
+            if kids and np.linalg.norm(pos[kids[0]] - pos[j]) > 1e-9:
                 frames[j] = _frame_along(pos[kids[0]] - pos[j])
             elif parents[j] >= 0:
                 frames[j] = frames[parents[j]]

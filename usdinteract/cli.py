@@ -399,8 +399,9 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
     if res.retarget is not None:
         r = res.retarget.report
         shares = ", ".join(f"{n} x {label}" for label, n in r.per_asset.items())
+        form = "each asset's units shared (value clips)" if r.reuse else "animation baked"
         click.echo(f"wrote {r.root} [retargeted onto {shares}, heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; "
-                   f"animation baked]")
+                   f"{form}]")
     else:
         form = "reused (value clips)" if r.reuse else "baked"
         click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
@@ -428,8 +429,9 @@ def retarget_cmd(scene_file: Path, character, roles, height_range, seed, no_stri
                        seed=seed, strikes=not no_strikes)
     r = res.report
     shares = ", ".join(f"{n} x {label}" for label, n in r.per_asset.items())
+    form = "each asset's units shared (value clips)" if r.reuse else "animation baked"
     click.echo(f"retargeted {r.characters} characters x {r.frames} frames onto {shares} "
-               f"(heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; animation baked)")
+               f"(heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; {form})")
     for kind, path in r.layers.items():
         click.echo(f"  {kind:<15} {path}")
 

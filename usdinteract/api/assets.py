@@ -97,6 +97,9 @@ def retarget(
     ``seed`` (default the scene's). The original scene is left untouched: the
     new root sublayers its events layer by relative path and references the
     assets. ``strikes`` drives attacks onto the retargeted opponents (IK).
+    A scene written with value clips and no ``height_range`` gets each
+    asset's units retargeted once and shared by value clips; otherwise the
+    animation is baked per character.
     """
     from ..atomic import refuse_overwrite, stage_files
     from ..usd.retarget_io import read_scene_playback, read_scene_sources, retarget_layers, reused_layers

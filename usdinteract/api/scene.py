@@ -123,8 +123,11 @@ def compose(
     ``character`` (``ASSET.usd[:/Prim][=WEIGHT]`` specs, ``roles``,
     ``height_range``): the characters are retargeted onto those assets, as
     :func:`retarget` does, and the scene written with them; the composer
-    knows each one's body beforehand (torso collisions, patch distances;
-    in a tiled scene too, each tile its own characters').
+    knows each one's body beforehand (torso collisions, patch distances,
+    strides as long as its legs; in a tiled scene too, each tile its own
+    characters'). With ``reuse`` each asset's units are retargeted once and
+    shared by value clips (:mod:`usdinteract.retarget.playback`), else every
+    character's animation is baked.
 
     ``plant_feet`` (default) keeps the feet planted in the source fixed through
     junction blends and placement changes; False writes smaller clip files

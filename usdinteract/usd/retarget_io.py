@@ -16,14 +16,18 @@
   ``usdinteract:bodySize`` the body against the library skeleton's (the
   size the composer gave its torso capsule).
 - ``SCENE_anim.usdc``: /Scene/Animations/<key>, one SkelAnimation per
-  character on the asset's joint order, baked (one sample per frame, in the
-  asset's own skeleton space and units; a character's height is the root
-  joints' scale), with the writer's segment records.
-- the original scene's events layer, by relative path: events keep their
-  rels to the same character paths and the library.
-
-Value-clip reuse of retargeted units is not written: the retargeted motion
-is baked (feet and strikes are solved per character, in scene space).
+  character on the asset's joint order, with the writer's segment records.
+  By default (a scene written with value clips) it holds no samples: it
+  sequences its asset's shared clip in ``SCENE_units.usdc`` (/Units/Asset_<k>,
+  each units timeline retargeted once per asset, :mod:`usdinteract.retarget.playback`;
+  ``SCENE_units_manifest.usda``) by ``clipTimes``, and the character's
+  SkelRoot carries its placement (translate + rotateY held per piece, as the
+  scene writer's), its size (a uniform ``xformOp:scale``: the stride it was
+  composed with) and the asset's axes and units (``xformOp:transform``).
+  Baked instead (one sample per frame, in the asset's own skeleton space and
+  units; a character's height the root joints' scale) for a baked source
+  scene and for ``retarget --height-range`` (heights that differ from the
+  strides the scene was composed with would need a clip each).
 """
 
 from __future__ import annotations

@@ -18,7 +18,10 @@
   root (SkelBindingAPI) and is inherited by the asset's Skeleton, so every
   character of one skeleton shares the bind state (skeleton, mesh, primvars)
   while playing its own SkelAnimation. The root transform (xformOp translate
-  + rotateY) carries each segment's ground placement. /Scene/Looks holds a
+  + rotateY) carries each segment's ground placement; a character composed
+  for a body of other legs (``SceneCharacter.stride``, ``compose --character``)
+  also has a uniform ``xformOp:scale``: the library body at that size, its
+  strides as long (the clips stay shared). /Scene/Looks holds a
   UsdPreviewSurface material per character colour (the preview palette),
   bound to the character's body.
 
