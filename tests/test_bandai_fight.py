@@ -104,3 +104,47 @@ def test_fight_crowd_interacts(fight, tmp_path):
             out += skating_counts(forward_kinematics(tl.skeleton, rot, tr)[1], lib.fps, feet)
     print(f"as played {played[0] / played[1]:.1%}, the units unblended {source[0] / source[1]:.1%}")
     assert played[0] / played[1] <= SKATING_RATIO * source[0] / source[1]
+
+
+def test_fight_crowd_on_studio_rigs(fight, tmp_path):
+    """The real actor's fight composed onto two studio rigs built from its own skeleton (Mixamo names, 0.95x with
+    1.1x legs, Z up in centimetres; Unreal names 1.1x) with heights 0.92-1.08: a valid stage of value clips per
+    asset, no torso overlap between the resized bodies, feet that slide no more often than the mocap's own, and
+    walks as long as each character's legs."""
+    from retarget_assets import studio_skeleton, write_asset
+
+    from usdinteract import api
+    from usdinteract.ground import TORSO_RADIUS, segment_distance
+    from usdinteract.usd.retarget_io import stage_role_paths
+
+    lib, _patches, _table, lib_path, tracks = fight
+    source = next(iter(lib.clips.values())).skeleton
+    a = write_asset(tmp_path / "assets" / "mixa.usda", studio_skeleton(source, "mixamo", 0.95, legs=1.1), z_up=True,
+                    meters_per_unit=0.01, root="/Mixa")
+    b = write_asset(tmp_path / "assets" / "unr.usda", studio_skeleton(source, "unreal", 1.1), root="/Unr")
+    out = tmp_path / "cast" / "SCENE.usda"
+    res = api.compose(lib_path, out, characters=10, seconds=10.0, arena=(6.0, 6.0), seed=0, progress=False,
+                      character=[str(a), str(b)], height_range=(0.92, 1.08))
+    assert_valid_stage(out)
+    assert res.retarget.report.reuse and sorted(res.retarget.report.per_asset.values()) == [5, 5]
+    assert res.scene.interaction_share() >= 0.5
+    paths = stage_role_paths(out, ("hips", "neck"))
+    names = sorted(paths)
+    worst = min(float((segment_distance(paths[p][0][both, 0], paths[p][0][both, 1], paths[q][0][both, 0],
+                                        paths[q][0][both, 1]) - TORSO_RADIUS * (paths[p][2] + paths[q][2])).min())
+                for i, p in enumerate(names) for q in names[i + 1:]
+                if (both := paths[p][1] & paths[q][1]).any())
+    assert worst >= -1e-4, worst
+    sk = scene_skating(Usd.Stage.Open(str(out)))
+    assert sk.scene[1] > 1000 and sk.ratio <= SKATING_RATIO, sk
+    by = {c.name: c for c in res.scene.characters}
+    assert len({round(c.stride, 6) for c in res.scene.characters}) == 10      # every body its own legs
+    ratios = []
+    for ch in res.scene.characters:
+        segs = sorted(ch.segments, key=lambda s: s.start)
+        for s, t in zip(segs, segs[1:], strict=False):
+            tr = tracks[s.unit]
+            if tr.label == "walk" and not s.patch and not t.patch and s.first == 0 and \
+                    t.start == s.start + tr.frames - 1:
+                ratios.append(float(np.hypot(t.x - s.x, t.z - s.z)) / float(np.hypot(*tr.end[:2])) / by[ch.name].stride)
+    assert ratios and np.allclose(ratios, 1.0, atol=1e-6)
