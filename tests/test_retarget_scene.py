@@ -284,18 +284,17 @@ def test_compose_with_characters_shares_each_assets_units(tmp_path, builtin_conn
 def test_retarget_shares_each_assets_units(tmp_path, small_scene, assets):
     """``retarget`` of a value-clip scene without a height range reads the scene's playback back from its clips
     and writes the assets' clips the same way; joints where the baked form puts them."""
-    from usdinteract.api.assets import _read_assets, _retarget_sources
-    from usdinteract.usd.retarget_io import read_scene_sources, stage_role_paths
+    from usdinteract.usd.retarget_io import stage_role_paths
 
     big, small = assets
     out = tmp_path / "clips" / "SCENE.usda"
     res = api.retarget(small_scene, out, character=[f"{big}=3", f"{small}:/Scout"])
     assert res.report.reuse and (out.parent / "SCENE_units.usdc").is_file()
     assert_valid_stage(out)
+    # a height range of one height: the baked form of the same characters
     baked = tmp_path / "baked" / "SCENE.usda"
-    sources = read_scene_sources(small_scene)
-    _retarget_sources(sources, _read_assets([f"{big}=3", f"{small}:/Scout"], None), baked, sources.seed or 0, None,
-                      True)
+    ref = api.retarget(small_scene, baked, character=[f"{big}=3", f"{small}:/Scout"], height_range=(1.0, 1.0))
+    assert not ref.report.reuse
     a = stage_role_paths(out, ("hips", "head", "r_hand", "l_foot"))
     b = stage_role_paths(baked, ("hips", "head", "r_hand", "l_foot"))
     assert sorted(a) == sorted(b)

@@ -23,10 +23,10 @@ from .playback_data import (
     PlaybackPiece,
     UnitRun,
     UnitsTimeline,
-    _placed_frames,
-    _split_pieces,
     _yaw_quats,
+    placed_frames,
     root_joints,
+    split_pieces,
 )
 from .strikes import release_strikes
 
@@ -154,7 +154,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     for c0 in range(0, len(kept), PLANT_CHUNK):
         ks = slice(c0, c0 + PLANT_CHUNK)
         r_, t_ = kr[ks], kt[ks]
-        played = _placed_frames(sk, *arrays, idx[r_, t_], yaws[r_, t_], offs[r_, t_])
+        played = placed_frames(sk, *arrays, idx[r_, t_], yaws[r_, t_], offs[r_, t_])
         rot[ks], tr[ks] = place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
                                      drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()})
     # stored in the placement of the piece each range starts in
@@ -178,7 +178,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         counts = np.diff(np.append(stored, len(keep)))
         new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), yaw, off)
                for f, k, c, e in zip(begin, stored, counts, stops, strict=True)]
-        cp.pieces[:] = _split_pieces(cp.pieces, a, b, new)
+        cp.pieces[:] = split_pieces(cp.pieces, a, b, new)
 
 
 __all__ = ["HIPS_RATE", "plant_characters"]

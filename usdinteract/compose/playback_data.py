@@ -266,7 +266,7 @@ def root_joints(skeleton: Skeleton) -> np.ndarray:
     return np.nonzero(np.asarray(skeleton.parents) < 0)[0]
 
 
-def _placed_frames(skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray, idx: np.ndarray,
+def placed_frames(skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray, idx: np.ndarray,
                    yaws: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Timeline frames ``idx`` (F,) placed by turns ``yaws`` (F,) then ``offs`` (F, 3): local arrays, placement
     in the roots."""
@@ -288,11 +288,11 @@ def _yaw_quats(yaws: np.ndarray) -> np.ndarray:
 def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
                   idx: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Timeline frames ``idx`` (F,) placed by pieces ``which`` (F,): local arrays, placement in the roots."""
-    return _placed_frames(skeleton, rot_all, tr_all, idx, np.array([p.yaw for p in pieces])[which],
+    return placed_frames(skeleton, rot_all, tr_all, idx, np.array([p.yaw for p in pieces])[which],
                           np.array([p.translation for p in pieces])[which])
 
 
-def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[PlaybackPiece]) -> list[PlaybackPiece]:
+def split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[PlaybackPiece]) -> list[PlaybackPiece]:
     """``pieces`` with scene frames ``a``..``b`` shown by the pieces ``new`` instead."""
     before, after = [], []
     for p in pieces:
@@ -306,5 +306,5 @@ def _split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playbac
     return [*before, *new, *after]
 
 
-__all__ = ["CharacterPlayback", "PlaybackPiece", "PlaybackPlan", "UnitRun", "UnitsTimeline", "root_joints",
-           "skeleton_key"]
+__all__ = ["CharacterPlayback", "PlaybackPiece", "PlaybackPlan", "UnitRun", "UnitsTimeline", "placed_frames",
+           "root_joints", "skeleton_key", "split_pieces"]

@@ -28,8 +28,8 @@ from ..compose.playback_data import (
     PlaybackPiece,
     PlaybackPlan,
     UnitsTimeline,
-    _placed_frames,
-    _split_pieces,
+    placed_frames,
+    split_pieces,
 )
 from ..compose.scene import Scene
 from ..motion.fk import forward_kinematics
@@ -139,7 +139,7 @@ class RetargetedPlayback:
         rot, tr = clip.take(idx)
         yaws = np.array([p.yaw for p in c.pieces])[which]
         offs = np.array([p.translation for p in c.pieces], dtype=np.float64)[which]
-        rot, tr = _placed_frames(clip.skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
+        rot, tr = placed_frames(clip.skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
         return RetargetedMotion(clip.skeleton.scaled(c.size), rot, tr * c.size, c.height)
 
     @property
@@ -167,7 +167,7 @@ def _world(skeleton: Skeleton, rot: np.ndarray, tr: np.ndarray, pieces: list[Pla
     """World joint positions (F, J, 3) of local frames placed by ``pieces[which]``, scaled by ``size``."""
     yaws = np.array([p.yaw for p in pieces])[which]
     offs = np.array([p.translation for p in pieces], dtype=np.float64)[which]
-    r, t = _placed_frames(skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
+    r, t = placed_frames(skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
     return forward_kinematics(skeleton, r, t)[1] * size
 
 
@@ -283,7 +283,7 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
             # the IK in the character's own space, placed: a goal in the scene is its size smaller there
             yaws = np.array([p.yaw for p in c.pieces])[which[a:b + 1]]
             offs = np.array([p.translation for p in c.pieces], dtype=np.float64)[which[a:b + 1]]
-            pr, pt = _placed_frames(sk, rot, tr, np.arange(b - a + 1), yaws, offs)
+            pr, pt = placed_frames(sk, rot, tr, np.arange(b - a + 1), yaws, offs)
             before = forward_kinematics(sk, pr, pt)[1]
             kf = k.frame - a
             goals = before[:, eff] + (goal / c.size - before[kf, eff])
@@ -300,7 +300,7 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
                     pieces[-1][2] = f
                 else:
                     pieces.append([p, f, f])
-            c.pieces = _split_pieces(c.pieces, a, b, [
+            c.pieces = split_pieces(c.pieces, a, b, [
                 PlaybackPiece(f0, at + f0 - a, f1 - f0 + 1, f1, p.yaw, p.translation) for p, f0, f1 in pieces])
             out.append(StrikeContact(
                 name, k.frame, k.effector, dist, dist * size,
