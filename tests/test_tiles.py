@@ -215,3 +215,24 @@ def test_rewriting_a_scene_drops_the_other_layout_s_layers(tmp_path, builtin_con
     api.compose(builtin_connected, root, workers=1, progress=False, **{**TILED, "seconds": 2.0})
     assert not (tmp_path / "SCENE_anim.usdc").exists() and not (tmp_path / "SCENE_units.usdc").exists()
     assert_valid_stage(root)
+
+
+def test_a_tiled_scene_retargets_with_its_tiles_clips(tiled, tmp_path, builtin_lib):
+    """``retarget`` reads a tiled scene's playback from every tile's clip asset: one shared clip per tile and
+    asset, the joints where the baked form puts them."""
+    from retarget_assets import studio_skeleton, write_asset
+
+    from usdinteract.usd.retarget_io import stage_role_paths
+
+    root = tiled[0]
+    source = next(iter(builtin_lib.clips.values())).skeleton
+    asset = write_asset(tmp_path / "a.usda", studio_skeleton(source, "unreal", 1.1), root="/A")
+    clips = api.retarget(root, tmp_path / "clips" / "SCENE.usda", character=[str(asset)])
+    baked = api.retarget(root, tmp_path / "baked" / "SCENE.usda", character=[str(asset)], height_range=(1.0, 1.0))
+    tiles = len(list(Path(root).parent.glob("SCENE_units_t*.usdc")))
+    assert tiles >= 2 and clips.report.reuse and not baked.report.reuse
+    units = Sdf.Layer.FindOrOpen(str(tmp_path / "clips" / "SCENE_units.usdc"))
+    assert len(units.GetPrimAtPath("/Units").nameChildren) == tiles
+    a = stage_role_paths(tmp_path / "clips" / "SCENE.usda", ("hips", "r_hand"))
+    b = stage_role_paths(tmp_path / "baked" / "SCENE.usda", ("hips", "r_hand"))
+    assert sorted(a) == sorted(b) and max(float(np.abs(a[n][0] - b[n][0]).max()) for n in a) < 0.005
