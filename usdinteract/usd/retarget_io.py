@@ -128,22 +128,11 @@ def _attack_units(stage: Usd.Stage, roles_of: dict[str, str]) -> dict[str, tuple
     return out
 
 
-def read_scene_sources(path: str | Path) -> SceneSources:
-    """Every character of a composed scene stage as played (through UsdSkel: value clips, placement), with
-    one-line errors naming the file and prim."""
-    where = str(path)
-    stage = open_stage(path)
-    chars_root = stage.GetPrimAtPath(N.CHARACTERS)
-    if not chars_root:
-        raise UsdInteractError(f"not a scene stage (no {N.CHARACTERS})", where=where)
-    t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    times = [Usd.TimeCode(float(t)) for t in np.arange(t0, t1 + 0.5)]
-    cache, xf = UsdSkel.Cache(), UsdGeom.XformCache()
+def _animated_characters(stage: Usd.Stage, chars_root: Usd.Prim, where: str):
+    """(SkelRoot, Skeleton prim, its query, the Skeleton read in metres) of each scene character, in the stage's
+    order; a one-line error naming the prim for a character without an animated Skeleton."""
+    cache = UsdSkel.Cache()
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
-    chars: list[SourceCharacter] = []
-    vis: dict[str, list[tuple[float, str]]] = {}
-    ends: dict[str, list[int]] = {}
-    roles_of: dict[str, str] = {}
     for prim in chars_root.GetChildren():
         if not prim.IsA(UsdSkel.Root):
             continue
@@ -157,7 +146,27 @@ def read_scene_sources(path: str | Path) -> SceneSources:
         exact = authored(skel, N.REST_ROTATIONS)
         if exact is not None and len(exact) == len(parents):
             rq = np.array(exact, dtype=np.float64)
-        sk = _skeleton_from_prim(skel, parents, rq, rt * mpu, mpu)
+        yield prim, skel, q, _skeleton_from_prim(skel, parents, rq, rt * mpu, mpu)
+
+
+def read_scene_sources(path: str | Path) -> SceneSources:
+    """Every character of a composed scene stage as played (through UsdSkel: value clips, placement), with
+    one-line errors naming the file and prim."""
+    where = str(path)
+    stage = open_stage(path)
+    chars_root = stage.GetPrimAtPath(N.CHARACTERS)
+    if not chars_root:
+        raise UsdInteractError(f"not a scene stage (no {N.CHARACTERS})", where=where)
+    t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    times = [Usd.TimeCode(float(t)) for t in np.arange(t0, t1 + 0.5)]
+    xf = UsdGeom.XformCache()
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    chars: list[SourceCharacter] = []
+    vis: dict[str, list[tuple[float, str]]] = {}
+    ends: dict[str, list[int]] = {}
+    roles_of: dict[str, str] = {}
+    for prim, skel, q, sk in _animated_characters(stage, chars_root, where):
+        parents = sk.parents
         local = np.array([np.asarray(q.ComputeJointLocalTransforms(t)) for t in times])
         place = np.empty((len(times), 4, 4))
         for i, t in enumerate(times):
@@ -293,21 +302,13 @@ def read_scene_playback(path: str | Path) -> ScenePlayback | None:
     t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     frames = int(round(t1 - t0)) + 1
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
-    cache = UsdSkel.Cache()
     timelines: list[UnitsTimeline] = []
     timeline_of: dict[tuple[str, str], int] = {}
     chars: list[CharacterPlayback] = []
     records: dict[str, list[tuple[int, int, int, str]]] = {}
     visibility: dict[str, list[tuple[float, str]]] = {}
     grid = np.arange(frames, dtype=np.float64) + t0
-    for prim in chars_root.GetChildren():
-        if not prim.IsA(UsdSkel.Root):
-            continue
-        cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
-        skel = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton)), None)
-        q = cache.GetSkelQuery(UsdSkel.Skeleton(skel)) if skel else None
-        if not q or not q.GetAnimQuery():
-            raise UsdInteractError("character has no animated Skeleton", where=where, prim=str(prim.GetPath()))
+    for prim, _skel, q, sk in _animated_characters(stage, chars_root, where):
         anim = stage.GetPrimAtPath(q.GetAnimQuery().GetPrim().GetPath())
         clips = Usd.ClipsAPI(anim)
         assets, clip_prim, times = clips.ComputeClipAssetPaths(), clips.GetClipPrimPath(), clips.GetClipTimes()
@@ -315,12 +316,6 @@ def read_scene_playback(path: str | Path) -> ScenePlayback | None:
             return None
         key = (assets[0].resolvedPath, str(clip_prim))
         if key not in timeline_of:
-            parents = np.asarray(q.GetTopology().GetParentIndices(), dtype=np.int64)
-            rq, rt, _ = _from_matrices(np.array(q.ComputeJointLocalTransforms(Usd.TimeCode.Default(), True)))
-            exact = authored(skel, N.REST_ROTATIONS)
-            if exact is not None and len(exact) == len(parents):
-                rq = np.array(exact, dtype=np.float64)
-            sk = _skeleton_from_prim(skel, parents, rq, rt * mpu, mpu)
             rot, tr, runs = _clip_arrays(Sdf.Layer.FindOrOpen(key[0]), key[1])
             tl = UnitsTimeline(sk)
             for name, off, n in runs or [("units", 0, len(rot))]:
