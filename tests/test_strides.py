@@ -99,3 +99,4 @@ def test_written_stage_scales_the_body_and_its_strides(tmp_path, long_legged, bu
     assert np.median(ratios) == pytest.approx(LEGS, rel=0.03), ratios
     heights = [float(paths[n][0][a, 0, 1]) for n, a, *_ in walks]
     assert np.median(heights) == pytest.approx(LEGS * lib_hips, rel=0.05)
+

@@ -32,7 +32,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..actions.blend import smoothstep
 from ..actions.library import MotionLibrary
@@ -42,6 +41,7 @@ from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.ik import leg_chains
 from ..motion.plants import foot_sides, plant_mask
+from ..motion.quat import qconj, qmul, qrotate, quat_of, qyaw, rotvec_of
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
 from .planted_runs import plant_characters
@@ -79,6 +79,11 @@ class _BlendAsk:
     prev_frame: tuple[str, int]     # (unit, frame) of the previous pose, for the jump left after blending
 
 
+def _unit(q: np.ndarray) -> np.ndarray:
+    """Quaternions normalized (as scipy's from_quat does before composing)."""
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
 def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.ndarray]) -> None:
     """Append the blend runs of ``asks`` (junctions of characters playing ``tl``, in order) to ``tl``, all at once.
 
@@ -101,10 +106,11 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     yaw = np.array([a.place[0] for a in asks])
     p_off = np.array([a.prev_place[1] for a in asks], dtype=np.float64)
     off = np.array([a.place[1] for a in asks], dtype=np.float64)
-    ry_rel, ry_inv, ry_prev = yaw_rotation(p_yaw - yaw), yaw_rotation(-yaw), yaw_rotation(p_yaw)
+    # raw quaternion arithmetic (motion.quat): scipy Rotation objects cost a tenth of a tile's write here
+    ry_rel, ry_inv, ry_prev = qyaw(p_yaw - yaw), qyaw(-yaw), qyaw(p_yaw)
     for r in root_joints(sk):
-        pq[:, r] = (ry_rel * Rotation.from_quat(pq[:, r])).as_quat()
-        pt[:, r] = ry_inv.apply(ry_prev.apply(pt[:, r]) + p_off - off)
+        pq[:, r] = qmul(ry_rel, pq[:, r] / np.linalg.norm(pq[:, r], axis=-1, keepdims=True))
+        pt[:, r] = qrotate(ry_inv, qrotate(ry_prev, pt[:, r]) + p_off - off)
     m = np.array([a.m for a in asks])
     ask = np.repeat(np.arange(len(asks)), m)
     pos = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
@@ -113,11 +119,9 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     # Weight just below 1 on the first frame: the previous pose is not repeated.
     fade = 1.0 - smoothstep((pos + 1.0) / (m[ask] + 1.0))
     first = src[pos == 0]
-    delta = (Rotation.from_quat(pq.reshape(-1, 4)) * Rotation.from_quat(rot_all[first].reshape(-1, 4)).inv()
-             ).as_rotvec().reshape(pt.shape)
+    delta = rotvec_of(qmul(_unit(pq), qconj(_unit(rot_all[first]))))
     dt = pt - tr_all[first]
-    turn = Rotation.from_rotvec((fade[:, None, None] * delta[ask]).reshape(-1, 3))
-    rot = (turn * Rotation.from_quat(rot_all[src].reshape(-1, 4))).as_quat().reshape(len(src), *rot_all.shape[1:])
+    rot = qmul(quat_of(fade[:, None, None] * delta[ask]), _unit(rot_all[src]))
     tr = tr_all[src] + fade[:, None, None] * dt[ask]
     bounds = np.append(np.cumsum(m) - m, len(src))
     for k, a in enumerate(asks):

@@ -25,6 +25,41 @@ def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def qconj(q: np.ndarray) -> np.ndarray:
+    """Conjugates (the inverses of unit quaternions) ``q`` (..., 4)."""
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def qyaw(angles: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of turns by ``angles`` about +Y (as ``motion.clip.yaw_rotation``)."""
+    half = 0.5 * np.asarray(angles, dtype=np.float64)
+    zero = np.zeros_like(half)
+    return np.stack([zero, np.sin(half), zero, np.cos(half)], axis=-1)
+
+
+def rotvec_of(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) of unit quaternions ``q`` (..., 4), angles in [0, pi] (as scipy's as_rotvec)."""
+    q = np.where(q[..., 3:] < 0.0, -q, q)
+    v = q[..., :3]
+    s = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 3])
+    small = angle <= 1e-3
+    # angle / sin(angle / 2), its series where the angle is small
+    a2 = angle * angle
+    scale = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.where(small, 1.0, s))
+    return v * scale[..., None]
+
+
+def quat_of(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors ``rotvec`` (..., 3) (as scipy's from_rotvec)."""
+    angle = np.linalg.norm(rotvec, axis=-1)
+    small = angle <= 1e-3
+    a2 = angle * angle
+    # sin(angle / 2) / angle, its series where the angle is small
+    scale = np.where(small, 0.5 - a2 / 48.0 + a2 * a2 / 3840.0, np.sin(0.5 * angle) / np.where(small, 1.0, angle))
+    return np.concatenate([rotvec * scale[..., None], np.cos(0.5 * angle)[..., None]], axis=-1)
+
+
 def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4)."""
     qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
