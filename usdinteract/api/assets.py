@@ -57,25 +57,32 @@ def _cast(library, assets, characters: int, seed: int, height_range):
     return assignment, heights, BodyScales.of(size, legs, torso)
 
 
-def _retarget_sources(sources, assets, output: Path, seed: int, height_range, strikes: bool,
-                      remove_stale: tuple[Path, ...] = (), cast=None, shifts=None) -> RetargetResult:
+def _retarget_played(played, assets, output: Path, seed: int, height_range, strikes: bool = True, *,
+                     reuse: bool = True, remove_stale: tuple[Path, ...] = (), cast=None, shifts=None,
+                     where: Path | None = None) -> RetargetResult:
+    """Retarget a scene's playback (``played``: a :class:`usdinteract.usd.retarget_io.ScenePlayback`) onto
+    ``assets`` and write it at ``output``: each asset's units shared by value clips with ``reuse``, else
+    baked. ``cast`` (assignment, heights by scene index): what the composer sized each character for."""
     from ..retarget import character_heights, character_index, choose_assets
-    from ..retarget.scene import retarget_scene
-    from ..usd.retarget_io import write_retargeted_scene
+    from ..retarget.playback import retarget_playback
+    from ..usd.retarget_io import write_retargeted_reused, write_retargeted_scene
 
-    n = len(sources.characters)
+    plan = played.plan
+    n = len(plan.characters)
     assignment = choose_assets(n, seed, [a.weight for a in assets])
     heights = character_heights(n, seed, height_range)
-    index = [character_index(c.name) for c in sources.characters] if cast is not None else []
+    index = [character_index(c.name) for c in plan.characters] if cast is not None else []
     if cast is not None and all(i is not None and i < len(cast[0]) for i in index):
         # composed with the assets: each character wears what the composer sized it for
         assignment, heights = cast[0][index], cast[1][index]
     try:
-        done = retarget_scene(sources.characters, [a.skeleton for a in assets], assignment, heights, sources.fps,
-                              sources.attack_units, sources.events, strikes=strikes, shifts=shifts)
+        done = retarget_playback(plan, played.records, [a.skeleton for a in assets], assignment, heights,
+                                 played.fps, played.attack_units, played.events, strikes=strikes, shifts=shifts)
     except UsdInteractError as err:
-        raise UsdInteractError(err.message, where=sources.path) from None
-    report = write_retargeted_scene(output, sources, assets, assignment, done, remove_stale=remove_stale)
+        raise UsdInteractError(err.message, where=where) from None
+    write = write_retargeted_reused if reuse else write_retargeted_scene
+    report = write(output, done, assets, played.fps, played.events_layer, played.seed, played.arena,
+                   played.visibility, remove_stale=remove_stale)
     return RetargetResult(report, done, assignment, heights)
 
 
@@ -102,7 +109,13 @@ def retarget(
     animation is baked per character.
     """
     from ..atomic import refuse_overwrite, stage_files
-    from ..usd.retarget_io import read_scene_playback, read_scene_sources, retarget_layers, reused_layers
+    from ..usd.retarget_io import (
+        read_scene_playback,
+        read_scene_sources,
+        retarget_layers,
+        reused_layers,
+        sources_playback,
+    )
 
     scene, output = Path(scene), Path(output)
     if output.suffix != ".usda":
@@ -120,22 +133,8 @@ def retarget(
     played = read_scene_playback(scene) if hr is None else None
     if played is not None:
         refuse_overwrite(inputs, reused_layers(output).values())
-        return _retarget_played(played, assets, output, played.seed or 0 if seed is None else seed, hr, strikes)
-    sources = read_scene_sources(scene)
-    return _retarget_sources(sources, assets, output, sources.seed or 0 if seed is None else seed, hr, strikes)
-
-
-def _retarget_played(played, assets, output: Path, seed: int, height_range, strikes: bool) -> RetargetResult:
-    from ..retarget import character_heights, choose_assets
-    from ..retarget.playback import retarget_playback
-    from ..usd.retarget_io import write_retargeted_reused
-
-    plan = played.plan
-    n = len(plan.characters)
-    assignment = choose_assets(n, seed, [a.weight for a in assets])
-    heights = character_heights(n, seed, height_range)
-    done = retarget_playback(plan, played.records, [a.skeleton for a in assets], assignment, heights, played.fps,
-                             played.attack_units, played.events, strikes=strikes)
-    report = write_retargeted_reused(output, done, assets, played.fps, played.events_layer, played.seed,
-                                     played.arena, played.visibility)
-    return RetargetResult(report, done, assignment, heights)
+        return _retarget_played(played, assets, output, played.seed or 0 if seed is None else seed, hr, strikes,
+                                where=scene)
+    played = sources_playback(read_scene_sources(scene))
+    return _retarget_played(played, assets, output, played.seed or 0 if seed is None else seed, hr, strikes,
+                            reuse=False, where=scene)

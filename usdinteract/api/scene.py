@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UsdInteractError
-from .assets import _cast, _read_assets, _retarget_sources, parse_height_range
+from .assets import _cast, _read_assets, _retarget_played, parse_height_range
 from .library import library_outputs, require_library_valid
 
 
@@ -218,46 +218,35 @@ def compose(
                          workers=n_workers, scheduler=scheduler, plant_feet=plant_feet)
     if not assets:
         return ComposeResult(scene, report)
-    from ..usd.retarget_io import retarget_layers, reused_layers, scene_sources
+    from ..usd.retarget_io import retarget_layers, reused_layers
     from ..usd.scene_io import layer_files
 
-    if reuse:
-        # each asset's units retargeted once and shared by value clips (the scene's own playback, planned again)
-        keep = {*reused_layers(output).values(), scene_layer_path(output, "events")}
-        stale = tuple(p for p in layer_files(output) if p not in keep)
-        done = _retarget_reused(scene, library, assets, output, cast, stale, plant_feet)
-        return ComposeResult(scene, report, done)
-    keep = {*retarget_layers(output).values(), scene_layer_path(output, "events")}
+    layers = reused_layers(output) if reuse else retarget_layers(output)
+    keep = {*layers.values(), scene_layer_path(output, "events")}
     stale = tuple(p for p in layer_files(output) if p not in keep)
-    done = _retarget_sources(scene_sources(scene, library, output), assets, output, seed, hr, True, stale,
-                             cast=cast, shifts=scene.meta.get("body_shifts"))
+    done = _retarget_composed(scene, library, assets, output, seed, hr, cast, stale, plant_feet, reuse)
     return ComposeResult(scene, report, done)
 
 
-def _retarget_reused(scene, library, assets, output: Path, cast, stale: tuple[Path, ...], plant_feet: bool):
-    """``compose --character`` with value clips: the scene's playback retargeted once per asset
-    (:func:`usdinteract.retarget.playback.retarget_playback`) and written with each character sequencing its
-    asset's clip."""
+def _retarget_composed(scene, library, assets, output: Path, seed: int, height_range, cast,
+                       stale: tuple[Path, ...], plant_feet: bool, reuse: bool):
+    """``compose --character``: the scene's playback (planned again from the Scene) retargeted onto the
+    assets each character was composed for, each asset's units shared by value clips (``reuse``) or baked."""
     from ..compose.playback import plan_playback
-    from ..retarget import character_index
-    from ..retarget.playback import retarget_playback, segment_records
+    from ..retarget.playback import segment_records
     from ..retarget.strikes import library_attack_units
-    from ..usd.retarget_io import scene_visibility, write_retargeted_reused
+    from ..usd.retarget_io import ScenePlayback, scene_visibility
     from ..usd.scene_io import scene_layer_path
-    from .assets import RetargetResult
 
     plan = plan_playback(scene, library, plant_feet=plant_feet)
-    index = [character_index(c.name) for c in plan.characters]
-    assignment, heights = cast[0][index], cast[1][index]
-    done = retarget_playback(plan, segment_records(plan, scene), [a.skeleton for a in assets], assignment, heights, scene.fps,
-                             library_attack_units(library), [(e.patch, e.characters, e.start, e.end) for e in scene.events],
-                             shifts=scene.meta.get("body_shifts"))
     events = scene_layer_path(output, "events")
-    report = write_retargeted_reused(output, done, assets, scene.fps, events if events.is_file() else None,
-                                     scene.seed, scene.arena,
-                                     scene_visibility(scene, {c.name: c.key for c in plan.characters}),
-                                     remove_stale=stale)
-    return RetargetResult(report, done, assignment, heights)
+    played = ScenePlayback(plan, segment_records(plan, scene),
+                           scene_visibility(scene, {c.name: c.key for c in plan.characters}), scene.fps,
+                           [(e.patch, e.characters, e.start, e.end) for e in scene.events],
+                           library_attack_units(library), events if events.is_file() else None, scene.seed,
+                           scene.arena)
+    return _retarget_played(played, assets, output, seed, height_range, True, reuse=reuse, remove_stale=stale,
+                            cast=cast, shifts=scene.meta.get("body_shifts"), where=output)
 
 
 def _crowd_controls(**controls: float | None) -> None:

@@ -27,6 +27,7 @@ from ..compose.playback_data import (
     CharacterPlayback,
     PlaybackPiece,
     PlaybackPlan,
+    UnitRun,
     UnitsTimeline,
     placed_frames,
     split_pieces,
@@ -35,7 +36,7 @@ from ..compose.scene import Scene
 from ..motion.fk import forward_kinematics
 from ..motion.skeleton import Skeleton
 from .reach import reach_targets
-from .scene import StrikeContact
+from .scene import SourceCharacter, StrikeContact
 from .strikes import (
     hit_roles,
     limb_of,
@@ -177,9 +178,11 @@ def retarget_playback(plan: PlaybackPlan, records: dict[str, list[tuple[int, int
                       events: Sequence[tuple[str, Sequence[str], int, int]] = (), strikes: bool = True,
                       shifts: dict | None = None) -> RetargetedPlayback:
     """``plan``'s characters on ``targets[assignment[i]]`` at ``heights[i]``, each units timeline retargeted once
-    per asset; strikes as :func:`.scene.retarget_scene` lands them (``attack_units``, ``events``, ``shifts``;
+    per asset (into clips shared by the characters of one asset, units timeline and size in their own space);
+    every attack's effector driven onto its opponent at the key frame (``attack_units`` unit -> (key frame,
+    effector role), ``events`` (patch, names, start, end), ``shifts`` the Scene's ``meta["body_shifts"]``,
     ``records`` name -> the character's segments (start, first unit frame, until, patch), see
-    :func:`segment_records`)."""
+    :func:`segment_records`), unless ``strikes`` is False."""
     frames = plan.frames
     clips: list[AssetClip] = []
     clip_of: dict[tuple[int, int], int] = {}
@@ -327,4 +330,30 @@ def segment_records(plan: PlaybackPlan, scene: Scene) -> dict[str, list[tuple[in
     return out
 
 
-__all__ = ["AssetClip", "CharacterClip", "RetargetedPlayback", "retarget_playback", "segment_records"]
+def baked_plan(characters: Sequence[SourceCharacter], frames: int) -> PlaybackPlan:
+    """A playback plan of characters read back baked (:class:`.scene.SourceCharacter`: local motion, placement in
+    the roots, at its ``size``): each character's frames a run of its own (in its own space: the size taken out)
+    shown by one piece, characters of one skeleton topology on one timeline."""
+    timelines: list[UnitsTimeline] = []
+    of: dict[tuple, int] = {}
+    chars: list[CharacterPlayback] = []
+    for c in characters:
+        key = (tuple(c.skeleton.joint_names), tuple(int(p) for p in c.skeleton.parents))
+        if key not in of:
+            of[key] = len(timelines)
+            timelines.append(UnitsTimeline(c.skeleton))
+        tl = timelines[of[key]]
+        n = int(c.rotations.shape[0])
+        run = tl.add(UnitRun(f"baked_{c.key}", np.asarray(c.rotations, dtype=np.float64),
+                             np.asarray(c.translations, dtype=np.float64) / c.size, blend=True))
+        cp = CharacterPlayback(c.name, c.key, of[key], pieces=[PlaybackPiece(0, run.offset, n, frames - 1, 0.0,
+                                                                             np.zeros(3))], scale=float(c.size))
+        cp.segment_units = list(c.segment_units)
+        cp.segment_starts = [s[0] for s in c.segments]
+        cp.segment_ends = [s[2] for s in c.segments]
+        cp.segment_patches = [s[3] for s in c.segments]
+        chars.append(cp)
+    return PlaybackPlan(frames, timelines, chars)
+
+
+__all__ = ["AssetClip", "CharacterClip", "RetargetedPlayback", "baked_plan", "retarget_playback", "segment_records"]

@@ -48,7 +48,7 @@ from ..errors import UsdInteractError
 from ..motion.fk import forward_kinematics
 from ..palette import PALETTE_SRGB
 from ..retarget.playback import RetargetedPlayback
-from ..retarget.scene import RetargetedScene, SourceCharacter
+from ..retarget.scene import SourceCharacter
 from ..retarget.strikes import library_attack_units
 from . import names as N
 from . import schema as S
@@ -128,6 +128,17 @@ def _attack_units(stage: Usd.Stage, roles_of: dict[str, str]) -> dict[str, tuple
     return out
 
 
+def _scene_stage(path: str | Path) -> tuple[str, Usd.Stage, Usd.Prim]:
+    """(the file as errors name it, the scene's stage, its characters' prim); a one-line error for a stage that
+    is not a scene."""
+    where = str(path)
+    stage = open_stage(path)
+    chars_root = stage.GetPrimAtPath(N.CHARACTERS)
+    if not chars_root:
+        raise UsdInteractError(f"not a scene stage (no {N.CHARACTERS})", where=where)
+    return where, stage, chars_root
+
+
 def _animated_characters(stage: Usd.Stage, chars_root: Usd.Prim, where: str):
     """(SkelRoot, Skeleton prim, its query, the Skeleton read in metres) of each scene character, in the stage's
     order; a one-line error naming the prim for a character without an animated Skeleton."""
@@ -152,11 +163,7 @@ def _animated_characters(stage: Usd.Stage, chars_root: Usd.Prim, where: str):
 def read_scene_sources(path: str | Path) -> SceneSources:
     """Every character of a composed scene stage as played (through UsdSkel: value clips, placement), with
     one-line errors naming the file and prim."""
-    where = str(path)
-    stage = open_stage(path)
-    chars_root = stage.GetPrimAtPath(N.CHARACTERS)
-    if not chars_root:
-        raise UsdInteractError(f"not a scene stage (no {N.CHARACTERS})", where=where)
+    where, stage, chars_root = _scene_stage(path)
     t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     times = [Usd.TimeCode(float(t)) for t in np.arange(t0, t1 + 0.5)]
     xf = UsdGeom.XformCache()
@@ -294,11 +301,7 @@ def read_scene_playback(path: str | Path) -> ScenePlayback | None:
     each character's clip times and placement; None for a baked scene (no clips)."""
     from ..compose.playback_data import CharacterPlayback, PlaybackPlan, UnitRun, UnitsTimeline
 
-    where = str(path)
-    stage = open_stage(path)
-    chars_root = stage.GetPrimAtPath(N.CHARACTERS)
-    if not chars_root:
-        raise UsdInteractError(f"not a scene stage (no {N.CHARACTERS})", where=where)
+    where, stage, chars_root = _scene_stage(path)
     t0, t1 = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     frames = int(round(t1 - t0)) + 1
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
@@ -354,6 +357,15 @@ def read_scene_playback(path: str | Path) -> ScenePlayback | None:
 def _is_unit(run: str) -> bool:
     """Is a clip run a library unit's (not one the playback planner made: junction blends, planted feet)?"""
     return not run.startswith(("blend_", "feet_"))
+
+
+def sources_playback(sources: SceneSources) -> ScenePlayback:
+    """:class:`ScenePlayback` of a scene read back baked (:func:`read_scene_sources`): each character its own run."""
+    from ..retarget.playback import baked_plan
+
+    return ScenePlayback(baked_plan(sources.characters, sources.frames),
+                         {c.name: list(c.segments) for c in sources.characters}, sources.visibility, sources.fps,
+                         sources.events, sources.attack_units, sources.events_layer, sources.seed, sources.arena)
 
 
 def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> SceneSources:
@@ -538,42 +550,59 @@ def _save(layers: dict[str, Sdf.Layer], targets: dict[str, Path], remove_stale: 
             os.remove(stale)
 
 
-def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: list[CharacterAsset],
-                           assignment: np.ndarray, result: RetargetedScene,
-                           remove_stale: tuple[Path, ...] = ()) -> RetargetWriteReport:
-    """Write the retargeted scene at ``output`` (root, layout, anim baked; events by reference), atomically.
-
-    ``assignment[i]`` is the asset of ``sources.characters[i]``;
-    ``remove_stale`` are files of an earlier write the new root no longer
-    uses (removed after the commit).
-    """
-    t_start = time.perf_counter()
+def _begin(output: str | Path, layers_of, playback: RetargetedPlayback, assets: list[CharacterAsset], fps: float,
+           events_layer: Path | None, seed: int | None, arena, anim_doc: str):
+    """A retargeted scene's write begun: (root path, its layers' paths, a layer maker, root layer, layout layer,
+    anim layer, the assets' relative paths); a one-line error for a root that is not .usda."""
     root = Path(output)
     if root.suffix != ".usda":
         raise UsdInteractError("the scene root layer must be a .usda file", where=root)
     root.parent.mkdir(parents=True, exist_ok=True)
-    targets = retarget_layers(root)
-    fps, frames = sources.fps, sources.frames
-    new = _new_layer_fn(fps, frames)
-    top = _root_and_layout(root, new, sources.events_layer, sources.seed, sources.arena,
+    targets = layers_of(root)
+    new = _new_layer_fn(fps, playback.frames)
+    top = _root_and_layout(root, new, events_layer, seed, arena,
                            [f"./{targets['layout'].name}", f"./{targets['anim'].name}"])
     layout = new("usda", "usdinteract scene: characters referencing their assets, placement, looks")
-    anim = new("usdc", "usdinteract scene: retargeted SkelAnimation per character (baked, asset joint order)")
-    refs = [relative_asset_path(a.file, root.parent) for a in assets]
+    anim = new("usdc", anim_doc)
+    return root, targets, new, top, layout, anim, [relative_asset_path(a.file, root.parent) for a in assets]
+
+
+def _scaffold(layout: Sdf.Layer, anim: Sdf.Layer) -> list[str]:
+    """The scene's prims both forms author first (looks, the characters' group, the animations' scope); the
+    palette materials' paths."""
+    define_prim(layout, N.SCENE, "Xform")
+    looks = author_palette(layout, f"{N.SCENE}/{LOOKS}", len(PALETTE_SRGB))
+    grp = define_prim(layout, N.CHARACTERS, "Xform")
+    grp.SetInfo("kind", "group")
+    define_prim(anim, N.SCENE, "Xform")
+    define_prim(anim, N.ANIMATIONS, "Scope")
+    return looks
+
+
+def write_retargeted_scene(output: str | Path, playback: RetargetedPlayback, assets: list[CharacterAsset],
+                           fps: float, events_layer: Path | None, seed: int | None,
+                           arena: tuple[float, float] | None, visibility: dict[str, list[tuple[float, str]]],
+                           remove_stale: tuple[Path, ...] = ()) -> RetargetWriteReport:
+    """Write the retargeted scene at ``output`` (root, layout, anim baked; events by reference), atomically.
+
+    Every character's motion baked from its clip (one sample per frame, its
+    height the root joints' scale); ``visibility`` by prim key;
+    ``remove_stale`` are files of an earlier write the new root no longer
+    uses (removed after the commit).
+    """
+    t_start = time.perf_counter()
+    root, targets, new, top, layout, anim, refs = _begin(
+        output, retarget_layers, playback, assets, fps, events_layer, seed, arena,
+        "usdinteract scene: retargeted SkelAnimation per character (baked, asset joint order)")
     with Sdf.ChangeBlock():
-        define_prim(layout, N.SCENE, "Xform")
-        looks = author_palette(layout, f"{N.SCENE}/{LOOKS}", len(PALETTE_SRGB))
-        grp = define_prim(layout, N.CHARACTERS, "Xform")
-        grp.SetInfo("kind", "group")
-        define_prim(anim, N.SCENE, "Xform")
-        define_prim(anim, N.ANIMATIONS, "Scope")
-        for i, c in enumerate(sources.characters):
-            a = assets[int(assignment[i])]
-            m = result.motions[c.key]
-            cast = _Cast(c.key, c.name, int(assignment[i]), float(m.scale), result.sizes.get(c.name),
-                         sources.visibility.get(c.key, []), c.segment_units, [s[0] for s in c.segments],
-                         sources.segment_ends.get(c.key, [s[2] for s in c.segments]), [s[3] for s in c.segments])
-            ch, aspec = _author_cast(layout, anim, cast, a, refs[int(assignment[i])], looks, i)
+        looks = _scaffold(layout, anim)
+        for i, c in enumerate(playback.characters):
+            k = playback.clips[c.clip].asset
+            a = assets[k]
+            m = playback.motion(c)
+            cast = _Cast(c.key, c.name, k, c.height, playback.sizes.get(c.name), visibility.get(c.key, []),
+                         c.segment_units, c.segment_starts, c.segment_ends, c.segment_patches)
+            ch, aspec = _author_cast(layout, anim, cast, a, refs[k], looks, i)
             attr(ch, "xformOp:transform", VT.Matrix4d, Gf.Matrix4d(*a.root_xform.ravel().tolist()))
             attr(ch, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
             _, wp = m.world()
@@ -581,11 +610,17 @@ def write_retargeted_scene(output: str | Path, sources: SceneSources, assets: li
             rot, tr, sc = asset_matrices(a, m.rotations, m.translations, m.scale)
             _author_samples(anim, aspec, rot, tr, sc)
     _save({"root": top, "layout": layout, "anim": anim}, targets, remove_stale)
-    per_asset = {a.label: int(np.sum(np.asarray(assignment) == k)) for k, a in enumerate(assets)}
-    hs = [result.motions[c.key].scale for c in sources.characters]
-    return RetargetWriteReport(root, targets, len(sources.characters), frames, [a.label for a in assets], per_asset,
-                               (float(min(hs)), float(max(hs))), time.perf_counter() - t_start,
-                               layer_bytes={k: p.stat().st_size for k, p in targets.items()})
+    return _report(root, targets, playback, assets, t_start, reuse=False)
+
+
+def _report(root: Path, targets: dict[str, Path], playback: RetargetedPlayback, assets: list[CharacterAsset],
+            t_start: float, reuse: bool) -> RetargetWriteReport:
+    per_asset = {a.label: sum(playback.clips[c.clip].asset == k for c in playback.characters)
+                 for k, a in enumerate(assets)}
+    hs = [c.height for c in playback.characters]
+    return RetargetWriteReport(root, targets, len(playback.characters), playback.frames, [a.label for a in assets],
+                               per_asset, (float(min(hs)), float(max(hs))), time.perf_counter() - t_start,
+                               reuse=reuse, layer_bytes={k: p.stat().st_size for k, p in targets.items()})
 
 
 def reused_layers(output: str | Path) -> dict[str, Path]:
@@ -629,22 +664,14 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
     from ..compose.playback_data import CharacterPlayback
 
     t_start = time.perf_counter()
-    root = Path(output)
-    if root.suffix != ".usda":
-        raise UsdInteractError("the scene root layer must be a .usda file", where=root)
-    root.parent.mkdir(parents=True, exist_ok=True)
-    targets = reused_layers(root)
+    root, targets, new, top, layout, anim, refs = _begin(
+        output, reused_layers, playback, assets, fps, events_layer, seed, arena,
+        "usdinteract scene: SkelAnimation per character, sequenced from its asset's shared clip")
     frames = playback.frames
-    new = _new_layer_fn(fps, frames)
-    top = _root_and_layout(root, new, events_layer, seed, arena,
-                           [f"./{targets['layout'].name}", f"./{targets['anim'].name}"])
-    layout = new("usda", "usdinteract scene: characters referencing their assets, placement, looks")
-    anim = new("usdc", "usdinteract scene: SkelAnimation per character, sequenced from its asset's shared clip")
     length = max(c.length for c in playback.clips)
     units = new("usdc", "usdinteract scene: each asset's retargeted units once (value clip asset)", default="Units",
                 last=float(length - 1))
     manifest = new("usda", "usdinteract scene: value clip manifest", default="Units", last=float(length - 1))
-    refs = [relative_asset_path(a.file, root.parent) for a in assets]
     clip_paths = Sdf.AssetPathArray([Sdf.AssetPath(f"./{targets['units'].name}")])
     manifest_path = Sdf.AssetPath(f"./{targets['units_manifest'].name}")
     active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
@@ -672,12 +699,7 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
             attr(m, "scales", VT.Half3Array)
             # every clip frame's joints in the characters' own space: each one's box is over the frames it shows
             boxes.append(forward_kinematics(clip.skeleton, rot, tr)[1])
-        define_prim(layout, N.SCENE, "Xform")
-        looks = author_palette(layout, f"{N.SCENE}/{LOOKS}", len(PALETTE_SRGB))
-        grp = define_prim(layout, N.CHARACTERS, "Xform")
-        grp.SetInfo("kind", "group")
-        define_prim(anim, N.SCENE, "Xform")
-        define_prim(anim, N.ANIMATIONS, "Scope")
+        looks = _scaffold(layout, anim)
         for i, c in enumerate(playback.characters):
             clip = playback.clips[c.clip]
             a = assets[clip.asset]
@@ -706,14 +728,9 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
             }})
     _save({"root": top, "layout": layout, "anim": anim, "units": units, "units_manifest": manifest}, targets,
           remove_stale)
-    per_asset = {a.label: sum(playback.clips[c.clip].asset == k for c in playback.characters)
-                 for k, a in enumerate(assets)}
-    hs = [c.height for c in playback.characters]
-    return RetargetWriteReport(root, targets, len(playback.characters), frames, [a.label for a in assets],
-                               per_asset, (float(min(hs)), float(max(hs))), time.perf_counter() - t_start,
-                               reuse=True, layer_bytes={k: p.stat().st_size for k, p in targets.items()})
+    return _report(root, targets, playback, assets, t_start, reuse=True)
 
 
-__all__ = ["ASSET_LOOK", "LOOK_SET", "RetargetWriteReport", "SceneSources", "read_scene_sources",
-           "read_scene_playback", "retarget_layers", "reused_layers", "scene_sources", "stage_role_paths", "write_retargeted_reused",
-           "write_retargeted_scene"]
+__all__ = ["ASSET_LOOK", "LOOK_SET", "RetargetWriteReport", "ScenePlayback", "SceneSources", "read_scene_playback",
+           "read_scene_sources", "retarget_layers", "reused_layers", "scene_sources", "scene_visibility",
+           "sources_playback", "stage_role_paths", "write_retargeted_reused", "write_retargeted_scene"]
