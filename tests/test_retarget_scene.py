@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from helpers import assert_valid_stage
@@ -335,3 +337,25 @@ def test_same_inputs_same_bytes(tmp_path, small_scene, assets):
         api.retarget(small_scene, out, character=[f"{big}=2", str(small)], height_range="0.9,1.1", seed=4)
         outs.append({p.name: p.read_bytes() for p in out.parent.iterdir()})
     assert outs[0] == outs[1]
+
+
+def test_cli_compose_and_retarget_with_characters(tmp_path, builtin_connected, small_scene, assets):
+    """The CLI's compose --character and retarget say which form they wrote and list the layers that exist."""
+    from click.testing import CliRunner
+
+    from usdinteract.cli import main
+
+    big, small = assets
+    out = tmp_path / "c" / "SCENE.usda"
+    res = CliRunner().invoke(main, ["compose", str(builtin_connected), "-o", str(out), "--characters", "4",
+                                    "--seconds", "2", "--character", f"{big}=1", "--character", f"{small}:/Scout",
+                                    "--height-range", "0.95,1.05"])
+    assert res.exit_code == 0, res.output
+    assert "value clips" in res.output
+    listed = [Path(line.split()[-1]) for line in res.output.splitlines() if line.startswith("  ")]
+    assert listed and all(p.is_file() for p in listed), res.output
+    assert {p.name for p in listed} >= {"SCENE_units.usdc", "SCENE_events.usda", "SCENE_anim.usdc"}
+    res = CliRunner().invoke(main, ["retarget", str(small_scene), "--character", str(big), "-o",
+                                    str(tmp_path / "r" / "SCENE.usda")])
+    assert res.exit_code == 0, res.output
+    assert "value clips" in res.output

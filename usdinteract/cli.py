@@ -397,14 +397,18 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
     click.echo(f"composed {len(sc.characters)} characters x {sc.frames} frames: {len(sc.events)} events ("
                + ", ".join(f"{k} {n}" for k, n in sorted(joins.items())) + ")")
     if res.retarget is not None:
-        r = res.retarget.report
-        shares = ", ".join(f"{n} x {label}" for label, n in r.per_asset.items())
-        form = "each asset's units shared (value clips)" if r.reuse else "animation baked"
-        click.echo(f"wrote {r.root} [retargeted onto {shares}, heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; "
+        rr = res.retarget.report
+        shares = ", ".join(f"{n} x {label}" for label, n in rr.per_asset.items())
+        form = "each asset's units shared (value clips)" if rr.reuse else "animation baked"
+        click.echo(f"wrote {rr.root} [retargeted onto {shares}, heights {rr.heights[0]:.3f}..{rr.heights[1]:.3f}; "
                    f"{form}]")
-    else:
-        form = "reused (value clips)" if r.reuse else "baked"
-        click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
+        # the scene's own layers were replaced by the retargeted ones but its events layer
+        for kind, path in {**rr.layers, "events": r.layers.get("events")}.items():
+            if path is not None:
+                click.echo(f"  {kind:<15} {path}")
+        return
+    form = "reused (value clips)" if r.reuse else "baked"
+    click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
     per_tile = [k for k in r.layers if k.rpartition("_t")[2].isdigit()]   # a tiled scene's anim_t00...
     for kind, path in r.layers.items():
         if kind not in per_tile:
