@@ -402,10 +402,8 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
         form = "each asset's units shared (value clips)" if rr.reuse else "animation baked"
         click.echo(f"wrote {rr.root} [retargeted onto {shares}, heights {rr.heights[0]:.3f}..{rr.heights[1]:.3f}; "
                    f"{form}]")
-        # the scene's own layers were replaced by the retargeted ones but its events layer
-        for kind, path in {**rr.layers, "events": r.layers.get("events")}.items():
-            if path is not None:
-                click.echo(f"  {kind:<15} {path}")
+        for kind, path in rr.layers.items():
+            click.echo(f"  {kind:<15} {path}")
         return
     form = "reused (value clips)" if r.reuse else "baked"
     click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")

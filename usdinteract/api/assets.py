@@ -59,10 +59,11 @@ def _cast(library, assets, characters: int, seed: int, height_range):
 
 def _retarget_played(played, assets, output: Path, seed: int, height_range, strikes: bool = True, *,
                      reuse: bool = True, remove_stale: tuple[Path, ...] = (), cast=None, shifts=None,
-                     where: Path | None = None) -> RetargetResult:
+                     where: Path | None = None, extra=None) -> RetargetResult:
     """Retarget a scene's playback (``played``: a :class:`usdinteract.usd.retarget_io.ScenePlayback`) onto
     ``assets`` and write it at ``output``: each asset's units shared by value clips with ``reuse``, else
-    baked. ``cast`` (assignment, heights by scene index): what the composer sized each character for."""
+    baked. ``cast`` (assignment, heights by scene index): what the composer sized each character for;
+    ``extra`` (kind -> (path, layer)) saved in the same commit."""
     from ..retarget import character_heights, character_index, choose_assets
     from ..retarget.playback import retarget_playback
     from ..usd.retarget_io import write_retargeted_reused, write_retargeted_scene
@@ -82,7 +83,7 @@ def _retarget_played(played, assets, output: Path, seed: int, height_range, stri
         raise UsdInteractError(err.message, where=where) from None
     write = write_retargeted_reused if reuse else write_retargeted_scene
     report = write(output, done, assets, played.fps, played.events_layer, played.seed, played.arena,
-                   played.visibility, remove_stale=remove_stale)
+                   played.visibility, remove_stale=remove_stale, extra=extra)
     return RetargetResult(report, done, assignment, heights)
 
 

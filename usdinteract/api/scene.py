@@ -59,7 +59,8 @@ SCENE_BYTES_PER_CHARACTER_SECOND = 750.0  # memory of a composed Scene held whol
 
 @dataclass
 class ComposeResult:
-    """What :func:`compose` made: the scene (characters, events, composer stats) and the writer's report."""
+    """What :func:`compose` made: the scene (characters, events, composer stats) and the writer's report (with
+    characters, the retargeted scene's: ``retarget.report``)."""
 
     scene: Any
     report: Any
@@ -214,39 +215,43 @@ def compose(
                           hero=hero, arrivals=arrivals, departures=departures, switching=switching,
                           eliminate=eliminate, remove_after=remove_after, density=density,
                           **({"body_scale": cast[2]} if cast is not None else {}))
-    report = write_scene(scene, library, output, reuse=reuse, library_path=library_path, instanceable=instanceable,
-                         workers=n_workers, scheduler=scheduler, plant_feet=plant_feet)
     if not assets:
+        report = write_scene(scene, library, output, reuse=reuse, library_path=library_path,
+                             instanceable=instanceable, workers=n_workers, scheduler=scheduler,
+                             plant_feet=plant_feet)
         return ComposeResult(scene, report)
+    # the characters are the assets': the scene's own layers are not written, its events layer is saved with
+    # the retargeted ones in one commit, and whatever an earlier write left there goes
     from ..usd.retarget_io import retarget_layers, reused_layers
     from ..usd.scene_io import layer_files
 
     layers = reused_layers(output) if reuse else retarget_layers(output)
     keep = {*layers.values(), scene_layer_path(output, "events")}
     stale = tuple(p for p in layer_files(output) if p not in keep)
-    done = _retarget_composed(scene, library, assets, output, seed, hr, cast, stale, plant_feet, reuse)
-    return ComposeResult(scene, report, done)
+    done = _retarget_composed(scene, library, library_path, assets, output, seed, hr, cast, stale, plant_feet,
+                              reuse)
+    return ComposeResult(scene, done.report, done)
 
 
-def _retarget_composed(scene, library, assets, output: Path, seed: int, height_range, cast,
+def _retarget_composed(scene, library, library_path: Path, assets, output: Path, seed: int, height_range, cast,
                        stale: tuple[Path, ...], plant_feet: bool, reuse: bool):
-    """``compose --character``: the scene's playback (planned again from the Scene) retargeted onto the
-    assets each character was composed for, each asset's units shared by value clips (``reuse``) or baked."""
+    """``compose --character``: the scene's playback retargeted onto the assets each character was composed
+    for, each asset's units shared by value clips (``reuse``) or baked, written with the scene's events."""
     from ..compose.playback import plan_playback
     from ..retarget.playback import segment_records
     from ..retarget.strikes import library_attack_units
     from ..usd.retarget_io import ScenePlayback, scene_visibility
-    from ..usd.scene_io import scene_layer_path
+    from ..usd.scene_io import events_layer, scene_keys, scene_layer_path
 
-    plan = plan_playback(scene, library, plant_feet=plant_feet)
+    keys = scene_keys(scene)
+    plan = plan_playback(scene, library, keys=list(keys.values()), plant_feet=plant_feet)
     events = scene_layer_path(output, "events")
-    played = ScenePlayback(plan, segment_records(plan, scene),
-                           scene_visibility(scene, {c.name: c.key for c in plan.characters}), scene.fps,
+    played = ScenePlayback(plan, segment_records(plan, scene), scene_visibility(scene, keys), scene.fps,
                            [(e.patch, e.characters, e.start, e.end) for e in scene.events],
-                           library_attack_units(library), events if events.is_file() else None, scene.seed,
-                           scene.arena)
+                           library_attack_units(library), events, scene.seed, scene.arena)
     return _retarget_played(played, assets, output, seed, height_range, True, reuse=reuse, remove_stale=stale,
-                            cast=cast, shifts=scene.meta.get("body_shifts"), where=output)
+                            cast=cast, shifts=scene.meta.get("body_shifts"), where=output,
+                            extra={"events": (events, events_layer(scene, output, library_path))})
 
 
 def _crowd_controls(**controls: float | None) -> None:

@@ -541,7 +541,13 @@ def _author_cast(layout: Sdf.Layer, anim: Sdf.Layer, c: _Cast, a: CharacterAsset
     return ch, aspec
 
 
-def _save(layers: dict[str, Sdf.Layer], targets: dict[str, Path], remove_stale: tuple[Path, ...]) -> None:
+def _save(layers: dict[str, Sdf.Layer], targets: dict[str, Path], remove_stale: tuple[Path, ...],
+          extra: dict[str, tuple[Path, Sdf.Layer]] | None = None) -> None:
+    """Save ``layers`` at ``targets`` and ``extra`` (kind -> (path, layer)) in one atomic commit (``targets``
+    gains the extra kinds), then remove ``remove_stale``."""
+    for kind, (path, layer) in (extra or {}).items():
+        layers = {**layers, kind: layer}
+        targets[kind] = Path(path)
     with atomic_dir_outputs(list(targets.values())) as tmp:
         for kind, layer in layers.items():
             save_layer_as(layer, tmp[targets[kind]])
@@ -582,13 +588,15 @@ def _scaffold(layout: Sdf.Layer, anim: Sdf.Layer) -> list[str]:
 def write_retargeted_scene(output: str | Path, playback: RetargetedPlayback, assets: list[CharacterAsset],
                            fps: float, events_layer: Path | None, seed: int | None,
                            arena: tuple[float, float] | None, visibility: dict[str, list[tuple[float, str]]],
-                           remove_stale: tuple[Path, ...] = ()) -> RetargetWriteReport:
+                           remove_stale: tuple[Path, ...] = (),
+                           extra: dict[str, tuple[Path, Sdf.Layer]] | None = None) -> RetargetWriteReport:
     """Write the retargeted scene at ``output`` (root, layout, anim baked; events by reference), atomically.
 
     Every character's motion baked from its clip (one sample per frame, its
     height the root joints' scale); ``visibility`` by prim key;
     ``remove_stale`` are files of an earlier write the new root no longer
-    uses (removed after the commit).
+    uses (removed after the commit); ``extra`` (kind -> (path, layer)) are saved in
+    the same commit (the events layer of a scene composed onto the assets).
     """
     t_start = time.perf_counter()
     root, targets, new, top, layout, anim, refs = _begin(
@@ -609,7 +617,7 @@ def write_retargeted_scene(output: str | Path, playback: RetargetedPlayback, ass
             author_extents_hint(ch, _local_box(a, wp, float(a.joint_radius.max()) * m.scale))
             rot, tr, sc = asset_matrices(a, m.rotations, m.translations, m.scale)
             _author_samples(anim, aspec, rot, tr, sc)
-    _save({"root": top, "layout": layout, "anim": anim}, targets, remove_stale)
+    _save({"root": top, "layout": layout, "anim": anim}, targets, remove_stale, extra)
     return _report(root, targets, playback, assets, t_start, reuse=False)
 
 
@@ -651,7 +659,8 @@ def scene_visibility(scene: Scene, keys: dict[str, str]) -> dict[str, list[tuple
 def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, assets: list[CharacterAsset],
                             fps: float, events_layer: Path | None, seed: int | None,
                             arena: tuple[float, float] | None, visibility: dict[str, list[tuple[float, str]]],
-                            remove_stale: tuple[Path, ...] = ()) -> RetargetWriteReport:
+                            remove_stale: tuple[Path, ...] = (),
+                            extra: dict[str, tuple[Path, Sdf.Layer]] | None = None) -> RetargetWriteReport:
     """Write a retargeted scene whose characters play their asset's shared clip (value clips), atomically.
 
     Each asset's retargeted units (``playback.clips``) are stored once in
@@ -727,7 +736,7 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
                 "times": Vt.Vec2dArray.FromNumpy(cp.clip_times()), "manifestAssetPath": manifest_path,
             }})
     _save({"root": top, "layout": layout, "anim": anim, "units": units, "units_manifest": manifest}, targets,
-          remove_stale)
+          remove_stale, extra)
     return _report(root, targets, playback, assets, t_start, reuse=True)
 
 

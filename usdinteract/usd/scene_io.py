@@ -145,6 +145,18 @@ def _other_form_bytes(root: Path, scene: Scene, plan: PlaybackPlan, reuse_writte
 
 
 
+def scene_keys(scene: Scene) -> dict[str, str]:
+    """Each character's prim name under /Scene/Characters (its name, made a unique valid identifier)."""
+    return dict(zip([c.name for c in scene.characters], unique_names([c.name for c in scene.characters]),
+                    strict=True))
+
+
+def events_layer(scene: Scene, root: str | Path, library_path: str | Path | None) -> Sdf.Layer:
+    """The scene's events layer (``SCENE_events.usda``) as :func:`write_scene` writes it, in memory: for a
+    writer of other character layers (a retargeted scene) to save with its own."""
+    return _events_layer(Path(root), scene, scene_keys(scene), Path(library_path) if library_path else None)
+
+
 def write_scene(
     scene: Scene,
     library: MotionLibrary,
@@ -208,8 +220,8 @@ def write_scene(
     if tiles is not None:
         return write_tiled(root, scene, library, tiles, reuse, lib_file, blend_frames, blend_tolerance,
                             instanceable, workers, scheduler, progress, t_start, plant_feet)
-    plan = plan_playback(scene, library, blend_frames, blend_tolerance,
-                         keys=unique_names([c.name for c in scene.characters]), plant_feet=plant_feet)
+    plan = plan_playback(scene, library, blend_frames, blend_tolerance, keys=list(scene_keys(scene).values()),
+                         plant_feet=plant_feet)
     layers = _build(root, scene, plan, reuse, lib_file, instanceable)
     targets = {kind: _target(root, kind) for kind in layers}
     with atomic_dir_outputs(list(targets.values())) as tmp:
