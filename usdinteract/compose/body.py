@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import UsdInteractError
 from ..motion.clip import yaw_rotation
-from ..motion.fk import forward_kinematics
+from ..motion.fk import forward_kinematics, world_components
 from ..motion.skeleton import Skeleton
 
 # Box half widths (m) by joint-name keyword, first match wins; 0.04 for the rest.
@@ -107,14 +107,21 @@ def _quat_matrices(q: np.ndarray) -> np.ndarray:
 
 
 def _rotation_columns(q: np.ndarray) -> np.ndarray:
-    """(B, 3, 3 F): the rotation matrices of unit quaternions ``q`` (F, B, 4), frames last; ``[b, c, r F + f]``
-    is element (r, c) of box b's matrix at frame f (the entries of :func:`_quat_matrices`)."""
-    x, y, z, w = np.ascontiguousarray(q.transpose(2, 1, 0))  # each (B, F)
+    """(B, 3, 3 F): the rotation matrices of unit quaternions ``q`` (4, B, F) (components first, frames last);
+    ``[b, c, r F + f]`` is element (r, c) of box b's matrix at frame f (the entries of :func:`_quat_matrices`)."""
+    x, y, z, w = q
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, xw, yw, zw = x * y, x * z, y * z, x * w, y * w, z * w
-    return np.stack([1 - 2 * (yy + zz), 2 * (xy + zw), 2 * (xz - yw),
-                     2 * (xy - zw), 1 - 2 * (xx + zz), 2 * (yz + xw),
-                     2 * (xz + yw), 2 * (yz - xw), 1 - 2 * (xx + yy)], axis=1).reshape(q.shape[1], 3, 3 * q.shape[0])
+    out = np.empty((q.shape[1], 9, q.shape[2]))
+    # each entry as 1 - 2 (a + b) or 2 (a +- b), written in place
+    for k, (a, b, op) in enumerate(((yy, zz, 1), (xy, zw, 2), (xz, yw, -2), (xy, zw, -2), (xx, zz, 1), (yz, xw, 2),
+                                    (xz, yw, 2), (yz, xw, -2), (xx, yy, 1))):
+        o = out[:, k]
+        (np.subtract if op == -2 else np.add)(a, b, out=o)
+        np.multiply(2, o, out=o)
+        if op == 1:
+            np.subtract(1, o, out=o)
+    return out.reshape(q.shape[1], 3, 3 * q.shape[2])
 
 
 # Corner k of a body box is centre + signs[k] . (its three half edges): body_mesh's order, the ring's four
@@ -144,6 +151,58 @@ def _split_boxes(points: np.ndarray, joints: np.ndarray
     return jg[ok, 0], centre[ok], half[ok], loose
 
 
+class SkinnedBounds:
+    """The per-frame box of a body rigidly skinned to a skeleton, prepared once for many motions.
+
+    ``points`` (V, 3) in the bind pose, each on joint ``joints[v]``. Boxes (all
+    of :func:`body_mesh`) are bounded from their centre and half edges without
+    moving their corners; any other vertices are moved one by one. Calling it
+    on local motion gives :func:`skinned_bounds` (the same values bit for bit).
+    """
+
+    def __init__(self, skeleton: Skeleton, points: np.ndarray, joints: np.ndarray) -> None:
+        self.skeleton = skeleton
+        rest_q, rest_p = forward_kinematics(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
+        rest = _quat_matrices(rest_q[0])
+        joints = np.asarray(joints)
+        points = np.asarray(points, dtype=np.float64)
+        self.box_joints, centre, half, loose = _split_boxes(points, joints)
+        # A box c + sum_k s_k e_k turned by R spans R c +- sum_k |R e_k| on each axis: its centre and half edges
+        # in the joint's bind frame (R_bind^T (c - t_bind), R_bind^T e_k, as rows), turned at every frame
+        bj = self.box_joints
+        local = np.concatenate([(centre - rest_p[0, bj])[:, None], half], axis=1)  # (B, 4, 3)
+        self.box_local = np.einsum("bkj,bji->bki", local, rest[bj])
+        self.loose_joints = np.unique(joints[loose])
+        # the other vertices' offsets in their joint's bind frame, R_bind^T (p - t_bind), as rows
+        self.loose_offsets = [(points[loose & (joints == j)] - rest_p[0, j]) @ rest[j] for j in self.loose_joints]
+
+    def __call__(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+        """(F, 2, 3) per-frame (min, max) of the body at local joint motion ``rotations`` (F, J, 4) /
+        ``translations`` (F, J, 3), in skeleton space."""
+        wq, wp = world_components(self.skeleton, rotations, translations)   # (4, J, F), (3, J, F)
+        nf = wq.shape[2]
+        lo = np.full((nf, 3), np.inf)
+        hi = np.full((nf, 3), -np.inf)
+        bj = self.box_joints
+        if len(bj):
+            # one product for every box and frame, frames last so every step runs over long contiguous rows
+            moved = (self.box_local @ _rotation_columns(wq[:, bj])).reshape(len(bj), 4, 3, nf)  # (B, 4, 3, F)
+            mid = moved[:, 0] + wp[:, bj].transpose(1, 0, 2)
+            reach = np.abs(moved[:, 1])
+            reach += np.abs(moved[:, 2])
+            reach += np.abs(moved[:, 3])
+            lo = np.minimum(lo, (mid - reach).min(axis=0).T)
+            hi = np.maximum(hi, (mid + reach).max(axis=0).T)
+        if len(self.loose_joints):
+            # one pass per joint (not per frame): its vertices turned by its world rotation at every frame at once
+            mats = _quat_matrices(wq[:, self.loose_joints].transpose(2, 1, 0))  # (F, J', 3, 3)
+            for m, (j, offsets) in enumerate(zip(self.loose_joints, self.loose_offsets, strict=True)):
+                moved_pts = mats[:, m] @ offsets.T  # (F, 3, n)
+                lo = np.minimum(lo, moved_pts.min(axis=2) + wp[:, j].T)
+                hi = np.maximum(hi, moved_pts.max(axis=2) + wp[:, j].T)
+        return np.stack([lo, hi], axis=1)
+
+
 def skinned_bounds(skeleton: Skeleton, points: np.ndarray, joints: np.ndarray, rotations: np.ndarray,
                    translations: np.ndarray) -> np.ndarray:
     """(F, 2, 3) per-frame (min, max) of the body ``points`` rigidly skinned to ``joints`` (one per vertex).
@@ -152,40 +211,10 @@ def skinned_bounds(skeleton: Skeleton, points: np.ndarray, joints: np.ndarray, r
     motion; the box is in skeleton space (the SkelRoot's local space when
     the Skeleton has no transform of its own). Boxes (all of
     :func:`body_mesh`) are bounded without moving their corners; any other
-    vertices are moved one by one.
+    vertices are moved one by one (:class:`SkinnedBounds`, prepared once,
+    serves many motions of one body).
     """
-    rest_q, rest_p = forward_kinematics(skeleton, skeleton.rest_rotations[None], skeleton.rest_translations[None])
-    wq, wp = forward_kinematics(skeleton, np.asarray(rotations), np.asarray(translations))
-    rest = _quat_matrices(rest_q[0])
-    joints = np.asarray(joints)
-    points = np.asarray(points, dtype=np.float64)
-    lo = np.full((wq.shape[0], 3), np.inf)
-    hi = np.full((wq.shape[0], 3), -np.inf)
-    bj, centre, half, loose = _split_boxes(points, joints)
-    if len(bj):
-        # A box c + sum_k s_k e_k turned by R spans R c +- sum_k |R e_k| on each axis. Its centre and half
-        # edges in the joint's bind frame (R_bind^T (c - t_bind), R_bind^T e_k, as rows) are turned at every
-        # box and frame in one product, frames last so every step runs over long contiguous rows.
-        local = np.concatenate([(centre - rest_p[0, bj])[:, None], half], axis=1)  # (B, 4, 3)
-        local = np.einsum("bkj,bji->bki", local, rest[bj])
-        nf = wq.shape[0]
-        moved = (local @ _rotation_columns(wq[:, bj])).reshape(len(bj), 4, 3, nf)  # (B, 4, 3, F)
-        mid = moved[:, 0] + wp[:, bj].transpose(1, 2, 0)
-        reach = np.abs(moved[:, 1])
-        reach += np.abs(moved[:, 2])
-        reach += np.abs(moved[:, 3])
-        lo = np.minimum(lo, (mid - reach).min(axis=0).T)
-        hi = np.maximum(hi, (mid + reach).max(axis=0).T)
-    # One pass per joint (not per frame) for the rest: its vertices' offsets in the joint's bind frame,
-    # turned by the joint's world rotation at every frame at once.
-    loose_joints = np.unique(joints[loose])
-    mats = _quat_matrices(wq[:, loose_joints])  # (F, J', 3, 3)
-    for m, j in enumerate(loose_joints):
-        offsets = (points[loose & (joints == j)] - rest_p[0, j]) @ rest[j]  # R_bind^T (p - t_bind), as rows
-        moved_pts = mats[:, m] @ offsets.T  # (F, 3, n)
-        lo = np.minimum(lo, moved_pts.min(axis=2) + wp[:, j])
-        hi = np.maximum(hi, moved_pts.max(axis=2) + wp[:, j])
-    return np.stack([lo, hi], axis=1)
+    return SkinnedBounds(skeleton, points, joints)(rotations, translations)
 
 
 def union_bounds(bounds: np.ndarray, yaw: np.ndarray | None = None, translation: np.ndarray | None = None
@@ -206,4 +235,4 @@ def union_bounds(bounds: np.ndarray, yaw: np.ndarray | None = None, translation:
     return np.stack([placed.min(axis=(0, 1)), placed.max(axis=(0, 1))])
 
 
-__all__ = ["body_mesh", "half_width", "skinned_bounds", "union_bounds", "vertex_normals"]
+__all__ = ["SkinnedBounds", "body_mesh", "half_width", "skinned_bounds", "union_bounds", "vertex_normals"]

@@ -42,3 +42,58 @@ def end_site_positions(
     for j, off in skeleton.end_sites.items():
         out[j] = world_positions[:, j] + qrotate(world_rotations[:, j], np.broadcast_to(off, world_positions[:, j].shape))
     return out
+
+
+def world_components(
+    skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`forward_kinematics` components first, frames last: world rotations (4, J, F), positions (3, J, F).
+
+    The same values bit for bit (the same products and sums in the same
+    order), but every step runs over one long contiguous row of frames into
+    preallocated rows: about twice as fast on thousands of frames, and what
+    a caller that wants rows per component (a skinning) takes as is.
+    """
+    rotations = np.asarray(rotations, dtype=np.float64)
+    translations = np.asarray(translations, dtype=np.float64)
+    nf, nj = rotations.shape[:2]
+    lq = np.ascontiguousarray(rotations.transpose(2, 1, 0))
+    lt = np.ascontiguousarray(translations.transpose(2, 1, 0))
+    # normalized as forward_kinematics does: np.linalg.norm over the last axis sums the squares in order
+    norm = np.multiply(lq[0], lq[0])
+    t, u = np.empty((nj, nf)), np.empty(nf)
+    for c in (1, 2, 3):
+        np.add(norm, np.multiply(lq[c], lq[c], out=t), out=norm)
+    np.divide(lq, np.sqrt(norm, out=norm), out=lq)
+    t = t[0]
+    gq = np.empty((4, nj, nf))
+    gp = np.empty((3, nj, nf))
+    tv = np.empty((3, nf))
+    mul = np.multiply
+    for j, p in enumerate(np.asarray(skeleton.parents).tolist()):
+        if p < 0:
+            gq[:, j] = lq[:, j]
+            gp[:, j] = lt[:, j]
+            continue
+        ax, ay, az, aw = gq[:, p]
+        bx, by, bz, bw = lq[:, j]
+        ox, oy, oz, ow = gq[:, j]
+        # quat.qmul, term by term: ((aw bx + ax bw) + ay bz) - az by, ...
+        mul(aw, bx, out=ox), mul(ax, bw, out=t), np.add(ox, t, out=ox), mul(ay, bz, out=t), np.add(ox, t, out=ox)
+        mul(az, by, out=t), np.subtract(ox, t, out=ox)
+        mul(aw, by, out=oy), mul(ax, bz, out=t), np.subtract(oy, t, out=oy), mul(ay, bw, out=t)
+        np.add(oy, t, out=oy), mul(az, bx, out=t), np.add(oy, t, out=oy)
+        mul(aw, bz, out=oz), mul(ax, by, out=t), np.add(oz, t, out=oz), mul(ay, bx, out=t)
+        np.subtract(oz, t, out=oz), mul(az, bw, out=t), np.add(oz, t, out=oz)
+        mul(aw, bw, out=ow), mul(ax, bx, out=t), np.subtract(ow, t, out=ow), mul(ay, by, out=t)
+        np.subtract(ow, t, out=ow), mul(az, bz, out=t), np.subtract(ow, t, out=ow)
+        # quat.qrotate of the local offset by the parent's world rotation: t = 2 (u x v); v + w t + u x t
+        v = lt[:, j]
+        for i, (a, b, c, d) in enumerate(((ay, 2, az, 1), (az, 0, ax, 2), (ax, 1, ay, 0))):
+            mul(a, v[b], out=tv[i]), mul(c, v[d], out=t), np.subtract(tv[i], t, out=tv[i]), mul(tv[i], 2.0, out=tv[i])
+        for i, (a, b, c, d) in enumerate(((ay, 2, az, 1), (az, 0, ax, 2), (ax, 1, ay, 0))):
+            o = gp[i, j]
+            mul(aw, tv[i], out=u), np.add(v[i], u, out=u)
+            mul(a, tv[b], out=o), mul(c, tv[d], out=t), np.subtract(o, t, out=o)
+            np.add(u, o, out=o), np.add(gp[i, p], o, out=o)
+    return gq, gp

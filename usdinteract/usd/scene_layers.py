@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, UsdGeom, Vt
 
-from ..compose.body import union_bounds
+from ..compose.body import SkinnedBounds, body_mesh, union_bounds
 from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character
 from ..compose.scene import Scene
 from ..errors import UsdInteractError
@@ -175,14 +175,17 @@ def _character_layer(root: Path, scene: Scene, skeletons: Sequence[Skeleton]) ->
     return layer
 
 
-_BOUNDS_CHUNK = 2048  # units timeline frames skinned at once: the skinning's temporaries stay a few MB
+_BOUNDS_CHUNK = 4096  # units timeline frames skinned at once: the skinning's temporaries stay tens of MB
 
 
 def _timeline_bounds(tl, arrays: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(F, 2, 3) body box at every frame of a units timeline, in chunks of frames (frames are independent, so
-    the boxes are the same as in one go; the timeline grows with the crowd's junction blends)."""
+    the boxes are the same as in one go; the timeline grows with the crowd's junction blends and planted feet),
+    the body prepared once (:func:`usdinteract.usd.bodies.body_bounds`'s mesh)."""
     rot, tr = tl.arrays() if arrays is None else arrays
-    return np.concatenate([body_bounds(tl.skeleton, rot[i:i + _BOUNDS_CHUNK], tr[i:i + _BOUNDS_CHUNK])
+    pts, _, _, joints = body_mesh(tl.skeleton)
+    bounds = SkinnedBounds(tl.skeleton, pts, joints)
+    return np.concatenate([bounds(rot[i:i + _BOUNDS_CHUNK], tr[i:i + _BOUNDS_CHUNK])
                            for i in range(0, max(len(rot), 1), _BOUNDS_CHUNK)])
 
 

@@ -1,0 +1,41 @@
+"""The writer's fast kinematics paths give the reference functions' values bit for bit (the scene's layers stay
+byte-identical): components-first forward kinematics, the prepared body bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from usdinteract.compose.body import SkinnedBounds, body_mesh, skinned_bounds
+from usdinteract.motion.fk import forward_kinematics, world_components
+
+
+@pytest.fixture(scope="module")
+def skeleton(builtin_lib):
+    return builtin_lib.unit_motion(builtin_lib.units[0]).skeleton
+
+
+@pytest.mark.parametrize("frames", [1, 2, 7, 300])
+def test_world_components_is_forward_kinematics(skeleton, frames):
+    rng = np.random.default_rng(frames)
+    nj = skeleton.num_joints
+    # unnormalized rotations of every scale: the normalization is part of what must match
+    rot = Rotation.random(frames * nj, random_state=rng).as_quat().reshape(frames, nj, 4)
+    rot *= rng.uniform(1e-3, 1e3, (frames, nj, 1))
+    tr = rng.normal(0.0, 0.5, (frames, nj, 3))
+    gq, gp = forward_kinematics(skeleton, rot, tr)
+    cq, cp = world_components(skeleton, rot, tr)
+    assert cq.shape == (4, nj, frames) and cp.shape == (3, nj, frames)
+    assert np.array_equal(cq.transpose(2, 1, 0), gq)
+    assert np.array_equal(cp.transpose(2, 1, 0), gp)
+
+
+def test_prepared_bounds_in_chunks_are_skinned_bounds(skeleton, builtin_lib):
+    clip = builtin_lib.unit_motion(builtin_lib.units[1])
+    pts, _, _, joints = body_mesh(skeleton)
+    whole = skinned_bounds(skeleton, pts, joints, clip.rotations, clip.translations)
+    prepared = SkinnedBounds(skeleton, pts, joints)
+    parts = np.concatenate([prepared(clip.rotations[i:i + 5], clip.translations[i:i + 5])
+                            for i in range(0, len(clip.rotations), 5)])
+    assert np.array_equal(parts, whole)
