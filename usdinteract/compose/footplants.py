@@ -40,20 +40,18 @@ def _inv(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-def _power(q: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``q`` (n, 4) raised to weights ``w`` (n,): each rotation scaled along its shortest arc."""
+def _arc(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The shortest arcs of unit quaternions ``q`` (n, 4): (half angles (n,), unit axes (n, 3))."""
     q = np.where(q[:, 3:] >= 0, q, -q)
     half = np.arccos(np.clip(q[:, 3], -1.0, 1.0))
-    axis = q[:, :3] / np.maximum(np.sin(half), 1e-12)[:, None]
+    return half, q[:, :3] / np.maximum(np.sin(half), 1e-12)[:, None]
+
+
+def _power(arc: tuple[np.ndarray, np.ndarray], w: np.ndarray) -> np.ndarray:
+    """Unit quaternions of shortest arcs ``arc`` (:func:`_arc`, n) raised to weights ``w`` (n,): each rotation
+    scaled along its arc."""
+    half, axis = arc
     return np.concatenate([np.sin(w * half)[:, None] * axis, np.cos(w * half)[:, None]], axis=1)
-
-
-def _turn_xz(v: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Vectors ``v`` (n, 3) turned about +Y by the headings of rotations ``q`` (n, 4) (where each turns +Z)."""
-    z = qrotate(q, np.array([0.0, 0.0, 1.0]))
-    yaw = np.arctan2(z[:, 0], z[:, 2])
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * v[:, 0] + s * v[:, 2], v[:, 1], -s * v[:, 0] + c * v[:, 2]], axis=1)
 
 
 def _spans(starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -94,11 +92,28 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
     cp, cq, sp, sq = (a.reshape(total, sides, -1) for a in (cp, cq, sp, sq))
     planted, lifted, cont = planted.reshape(total, sides), lifted.reshape(total, sides), cont.reshape(total)
     out_p, out_q = cp.copy(), cq.copy()
+    _chain_plants(planted, lifted, cont, n, (cp, cq, sp, sq), out_p, out_q)
+    moved = np.linalg.norm(out_p - cp, axis=-1) > TOLERANCE
+    dots = np.abs(np.sum(out_q * cq, axis=-1))
+    turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
+    shape = (n, sides) if single else (rows, n, sides)
+    return out_p.reshape(*shape, 3), out_q.reshape(*shape, 4), (moved | turned).reshape(shape)
+
+
+def _chain_plants(planted: np.ndarray, lifted: np.ndarray, cont: np.ndarray, n: int,
+                  arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], out_p: np.ndarray,
+                  out_q: np.ndarray) -> None:
+    """:func:`planted_targets`' plants, written into ``out_p`` / ``out_q`` (total, S, 3 / 4) (rows of ``n``
+    frames, flat): every plant's segments (cut where the source jumps) chain, each going on from where the one
+    before left the foot, and a plant from where the fade after the one before left it, so a row's segments
+    are taken in order, one step per rank within the row, all rows and sides at once. What does not depend on
+    the chain (frames, source moves, fade weights' counts) is gathered once before the steps."""
+    cp, cq, sp, sq = (a.reshape(-1, a.shape[-1]) for a in arrays)      # flat (frame, side) entries
+    total, sides = planted.shape
+    fp, fq = out_p.reshape(-1, 3), out_q.reshape(-1, 4)
     first = np.arange(total) % n == 0
     last = np.roll(first, -1)
-    # every plant's segments (cut where the source jumps) chain, each going on from where the one before left
-    # the foot, and a plant from where the fade after the one before left it: one step per segment rank,
-    # all characters at once
+    seg_s, seg_e, seg_anchor, seg_rank, seg_side, fade_b, fade_stop, fade_side, fade_rank = ([] for _ in range(9))
     for k in range(sides):
         on = planted[:, k]
         before = np.roll(on, 1) & ~first
@@ -115,42 +130,72 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
         ends = e == b[plant] + 1
         seg_row = s // n
         rank = np.arange(len(s)) - np.searchsorted(seg_row, seg_row)
-        for r in range(int(rank.max()) + 1):
-            sel = np.nonzero(rank == r)[0]
-            ss, ee = s[sel], e[sel]
-            anchor = np.where(ss == a[plant[sel]], ss, ss - 1)
-            p0, q0 = out_p[anchor, k].copy(), out_q[anchor, k].copy()
-            turn = qmul(q0, _inv(sq[ss, k]))
-            fr, which = _spans(ss, ee)
-            out_q[fr, k] = qmul(turn[which], sq[fr, k])
-            out_p[fr, k] = _within_reach(p0[which] + _turn_xz(sp[fr, k] - sp[ss[which], k], turn[which]), cp[fr, k])
-            # up to the next plant (which goes on from where it leaves the foot), the correction fades over
-            # the frames the foot is in the air
-            done = plant[sel[ends[sel]]]
-            if not len(done):
-                continue
-            bb = b[done]
-            dp = out_p[bb, k] - cp[bb, k]
-            dq = qmul(out_q[bb, k], _inv(cq[bb, k]))
-            angle = 2.0 * np.arccos(np.clip(np.abs(dq[:, 3]), 0.0, 1.0))
-            m = np.clip(np.ceil(np.maximum(np.linalg.norm(dp, axis=-1) / FADE_STEP, angle / (3 * FADE_STEP))),
-                        FADE_FRAMES, MAX_FADE_FRAMES).astype(np.int64)
-            fr, which = _spans(bb + 1, stop[done])
-            if not len(fr):
-                continue
-            run = np.cumsum(lifted[fr, k])
-            size = np.maximum(stop[done] - bb - 1, 0)
-            before_run = np.concatenate([[0], run])[np.cumsum(size) - size]   # lifted frames before each range
-            t = (run - before_run[which]) / (m[which] + 1.0)
-            w = 1.0 - t * t * (3.0 - 2.0 * t)
-            w[t >= 1.0] = 0.0
-            out_p[fr, k] = cp[fr, k] + w[:, None] * dp[which]
-            out_q[fr, k] = qmul(_power(dq[which], w), cq[fr, k])
-    moved = np.linalg.norm(out_p - cp, axis=-1) > TOLERANCE
-    dots = np.abs(np.sum(out_q * cq, axis=-1))
-    turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
-    shape = (n, sides) if single else (rows, n, sides)
-    return out_p.reshape(*shape, 3), out_q.reshape(*shape, 4), (moved | turned).reshape(shape)
+        seg_s.append(s), seg_e.append(e), seg_anchor.append(np.where(s == a[plant], s, s - 1))
+        seg_rank.append(rank), seg_side.append(np.full(len(s), k))
+        # after its plant's last segment, the correction fades up to the next plant (which goes on from where
+        # it leaves the foot) over the frames the foot is in the air
+        done = plant[ends]
+        fade_b.append(b[done]), fade_stop.append(stop[done]), fade_side.append(np.full(len(done), k))
+        fade_rank.append(rank[ends])
+    if not seg_s:
+        return
+    rank, side, s, e, anchor = (np.concatenate(v) for v in (seg_rank, seg_side, seg_s, seg_e, seg_anchor))
+    order = np.argsort(rank, kind="stable")
+    rank, side, s, e, anchor = rank[order], side[order], s[order], e[order], anchor[order]
+    steps = int(rank.max()) + 1
+    seg_at = np.searchsorted(rank, np.arange(steps + 1))
+    fs, fa = s * sides + side, anchor * sides + side
+    fr, which = _spans(s, e)
+    ffr = fr * sides + side[which]
+    span_at = np.searchsorted(which, seg_at)
+    inv_s = _inv(sq[fs])
+    sq_fr, cp_fr = sq[ffr], cp[ffr]
+    moves = sp[ffr] - sp[fs[which]]
+    f_rank, f_side, bb, stop = (np.concatenate(v) for v in (fade_rank, fade_side, fade_b, fade_stop))
+    order = np.argsort(f_rank, kind="stable")
+    f_rank, f_side, bb, stop = f_rank[order], f_side[order], bb[order], stop[order]
+    fade_at = np.searchsorted(f_rank, np.arange(steps + 1))
+    fbb = bb * sides + f_side
+    gr, g_which = _spans(bb + 1, stop)
+    fgr = gr * sides + f_side[g_which]
+    g_at = np.searchsorted(g_which, fade_at)
+    run = np.cumsum(lifted.reshape(-1)[fgr])
+    size = np.maximum(stop - bb - 1, 0)
+    aloft = run - np.concatenate([[0], run])[np.cumsum(size) - size][g_which]   # lifted frames into each fade
+    cp_b, inv_cq_b, cp_gr, cq_gr = cp[fbb], _inv(cq[fbb]), cp[fgr], cq[fgr]
+    for r in range(steps):
+        i0, i1 = seg_at[r], seg_at[r + 1]
+        j0, j1 = span_at[r], span_at[r + 1]
+        w = which[j0:j1] - i0
+        turn = qmul(fq[fa[i0:i1]], inv_s[i0:i1])
+        p0 = fp[fa[i0:i1]]
+        tw = turn[w]
+        fq[ffr[j0:j1]] = qmul(tw, sq_fr[j0:j1])
+        # the source foot's move since the segment began, turned about +Y by the segment's heading change
+        z = qrotate(turn, np.array([0.0, 0.0, 1.0]))
+        yaw = np.arctan2(z[:, 0], z[:, 2])
+        c, sn = np.cos(yaw)[w], np.sin(yaw)[w]
+        v = moves[j0:j1]
+        fp[ffr[j0:j1]] = _within_reach(p0[w] + np.stack([c * v[:, 0] + sn * v[:, 2], v[:, 1], -sn * v[:, 0] + c * v[:, 2]],
+                                                        axis=1), cp_fr[j0:j1])
+        k0, k1 = fade_at[r], fade_at[r + 1]
+        if k0 == k1:
+            continue
+        dp = fp[fbb[k0:k1]] - cp_b[k0:k1]
+        dq = qmul(fq[fbb[k0:k1]], inv_cq_b[k0:k1])
+        angle = 2.0 * np.arccos(np.clip(np.abs(dq[:, 3]), 0.0, 1.0))
+        m = np.clip(np.ceil(np.maximum(np.linalg.norm(dp, axis=-1) / FADE_STEP, angle / (3 * FADE_STEP))),
+                    FADE_FRAMES, MAX_FADE_FRAMES).astype(np.int64)
+        g0, g1 = g_at[r], g_at[r + 1]
+        if g0 == g1:
+            continue
+        gw = g_which[g0:g1] - k0
+        t = aloft[g0:g1] / (m[gw] + 1.0)
+        wt = 1.0 - t * t * (3.0 - 2.0 * t)
+        wt[t >= 1.0] = 0.0
+        fp[fgr[g0:g1]] = cp_gr[g0:g1] + wt[:, None] * dp[gw]
+        half, axis = _arc(dq)
+        fq[fgr[g0:g1]] = qmul(_power((half[gw], axis[gw]), wt), cq_gr[g0:g1])
 
 
 def _within_reach(target: np.ndarray, played: np.ndarray) -> np.ndarray:

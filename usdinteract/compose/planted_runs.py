@@ -32,7 +32,7 @@ from .strikes import release_strikes
 
 HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
 PLANT_CHUNK = 8_192  # frames whose legs are re-solved at once: the IK's temporaries stay tens of MB
-PLANT_GROUP = 32_768  # scene frames (characters x frames) planned at once: about 2 kB each while they are
+PLANT_GROUP = 131_072  # scene frames (characters x frames) planned at once: about 1 kB each while they are
 
 
 def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -102,10 +102,12 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         return qmul(turn[:, None], q), qrotate(turn[:, None], p) + o[:, None]
 
     foot_q, foot_p = placed(idx.ravel(), feet)
-    src_q, src_p = placed(src.ravel(), feet)
+    # the source's feet are among its contact joints: placed once
+    src_toes_q, spos = placed(src.ravel(), toes)
+    at = [toes.index(j) for j in feet]
+    src_q, src_p = src_toes_q[:, at], spos[:, at]
     legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
             for side, (hip, length, stretch) in reach.items()}
-    _, spos = placed(src.ravel(), toes)
     low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
                     strict=True)
     # a row's first frame has no frame before it: its speed is its second frame's (contact_points' rule)
