@@ -78,8 +78,9 @@ def prepare():
     return lib, patches, table
 
 
-def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]:
-    """Bare Sdf on the first ``n_chars`` characters: (authoring s, saving s) of their baked samples."""
+def floor_seconds(lib, scene, n_chars: int, folder: Path, with_cpu: bool = False) -> tuple[float, ...]:
+    """Bare Sdf on the first ``n_chars`` characters: (authoring s, saving s) of their baked samples (wall), and
+    with ``with_cpu`` the CPU seconds of both (``time.process_time``)."""
     import numpy as np
     from pxr import Sdf, Vt
 
@@ -88,6 +89,7 @@ def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]
     sub = type(scene)(fps=scene.fps, frames=scene.frames, characters=scene.characters[:n_chars], events=[])
     baked = bake_scene(sub, lib)
     layer = Sdf.Layer.CreateAnonymous(".usdc")
+    c0 = time.process_time()
     t0 = time.perf_counter()
     with Sdf.ChangeBlock():
         for i, (_, rot, tr) in enumerate(baked.values()):
@@ -106,7 +108,8 @@ def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]
     t_author = time.perf_counter() - t0
     t0 = time.perf_counter()
     layer.Export(str(folder / "floor.usdc"))
-    return t_author, time.perf_counter() - t0
+    t_save = time.perf_counter() - t0
+    return (t_author, t_save, time.process_time() - c0) if with_cpu else (t_author, t_save)
 
 
 def run_one(n: int, seconds: float) -> dict:
@@ -124,15 +127,32 @@ def run_one(n: int, seconds: float) -> dict:
                     tracks=library_tracks(lib))
     t_compose = time.perf_counter() - t0
     rss_compose = _rss_mib()
+    import usdinteract.usd.scene_io as scene_io
+
+    # the write's CPU seconds leave out sizing the other form (measure_other_form), timed apart here
+    sizing = []
+    other_form = getattr(scene_io, "_other_form_bytes", None)
+    if other_form is not None:
+        def timed_other_form(*args, **kwargs):
+            c = time.process_time()
+            try:
+                return other_form(*args, **kwargs)
+            finally:
+                sizing.append(time.process_time() - c)
+        scene_io._other_form_bytes = timed_other_form
     with tempfile.TemporaryDirectory() as d:
+        c0 = time.process_time()
         t0 = time.perf_counter()
         rep = write_scene(scene, lib, Path(d) / "SCENE.usda", measure_other_form=True)
         t_write_call = time.perf_counter() - t0
+        cpu_write = time.process_time() - c0 - sum(sizing)
         rss_write = _rss_mib()
         k = min(len(scene.characters), FLOOR_CHARS)
         # the floor's best of FLOOR_REPEATS (a sub-second run is at the mercy of other load): the lowest
-        # floor never flatters the write
-        f_author, f_save = min((floor_seconds(lib, scene, k, Path(d)) for _ in range(FLOOR_REPEATS)), key=sum)
+        # floor never flatters the write (in wall and in CPU seconds apart)
+        floors = [floor_seconds(lib, scene, k, Path(d), with_cpu=True) for _ in range(FLOOR_REPEATS)]
+        f_author, f_save, _ = min(floors, key=lambda f: f[0] + f[1])
+        f_cpu = min(f[2] for f in floors)
     scale = len(scene.characters) / k
     floor = (f_author + f_save) * scale
     return {
@@ -144,6 +164,8 @@ def run_one(n: int, seconds: float) -> dict:
         "floor_baked_sdf_s": round(floor, 2), "floor_author_s": round(f_author * scale, 2),
         "floor_save_s": round(f_save * scale, 2), "floor_measured_on": k,
         "write_over_floor": round(rep.seconds / floor, 3),
+        "write_cpu_s": round(cpu_write, 2), "floor_cpu_s": round(f_cpu * scale, 2),
+        "write_cpu_over_floor": round(cpu_write / (f_cpu * scale), 3),
         "peak_rss_compose_mib": round(rss_compose, 1), "peak_rss_write_mib": round(rss_write, 1),
         "peak_rss_mib": round(_rss_mib(), 1),
         "bytes_reused": rep.bytes_reused, "bytes_baked": rep.bytes_baked,
@@ -180,11 +202,13 @@ def main(quick: bool | None = None, before: str | None = None) -> dict:
             if tree is not None:
                 b = _measure(n, seconds, tree)
                 print(f"  before ({before}): write {b['write_s']:.2f} s vs floor {b['floor_baked_sdf_s']:.2f} s "
-                      f"(x{b['write_over_floor']:.2f}), value clips {b['units_mib']:.2f} MiB", flush=True)
+                      f"(x{b['write_over_floor']:.2f}; CPU {b['write_cpu_s']:.2f} s vs {b['floor_cpu_s']:.2f} s, "
+                      f"x{b['write_cpu_over_floor']:.2f}), value clips {b['units_mib']:.2f} MiB", flush=True)
             r = _measure(n, seconds)
             if tree is not None:
                 r["before"] = {"rev": before, **b}
                 r["write_speedup"] = round(b["write_s"] / max(r["write_s"], 1e-9), 2)
+                r["write_cpu_speedup"] = round(b["write_cpu_s"] / max(r["write_cpu_s"], 1e-9), 2)
             out[str(n)] = r
             _print(r)
     return out
@@ -195,12 +219,13 @@ def _print(r: dict) -> None:
     print(f"{r['characters']:5d} chars x {r['frames']} frames on {r['arena_m'][0]:g} m square: "
           f"compose {r['compose_s']:.1f} s ({r['events']} events, share {r['interaction_share']:.0%}), "
           f"write {r['write_s']:.2f} s (+{r['baked_size_s']:.2f} s sizing the baked form) vs floor "
-          f"{r['floor_baked_sdf_s']:.2f} s (x{r['write_over_floor']:.2f}); peak RSS "
+          f"{r['floor_baked_sdf_s']:.2f} s (x{r['write_over_floor']:.2f}; CPU {r['write_cpu_s']:.2f} s vs "
+          f"{r['floor_cpu_s']:.2f} s, x{r['write_cpu_over_floor']:.2f}); peak RSS "
           f"{r['peak_rss_compose_mib']:.0f} MiB after compose, {r['peak_rss_write_mib']:.0f} after write, "
           f"{r['peak_rss_mib']:.0f} with the floor; reused {r['bytes_reused'] / mib:.2f} MiB vs baked "
           f"{r['bytes_baked'] / mib:.1f} MiB (x{r['size_ratio']}, {r['baked_size_method']}); value clips "
-          f"{r['units_mib']:.2f} MiB" + (f"; write x{r['write_speedup']} faster than before"
-                                        if "write_speedup" in r else ""), flush=True)
+          f"{r['units_mib']:.2f} MiB" + (f"; write x{r['write_speedup']} faster than before "
+                                        f"(CPU x{r['write_cpu_speedup']})" if "write_speedup" in r else ""), flush=True)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from usdinteract.compose.body import SkinnedBounds, body_mesh, skinned_bounds
 from usdinteract.motion.fk import forward_kinematics, world_components
+from usdinteract.motion.ik import leg_chains, limb_kinematics
 
 
 @pytest.fixture(scope="module")
@@ -39,3 +40,14 @@ def test_prepared_bounds_in_chunks_are_skinned_bounds(skeleton, builtin_lib):
     parts = np.concatenate([prepared(clip.rotations[i:i + 5], clip.translations[i:i + 5])
                             for i in range(0, len(clip.rotations), 5)])
     assert np.array_equal(parts, whole)
+
+
+def test_limb_kinematics_is_forward_kinematics_bit_for_bit(skeleton):
+    rng = np.random.default_rng(5)
+    nj = skeleton.num_joints
+    rot = Rotation.random(64 * nj, random_state=rng).as_quat().reshape(64, nj, 4) * rng.uniform(0.5, 2.0, (64, nj, 1))
+    tr = rng.normal(0.0, 0.5, (64, nj, 3))
+    legs = [j for c in leg_chains(skeleton).values() for j in c]
+    gq, gp = limb_kinematics(skeleton, rot, tr, legs)
+    fq, fp = forward_kinematics(skeleton, rot, tr)
+    assert np.array_equal(gq[:, legs], fq[:, legs]) and np.array_equal(gp[:, legs], fp[:, legs])

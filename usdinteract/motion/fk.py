@@ -54,11 +54,23 @@ def world_components(
     preallocated rows: about twice as fast on thousands of frames, and what
     a caller that wants rows per component (a skinning) takes as is.
     """
+    return chain_components(np.asarray(skeleton.parents).tolist(), rotations, translations)
+
+
+def chain_components(parents: list[int], rotations: np.ndarray, translations: np.ndarray,
+                     joints: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`world_components` of the joints ``joints`` (default all; sorted, each one's parent among them or
+    a root) of a skeleton with ``parents``: (4, K, F), (3, K, F) in ``joints`` order."""
     rotations = np.asarray(rotations, dtype=np.float64)
     translations = np.asarray(translations, dtype=np.float64)
-    nf, nj = rotations.shape[:2]
-    lq = np.ascontiguousarray(rotations.transpose(2, 1, 0))
-    lt = np.ascontiguousarray(translations.transpose(2, 1, 0))
+    if joints is None:
+        joints = list(range(rotations.shape[1]))
+    at = {j: k for k, j in enumerate(joints)}
+    local_parents = [at[parents[j]] if parents[j] >= 0 else -1 for j in joints]
+    nf, nj = rotations.shape[0], len(joints)
+    pick = slice(None) if nj == rotations.shape[1] else joints
+    lq = np.ascontiguousarray(rotations[:, pick].transpose(2, 1, 0))
+    lt = np.ascontiguousarray(translations[:, pick].transpose(2, 1, 0))
     # normalized as forward_kinematics does: np.linalg.norm over the last axis sums the squares in order
     norm = np.multiply(lq[0], lq[0])
     t, u = np.empty((nj, nf)), np.empty(nf)
@@ -70,7 +82,7 @@ def world_components(
     gp = np.empty((3, nj, nf))
     tv = np.empty((3, nf))
     mul = np.multiply
-    for j, p in enumerate(np.asarray(skeleton.parents).tolist()):
+    for j, p in enumerate(local_parents):
         if p < 0:
             gq[:, j] = lq[:, j]
             gp[:, j] = lt[:, j]

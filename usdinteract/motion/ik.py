@@ -7,6 +7,7 @@ from collections.abc import Iterable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .fk import chain_components
 from .quat import qmul, qrotate
 from .skeleton import Skeleton
 
@@ -125,7 +126,6 @@ def limb_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.
     computed (parents precede their children in a skeleton's joint order).
     """
     rotations = np.asarray(rotations, dtype=np.float64)
-    translations = np.asarray(translations, dtype=np.float64)
     parents = [int(p) for p in skeleton.parents]
     need: set[int] = set()
     for j in joints:
@@ -135,15 +135,11 @@ def limb_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.
     nf, nj = rotations.shape[:2]
     gq = np.zeros((nf, nj, 4))
     gp = np.zeros((nf, nj, 3))
-    for j in sorted(need):
-        local = rotations[:, j] / np.linalg.norm(rotations[:, j], axis=-1, keepdims=True)
-        p = parents[j]
-        if p < 0:
-            gq[:, j] = local
-            gp[:, j] = translations[:, j]
-        else:
-            gq[:, j] = qmul(gq[:, p], local)
-            gp[:, j] = gp[:, p] + qrotate(gq[:, p], translations[:, j])
+    order = sorted(need)
+    # components first over the chains' joints (the same values bit for bit, on contiguous rows of frames)
+    cq, cp = chain_components(parents, rotations, translations, order)
+    gq[:, order] = cq.transpose(2, 1, 0)
+    gp[:, order] = cp.transpose(2, 1, 0)
     return gq, gp
 
 
