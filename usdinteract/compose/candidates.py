@@ -435,7 +435,9 @@ class CandidateSearch:
         """``c`` and a free character nearby start a patch of the nearest start configurations (Eq. 3).
 
         The other walks over to ``c``; when ``c`` may walk too (``meet``), also
-        ``c`` walks over to it, and both walk to meet halfway.
+        ``c`` walks over to it, and both walk to meet halfway. One block, per
+        role of ``c`` (1, then 2): the walks over to ``c``, to the other, to
+        meet; their placements and walks computed for all of them at once.
         """
         tl, prepared, fps = self.timelines, self.prepared, self.fps
         recruit = self.strategy.recruiting(c, None, only)
@@ -447,15 +449,16 @@ class CandidateSearch:
         _slot, movers, free, where = self.nearest(here[None], pool, t, reach, self.settings.max_movers)
         if not movers.size:
             return []
-        out = []
         per_mover = self.settings.new_patches // 2
         ready = self.pose_codes(movers)
         meet = self.meet and only is None and bool(tl.walkable[c]) and not self.strategy.stays_put(c)
+        mine_code = self._codes.get(tl.pose[c], -1)
+        picks = []      # per role of c: (mover index, patch) of its nearest start configurations
         for role in (1, 2):
-            current = relative_configuration(here, where) if role == 1 else relative_configuration(where, here)
-            fits_c = self.start_codes[:, role - 1] == self._codes.get(tl.pose[c], -1)
+            fits_c = self.start_codes[:, role - 1] == mine_code
             if not fits_c.any():
                 continue
+            current = relative_configuration(here, where) if role == 1 else relative_configuration(where, here)
             dist = configuration_distance(current[:, None, :], prepared.start_configs[None, :, :])   # (M, P)
             valid = fits_c[None, :] & (self.start_codes[None, :, 2 - role] == ready[:, None]) & prepared.pairs[None]
             dist = np.where(valid, dist, np.inf)
@@ -463,54 +466,67 @@ class CandidateSearch:
             mi = np.repeat(np.arange(movers.size), best.shape[1])
             patch = best.ravel()
             ok = np.isfinite(dist[mi, patch])
-            mi, patch = mi[ok], patch[ok]
-            if not patch.size:
-                continue
-            local = prepared.start_roots[patch]                                                  # (K, 2, 3)
-            mine, theirs = local[:, role - 1], local[:, 2 - role]
-            m, m_free, m_where = movers[mi], free[mi], where[mi]
-            m_ready = tl.ready_frames[m] / fps
-            role1 = np.full(patch.size, c) if role == 1 else m
-            role2 = m if role == 1 else np.full(patch.size, c)
-            # it walks over to c
-            placement = align_pose(here, mine)
-            walk = self.locomotion.travel_time(m_where, compose_pose(placement, theirs)) + m_ready
-            launch = np.maximum(start, m_free + np.round(walk * fps))
-            delay = (launch - start) / fps + walk
-            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2, m,
-                                      delay, walk=walk))
-            # c walks over to it (standing in its pose: one that must get up first is walked over instead)
-            standing = tl.walkable[m]
-            if not meet or not standing.any():
-                continue
-            mi, patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2 = (
-                v[standing] for v in (mi, patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2))
-            placement = align_pose(m_where, theirs)
-            walk = self.locomotion.travel_time(here, compose_pose(placement, mine))
-            launch = np.maximum(start + np.round(walk * fps), m_free)
-            delay = (launch - start) / fps + walk
-            waits = (launch - np.maximum(start, m_free)) / fps
-            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2,
-                                      np.full(patch.size, c), delay, walk=delay - waits))
-            # both walk to meet halfway (further apart than meet_distance): the start configuration's midpoint on
-            # theirs, along the line joining them
-            far = np.hypot(m_where[:, 0] - here[0], m_where[:, 1] - here[1]) > self.settings.meet_distance
-            if not far.any():
-                continue
-            patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2 = (
-                v[far] for v in (patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2))
-            mid = 0.5 * (here[None, :2] + m_where[:, :2])
-            line = np.arctan2(m_where[:, 0] - here[0], m_where[:, 1] - here[1])
-            local_mid = 0.5 * (mine[:, :2] + theirs[:, :2])
-            local_line = np.arctan2(theirs[:, 0] - mine[:, 0], theirs[:, 1] - mine[:, 1])
-            placement = align_pose(np.column_stack([mid, line]), np.column_stack([local_mid, local_line]))
-            walk_c = self.locomotion.travel_time(here, compose_pose(placement, mine))
-            walk_m = self.locomotion.travel_time(m_where, compose_pose(placement, theirs)) + m_ready
-            launch = np.maximum(start + np.round(walk_c * fps), m_free + np.round(walk_m * fps))
-            delay = (launch - start) / fps + np.maximum(walk_c, walk_m)
-            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2, m,
-                                      delay, walk=delay, mover2=np.full(patch.size, c)))
-        return out
+            if ok.any():
+                picks.append((role, mi[ok], patch[ok]))
+        if not picks:
+            return []
+        # the three ways, each over both roles (role order within): a = it walks over to c, b = c walks over to
+        # it (standing in its pose: one that must get up first is walked over instead), m = both walk to meet
+        # halfway (further apart than meet_distance)
+        role = np.concatenate([np.full(p.size, r) for r, _, p in picks])
+        mi = np.concatenate([m for _, m, _ in picks])
+        patch = np.concatenate([p for _, _, p in picks])
+        local = prepared.start_roots[patch]                                                  # (K, 2, 3)
+        first = role == 1
+        mine = np.where(first[:, None], local[:, 0], local[:, 1])
+        theirs = np.where(first[:, None], local[:, 1], local[:, 0])
+        m, m_free, m_where = movers[mi], free[mi], where[mi]
+        m_ready = tl.ready_frames[m] / fps
+        a = np.arange(patch.size)
+        b = a[tl.walkable[m]] if meet else a[:0]
+        w = m_where[b]
+        mm = b[np.hypot(w[:, 0] - here[0], w[:, 1] - here[1]) > self.settings.meet_distance]
+        w = m_where[mm]
+        mid = 0.5 * (here[None, :2] + w[:, :2])
+        line = np.arctan2(w[:, 0] - here[0], w[:, 1] - here[1])
+        mid_mine, mid_theirs = mine[mm], theirs[mm]
+        local_mid = 0.5 * (mid_mine[:, :2] + mid_theirs[:, :2])
+        local_line = np.arctan2(mid_theirs[:, 0] - mid_mine[:, 0], mid_theirs[:, 1] - mid_mine[:, 1])
+        na, nb, nm = a.size, b.size, mm.size
+        placement = align_pose(
+            np.concatenate([np.broadcast_to(here, (na, 3)), m_where[b], np.column_stack([mid, line])]),
+            np.concatenate([mine, theirs[b], np.column_stack([local_mid, local_line])]))
+        pa, pb, pm = placement[:na], placement[na:na + nb], placement[na + nb:]
+        # every walk's estimate in one go: a's mover, b's c, m's c and m's mover
+        goal = compose_pose(np.concatenate([pa, pb, pm, pm]), np.concatenate([theirs, mine[b], mine[mm], theirs[mm]]))
+        frm = np.concatenate([m_where, np.broadcast_to(here, (nb + nm, 3)), m_where[mm]])
+        walk = self.locomotion.travel_time(frm, goal)
+        walk_a = walk[:na] + m_ready
+        walk_b = walk[na:na + nb]
+        walk_c, walk_m = walk[na + nb:na + nb + nm], walk[na + nb + nm:] + m_ready[mm]
+        launch_a = np.maximum(start, m_free + np.round(walk_a * fps))
+        delay_a = (launch_a - start) / fps + walk_a
+        launch_b = np.maximum(start + np.round(walk_b * fps), m_free[b])
+        delay_b = (launch_b - start) / fps + walk_b
+        waits_b = (launch_b - np.maximum(start, m_free[b])) / fps
+        launch_m = np.maximum(start + np.round(walk_c * fps), m_free[mm] + np.round(walk_m * fps))
+        delay_m = (launch_m - start) / fps + np.maximum(walk_c, walk_m)
+        role1 = np.where(first, c, m)
+        role2 = np.where(first, m, c)
+        # the blocks' order (by role: a, b, m)
+        order = np.concatenate([np.concatenate([a[role[a] == r], na + np.nonzero(role[b] == r)[0],
+                                                na + nb + np.nonzero(role[mm] == r)[0]]) for r in (1, 2)])
+        rows = np.concatenate([a, b, mm])[order]
+        k = rows.size
+        fields = {"join": np.full(k, NEW_PAIR, np.int64), "patch": patch[rows], "start": np.full(k, start, np.int64),
+                  "placement": placement[order], "role1": role1[rows], "role2": role2[rows],
+                  "mover": np.concatenate([m, np.full(nb, c, np.int64), m[mm]])[order],
+                  "mover2": np.concatenate([np.full(na + nb, -1, np.int64), np.full(nm, c, np.int64)])[order],
+                  "delay": np.concatenate([delay_a, delay_b, delay_m])[order],
+                  "walk": np.concatenate([walk_a, delay_b - waits_b, delay_m])[order]}
+        for f in ("shared", "role3", "role4", "mover3", "mover4"):
+            fields[f] = np.full(k, -1, np.int64)
+        return [CandidateBlock._of(fields, [None] * k)]
 
     def new_group(self, c: int, t: int, here: np.ndarray) -> list[CandidateBlock]:
         """``c`` and free characters nearby start a patch of three or four characters.
@@ -638,21 +654,42 @@ class CandidateSearch:
         if not pool.size:
             return weight * out
         free = np.maximum(tl.busy_until[pool], t)
-        where = tl.root[pool, np.minimum(free, tl.length - 1)]
         # the (candidate, row) pairs that exist (most patches have few spatial rows: the table pads to R)
         vk, vr = np.nonzero(r[k] >= 0)
         rid = r[k[vk], vr]                                                                         # (V,)
+        begin = block.start[k[vk]] + rows.start[rid]
+        need_code = self.start_codes[rows.target[rid], rows.newcomer_role[rid] - 1]
+        codes = self.pose_codes(pool)
+        # only those free before some row starts, standing in some row's newcomer pose, can count: the tests
+        # below on the rest alone (the same pairs, in the same order)
+        wanted = np.zeros(len(self._codes) + 1, bool)      # by pose code; -1 (no patch's start pose) stays False
+        wanted[need_code] = True
+        can = (free < begin.max()) & wanted[codes]
+        if not can.all():
+            pool, free, codes = pool[can], free[can], codes[can]
+            if not pool.size:
+                return weight * out
+        where = tl.root[pool, np.minimum(free, tl.length - 1)]
         slots = compose_pose(block.placement[k[vk]], rows.newcomer_slot[rid])                         # (V, 3)
-        lead = (block.start[k[vk]] + rows.start[rid])[:, None] - free[None, :]                     # (V, M)
-        fits = self.start_codes[rows.target[rid], rows.newcomer_role[rid] - 1][:, None] == self.pose_codes(pool)[None]
-        own = (pool[None, :] == block.role1[k[vk]][:, None]) | (pool[None, :] == block.role2[k[vk]][:, None])
-        dist = np.hypot(slots[:, None, 0] - where[None, :, 0], slots[:, None, 1] - where[None, :, 1])
-        # the walking speed alone rules most out: the estimate only for the rest
-        vv, mm = np.nonzero((lead > 0) & ((lead * self.locomotion.fastest >= dist * fps) | (dist <= 0.15)) & fits
-                            & ~own)
+        fastest = self.locomotion.fastest
+        # the walking speed alone rules most out: first a box test no pair that passes the exact one fails (the
+        # furthest any mover could walk to each slot, with a margin for rounding), then the exact test on the
+        # pairs left, then the estimate only for the rest
+        dx = slots[:, None, 0] - where[None, :, 0]                                                 # (V, M)
+        dz = slots[:, None, 1] - where[None, :, 1]
+        reach = np.maximum((begin - free.min()) * fastest / fps, 0.15) * (1.0 + 1e-6) + 1e-9
+        cv, cm = np.nonzero(dx * dx + dz * dz <= (reach * reach)[:, None])
+        if not cv.size:
+            return weight * out
+        lead = begin[cv] - free[cm]
+        dist = np.hypot(dx[cv, cm], dz[cv, cm])
+        cand = k[vk[cv]]
+        ok = (lead > 0) & ((lead * fastest >= dist * fps) | (dist <= 0.15)) & (need_code[cv] == codes[cm]) \
+            & (pool[cm] != block.role1[cand]) & (pool[cm] != block.role2[cand])
+        vv, mm = cv[ok], cm[ok]
         if vv.size:
             need = self.locomotion.walk_lower_bound(where[mm], slots[vv], self.walk_pose) * fps
-            out[k[vk[vv[lead[vv, mm] >= need]]]] = True
+            out[cand[ok][lead[ok] >= need]] = True
         return weight * out
 
     def density(self, block: CandidateBlock) -> np.ndarray:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -17,44 +16,59 @@ REACH = 2 * TORSO_RADIUS + COLLISION_MARGIN
 
 
 class GridHash:
-    """Characters registered by the ground bounding box of their committed future (cell size ``cell`` m)."""
+    """Characters registered by the ground bounding box of their committed future (cell size ``cell`` m).
+
+    Each character's box is kept as its range of cells (x from ``i0`` to
+    ``i1``, z from ``k0`` to ``k1``); a query's box overlaps it when the
+    ranges overlap on both axes (the characters sharing a cell with it): one
+    comparison over every registered character, in character order.
+    """
 
     def __init__(self, cell: float = 3.0) -> None:
         self.cell = float(cell)
-        self.cells: dict[tuple[int, int], set[int]] = defaultdict(set)
-        self.where: dict[int, list[tuple[int, int]]] = {}
+        self._on = np.zeros(0, bool)
+        self._i0 = self._i1 = self._k0 = self._k1 = np.zeros(0, np.int64)
 
-    def _keys(self, lo, hi) -> list[tuple[int, int]]:
+    def _range(self, lo, hi) -> tuple[int, int, int, int]:
         c = self.cell
-        i0, k0 = int(lo[0] // c), int(lo[1] // c)
-        i1, k1 = int(hi[0] // c), int(hi[1] // c)
-        return [(i, k) for i in range(i0, i1 + 1) for k in range(k0, k1 + 1)]
+        return int(lo[0] // c), int(hi[0] // c), int(lo[1] // c), int(hi[1] // c)
+
+    def _grow(self, char: int) -> None:
+        size = max(2 * self._on.size, char + 1, 64)
+        on = np.zeros(size, bool)
+        on[:self._on.size] = self._on
+        self._on = on
+        arrays = []
+        for old in (self._i0, self._i1, self._k0, self._k1):
+            new = np.zeros(size, np.int64)
+            new[:old.size] = old
+            arrays.append(new)
+        self._i0, self._i1, self._k0, self._k1 = arrays
 
     def update(self, char: int, lo, hi) -> None:
         """(Re)register ``char`` over the box [lo, hi] (x, z)."""
-        keys = self._keys(lo, hi)
-        old = self.where.get(char)
-        if old == keys:
-            return
-        self.remove(char)
-        cells = self.cells
-        for key in keys:
-            cells[key].add(char)
-        self.where[char] = keys
+        i0, i1, k0, k1 = self._range(lo, hi)
+        if char >= self._on.size:
+            self._grow(char)
+        self._i0[char], self._i1[char], self._k0[char], self._k1[char] = i0, i1, k0, k1
+        self._on[char] = i0 <= i1 and k0 <= k1
 
     def remove(self, char: int) -> None:
-        for key in self.where.pop(char, ()):
-            self.cells[key].discard(char)
+        """``char`` is nowhere (no query finds it until it is registered again)."""
+        if char < self._on.size:
+            self._on[char] = False
+
+    def query_array(self, lo, hi) -> np.ndarray:
+        """Characters whose box may overlap [lo, hi], sorted (int64)."""
+        i0, i1, k0, k1 = self._range(lo, hi)
+        if i0 > i1 or k0 > k1:
+            return np.zeros(0, np.int64)
+        hit = self._on & (self._i0 <= i1) & (self._i1 >= i0) & (self._k0 <= k1) & (self._k1 >= k0)
+        return np.flatnonzero(hit)
 
     def query(self, lo, hi) -> set[int]:
         """Characters whose box may overlap [lo, hi]."""
-        out: set[int] = set()
-        cells = self.cells
-        for key in self._keys(lo, hi):
-            s = cells.get(key)
-            if s:
-                out |= s
-        return out
+        return set(self.query_array(lo, hi).tolist())
 
 
 def torso_discs(torso: np.ndarray) -> np.ndarray:

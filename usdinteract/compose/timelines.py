@@ -105,8 +105,7 @@ class Timelines:
 
     def nearby(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Characters whose future box may overlap [lo, hi] (x, z), sorted."""
-        near = self.grid.query(lo, hi)
-        return np.fromiter(sorted(near), np.int64, len(near))
+        return self.grid.query_array(lo, hi)
 
     # --- writing ------------------------------------------------------------------
     def set_pose(self, c: int, pose: str) -> None:
@@ -236,11 +235,12 @@ class Timelines:
         """
         chars = list(new)
         lo = min(tl.first for tl in new.values())
-        near = self.grid.query(bounds.min(axis=0) - QUERY_MARGIN, bounds.max(axis=0) + QUERY_MARGIN)
-        near.difference_update(chars)
-        if not near:
+        others = self.grid.query_array(bounds.min(axis=0) - QUERY_MARGIN, bounds.max(axis=0) + QUERY_MARGIN)
+        if others.size:
+            others = others[~np.isin(others, chars)] if len(chars) > 2 else \
+                others[(others != chars[0]) & (others != chars[-1])]
+        if not others.size:
             return False
-        others = np.fromiter(sorted(near), np.int64, len(near))
         # others that still move after ``end`` are checked against our held end pose, until they too hold
         hi = min(self.length, max(end, int(self.busy_until[others].max())) + 2)
         body = self.body
