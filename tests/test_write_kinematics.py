@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from usdinteract.compose.body import SkinnedBounds, body_mesh, skinned_bounds
 from usdinteract.motion.fk import forward_kinematics, world_components
-from usdinteract.motion.ik import leg_chains, limb_kinematics
+from usdinteract.motion.ik import leg_chains, limb_kinematics, place_feet
 
 
 @pytest.fixture(scope="module")
@@ -51,3 +51,15 @@ def test_limb_kinematics_is_forward_kinematics_bit_for_bit(skeleton):
     gq, gp = limb_kinematics(skeleton, rot, tr, legs)
     fq, fp = forward_kinematics(skeleton, rot, tr)
     assert np.array_equal(gq[:, legs], fq[:, legs]) and np.array_equal(gp[:, legs], fp[:, legs])
+
+
+def test_place_feet_in_place_is_place_feet(builtin_lib):
+    clip = builtin_lib.unit_motion(builtin_lib.unit("builtin_walk"))
+    sk, rot, tr = clip.skeleton, clip.rotations, clip.translations
+    gq, gp = forward_kinematics(sk, rot, tr)
+    targets = {side: (gp[:, c[2]] + [0.03, -0.02, 0.05], gq[:, c[2]]) for side, c in leg_chains(sk).items()}
+    want = place_feet(sk, rot, tr, targets)
+    r, t = rot.astype(np.float64), tr.astype(np.float64)
+    got = place_feet(sk, r, t, targets, in_place=True)
+    assert got[0] is r and got[1] is t
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

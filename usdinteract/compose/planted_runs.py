@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..motion.fk import qmul_components, qrotate_components
 from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides
 from ..motion.quat import qmul, qrotate
@@ -23,7 +24,6 @@ from .playback_data import (
     PlaybackPiece,
     UnitRun,
     UnitsTimeline,
-    _placed_frames,
     _split_pieces,
     _yaw_quats,
     root_joints,
@@ -96,10 +96,14 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     reach = leg_reach(sk, tp_all, arrays[1])
     o = offs.reshape(-1, 3)
     turn = _yaw_quats(yaws.ravel())
+    turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(o.T)[:, None]
 
     def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        q, p = tq_all[frames_idx[:, None], joints], tp_all[frames_idx[:, None], joints]
-        return qmul(turn[:, None], q), qrotate(turn[:, None], p) + o[:, None]
+        # components first, frames last (the same products as quat.qmul / qrotate on (frames, joints, 4))
+        q = np.ascontiguousarray(tq_all[:, joints].transpose(2, 1, 0))[:, :, frames_idx]
+        p = np.ascontiguousarray(tp_all[:, joints].transpose(2, 1, 0))[:, :, frames_idx]
+        return (qmul_components(turn_c, q).transpose(2, 1, 0),
+                (qrotate_components(turn_c, p) + o_c).transpose(2, 1, 0))
 
     foot_q, foot_p = placed(idx.ravel(), feet)
     # the source's feet are among its contact joints: placed once
@@ -156,9 +160,16 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     for c0 in range(0, len(kept), PLANT_CHUNK):
         ks = slice(c0, c0 + PLANT_CHUNK)
         r_, t_ = kr[ks], kt[ks]
-        played = _placed_frames(sk, *arrays, idx[r_, t_], yaws[r_, t_], offs[r_, t_])
-        rot[ks], tr[ks] = place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
-                                     drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()})
+        # the frames as played (playback_data._placed_frames), gathered straight into the rows solved in place
+        played = (rot[ks], tr[ks])
+        np.take(arrays[0], idx[r_, t_], axis=0, out=played[0])
+        np.take(arrays[1], idx[r_, t_], axis=0, out=played[1])
+        turn_k = _yaw_quats(yaws[r_, t_])
+        for r in root_joints(sk):
+            played[0][:, r] = qmul(turn_k, played[0][:, r])
+            played[1][:, r] = qrotate(turn_k, played[1][:, r]) + offs[r_, t_]
+        place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
+                   drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()}, in_place=True)
     # stored in the placement of the piece each range starts in
     back = _yaw_quats(-yaw_all[home][rng])
     for r in root_joints(sk):

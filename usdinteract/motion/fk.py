@@ -109,3 +109,26 @@ def chain_components(parents: list[int], rotations: np.ndarray, translations: np
             mul(a, tv[b], out=o), mul(c, tv[d], out=t), np.subtract(o, t, out=o)
             np.add(u, o, out=o), np.add(gp[i, p], o, out=o)
     return gq, gp
+
+
+def qmul_components(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`usdinteract.motion.quat.qmul` on quaternions components first, (4, ...) (bit for bit; the
+    components broadcast, each a contiguous row when the caller lays frames last)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.stack((aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz))
+
+
+def qrotate_components(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`usdinteract.motion.quat.qrotate` components first: vectors (3, ...) by quaternions (4, ...)."""
+    qx, qy, qz, qw = q
+    vx, vy, vz = v
+    tx = 2.0 * (qy * vz - qz * vy)
+    ty = 2.0 * (qz * vx - qx * vz)
+    tz = 2.0 * (qx * vy - qy * vx)
+    return np.stack((vx + qw * tx + (qy * tz - qz * ty),
+                     vy + qw * ty + (qz * tx - qx * tz),
+                     vz + qw * tz + (qx * ty - qy * tx)))

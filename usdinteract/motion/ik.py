@@ -218,8 +218,8 @@ def smooth_drop(drop: np.ndarray, rate: float) -> np.ndarray:
 
 def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
                targets: dict[str, tuple[np.ndarray, np.ndarray]], *, max_drop: float = MAX_HIPS_DROP,
-               drop: np.ndarray | None = None, bones: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
+               drop: np.ndarray | None = None, bones: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+               in_place: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Local (rotations (F, J, 4), translations (F, J, 3)) with feet on world targets, by two-bone leg IK.
 
     ``targets[side]`` is (foot joint world positions (F, 3), foot world
@@ -238,10 +238,11 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     are in sequence). ``bones[side]`` gives the (thigh, shin) lengths (F,)
     the IK solves with (default: their mean over the frames given), so
     frames of many stretches are solved in one call as each alone would be.
-    Every frame is solved on its own.
+    Every frame is solved on its own. ``in_place`` solves into the given float64 arrays (a caller's own
+    copies) instead of copies of them.
     """
-    rot = np.array(rotations, dtype=np.float64)
-    tr = np.array(translations, dtype=np.float64)
+    rot = np.asarray(rotations, dtype=np.float64) if in_place else np.array(rotations, dtype=np.float64)
+    tr = np.asarray(translations, dtype=np.float64) if in_place else np.array(translations, dtype=np.float64)
     chains = leg_chains(skeleton)
     targets = {s: t for s, t in targets.items() if s in chains}
     if not targets or len(rot) == 0:
