@@ -162,8 +162,8 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         r_, t_ = kr[ks], kt[ks]
         # the frames as played (playback_data._placed_frames), gathered straight into the rows solved in place
         played = (rot[ks], tr[ks])
-        np.take(arrays[0], idx[r_, t_], axis=0, out=played[0])
-        np.take(arrays[1], idx[r_, t_], axis=0, out=played[1])
+        np.take(arrays[0], idx[r_, t_], axis=0, out=played[0], mode="clip")   # valid frames: clip skips the buffer
+        np.take(arrays[1], idx[r_, t_], axis=0, out=played[1], mode="clip")
         turn_k = _yaw_quats(yaws[r_, t_])
         for r in root_joints(sk):
             played[0][:, r] = qmul(turn_k, played[0][:, r])
