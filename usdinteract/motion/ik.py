@@ -127,20 +127,25 @@ def limb_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations: np.
     """
     rotations = np.asarray(rotations, dtype=np.float64)
     parents = [int(p) for p in skeleton.parents]
-    need: set[int] = set()
-    for j in joints:
-        while j >= 0 and j not in need:
-            need.add(j)
-            j = parents[j]
     nf, nj = rotations.shape[:2]
     gq = np.zeros((nf, nj, 4))
     gp = np.zeros((nf, nj, 3))
-    order = sorted(need)
+    order = _with_ancestors(parents, joints)
     # components first over the chains' joints (the same values bit for bit, on contiguous rows of frames)
     cq, cp = chain_components(parents, rotations, translations, order)
     gq[:, order] = cq.transpose(2, 1, 0)
     gp[:, order] = cp.transpose(2, 1, 0)
     return gq, gp
+
+
+def _with_ancestors(parents: list[int], joints: Iterable[int]) -> list[int]:
+    """``joints`` and all their ancestors, sorted (parents before children)."""
+    need: set[int] = set()
+    for j in joints:
+        while j >= 0 and j not in need:
+            need.add(j)
+            j = parents[j]
+    return sorted(need)
 
 
 def _leg_joints(chains: dict[str, tuple[int, int, int]]) -> list[int]:
@@ -177,11 +182,17 @@ def leg_reach(skeleton: Skeleton, positions: np.ndarray, translations: np.ndarra
     distance, never more than ``STRAIGHT`` of the leg's length: what
     :func:`place_feet` never softens or lowers the hips for.
     """
+    return _leg_reach(leg_chains(skeleton), lambda j: positions[:, j], translations)
+
+
+def _leg_reach(chains: dict[str, tuple[int, int, int]], position, translations: np.ndarray
+               ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`leg_reach` of ``chains``, joint j's world positions (F, 3) given by ``position(j)``."""
     out = {}
-    for side, (h, k, f) in leg_chains(skeleton).items():
+    for side, (h, k, f) in chains.items():
         length = np.linalg.norm(translations[:, k], axis=-1) + np.linalg.norm(translations[:, f], axis=-1)
-        out[side] = (positions[:, h], length,
-                     np.minimum(np.linalg.norm(positions[:, f] - positions[:, h], axis=-1), STRAIGHT * length))
+        out[side] = (position(h), length,
+                     np.minimum(np.linalg.norm(position(f) - position(h), axis=-1), STRAIGHT * length))
     return out
 
 
@@ -248,28 +259,38 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
     if not targets or len(rot) == 0:
         return rot, tr
     pelvis = skeleton.roles.get("hips", int(np.nonzero(np.asarray(skeleton.parents) < 0)[0][0]))
-    legs = [*_leg_joints(chains), pelvis]
-    gq, gp = limb_kinematics(skeleton, rot, tr, legs)
+    parents = [int(p) for p in skeleton.parents]
+    order = _with_ancestors(parents, [*_leg_joints(chains), pelvis])
+    # the legs' world pose components first (limb_kinematics' values): joint j's rows are views, (F, 4) / (F, 3)
+    cq, cp = chain_components(parents, rot, tr, order)
+    col = {j: i for i, j in enumerate(order)}
+
+    def gq(j: int) -> np.ndarray:
+        return cq[:, col[j]].T
+
+    def gp(j: int) -> np.ndarray:
+        return cp[:, col[j]].T
+
     goals = dict(targets)
-    reach = leg_reach(skeleton, gp, tr)
+    reach = _leg_reach(chains, gp, tr)
     if drop is None:
         drop = drop_for_targets(reach, {s: t[0] for s, t in targets.items()}, max_drop)
     drop = np.clip(np.asarray(drop, dtype=np.float64), -max_drop, 0.0)
     low = drop < 0
     if np.any(low):
         for side, (_, _, foot) in chains.items():
-            goals.setdefault(side, (gp[:, foot].copy(), gq[:, foot].copy()))
+            goals.setdefault(side, (gp(foot).copy(), gq(foot).copy()))
         parent = skeleton.parents[pelvis]
         down = np.zeros((len(rot), 3))
         down[:, 1] = drop
         if parent >= 0:
-            down = qrotate(_conj(gq[:, parent]), down)
+            down = qrotate(_conj(gq(parent)), down)
         tr[:, pelvis] += down
         # only the lowered frames move
-        gq[low], gp[low] = limb_kinematics(skeleton, rot[low], tr[low], legs)
+        cq[:, :, low], cp[:, :, low] = chain_components(parents, rot[low], tr[low], order)
     for side, (pos, foot_rot) in goals.items():
         hip, knee, foot = chains[side]
-        h, k, f = gp[:, hip], gp[:, knee], gp[:, foot]
+        h, k, f = gp(hip), gp(knee), gp(foot)
         _, length, own = reach[side]
         pos = _soft_reach(h, pos, np.maximum(SOFT * length, own), STRAIGHT * length)
         if bones is not None and side in bones:
@@ -280,10 +301,10 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
         # raw quaternion products (motion.quat): a scipy Rotation product costs more than its arithmetic
         r1 = shortest_arc(k - h, new_k - h).as_quat()
         r2 = shortest_arc(qrotate(r1, f - k), new_f - new_k).as_quat()
-        thigh = qmul(r1, gq[:, hip])
-        shin = qmul(qmul(r2, r1), gq[:, knee])
+        thigh = qmul(r1, gq(hip))
+        shin = qmul(qmul(r2, r1), gq(knee))
         parent = skeleton.parents[hip]
-        rot[:, hip] = qmul(_conj(gq[:, parent]), thigh) if parent >= 0 else thigh
+        rot[:, hip] = qmul(_conj(gq(parent)), thigh) if parent >= 0 else thigh
         rot[:, knee] = qmul(_conj(thigh), shin)
         foot_rot = np.asarray(foot_rot, dtype=np.float64)
         rot[:, foot] = qmul(_conj(shin), foot_rot / np.linalg.norm(foot_rot, axis=-1, keepdims=True))
