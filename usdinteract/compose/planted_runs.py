@@ -32,6 +32,7 @@ from .strikes import release_strikes
 
 HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
 PLANT_CHUNK = 8_192  # frames whose legs are re-solved at once: the IK's temporaries stay tens of MB
+PLACE_CHUNK = 16_384  # scene frames placed at once: temporaries of a few hundred kB, reused rather than mapped anew
 PLANT_GROUP = 131_072  # scene frames (characters x frames) planned at once: about 1 kB each while they are
 
 
@@ -99,11 +100,16 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(o.T)[:, None]
 
     def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        # components first, frames last (the same products as quat.qmul / qrotate on (frames, joints, 4))
-        q = np.ascontiguousarray(tq_all[:, joints].transpose(2, 1, 0))[:, :, frames_idx]
-        p = np.ascontiguousarray(tp_all[:, joints].transpose(2, 1, 0))[:, :, frames_idx]
-        return (qmul_components(turn_c, q).transpose(2, 1, 0),
-                (qrotate_components(turn_c, p) + o_c).transpose(2, 1, 0))
+        # components first, frames last (the same products as quat.qmul / qrotate on (frames, joints, 4)), in
+        # chunks of frames whose temporaries the allocator reuses, into the (frames, joints) results
+        kq = np.ascontiguousarray(tq_all[:, joints].transpose(2, 1, 0))
+        kp = np.ascontiguousarray(tp_all[:, joints].transpose(2, 1, 0))
+        q, p = np.empty((len(frames_idx), len(joints), 4)), np.empty((len(frames_idx), len(joints), 3))
+        for c in range(0, len(frames_idx), PLACE_CHUNK):
+            fc, at = frames_idx[c:c + PLACE_CHUNK], slice(c, c + PLACE_CHUNK)
+            q[at] = qmul_components(turn_c[..., at], kq[:, :, fc]).transpose(2, 1, 0)
+            p[at] = (qrotate_components(turn_c[..., at], kp[:, :, fc]) + o_c[..., at]).transpose(2, 1, 0)
+        return q, p
 
     foot_q, foot_p = placed(idx.ravel(), feet)
     # the source's feet are among its contact joints: placed once
