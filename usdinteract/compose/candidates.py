@@ -600,14 +600,19 @@ class CandidateSearch:
                                mover4=mv[:, 3])]
 
     # --- ranking ---------------------------------------------------------------------------
-    def rank(self, blocks: Sequence[CandidateBlock], c: int, t: int) -> tuple[np.ndarray, CandidateBlock, np.ndarray]:
+    def rank(self, blocks: Sequence[CandidateBlock], c: int, t: int,
+             top: int | None = None) -> tuple[np.ndarray, CandidateBlock, np.ndarray]:
         """Eq. 1 minus the wait term (plus the strategy's bonus) for all candidates: (order best first, them, scores).
 
         Candidates whose estimated wait for their mover is over the cap are
         dropped before anything is planned (the composer applies the cap
-        exactly once the walk is planned).
+        exactly once the walk is planned). With ``top``, only the first
+        ``top`` of the order are the full ranking's: the density and join
+        terms (the costly ones) are computed only for the candidates that
+        their bounds leave a chance of being among those, the others score
+        -inf and come last.
         """
-        block = CandidateBlock.concatenate(blocks)
+        block = CandidateBlock.concatenate(blocks) if len(blocks) > 1 else blocks[0]
         # gathering a new pair or a group, the one who stays waits as long as its patience
         cap = np.where((block.join == NEW_PAIR) | (block.role3 >= 0), self.patience(c, t), self.settings.max_wait)
         cap = self.strategy.wait_caps(block, cap)
@@ -616,15 +621,54 @@ class CandidateSearch:
             block = block.take(keep)
         if not len(block):
             return np.zeros(0, np.int64), block, np.zeros(0)
-        density = self.density(block)
         # preferences as they stand when c's next patch can launch (a lookahead decides ahead of that)
         when = max(t, int(self.timelines.busy_until[c])) / self.fps
-        scores = self.scorer.score(block.patch, density, when) - self.settings.wait_weight * block.delay \
-            + self.strategy.score_bonus(block) + self.opponent_bonus(block) + self.join_bonus(block, c, t) \
-            + self.settings.switching * self.settings.group_weight * (block.role3 >= 0)
+        bonus = self.strategy.score_bonus(block)
+        opponent = self.opponent_bonus(block)
+        group = self.settings.switching * self.settings.group_weight * (block.role3 >= 0)
+        chance = self._contenders(block, c, t, when, bonus, opponent, group, top)
+        if chance is None:
+            density, join = self.density(block), self.join_bonus(block, c, t)
+            scores = self.scorer.score(block.patch, density, when) - self.settings.wait_weight * block.delay \
+                + bonus + opponent + join + group
+        else:
+            part = block.take(chance)
+
+            def at(v):
+                return v[chance] if isinstance(v, np.ndarray) else v
+
+            # the same sums as above, element by element, on the contenders
+            scores = np.full(len(block), -np.inf)
+            scores[chance] = self.scorer.score(part.patch, self.density(part), when) \
+                - self.settings.wait_weight * part.delay + at(bonus) + at(opponent) \
+                + self.join_bonus(block, c, t, chance) + at(group)
         tie = self.rng.random(len(block))
         order = np.lexsort((tie, block.start, -np.round(scores, 6)))
         return order, block, scores
+
+    def _contenders(self, block: CandidateBlock, c: int, t: int, when: float, bonus, opponent, group,
+                    top: int | None) -> np.ndarray | None:
+        """The candidates that may rank among the first ``top`` whatever their density and join terms (None: all).
+
+        The density term lies in (0, w_d], the join bonus is 0 or its weight
+        (known for spatial joins, possible for candidates with spatial rows):
+        one whose highest score is below the ``top``-th best lowest score
+        (less a margin far above rounding) cannot make it.
+        """
+        k = len(block)
+        if top is None or k <= top:
+            return None
+        wd = self.scorer.weights[0]
+        weight = max(self.settings.switching * self.settings.join_weight, 0.0)
+        spatial = block.join == SPATIAL_JOIN
+        maybe = spatial | ((self.rows.spatial_rows[block.patch, 0] >= 0) & (block.delay <= self.settings.join_delay))
+        base = self.scorer.score(block.patch, np.zeros(k), when) - self.settings.wait_weight * block.delay \
+            + bonus + opponent + group
+        lo = base - wd + weight * spatial
+        hi = base + weight * maybe
+        least = np.partition(lo, k - top)[k - top]
+        chance = np.nonzero(hi >= least - 1.0)[0]
+        return None if chance.size == k else chance
 
     def opponent_bonus(self, block: CandidateBlock) -> np.ndarray | float:
         """``switching`` x ``opponent_weight`` for each candidate whose two characters have not fought yet."""
@@ -635,10 +679,15 @@ class CandidateSearch:
         return weight * np.fromiter((b not in met[a] for a, b in zip(block.role1.tolist(), block.role2.tolist(),
                                                                      strict=True)), bool, len(block))
 
-    def join_bonus(self, block: CandidateBlock, c: int, t: int) -> np.ndarray | float:
+    def join_bonus(self, block: CandidateBlock, c: int, t: int,
+                   only: np.ndarray | None = None) -> np.ndarray | float:
         """``switching`` x ``join_weight`` for each spatial join, and for each candidate that a character free
         nearby could join in time through one of the table's spatial rows (one against two): it stands close
-        enough to a newcomer slot (``walk_lower_bound``), in the pose the row's newcomer starts in."""
+        enough to a newcomer slot (``walk_lower_bound``), in the pose the row's newcomer starts in.
+
+        ``only`` (sorted indices): those candidates' bonuses alone, the same as in the whole block's (the
+        characters free nearby are still gathered around all of them).
+        """
         weight = self.settings.switching * self.settings.join_weight
         if weight <= 0.0 or not len(block):
             return 0.0
@@ -646,11 +695,22 @@ class CandidateSearch:
         out = block.join == SPATIAL_JOIN
         r = rows.spatial_rows[block.patch]                                                  # (K, R)
         k = np.nonzero((r[:, 0] >= 0) & ~out & (block.delay <= self.settings.join_delay))[0]
+        if only is not None:
+            out = out[only]
         if not k.size:
             return weight * out
         radius = self.settings.mover_radius
         lo, hi = block.placement[k, :2].min(0) - radius, block.placement[k, :2].max(0) + radius
         pool = self.movers_near(lo, hi, int(block.start[k].max()) + int(rows.start.max(initial=0)), (c,))
+        if only is not None:
+            # the candidates asked for, as positions in ``out``
+            at = np.searchsorted(only, k)
+            mine = (at < only.size) & (only[np.minimum(at, only.size - 1)] == k)
+            k, pos = k[mine], at[mine]
+            if not k.size:
+                return weight * out
+        else:
+            pos = k
         if not pool.size:
             return weight * out
         free = np.maximum(tl.busy_until[pool], t)
@@ -689,7 +749,7 @@ class CandidateSearch:
         vv, mm = cv[ok], cm[ok]
         if vv.size:
             need = self.locomotion.walk_lower_bound(where[mm], slots[vv], self.walk_pose) * fps
-            out[cand[ok][lead[ok] >= need]] = True
+            out[pos[vk[cv]][ok][lead[ok] >= need]] = True
         return weight * out
 
     def density(self, block: CandidateBlock) -> np.ndarray:

@@ -347,7 +347,7 @@ class Composer:
         ahead = t < tl.busy_until[c]
         blocks = self.search.for_character(c, t)
         if blocks and sum(len(k) for k in blocks):
-            order, ranked, scores = self.search.rank(blocks, c, t)
+            order, ranked, scores = self.search.rank(blocks, c, t, top=self.settings.max_checks)
             for i in order[:self.settings.max_checks]:
                 if self.try_candidate(ranked.candidate(i, scores[i]), t):
                     return
@@ -579,8 +579,9 @@ class Composer:
         if not blocks:
             return
         self.stats["recruits"] += 1
-        order, ranked, scores = self.search.rank(blocks, inst.characters[0], t)
-        for i in order[:max(1, self.settings.max_checks // 2)]:
+        tries = max(1, self.settings.max_checks // 2)
+        order, ranked, scores = self.search.rank(blocks, inst.characters[0], t, top=tries)
+        for i in order[:tries]:
             if self.try_candidate(ranked.candidate(i, scores[i]), t):
                 return
 

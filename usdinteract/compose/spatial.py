@@ -24,10 +24,11 @@ class GridHash:
     comparison over every registered character, in character order.
     """
 
-    def __init__(self, cell: float = 3.0) -> None:
+    def __init__(self, cell: float = 3.0, capacity: int = 0) -> None:
+        """``capacity``: characters 0 .. capacity - 1 expected (more grow the arrays)."""
         self.cell = float(cell)
-        self._on = np.zeros(0, bool)
-        self._i0 = self._i1 = self._k0 = self._k1 = np.zeros(0, np.int64)
+        self._on = np.zeros(max(int(capacity), 0), bool)
+        self._i0, self._i1, self._k0, self._k1 = (np.zeros(self._on.size, np.int64) for _ in range(4))
 
     def _range(self, lo, hi) -> tuple[int, int, int, int]:
         c = self.cell

@@ -37,6 +37,18 @@ def junction_fade(m: int) -> np.ndarray:
     """Weights (m,) of a pose jump over the ``m`` frames after a unit change, as the scene writer blends it
     (compose.playback's blend runs): just below 1 on the first frame, fading to 0."""
     return 1.0 - smoothstep((np.arange(m) + 1.0) / (m + 1.0))
+
+
+_FADES: dict[int, np.ndarray] = {}
+
+
+def _fade(m: int) -> np.ndarray:
+    """:func:`junction_fade` of ``m``, computed once (read only)."""
+    got = _FADES.get(m)
+    if got is None:
+        got = _FADES[m] = junction_fade(m)
+        got.flags.writeable = False
+    return got
 QUERY_MARGIN = 0.8   # m a collision query's box is grown by
 
 
@@ -91,7 +103,7 @@ class Timelines:
         self.departs = np.full(n, -1, np.int64)      # from this frame on it walks off once its fight is over
         self.eliminated = np.full(n, -1, np.int64)   # the frame its knockdown ends (it stays down)
         self.exit = np.full(n, -1, np.int64)         # its last frame in the scene (-1: to the end)
-        self.grid = GridHash(grid_cell)
+        self.grid = GridHash(grid_cell, n)
         self._readiness = readiness
 
     # --- reading ------------------------------------------------------------------
@@ -172,7 +184,7 @@ class Timelines:
         else:
             prev_root = None
         if prev_root is not None:
-            fade = junction_fade(min(BLEND_FRAMES, n - before))
+            fade = _fade(min(BLEND_FRAMES, n - before))
             m = fade.size
             jump = prev_root - root[before]
             jump[2] = wrap_angle(jump[2])
