@@ -350,6 +350,7 @@ class CandidateSearch:
         if not ok.any():
             return out
         seen: set[int] = set()
+        found = []
         for o in near[ok]:
             inst = tl.last[o]
             if inst is None or id(inst) in seen or inst.extended or c in inst.characters or inst.end <= free:
@@ -357,14 +358,26 @@ class CandidateSearch:
             seen.add(id(inst))
             if not self.strategy.may_join(c, inst):
                 continue
-            block = self._spatial_onto(c, free, here, inst)
+            rows_onto = self._spatial_rows(c, free, inst)
+            if rows_onto is not None:
+                found.append((inst, rows_onto))
+        if not found:
+            return out
+        # the walks' lower bounds to every patch use's newcomer slots in one go
+        walks = self.locomotion.walk_lower_bound(here, np.concatenate([f[1][-1] for f in found]), self.walk_pose)
+        at = 0
+        for inst, rows_onto in found:
+            n = rows_onto[0].size
+            block = self._spatial_onto(c, free, inst, rows_onto, walks[at:at + n])
+            at += n
             if block is not None:
                 out.append(block)
         return out
 
-    def _spatial_onto(self, c: int, free: int, here: np.ndarray, inst: Instance) -> CandidateBlock | None:
-        """The spatial rows onto ``inst`` that ``c`` (free at ``free``, at ``here``) can walk to in time."""
-        tl, rows, fps = self.timelines, self.rows, self.fps
+    def _spatial_rows(self, c: int, free: int, inst: Instance) -> tuple[np.ndarray, ...] | None:
+        """The spatial rows onto ``inst`` that ``c`` (free at ``free``) could join, standing in the newcomer's
+        pose: (rows, start, shared, newcomer, patch, newcomer slots (k, 3)); None if none."""
+        tl, rows = self.timelines, self.rows
         r = rows.spatial(inst.patch)[:self.settings.max_rows]
         start = inst.start + rows.start[r]
         shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
@@ -375,15 +388,20 @@ class CandidateSearch:
         if not ok.any():
             return None
         r, start, shared, newcomer, patch = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok]
-        slots = compose_pose(inst.placement, rows.newcomer_slot[r])
-        walk = self.locomotion.walk_lower_bound(here, slots, self.walk_pose)
-        ok = walk * fps <= start - free
+        return r, start, shared, newcomer, patch, compose_pose(inst.placement, rows.newcomer_slot[r])
+
+    def _spatial_onto(self, c: int, free: int, inst: Instance, rows_onto: tuple[np.ndarray, ...],
+                      walk: np.ndarray) -> CandidateBlock | None:
+        """Of :meth:`_spatial_rows` onto ``inst``, those ``c`` can walk to in time (``walk``: each slot's
+        walk_lower_bound from where ``c`` stands), as a block."""
+        r, start, shared, newcomer, patch, _slots = rows_onto
+        ok = walk * self.fps <= start - free
         if not ok.any():
             return None
         r, start, shared, newcomer, patch, walk = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok], walk[ok]
         role1 = np.where(newcomer == 1, c, shared)
         role2 = np.where(newcomer == 1, shared, c)
-        placement = compose_pose(inst.placement, rows.placement[r])
+        placement = compose_pose(inst.placement, self.rows.placement[r])
         return CandidateBlock(SPATIAL_JOIN, patch, start, placement, role1, role2, np.full(r.size, c), walk, inst,
                               shared, walk)
 
@@ -454,18 +472,24 @@ class CandidateSearch:
         meet = self.meet and only is None and bool(tl.walkable[c]) and not self.strategy.stays_put(c)
         mine_code = self._codes.get(tl.pose[c], -1)
         picks = []      # per role of c: (mover index, patch) of its nearest start configurations
-        for role in (1, 2):
-            fits_c = self.start_codes[:, role - 1] == mine_code
-            if not fits_c.any():
-                continue
-            current = relative_configuration(here, where) if role == 1 else relative_configuration(where, here)
-            dist = configuration_distance(current[:, None, :], prepared.start_configs[None, :, :])   # (M, P)
-            valid = fits_c[None, :] & (self.start_codes[None, :, 2 - role] == ready[:, None]) & prepared.pairs[None]
-            dist = np.where(valid, dist, np.inf)
-            best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
-            mi = np.repeat(np.arange(movers.size), best.shape[1])
-            patch = best.ravel()
-            ok = np.isfinite(dist[mi, patch])
+        roles = [role for role in (1, 2) if (self.start_codes[:, role - 1] == mine_code).any()]
+        if not roles:
+            return []
+        # the configurations of c and each mover, c in each of its roles, in one go: (len(roles) * M, 3)
+        size = movers.size
+        there = np.empty_like(where)        # here, once per mover (np.broadcast_to costs more)
+        there[:] = here
+        a = np.concatenate([there if role == 1 else where for role in roles])
+        b = np.concatenate([where if role == 1 else there for role in roles])
+        dist = configuration_distance(relative_configuration(a, b)[:, None, :], prepared.start_configs[None, :, :])
+        valid = np.concatenate([(self.start_codes[None, :, role - 1] == mine_code)
+                                & (self.start_codes[None, :, 2 - role] == ready[:, None]) for role in roles])
+        dist = np.where(valid & prepared.pairs[None], dist, np.inf)                            # (R * M, P)
+        best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
+        for k, role in enumerate(roles):
+            mi = np.repeat(np.arange(size), best.shape[1])
+            patch = best[k * size:(k + 1) * size].ravel()
+            ok = np.isfinite(dist[k * size + mi, patch])
             if ok.any():
                 picks.append((role, mi[ok], patch[ok]))
         if not picks:
@@ -493,13 +517,15 @@ class CandidateSearch:
         local_mid = 0.5 * (mid_mine[:, :2] + mid_theirs[:, :2])
         local_line = np.arctan2(mid_theirs[:, 0] - mid_mine[:, 0], mid_theirs[:, 1] - mid_mine[:, 1])
         na, nb, nm = a.size, b.size, mm.size
+        at_c = np.empty((max(na, nb + nm), 3))
+        at_c[:] = here
         placement = align_pose(
-            np.concatenate([np.broadcast_to(here, (na, 3)), m_where[b], np.column_stack([mid, line])]),
+            np.concatenate([at_c[:na], m_where[b], np.column_stack([mid, line])]),
             np.concatenate([mine, theirs[b], np.column_stack([local_mid, local_line])]))
         pa, pb, pm = placement[:na], placement[na:na + nb], placement[na + nb:]
         # every walk's estimate in one go: a's mover, b's c, m's c and m's mover
         goal = compose_pose(np.concatenate([pa, pb, pm, pm]), np.concatenate([theirs, mine[b], mine[mm], theirs[mm]]))
-        frm = np.concatenate([m_where, np.broadcast_to(here, (nb + nm, 3)), m_where[mm]])
+        frm = np.concatenate([m_where, at_c[:nb + nm], m_where[mm]])
         walk = self.locomotion.travel_time(frm, goal)
         walk_a = walk[:na] + m_ready
         walk_b = walk[na:na + nb]
@@ -513,9 +539,11 @@ class CandidateSearch:
         delay_m = (launch_m - start) / fps + np.maximum(walk_c, walk_m)
         role1 = np.where(first, c, m)
         role2 = np.where(first, m, c)
-        # the blocks' order (by role: a, b, m)
-        order = np.concatenate([np.concatenate([a[role[a] == r], na + np.nonzero(role[b] == r)[0],
-                                                na + nb + np.nonzero(role[mm] == r)[0]]) for r in (1, 2)])
+        # the blocks' order (by role: a, b, m); a, b and m each list role 1's first
+        ones = [int(np.count_nonzero(role[w] == 1)) for w in (a, b, mm)]
+        offsets = (0, na, na + nb)
+        order = np.concatenate([np.arange(o, o + n1) for o, n1 in zip(offsets, ones, strict=True)]
+                               + [np.arange(o + n1, o + n) for o, n1, n in zip(offsets, ones, (na, nb, nm), strict=True)])
         rows = np.concatenate([a, b, mm])[order]
         k = rows.size
         fields = {"join": np.full(k, NEW_PAIR, np.int64), "patch": patch[rows], "start": np.full(k, start, np.int64),

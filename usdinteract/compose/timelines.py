@@ -230,11 +230,12 @@ class Timelines:
         """Grid-register ``c`` by the box of its future from ``t`` (after busy_until it holds one pose)."""
         hi = min(self.length, max(int(self.busy_until[c]), t) + 1)
         xz = self.root[c, t:hi, :2]
-        lo_xy = np.nanmin(xz, axis=0) if xz.size else np.array([np.nan, np.nan])
+        # fmin / fmax skip NaN as nanmin / nanmax do, without their copies
+        lo_xy = np.fmin.reduce(xz, axis=0) if xz.size else np.array([np.nan, np.nan])
         if np.isnan(lo_xy[0]):
             self.grid.remove(c)
             return
-        hi_xy = np.nanmax(xz, axis=0)
+        hi_xy = np.fmax.reduce(xz, axis=0)
         self.grid.update(c, lo_xy - GRID_MARGIN, hi_xy + GRID_MARGIN)
 
     # --- collision queries -----------------------------------------------------------
