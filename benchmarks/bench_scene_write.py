@@ -29,14 +29,27 @@ just before the current code (same script, same method, one run): a
 ``before`` entry and ``write_speedup`` (before's write seconds over now's)
 per size.
 
-Measured (issue 13, planted feet batched over characters x frames; ``--before
-5e364a6``, one run each, a machine loaded by other work, so the floor swings):
-100 / 300 / 1,000 characters x 60 s: write 52.1 -> 11.5 s (12.7x -> 3.3x the
-floor), 77.2 -> 31.6 s (4.2x -> 2.9x), 229 -> 73 s (7.9x -> 4.1x); value clips
-57.7 / 170 / 551 MiB before and after (a corrected frame still stores every
-joint: value clips resolve each array attribute whole from one clip).
-``--quick``: 9.2x -> 4.1x and 8.3x -> 3.1x. In CPU seconds (robust to the
-load), 100 x 60 s: 11.6 -> 5.4 s against a floor of 2.1 s (5.4x -> 2.6x).
+``write_cpu_s`` / ``floor_cpu_s`` are the same in CPU seconds (``time.process_time``; the write's without
+sizing the other form, the floor's best of its repeats), robust to other load where wall seconds are not:
+``write_cpu_over_floor``, and with ``--before`` ``write_cpu_speedup``.
+
+Measured (issue 13, the planted-feet pass and the writer's kinematics made cheaper, every layer
+byte-identical: forward kinematics components first for the body bounds and the legs, the body prepared
+once per timeline, planted_targets' chain one step per rank for both sides, groups of 131,072 scene frames,
+the legs solved in place; ``--before 6de423a``, one run, the 2-core machine loaded by other work, load
+average 4-7, so the wall floor swung 1.2-1.8x between the two sides): 100 / 300 / 1,000 characters x 60 s,
+write CPU 5.82 -> 4.53 s (x2.15 -> x1.57 the floor's CPU), 21.3 -> 14.9 s (x2.93 -> x1.80), 73.5 -> 50.9 s
+(x2.80 -> x1.84), i.e. x1.28 / x1.43 / x1.44 less; wall 8.7 -> 7.0 s, 22.0 -> 20.4 s, 120 -> 83 s (x2.6 ->
+x1.2, x2.9 -> x1.6, x2.8 -> x1.7 the wall floor, flattered by its swing); the same events and the same bytes
+in every layer (value clips 56.3 / 159 / 522 MiB); peak RSS after the write +16 to +23 MiB (4,472 -> 4,495
+MiB at 1,000). Where the rest goes (cProfile, 100 x 60 s, 4.5 s CPU): Sdf authoring 0.8 s and saving 0.7 s
+of the 112,000 stored timeline frames (111,000 of them re-solved legs: a corrected frame stores every
+joint), the plan's junction blends 0.6 s (scipy Rotation products in compose.playback._add_blends,
+0.45 s), the planted-feet pass 1.5 s, the body bounds 0.35 s.
+
+Before that (planted feet batched over characters x frames; ``--before 5e364a6``): 100 / 300 / 1,000
+characters x 60 s, write 52.1 -> 11.5 s, 77.2 -> 31.6 s, 229 -> 73 s; in CPU seconds, 100 x 60 s: 11.6 ->
+5.4 s against a floor of 2.1 s.
 """
 
 from __future__ import annotations
