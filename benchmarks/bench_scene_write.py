@@ -29,14 +29,27 @@ just before the current code (same script, same method, one run): a
 ``before`` entry and ``write_speedup`` (before's write seconds over now's)
 per size.
 
-Measured (issue 13, planted feet batched over characters x frames; ``--before
-5e364a6``, one run each, a machine loaded by other work, so the floor swings):
-100 / 300 / 1,000 characters x 60 s: write 52.1 -> 11.5 s (12.7x -> 3.3x the
-floor), 77.2 -> 31.6 s (4.2x -> 2.9x), 229 -> 73 s (7.9x -> 4.1x); value clips
-57.7 / 170 / 551 MiB before and after (a corrected frame still stores every
-joint: value clips resolve each array attribute whole from one clip).
-``--quick``: 9.2x -> 4.1x and 8.3x -> 3.1x. In CPU seconds (robust to the
-load), 100 x 60 s: 11.6 -> 5.4 s against a floor of 2.1 s (5.4x -> 2.6x).
+``write_cpu_s`` / ``floor_cpu_s`` are the same in CPU seconds (``time.process_time``; the write's without
+sizing the other form, the floor's best of its repeats), robust to other load where wall seconds are not:
+``write_cpu_over_floor``, and with ``--before`` ``write_cpu_speedup``.
+
+Measured (issue 13, the planted-feet pass and the writer's kinematics made cheaper, every layer
+byte-identical: forward kinematics components first for the body bounds and the legs, the body prepared
+once per timeline, planted_targets' chain one step per rank for both sides, groups of 131,072 scene frames,
+the legs solved in place; ``--before 6de423a``, one run, the 2-core machine loaded by other work, load
+average 4-7, so the wall floor swung 1.2-1.8x between the two sides): 100 / 300 / 1,000 characters x 60 s,
+write CPU 5.82 -> 4.53 s (x2.15 -> x1.57 the floor's CPU), 21.3 -> 14.9 s (x2.93 -> x1.80), 73.5 -> 50.9 s
+(x2.80 -> x1.84), i.e. x1.28 / x1.43 / x1.44 less; wall 8.7 -> 7.0 s, 22.0 -> 20.4 s, 120 -> 83 s (x2.6 ->
+x1.2, x2.9 -> x1.6, x2.8 -> x1.7 the wall floor, flattered by its swing); the same events and the same bytes
+in every layer (value clips 56.3 / 159 / 522 MiB); peak RSS after the write +16 to +23 MiB (4,472 -> 4,495
+MiB at 1,000). Where the rest goes (cProfile, 100 x 60 s, 4.5 s CPU): Sdf authoring 0.8 s and saving 0.7 s
+of the 112,000 stored timeline frames (111,000 of them re-solved legs: a corrected frame stores every
+joint), the plan's junction blends 0.6 s (scipy Rotation products in compose.playback._add_blends,
+0.45 s), the planted-feet pass 1.5 s, the body bounds 0.35 s.
+
+Before that (planted feet batched over characters x frames; ``--before 5e364a6``): 100 / 300 / 1,000
+characters x 60 s, write 52.1 -> 11.5 s, 77.2 -> 31.6 s, 229 -> 73 s; in CPU seconds, 100 x 60 s: 11.6 ->
+5.4 s against a floor of 2.1 s.
 """
 
 from __future__ import annotations
@@ -78,8 +91,9 @@ def prepare():
     return lib, patches, table
 
 
-def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]:
-    """Bare Sdf on the first ``n_chars`` characters: (authoring s, saving s) of their baked samples."""
+def floor_seconds(lib, scene, n_chars: int, folder: Path, with_cpu: bool = False) -> tuple[float, ...]:
+    """Bare Sdf on the first ``n_chars`` characters: (authoring s, saving s) of their baked samples (wall), and
+    with ``with_cpu`` the CPU seconds of both (``time.process_time``)."""
     import numpy as np
     from pxr import Sdf, Vt
 
@@ -88,6 +102,7 @@ def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]
     sub = type(scene)(fps=scene.fps, frames=scene.frames, characters=scene.characters[:n_chars], events=[])
     baked = bake_scene(sub, lib)
     layer = Sdf.Layer.CreateAnonymous(".usdc")
+    c0 = time.process_time()
     t0 = time.perf_counter()
     with Sdf.ChangeBlock():
         for i, (_, rot, tr) in enumerate(baked.values()):
@@ -106,7 +121,8 @@ def floor_seconds(lib, scene, n_chars: int, folder: Path) -> tuple[float, float]
     t_author = time.perf_counter() - t0
     t0 = time.perf_counter()
     layer.Export(str(folder / "floor.usdc"))
-    return t_author, time.perf_counter() - t0
+    t_save = time.perf_counter() - t0
+    return (t_author, t_save, time.process_time() - c0) if with_cpu else (t_author, t_save)
 
 
 def run_one(n: int, seconds: float) -> dict:
@@ -124,15 +140,32 @@ def run_one(n: int, seconds: float) -> dict:
                     tracks=library_tracks(lib))
     t_compose = time.perf_counter() - t0
     rss_compose = _rss_mib()
+    import usdinteract.usd.scene_io as scene_io
+
+    # the write's CPU seconds leave out sizing the other form (measure_other_form), timed apart here
+    sizing = []
+    other_form = getattr(scene_io, "_other_form_bytes", None)
+    if other_form is not None:
+        def timed_other_form(*args, **kwargs):
+            c = time.process_time()
+            try:
+                return other_form(*args, **kwargs)
+            finally:
+                sizing.append(time.process_time() - c)
+        scene_io._other_form_bytes = timed_other_form
     with tempfile.TemporaryDirectory() as d:
+        c0 = time.process_time()
         t0 = time.perf_counter()
         rep = write_scene(scene, lib, Path(d) / "SCENE.usda", measure_other_form=True)
         t_write_call = time.perf_counter() - t0
+        cpu_write = time.process_time() - c0 - sum(sizing)
         rss_write = _rss_mib()
         k = min(len(scene.characters), FLOOR_CHARS)
         # the floor's best of FLOOR_REPEATS (a sub-second run is at the mercy of other load): the lowest
-        # floor never flatters the write
-        f_author, f_save = min((floor_seconds(lib, scene, k, Path(d)) for _ in range(FLOOR_REPEATS)), key=sum)
+        # floor never flatters the write (in wall and in CPU seconds apart)
+        floors = [floor_seconds(lib, scene, k, Path(d), with_cpu=True) for _ in range(FLOOR_REPEATS)]
+        f_author, f_save, _ = min(floors, key=lambda f: f[0] + f[1])
+        f_cpu = min(f[2] for f in floors)
     scale = len(scene.characters) / k
     floor = (f_author + f_save) * scale
     return {
@@ -144,6 +177,8 @@ def run_one(n: int, seconds: float) -> dict:
         "floor_baked_sdf_s": round(floor, 2), "floor_author_s": round(f_author * scale, 2),
         "floor_save_s": round(f_save * scale, 2), "floor_measured_on": k,
         "write_over_floor": round(rep.seconds / floor, 3),
+        "write_cpu_s": round(cpu_write, 2), "floor_cpu_s": round(f_cpu * scale, 2),
+        "write_cpu_over_floor": round(cpu_write / (f_cpu * scale), 3),
         "peak_rss_compose_mib": round(rss_compose, 1), "peak_rss_write_mib": round(rss_write, 1),
         "peak_rss_mib": round(_rss_mib(), 1),
         "bytes_reused": rep.bytes_reused, "bytes_baked": rep.bytes_baked,
@@ -180,11 +215,13 @@ def main(quick: bool | None = None, before: str | None = None) -> dict:
             if tree is not None:
                 b = _measure(n, seconds, tree)
                 print(f"  before ({before}): write {b['write_s']:.2f} s vs floor {b['floor_baked_sdf_s']:.2f} s "
-                      f"(x{b['write_over_floor']:.2f}), value clips {b['units_mib']:.2f} MiB", flush=True)
+                      f"(x{b['write_over_floor']:.2f}; CPU {b['write_cpu_s']:.2f} s vs {b['floor_cpu_s']:.2f} s, "
+                      f"x{b['write_cpu_over_floor']:.2f}), value clips {b['units_mib']:.2f} MiB", flush=True)
             r = _measure(n, seconds)
             if tree is not None:
                 r["before"] = {"rev": before, **b}
                 r["write_speedup"] = round(b["write_s"] / max(r["write_s"], 1e-9), 2)
+                r["write_cpu_speedup"] = round(b["write_cpu_s"] / max(r["write_cpu_s"], 1e-9), 2)
             out[str(n)] = r
             _print(r)
     return out
@@ -195,12 +232,13 @@ def _print(r: dict) -> None:
     print(f"{r['characters']:5d} chars x {r['frames']} frames on {r['arena_m'][0]:g} m square: "
           f"compose {r['compose_s']:.1f} s ({r['events']} events, share {r['interaction_share']:.0%}), "
           f"write {r['write_s']:.2f} s (+{r['baked_size_s']:.2f} s sizing the baked form) vs floor "
-          f"{r['floor_baked_sdf_s']:.2f} s (x{r['write_over_floor']:.2f}); peak RSS "
+          f"{r['floor_baked_sdf_s']:.2f} s (x{r['write_over_floor']:.2f}; CPU {r['write_cpu_s']:.2f} s vs "
+          f"{r['floor_cpu_s']:.2f} s, x{r['write_cpu_over_floor']:.2f}); peak RSS "
           f"{r['peak_rss_compose_mib']:.0f} MiB after compose, {r['peak_rss_write_mib']:.0f} after write, "
           f"{r['peak_rss_mib']:.0f} with the floor; reused {r['bytes_reused'] / mib:.2f} MiB vs baked "
           f"{r['bytes_baked'] / mib:.1f} MiB (x{r['size_ratio']}, {r['baked_size_method']}); value clips "
-          f"{r['units_mib']:.2f} MiB" + (f"; write x{r['write_speedup']} faster than before"
-                                        if "write_speedup" in r else ""), flush=True)
+          f"{r['units_mib']:.2f} MiB" + (f"; write x{r['write_speedup']} faster than before "
+                                        f"(CPU x{r['write_cpu_speedup']})" if "write_speedup" in r else ""), flush=True)
 
 
 if __name__ == "__main__":

@@ -350,6 +350,7 @@ class CandidateSearch:
         if not ok.any():
             return out
         seen: set[int] = set()
+        found = []
         for o in near[ok]:
             inst = tl.last[o]
             if inst is None or id(inst) in seen or inst.extended or c in inst.characters or inst.end <= free:
@@ -357,14 +358,26 @@ class CandidateSearch:
             seen.add(id(inst))
             if not self.strategy.may_join(c, inst):
                 continue
-            block = self._spatial_onto(c, free, here, inst)
+            rows_onto = self._spatial_rows(c, free, inst)
+            if rows_onto is not None:
+                found.append((inst, rows_onto))
+        if not found:
+            return out
+        # the walks' lower bounds to every patch use's newcomer slots in one go
+        walks = self.locomotion.walk_lower_bound(here, np.concatenate([f[1][-1] for f in found]), self.walk_pose)
+        at = 0
+        for inst, rows_onto in found:
+            n = rows_onto[0].size
+            block = self._spatial_onto(c, free, inst, rows_onto, walks[at:at + n])
+            at += n
             if block is not None:
                 out.append(block)
         return out
 
-    def _spatial_onto(self, c: int, free: int, here: np.ndarray, inst: Instance) -> CandidateBlock | None:
-        """The spatial rows onto ``inst`` that ``c`` (free at ``free``, at ``here``) can walk to in time."""
-        tl, rows, fps = self.timelines, self.rows, self.fps
+    def _spatial_rows(self, c: int, free: int, inst: Instance) -> tuple[np.ndarray, ...] | None:
+        """The spatial rows onto ``inst`` that ``c`` (free at ``free``) could join, standing in the newcomer's
+        pose: (rows, start, shared, newcomer, patch, newcomer slots (k, 3)); None if none."""
+        tl, rows = self.timelines, self.rows
         r = rows.spatial(inst.patch)[:self.settings.max_rows]
         start = inst.start + rows.start[r]
         shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
@@ -375,15 +388,20 @@ class CandidateSearch:
         if not ok.any():
             return None
         r, start, shared, newcomer, patch = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok]
-        slots = compose_pose(inst.placement, rows.newcomer_slot[r])
-        walk = self.locomotion.walk_lower_bound(here, slots, self.walk_pose)
-        ok = walk * fps <= start - free
+        return r, start, shared, newcomer, patch, compose_pose(inst.placement, rows.newcomer_slot[r])
+
+    def _spatial_onto(self, c: int, free: int, inst: Instance, rows_onto: tuple[np.ndarray, ...],
+                      walk: np.ndarray) -> CandidateBlock | None:
+        """Of :meth:`_spatial_rows` onto ``inst``, those ``c`` can walk to in time (``walk``: each slot's
+        walk_lower_bound from where ``c`` stands), as a block."""
+        r, start, shared, newcomer, patch, _slots = rows_onto
+        ok = walk * self.fps <= start - free
         if not ok.any():
             return None
         r, start, shared, newcomer, patch, walk = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok], walk[ok]
         role1 = np.where(newcomer == 1, c, shared)
         role2 = np.where(newcomer == 1, shared, c)
-        placement = compose_pose(inst.placement, rows.placement[r])
+        placement = compose_pose(inst.placement, self.rows.placement[r])
         return CandidateBlock(SPATIAL_JOIN, patch, start, placement, role1, role2, np.full(r.size, c), walk, inst,
                               shared, walk)
 
@@ -435,7 +453,9 @@ class CandidateSearch:
         """``c`` and a free character nearby start a patch of the nearest start configurations (Eq. 3).
 
         The other walks over to ``c``; when ``c`` may walk too (``meet``), also
-        ``c`` walks over to it, and both walk to meet halfway.
+        ``c`` walks over to it, and both walk to meet halfway. One block, per
+        role of ``c`` (1, then 2): the walks over to ``c``, to the other, to
+        meet; their placements and walks computed for all of them at once.
         """
         tl, prepared, fps = self.timelines, self.prepared, self.fps
         recruit = self.strategy.recruiting(c, None, only)
@@ -447,70 +467,94 @@ class CandidateSearch:
         _slot, movers, free, where = self.nearest(here[None], pool, t, reach, self.settings.max_movers)
         if not movers.size:
             return []
-        out = []
         per_mover = self.settings.new_patches // 2
         ready = self.pose_codes(movers)
         meet = self.meet and only is None and bool(tl.walkable[c]) and not self.strategy.stays_put(c)
-        for role in (1, 2):
-            current = relative_configuration(here, where) if role == 1 else relative_configuration(where, here)
-            fits_c = self.start_codes[:, role - 1] == self._codes.get(tl.pose[c], -1)
-            if not fits_c.any():
-                continue
-            dist = configuration_distance(current[:, None, :], prepared.start_configs[None, :, :])   # (M, P)
-            valid = fits_c[None, :] & (self.start_codes[None, :, 2 - role] == ready[:, None]) & prepared.pairs[None]
-            dist = np.where(valid, dist, np.inf)
-            best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
-            mi = np.repeat(np.arange(movers.size), best.shape[1])
-            patch = best.ravel()
-            ok = np.isfinite(dist[mi, patch])
-            mi, patch = mi[ok], patch[ok]
-            if not patch.size:
-                continue
-            local = prepared.start_roots[patch]                                                  # (K, 2, 3)
-            mine, theirs = local[:, role - 1], local[:, 2 - role]
-            m, m_free, m_where = movers[mi], free[mi], where[mi]
-            m_ready = tl.ready_frames[m] / fps
-            role1 = np.full(patch.size, c) if role == 1 else m
-            role2 = m if role == 1 else np.full(patch.size, c)
-            # it walks over to c
-            placement = align_pose(here, mine)
-            walk = self.locomotion.travel_time(m_where, compose_pose(placement, theirs)) + m_ready
-            launch = np.maximum(start, m_free + np.round(walk * fps))
-            delay = (launch - start) / fps + walk
-            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2, m,
-                                      delay, walk=walk))
-            # c walks over to it (standing in its pose: one that must get up first is walked over instead)
-            standing = tl.walkable[m]
-            if not meet or not standing.any():
-                continue
-            mi, patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2 = (
-                v[standing] for v in (mi, patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2))
-            placement = align_pose(m_where, theirs)
-            walk = self.locomotion.travel_time(here, compose_pose(placement, mine))
-            launch = np.maximum(start + np.round(walk * fps), m_free)
-            delay = (launch - start) / fps + walk
-            waits = (launch - np.maximum(start, m_free)) / fps
-            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2,
-                                      np.full(patch.size, c), delay, walk=delay - waits))
-            # both walk to meet halfway (further apart than meet_distance): the start configuration's midpoint on
-            # theirs, along the line joining them
-            far = np.hypot(m_where[:, 0] - here[0], m_where[:, 1] - here[1]) > self.settings.meet_distance
-            if not far.any():
-                continue
-            patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2 = (
-                v[far] for v in (patch, mine, theirs, m, m_free, m_where, m_ready, role1, role2))
-            mid = 0.5 * (here[None, :2] + m_where[:, :2])
-            line = np.arctan2(m_where[:, 0] - here[0], m_where[:, 1] - here[1])
-            local_mid = 0.5 * (mine[:, :2] + theirs[:, :2])
-            local_line = np.arctan2(theirs[:, 0] - mine[:, 0], theirs[:, 1] - mine[:, 1])
-            placement = align_pose(np.column_stack([mid, line]), np.column_stack([local_mid, local_line]))
-            walk_c = self.locomotion.travel_time(here, compose_pose(placement, mine))
-            walk_m = self.locomotion.travel_time(m_where, compose_pose(placement, theirs)) + m_ready
-            launch = np.maximum(start + np.round(walk_c * fps), m_free + np.round(walk_m * fps))
-            delay = (launch - start) / fps + np.maximum(walk_c, walk_m)
-            out.append(CandidateBlock(NEW_PAIR, patch, np.full(patch.size, start), placement, role1, role2, m,
-                                      delay, walk=delay, mover2=np.full(patch.size, c)))
-        return out
+        mine_code = self._codes.get(tl.pose[c], -1)
+        picks = []      # per role of c: (mover index, patch) of its nearest start configurations
+        roles = [role for role in (1, 2) if (self.start_codes[:, role - 1] == mine_code).any()]
+        if not roles:
+            return []
+        # the configurations of c and each mover, c in each of its roles, in one go: (len(roles) * M, 3)
+        size = movers.size
+        there = np.empty_like(where)        # here, once per mover (np.broadcast_to costs more)
+        there[:] = here
+        a = np.concatenate([there if role == 1 else where for role in roles])
+        b = np.concatenate([where if role == 1 else there for role in roles])
+        dist = configuration_distance(relative_configuration(a, b)[:, None, :], prepared.start_configs[None, :, :])
+        valid = np.concatenate([(self.start_codes[None, :, role - 1] == mine_code)
+                                & (self.start_codes[None, :, 2 - role] == ready[:, None]) for role in roles])
+        dist = np.where(valid & prepared.pairs[None], dist, np.inf)                            # (R * M, P)
+        best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
+        for k, role in enumerate(roles):
+            mi = np.repeat(np.arange(size), best.shape[1])
+            patch = best[k * size:(k + 1) * size].ravel()
+            ok = np.isfinite(dist[k * size + mi, patch])
+            if ok.any():
+                picks.append((role, mi[ok], patch[ok]))
+        if not picks:
+            return []
+        # the three ways, each over both roles (role order within): a = it walks over to c, b = c walks over to
+        # it (standing in its pose: one that must get up first is walked over instead), m = both walk to meet
+        # halfway (further apart than meet_distance)
+        role = np.concatenate([np.full(p.size, r) for r, _, p in picks])
+        mi = np.concatenate([m for _, m, _ in picks])
+        patch = np.concatenate([p for _, _, p in picks])
+        local = prepared.start_roots[patch]                                                  # (K, 2, 3)
+        first = role == 1
+        mine = np.where(first[:, None], local[:, 0], local[:, 1])
+        theirs = np.where(first[:, None], local[:, 1], local[:, 0])
+        m, m_free, m_where = movers[mi], free[mi], where[mi]
+        m_ready = tl.ready_frames[m] / fps
+        a = np.arange(patch.size)
+        b = a[tl.walkable[m]] if meet else a[:0]
+        w = m_where[b]
+        mm = b[np.hypot(w[:, 0] - here[0], w[:, 1] - here[1]) > self.settings.meet_distance]
+        w = m_where[mm]
+        mid = 0.5 * (here[None, :2] + w[:, :2])
+        line = np.arctan2(w[:, 0] - here[0], w[:, 1] - here[1])
+        mid_mine, mid_theirs = mine[mm], theirs[mm]
+        local_mid = 0.5 * (mid_mine[:, :2] + mid_theirs[:, :2])
+        local_line = np.arctan2(mid_theirs[:, 0] - mid_mine[:, 0], mid_theirs[:, 1] - mid_mine[:, 1])
+        na, nb, nm = a.size, b.size, mm.size
+        at_c = np.empty((max(na, nb + nm), 3))
+        at_c[:] = here
+        placement = align_pose(
+            np.concatenate([at_c[:na], m_where[b], np.column_stack([mid, line])]),
+            np.concatenate([mine, theirs[b], np.column_stack([local_mid, local_line])]))
+        pa, pb, pm = placement[:na], placement[na:na + nb], placement[na + nb:]
+        # every walk's estimate in one go: a's mover, b's c, m's c and m's mover
+        goal = compose_pose(np.concatenate([pa, pb, pm, pm]), np.concatenate([theirs, mine[b], mine[mm], theirs[mm]]))
+        frm = np.concatenate([m_where, at_c[:nb + nm], m_where[mm]])
+        walk = self.locomotion.travel_time(frm, goal)
+        walk_a = walk[:na] + m_ready
+        walk_b = walk[na:na + nb]
+        walk_c, walk_m = walk[na + nb:na + nb + nm], walk[na + nb + nm:] + m_ready[mm]
+        launch_a = np.maximum(start, m_free + np.round(walk_a * fps))
+        delay_a = (launch_a - start) / fps + walk_a
+        launch_b = np.maximum(start + np.round(walk_b * fps), m_free[b])
+        delay_b = (launch_b - start) / fps + walk_b
+        waits_b = (launch_b - np.maximum(start, m_free[b])) / fps
+        launch_m = np.maximum(start + np.round(walk_c * fps), m_free[mm] + np.round(walk_m * fps))
+        delay_m = (launch_m - start) / fps + np.maximum(walk_c, walk_m)
+        role1 = np.where(first, c, m)
+        role2 = np.where(first, m, c)
+        # the blocks' order (by role: a, b, m); a, b and m each list role 1's first
+        ones = [int(np.count_nonzero(role[w] == 1)) for w in (a, b, mm)]
+        offsets = (0, na, na + nb)
+        order = np.concatenate([np.arange(o, o + n1) for o, n1 in zip(offsets, ones, strict=True)]
+                               + [np.arange(o + n1, o + n) for o, n1, n in zip(offsets, ones, (na, nb, nm), strict=True)])
+        rows = np.concatenate([a, b, mm])[order]
+        k = rows.size
+        fields = {"join": np.full(k, NEW_PAIR, np.int64), "patch": patch[rows], "start": np.full(k, start, np.int64),
+                  "placement": placement[order], "role1": role1[rows], "role2": role2[rows],
+                  "mover": np.concatenate([m, np.full(nb, c, np.int64), m[mm]])[order],
+                  "mover2": np.concatenate([np.full(na + nb, -1, np.int64), np.full(nm, c, np.int64)])[order],
+                  "delay": np.concatenate([delay_a, delay_b, delay_m])[order],
+                  "walk": np.concatenate([walk_a, delay_b - waits_b, delay_m])[order]}
+        for f in ("shared", "role3", "role4", "mover3", "mover4"):
+            fields[f] = np.full(k, -1, np.int64)
+        return [CandidateBlock._of(fields, [None] * k)]
 
     def new_group(self, c: int, t: int, here: np.ndarray) -> list[CandidateBlock]:
         """``c`` and free characters nearby start a patch of three or four characters.
@@ -584,14 +628,19 @@ class CandidateSearch:
                                mover4=mv[:, 3])]
 
     # --- ranking ---------------------------------------------------------------------------
-    def rank(self, blocks: Sequence[CandidateBlock], c: int, t: int) -> tuple[np.ndarray, CandidateBlock, np.ndarray]:
+    def rank(self, blocks: Sequence[CandidateBlock], c: int, t: int,
+             top: int | None = None) -> tuple[np.ndarray, CandidateBlock, np.ndarray]:
         """Eq. 1 minus the wait term (plus the strategy's bonus) for all candidates: (order best first, them, scores).
 
         Candidates whose estimated wait for their mover is over the cap are
         dropped before anything is planned (the composer applies the cap
-        exactly once the walk is planned).
+        exactly once the walk is planned). With ``top``, only the first
+        ``top`` of the order are the full ranking's: the density and join
+        terms (the costly ones) are computed only for the candidates that
+        their bounds leave a chance of being among those, the others score
+        -inf and come last.
         """
-        block = CandidateBlock.concatenate(blocks)
+        block = CandidateBlock.concatenate(blocks) if len(blocks) > 1 else blocks[0]
         # gathering a new pair or a group, the one who stays waits as long as its patience
         cap = np.where((block.join == NEW_PAIR) | (block.role3 >= 0), self.patience(c, t), self.settings.max_wait)
         cap = self.strategy.wait_caps(block, cap)
@@ -600,15 +649,54 @@ class CandidateSearch:
             block = block.take(keep)
         if not len(block):
             return np.zeros(0, np.int64), block, np.zeros(0)
-        density = self.density(block)
         # preferences as they stand when c's next patch can launch (a lookahead decides ahead of that)
         when = max(t, int(self.timelines.busy_until[c])) / self.fps
-        scores = self.scorer.score(block.patch, density, when) - self.settings.wait_weight * block.delay \
-            + self.strategy.score_bonus(block) + self.opponent_bonus(block) + self.join_bonus(block, c, t) \
-            + self.settings.switching * self.settings.group_weight * (block.role3 >= 0)
+        bonus = self.strategy.score_bonus(block)
+        opponent = self.opponent_bonus(block)
+        group = self.settings.switching * self.settings.group_weight * (block.role3 >= 0)
+        chance = self._contenders(block, c, t, when, bonus, opponent, group, top)
+        if chance is None:
+            density, join = self.density(block), self.join_bonus(block, c, t)
+            scores = self.scorer.score(block.patch, density, when) - self.settings.wait_weight * block.delay \
+                + bonus + opponent + join + group
+        else:
+            part = block.take(chance)
+
+            def at(v):
+                return v[chance] if isinstance(v, np.ndarray) else v
+
+            # the same sums as above, element by element, on the contenders
+            scores = np.full(len(block), -np.inf)
+            scores[chance] = self.scorer.score(part.patch, self.density(part), when) \
+                - self.settings.wait_weight * part.delay + at(bonus) + at(opponent) \
+                + self.join_bonus(block, c, t, chance) + at(group)
         tie = self.rng.random(len(block))
         order = np.lexsort((tie, block.start, -np.round(scores, 6)))
         return order, block, scores
+
+    def _contenders(self, block: CandidateBlock, c: int, t: int, when: float, bonus, opponent, group,
+                    top: int | None) -> np.ndarray | None:
+        """The candidates that may rank among the first ``top`` whatever their density and join terms (None: all).
+
+        The density term lies in (0, w_d], the join bonus is 0 or its weight
+        (known for spatial joins, possible for candidates with spatial rows):
+        one whose highest score is below the ``top``-th best lowest score
+        (less a margin far above rounding) cannot make it.
+        """
+        k = len(block)
+        if top is None or k <= top:
+            return None
+        wd = self.scorer.weights[0]
+        weight = max(self.settings.switching * self.settings.join_weight, 0.0)
+        spatial = block.join == SPATIAL_JOIN
+        maybe = spatial | ((self.rows.spatial_rows[block.patch, 0] >= 0) & (block.delay <= self.settings.join_delay))
+        base = self.scorer.score(block.patch, np.zeros(k), when) - self.settings.wait_weight * block.delay \
+            + bonus + opponent + group
+        lo = base - wd + weight * spatial
+        hi = base + weight * maybe
+        least = np.partition(lo, k - top)[k - top]
+        chance = np.nonzero(hi >= least - 1.0)[0]
+        return None if chance.size == k else chance
 
     def opponent_bonus(self, block: CandidateBlock) -> np.ndarray | float:
         """``switching`` x ``opponent_weight`` for each candidate whose two characters have not fought yet."""
@@ -619,10 +707,15 @@ class CandidateSearch:
         return weight * np.fromiter((b not in met[a] for a, b in zip(block.role1.tolist(), block.role2.tolist(),
                                                                      strict=True)), bool, len(block))
 
-    def join_bonus(self, block: CandidateBlock, c: int, t: int) -> np.ndarray | float:
+    def join_bonus(self, block: CandidateBlock, c: int, t: int,
+                   only: np.ndarray | None = None) -> np.ndarray | float:
         """``switching`` x ``join_weight`` for each spatial join, and for each candidate that a character free
         nearby could join in time through one of the table's spatial rows (one against two): it stands close
-        enough to a newcomer slot (``walk_lower_bound``), in the pose the row's newcomer starts in."""
+        enough to a newcomer slot (``walk_lower_bound``), in the pose the row's newcomer starts in.
+
+        ``only`` (sorted indices): those candidates' bonuses alone, the same as in the whole block's (the
+        characters free nearby are still gathered around all of them).
+        """
         weight = self.settings.switching * self.settings.join_weight
         if weight <= 0.0 or not len(block):
             return 0.0
@@ -630,29 +723,61 @@ class CandidateSearch:
         out = block.join == SPATIAL_JOIN
         r = rows.spatial_rows[block.patch]                                                  # (K, R)
         k = np.nonzero((r[:, 0] >= 0) & ~out & (block.delay <= self.settings.join_delay))[0]
+        if only is not None:
+            out = out[only]
         if not k.size:
             return weight * out
         radius = self.settings.mover_radius
         lo, hi = block.placement[k, :2].min(0) - radius, block.placement[k, :2].max(0) + radius
         pool = self.movers_near(lo, hi, int(block.start[k].max()) + int(rows.start.max(initial=0)), (c,))
+        if only is not None:
+            # the candidates asked for, as positions in ``out``
+            at = np.searchsorted(only, k)
+            mine = (at < only.size) & (only[np.minimum(at, only.size - 1)] == k)
+            k, pos = k[mine], at[mine]
+            if not k.size:
+                return weight * out
+        else:
+            pos = k
         if not pool.size:
             return weight * out
         free = np.maximum(tl.busy_until[pool], t)
-        where = tl.root[pool, np.minimum(free, tl.length - 1)]
         # the (candidate, row) pairs that exist (most patches have few spatial rows: the table pads to R)
         vk, vr = np.nonzero(r[k] >= 0)
         rid = r[k[vk], vr]                                                                         # (V,)
+        begin = block.start[k[vk]] + rows.start[rid]
+        need_code = self.start_codes[rows.target[rid], rows.newcomer_role[rid] - 1]
+        codes = self.pose_codes(pool)
+        # only those free before some row starts, standing in some row's newcomer pose, can count: the tests
+        # below on the rest alone (the same pairs, in the same order)
+        wanted = np.zeros(len(self._codes) + 1, bool)      # by pose code; -1 (no patch's start pose) stays False
+        wanted[need_code] = True
+        can = (free < begin.max()) & wanted[codes]
+        if not can.all():
+            pool, free, codes = pool[can], free[can], codes[can]
+            if not pool.size:
+                return weight * out
+        where = tl.root[pool, np.minimum(free, tl.length - 1)]
         slots = compose_pose(block.placement[k[vk]], rows.newcomer_slot[rid])                         # (V, 3)
-        lead = (block.start[k[vk]] + rows.start[rid])[:, None] - free[None, :]                     # (V, M)
-        fits = self.start_codes[rows.target[rid], rows.newcomer_role[rid] - 1][:, None] == self.pose_codes(pool)[None]
-        own = (pool[None, :] == block.role1[k[vk]][:, None]) | (pool[None, :] == block.role2[k[vk]][:, None])
-        dist = np.hypot(slots[:, None, 0] - where[None, :, 0], slots[:, None, 1] - where[None, :, 1])
-        # the walking speed alone rules most out: the estimate only for the rest
-        vv, mm = np.nonzero((lead > 0) & ((lead * self.locomotion.fastest >= dist * fps) | (dist <= 0.15)) & fits
-                            & ~own)
+        fastest = self.locomotion.fastest
+        # the walking speed alone rules most out: first a box test no pair that passes the exact one fails (the
+        # furthest any mover could walk to each slot, with a margin for rounding), then the exact test on the
+        # pairs left, then the estimate only for the rest
+        dx = slots[:, None, 0] - where[None, :, 0]                                                 # (V, M)
+        dz = slots[:, None, 1] - where[None, :, 1]
+        reach = np.maximum((begin - free.min()) * fastest / fps, 0.15) * (1.0 + 1e-6) + 1e-9
+        cv, cm = np.nonzero(dx * dx + dz * dz <= (reach * reach)[:, None])
+        if not cv.size:
+            return weight * out
+        lead = begin[cv] - free[cm]
+        dist = np.hypot(dx[cv, cm], dz[cv, cm])
+        cand = k[vk[cv]]
+        ok = (lead > 0) & ((lead * fastest >= dist * fps) | (dist <= 0.15)) & (need_code[cv] == codes[cm]) \
+            & (pool[cm] != block.role1[cand]) & (pool[cm] != block.role2[cand])
+        vv, mm = cv[ok], cm[ok]
         if vv.size:
             need = self.locomotion.walk_lower_bound(where[mm], slots[vv], self.walk_pose) * fps
-            out[k[vk[vv[lead[vv, mm] >= need]]]] = True
+            out[pos[vk[cv]][ok][lead[ok] >= need]] = True
         return weight * out
 
     def density(self, block: CandidateBlock) -> np.ndarray:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..motion.fk import qmul_components, qrotate_components
 from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides
 from ..motion.quat import qmul, qrotate
@@ -24,7 +25,6 @@ from .playback_data import (
     UnitRun,
     UnitsTimeline,
     _yaw_quats,
-    placed_frames,
     root_joints,
     split_pieces,
 )
@@ -32,7 +32,8 @@ from .strikes import release_strikes
 
 HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a planted foot
 PLANT_CHUNK = 8_192  # frames whose legs are re-solved at once: the IK's temporaries stay tens of MB
-PLANT_GROUP = 32_768  # scene frames (characters x frames) planned at once: about 2 kB each while they are
+PLACE_CHUNK = 16_384  # scene frames placed at once: temporaries of a few hundred kB, reused rather than mapped anew
+PLANT_GROUP = 131_072  # scene frames (characters x frames) planned at once: about 1 kB each while they are
 
 
 def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -96,16 +97,27 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     reach = leg_reach(sk, tp_all, arrays[1])
     o = offs.reshape(-1, 3)
     turn = _yaw_quats(yaws.ravel())
+    turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(o.T)[:, None]
 
     def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        q, p = tq_all[frames_idx[:, None], joints], tp_all[frames_idx[:, None], joints]
-        return qmul(turn[:, None], q), qrotate(turn[:, None], p) + o[:, None]
+        # components first, frames last (the same products as quat.qmul / qrotate on (frames, joints, 4)), in
+        # chunks of frames whose temporaries the allocator reuses, into the (frames, joints) results
+        kq = np.ascontiguousarray(tq_all[:, joints].transpose(2, 1, 0))
+        kp = np.ascontiguousarray(tp_all[:, joints].transpose(2, 1, 0))
+        q, p = np.empty((len(frames_idx), len(joints), 4)), np.empty((len(frames_idx), len(joints), 3))
+        for c in range(0, len(frames_idx), PLACE_CHUNK):
+            fc, at = frames_idx[c:c + PLACE_CHUNK], slice(c, c + PLACE_CHUNK)
+            q[at] = qmul_components(turn_c[..., at], kq[:, :, fc]).transpose(2, 1, 0)
+            p[at] = (qrotate_components(turn_c[..., at], kp[:, :, fc]) + o_c[..., at]).transpose(2, 1, 0)
+        return q, p
 
     foot_q, foot_p = placed(idx.ravel(), feet)
-    src_q, src_p = placed(src.ravel(), feet)
+    # the source's feet are among its contact joints: placed once
+    src_toes_q, spos = placed(src.ravel(), toes)
+    at = [toes.index(j) for j in feet]
+    src_q, src_p = src_toes_q[:, at], spos[:, at]
     legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
             for side, (hip, length, stretch) in reach.items()}
-    _, spos = placed(src.ravel(), toes)
     low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
                     strict=True)
     # a row's first frame has no frame before it: its speed is its second frame's (contact_points' rule)
@@ -154,9 +166,16 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     for c0 in range(0, len(kept), PLANT_CHUNK):
         ks = slice(c0, c0 + PLANT_CHUNK)
         r_, t_ = kr[ks], kt[ks]
-        played = placed_frames(sk, *arrays, idx[r_, t_], yaws[r_, t_], offs[r_, t_])
-        rot[ks], tr[ks] = place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
-                                     drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()})
+        # the frames as played (playback_data.placed_frames), gathered straight into the rows solved in place
+        played = (rot[ks], tr[ks])
+        np.take(arrays[0], idx[r_, t_], axis=0, out=played[0], mode="clip")   # valid frames: clip skips the buffer
+        np.take(arrays[1], idx[r_, t_], axis=0, out=played[1], mode="clip")
+        turn_k = _yaw_quats(yaws[r_, t_])
+        for r in root_joints(sk):
+            played[0][:, r] = qmul(turn_k, played[0][:, r])
+            played[1][:, r] = qrotate(turn_k, played[1][:, r]) + offs[r_, t_]
+        place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
+                   drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()}, in_place=True)
     # stored in the placement of the piece each range starts in
     back = _yaw_quats(-yaw_all[home][rng])
     for r in root_joints(sk):

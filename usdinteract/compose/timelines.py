@@ -37,6 +37,18 @@ def junction_fade(m: int) -> np.ndarray:
     """Weights (m,) of a pose jump over the ``m`` frames after a unit change, as the scene writer blends it
     (compose.playback's blend runs): just below 1 on the first frame, fading to 0."""
     return 1.0 - smoothstep((np.arange(m) + 1.0) / (m + 1.0))
+
+
+_FADES: dict[int, np.ndarray] = {}
+
+
+def _fade(m: int) -> np.ndarray:
+    """:func:`junction_fade` of ``m``, computed once (read only)."""
+    got = _FADES.get(m)
+    if got is None:
+        got = _FADES[m] = junction_fade(m)
+        got.flags.writeable = False
+    return got
 QUERY_MARGIN = 0.8   # m a collision query's box is grown by
 
 
@@ -91,7 +103,7 @@ class Timelines:
         self.departs = np.full(n, -1, np.int64)      # from this frame on it walks off once its fight is over
         self.eliminated = np.full(n, -1, np.int64)   # the frame its knockdown ends (it stays down)
         self.exit = np.full(n, -1, np.int64)         # its last frame in the scene (-1: to the end)
-        self.grid = GridHash(grid_cell)
+        self.grid = GridHash(grid_cell, n)
         self._readiness = readiness
 
     # --- reading ------------------------------------------------------------------
@@ -105,8 +117,7 @@ class Timelines:
 
     def nearby(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Characters whose future box may overlap [lo, hi] (x, z), sorted."""
-        near = self.grid.query(lo, hi)
-        return np.fromiter(sorted(near), np.int64, len(near))
+        return self.grid.query_array(lo, hi)
 
     # --- writing ------------------------------------------------------------------
     def set_pose(self, c: int, pose: str) -> None:
@@ -173,7 +184,7 @@ class Timelines:
         else:
             prev_root = None
         if prev_root is not None:
-            fade = junction_fade(min(BLEND_FRAMES, n - before))
+            fade = _fade(min(BLEND_FRAMES, n - before))
             m = fade.size
             jump = prev_root - root[before]
             jump[2] = wrap_angle(jump[2])
@@ -219,11 +230,12 @@ class Timelines:
         """Grid-register ``c`` by the box of its future from ``t`` (after busy_until it holds one pose)."""
         hi = min(self.length, max(int(self.busy_until[c]), t) + 1)
         xz = self.root[c, t:hi, :2]
-        lo_xy = np.nanmin(xz, axis=0) if xz.size else np.array([np.nan, np.nan])
+        # fmin / fmax skip NaN as nanmin / nanmax do, without their copies
+        lo_xy = np.fmin.reduce(xz, axis=0) if xz.size else np.array([np.nan, np.nan])
         if np.isnan(lo_xy[0]):
             self.grid.remove(c)
             return
-        hi_xy = np.nanmax(xz, axis=0)
+        hi_xy = np.fmax.reduce(xz, axis=0)
         self.grid.update(c, lo_xy - GRID_MARGIN, hi_xy + GRID_MARGIN)
 
     # --- collision queries -----------------------------------------------------------
@@ -236,11 +248,12 @@ class Timelines:
         """
         chars = list(new)
         lo = min(tl.first for tl in new.values())
-        near = self.grid.query(bounds.min(axis=0) - QUERY_MARGIN, bounds.max(axis=0) + QUERY_MARGIN)
-        near.difference_update(chars)
-        if not near:
+        others = self.grid.query_array(bounds.min(axis=0) - QUERY_MARGIN, bounds.max(axis=0) + QUERY_MARGIN)
+        if others.size:
+            others = others[~np.isin(others, chars)] if len(chars) > 2 else \
+                others[(others != chars[0]) & (others != chars[-1])]
+        if not others.size:
             return False
-        others = np.fromiter(sorted(near), np.int64, len(near))
         # others that still move after ``end`` are checked against our held end pose, until they too hold
         hi = min(self.length, max(end, int(self.busy_until[others].max())) + 2)
         body = self.body

@@ -6,14 +6,16 @@ a write. Authoring only: the caller plans the playback and saves the layers.
 from __future__ import annotations
 
 import re
+from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
 from pxr import Gf, Sdf, UsdGeom, Vt
 
-from ..compose.body import union_bounds
+from ..compose.body import SkinnedBounds, body_mesh, union_bounds
 from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character
 from ..compose.scene import Scene
 from ..errors import UsdInteractError
@@ -175,14 +177,17 @@ def _character_layer(root: Path, scene: Scene, skeletons: Sequence[Skeleton]) ->
     return layer
 
 
-_BOUNDS_CHUNK = 2048  # units timeline frames skinned at once: the skinning's temporaries stay a few MB
+_BOUNDS_CHUNK = 4096  # units timeline frames skinned at once: the skinning's temporaries stay tens of MB
 
 
 def _timeline_bounds(tl, arrays: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(F, 2, 3) body box at every frame of a units timeline, in chunks of frames (frames are independent, so
-    the boxes are the same as in one go; the timeline grows with the crowd's junction blends)."""
+    the boxes are the same as in one go; the timeline grows with the crowd's junction blends and planted feet),
+    the body prepared once (:func:`usdinteract.usd.bodies.body_bounds`'s mesh)."""
     rot, tr = tl.arrays() if arrays is None else arrays
-    return np.concatenate([body_bounds(tl.skeleton, rot[i:i + _BOUNDS_CHUNK], tr[i:i + _BOUNDS_CHUNK])
+    pts, _, _, joints = body_mesh(tl.skeleton)
+    bounds = SkinnedBounds(tl.skeleton, pts, joints)
+    return np.concatenate([bounds(rot[i:i + _BOUNDS_CHUNK], tr[i:i + _BOUNDS_CHUNK])
                            for i in range(0, max(len(rot), 1), _BOUNDS_CHUNK)])
 
 
@@ -324,13 +329,13 @@ def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: n
     trans = np.ascontiguousarray(tr, dtype=np.float32)
     rots = np.ascontiguousarray(rot, dtype=np.float32)
     ones = Vt.Vec3hArray.FromNumpy(np.ones((rot.shape[1], 3), dtype=np.float16))
-    tp, rp, sp = t_spec.path, r_spec.path, s_spec.path
-    # One sample per frame is inherent to USD time samples; each one is a bulk numpy copy.
-    for f in range(rot.shape[0]):
-        t = float(start + f)
-        layer.SetTimeSample(tp, t, Vt.Vec3fArray.FromNumpy(trans[f]))
-        layer.SetTimeSample(rp, t, Vt.QuatfArray.FromNumpy(rots[f]))
-        layer.SetTimeSample(sp, t, ones)
+    n = rot.shape[0]
+    times = np.arange(start, start + n, dtype=np.float64).tolist()
+    # One sample per frame is inherent to USD time samples; each one is a bulk numpy copy, and the loops over
+    # frames run in map (an attribute's samples in a row: the same layer as frame by frame, a sixth cheaper)
+    for path, values in ((t_spec.path, map(Vt.Vec3fArray.FromNumpy, trans)),
+                         (r_spec.path, map(Vt.QuatfArray.FromNumpy, rots)), (s_spec.path, repeat(ones, n))):
+        deque(map(layer.SetTimeSample, repeat(path, n), times, values), maxlen=0)
 
 
 def _anim_layer_baked(root: Path, scene: Scene, plan: PlaybackPlan,
