@@ -32,9 +32,9 @@ T-pose with bone-aligned joint frames, twist, finger and root joints. Reported:
 Measured (100 x 60 s, 2 shared cores, this change): 0 torso overlaps (gap
 1.6 cm), skating 0.57x the library's clips, 843 hits 93.6 % within 0.15 m
 (before strides: 90.3 % of 729), strides 1.00-1.23 with walks
-0.985 (0.974-1.000) of library length x stride; compose + write CPU 2.75x the
-plain scene's with clips, 3.39x baked; 84.6 MB of layers with clips against
-94.9 MB baked.
+0.985 (0.974-1.000) of library length x stride; compose + write CPU 2.40x the
+plain scene's with clips, 2.57x baked; 85.2 MB of layers with clips against
+95.3 MB baked.
 """
 
 from __future__ import annotations
