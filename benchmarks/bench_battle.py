@@ -30,13 +30,14 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   work, load average 4-5): 142 -> 88 ms per character-minute at 100 characters, 143 -> 91 at 1,000, 143 -> 90
   on one of 10,000's 25 tiles (435 characters, 39.2 s CPU); the same events and interaction share; spread
   over the sizes 4 %; 100,000 on 32 workers: compose 504 -> 318 s. Then the candidate search and ranking
-  batched (``--compose-only --sizes 100,1000,10000 --tiles 1 --before 6de423a``, at 52a02a8, load average
-  1.6 at the start, other work running): 133 -> 104 ms per character-minute at 100 characters (x1.28),
-  140 -> 107 at 1,000 (x1.31), 125 -> 107 on one of 10,000's tiles (x1.17, 54.5 -> 46.6 s CPU); the same
-  events (1,213 / 11,824 / 5,065) and interaction share, the scenes byte-identical; spread 12 % -> 3 %;
-  100,000 on 32 workers: compose 441 -> 377 s. The same command on the machine loaded by a test run (load
-  average 5-7) gave x1.14, x1.11 and x1.01: the ratios move with the load. What is left is mostly walk
-  planning (Movers.plan_arrival, about 38 % of the compose), which this change does not touch.
+  batched (at 52a02a8, against 6de423a; the machine shared with other work, so each size's old and new
+  ``--one compose N 60 0 0 1`` were run side by side on the two cores, under the same load): 121 -> 98 ms
+  per character-minute at 100 characters (x1.23), 142 -> 123 at 1,000 (x1.15), 131 -> 107 on one of
+  10,000's tiles (x1.22); the same events (1,213 / 11,824 / 5,065) and interaction share, the scenes
+  byte-identical. ``--compose-only --sizes 100,1000,10000 --tiles 1 --before 6de423a`` (old then new, one
+  after the other) gave x1.28 / x1.31 / x1.17 as the load fell and x1.14 / x1.11 / x1.01 under a test run
+  (load average 5-7): the ratios move with the load. Most of what is left is walk planning
+  (Movers.plan_arrival, about 38 % of the compose), which this change does not touch.
 - **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
   compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
   (LPT), plus the parent's serial share (its own CPU seconds: merging, the whole-scene layers, sending the
