@@ -50,6 +50,15 @@ x1.14 the bare-Sdf floor (not met; x0.61 without playback planning, 47 % of the 
 character-minute 70.7 / 83.0 / 78.3 ms at 100 / 1,000 / 10,000 (spread 17 %: met); 2 workers against 1 on
 1,000 characters in 4 tiles: compose x2.15, write x1.84 (met); 100,000 on 32 Dask workers projected at
 611 s (compose 276 + write 156 + the parent's serial 180).
+
+The whole run again at 854507f (this stop's faster compose and write; 28 min, load average 1.5: this
+session's machine measures the same code about 1.6x slower per CPU second than the one above, e.g. 115 against
+70.7 ms per character-minute at 100 characters, so compare the ratios): compose 753 s wall (138 ms CPU per
+character-minute) + write 255 s = 1,008 s (target 300: not met); peak 4.56 GiB, 478 KiB per character-minute
+(met); write x0.85 the bare-Sdf floor (met, was x1.14; x0.49 without playback planning, 43 % of the tiles'
+write); compose per character-minute 115 / 123 / 138 ms at 100 / 1,000 / 10,000 (spread 20 %: met, at the
+limit); 2 workers against 1 on 1,000 characters in 4 tiles: compose x1.81 (met), write x1.53 (not met, was
+x1.84: the tiles' share shrank against the parent's serial part); 100,000 on 32 workers projected at 910 s.
 """
 
 from __future__ import annotations
