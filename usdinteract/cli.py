@@ -397,13 +397,7 @@ def compose_cmd(library_file: Path, output: Path, characters, seconds, seed, pre
     click.echo(f"composed {len(sc.characters)} characters x {sc.frames} frames: {len(sc.events)} events ("
                + ", ".join(f"{k} {n}" for k, n in sorted(joins.items())) + ")")
     if res.retarget is not None:
-        rr = res.retarget.report
-        shares = ", ".join(f"{n} x {label}" for label, n in rr.per_asset.items())
-        form = "each asset's units shared (value clips)" if rr.reuse else "animation baked"
-        click.echo(f"wrote {rr.root} [retargeted onto {shares}, heights {rr.heights[0]:.3f}..{rr.heights[1]:.3f}; "
-                   f"{form}]")
-        for kind, path in rr.layers.items():
-            click.echo(f"  {kind:<15} {path}")
+        _echo_retargeted(f"wrote {res.retarget.report.root}: retargeted", res.retarget.report)
         return
     form = "reused (value clips)" if r.reuse else "baked"
     click.echo(f"wrote {r.root} [{form}]: {r.size_summary()}")
@@ -430,10 +424,14 @@ def retarget_cmd(scene_file: Path, character, roles, height_range, seed, no_stri
     res = api.retarget(scene_file, output, character=list(character), roles=roles, height_range=height_range,
                        seed=seed, strikes=not no_strikes)
     r = res.report
+    _echo_retargeted(f"retargeted {r.characters} characters x {r.frames} frames", r)
+
+
+def _echo_retargeted(head: str, r) -> None:
+    """A retargeted scene's summary line (assets, heights, form) and its layers."""
     shares = ", ".join(f"{n} x {label}" for label, n in r.per_asset.items())
     form = "each asset's units shared (value clips)" if r.reuse else "animation baked"
-    click.echo(f"retargeted {r.characters} characters x {r.frames} frames onto {shares} "
-               f"(heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; {form})")
+    click.echo(f"{head} onto {shares} (heights {r.heights[0]:.3f}..{r.heights[1]:.3f}; {form})")
     for kind, path in r.layers.items():
         click.echo(f"  {kind:<15} {path}")
 
