@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     from usdinteract import api
     from usdinteract.usd.library_io import read_library
-    from usdinteract.usd.retarget_io import scene_sources
+    from usdinteract.usd.retarget_io import read_scene_sources
 
     out: dict = {"characters": characters, "seconds": seconds, "machine": "2 shared cores, loaded"}
     with tempfile.TemporaryDirectory(prefix="bench-retarget-") as d:
@@ -257,7 +257,7 @@ def main(argv: list[str] | None = None) -> dict:
                                   "cpu_ratio_baked": baked_cpu / plain_cpu}
         # the plain stage (same seed, library-sized bodies) as the retargeted motions' reference for skating and
         # strikes; the composer with assets places characters by their sizes, so the scenes differ where sizes do
-        sources = scene_sources(res.scene, library, work / "plain" / "SCENE.usda")
+        sources = read_scene_sources(work / "plain" / "SCENE.usda")
         out["scene"] = scene_measures(baked.retarget, sources)
         from usdinteract.patches.tracks import library_tracks
 

@@ -71,7 +71,6 @@ class Instance:
     end: int
     placement: np.ndarray
     extended: bool = False           # a spatial join already continues one of its characters
-    offsets: np.ndarray | None = None  # (n, 2) per role, the world shift its body size moved it by (None: none)
     carried: int = -1                # the character a spatial join carried into it (-1: none) ...
     carried_until: int = -1          # ... playing the unit(s) it shares with its old patch until this frame
 

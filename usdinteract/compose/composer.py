@@ -559,9 +559,8 @@ class Composer:
     def _commit(self, cand: Candidate, t: int, launch: int, end: int, walks: dict,
                 new: dict[int, NewTimeline], patch: PreparedPatch, shifts: np.ndarray | None = None) -> None:
         """Write ``cand``'s patch (and its movers' walks) into the timelines, schedule its characters' next looks;
-        ``shifts`` (n, 2) the world shift of each role by its body size (None: none)."""
-        inst = Instance(cand.patch, tuple(cand.roles[r] for r in sorted(cand.roles)), launch, end, cand.placement,
-                        offsets=None if shifts is None else shifts[:, :2])
+        ``shifts`` (n, 5) per role its world shift for its body size, start and stride (:meth:`_sized`; None: none)."""
+        inst = Instance(cand.patch, tuple(cand.roles[r] for r in sorted(cand.roles)), launch, end, cand.placement)
         if shifts is not None:
             self.body_shifts[(inst.characters, launch)] = shifts
         if cand.join == "spatial":

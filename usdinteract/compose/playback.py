@@ -51,7 +51,7 @@ from .playback_data import (
     PlaybackPlan,
     UnitRun,
     UnitsTimeline,
-    _frames_baked,
+    pieces_placed,
     root_joints,
     skeleton_key,
 )
@@ -327,7 +327,7 @@ def bake_character(character: CharacterPlayback, timeline: UnitsTimeline, frames
     idx, which = character.frame_map(frames)
     if unblended:
         idx = timeline.source_frames()[idx]
-    return _frames_baked(character.pieces, timeline.skeleton, rot_all, tr_all, idx, which)
+    return pieces_placed(character.pieces, timeline.skeleton, rot_all, tr_all, idx, which)
 
 
 def bake_scene(scene: Scene, library: MotionLibrary, blend_frames: int = 6, blend_tolerance: float = 0.01, *,

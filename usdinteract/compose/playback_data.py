@@ -285,7 +285,7 @@ def _yaw_quats(yaws: np.ndarray) -> np.ndarray:
     return np.stack([zero, np.sin(half), zero, np.cos(half)], axis=-1)
 
 
-def _frames_baked(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
+def pieces_placed(pieces: list[PlaybackPiece], skeleton: Skeleton, rot_all: np.ndarray, tr_all: np.ndarray,
                   idx: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Timeline frames ``idx`` (F,) placed by pieces ``which`` (F,): local arrays, placement in the roots."""
     return placed_frames(skeleton, rot_all, tr_all, idx, np.array([p.yaw for p in pieces])[which],
@@ -306,5 +306,5 @@ def split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playback
     return [*before, *new, *after]
 
 
-__all__ = ["CharacterPlayback", "PlaybackPiece", "PlaybackPlan", "UnitRun", "UnitsTimeline", "placed_frames",
-           "root_joints", "skeleton_key", "split_pieces"]
+__all__ = ["CharacterPlayback", "PlaybackPiece", "PlaybackPlan", "UnitRun", "UnitsTimeline", "pieces_placed",
+           "placed_frames", "root_joints", "skeleton_key", "split_pieces"]

@@ -19,7 +19,7 @@ them), as the scene's own planted-feet runs are. Pure numpy.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from ..compose.playback_data import (
     PlaybackPlan,
     UnitRun,
     UnitsTimeline,
-    placed_frames,
+    pieces_placed,
     split_pieces,
 )
 from ..compose.scene import Scene
@@ -101,24 +101,15 @@ class AssetClip:
 
 
 @dataclass
-class CharacterClip:
-    """One character on its asset's clip: ``pieces`` into ``clips[clip]`` (placed in its own space), ``size`` its
-    stride (the root's uniform scale), ``height`` its height factor on the asset."""
+class CharacterClip(CharacterPlayback):
+    """One character on its asset's clip: a playback whose ``timeline`` is the clip's index and whose pieces are
+    placed in its own space (``scale`` its stride: the root's uniform scale), ``height`` its height factor."""
 
-    key: str
-    name: str
-    clip: int
-    pieces: list[PlaybackPiece]
-    size: float
-    height: float
-    segment_units: list[str]
-    segment_starts: list[int]
-    segment_ends: list[int]
-    segment_patches: list[str]
+    height: float = 1.0
 
-    def frame_map(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
-        """Clip frame and piece index at each scene frame (as :meth:`CharacterPlayback.frame_map`)."""
-        return CharacterPlayback("", "", 0, pieces=self.pieces).frame_map(frames)
+    @property
+    def clip(self) -> int:
+        return self.timeline
 
 
 @dataclass
@@ -137,11 +128,8 @@ class RetargetedPlayback:
         """``c``'s motion as its stage plays it, baked: the asset at its height, placement in the roots."""
         clip = self.clips[c.clip]
         idx, which = c.frame_map(self.frames)
-        rot, tr = clip.take(idx)
-        yaws = np.array([p.yaw for p in c.pieces])[which]
-        offs = np.array([p.translation for p in c.pieces], dtype=np.float64)[which]
-        rot, tr = placed_frames(clip.skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
-        return RetargetedMotion(clip.skeleton.scaled(c.size), rot, tr * c.size, c.height)
+        rot, tr = _placed(clip.skeleton, *clip.take(idx), c.pieces, which)
+        return RetargetedMotion(clip.skeleton.scaled(c.scale), rot, tr * c.scale, c.height)
 
     @property
     def motions(self) -> dict[str, RetargetedMotion]:
@@ -151,25 +139,31 @@ class RetargetedPlayback:
         return self._motions
 
 
-def _ratio(height: float, size: float, rts: dict, targets: Sequence[Skeleton], plan: PlaybackPlan, asset: int,
-           timeline: int) -> float:
-    """The asset's size in a character's own space (its height over the size it is played at), rounded so that
-    characters composed for their legs share it exactly; builds the asset's Retargeter on first use."""
-    if (asset, timeline) not in rts:
-        rts[(asset, timeline)] = Retargeter(plan.timelines[timeline].skeleton, targets[asset])
-    rt = rts[(asset, timeline)]
-    ratio = height / size
-    # composed with strides (size = leg scale x height): 1 / leg scale for every height
-    return 1.0 / rt.leg_scale if abs(size - rt.leg_scale * height) < 1e-9 * max(size, 1.0) else round(ratio, 9)
+def _clip_size(height: float, size: float, leg_scale: float) -> float:
+    """The asset's size in a character's own space (its height over the size it is played at), exact for every
+    character composed for its legs (size = leg scale x height: 1 / leg scale) so that they share one clip."""
+    return 1.0 / leg_scale if abs(size - leg_scale * height) < 1e-9 * max(size, 1.0) else round(height / size, 9)
 
 
-def _world(skeleton: Skeleton, rot: np.ndarray, tr: np.ndarray, pieces: list[PlaybackPiece], which: np.ndarray,
-           size: float) -> np.ndarray:
-    """World joint positions (F, J, 3) of local frames placed by ``pieces[which]``, scaled by ``size``."""
-    yaws = np.array([p.yaw for p in pieces])[which]
-    offs = np.array([p.translation for p in pieces], dtype=np.float64)[which]
-    r, t = placed_frames(skeleton, rot, tr, np.arange(len(rot)), yaws, offs)
-    return forward_kinematics(skeleton, r, t)[1] * size
+def _placed(skeleton: Skeleton, rot: np.ndarray, tr: np.ndarray, pieces: list[PlaybackPiece], which: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Local frames ``rot``/``tr`` (F, J, ...) placed by ``pieces[which]`` (the placement in the roots)."""
+    return pieces_placed(pieces, skeleton, rot, tr, np.arange(len(rot)), which)
+
+
+def _shown(pieces: list[PlaybackPiece], f: int) -> tuple[int, int]:
+    """(timeline frame, piece index) a playback shows at scene frame ``f`` (one entry of its ``frame_map``)."""
+    i = next((k for k in range(len(pieces) - 1, -1, -1) if pieces[k].start <= f), 0)
+    p = pieces[i]
+    return (p.frame if f < p.start else p.frame + min(f - p.start, p.count - 1)), i
+
+
+def _world_at(skeleton: Skeleton, arrays_of, cp: CharacterPlayback, f: int) -> np.ndarray:
+    """World joint positions (J, 3) of ``cp`` at scene frame ``f``: its timeline frame (``arrays_of(idx)``: the
+    local frames of timeline indices) placed by its piece, scaled by its size."""
+    frame, i = _shown(cp.pieces, f)
+    rot, tr = _placed(skeleton, *arrays_of(np.array([frame])), cp.pieces, np.array([i]))
+    return forward_kinematics(skeleton, rot, tr)[1][0] * cp.scale
 
 
 def retarget_playback(plan: PlaybackPlan, records: dict[str, list[tuple[int, int, int, str]]],
@@ -185,45 +179,44 @@ def retarget_playback(plan: PlaybackPlan, records: dict[str, list[tuple[int, int
     :func:`segment_records`), unless ``strikes`` is False."""
     frames = plan.frames
     clips: list[AssetClip] = []
-    clip_of: dict[tuple[int, int], int] = {}
+    clip_of: dict[tuple[int, int, float], int] = {}
     rts: dict[tuple[int, int], Retargeter] = {}
-    chars: list[CharacterClip] = []
-    sizes: dict[str, float] = {}
     # a character of height h played at size s (its stride) is the asset at h / s in its own space: characters
-    # sharing asset, units timeline and that ratio share one clip (compose --character: 1 / leg scale for all)
+    # sharing asset, units timeline and that size share one clip (compose --character: 1 / leg scale for all)
     mine: dict[tuple[int, int, float], list[CharacterPlayback]] = {}
     for cp, a, h in zip(plan.characters, assignment, heights, strict=True):
+        if (int(a), cp.timeline) not in rts:
+            rts[(int(a), cp.timeline)] = Retargeter(plan.timelines[cp.timeline].skeleton, targets[int(a)])
+        key = (int(a), cp.timeline, _clip_size(float(h), cp.scale, rts[(int(a), cp.timeline)].leg_scale))
         # each character's own copy of its pieces: its clip renumbers them
-        mine.setdefault((int(a), cp.timeline, _ratio(float(h), cp.scale, rts, targets, plan, int(a), cp.timeline)),
-                        []).append(replace(cp, pieces=[replace(p) for p in cp.pieces]))
+        mine.setdefault(key, []).append(replace(cp, pieces=[replace(p) for p in cp.pieces]))
     own = {cp.key: (k, cp) for k, cps in mine.items() for cp in cps}
-    for (a, ti, ratio), cps in mine.items():
+    for (a, ti, size), cps in mine.items():
         tl = plan.timelines[ti]
         part = UnitsTimeline(tl.skeleton)
         for r in tl.runs:
             part.add(replace(r))
         part.drop_unused(cps)      # the planner's runs (blends, planted feet) of other clips' characters go
-        rt = rts[(a, ti)]
-        rot_all, tr_all = part.arrays()
-        sq, sp = forward_kinematics(tl.skeleton, rot_all, tr_all)
-        m = rt.transfer_world(sq, sp, fps, ratio)
-        clip_of[(a, ti, ratio)] = len(clips)
+        sq, sp = forward_kinematics(tl.skeleton, *part.arrays())
+        m = rts[(a, ti)].transfer_world(sq, sp, fps, size)
+        clip_of[(a, ti, size)] = len(clips)
         clips.append(AssetClip(a, ti, m.skeleton, m.scale, m.rotations, m.translations,
                                [(r.name, r.offset, r.num_frames) for r in part.runs]))
+    chars: list[CharacterClip] = []
+    sizes: dict[str, float] = {}
     for cp, h in zip(plan.characters, heights, strict=True):
-        key, mine_cp = own[cp.key]
+        key, copy = own[cp.key]
         sizes[cp.name] = rts[key[:2]].body_scale * float(h)
-        chars.append(CharacterClip(cp.key, cp.name, clip_of[key], mine_cp.pieces, float(cp.scale), float(h),
-                                   list(cp.segment_units), list(cp.segment_starts), list(cp.segment_ends),
-                                   list(cp.segment_patches)))
+        chars.append(CharacterClip(**{f.name: getattr(copy, f.name) for f in fields(CharacterPlayback)}
+                                   | {"timeline": clip_of[key]}, height=float(h)))
     contacts: list[StrikeContact] = []
     if strikes and attack_units:
         contacts = _land_strikes(plan, records, clips, chars, sizes, attack_units, events, shifts)
     return RetargetedPlayback(frames, clips, chars, contacts, sizes)
 
 
-def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], chars: list[CharacterClip], sizes: dict[str, float],
-                  attack_units: dict[str, tuple[int, str]], events, shifts) -> list[StrikeContact]:
+def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], chars: list[CharacterClip],
+                  sizes: dict[str, float], attack_units: dict[str, tuple[int, str]], events, shifts) -> list[StrikeContact]:
     """Drive each attack's effector onto its opponent at the key frame: per character runs in its asset's clip."""
     frames = plan.frames
     by_name = {c.name: i for i, c in enumerate(chars)}
@@ -232,17 +225,12 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
     def source_at(i: int, f: int) -> np.ndarray:
         """Character i's library-skeleton world joints at scene frame f (as the plain scene plays them)."""
         cp = plan.characters[i]
-        idx, which = cp.frame_map(frames)
-        tl = plan.timelines[cp.timeline]
         rot, tr = source_arrays[cp.timeline]
-        return _world(tl.skeleton, rot[idx[f:f + 1]], tr[idx[f:f + 1]], cp.pieces, which[f:f + 1], cp.scale)[0]
+        return _world_at(plan.timelines[cp.timeline].skeleton, lambda idx: (rot[idx], tr[idx]), cp, f)
 
     def target_at(i: int, f: int) -> np.ndarray:
-        c = chars[i]
-        clip = clips[c.clip]
-        idx, which = c.frame_map(frames)
-        rot, tr = clip.take(idx[f:f + 1])
-        return _world(clip.skeleton, rot, tr, c.pieces, which[f:f + 1], c.size)[0]
+        clip = clips[chars[i].clip]
+        return _world_at(clip.skeleton, clip.take, chars[i], f)
 
     keys = []
     for cp in plan.characters:
@@ -284,17 +272,15 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
             idx, which = c.frame_map(frames)
             rot, tr = clip.take(idx[a:b + 1])
             # the IK in the character's own space, placed: a goal in the scene is its size smaller there
-            yaws = np.array([p.yaw for p in c.pieces])[which[a:b + 1]]
-            offs = np.array([p.translation for p in c.pieces], dtype=np.float64)[which[a:b + 1]]
-            pr, pt = placed_frames(sk, rot, tr, np.arange(b - a + 1), yaws, offs)
+            pr, pt = _placed(sk, rot, tr, c.pieces, which[a:b + 1])
             before = forward_kinematics(sk, pr, pt)[1]
             kf = k.frame - a
-            goals = before[:, eff] + (goal / c.size - before[kf, eff])
+            goals = before[:, eff] + (goal / c.scale - before[kf, eff])
             solved = reach_targets(sk, pr, pt, side, limb, goals, w_all[a:b + 1])
             new_rot = rot.copy()
             roots = sk.parents < 0
             new_rot[:, ~roots] = solved[:, ~roots]     # the limb's joints; the roots keep the clip's own placement
-            after = forward_kinematics(sk, solved[kf:kf + 1], pt[kf:kf + 1])[1][0] * c.size
+            after = forward_kinematics(sk, solved[kf:kf + 1], pt[kf:kf + 1])[1][0] * c.scale
             at = clip.append(f"strike_{c.key}_{k.frame}", new_rot, tr)
             pieces = []
             for f in range(a, b + 1):
@@ -307,7 +293,7 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
                 PlaybackPiece(f0, at + f0 - a, f1 - f0 + 1, f1, p.yaw, p.translation) for p, f0, f1 in pieces])
             out.append(StrikeContact(
                 name, k.frame, k.effector, dist, dist * size,
-                float(np.linalg.norm(op[tj] - before[kf, eff] * c.size, axis=-1).min()),
+                float(np.linalg.norm(op[tj] - before[kf, eff] * c.scale, axis=-1).min()),
                 float(np.linalg.norm(op[tj] - after[eff], axis=-1).min())))
     return out
 
@@ -315,7 +301,7 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
 def segment_records(plan: PlaybackPlan, scene: Scene) -> dict[str, list[tuple[int, int, int, str]]]:
     """Per character of ``plan`` (the playback of ``scene``), its segments as (start, first unit frame shown
     there, until, patch), the first frames from the Scene's segments (as
-    :func:`usdinteract.usd.retarget_io.scene_sources` reads them)."""
+    the stage records only where segments start)."""
     by_name = {c.name: c for c in scene.characters}
     out = {}
     for cp in plan.characters:

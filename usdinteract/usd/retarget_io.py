@@ -40,22 +40,21 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
-from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
 from ..compose.playback_data import PlaybackPiece, PlaybackPlan
 from ..compose.scene import Scene
 from ..errors import UsdInteractError
 from ..motion.fk import forward_kinematics
 from ..palette import PALETTE_SRGB
-from ..retarget.playback import RetargetedPlayback
+from ..retarget.playback import CharacterClip, RetargetedPlayback
 from ..retarget.scene import SourceCharacter
-from ..retarget.strikes import library_attack_units
 from . import names as N
 from . import schema as S
 from .bodies import author_extents_hint
 from .character_assets import CharacterAsset, asset_matrices
 from .looks import LOOKS, apply_api, author_palette, bind_material, material_name
 from .scene_io import scene_layer_path
+from .scene_layers import _author_placement
 from .skel_io import _from_matrices, _skeleton_from_prim
 from .stage import (
     attr,
@@ -368,25 +367,6 @@ def sources_playback(sources: SceneSources) -> ScenePlayback:
                          sources.events, sources.attack_units, sources.events_layer, sources.seed, sources.arena)
 
 
-def scene_sources(scene: Scene, library: MotionLibrary, root: str | Path) -> SceneSources:
-    """:class:`SceneSources` of a composed Scene just written at ``root`` (``write_scene``): the motion read
-    back as the stage plays it (cheaper than planning the playback again), each segment's first unit frame
-    from the Scene (the stage records only where segments start), the attack units from ``library``."""
-    src = read_scene_sources(root)
-    by_name = {c.name: c for c in scene.characters}
-    for c in src.characters:
-        ch = by_name.get(c.name)
-        if ch is None:
-            continue
-        segs = []
-        for unit, (s, _, e, patch) in zip(c.segment_units, c.segments, strict=True):
-            sg = next((g for g in ch.segments if g.unit == unit and (g.start == s or (g.start < 0 and s == 0))), None)
-            segs.append((s, int(sg.first) + (s - int(sg.start)) if sg is not None else 10**9, e, patch))
-        c.segments = segs
-    src.attack_units.update(library_attack_units(library))
-    return src
-
-
 def stage_role_paths(path: str | Path, roles: tuple[str, ...] = ("hips", "neck")
                      ) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
     """Per scene character (its ``usdinteract:characterName``), the world paths (F, len(roles), 3) in metres of
@@ -461,23 +441,6 @@ def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: n
         layer.SetTimeSample(s_spec.path, t, Vt.Vec3hArray.FromNumpy(scales[f]))
 
 
-@dataclass
-class _Cast:
-    """One retargeted character as the layout needs it: prim key, scene name, asset index, height factor, body
-    size, visibility samples, and the segment records of its SkelAnimation."""
-
-    key: str
-    name: str
-    asset: int
-    height: float
-    size: float | None
-    visibility: list[tuple[float, str]]
-    segment_units: list[str]
-    segment_starts: list[int]
-    segment_ends: list[int]
-    segment_patches: list[str]
-
-
 def _new_layer_fn(fps: float, frames: int):
     end = float(max(frames - 1, 0))
 
@@ -502,10 +465,12 @@ def _root_and_layout(root: Path, new, events_layer: Path | None, seed, arena, su
     return top
 
 
-def _author_cast(layout: Sdf.Layer, anim: Sdf.Layer, c: _Cast, a: CharacterAsset, ref: str, looks: list[str],
-                 colour: int) -> tuple[Sdf.PrimSpec, Sdf.PrimSpec]:
-    """The character's SkelRoot over its asset (binding, roles, records, visibility, looks) and its
-    SkelAnimation spec (joints and segment records; the motion is the caller's)."""
+def _author_cast(layout: Sdf.Layer, anim: Sdf.Layer, c: CharacterClip, a: CharacterAsset, ref: str,
+                 looks: list[str], colour: int, size: float | None, visibility: list[tuple[float, str]]
+                 ) -> tuple[Sdf.PrimSpec, Sdf.PrimSpec]:
+    """The character's SkelRoot over its asset (binding, roles, records, ``visibility``, looks; ``size`` its
+    body against the library skeleton's) and its SkelAnimation spec (joints and segment records; the motion
+    and the placement are the caller's)."""
     path = f"{N.CHARACTERS}/{c.key}"
     ch = define_prim(layout, path, "SkelRoot", apis=["SkelBindingAPI"])
     ch.referenceList.prependedItems = [Sdf.Reference(ref, Sdf.Path(a.prim))]
@@ -525,11 +490,11 @@ def _author_cast(layout: Sdf.Layer, anim: Sdf.Layer, c: _Cast, a: CharacterAsset
     attr(ch, N.CHARACTER_NAME, VT.String, c.name, custom=True, uniform=True)
     attr(ch, ASSET_ATTR, VT.Asset, Sdf.AssetPath(ref), custom=True, uniform=True)
     attr(ch, HEIGHT_ATTR, VT.Double, float(c.height), custom=True, uniform=True)
-    if c.size is not None:
-        attr(ch, BODY_SIZE_ATTR, VT.Double, float(c.size), custom=True, uniform=True)
-    if c.visibility:
+    if size is not None:
+        attr(ch, BODY_SIZE_ATTR, VT.Double, float(size), custom=True, uniform=True)
+    if visibility:
         v = attr(ch, "visibility", VT.Token)
-        for t, val in c.visibility:
+        for t, val in visibility:
             layout.SetTimeSample(v.path, t, val)
     _author_looks(ch, a.meshes, looks, colour)
     aspec = define_prim(anim, f"{N.ANIMATIONS}/{c.key}", "SkelAnimation")
@@ -608,9 +573,8 @@ def write_retargeted_scene(output: str | Path, playback: RetargetedPlayback, ass
             k = playback.clips[c.clip].asset
             a = assets[k]
             m = playback.motion(c)
-            cast = _Cast(c.key, c.name, k, c.height, playback.sizes.get(c.name), visibility.get(c.key, []),
-                         c.segment_units, c.segment_starts, c.segment_ends, c.segment_patches)
-            ch, aspec = _author_cast(layout, anim, cast, a, refs[k], looks, i)
+            ch, aspec = _author_cast(layout, anim, c, a, refs[k], looks, i, playback.sizes.get(c.name),
+                                     visibility.get(c.key, []))
             attr(ch, "xformOp:transform", VT.Matrix4d, Gf.Matrix4d(*a.root_xform.ravel().tolist()))
             attr(ch, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
             _, wp = m.world()
@@ -670,8 +634,6 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
     carries its placement (translate + rotateY per piece, as the scene
     writer's), its size (a uniform scale) and the asset's axes and units.
     """
-    from ..compose.playback_data import CharacterPlayback
-
     t_start = time.perf_counter()
     root, targets, new, top, layout, anim, refs = _begin(
         output, reused_layers, playback, assets, fps, events_layer, seed, arena,
@@ -712,28 +674,17 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
         for i, c in enumerate(playback.characters):
             clip = playback.clips[c.clip]
             a = assets[clip.asset]
-            cast = _Cast(c.key, c.name, clip.asset, c.height, playback.sizes.get(c.name),
-                         visibility.get(c.key, []), c.segment_units,
-                         c.segment_starts, c.segment_ends, c.segment_patches)
-            ch, aspec = _author_cast(layout, anim, cast, a, refs[clip.asset], looks, i)
-            cp = CharacterPlayback(c.name, c.key, c.clip, pieces=c.pieces)
-            times, degrees, offs = cp.placement_keys()
-            t_spec = attr(ch, "xformOp:translate", VT.Double3)
-            r_spec = attr(ch, "xformOp:rotateY", VT.Double)
-            for t, off, deg in zip(times.tolist(), (offs * c.size).tolist(), degrees.tolist(), strict=True):
-                layout.SetTimeSample(t_spec.path, t, Gf.Vec3d(*off))
-                layout.SetTimeSample(r_spec.path, t, deg)
-            attr(ch, "xformOp:scale", VT.Double3, Gf.Vec3d(c.size, c.size, c.size))
+            ch, aspec = _author_cast(layout, anim, c, a, refs[clip.asset], looks, i, playback.sizes.get(c.name),
+                                     visibility.get(c.key, []))
+            # placed as the scene writer places its characters, its size a uniform scale, then the asset's axes
             attr(ch, "xformOp:transform", VT.Matrix4d, Gf.Matrix4d(*a.root_xform.ravel().tolist()))
-            attr(ch, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:translate", "xformOp:rotateY",
-                                                                   "xformOp:scale", "xformOp:transform"]),
-                 uniform=True)
-            idx, _ = cp.frame_map(frames)
+            _author_placement(layout, ch, *c.placement_keys(), scale=c.scale, then=["xformOp:transform"])
+            idx, _ = c.frame_map(frames)
             author_extents_hint(ch, _local_box(a, boxes[c.clip][np.unique(idx)],
                                                float(a.joint_radius.max()) * clip.scale))
             aspec.SetInfo("clips", {"default": {
                 "assetPaths": clip_paths, "primPath": f"{N.UNITS}/Asset_{c.clip}", "active": active,
-                "times": Vt.Vec2dArray.FromNumpy(cp.clip_times()), "manifestAssetPath": manifest_path,
+                "times": Vt.Vec2dArray.FromNumpy(c.clip_times()), "manifestAssetPath": manifest_path,
             }})
     _save({"root": top, "layout": layout, "anim": anim, "units": units, "units_manifest": manifest}, targets,
           remove_stale, extra)
@@ -741,5 +692,5 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
 
 
 __all__ = ["ASSET_LOOK", "LOOK_SET", "RetargetWriteReport", "ScenePlayback", "SceneSources", "read_scene_playback",
-           "read_scene_sources", "retarget_layers", "reused_layers", "scene_sources", "scene_visibility",
+           "read_scene_sources", "retarget_layers", "reused_layers", "scene_visibility",
            "sources_playback", "stage_role_paths", "write_retargeted_reused", "write_retargeted_scene"]

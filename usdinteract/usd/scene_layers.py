@@ -276,9 +276,10 @@ def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable:
 
 
 def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,
-                      offsets: np.ndarray, scale: float = 1.0) -> None:
+                      offsets: np.ndarray, scale: float = 1.0, then: Sequence[str] = ()) -> None:
     """Translate + rotateY samples: each piece's placement held over the frames it owns; a body of another
-    size (``scale``) also gets a uniform scale applied first, its own-space offsets scaled to the scene's."""
+    size (``scale``) also gets a uniform scale applied first, its own-space offsets scaled to the scene's;
+    ``then``: ops the caller authors, applied before all these (after them in the op order)."""
     t_spec = attr(spec, "xformOp:translate", VT.Double3)
     r_spec = attr(spec, "xformOp:rotateY", VT.Double)
     offsets = np.asarray(offsets, dtype=np.float64) * scale if scale != 1.0 else offsets
@@ -289,7 +290,7 @@ def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, d
     if scale != 1.0:
         attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(scale, scale, scale))
         ops.append("xformOp:scale")
-    attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(ops), uniform=True)
+    attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray([*ops, *then]), uniform=True)
 
 
 def _anim_spec(layer: Sdf.Layer, cp: CharacterPlayback, tokens: Vt.TokenArray) -> Sdf.PrimSpec:
