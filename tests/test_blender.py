@@ -134,3 +134,19 @@ def test_composed_cast_plays_in_blender(builtin_connected, tmp_path):
     assert res.retarget.report.reuse and (out.parent / "SCENE_units.usdc").is_file()
     rt = round_trip(out, tmp_path / "blender")
     assert_plays_in_blender(rt, skel_roots(out), meshes=2)
+
+
+def test_long_legged_crowd_plays_in_blender(builtin_lib, builtin_patches, builtin_table, builtin_tracks, tmp_path):
+    """A crowd composed for 1.2x legs, written on the library body: each character's root carries a uniform scale
+    over its shared clips (translate, rotateY, scale); Blender plays the scaled bodies as pxr does."""
+    from conftest import SMALL_SCENE
+
+    from usdinteract.compose.composer import compose
+    from usdinteract.compose.spatial import BodyScales
+    from usdinteract.usd.scene_io import write_scene
+
+    scene = compose(builtin_lib, builtin_patches, builtin_table, tracks=builtin_tracks, **SMALL_SCENE,
+                    body_scale=BodyScales.uniform(1.2, 1.2, 1.2))
+    out = write_scene(scene, builtin_lib, tmp_path / "scene" / "SCENE.usda").root
+    rt = round_trip(out, tmp_path / "blender")
+    assert_plays_in_blender(rt, skel_roots(out))
