@@ -9,7 +9,7 @@ import pytest
 
 from usdinteract.actions.build import library_from_builtin
 from usdinteract.actions.unit import LOCOMOTION_LABELS
-from usdinteract.compose.candidates import Candidate
+from usdinteract.compose.candidate_data import Candidate
 from usdinteract.compose.composer import Composer, compose, default_arena, segment_points
 from usdinteract.compose.locomotion import (
     HEADING_TOLERANCE,

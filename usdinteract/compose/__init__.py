@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 from .scene import Scene, SceneCharacter, SceneEvent, Segment
 
 if TYPE_CHECKING:
-    from .candidates import Candidate
+    from .candidate_data import Candidate
     from .composer import Composer, compose, default_arena, segment_points
     from .settings import DEFAULT_SETTINGS, ComposerSettings, HeroSettings
     from .strategy import CrowdStrategy, HeroStrategy

@@ -33,7 +33,8 @@ from ..connect.table import ConnectivityTable
 from ..ground import align_pose, compose_pose, place_discs, place_points, rotate_xz
 from ..patches.patch import InteractionPatch
 from ..patches.tracks import P, UnitTrack, library_tracks
-from .candidates import Candidate, CandidateSearch, Instance
+from .candidate_data import Candidate, Instance
+from .candidates import CandidateSearch
 from .idle import Idle
 from .locomotion import Locomotion
 from .movers import Movers, WalkPlan

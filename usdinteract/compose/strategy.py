@@ -26,7 +26,8 @@ from .settings import ComposerSettings
 from .timelines import SoloMotion, Timelines
 
 if TYPE_CHECKING:
-    from .candidates import CandidateBlock, CandidateSearch, Instance
+    from .candidate_data import CandidateBlock, Instance
+    from .candidates import CandidateSearch
 
 HERO = 0                   # the hero is character 0
 OPENING_MARGIN = 0.8       # m from the arena edge the opening characters stand at least

@@ -96,7 +96,7 @@ class Timelines:
         self.movable = np.zeros(n, bool)         # ... or it can get up (or the like) into one that has
         self.ready_pose = [""] * n               # the pose it walks in (after getting up)
         self.ready_frames = np.zeros(n, np.int64)  # frames getting up takes
-        self.last: list[Any] = [None] * n        # the patch use (candidates.Instance) it ends with
+        self.last: list[Any] = [None] * n        # the patch use (candidate_data.Instance) it ends with
         self.joinable = np.full(n, -1, np.int64)  # the latest frame a spatial join onto last[c] could start
         self.met: list[set[int]] = [set() for _ in range(n)]   # whom each has fought (committed patches)
         # leaving play: when each may walk off (departures), when it was knocked out for good, when it is gone
