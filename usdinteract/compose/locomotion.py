@@ -11,6 +11,7 @@ unit chains placed on the ground.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import NamedTuple
@@ -87,6 +88,56 @@ class Moves:
         """rad per frame no unit beats."""
         return float(max(np.max(np.abs(self.dh) / self.frames), 1e-6))
 
+    @cached_property
+    def chains(self) -> tuple[np.ndarray, ...]:
+        """Every chain of 1 to ``LOOKAHEAD`` units from the origin facing +z, fewest frames first, for
+        :meth:`arrives_within`: frames, end x, z and heading, frames times the fastest
+        speed and turn rate, and whether the chain is ``LOOKAHEAD`` units long (float32: a bound with margins)."""
+        xs, zs, hs, fs = [np.zeros(1)], [np.zeros(1)], [np.zeros(1)], [np.zeros(1)]
+        for _ in range(LOOKAHEAD):
+            x, z, h, f = xs[-1], zs[-1], hs[-1], fs[-1]
+            c, s = np.cos(h)[:, None], np.sin(h)[:, None]
+            xs.append((x[:, None] + c * self.dx + s * self.dz).ravel())
+            zs.append((z[:, None] - s * self.dx + c * self.dz).ravel())
+            hs.append(wrap_angle_fast(h[:, None] + self.dh).ravel())
+            fs.append((f[:, None] + self.frames).ravel())
+        deepest = np.concatenate([np.full(len(v), k == LOOKAHEAD) for k, v in enumerate(fs) if k])
+        x, z, h, f = (np.concatenate(v[1:]) for v in (xs, zs, hs, fs))
+        order = np.argsort(f, kind="stable")
+        x, z, h, f, deepest = x[order], z[order], h[order], f[order].astype(np.float64), deepest[order]
+        return (f, *(v.astype(np.float32) for v in (x, z, h, f * self.fastest, f * self.fastest_turn)), deepest)
+
+    def arrives_within(self, start: Sequence[float], target: Sequence[float], max_frames: float,
+                       tol_pos: float = POSITION_TOLERANCE, tol_heading: float = HEADING_TOLERANCE) -> bool:
+        """Can a chain of these units take ground pose ``start`` to ``target`` in ``max_frames`` (obstacles aside)?
+
+        Every walk is one of the chains of up to ``LOOKAHEAD`` units that
+        arrives, or goes on from one of the longest, which leaves at least
+        the planner's bound (the fastest speed and turn rate) to go: a much
+        closer bound than the one from the start alone, so most walks a
+        candidate has no time for are ruled out here instead of a few beam
+        steps into the search. Margins keep rounding from ruling out a walk
+        that just fits.
+        """
+        frames, x, z, h, f_speed, f_turn, deepest = self.chains
+        k = int(np.searchsorted(frames, max_frames + 1.0 + 1e-6, side="right"))   # chains that leave any time
+        if k == 0:
+            return False
+        c, s = np.cos(start[2]), np.sin(start[2])
+        dx, dz = target[0] - start[0], target[1] - start[1]
+        lx, lz = c * dx - s * dz, s * dx + c * dz            # the target in the start's frame
+        ex, ez = lx - x[:k], lz - z[:k]
+        d2 = ex * ex + ez * ez
+        # what is left after a deepest chain must be walked at the fastest speed, turned at the fastest rate
+        reach = np.where(deepest[:k], (max_frames + 1.0) * self.fastest + tol_pos - f_speed[:k], tol_pos) + 1e-4
+        # the heading left to turn, wrapped (both angles are in (-pi, pi]: no modulo needed)
+        left = np.pi - np.abs(np.pi - np.abs(float(wrap_angle(target[2] - start[2])) - h[:k]))
+        turn = np.where(deepest[:k], (max_frames + 1.0) * self.fastest_turn + tol_heading - f_turn[:k], tol_heading)
+        ok = (d2 <= reach * reach) & (left <= turn + 1e-4)
+        if not deepest[:k].all():
+            ok &= deepest[:k] | (frames[:k] <= max_frames + 1e-6)
+        return bool(ok.any())
+
     def strided(self, stride: float) -> Moves:
         """These moves for a body whose strides are ``stride`` times the library's (longer legs): every ground
         displacement scaled, turns and frames unchanged."""
@@ -100,6 +151,7 @@ class Moves:
 
 TRIM_YAW = np.radians(10.0)   # per-junction heading trim: turns come in fixed steps, targets do not
 SAMPLES = 3                   # root samples per unit tested for clearance
+LOOKAHEAD = 3                 # units deep Moves.least_frames looks at every chain (15 units: 3,615 chains)
 STALL_UNITS = 8               # the search gives up after this many units without getting closer
 BLOCKED_FRAMES = 300.0        # the search's price (in frames) of a unit that comes too close to an obstacle
 CLEARANCE = 0.45              # m a walking root keeps from obstacles (two torso radii and sway)
@@ -164,6 +216,13 @@ def _least_frames(dist, turn, moves: Moves, tol_pos: float, tol_heading: float):
                       np.maximum(turn - tol_heading, 0.0) / moves.fastest_turn) - 1.0
 
 
+def there(start: Sequence[float], target: Sequence[float], tol_pos: float = POSITION_TOLERANCE,
+          tol_heading: float = HEADING_TOLERANCE) -> bool:
+    """Is ground pose ``start`` within the planner's tolerance of ``target`` (no walk needed)?"""
+    return bool(np.hypot(float(target[0]) - float(start[0]), float(target[1]) - float(start[1])) <= tol_pos
+                and abs(float(wrap_angle(float(target[2]) - float(start[2])))) <= tol_heading)
+
+
 def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: float = POSITION_TOLERANCE,
               tol_heading: float = HEADING_TOLERANCE, beam: int = 24, max_units: int = 24,
               obstacles: np.ndarray | None = None, clearance: float = CLEARANCE,
@@ -184,7 +243,7 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     sx, sz, sh = (float(v) for v in start)
     tx, tz, th = (float(v) for v in target)
     dist0 = np.hypot(tx - sx, tz - sz)
-    if dist0 <= tol_pos and abs(float(wrap_angle(th - sh))) <= tol_heading:
+    if there(start, target, tol_pos, tol_heading):
         return []
     if len(moves) == 0:
         return None
@@ -192,7 +251,8 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     if dist0 > step * max_units:
         return None
     budget = np.isfinite(max_frames)
-    if budget and _least_frames(dist0, abs(float(wrap_angle(th - sh))), moves, tol_pos, tol_heading) > max_frames:
+    if budget and (_least_frames(dist0, abs(float(wrap_angle(th - sh))), moves, tol_pos, tol_heading) > max_frames
+                   or not moves.arrives_within((sx, sz, sh), (tx, tz, th), max_frames, tol_pos, tol_heading)):
         return None
     obs = None
     if obstacles is not None and moves.samples is not None and len(obstacles):

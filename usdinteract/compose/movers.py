@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..ground import wrap_angle
-from .locomotion import Locomotion, plan_path
+from .locomotion import Locomotion, plan_path, there
 from .prepared import PreparedPatches
 from .spatial import torso_discs
 from .timelines import NewTimeline, SoloMotion, Timelines
@@ -85,6 +85,11 @@ class Movers:
         moves = loco.moves_for(tl.ready_pose[mover], stride)
         if moves is None:
             return None
+        up = sum(loco.tracks[u].frames - 1 for u in getting_up)
+        budget = max_frames - up
+        # a walk no chain of units makes in time is ruled out before its obstacles are looked up
+        if np.isfinite(budget) and not there(start, target) and not moves.arrives_within(start, target, budget):
+            return None
         near = tl.nearby(np.minimum(start[:2], target[:2]) - CORRIDOR, np.maximum(start[:2], target[:2]) + CORRIDOR)
         near = near[near != mover]
         obstacles = None
@@ -95,8 +100,6 @@ class Movers:
         # the same walk among the same obstacles is asked for again and again (candidates sharing a slot, retries)
         key = (tl.ready_pose[mover], stride, np.asarray(start, float).tobytes(), np.asarray(target, float).tobytes(),
                None if obstacles is None else obstacles.tobytes())
-        up = sum(loco.tracks[u].frames - 1 for u in getting_up)
-        budget = max_frames - up
         steps = self._paths.get(key, _UNPLANNED)
         if isinstance(steps, _TooLong):
             # given up on within a budget: the same again for no more, planned anew for more
