@@ -126,17 +126,24 @@ class Moves:
         c, s = np.cos(start[2]), np.sin(start[2])
         dx, dz = target[0] - start[0], target[1] - start[1]
         lx, lz = c * dx - s * dz, s * dx + c * dz            # the target in the start's frame
-        ex, ez = lx - x[:k], lz - z[:k]
-        d2 = ex * ex + ez * ez
-        # what is left after a deepest chain must be walked at the fastest speed, turned at the fastest rate
-        reach = np.where(deepest[:k], (max_frames + 1.0) * self.fastest + tol_pos - f_speed[:k], tol_pos) + 1e-4
-        # the heading left to turn, wrapped (both angles are in (-pi, pi]: no modulo needed)
-        left = np.pi - np.abs(np.pi - np.abs(float(wrap_angle(target[2] - start[2])) - h[:k]))
-        turn = np.where(deepest[:k], (max_frames + 1.0) * self.fastest_turn + tol_heading - f_turn[:k], tol_heading)
-        ok = (d2 <= reach * reach) & (left <= turn + 1e-4)
-        if not deepest[:k].all():
-            ok &= deepest[:k] | (frames[:k] <= max_frames + 1e-6)
-        return bool(ok.any())
+        dh = float(wrap_angle(target[2] - start[2]))
+        speed, rate = (max_frames + 1.0) * self.fastest + tol_pos, (max_frames + 1.0) * self.fastest_turn + tol_heading
+        # the fewest-frames chains first: most walks that fit are told by them, at a tenth of the cost
+        for b in (slice(0, min(k, FIRST_CHAINS)), slice(FIRST_CHAINS, k)):
+            deep = deepest[b]
+            if not deep.size:
+                break
+            ex, ez = lx - x[b], lz - z[b]
+            # what is left after a deepest chain is walked at the fastest speed and turned at the fastest rate
+            reach = np.where(deep, speed - f_speed[b], tol_pos) + 1e-4
+            # the heading left to turn, wrapped (both angles are in (-pi, pi]: no modulo needed)
+            left = np.pi - np.abs(np.pi - np.abs(dh - h[b]))
+            ok = (ex * ex + ez * ez <= reach * reach) & (left <= np.where(deep, rate - f_turn[b], tol_heading) + 1e-4)
+            if not deep.all():
+                ok &= deep | (frames[b] <= max_frames + 1e-6)
+            if ok.any():
+                return True
+        return False
 
     def strided(self, stride: float) -> Moves:
         """These moves for a body whose strides are ``stride`` times the library's (longer legs): every ground
@@ -151,7 +158,8 @@ class Moves:
 
 TRIM_YAW = np.radians(10.0)   # per-junction heading trim: turns come in fixed steps, targets do not
 SAMPLES = 3                   # root samples per unit tested for clearance
-LOOKAHEAD = 3                 # units deep Moves.least_frames looks at every chain (15 units: 3,615 chains)
+LOOKAHEAD = 3                 # units deep Moves.arrives_within looks at every chain (15 units: 3,615 chains)
+FIRST_CHAINS = 256            # ... the fewest-frames of which it looks at first
 STALL_UNITS = 8               # the search gives up after this many units without getting closer
 BLOCKED_FRAMES = 300.0        # the search's price (in frames) of a unit that comes too close to an obstacle
 CLEARANCE = 0.45              # m a walking root keeps from obstacles (two torso radii and sway)
@@ -251,8 +259,7 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     if dist0 > step * max_units:
         return None
     budget = np.isfinite(max_frames)
-    if budget and (_least_frames(dist0, abs(float(wrap_angle(th - sh))), moves, tol_pos, tol_heading) > max_frames
-                   or not moves.arrives_within((sx, sz, sh), (tx, tz, th), max_frames, tol_pos, tol_heading)):
+    if budget and _least_frames(dist0, abs(float(wrap_angle(th - sh))), moves, tol_pos, tol_heading) > max_frames:
         return None
     obs = None
     if obstacles is not None and moves.samples is not None and len(obstacles):
