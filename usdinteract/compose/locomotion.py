@@ -11,6 +11,8 @@ unit chains placed on the ground.
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -47,6 +49,17 @@ def relative_configuration(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     dx, dz = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
     line = np.arctan2(dx, dz)
     return np.stack([np.hypot(dx, dz), wrap_angle(line - a[..., 2]), wrap_angle(line + np.pi - b[..., 2])], axis=-1)
+
+
+class Chains(NamedTuple):
+    """Chains of locomotion units from the origin facing +z, fewest frames first (float32: a bound, with margins)."""
+
+    frames: list[float]
+    x: np.ndarray
+    z: np.ndarray
+    h: np.ndarray             # end heading, in (-pi, pi]
+    speed_used: np.ndarray    # frames times the fastest speed
+    turn_used: np.ndarray     # frames times the fastest turn rate
 
 
 @dataclass
@@ -89,10 +102,9 @@ class Moves:
         return float(max(np.max(np.abs(self.dh) / self.frames), 1e-6))
 
     @cached_property
-    def chains(self) -> tuple[np.ndarray, ...]:
-        """Every chain of 1 to ``LOOKAHEAD`` units from the origin facing +z, fewest frames first, for
-        :meth:`arrives_within`: frames, end x, z and heading, frames times the fastest
-        speed and turn rate, and whether the chain is ``LOOKAHEAD`` units long (float32: a bound with margins)."""
+    def chains(self) -> tuple[Chains, Chains]:
+        """Every chain of fewer than ``LOOKAHEAD`` units from the origin facing +z, and every chain of
+        ``LOOKAHEAD``, each fewest frames first (for :meth:`arrives_within`)."""
         xs, zs, hs, fs = [np.zeros(1)], [np.zeros(1)], [np.zeros(1)], [np.zeros(1)]
         for _ in range(LOOKAHEAD):
             x, z, h, f = xs[-1], zs[-1], hs[-1], fs[-1]
@@ -101,47 +113,54 @@ class Moves:
             zs.append((z[:, None] - s * self.dx + c * self.dz).ravel())
             hs.append(wrap_angle_fast(h[:, None] + self.dh).ravel())
             fs.append((f[:, None] + self.frames).ravel())
-        deepest = np.concatenate([np.full(len(v), k == LOOKAHEAD) for k, v in enumerate(fs) if k])
-        x, z, h, f = (np.concatenate(v[1:]) for v in (xs, zs, hs, fs))
-        order = np.argsort(f, kind="stable")
-        x, z, h, f, deepest = x[order], z[order], h[order], f[order].astype(np.float64), deepest[order]
-        return (f, *(v.astype(np.float32) for v in (x, z, h, f * self.fastest, f * self.fastest_turn)), deepest)
+        out = []
+        for depths in (slice(1, LOOKAHEAD), slice(LOOKAHEAD, None)):
+            x, z, h, f = (np.concatenate(v[depths]) for v in (xs, zs, hs, fs))
+            # chains that end within a millimetre and a tenth of a degree of another as long count once (the
+            # margins of arrives_within cover the difference): trims and turns commute, so about half do
+            order = np.argsort(f, kind="stable")
+            cell = np.stack([f, np.round(x / 1e-3), np.round(z / 1e-3), np.round(h / np.radians(0.1))], axis=1)
+            _, first = np.unique(cell[order], axis=0, return_index=True)
+            order = order[np.sort(first)]
+            x, z, h, f = x[order], z[order], h[order], f[order].astype(np.float64)
+            out.append(Chains([float(v) for v in f], *(v.astype(np.float32) for v in
+                                                        (x, z, h, f * self.fastest, f * self.fastest_turn))))
+        return out[0], out[1]
 
     def arrives_within(self, start: Sequence[float], target: Sequence[float], max_frames: float,
                        tol_pos: float = POSITION_TOLERANCE, tol_heading: float = HEADING_TOLERANCE) -> bool:
         """Can a chain of these units take ground pose ``start`` to ``target`` in ``max_frames`` (obstacles aside)?
 
-        Every walk is one of the chains of up to ``LOOKAHEAD`` units that
-        arrives, or goes on from one of the longest, which leaves at least
-        the planner's bound (the fastest speed and turn rate) to go: a much
-        closer bound than the one from the start alone, so most walks a
-        candidate has no time for are ruled out here instead of a few beam
-        steps into the search. Margins keep rounding from ruling out a walk
-        that just fits.
+        Every walk is one of the chains of fewer than ``LOOKAHEAD`` units
+        that arrives, or goes on from a chain of ``LOOKAHEAD``, which leaves
+        at least the planner's bound (the fastest speed and turn rate) to go:
+        a much closer bound than the one from the start alone, so most walks
+        a candidate has no time for are ruled out here instead of a few beam
+        steps into the search. Margins (2 mm, 0.23 degrees) keep rounding and
+        the merged chains from ruling out a walk that just fits.
         """
-        frames, x, z, h, f_speed, f_turn, deepest = self.chains
-        k = int(np.searchsorted(frames, max_frames + 1.0 + 1e-6, side="right"))   # chains that leave any time
-        if k == 0:
-            return False
-        c, s = np.cos(start[2]), np.sin(start[2])
+        short, deep = self.chains
+        c, s = math.cos(start[2]), math.sin(start[2])
         dx, dz = target[0] - start[0], target[1] - start[1]
         lx, lz = c * dx - s * dz, s * dx + c * dz            # the target in the start's frame
-        dh = float(wrap_angle(target[2] - start[2]))
-        speed, rate = (max_frames + 1.0) * self.fastest + tol_pos, (max_frames + 1.0) * self.fastest_turn + tol_heading
-        # the fewest-frames chains first: most walks that fit are told by them, at a tenth of the cost
-        for b in (slice(0, min(k, FIRST_CHAINS)), slice(FIRST_CHAINS, k)):
-            deep = deepest[b]
-            if not deep.size:
+        dh = math.remainder(target[2] - start[2], math.tau)  # in [-pi, pi], as every chain's heading
+        k = bisect_right(short.frames, max_frames + 1e-6)
+        if k:
+            ex, ez = lx - short.x[:k], lz - short.z[:k]
+            left = np.pi - np.abs(np.pi - np.abs(dh - short.h[:k]))   # the heading left to turn, wrapped
+            if ((ex * ex + ez * ez <= (tol_pos + 2e-3) ** 2) & (left <= tol_heading + 4e-3)).any():
+                return True
+        k = bisect_right(deep.frames, max_frames + 1.0 + 1e-6)
+        # what is left after a chain of LOOKAHEAD is walked at the fastest speed and turned at the fastest rate
+        speed = (max_frames + 1.0) * self.fastest + tol_pos + 2e-3
+        rate = (max_frames + 1.0) * self.fastest_turn + tol_heading + 4e-3
+        for b in (slice(0, min(k, FIRST_CHAINS)), slice(FIRST_CHAINS, k)):   # most walks that fit are told early
+            if b.start >= b.stop:
                 break
-            ex, ez = lx - x[b], lz - z[b]
-            # what is left after a deepest chain is walked at the fastest speed and turned at the fastest rate
-            reach = np.where(deep, speed - f_speed[b], tol_pos) + 1e-4
-            # the heading left to turn, wrapped (both angles are in (-pi, pi]: no modulo needed)
-            left = np.pi - np.abs(np.pi - np.abs(dh - h[b]))
-            ok = (ex * ex + ez * ez <= reach * reach) & (left <= np.where(deep, rate - f_turn[b], tol_heading) + 1e-4)
-            if not deep.all():
-                ok &= deep | (frames[b] <= max_frames + 1e-6)
-            if ok.any():
+            ex, ez = lx - deep.x[b], lz - deep.z[b]
+            reach = speed - deep.speed_used[b]
+            left = np.pi - np.abs(np.pi - np.abs(dh - deep.h[b]))
+            if ((ex * ex + ez * ez <= reach * reach) & (left <= rate - deep.turn_used[b])).any():
                 return True
         return False
 
@@ -158,8 +177,8 @@ class Moves:
 
 TRIM_YAW = np.radians(10.0)   # per-junction heading trim: turns come in fixed steps, targets do not
 SAMPLES = 3                   # root samples per unit tested for clearance
-LOOKAHEAD = 3                 # units deep Moves.arrives_within looks at every chain (15 units: 3,615 chains)
-FIRST_CHAINS = 256            # ... the fewest-frames of which it looks at first
+LOOKAHEAD = 3                 # units deep Moves.arrives_within looks at every chain (15 units: 3,615 chains, 1,880 apart)
+FIRST_CHAINS = 256            # ... the fewest-frames of the longest it looks at first
 STALL_UNITS = 8               # the search gives up after this many units without getting closer
 BLOCKED_FRAMES = 300.0        # the search's price (in frames) of a unit that comes too close to an obstacle
 CLEARANCE = 0.45              # m a walking root keeps from obstacles (two torso radii and sway)
