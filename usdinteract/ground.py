@@ -15,14 +15,27 @@ import numpy as np
 TORSO_RADIUS = 0.11  # m; two torso capsules closer than 2 radii penetrate
 
 
+TWO_PI = 2 * math.pi
+_SCALARS = (float, np.float64)   # wrapped in Python floats: float % is np.mod (fmod, then the divisor's sign)
+
+
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     """Wrap to (-pi, pi], as float64."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
+    if type(a) in _SCALARS:
+        return np.float64(math.pi - (math.pi - float(a)) % TWO_PI)
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), TWO_PI)
 
 
 def wrap_angle_fast(a: np.ndarray) -> np.ndarray:
     """:func:`wrap_angle` without the float64 conversion, for hot paths that already pass float arrays."""
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+    if type(a) is np.ndarray and a.ndim:
+        # the same three operations, in place in one new array
+        out = np.subtract(np.pi, a)
+        np.mod(out, TWO_PI, out=out)
+        return np.subtract(np.pi, out, out=out)
+    if type(a) in _SCALARS:
+        return np.float64(math.pi - (math.pi - float(a)) % TWO_PI)
+    return np.pi - np.mod(np.pi - a, TWO_PI)
 
 
 def rotate_xz(x: np.ndarray, z: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,14 +78,34 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
     if m.ndim == 1:
         # one placement (the common case): scalar trigonometry, no temporaries for the rotation
         c, s = math.cos(m[2]), math.sin(m[2])
+        if local.ndim == 1:
+            # one pose: Python floats (the same IEEE operations as the arrays', without their per-call cost)
+            mx, mz, myaw = m.tolist()
+            lx, lz, lh = local.tolist()
+            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz,
+                             math.pi - (math.pi - (lh + myaw)) % TWO_PI])
+        mx, mz, myaw = m.tolist()
         lx, lz = local[..., 0], local[..., 1]
         out = np.empty(local.shape)
-        out[..., 0] = c * lx + s * lz + m[0]
-        out[..., 1] = c * lz - s * lx + m[1]
-        out[..., 2] = wrap_angle_fast(local[..., 2] + m[2])
+        # c x + s z + mx, c z - s x + mz, wrap(h + yaw): the same operations in the same order, into ``out``
+        x, z, h = out[..., 0], out[..., 1], out[..., 2]
+        np.multiply(lx, c, out=x)
+        x += s * lz
+        x += mx
+        np.multiply(lz, c, out=z)
+        z -= s * lx
+        z += mz
+        np.add(local[..., 2], myaw, out=h)
+        np.subtract(np.pi, h, out=h)
+        np.mod(h, TWO_PI, out=h)
+        np.subtract(np.pi, h, out=h)
         return out
     x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
-    return np.stack([x + m[..., 0], z + m[..., 1], wrap_angle_fast(local[..., 2] + m[..., 2])], axis=-1)
+    out = np.empty(np.broadcast_shapes(m.shape, local.shape))
+    np.add(x, m[..., 0], out=out[..., 0])
+    np.add(z, m[..., 1], out=out[..., 1])
+    out[..., 2] = wrap_angle_fast(local[..., 2] + m[..., 2])
+    return out
 
 
 def align_pose(world: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -80,7 +113,11 @@ def align_pose(world: np.ndarray, local: np.ndarray) -> np.ndarray:
     world, local = np.asarray(world, float), np.asarray(local, float)
     yaw = wrap_angle(world[..., 2] - local[..., 2])
     x, z = rotate_xz(local[..., 0], local[..., 1], yaw)
-    return np.stack([world[..., 0] - x, world[..., 1] - z, yaw], axis=-1)
+    out = np.empty(np.broadcast_shapes(world.shape, local.shape))
+    np.subtract(world[..., 0], x, out=out[..., 0])
+    np.subtract(world[..., 1], z, out=out[..., 1])
+    out[..., 2] = yaw
+    return out
 
 
 def fit_pose_pair(world: np.ndarray, local: np.ndarray) -> np.ndarray:

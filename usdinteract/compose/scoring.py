@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Sequence
 
 import numpy as np
@@ -36,6 +37,7 @@ class Scorer:
         self.actions = list(actions)
         self.weights = tuple(float(w) for w in weights)
         self.usage = np.zeros(len(self.actions))
+        self._usage_score: np.ndarray | None = None    # s_f as of the last select (None: to compute)
         self.set_preferences(prefer)
 
     def set_preferences(self, prefer: Preferences | None, now: float = 0.0) -> None:
@@ -45,11 +47,11 @@ class Scorer:
             kept = [s for s in self._steps if s[0] < now]
             steps = kept + [(max(now, t), p) for t, p in steps]
         self._steps = steps
+        self._times = [s[0] for s in steps]
         self._su_cache: dict[int, np.ndarray] = {}
 
     def _step_at(self, t: float) -> int:
-        times = [s[0] for s in self._steps]
-        return max(0, int(np.searchsorted(times, t, side="right")) - 1)
+        return max(0, bisect_right(self._times, t) - 1)
 
     def preference(self, t: float) -> np.ndarray:
         """s_u of every patch at scene time ``t`` (s)."""
@@ -60,8 +62,11 @@ class Scorer:
         return self._su_cache[k]
 
     def usage_score(self) -> np.ndarray:
-        """s_f = 1 - min(f_p, 1)."""
-        return 1.0 - np.minimum(self.usage, 1.0)
+        """s_f = 1 - min(f_p, 1) (read only: kept until the next :meth:`select`)."""
+        if self._usage_score is None:
+            self._usage_score = 1.0 - np.minimum(self.usage, 1.0)
+            self._usage_score.flags.writeable = False
+        return self._usage_score
 
     def score(self, patches: np.ndarray, density: np.ndarray, t: float) -> np.ndarray:
         """Eq. 1 for candidate ``patches`` (indices) with ``density`` characters near where each plays."""
@@ -73,3 +78,4 @@ class Scorer:
         """Record that ``patch`` was used: its f_p grows by one, every other decays by 10 %."""
         self.usage *= USAGE_DECAY
         self.usage[patch] = self.usage[patch] / USAGE_DECAY + 1.0
+        self._usage_score = None

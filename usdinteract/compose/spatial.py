@@ -24,48 +24,51 @@ class GridHash:
     comparison over every registered character, in character order.
     """
 
+    _OFF = 1 << 62     # a box row no query reaches (characters not registered)
+
     def __init__(self, cell: float = 3.0, capacity: int = 0) -> None:
         """``capacity``: characters 0 .. capacity - 1 expected (more grow the arrays)."""
         self.cell = float(cell)
-        self._on = np.zeros(max(int(capacity), 0), bool)
-        self._i0, self._i1, self._k0, self._k1 = (np.zeros(self._on.size, np.int64) for _ in range(4))
+        # rows i0, k0, -i1, -k1 per character (column): it overlaps a query (qi0, qk0, qi1, qk1) when each is
+        # <= the query's (qi1, qk1, -qi0, -qk0): one comparison of the four rows, then their "and"
+        self._box = np.full((4, max(int(capacity), 0)), self._OFF, np.int64)
+        self._query = np.zeros((4, 1), np.int64)
 
     def _range(self, lo, hi) -> tuple[int, int, int, int]:
         c = self.cell
+        if type(lo) is np.ndarray and type(hi) is np.ndarray and lo.dtype == hi.dtype == np.float64:
+            # Python float // is np.floor_divide (fmod, then floor): the same cells without numpy scalars
+            (x0, z0), (x1, z1) = lo[:2].tolist(), hi[:2].tolist()
+            return int(x0 // c), int(x1 // c), int(z0 // c), int(z1 // c)
         return int(lo[0] // c), int(hi[0] // c), int(lo[1] // c), int(hi[1] // c)
 
     def _grow(self, char: int) -> None:
-        size = max(2 * self._on.size, char + 1, 64)
-        on = np.zeros(size, bool)
-        on[:self._on.size] = self._on
-        self._on = on
-        arrays = []
-        for old in (self._i0, self._i1, self._k0, self._k1):
-            new = np.zeros(size, np.int64)
-            new[:old.size] = old
-            arrays.append(new)
-        self._i0, self._i1, self._k0, self._k1 = arrays
+        size = max(2 * self._box.shape[1], char + 1, 64)
+        box = np.full((4, size), self._OFF, np.int64)
+        box[:, :self._box.shape[1]] = self._box
+        self._box = box
 
     def update(self, char: int, lo, hi) -> None:
         """(Re)register ``char`` over the box [lo, hi] (x, z)."""
         i0, i1, k0, k1 = self._range(lo, hi)
-        if char >= self._on.size:
+        if char >= self._box.shape[1]:
             self._grow(char)
-        self._i0[char], self._i1[char], self._k0[char], self._k1[char] = i0, i1, k0, k1
-        self._on[char] = i0 <= i1 and k0 <= k1
+        self._box[:, char] = (i0, k0, -i1, -k1) if i0 <= i1 and k0 <= k1 else self._OFF
 
     def remove(self, char: int) -> None:
         """``char`` is nowhere (no query finds it until it is registered again)."""
-        if char < self._on.size:
-            self._on[char] = False
+        if char < self._box.shape[1]:
+            self._box[:, char] = self._OFF
 
     def query_array(self, lo, hi) -> np.ndarray:
         """Characters whose box may overlap [lo, hi], sorted (int64)."""
         i0, i1, k0, k1 = self._range(lo, hi)
         if i0 > i1 or k0 > k1:
             return np.zeros(0, np.int64)
-        hit = self._on & (self._i0 <= i1) & (self._i1 >= i0) & (self._k0 <= k1) & (self._k1 >= k0)
-        return np.flatnonzero(hit)
+        q = self._query
+        q[0, 0], q[1, 0], q[2, 0], q[3, 0] = i1, k1, -i0, -k0
+        hit = np.logical_and.reduce(self._box <= q, axis=0)
+        return hit.nonzero()[0]
 
     def query(self, lo, hi) -> set[int]:
         """Characters whose box may overlap [lo, hi]."""
