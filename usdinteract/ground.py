@@ -28,11 +28,6 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
 
 def wrap_angle_fast(a: np.ndarray) -> np.ndarray:
     """:func:`wrap_angle` without the float64 conversion, for hot paths that already pass float arrays."""
-    if type(a) is np.ndarray and a.ndim:
-        # the same three operations, in place in one new array
-        out = np.subtract(np.pi, a)
-        np.mod(out, TWO_PI, out=out)
-        return np.subtract(np.pi, out, out=out)
     if type(a) in _SCALARS:
         return np.float64(math.pi - (math.pi - float(a)) % TWO_PI)
     return np.pi - np.mod(np.pi - a, TWO_PI)
@@ -133,24 +128,33 @@ def fit_pose_pair(world: np.ndarray, local: np.ndarray) -> np.ndarray:
     return np.concatenate([off.mean(axis=-2), yaw[..., None]], axis=-1)
 
 
+try:
+    _clip = np._core.umath.clip     # what np.clip calls, without its argument checks (microseconds a call)
+except AttributeError:              # pragma: no cover - another numpy layout
+    _clip = np.clip
+
+
 def segment_distance(p1, q1, p2, q2) -> np.ndarray:
     """Closest distance between segments p1q1 and p2q2, broadcast over leading axes."""
+    # np.add.reduce and sqrt of it are what np.sum and np.linalg.norm compute, without their Python wrappers
+    add = np.add.reduce
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = np.sum(d1 * d1, -1)
-    e = np.sum(d2 * d2, -1)
-    f = np.sum(d2 * r, -1)
-    c = np.sum(d1 * r, -1)
-    b = np.sum(d1 * d2, -1)
+    a = add(d1 * d1, -1)
+    e = add(d2 * d2, -1)
+    f = add(d2 * r, -1)
+    c = add(d1 * r, -1)
+    b = add(d1 * d2, -1)
     denom = a * e - b * b
     eps = 1e-12
-    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
+    s = np.where(denom > eps, _clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
     t = (b * s + f) / np.maximum(e, eps)
-    t_cl = np.clip(t, 0.0, 1.0)
-    s = np.where(t < 0.0, np.clip(-c / np.maximum(a, eps), 0.0, 1.0),
-                 np.where(t > 1.0, np.clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
+    t_cl = _clip(t, 0.0, 1.0)
+    s = np.where(t < 0.0, _clip(-c / np.maximum(a, eps), 0.0, 1.0),
+                 np.where(t > 1.0, _clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
     c1 = p1 + d1 * s[..., None]
     c2 = p2 + d2 * t_cl[..., None]
-    return np.linalg.norm(c1 - c2, axis=-1)
+    gap = c1 - c2
+    return np.sqrt(add(gap * gap, -1))
 
 
 def torsos_penetrate(distance: np.ndarray, margin: float = 0.0) -> np.ndarray:

@@ -43,64 +43,86 @@ class Candidate:
     score: float = 0.0
 
 
-def _column(v, k: int) -> np.ndarray:
-    """``v`` (one value or ``k``) as ``k`` int64 values (np.full: broadcast_to costs microseconds a call)."""
-    return np.full(k, v, np.int64) if isinstance(v, int | np.integer) else np.broadcast_to(np.asarray(v, np.int64), (k,))
+_INTS = ("join", "patch", "start", "role1", "role2", "mover", "mover2", "shared", "role3", "role4", "mover3", "mover4")
+_FLOATS = ("delay", "walk")
+
+
+def _row(table: str, i: int, doc: str) -> property:
+    """Row ``i`` of a block's ``table`` (its int64 or float64 fields, one row each) as a read-only attribute."""
+    return property(lambda self: getattr(self, table)[i], doc=doc)
 
 
 class CandidateBlock:
-    """Candidates of one kind as parallel arrays (a :class:`Candidate` is made only for those tried)."""
+    """Candidates of one kind as parallel arrays (a :class:`Candidate` is made only for those tried).
 
-    FIELDS = ("join", "patch", "start", "role1", "role2", "mover", "mover2", "delay", "walk", "shared", "placement",
-              "role3", "role4", "mover3", "mover4")
+    The int fields are the rows of one (12, K) int64 array and ``delay``
+    and ``walk`` those of one (2, K) float64 array, so joining blocks and
+    taking some of their candidates is a call per table, not per field.
+    """
+
+    FIELDS = _INTS + _FLOATS + ("placement",)
+
+    join = _row("_ints", 0, "NEW_PAIR, TEMPORAL_JOIN or SPATIAL_JOIN")
+    patch = _row("_ints", 1, "the patch")
+    start = _row("_ints", 2, "the earliest launch frame")
+    role1 = _row("_ints", 3, "the character in role 1")
+    role2 = _row("_ints", 4, "the character in role 2")
+    mover = _row("_ints", 5, "the character walked over (-1: nobody)")
+    mover2 = _row("_ints", 6, "a second one (both walk to meet)")
+    shared = _row("_ints", 7, "spatial: the character carried through")
+    # a patch of three or four characters: its roles 3 and 4, and those walked over beside the first two
+    role3 = _row("_ints", 8, "the character in role 3 (-1: none)")
+    role4 = _row("_ints", 9, "the character in role 4 (-1: none)")
+    mover3 = _row("_ints", 10, "a third one walked over")
+    mover4 = _row("_ints", 11, "a fourth one walked over")
+    delay = _row("_floats", 0, "s from the earliest launch until it can launch, plus the walk")
+    walk = _row("_floats", 1, "the mover's part of the delay")
 
     def __init__(self, join: int, patch, start, placement, role1, role2, mover, delay, source: Instance | None = None,
                  shared=-1, walk=None, mover2=-1, role3=-1, role4=-1, mover3=-1, mover4=-1) -> None:
         k = len(patch)
-        self.join = np.full(k, join, np.int64)
-        self.patch = np.asarray(patch, np.int64)
-        self.start = np.asarray(start, np.int64)
+        ints = self._ints = np.empty((len(_INTS), k), np.int64)
+        for i, v in enumerate((join, patch, start, role1, role2, mover, mover2, shared, role3, role4, mover3, mover4)):
+            ints[i] = v
+        floats = self._floats = np.empty((2, k))
+        floats[0] = delay
+        floats[1] = 0.0 if walk is None else walk
         self.placement = np.asarray(placement, float).reshape(k, 3)
-        self.role1 = np.asarray(role1, np.int64)
-        self.role2 = np.asarray(role2, np.int64)
-        self.mover = np.asarray(mover, np.int64)        # the character walked over (-1: nobody)
-        self.mover2 = _column(mover2, k)   # a second one (both walk to meet)
-        self.delay = np.asarray(delay, float)          # s from the earliest launch until it can launch, plus the walk
-        self.walk = np.zeros(k) if walk is None else np.asarray(walk, float)   # the mover's part of the delay
-        self.shared = _column(shared, k)
-        # a patch of three or four characters: its roles 3 and 4, and those walked over beside the first two
-        self.role3 = _column(role3, k)
-        self.role4 = _column(role4, k)
-        self.mover3 = _column(mover3, k)
-        self.mover4 = _column(mover4, k)
         self.source = [source] * k
 
+    def roles(self) -> np.ndarray:
+        """Every candidate's characters in roles 1 to 4 (4, K) (-1: no such role)."""
+        return self._ints[[3, 4, 8, 9]]
+
     def __len__(self) -> int:
-        return len(self.patch)
+        return self._ints.shape[1]
 
     @classmethod
-    def _of(cls, fields: dict, source: list) -> CandidateBlock:
+    def _tables(cls, ints: np.ndarray, floats: np.ndarray, placement: np.ndarray, source: list) -> CandidateBlock:
         block = cls.__new__(cls)
-        block.__dict__.update(fields)
-        block.source = source
+        block._ints, block._floats, block.placement, block.source = ints, floats, placement, source
         return block
 
     @classmethod
     def concatenate(cls, blocks: Sequence[CandidateBlock]) -> CandidateBlock:
         """All of ``blocks`` as one."""
-        return cls._of({f: np.concatenate([getattr(k, f) for k in blocks]) for f in cls.FIELDS},
-                       [s for k in blocks for s in k.source])
+        return cls._tables(np.concatenate([k._ints for k in blocks], axis=1),
+                           np.concatenate([k._floats for k in blocks], axis=1),
+                           np.concatenate([k.placement for k in blocks]), [s for k in blocks for s in k.source])
 
     def take(self, index: np.ndarray) -> CandidateBlock:
         """The candidates at ``index``."""
-        return self._of({f: getattr(self, f)[index] for f in self.FIELDS}, [self.source[i] for i in index])
+        source = self.source
+        return self._tables(self._ints[:, index], self._floats[:, index], self.placement[index],
+                            [source[i] for i in np.asarray(index).tolist()])
 
     def candidate(self, i: int, score: float = 0.0) -> Candidate:
         """Candidate ``i`` on its own."""
-        roles = {1: int(self.role1[i]), 2: int(self.role2[i])}
-        roles.update({r: int(v[i]) for r, v in ((3, self.role3), (4, self.role4)) if v[i] >= 0})
+        join, patch, start, role1, role2, mover, mover2, shared, role3, role4, mover3, mover4 = \
+            self._ints[:, i].tolist()
+        roles = {1: role1, 2: role2}
+        roles.update({r: v for r, v in ((3, role3), (4, role4)) if v >= 0})
         role_of = {ch: r for r, ch in roles.items()}
-        movers = {int(m[i]): role_of[int(m[i])] for m in (self.mover, self.mover2, self.mover3, self.mover4)
-                  if m[i] >= 0}
-        return Candidate(int(self.patch[i]), int(self.start[i]), self.placement[i], roles, movers,
-                         JOINS[int(self.join[i])], int(self.shared[i]), self.source[i], float(score))
+        movers = {m: role_of[m] for m in (mover, mover2, mover3, mover4) if m >= 0}
+        return Candidate(patch, start, self.placement[i], roles, movers, JOINS[join], shared, self.source[i],
+                         float(score))

@@ -46,9 +46,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..ground import align_pose, compose_pose
+from ..ground import TWO_PI, align_pose, compose_pose
 from .candidate_data import NEW_PAIR, SPATIAL_JOIN, TEMPORAL_JOIN, CandidateBlock, Instance
-from .locomotion import Locomotion, configuration_distance, relative_configuration
+from .locomotion import Locomotion, relative_configuration
 from .prepared import PreparedPatches
 from .scoring import Scorer
 from .settings import ComposerSettings
@@ -77,6 +77,12 @@ class CandidateSearch:
         self._codes = {p: i for i, p in enumerate(sorted({str(p) for p in prepared.start_poses.ravel()}))}
         self.start_codes = np.vectorize(lambda p: self._codes[str(p)], otypes=[np.int64])(prepared.start_poses) \
             if prepared.start_poses.size else np.zeros(prepared.start_poses.shape, np.int64)
+        self._name_codes = np.zeros(0, np.int64)     # per timelines.pose_names, its code (pose_codes)
+        self._roles_of: dict[int, tuple[list[int], np.ndarray]] = {}
+        self._onto_cache: dict[int, tuple] = {}       # id(patch use) -> (it, _onto(it))
+        self._has_spatial = self.rows.spatial_rows[:, 0] >= 0    # per patch: the table has spatial rows onto it
+        self._row_start_max = int(self.rows.start.max(initial=0))
+        self._start_config = np.ascontiguousarray(np.asarray(prepared.start_configs, float).reshape(-1, 3).T)
 
     # --- who can come ------------------------------------------------------------------
     def patience(self, c: int, t: int) -> float:
@@ -93,7 +99,11 @@ class CandidateSearch:
         idx = np.array([only], np.int64) if only is not None else tl.nearby(lo, hi)
         if not idx.size:
             return idx
-        ok = tl.in_play(idx) & tl.movable[idx] & (tl.busy_until[idx] <= until) & ~self.departing(idx, until)
+        ok = tl.in_play(idx) & tl.movable[idx] & (tl.busy_until[idx] <= until)
+        # not departing by ``until``: no departure (-1) or a later one, i.e. above ``until`` read unsigned
+        until = int(until)
+        if until >= 0:
+            ok &= tl.departs[idx].view(np.uint64) > until
         for x in exclude:
             ok &= idx != x
         return idx[self.strategy.filter_movers(idx, exclude, ok)]
@@ -111,12 +121,40 @@ class CandidateSearch:
         where = tl.root[pool, np.minimum(free, tl.length - 1)]                               # (M, 3)
         dist = np.hypot(slots[:, None, 0] - where[None, :, 0], slots[:, None, 1] - where[None, :, 1])   # (S, M)
         k = min(k, pool.size)
-        nearest = np.argsort(dist, axis=1, kind="stable")[:, :k] if k < pool.size else \
-            np.broadcast_to(np.arange(pool.size), dist.shape)
-        slot = np.repeat(np.arange(slots.shape[0]), k)
-        mover = nearest.ravel()
+        n = slots.shape[0]
+        if k < pool.size:
+            mover = np.argsort(dist, axis=1, kind="stable")[:, :k].ravel()
+        else:
+            mover = np.arange(pool.size) if n == 1 else np.tile(np.arange(pool.size), n)
+        slot = np.zeros(k, np.int64) if n == 1 else np.repeat(np.arange(n), k)
         ok = dist[slot, mover] <= radius
-        return slot[ok], pool[mover[ok]], free[mover[ok]], where[mover[ok]]
+        mover = mover[ok]
+        return slot[ok], pool[mover], free[mover], where[mover]
+
+    def _pair_roles(self, mine_code: int) -> tuple[list[int], np.ndarray]:
+        """The roles (1, 2) some patch starts in pose code ``mine_code``, and per such role and patch (R, 1, P)
+        whether it is a pair starting c's role in it (computed once per code)."""
+        got = self._roles_of.get(mine_code)
+        if got is None:
+            roles = [role for role in (1, 2) if (self.start_codes[:, role - 1] == mine_code).any()]
+            ok = np.array([(self.start_codes[:, role - 1] == mine_code) & self.prepared.pairs for role in roles],
+                          bool).reshape(len(roles), 1, self.start_codes.shape[0])
+            got = self._roles_of[mine_code] = (roles, ok)
+        return got
+
+    def start_distance(self, config: np.ndarray) -> np.ndarray:
+        """Eq. 2 from each relative configuration (N, 3) to every patch's standard start one: (N, P), as
+        :func:`.locomotion.configuration_distance` computes it (the same operations, per component)."""
+        s = self._start_config
+        d = [config[:, i, None] - s[i] for i in range(3)]
+        for angle in d[1:]:
+            np.subtract(np.pi, angle, out=angle)
+            np.mod(angle, TWO_PI, out=angle)
+            np.subtract(np.pi, angle, out=angle)
+        out = d[0] * d[0]
+        out += d[1] * d[1]
+        out += d[2] * d[2]
+        return out
 
     def ready_poses(self, movers: np.ndarray) -> np.ndarray:
         """The pose each of ``movers`` walks in (object array)."""
@@ -124,8 +162,10 @@ class CandidateSearch:
 
     def pose_codes(self, movers: np.ndarray) -> np.ndarray:
         """The pose each of ``movers`` walks in, as :attr:`start_codes`' integer codes (-1: a pose no patch starts in)."""
-        code, ready = self._codes, self.timelines.ready_pose
-        return np.fromiter((code.get(ready[x], -1) for x in movers.tolist()), np.int64, len(movers))
+        tl = self.timelines
+        if len(tl.pose_names) != self._name_codes.size:
+            self._name_codes = np.array([self._codes.get(p, -1) for p in tl.pose_names], np.int64)
+        return self._name_codes[tl.ready_index[movers]]
 
     # --- generation ---------------------------------------------------------------------
     def for_character(self, c: int, t: int) -> list[CandidateBlock]:
@@ -250,7 +290,7 @@ class CandidateSearch:
         dist = np.maximum(np.hypot(where[:, 0] - here[0], where[:, 1] - here[1]) - rows.slot_reach, 0.0)
         least = (0.8 * dist / 0.6 + 2.0 * self.locomotion.unit_seconds) * fps
         ok = (latest > free) & (least <= latest - free + fps)
-        if not ok.any():
+        if not np.count_nonzero(ok):
             return out
         seen: set[int] = set()
         found = []
@@ -277,36 +317,51 @@ class CandidateSearch:
                 out.append(block)
         return out
 
-    def _spatial_rows(self, c: int, free: int, inst: Instance) -> tuple[np.ndarray, ...] | None:
-        """The spatial rows onto ``inst`` that ``c`` (free at ``free``) could join, standing in the newcomer's
-        pose: (rows, start, shared, newcomer, patch, newcomer slots (k, 3)); None if none."""
-        tl, rows = self.timelines, self.rows
+    def _onto(self, inst: Instance) -> tuple:
+        """The table's spatial rows onto ``inst`` (the first ``max_rows``), computed once per patch use:
+        (rows, start, shared, newcomer, patch, unshared, newcomer's start pose code, newcomer slots (k, 3),
+        placements (k, 3)). A committed use does not change but for ``extended``, which callers test."""
+        got = self._onto_cache.get(id(inst))
+        if got is not None and got[0] is inst:
+            return got[1]
+        rows = self.rows
         r = rows.spatial(inst.patch)[:self.settings.max_rows]
         start = inst.start + rows.start[r]
         shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
         newcomer = rows.newcomer_role[r]
         patch = rows.target[r]
-        ok = (start > free) & (tl.busy_until[shared] == inst.end) & self._unshared(inst, r, shared)
-        ok &= self.start_codes[patch, newcomer - 1] == self._codes.get(tl.pose[c], -1)
-        if not ok.any():
+        out = (r, start, shared, newcomer, patch, self._unshared(inst, r, shared),
+               self.start_codes[patch, newcomer - 1], compose_pose(inst.placement, rows.newcomer_slot[r]),
+               compose_pose(inst.placement, rows.placement[r]))
+        self._onto_cache[id(inst)] = (inst, out)
+        return out
+
+    def _spatial_rows(self, c: int, free: int, inst: Instance) -> tuple[np.ndarray, ...] | None:
+        """The spatial rows onto ``inst`` that ``c`` (free at ``free``) could join, standing in the newcomer's
+        pose: (their indices in :meth:`_onto`, start, shared, newcomer, patch, newcomer slots (k, 3)); None if
+        none."""
+        _r, start, shared, newcomer, patch, unshared, code, slots, _placement = self._onto(inst)
+        tl = self.timelines
+        ok = (start > free) & (tl.busy_until[shared] == inst.end) & unshared
+        ok &= code == self._codes.get(tl.pose[c], -1)
+        if not np.count_nonzero(ok):
             return None
-        r, start, shared, newcomer, patch = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok]
-        return r, start, shared, newcomer, patch, compose_pose(inst.placement, rows.newcomer_slot[r])
+        at = np.nonzero(ok)[0]
+        return at, start[at], shared[at], newcomer[at], patch[at], slots[at]
 
     def _spatial_onto(self, c: int, free: int, inst: Instance, rows_onto: tuple[np.ndarray, ...],
                       walk: np.ndarray) -> CandidateBlock | None:
         """Of :meth:`_spatial_rows` onto ``inst``, those ``c`` can walk to in time (``walk``: each slot's
         walk_lower_bound from where ``c`` stands), as a block."""
-        r, start, shared, newcomer, patch, _slots = rows_onto
+        at, start, shared, newcomer, patch, _slots = rows_onto
         ok = walk * self.fps <= start - free
-        if not ok.any():
+        if not np.count_nonzero(ok):
             return None
-        r, start, shared, newcomer, patch, walk = r[ok], start[ok], shared[ok], newcomer[ok], patch[ok], walk[ok]
+        at, start, shared, newcomer, patch, walk = at[ok], start[ok], shared[ok], newcomer[ok], patch[ok], walk[ok]
         role1 = np.where(newcomer == 1, c, shared)
         role2 = np.where(newcomer == 1, shared, c)
-        placement = compose_pose(inst.placement, self.rows.placement[r])
-        return CandidateBlock(SPATIAL_JOIN, patch, start, placement, role1, role2, np.full(r.size, c), walk, inst,
-                              shared, walk)
+        placement = self._onto(inst)[8][at]
+        return CandidateBlock(SPATIAL_JOIN, patch, start, placement, role1, role2, c, walk, inst, shared, walk)
 
     def _unshared(self, inst: Instance, r: np.ndarray, shared: np.ndarray) -> np.ndarray:
         """Rows that do not carry ``inst``'s carried character on while it still plays the unit it shares with
@@ -320,18 +375,18 @@ class CandidateSearch:
         characters free in time walk to the newcomer's slot and start the new
         patch with the one the row carries through, at the row's frame.
         """
-        tl, rows, fps = self.timelines, self.rows, self.fps
-        r = rows.spatial(inst.patch)[:self.settings.max_rows]
-        if not r.size or inst.extended:
+        tl, fps = self.timelines, self.fps
+        if inst.extended:
             return []
-        start = inst.start + rows.start[r]
-        shared = np.asarray(inst.characters, np.int64)[rows.stay_role[r] - 1]
-        ok = (start > t) & (tl.busy_until[shared] == inst.end) & self._unshared(inst, r, shared)
-        if not ok.any():
+        r, start, shared, newcomer, patch, unshared, code, slots, placement = self._onto(inst)
+        if not r.size:
             return []
-        r, start, shared = r[ok], start[ok], shared[ok]
-        newcomer, patch = rows.newcomer_role[r], rows.target[r]
-        slots = compose_pose(inst.placement, rows.newcomer_slot[r])
+        ok = (start > t) & (tl.busy_until[shared] == inst.end) & unshared
+        if not np.count_nonzero(ok):
+            return []
+        at = np.nonzero(ok)[0]
+        start, shared, newcomer, patch, code, slots, placement = \
+            start[at], shared[at], newcomer[at], patch[at], code[at], slots[at], placement[at]
         radius = self.settings.mover_radius
         pool = self.movers_near(slots[:, :2].min(0) - radius, slots[:, :2].max(0) + radius, int(start.max()),
                                 inst.characters)
@@ -341,15 +396,13 @@ class CandidateSearch:
         slot, mover, free, where = self.nearest(slots, pool, t, radius, self.settings.max_movers)
         # short walks take less than travel_time says (it is fitted on longer ones): the planner has the last word
         walk = self.locomotion.walk_lower_bound(where, slots[slot], self.walk_pose) + tl.ready_frames[mover] / fps
-        ok = (free + np.round(walk * fps) <= start[slot]) & \
-            (self.start_codes[patch[slot], newcomer[slot] - 1] == self.pose_codes(mover))
+        ok = (free + np.round(walk * fps) <= start[slot]) & (code[slot] == self.pose_codes(mover))
         slot, mover, walk = slot[ok], mover[ok], walk[ok]
         if not slot.size:
             return []
         role1 = np.where(newcomer[slot] == 1, mover, shared[slot])
         role2 = np.where(newcomer[slot] == 1, shared[slot], mover)
-        placement = compose_pose(inst.placement, rows.placement[r[slot]])
-        return [CandidateBlock(SPATIAL_JOIN, patch[slot], start[slot], placement, role1, role2, mover, walk, inst,
+        return [CandidateBlock(SPATIAL_JOIN, patch[slot], start[slot], placement[slot], role1, role2, mover, walk, inst,
                                shared[slot], walk)]
 
     def new_pair(self, c: int, t: int, here: np.ndarray, only: int | None = None) -> list[CandidateBlock]:
@@ -374,8 +427,7 @@ class CandidateSearch:
         ready = self.pose_codes(movers)
         meet = self.meet and only is None and bool(tl.walkable[c]) and not self.strategy.stays_put(c)
         mine_code = self._codes.get(tl.pose[c], -1)
-        picks = []      # per role of c: (mover index, patch) of its nearest start configurations
-        roles = [role for role in (1, 2) if (self.start_codes[:, role - 1] == mine_code).any()]
+        roles, mine_ok = self._pair_roles(mine_code)
         if not roles:
             return []
         # the configurations of c and each mover, c in each of its roles, in one go: (len(roles) * M, 3)
@@ -384,25 +436,24 @@ class CandidateSearch:
         there[:] = here
         a = np.concatenate([there if role == 1 else where for role in roles])
         b = np.concatenate([where if role == 1 else there for role in roles])
-        dist = configuration_distance(relative_configuration(a, b)[:, None, :], prepared.start_configs[None, :, :])
-        valid = np.concatenate([(self.start_codes[None, :, role - 1] == mine_code)
-                                & (self.start_codes[None, :, 2 - role] == ready[:, None]) for role in roles])
-        dist = np.where(valid & prepared.pairs[None], dist, np.inf)                            # (R * M, P)
+        dist = self.start_distance(relative_configuration(a, b))                              # (R * M, P)
+        # valid: c's role starts in c's pose, the other's in the mover's, and the patch is a pair
+        theirs_code = np.concatenate([self.start_codes[:, 2 - role] for role in roles]).reshape(len(roles), 1, -1)
+        valid = ((theirs_code == ready[:, None]) & mine_ok).reshape(dist.shape)
+        dist = np.where(valid, dist, np.inf)
         best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
-        for k, role in enumerate(roles):
-            mi = np.repeat(np.arange(size), best.shape[1])
-            patch = best[k * size:(k + 1) * size].ravel()
-            ok = np.isfinite(dist[k * size + mi, patch])
-            if ok.any():
-                picks.append((role, mi[ok], patch[ok]))
-        if not picks:
+        # per role of c (in order), per mover, its nearest start configurations (those that exist)
+        row = np.repeat(np.arange(dist.shape[0]), best.shape[1])
+        patch = best.ravel()
+        ok = np.isfinite(dist[row, patch])
+        if not np.count_nonzero(ok):
             return []
+        row, patch = row[ok], patch[ok]
         # the three ways, each over both roles (role order within): a = it walks over to c, b = c walks over to
         # it (standing in its pose: one that must get up first is walked over instead), m = both walk to meet
         # halfway (further apart than meet_distance)
-        role = np.concatenate([np.full(p.size, r) for r, _, p in picks])
-        mi = np.concatenate([m for _, m, _ in picks])
-        patch = np.concatenate([p for _, _, p in picks])
+        role = np.asarray(roles, np.int64)[row // size]
+        mi = row % size
         local = prepared.start_roots[patch]                                                  # (K, 2, 3)
         first = role == 1
         mine = np.where(first[:, None], local[:, 0], local[:, 1])
@@ -442,22 +493,17 @@ class CandidateSearch:
         delay_m = (launch_m - start) / fps + np.maximum(walk_c, walk_m)
         role1 = np.where(first, c, m)
         role2 = np.where(first, m, c)
-        # the blocks' order (by role: a, b, m); a, b and m each list role 1's first
-        ones = [int(np.count_nonzero(role[w] == 1)) for w in (a, b, mm)]
-        offsets = (0, na, na + nb)
-        order = np.concatenate([np.arange(o, o + n1) for o, n1 in zip(offsets, ones, strict=True)]
-                               + [np.arange(o + n1, o + n) for o, n1, n in zip(offsets, ones, (na, nb, nm), strict=True)])
-        rows = np.concatenate([a, b, mm])[order]
-        k = rows.size
-        fields = {"join": np.full(k, NEW_PAIR, np.int64), "patch": patch[rows], "start": np.full(k, start, np.int64),
-                  "placement": placement[order], "role1": role1[rows], "role2": role2[rows],
-                  "mover": np.concatenate([m, np.full(nb, c, np.int64), m[mm]])[order],
-                  "mover2": np.concatenate([np.full(na + nb, -1, np.int64), np.full(nm, c, np.int64)])[order],
-                  "delay": np.concatenate([delay_a, delay_b, delay_m])[order],
-                  "walk": np.concatenate([walk_a, delay_b - waits_b, delay_m])[order]}
-        for f in ("shared", "role3", "role4", "mover3", "mover4"):
-            fields[f] = np.full(k, -1, np.int64)
-        return [CandidateBlock._of(fields, [None] * k)]
+        # the blocks' order: by role of c, then a, b, m (each in its own order)
+        rows = np.concatenate([a, b, mm])
+        order = np.argsort(role[rows], kind="stable")
+        rows = rows[order]
+        mover = np.empty(na + nb + nm, np.int64)
+        mover[:na], mover[na:na + nb], mover[na + nb:] = m, c, m[mm]
+        mover2 = np.full(na + nb + nm, -1, np.int64)
+        mover2[na + nb:] = c
+        return [CandidateBlock(NEW_PAIR, patch[rows], start, placement[order], role1[rows], role2[rows], mover[order],
+                               np.concatenate([delay_a, delay_b, delay_m])[order], None, -1,
+                               np.concatenate([walk_a, delay_b - waits_b, delay_m])[order], mover2[order])]
 
     def new_group(self, c: int, t: int, here: np.ndarray) -> list[CandidateBlock]:
         """``c`` and free characters nearby start a patch of three or four characters.
@@ -592,7 +638,7 @@ class CandidateSearch:
         wd = self.scorer.weights[0]
         weight = max(self.settings.switching * self.settings.join_weight, 0.0)
         spatial = block.join == SPATIAL_JOIN
-        maybe = spatial | ((self.rows.spatial_rows[block.patch, 0] >= 0) & (block.delay <= self.settings.join_delay))
+        maybe = spatial | (self._has_spatial[block.patch] & (block.delay <= self.settings.join_delay))
         base = self.scorer.score(block.patch, np.zeros(k), when) - self.settings.wait_weight * block.delay \
             + bonus + opponent + group
         lo = base - wd + weight * spatial
@@ -624,15 +670,15 @@ class CandidateSearch:
             return 0.0
         tl, rows, fps = self.timelines, self.rows, self.fps
         out = block.join == SPATIAL_JOIN
-        r = rows.spatial_rows[block.patch]                                                  # (K, R)
-        k = np.nonzero((r[:, 0] >= 0) & ~out & (block.delay <= self.settings.join_delay))[0]
+        k = np.nonzero(self._has_spatial[block.patch] & ~out & (block.delay <= self.settings.join_delay))[0]
         if only is not None:
             out = out[only]
         if not k.size:
             return weight * out
         radius = self.settings.mover_radius
-        lo, hi = block.placement[k, :2].min(0) - radius, block.placement[k, :2].max(0) + radius
-        pool = self.movers_near(lo, hi, int(block.start[k].max()) + int(rows.start.max(initial=0)), (c,))
+        at_k = block.placement[k, :2]
+        lo, hi = np.minimum.reduce(at_k) - radius, np.maximum.reduce(at_k) + radius
+        pool = self.movers_near(lo, hi, int(np.maximum.reduce(block.start[k])) + self._row_start_max, (c,))
         if only is not None:
             # the candidates asked for, as positions in ``out``
             at = np.searchsorted(only, k)
@@ -646,8 +692,9 @@ class CandidateSearch:
             return weight * out
         free = np.maximum(tl.busy_until[pool], t)
         # the (candidate, row) pairs that exist (most patches have few spatial rows: the table pads to R)
-        vk, vr = np.nonzero(r[k] >= 0)
-        rid = r[k[vk], vr]                                                                         # (V,)
+        r = rows.spatial_rows[block.patch[k]]                                                      # (K', R)
+        vk, vr = np.nonzero(r >= 0)
+        rid = r[vk, vr]                                                                            # (V,)
         begin = block.start[k[vk]] + rows.start[rid]
         need_code = self.start_codes[rows.target[rid], rows.newcomer_role[rid] - 1]
         codes = self.pose_codes(pool)
@@ -693,7 +740,5 @@ class CandidateSearch:
             return np.zeros(len(block))
         where = tl.root[near[None, :], np.minimum(block.start, tl.length - 1)[:, None], :2]        # (K, M, 2)
         dist = np.hypot(where[..., 0] - centres[:, None, 0], where[..., 1] - centres[:, None, 1])
-        own = np.zeros(dist.shape, bool)
-        for role in (block.role1, block.role2, block.role3, block.role4):
-            own |= near[None, :] == role[:, None]
-        return np.sum((dist <= radius) & ~own, axis=1).astype(float)
+        own = np.logical_or.reduce(near == block.roles()[:, :, None], axis=0)              # (K, M)
+        return np.count_nonzero((dist <= radius) & ~own, axis=1).astype(float)

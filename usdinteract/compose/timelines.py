@@ -94,7 +94,11 @@ class Timelines:
         self.pose = [""] * n
         self.walkable = np.zeros(n, bool)        # the pose it is in has locomotion units
         self.movable = np.zeros(n, bool)         # ... or it can get up (or the like) into one that has
-        self.ready_pose = [""] * n               # the pose it walks in (after getting up)
+        self.ready_pose = [""] * n               # the pose it walks in (after getting up); set through set_pose
+        # ... as an index into pose_names (an array to gather from: a name per character costs a Python step)
+        self.pose_names: list[str] = [""]
+        self._pose_index = {"": 0}
+        self.ready_index = np.zeros(n, np.int64)
         self.ready_frames = np.zeros(n, np.int64)  # frames getting up takes
         self.last: list[Any] = [None] * n        # the patch use (candidate_data.Instance) it ends with
         self.joinable = np.full(n, -1, np.int64)  # the latest frame a spatial join onto last[c] could start
@@ -127,6 +131,11 @@ class Timelines:
         self.walkable[c] = ready.walkable
         self.movable[c] = ready.movable
         self.ready_pose[c] = ready.pose
+        index = self._pose_index.get(ready.pose)
+        if index is None:
+            index = self._pose_index[ready.pose] = len(self.pose_names)
+            self.pose_names.append(ready.pose)
+        self.ready_index[c] = index
         self.ready_frames[c] = ready.frames
 
     def hold(self, c: int, t: int, pose3: np.ndarray, pose: str, torso: np.ndarray) -> None:
@@ -248,14 +257,17 @@ class Timelines:
         """
         chars = list(new)
         lo = min(tl.first for tl in new.values())
-        others = self.grid.query_array(bounds.min(axis=0) - QUERY_MARGIN, bounds.max(axis=0) + QUERY_MARGIN)
+        others = self.grid.query_array(np.minimum.reduce(bounds) - QUERY_MARGIN,
+                                       np.maximum.reduce(bounds) + QUERY_MARGIN)
         if others.size:
-            others = others[~np.isin(others, chars)] if len(chars) > 2 else \
-                others[(others != chars[0]) & (others != chars[-1])]
+            mask = others != chars[0]
+            for c in chars[1:]:
+                mask &= others != c
+            others = others[mask]
         if not others.size:
             return False
         # others that still move after ``end`` are checked against our held end pose, until they too hold
-        hi = min(self.length, max(end, int(self.busy_until[others].max())) + 2)
+        hi = min(self.length, max(end, int(np.maximum.reduce(self.busy_until[others]))) + 2)
         body = self.body
         mine_torso = {c: tl.torso if body is None else body.torsos(tl.torso, c) for c, tl in new.items()}
         if body is None:
@@ -278,7 +290,7 @@ class Timelines:
         mine = np.empty((frame.size, 2, 3), np.float32)
         for k, (c, tl) in enumerate(new.items()):
             sel = mine_k == k
-            if sel.any():
+            if np.count_nonzero(sel):
                 f = frame[sel] + lo - tl.first
                 mine[sel] = mine_torso[c][np.minimum(f, tl.torso.shape[0] - 1)]
         theirs = self.torso[others[other_k], frame + lo]
@@ -290,7 +302,8 @@ class Timelines:
 
     def in_play(self, c: np.ndarray | int) -> np.ndarray | bool:
         """Is ``c`` (or each of an array) entered and neither eliminated nor gone?"""
-        return (self.enter[c] >= 0) & (self.eliminated[c] < 0) & (self.exit[c] < 0)
+        # both below 0: their bitwise "and" is (the sign bits)
+        return (self.enter[c] >= 0) & ((self.eliminated[c] & self.exit[c]) < 0)
 
     def leave(self, c: int, last: int, now: int) -> None:
         """``c`` leaves the scene after frame ``last`` (decided at ``now``): from then on it is nowhere."""
