@@ -234,45 +234,68 @@ def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int]
 
 
 def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable: bool) -> Sdf.Layer:
-    layer = _new_layer("usda", scene.fps, "Scene", scene.frames,
-                       "usdinteract scene: characters, placement, asset references, looks")
-    asset_file = f"./{scene_layer_path(root, 'character').name}"
-    by_name = {c.name: c for c in scene.characters}
-    with Sdf.ChangeBlock():
-        define_prim(layer, SCENE, "Xform")
-        looks = author_palette(layer, SCENE_LOOKS, len(placed))
-        grp = define_prim(layer, CHARACTERS, "Xform")
-        grp.SetInfo("kind", "group")
-        for i, cp in enumerate(placed):
-            spec = define_prim(layer, f"{CHARACTERS}/{cp.key}", "SkelRoot", apis=["SkelBindingAPI"])
-            spec.referenceList.prependedItems = [Sdf.Reference(asset_file, Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
-            spec.SetInfo("kind", "component")
-            if instanceable:
-                spec.SetInfo("instanceable", True)
-                bind_material(spec, looks[i])  # an instance's own opinions stop at its root
-            else:
-                bind_material(Sdf.CreatePrimInLayer(layer, f"{CHARACTERS}/{cp.key}/{BODY}"), looks[i])
-            rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{cp.key}"])
-            attr(spec, N.CHARACTER_NAME, VT.String, cp.name, custom=True, uniform=True)
-            author_extents_hint(spec, cp.extent)
-            if cp.placement is not None:
-                _author_placement(layer, spec, *cp.placement, scale=cp.scale)
-            elif cp.scale != 1.0:
-                attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(cp.scale, cp.scale, cp.scale))
-                attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:scale"]), uniform=True)
-            ch = by_name[cp.name]
-            vis = []
-            if ch.enter > 0:
-                vis += [(0.0, UsdGeom.Tokens.invisible), (float(ch.enter), UsdGeom.Tokens.inherited)]
-            if ch.exit is not None and ch.exit < scene.frames - 1:
-                if not vis:
-                    vis.append((0.0, UsdGeom.Tokens.inherited))
-                vis.append((float(ch.exit + 1), UsdGeom.Tokens.invisible))
-            if vis:
-                v = attr(spec, "visibility", VT.Token)
-                for t, val in vis:
-                    layer.SetTimeSample(v.path, t, val)
-    return layer
+    layout = _LayoutDraft(root, scene, [(cp.key, cp.name) for cp in placed], instanceable)
+    return layout.finish(placed)
+
+
+class _LayoutDraft:
+    """The layout layer in two steps: what the scene alone says of each character (its prim, look, animation
+    source, name, visibility) first, while its tiles are written; then, with the tiles' results, what the
+    playback says (body asset, extents, placement). The same layer as authored in one go (the usda writer
+    orders properties and metadata itself; the characters' prims are created in ``order``)."""
+
+    def __init__(self, root: Path, scene: Scene, order: Sequence[tuple[str, str]], instanceable: bool) -> None:
+        self.order = list(order)   # (prim key, scene name) of each character, in the layout's order
+        self.asset_file = f"./{scene_layer_path(root, 'character').name}"
+        self.layer = layer = _new_layer("usda", scene.fps, "Scene", scene.frames,
+                                        "usdinteract scene: characters, placement, asset references, looks")
+        by_name = {c.name: c for c in scene.characters}
+        self.specs: list[Sdf.PrimSpec] = []
+        with Sdf.ChangeBlock():
+            define_prim(layer, SCENE, "Xform")
+            looks = author_palette(layer, SCENE_LOOKS, len(self.order))
+            grp = define_prim(layer, CHARACTERS, "Xform")
+            grp.SetInfo("kind", "group")
+            for i, (key, name) in enumerate(self.order):
+                spec = define_prim(layer, f"{CHARACTERS}/{key}", "SkelRoot", apis=["SkelBindingAPI"])
+                spec.SetInfo("kind", "component")
+                if instanceable:
+                    spec.SetInfo("instanceable", True)
+                    bind_material(spec, looks[i])  # an instance's own opinions stop at its root
+                else:
+                    bind_material(Sdf.CreatePrimInLayer(layer, f"{CHARACTERS}/{key}/{BODY}"), looks[i])
+                rel(spec, "skel:animationSource", [f"{ANIMATIONS}/{key}"])
+                attr(spec, N.CHARACTER_NAME, VT.String, name, custom=True, uniform=True)
+                ch = by_name[name]
+                vis = []
+                if ch.enter > 0:
+                    vis += [(0.0, UsdGeom.Tokens.invisible), (float(ch.enter), UsdGeom.Tokens.inherited)]
+                if ch.exit is not None and ch.exit < scene.frames - 1:
+                    if not vis:
+                        vis.append((0.0, UsdGeom.Tokens.inherited))
+                    vis.append((float(ch.exit + 1), UsdGeom.Tokens.invisible))
+                if vis:
+                    v = attr(spec, "visibility", VT.Token)
+                    for t, val in vis:
+                        layer.SetTimeSample(v.path, t, val)
+                self.specs.append(spec)
+
+    def finish(self, placed: list[_Placed]) -> Sdf.Layer:
+        """The layer, each character's playback authored from ``placed`` (in the draft's order)."""
+        if [(cp.key, cp.name) for cp in placed] != self.order:
+            raise ValueError("the layout's characters are not the draft's, in its order")
+        layer = self.layer
+        with Sdf.ChangeBlock():
+            for spec, cp in zip(self.specs, placed, strict=True):
+                spec.referenceList.prependedItems = [Sdf.Reference(self.asset_file,
+                                                                   Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
+                author_extents_hint(spec, cp.extent)   # GeomModelAPI after the draft's API schemas, as in one go
+                if cp.placement is not None:
+                    _author_placement(layer, spec, *cp.placement, scale=cp.scale)
+                elif cp.scale != 1.0:
+                    attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(cp.scale, cp.scale, cp.scale))
+                    attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:scale"]), uniform=True)
+        return layer
 
 
 def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,
@@ -283,9 +306,14 @@ def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, d
     t_spec = attr(spec, "xformOp:translate", VT.Double3)
     r_spec = attr(spec, "xformOp:rotateY", VT.Double)
     offsets = np.asarray(offsets, dtype=np.float64) * scale if scale != 1.0 else offsets
-    for t, off, deg in zip(times.tolist(), offsets.tolist(), degrees.tolist(), strict=True):
-        layer.SetTimeSample(t_spec.path, t, Gf.Vec3d(*off))
-        layer.SetTimeSample(r_spec.path, t, deg)
+    times, degrees = times.tolist(), degrees.tolist()
+    n = len(times)
+    if len(degrees) != n or len(offsets) != n:
+        raise ValueError(f"{n} placement times for {len(degrees)} angles and {len(offsets)} offsets")
+    # each attribute's samples in a row, the offsets' Gf.Vec3d out of one Vt array: half the Python calls
+    offsets = Vt.Vec3dArray.FromNumpy(np.ascontiguousarray(offsets, dtype=np.float64).reshape(n, 3))
+    deque(map(layer.SetTimeSample, repeat(t_spec.path, n), times, offsets), maxlen=0)
+    deque(map(layer.SetTimeSample, repeat(r_spec.path, n), times, degrees), maxlen=0)
     ops = ["xformOp:translate", "xformOp:rotateY"]
     if scale != 1.0:
         attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(scale, scale, scale))
@@ -401,7 +429,12 @@ def _library_patch_prims(library_file: Path) -> dict[str, str]:
 def _events_layer(root: Path, scene: Scene, keys: dict[str, str], library_file: Path | None) -> Sdf.Layer:
     layer = _new_layer("usda", scene.fps, "Scene", scene.frames, "usdinteract scene: interaction events")
     char_prim = {name: f"{CHARACTERS}/{key}" for name, key in keys.items()}
+    char_path = {name: Sdf.Path(path) for name, path in char_prim.items()}
     patch_prims = _library_patch_prims(library_file) if library_file is not None else {}
+    # tens of thousands of events: their specs made with Sdf's constructors (the helpers' lookups of what
+    # a new prim cannot hold yet cost a third of the layer)
+    prim, attr_spec, rel_spec = Sdf.PrimSpec, Sdf.AttributeSpec, Sdf.RelationshipSpec
+    varying, uniform = Sdf.VariabilityVarying, Sdf.VariabilityUniform
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
         if library_file is not None:
@@ -409,23 +442,25 @@ def _events_layer(root: Path, scene: Scene, keys: dict[str, str], library_file: 
             lib.specifier = Sdf.SpecifierClass
             lib.referenceList.prependedItems = [
                 Sdf.Reference(relative_asset_path(library_file, root.parent), Sdf.Path(N.LIBRARY))]
-        define_prim(layer, EVENTS, "Scope")
+        events = define_prim(layer, EVENTS, "Scope")
         names = unique_names([f"Event_{i:04d}_{e.patch}" for i, e in enumerate(scene.events)])
         for e, n in zip(scene.events, names, strict=True):
-            spec = define_prim(layer, f"{EVENTS}/{n}", S.INTERACTION_EVENT)
+            spec = prim(events, n, Sdf.SpecifierDef, S.INTERACTION_EVENT)
             if library_file is not None:
                 pname = patch_prims.get(e.patch)
                 if pname is None:
                     raise UsdInteractError(f"event uses patch {e.patch!r}, not in the library", where=library_file)
-                rel(spec, N.EVENT_PATCH, [f"{LIBRARY_REF}/Patches/{pname}"])
+                rel_spec(spec, N.EVENT_PATCH, custom=False).targetPathList.explicitItems = [
+                    Sdf.Path(f"{LIBRARY_REF}/Patches/{pname}")]
             try:
-                rel(spec, N.EVENT_CHARACTERS, [char_prim[c] for c in e.characters])
+                targets = [char_path[c] for c in e.characters]
             except KeyError as err:
                 raise UsdInteractError(f"event {e.patch!r} names unknown character {err.args[0]!r}") from None
-            attr(spec, N.START_TIME, VT.Double, float(e.start))
-            attr(spec, N.END_TIME, VT.Double, float(e.end))
-            attr(spec, N.PATCH_NAME, VT.String, e.patch, custom=True, uniform=True)
-            attr(spec, N.JOIN, VT.Token, e.join, custom=True, uniform=True)
+            rel_spec(spec, N.EVENT_CHARACTERS, custom=False).targetPathList.explicitItems = targets
+            attr_spec(spec, N.START_TIME, VT.Double, varying).default = float(e.start)
+            attr_spec(spec, N.END_TIME, VT.Double, varying).default = float(e.end)
+            attr_spec(spec, N.PATCH_NAME, VT.String, uniform, declaresCustom=True).default = e.patch
+            attr_spec(spec, N.JOIN, VT.Token, uniform, declaresCustom=True).default = e.join
         _author_presence(layer, scene, char_prim)
     return layer
 
