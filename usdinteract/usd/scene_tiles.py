@@ -14,14 +14,16 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
 from ..compose.playback import plan_playback, skeleton_key
 from ..compose.scene import Scene
-from ..executors import run_tasks
+from ..executors import check_workers, run_tasks
 from ..motion.skeleton import Skeleton
 from .scene_layers import (
     TILE_KINDS,
@@ -30,7 +32,7 @@ from .scene_layers import (
     _anim_layer_reused,
     _character_layer,
     _events_layer,
-    _layout_layer,
+    _LayoutDraft,
     _Placed,
     _placed,
     _root_layer,
@@ -60,6 +62,11 @@ class _TileTask:
     blend_tolerance: float
     out: dict[str, Path]
     plant_feet: bool = True
+
+
+_PRELOAD = ("numpy", "scipy.spatial.transform", "scipy.sparse", "networkx",
+            "pxr.Tf", "pxr.Gf", "pxr.Vt", "pxr.Sdf", "pxr.Usd", "pxr.UsdGeom", "pxr.UsdSkel")
+"""What the write's forkserver imports once for its workers (none of it starts a thread)."""
 
 
 @dataclass
@@ -127,11 +134,32 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
                                           scene.seed, scene.library), [key_of[n] for n in who], reuse, blend_frames,
                            blend_tolerance, {k: tmp[targets[_tiled(k, t)]] for k in kinds}, plant_feet)
                  for t, who in tiles]
+        sublayers = ["events", "layout", *(_tiled("anim", t) for t, _ in tiles)]
+        order = [(key_of[n], n) for _, who in tiles for n in who]   # the tiles' characters, as they come back
+
+        def first() -> _LayoutDraft:
+            # what needs no tile: the events and root layers saved, the layout's scene-only part authored
+            for kind, layer in (("events", _events_layer(root, scene, key_of, lib_file)),
+                                ("root", _root_layer(root, scene, sublayers))):
+                save_layer_as(layer, tmp[targets[kind]])
+            return _LayoutDraft(root, scene, order, instanceable)
+
         # pxr's thread pool does not survive a fork: the write's workers start from a clean process, forked by
-        # a server that has imported numpy and scipy once (fork-safe, and a third of a worker's start)
-        multiprocessing.get_context("forkserver").set_forkserver_preload(["numpy", "scipy.spatial.transform"])
-        done = run_tasks(_write_tile, tasks, library, workers=workers, scheduler=scheduler, progress=progress,
-                         desc="write tiles", unit="tile", what="the scene", start_method="forkserver")
+        # a server that has imported numpy, scipy and pxr's modules once (fork-safe: importing them starts no
+        # thread; the schema's plug-ins, which do, are registered in each worker)
+        multiprocessing.get_context("forkserver").set_forkserver_preload(list(_PRELOAD))
+        run = partial(run_tasks, _write_tile, tasks, library, workers=workers, scheduler=scheduler,
+                      progress=progress, desc="write tiles", unit="tile", what="the scene", start_method="forkserver")
+        if scheduler is None and (check_workers(workers) <= 1 or len(tasks) <= 1):
+            draft, done = first(), run()   # the tiles run here: one after the other
+        else:
+            # the tiles run elsewhere: this process's share meanwhile, on a thread (the workers' start leaves a
+            # core idle; after them only the layers that need their results are left), waited for on leaving the
+            # pool: it writes in the temporary folder
+            with ThreadPoolExecutor(1, thread_name_prefix="usdinteract-write") as pool:
+                early = pool.submit(first)
+                done = run()
+                draft = early.result()
         skeletons: list[Skeleton] = []
         asset_of: dict[tuple, int] = {}
         placed: list[_Placed] = []
@@ -144,13 +172,9 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
             for p in w.placed:
                 p.asset = local[p.asset]
                 placed.append(p)
-        sublayers = ["events", "layout", *(_tiled("anim", t) for t, _ in tiles)]
-        layers = {"root": _root_layer(root, scene, sublayers), "character": _character_layer(root, scene, skeletons),
-                  "layout": _layout_layer(root, scene, placed, instanceable),
-                  "events": _events_layer(root, scene, key_of, lib_file)}
-        for kind, layer in layers.items():
+        for kind, layer in (("layout", draft.finish(placed)), ("character", _character_layer(root, scene, skeletons))):
             save_layer_as(layer, tmp[targets[kind]])
-        del layers
+        del draft
     # an earlier write's layers that this one does not list: single-tile animation, other tiles
     for stale in [scene_layer_path(root, k) for k in TILE_KINDS] + _stale_tile_layers(root, targets.values()):
         if stale.exists():
