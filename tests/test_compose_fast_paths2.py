@@ -75,6 +75,14 @@ def test_compose_and_align_pose_are_the_reference(shapes):
     assert _same(ground.align_pose(world, local), want)
 
 
+def test_compose_xz_is_compose_pose_without_the_heading():
+    rng = np.random.default_rng(4)
+    m, local = rng.uniform(-8.0, 8.0, (30, 3)), rng.uniform(-8.0, 8.0, (30, 3))
+    x, z = ground.compose_xz(m, local)
+    want = ground.compose_pose(m, local)
+    assert _same(x, want[:, 0]) and _same(z, want[:, 1])
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_segment_distance_is_the_reference(dtype):
     rng = np.random.default_rng(3)

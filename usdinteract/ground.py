@@ -103,6 +103,16 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
     return out
 
 
+def compose_xz(m: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ground position (x, z) alone of :func:`compose_pose` of placements ``m`` (K, 3) and local poses
+    ``local`` (K, 3): the same operations, without the heading's."""
+    m, local = np.asarray(m, float), np.asarray(local, float)
+    x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
+    x += m[..., 0]
+    z += m[..., 1]
+    return x, z
+
+
 def align_pose(world: np.ndarray, local: np.ndarray) -> np.ndarray:
     """Placement(s) putting local ground pose(s) ``local`` exactly onto world pose(s) ``world`` (..., 3)."""
     world, local = np.asarray(world, float), np.asarray(local, float)

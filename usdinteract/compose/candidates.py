@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..ground import TWO_PI, align_pose, compose_pose
+from ..ground import TWO_PI, align_pose, compose_pose, compose_xz
 from .candidate_data import NEW_PAIR, SPATIAL_JOIN, TEMPORAL_JOIN, CandidateBlock, Instance
 from .locomotion import Locomotion, relative_configuration
 from .prepared import PreparedPatches
@@ -252,8 +252,8 @@ class CandidateSearch:
         base = np.maximum(last.start + rows.start[rows_new], max(t, last.end))
         recruit = self.strategy.recruiting(c, other, only)
         reach = recruit.radius
-        pool = self.movers_near(slots[:, :2].min(0) - reach, slots[:, :2].max(0) + reach,
-                                int(base.max()) + recruit.slack, recruit.exclude, only)
+        pool = self.movers_near(np.minimum.reduce(slots[:, :2]) - reach, np.maximum.reduce(slots[:, :2]) + reach,
+                                int(np.maximum.reduce(base)) + recruit.slack, recruit.exclude, only)
         if not pool.size:
             return []
         slot, mover, free, where = self.nearest(slots, pool, t, reach, self.settings.max_movers)
@@ -388,7 +388,8 @@ class CandidateSearch:
         start, shared, newcomer, patch, code, slots, placement = \
             start[at], shared[at], newcomer[at], patch[at], code[at], slots[at], placement[at]
         radius = self.settings.mover_radius
-        pool = self.movers_near(slots[:, :2].min(0) - radius, slots[:, :2].max(0) + radius, int(start.max()),
+        pool = self.movers_near(np.minimum.reduce(slots[:, :2]) - radius, np.maximum.reduce(slots[:, :2]) + radius,
+                                int(np.maximum.reduce(start)),
                                 inst.characters)
         pool = pool[[self.strategy.may_join(int(m), inst) for m in pool]] if pool.size else pool
         if not pool.size:
@@ -702,7 +703,7 @@ class CandidateSearch:
         # below on the rest alone (the same pairs, in the same order)
         wanted = np.zeros(len(self._codes) + 1, bool)      # by pose code; -1 (no patch's start pose) stays False
         wanted[need_code] = True
-        can = (free < begin.max()) & wanted[codes]
+        can = (free < np.maximum.reduce(begin)) & wanted[codes]
         if not can.all():
             pool, free, codes = pool[can], free[can], codes[can]
             if not pool.size:
@@ -715,7 +716,7 @@ class CandidateSearch:
         # pairs left, then the estimate only for the rest
         dx = slots[:, None, 0] - where[None, :, 0]                                                 # (V, M)
         dz = slots[:, None, 1] - where[None, :, 1]
-        reach = np.maximum((begin - free.min()) * fastest / fps, 0.15) * (1.0 + 1e-6) + 1e-9
+        reach = np.maximum((begin - np.minimum.reduce(free)) * fastest / fps, 0.15) * (1.0 + 1e-6) + 1e-9
         cv, cm = np.nonzero(dx * dx + dz * dz <= (reach * reach)[:, None])
         if not cv.size:
             return weight * out
@@ -734,11 +735,15 @@ class CandidateSearch:
         """Per candidate, the characters (other than its own) within ``density_radius`` of where it plays."""
         tl = self.timelines
         radius = self.settings.density_radius
-        centres = compose_pose(block.placement, self.prepared.centres[block.patch])
-        near = tl.nearby(centres[:, :2].min(0) - radius, centres[:, :2].max(0) + radius)
+        cx, cz = compose_xz(block.placement, self.prepared.centres[block.patch])
+        near = tl.nearby(np.array([np.minimum.reduce(cx) - radius, np.minimum.reduce(cz) - radius]),
+                         np.array([np.maximum.reduce(cx) + radius, np.maximum.reduce(cz) + radius]))
         if not near.size:
             return np.zeros(len(block))
-        where = tl.root[near[None, :], np.minimum(block.start, tl.length - 1)[:, None], :2]        # (K, M, 2)
-        dist = np.hypot(where[..., 0] - centres[:, None, 0], where[..., 1] - centres[:, None, 1])
+        # everyone near where it stands at each candidate's launch: (K, M) rows of the (n * frames, 3) roots
+        frames = tl.length
+        flat = near * frames + np.minimum(block.start, frames - 1)[:, None]
+        where = tl.root.reshape(-1, 3).take(flat, axis=0)                                        # (K, M, 3)
+        dist = np.hypot(where[..., 0] - cx[:, None], where[..., 1] - cz[:, None])
         own = np.logical_or.reduce(near == block.roles()[:, :, None], axis=0)              # (K, M)
         return np.count_nonzero((dist <= radius) & ~own, axis=1).astype(float)

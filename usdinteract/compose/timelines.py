@@ -15,6 +15,7 @@ is left in, whether it can walk from there, the patch use it ends with).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -182,13 +183,11 @@ class Timelines:
         torso[before:] = patch_torso
         disc = np.empty((n, 3), np.float32)
         disc[before:] = patch_disc
-        if before:
-            disc[:before] = torso_discs(torso[:before])
         # the scene writer blends a pose jump onto the patch's first frame away over the frames after it
         # (usd.scene_io's junction blend): the future has it too, so what is tested is what plays
         if before:
             prev_root, prev_torso = root[before - 1], torso[before - 1]
-        elif first > 0 and not np.isnan(self.root[c, first - 1, 0]):
+        elif first > 0 and not math.isnan(self.root[c, first - 1, 0]):
             prev_root, prev_torso = self.root[c, first - 1], self.torso[c, first - 1]
         else:
             prev_root = None
@@ -200,7 +199,8 @@ class Timelines:
             root[before:before + m] += fade[:, None] * jump
             root[before:before + m, 2] = wrap_angle(root[before:before + m, 2])
             torso[before:before + m] += (fade[:, None, None] * (prev_torso - torso[before])).astype(np.float32)
-            disc[before:before + m] = torso_discs(torso[before:before + m])
+            # the discs of the frames before the launch and of the blended ones, in one go (one per frame)
+            disc[:before + m] = torso_discs(torso[:before + m])
         return NewTimeline(first, torso, disc, root)
 
     def add_segments(self, c: int, first: int, units: Sequence[UnitPlacement], placements: Sequence,
