@@ -10,7 +10,7 @@ import pytest
 from usdinteract import ground
 from usdinteract.compose.candidate_data import NEW_PAIR, SPATIAL_JOIN, CandidateBlock
 from usdinteract.compose.composer import Composer
-from usdinteract.compose.locomotion import configuration_distance
+from usdinteract.compose.locomotion import configuration_distance, relative_configuration
 from usdinteract.compose.scoring import Scorer
 from usdinteract.compose.spatial import GridHash
 
@@ -140,6 +140,11 @@ def test_search_fast_paths_match_their_references(builtin_lib, builtin_patches, 
     config = np.column_stack([rng.uniform(0.0, 3.0, 9), rng.uniform(-7.0, 7.0, (9, 2))])
     ref = configuration_distance(config[:, None, :], search.prepared.start_configs[None, :, :])
     assert _same(search.start_distance(config), ref)
+    a, b = rng.uniform(-5.0, 5.0, (2, 11, 3))
+    want = relative_configuration(a, b)
+    got = search.pair_configuration(a, b)
+    assert all(_same(got[i], want[:, i]) for i in range(3))
+    assert _same(search.start_distance(got), configuration_distance(want[:, None, :], search.prepared.start_configs))
     # the patch uses' cached spatial rows are what they were computed from
     rows, checked = search.rows, 0
     for inst in {id(i): i for i in tl.last if i is not None}.values():

@@ -46,9 +46,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..ground import TWO_PI, align_pose, compose_pose, compose_xz
+from ..ground import TWO_PI, align_pose, compose_pose, compose_xz, wrap_angle
 from .candidate_data import NEW_PAIR, SPATIAL_JOIN, TEMPORAL_JOIN, CandidateBlock, Instance
-from .locomotion import Locomotion, relative_configuration
+from .locomotion import Locomotion
 from .prepared import PreparedPatches
 from .scoring import Scorer
 from .settings import ComposerSettings
@@ -123,7 +123,7 @@ class CandidateSearch:
         k = min(k, pool.size)
         n = slots.shape[0]
         if k < pool.size:
-            mover = np.argsort(dist, axis=1, kind="stable")[:, :k].ravel()
+            mover = dist.argsort(axis=1, kind="stable")[:, :k].ravel()
         else:
             mover = np.arange(pool.size) if n == 1 else np.tile(np.arange(pool.size), n)
         slot = np.zeros(k, np.int64) if n == 1 else np.repeat(np.arange(n), k)
@@ -142,11 +142,13 @@ class CandidateSearch:
             got = self._roles_of[mine_code] = (roles, ok)
         return got
 
-    def start_distance(self, config: np.ndarray) -> np.ndarray:
-        """Eq. 2 from each relative configuration (N, 3) to every patch's standard start one: (N, P), as
-        :func:`.locomotion.configuration_distance` computes it (the same operations, per component)."""
+    def start_distance(self, config: np.ndarray | tuple[np.ndarray, ...]) -> np.ndarray:
+        """Eq. 2 from each relative configuration (N, 3), or its three components, to every patch's standard
+        start one: (N, P), as :func:`.locomotion.configuration_distance` computes it (the same operations, per
+        component)."""
         s = self._start_config
-        d = [config[:, i, None] - s[i] for i in range(3)]
+        parts = (config[:, 0], config[:, 1], config[:, 2]) if isinstance(config, np.ndarray) else config
+        d = [parts[i][:, None] - s[i] for i in range(3)]
         for angle in d[1:]:
             np.subtract(np.pi, angle, out=angle)
             np.mod(angle, TWO_PI, out=angle)
@@ -155,6 +157,14 @@ class CandidateSearch:
         out += d[1] * d[1]
         out += d[2] * d[2]
         return out
+
+    @staticmethod
+    def pair_configuration(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`.locomotion.relative_configuration` of ground poses ``a`` and ``b`` (N, 3) as its three
+        components (r, theta1, theta2): the same operations, without stacking them."""
+        dx, dz = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        line = np.arctan2(dx, dz)
+        return np.hypot(dx, dz), wrap_angle(line - a[:, 2]), wrap_angle(line + np.pi - b[:, 2])
 
     def ready_poses(self, movers: np.ndarray) -> np.ndarray:
         """The pose each of ``movers`` walks in (object array)."""
@@ -437,12 +447,12 @@ class CandidateSearch:
         there[:] = here
         a = np.concatenate([there if role == 1 else where for role in roles])
         b = np.concatenate([where if role == 1 else there for role in roles])
-        dist = self.start_distance(relative_configuration(a, b))                              # (R * M, P)
+        dist = self.start_distance(self.pair_configuration(a, b))                             # (R * M, P)
         # valid: c's role starts in c's pose, the other's in the mover's, and the patch is a pair
         theirs_code = np.concatenate([self.start_codes[:, 2 - role] for role in roles]).reshape(len(roles), 1, -1)
         valid = ((theirs_code == ready[:, None]) & mine_ok).reshape(dist.shape)
         dist = np.where(valid, dist, np.inf)
-        best = np.argsort(dist, axis=1, kind="stable")[:, :per_mover]
+        best = dist.argsort(axis=1, kind="stable")[:, :per_mover]
         # per role of c (in order), per mover, its nearest start configurations (those that exist)
         row = np.repeat(np.arange(dist.shape[0]), best.shape[1])
         patch = best.ravel()
@@ -717,7 +727,7 @@ class CandidateSearch:
         dx = slots[:, None, 0] - where[None, :, 0]                                                 # (V, M)
         dz = slots[:, None, 1] - where[None, :, 1]
         reach = np.maximum((begin - np.minimum.reduce(free)) * fastest / fps, 0.15) * (1.0 + 1e-6) + 1e-9
-        cv, cm = np.nonzero(dx * dx + dz * dz <= (reach * reach)[:, None])
+        cv, cm = (dx * dx + dz * dz <= (reach * reach)[:, None]).nonzero()
         if not cv.size:
             return weight * out
         lead = begin[cv] - free[cm]

@@ -284,7 +284,7 @@ class Timelines:
         dx = mine_disc[:, :, None, 0] - theirs_disc[:, None, :, 0]
         dz = mine_disc[:, :, None, 1] - theirs_disc[:, None, :, 1]
         reach = mine_disc[:, :, None, 2] + theirs_disc[:, None, :, 2] + gap
-        frame, mine_k, other_k = np.nonzero(dx * dx + dz * dz < reach * reach)
+        frame, mine_k, other_k = (dx * dx + dz * dz < reach * reach).nonzero()
         if not frame.size:
             return False
         mine = np.empty((frame.size, 2, 3), np.float32)
