@@ -15,14 +15,22 @@ import numpy as np
 TORSO_RADIUS = 0.11  # m; two torso capsules closer than 2 radii penetrate
 
 
+TWO_PI = 2 * math.pi
+_SCALARS = (float, np.float64)   # wrapped in Python floats: float % is np.mod (fmod, then the divisor's sign)
+
+
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     """Wrap to (-pi, pi], as float64."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
+    if type(a) in _SCALARS:
+        return np.float64(math.pi - (math.pi - float(a)) % TWO_PI)
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), TWO_PI)
 
 
 def wrap_angle_fast(a: np.ndarray) -> np.ndarray:
     """:func:`wrap_angle` without the float64 conversion, for hot paths that already pass float arrays."""
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+    if type(a) in _SCALARS:
+        return np.float64(math.pi - (math.pi - float(a)) % TWO_PI)
+    return np.pi - np.mod(np.pi - a, TWO_PI)
 
 
 def rotate_xz(x: np.ndarray, z: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,14 +73,44 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
     if m.ndim == 1:
         # one placement (the common case): scalar trigonometry, no temporaries for the rotation
         c, s = math.cos(m[2]), math.sin(m[2])
+        if local.ndim == 1:
+            # one pose: Python floats (the same IEEE operations as the arrays', without their per-call cost)
+            mx, mz, myaw = m.tolist()
+            lx, lz, lh = local.tolist()
+            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz,
+                             math.pi - (math.pi - (lh + myaw)) % TWO_PI])
+        mx, mz, myaw = m.tolist()
         lx, lz = local[..., 0], local[..., 1]
         out = np.empty(local.shape)
-        out[..., 0] = c * lx + s * lz + m[0]
-        out[..., 1] = c * lz - s * lx + m[1]
-        out[..., 2] = wrap_angle_fast(local[..., 2] + m[2])
+        # c x + s z + mx, c z - s x + mz, wrap(h + yaw): the same operations in the same order, into ``out``
+        x, z, h = out[..., 0], out[..., 1], out[..., 2]
+        np.multiply(lx, c, out=x)
+        x += s * lz
+        x += mx
+        np.multiply(lz, c, out=z)
+        z -= s * lx
+        z += mz
+        np.add(local[..., 2], myaw, out=h)
+        np.subtract(np.pi, h, out=h)
+        np.mod(h, TWO_PI, out=h)
+        np.subtract(np.pi, h, out=h)
         return out
     x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
-    return np.stack([x + m[..., 0], z + m[..., 1], wrap_angle_fast(local[..., 2] + m[..., 2])], axis=-1)
+    out = np.empty(np.broadcast_shapes(m.shape, local.shape))
+    np.add(x, m[..., 0], out=out[..., 0])
+    np.add(z, m[..., 1], out=out[..., 1])
+    out[..., 2] = wrap_angle_fast(local[..., 2] + m[..., 2])
+    return out
+
+
+def compose_xz(m: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ground position (x, z) alone of :func:`compose_pose` of placements ``m`` (K, 3) and local poses
+    ``local`` (K, 3): the same operations, without the heading's."""
+    m, local = np.asarray(m, float), np.asarray(local, float)
+    x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
+    x += m[..., 0]
+    z += m[..., 1]
+    return x, z
 
 
 def align_pose(world: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -80,7 +118,11 @@ def align_pose(world: np.ndarray, local: np.ndarray) -> np.ndarray:
     world, local = np.asarray(world, float), np.asarray(local, float)
     yaw = wrap_angle(world[..., 2] - local[..., 2])
     x, z = rotate_xz(local[..., 0], local[..., 1], yaw)
-    return np.stack([world[..., 0] - x, world[..., 1] - z, yaw], axis=-1)
+    out = np.empty(np.broadcast_shapes(world.shape, local.shape))
+    np.subtract(world[..., 0], x, out=out[..., 0])
+    np.subtract(world[..., 1], z, out=out[..., 1])
+    out[..., 2] = yaw
+    return out
 
 
 def fit_pose_pair(world: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -96,24 +138,33 @@ def fit_pose_pair(world: np.ndarray, local: np.ndarray) -> np.ndarray:
     return np.concatenate([off.mean(axis=-2), yaw[..., None]], axis=-1)
 
 
+try:
+    _clip = np._core.umath.clip     # what np.clip calls, without its argument checks (microseconds a call)
+except AttributeError:              # pragma: no cover - another numpy layout
+    _clip = np.clip
+
+
 def segment_distance(p1, q1, p2, q2) -> np.ndarray:
     """Closest distance between segments p1q1 and p2q2, broadcast over leading axes."""
+    # np.add.reduce and sqrt of it are what np.sum and np.linalg.norm compute, without their Python wrappers
+    add = np.add.reduce
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = np.sum(d1 * d1, -1)
-    e = np.sum(d2 * d2, -1)
-    f = np.sum(d2 * r, -1)
-    c = np.sum(d1 * r, -1)
-    b = np.sum(d1 * d2, -1)
+    a = add(d1 * d1, -1)
+    e = add(d2 * d2, -1)
+    f = add(d2 * r, -1)
+    c = add(d1 * r, -1)
+    b = add(d1 * d2, -1)
     denom = a * e - b * b
     eps = 1e-12
-    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
+    s = np.where(denom > eps, _clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
     t = (b * s + f) / np.maximum(e, eps)
-    t_cl = np.clip(t, 0.0, 1.0)
-    s = np.where(t < 0.0, np.clip(-c / np.maximum(a, eps), 0.0, 1.0),
-                 np.where(t > 1.0, np.clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
+    t_cl = _clip(t, 0.0, 1.0)
+    s = np.where(t < 0.0, _clip(-c / np.maximum(a, eps), 0.0, 1.0),
+                 np.where(t > 1.0, _clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
     c1 = p1 + d1 * s[..., None]
     c2 = p2 + d2 * t_cl[..., None]
-    return np.linalg.norm(c1 - c2, axis=-1)
+    gap = c1 - c2
+    return np.sqrt(add(gap * gap, -1))
 
 
 def torsos_penetrate(distance: np.ndarray, margin: float = 0.0) -> np.ndarray:
