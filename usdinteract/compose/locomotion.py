@@ -365,6 +365,13 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
 def travel_estimate(start: np.ndarray, target: np.ndarray, speed: float = 0.6, turn_rate: float = 1.0) -> np.ndarray:
     """Rough seconds to walk from ground pose(s) ``start`` to ``target`` (..., 3), for ranking before planning."""
     s, g = np.asarray(start, float), np.asarray(target, float)
+    if s.ndim == 1 and g.ndim == 1:
+        # one walk: Python floats (the same IEEE operations; numpy's scalar hypot and arctan2)
+        (sx, sz, sh), (gx, gz, gh) = s.tolist(), g.tolist()
+        dx, dz = gx - sx, gz - sz
+        d = float(np.hypot(dx, dz))
+        turn = abs(float(wrap_angle_fast(float(np.arctan2(dx, dz)) - sh))) if d > 0.3 else 0.0
+        return np.float64(d / speed + (turn + abs(float(wrap_angle_fast(gh - sh)))) / turn_rate)
     dx, dz = g[..., 0] - s[..., 0], g[..., 1] - s[..., 1]
     d = np.hypot(dx, dz)
     turn = np.where(d > 0.3, np.abs(wrap_angle_fast(np.arctan2(dx, dz) - s[..., 2])), 0.0)   # (float64 already)
@@ -396,6 +403,7 @@ class Locomotion:
         self._readiness: dict[str, Readiness] = {}
         self._unit_local: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._strided: dict[tuple[str, float], Moves] = {}
+        self._unit_strided_cache: dict[tuple[str, float], tuple[np.ndarray, np.ndarray]] = {}
 
     def moves_for(self, pose: str, stride: float = 1.0) -> Moves | None:
         """The locomotion units of ``pose`` for a body of strides ``stride`` times the library's (None: none)."""
@@ -466,30 +474,49 @@ class Locomotion:
         chain is the library's scaled about its start on the ground.
         """
         yaws = yaws or [0.0] * len(names)
-        pose = np.array(start3, float)
-        roots, torsos, placed = [], [], []
+        px, pz, ph = (np.float64(v) for v in np.asarray(start3, float))
+        rs, qs, placed, at = [], [], [], []
         offset = 0
         for k, (name, trim) in enumerate(zip(names, yaws, strict=True)):
-            local_root, local_torso = self.unit_local(name)
-            pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2] + trim))])
-            after_junction = slice(1 if k else 0, None)
-            r, q = local_root[after_junction], local_torso[after_junction]
-            if stride != 1.0:
-                step = (stride - 1.0) * r[:, :2]
-                r = np.concatenate([r[:, :2] + step, r[:, 2:]], axis=1)
-                q = q.copy()
-                q[..., 0] += step[:, None, 0]
-                q[..., 2] += step[:, None, 1]
-            x, z = rotate_xz(r[:, 0], r[:, 1], pose[2])
-            root = np.stack([x + pose[0], z + pose[1], wrap_angle(r[:, 2] + pose[2])], -1)
-            x, z = rotate_xz(q[..., 0], q[..., 2], pose[2])
-            torso = np.stack([x + pose[0], q[..., 1], z + pose[1]], -1)
-            placed.append((name, offset, pose.copy(), local_root.shape[0]))
-            roots.append(root)
-            torsos.append(torso)
-            offset += local_root.shape[0] - 1
-            pose = root[-1]
-        return np.concatenate(roots), np.concatenate(torsos).astype(np.float32), placed
+            r, q = self._unit_strided(name, stride)
+            ph = np.float64(wrap_angle(float(ph + trim)))
+            c, s = np.cos(ph), np.sin(ph)
+            placed.append((name, offset, np.array([px, pz, ph]), r.shape[0]))
+            if k:
+                r, q = r[1:], q[1:]        # consecutive units share their junction frame
+            rs.append(r)
+            qs.append(q)
+            at.append((c, s, px, pz, ph))
+            offset += placed[-1][3] - 1
+            # where the unit ends, as the placed frames below compute it (the same operations, so the same bits)
+            ex, ez, eh = r[-1]
+            px, pz, ph = c * ex + s * ez + px, -s * ex + c * ez + pz, wrap_angle_fast(eh + ph)
+        # every unit's frames placed at once: each frame's placement repeated from its unit's
+        counts = [r.shape[0] for r in rs]
+        c, s, x0, z0, h0 = (np.repeat(v, counts) for v in np.array(at).T)
+        r, q = np.concatenate(rs), np.concatenate(qs)
+        root = np.stack([c * r[:, 0] + s * r[:, 1] + x0, -s * r[:, 0] + c * r[:, 1] + z0,
+                         wrap_angle_fast(r[:, 2] + h0)], -1)
+        cq, sq = c[:, None], s[:, None]
+        torso = np.stack([cq * q[..., 0] + sq * q[..., 2] + x0[:, None], q[..., 1],
+                          -sq * q[..., 0] + cq * q[..., 2] + z0[:, None]], -1)
+        return root, torso.astype(np.float32), placed
+
+    def _unit_strided(self, name: str, stride: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`unit_local` for a body of strides ``stride``: every ground displacement scaled about the start."""
+        if stride == 1.0:
+            return self.unit_local(name)
+        key = (name, float(stride))
+        got = self._unit_strided_cache.get(key)
+        if got is None:
+            r, q = self.unit_local(name)
+            step = (stride - 1.0) * r[:, :2]
+            r = np.concatenate([r[:, :2] + step, r[:, 2:]], axis=1)
+            q = q.copy()
+            q[..., 0] += step[:, None, 0]
+            q[..., 2] += step[:, None, 1]
+            got = self._unit_strided_cache[key] = (r, q)
+        return got
 
     def walk_lower_bound(self, start: np.ndarray, target: np.ndarray, pose: str | None = None,
                          stride: float = 1.0) -> np.ndarray:
@@ -503,6 +530,15 @@ class Locomotion:
         ``stride``: the walker's strides over the library's (it walks that much faster).
         """
         s, g = np.asarray(start, float), np.asarray(target, float)
+        if pose is None and s.ndim == 1 and g.ndim == 1:
+            # one walk (the composer's movers): Python floats, the same IEEE operations without numpy's per-call cost
+            (sx, sz, sh), (gx, gz, gh) = s.tolist(), g.tolist()
+            d = float(np.hypot(gx - sx, gz - sz))
+            turn = abs(float(wrap_angle_fast(gh - sh)))
+            if d <= POSITION_TOLERANCE and turn <= HEADING_TOLERANCE:
+                return np.float64(0.0)
+            return np.float64(max(d / (self.fastest * stride), (turn - HEADING_TOLERANCE) / self.turn_rate,
+                                  self.shortest_unit))
         d = np.hypot(g[..., 0] - s[..., 0], g[..., 1] - s[..., 1])
         turn = np.abs(wrap_angle_fast(g[..., 2] - s[..., 2]))
         there = (d <= POSITION_TOLERANCE) & (turn <= HEADING_TOLERANCE)
@@ -522,4 +558,7 @@ class Locomotion:
         trims make turns a little cheaper); ``stride`` as for :meth:`walk_lower_bound`.
         """
         est = travel_estimate(start, target, 0.6 * stride)
+        if est.ndim == 0:
+            e = float(est)
+            return np.float64(0.8 * e + 2.0 * self.unit_seconds if e > 0.3 else e)
         return np.where(est > 0.3, 0.8 * est + 2.0 * self.unit_seconds, est)
