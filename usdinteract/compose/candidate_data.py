@@ -81,9 +81,10 @@ class CandidateBlock:
     def __init__(self, join: int, patch, start, placement, role1, role2, mover, delay, source: Instance | None = None,
                  shared=-1, walk=None, mover2=-1, role3=-1, role4=-1, mover3=-1, mover4=-1) -> None:
         k = len(patch)
-        ints = self._ints = np.empty((len(_INTS), k), np.int64)
+        ints = self._ints = np.full((len(_INTS), k), -1, np.int64)
         for i, v in enumerate((join, patch, start, role1, role2, mover, mover2, shared, role3, role4, mover3, mover4)):
-            ints[i] = v
+            if not (type(v) is int and v == -1):      # the rows left -1 (no such role or mover) are most
+                ints[i] = v
         floats = self._floats = np.empty((2, k))
         floats[0] = delay
         floats[1] = 0.0 if walk is None else walk
