@@ -4,9 +4,11 @@ A scene composed in tiles (:mod:`usdinteract.compose.tiles`) names its
 tiles in ``scene.meta["tiles"]``; each tile's characters get their own
 ``SCENE_anim_tNN.usdc`` (reused: ``SCENE_units_tNN.usdc`` + manifest),
 sublayered by the root after the events and layout. Workers plan and save
-their tile's layers into the atomic write's temporary folder; this process
-writes the whole-scene layers from what they send back. The bytes are the
-same whichever executor runs the tiles.
+their tile's layers into the atomic write's temporary folder; meanwhile this
+process builds and saves the whole-scene layers that need no tile (events,
+root, the layout's scene-only part, on a thread), then finishes the layout and
+the body assets from what the workers send back. The bytes are the same
+whichever executor runs the tiles.
 """
 
 from __future__ import annotations
@@ -120,8 +122,9 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
                 workers: int | None, scheduler: str | None, progress: bool,
                 t_start: float, plant_feet: bool = True) -> SceneWriteReport:
     """Write ``scene`` in ``tiles`` (:func:`scene_tiles`) at ``root``, atomically: each tile's animation layers
-    planned and saved by ``workers`` processes or the Dask ``scheduler``, then the whole-scene layers here
-    (:func:`usdinteract.usd.scene_io.write_scene` checks the arguments and calls this)."""
+    planned and saved by ``workers`` processes or the Dask ``scheduler``, the whole-scene layers here (those
+    that need no tile while the workers run) (:func:`usdinteract.usd.scene_io.write_scene` checks the arguments
+    and calls this)."""
     names = [c.name for c in scene.characters]
     key_of = dict(zip(names, unique_names(names), strict=True))
     by_name = {c.name: c for c in scene.characters}
