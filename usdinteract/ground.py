@@ -96,7 +96,7 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
         np.subtract(np.pi, h, out=h)
         return out
     x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
-    out = np.empty(np.broadcast_shapes(m.shape, local.shape))
+    out = np.empty(local.shape if m.shape == local.shape else np.broadcast_shapes(m.shape, local.shape))
     np.add(x, m[..., 0], out=out[..., 0])
     np.add(z, m[..., 1], out=out[..., 1])
     out[..., 2] = wrap_angle_fast(local[..., 2] + m[..., 2])
@@ -118,7 +118,7 @@ def align_pose(world: np.ndarray, local: np.ndarray) -> np.ndarray:
     world, local = np.asarray(world, float), np.asarray(local, float)
     yaw = wrap_angle(world[..., 2] - local[..., 2])
     x, z = rotate_xz(local[..., 0], local[..., 1], yaw)
-    out = np.empty(np.broadcast_shapes(world.shape, local.shape))
+    out = np.empty(local.shape if world.shape == local.shape else np.broadcast_shapes(world.shape, local.shape))
     np.subtract(world[..., 0], x, out=out[..., 0])
     np.subtract(world[..., 1], z, out=out[..., 1])
     out[..., 2] = yaw

@@ -57,6 +57,9 @@ from .timelines import Timelines
 if TYPE_CHECKING:
     from .strategy import CrowdStrategy
 
+ONTO_CACHE = 4096   # patch uses whose spatial rows CandidateSearch keeps (then it starts over)
+
+
 class CandidateSearch:
     """Generates and ranks the candidates of a deciding character against the committed ``timelines``."""
 
@@ -343,6 +346,8 @@ class CandidateSearch:
         out = (r, start, shared, newcomer, patch, self._unshared(inst, r, shared),
                self.start_codes[patch, newcomer - 1], compose_pose(inst.placement, rows.newcomer_slot[r]),
                compose_pose(inst.placement, rows.placement[r]))
+        if len(self._onto_cache) >= ONTO_CACHE:
+            self._onto_cache.clear()      # old uses are rarely joined again (and recomputing gives the same)
         self._onto_cache[id(inst)] = (inst, out)
         return out
 

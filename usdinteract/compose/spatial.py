@@ -10,6 +10,7 @@ import numpy as np
 from ..ground import TORSO_RADIUS, segment_distance
 from ..patches.tracks import P
 
+_F64 = np.dtype(np.float64)
 TORSO = (P["hips"], P["neck"])   # the track points a torso capsule runs between
 COLLISION_MARGIN = 0.02  # m beyond touching capsules
 REACH = 2 * TORSO_RADIUS + COLLISION_MARGIN
@@ -36,9 +37,10 @@ class GridHash:
 
     def _range(self, lo, hi) -> tuple[int, int, int, int]:
         c = self.cell
-        if type(lo) is np.ndarray and type(hi) is np.ndarray and lo.dtype == hi.dtype == np.float64:
+        if type(lo) is np.ndarray and type(hi) is np.ndarray and lo.dtype is _F64 and hi.dtype is _F64 \
+                and lo.shape == hi.shape == (2,):
             # Python float // is np.floor_divide (fmod, then floor): the same cells without numpy scalars
-            (x0, z0), (x1, z1) = lo[:2].tolist(), hi[:2].tolist()
+            (x0, z0), (x1, z1) = lo.tolist(), hi.tolist()
             return int(x0 // c), int(x1 // c), int(z0 // c), int(z1 // c)
         return int(lo[0] // c), int(hi[0] // c), int(lo[1] // c), int(hi[1] // c)
 
