@@ -329,6 +329,7 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         cost = nf + to_go + BLOCKED_FRAMES * blocked
         # clearance is only tested on the states that could make the beam (and those that arrive)
         pre = np.argsort(cost, kind="stable")[:3 * beam]
+        resort = False             # (pre is in cost order until a clearance test adds to some)
         if obs is not None:
             test = np.concatenate([pre, done]) if done.size else pre
             par, unit = test // u, test % u
@@ -341,8 +342,10 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
                 pz = z[par, None] - sp * moves.samples[unit, :, 0] + cp * moves.samples[unit, :, 1]
                 d2 = (px[..., None] - o[:, 0]) ** 2 + (pz[..., None] - o[:, 1]) ** 2      # (P, S, K)
                 hit = (d2 < c2).any(axis=(1, 2))
-                blocked[test] += hit
-                cost[test] += BLOCKED_FRAMES * hit
+                if hit.any():
+                    blocked[test] += hit
+                    cost[test] += BLOCKED_FRAMES * hit
+                    resort = True
         if done.size:
             best = int(done[np.lexsort((nf[done], blocked[done]))[0]])
             seq = [best % u]
@@ -351,10 +354,10 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
                 seq.append(int(back[k] % u))
                 k = int(back[k] // u)
             return seq[::-1]
-        order = pre[np.argsort(cost[pre], kind="stable")]
+        order = pre[np.argsort(cost[pre], kind="stable")] if resort else pre
         # one state per cell (a few cm, a few degrees): the cheapest path there
-        key = (np.round(nx[order] * 20.0).astype(np.int64) * 100003 + np.round(nz[order] * 20.0).astype(np.int64)) \
-            * 97 + np.round(nh[order] / 0.09).astype(np.int64)
+        key = (np.rint(nx[order] * 20.0).astype(np.int64) * 100003 + np.rint(nz[order] * 20.0).astype(np.int64)) \
+            * 97 + np.rint(nh[order] / 0.09).astype(np.int64)
         _, first = np.unique(key, return_index=True)
         keep = order[np.sort(first)[:beam]]
         x, z, h, frames, pen = nx[keep], nz[keep], nh[keep], nf[keep], blocked[keep]
