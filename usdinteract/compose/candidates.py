@@ -276,7 +276,7 @@ class CandidateSearch:
         if not slot.size:
             return []
         walk = self.locomotion.travel_time(where, slots[slot]) + tl.ready_frames[mover] / fps
-        launch = np.maximum(base[slot], free + np.round(walk * fps))
+        launch = np.maximum(base[slot], free + (walk * fps).round())
         delay = (launch - base[slot]) / fps + walk
         role1 = np.where(newcomer[slot] == 1, mover, c)
         role2 = np.where(newcomer[slot] == 1, c, mover)
@@ -412,7 +412,7 @@ class CandidateSearch:
         slot, mover, free, where = self.nearest(slots, pool, t, radius, self.settings.max_movers)
         # short walks take less than travel_time says (it is fitted on longer ones): the planner has the last word
         walk = self.locomotion.walk_lower_bound(where, slots[slot], self.walk_pose) + tl.ready_frames[mover] / fps
-        ok = (free + np.round(walk * fps) <= start[slot]) & (code[slot] == self.pose_codes(mover))
+        ok = (free + (walk * fps).round() <= start[slot]) & (code[slot] == self.pose_codes(mover))
         slot, mover, walk = slot[ok], mover[ok], walk[ok]
         if not slot.size:
             return []
@@ -490,8 +490,8 @@ class CandidateSearch:
         at_c = np.empty((max(na, nb + nm), 3))
         at_c[:] = here
         placement = align_pose(
-            np.concatenate([at_c[:na], m_where[b], np.column_stack([mid, line])]),
-            np.concatenate([mine, theirs[b], np.column_stack([local_mid, local_line])]))
+            np.concatenate([at_c[:na], m_where[b], np.concatenate([mid, line[:, None]], axis=1)]),
+            np.concatenate([mine, theirs[b], np.concatenate([local_mid, local_line[:, None]], axis=1)]))
         pa, pb, pm = placement[:na], placement[na:na + nb], placement[na + nb:]
         # every walk's estimate in one go: a's mover, b's c, m's c and m's mover
         goal = compose_pose(np.concatenate([pa, pb, pm, pm]), np.concatenate([theirs, mine[b], mine[mm], theirs[mm]]))
@@ -500,12 +500,12 @@ class CandidateSearch:
         walk_a = walk[:na] + m_ready
         walk_b = walk[na:na + nb]
         walk_c, walk_m = walk[na + nb:na + nb + nm], walk[na + nb + nm:] + m_ready[mm]
-        launch_a = np.maximum(start, m_free + np.round(walk_a * fps))
+        launch_a = np.maximum(start, m_free + (walk_a * fps).round())
         delay_a = (launch_a - start) / fps + walk_a
-        launch_b = np.maximum(start + np.round(walk_b * fps), m_free[b])
+        launch_b = np.maximum(start + (walk_b * fps).round(), m_free[b])
         delay_b = (launch_b - start) / fps + walk_b
         waits_b = (launch_b - np.maximum(start, m_free[b])) / fps
-        launch_m = np.maximum(start + np.round(walk_c * fps), m_free[mm] + np.round(walk_m * fps))
+        launch_m = np.maximum(start + (walk_c * fps).round(), m_free[mm] + (walk_m * fps).round())
         delay_m = (launch_m - start) / fps + np.maximum(walk_c, walk_m)
         role1 = np.where(first, c, m)
         role2 = np.where(first, m, c)
@@ -581,7 +581,7 @@ class CandidateSearch:
             taken[rows, best] = True
             w = self.locomotion.travel_time(where[best], slot) + tl.ready_frames[pool[best]] / fps
             walk[rows] = np.maximum(walk[rows], w)
-            launch[rows] = np.maximum(launch[rows], free[best] + np.round(w * fps))
+            launch[rows] = np.maximum(launch[rows], free[best] + (w * fps).round())
         ok = np.nonzero(ok)[0]
         if not ok.size:
             return []
@@ -636,7 +636,7 @@ class CandidateSearch:
                 - self.settings.wait_weight * part.delay + at(bonus) + at(opponent) \
                 + self.join_bonus(block, c, t, chance) + at(group)
         tie = self.rng.random(len(block))
-        order = np.lexsort((tie, block.start, -np.round(scores, 6)))
+        order = np.lexsort((tie, block.start, -scores.round(6)))
         return order, block, scores
 
     def _contenders(self, block: CandidateBlock, c: int, t: int, when: float, bonus, opponent, group,
