@@ -37,7 +37,14 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   byte-identical. ``--compose-only --sizes 100,1000,10000 --tiles 1 --before 6de423a`` (old then new, one
   after the other) gave x1.28 / x1.31 / x1.17 as the load fell and x1.14 / x1.11 / x1.01 under a test run
   (load average 5-7): the ratios move with the load. Most of what is left is walk planning
-  (Movers.plan_arrival, about 38 % of the compose), which this change does not touch.
+  (Movers.plan_arrival, about 38 % of the compose), which this change does not touch. Then walk planning's
+  chain bound (Moves.arrives_within), chains placed at once and the candidates' bookkeeping in fewer numpy
+  calls (at 4db1b44, ``--compose-only --sizes 100,1000,10000 --tiles 1 --before c086756``, old and new size by
+  size, load average 2.7-3.4 from other work): 107.6 -> 83.7 ms per character-minute at 100 characters
+  (x1.29), 107.8 -> 85.1 at 1,000 (x1.27), 126.5 -> 94.3 on one of 10,000's tiles (x1.34); the same events
+  (1,213 / 11,824 / 5,065) and interaction share; spread over the sizes 18 -> 13 %; 100,000 on 32 workers:
+  compose 446 -> 332 s. Walk planning is now about 37 % of a tile's compose (plan_path's beam steps, a
+  hundred small numpy calls each), the candidates' search and ranking about 40 %.
 - **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
   compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
   (LPT), plus the parent's serial share (its own CPU seconds: merging, the whole-scene layers, sending the
