@@ -16,7 +16,7 @@ from usdinteract.errors import UsdInteractError
 from usdinteract.usd import names as N
 from usdinteract.usd.library_io import read_library
 from usdinteract.usd.scene_io import write_scene
-from usdinteract.usd.scene_layers import _author_placement, _LayoutDraft, _Placed
+from usdinteract.usd.scene_layers import LayoutDraft, PlacedCharacter, author_placement
 
 TILED = dict(characters=16, seconds=3.0, seed=3, arena=(30.0, 14.0), tile=14.0)   # 2 x 1 tiles
 
@@ -84,16 +84,16 @@ def test_an_event_the_library_lacks_fails_the_parallel_write_and_writes_nothing(
     assert not root.parent.exists() or not any(root.parent.iterdir())
 
 
-def _placed(key: str, name: str, keys: int = 3) -> _Placed:
+def _placed(key: str, name: str, keys: int = 3) -> PlacedCharacter:
     times = np.arange(keys, dtype=np.float64) * 10.0
-    return _Placed(key, name, 0, np.array([[-1.0, 0.0, -1.0], [1.0, 2.0, 1.0]]),
+    return PlacedCharacter(key, name, 0, np.array([[-1.0, 0.0, -1.0], [1.0, 2.0, 1.0]]),
                    (times, times * 3.0, np.stack([times, 0.0 * times, -times], axis=1)))
 
 
 def test_a_layout_draft_finishes_only_with_its_characters_in_its_order(composed):
     scene = composed[0]
     a, b = scene.characters[0].name, scene.characters[1].name
-    draft = _LayoutDraft(Path("/x/SCENE.usda"), scene, [("ka", a), ("kb", b)], False)
+    draft = LayoutDraft(Path("/x/SCENE.usda"), scene, [("ka", a), ("kb", b)], False)
     with pytest.raises(ValueError, match="order"):
         draft.finish([_placed("kb", b), _placed("ka", a)])
     layer = draft.finish([_placed("ka", a), _placed("kb", b)])
@@ -106,11 +106,11 @@ def test_placement_of_a_scaled_body_scales_its_offsets_and_checks_lengths():
     layer = Sdf.Layer.CreateAnonymous(".usda")
     spec = Sdf.CreatePrimInLayer(layer, "/A")
     times = np.array([0.0, 5.0])
-    _author_placement(layer, spec, times, np.array([0.0, 90.0]), np.array([[1.0, 0.0, 2.0], [3.0, 0.0, 4.0]]),
+    author_placement(layer, spec, times, np.array([0.0, 90.0]), np.array([[1.0, 0.0, 2.0], [3.0, 0.0, 4.0]]),
                       scale=1.5)
     t = spec.path.AppendProperty("xformOp:translate")
     assert tuple(layer.QueryTimeSample(t, 5.0)) == (4.5, 0.0, 6.0)
     assert list(spec.attributes["xformOpOrder"].default) == ["xformOp:translate", "xformOp:rotateY",
                                                               "xformOp:scale"]
     with pytest.raises(ValueError, match="placement times"):
-        _author_placement(layer, Sdf.CreatePrimInLayer(layer, "/B"), times, np.array([0.0]), np.zeros((2, 3)))
+        author_placement(layer, Sdf.CreatePrimInLayer(layer, "/B"), times, np.array([0.0]), np.zeros((2, 3)))

@@ -54,7 +54,7 @@ from .bodies import author_extents_hint
 from .character_assets import CharacterAsset, asset_matrices
 from .looks import LOOKS, apply_api, author_palette, bind_material, material_name
 from .scene_io import scene_layer_path
-from .scene_layers import _author_placement
+from .scene_layers import author_placement
 from .skel_io import _from_matrices, _skeleton_from_prim
 from .stage import (
     attr,
@@ -678,7 +678,7 @@ def write_retargeted_reused(output: str | Path, playback: RetargetedPlayback, as
                                      visibility.get(c.key, []))
             # placed as the scene writer places its characters, its size a uniform scale, then the asset's axes
             attr(ch, "xformOp:transform", VT.Matrix4d, Gf.Matrix4d(*a.root_xform.ravel().tolist()))
-            _author_placement(layout, ch, *c.placement_keys(), scale=c.scale, then=["xformOp:transform"])
+            author_placement(layout, ch, *c.placement_keys(), scale=c.scale, then=["xformOp:transform"])
             idx, _ = c.frame_map(frames)
             author_extents_hint(ch, _local_box(a, boxes[c.clip][np.unique(idx)],
                                                float(a.joint_radius.max()) * clip.scale))

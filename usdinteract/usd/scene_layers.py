@@ -214,7 +214,7 @@ def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool, arrays: li
 
 
 @dataclass
-class _Placed:
+class PlacedCharacter:
     """What the layout needs of one character: prim key, scene name, body asset, extents, placement keys."""
 
     key: str
@@ -226,19 +226,19 @@ class _Placed:
 
 
 def _placed(scene: Scene, plan: PlaybackPlan, reuse: bool, assets: Sequence[int] | None = None,
-            arrays: list | None = None) -> list[_Placed]:
+            arrays: list | None = None) -> list[PlacedCharacter]:
     """The layout's view of ``plan``'s characters (``assets``: body asset per plan timeline; None: its index)."""
     extents = _character_extents(scene, plan, reuse, arrays)
-    return [_Placed(cp.key, cp.name, cp.timeline if assets is None else assets[cp.timeline], extents[i],
+    return [PlacedCharacter(cp.key, cp.name, cp.timeline if assets is None else assets[cp.timeline], extents[i],
                     cp.placement_keys() if reuse else None, cp.scale) for i, cp in enumerate(plan.characters)]
 
 
-def _layout_layer(root: Path, scene: Scene, placed: list[_Placed], instanceable: bool) -> Sdf.Layer:
-    layout = _LayoutDraft(root, scene, [(cp.key, cp.name) for cp in placed], instanceable)
+def _layout_layer(root: Path, scene: Scene, placed: list[PlacedCharacter], instanceable: bool) -> Sdf.Layer:
+    layout = LayoutDraft(root, scene, [(cp.key, cp.name) for cp in placed], instanceable)
     return layout.finish(placed)
 
 
-class _LayoutDraft:
+class LayoutDraft:
     """The layout layer in two steps: what the scene alone says of each character (its prim, look, animation
     source, name, visibility) first, while its tiles are written; then, with the tiles' results, what the
     playback says (body asset, extents, placement). The same layer as authored in one go (the usda writer
@@ -280,7 +280,7 @@ class _LayoutDraft:
                         layer.SetTimeSample(v.path, t, val)
                 self.specs.append(spec)
 
-    def finish(self, placed: list[_Placed]) -> Sdf.Layer:
+    def finish(self, placed: list[PlacedCharacter]) -> Sdf.Layer:
         """The layer, each character's playback authored from ``placed`` (in the draft's order)."""
         if [(cp.key, cp.name) for cp in placed] != self.order:
             raise ValueError("the layout's characters are not the draft's, in its order")
@@ -291,14 +291,14 @@ class _LayoutDraft:
                                                                    Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
                 author_extents_hint(spec, cp.extent)   # GeomModelAPI after the draft's API schemas, as in one go
                 if cp.placement is not None:
-                    _author_placement(layer, spec, *cp.placement, scale=cp.scale)
+                    author_placement(layer, spec, *cp.placement, scale=cp.scale)
                 elif cp.scale != 1.0:
                     attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(cp.scale, cp.scale, cp.scale))
                     attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:scale"]), uniform=True)
         return layer
 
 
-def _author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,
+def author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,
                       offsets: np.ndarray, scale: float = 1.0, then: Sequence[str] = ()) -> None:
     """Translate + rotateY samples: each piece's placement held over the frames it owns; a body of another
     size (``scale``) also gets a uniform scale applied first, its own-space offsets scaled to the scene's;
@@ -506,4 +506,5 @@ def _stale_tile_layers(root: Path, keep: Iterable[Path]) -> list[Path]:
 
 
 
-__all__ = ["LAYER_KINDS", "TILE_KINDS", "SceneWriteReport", "scene_layer_path", "tile_layer_paths"]
+__all__ = ["LAYER_KINDS", "TILE_KINDS", "LayoutDraft", "PlacedCharacter", "SceneWriteReport", "author_placement",
+           "scene_layer_path", "tile_layer_paths"]

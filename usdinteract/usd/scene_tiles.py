@@ -29,13 +29,13 @@ from ..executors import check_workers, run_tasks
 from ..motion.skeleton import Skeleton
 from .scene_layers import (
     TILE_KINDS,
+    LayoutDraft,
+    PlacedCharacter,
     SceneWriteReport,
     _anim_layer_baked,
     _anim_layer_reused,
     _character_layer,
     _events_layer,
-    _LayoutDraft,
-    _Placed,
     _placed,
     _root_layer,
     _skeletons,
@@ -76,7 +76,7 @@ class _TileWritten:
     """What the whole-scene layers need back from a tile: skeletons, its characters' layout, counts."""
 
     skeletons: list[Skeleton]
-    placed: list[_Placed]
+    placed: list[PlacedCharacter]
     units: set[str]
     segments: int
     blends: int
@@ -140,12 +140,12 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
         sublayers = ["events", "layout", *(_tiled("anim", t) for t, _ in tiles)]
         order = [(key_of[n], n) for _, who in tiles for n in who]   # the tiles' characters, as they come back
 
-        def first() -> _LayoutDraft:
+        def first() -> LayoutDraft:
             # what needs no tile: the events and root layers saved, the layout's scene-only part authored
             for kind, layer in (("events", _events_layer(root, scene, key_of, lib_file)),
                                 ("root", _root_layer(root, scene, sublayers))):
                 save_layer_as(layer, tmp[targets[kind]])
-            return _LayoutDraft(root, scene, order, instanceable)
+            return LayoutDraft(root, scene, order, instanceable)
 
         # pxr's thread pool does not survive a fork: the write's workers start from a clean process, forked by
         # a server that has imported numpy, scipy and pxr's modules once (fork-safe: importing them starts no
@@ -165,7 +165,7 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
                 draft = early.result()
         skeletons: list[Skeleton] = []
         asset_of: dict[tuple, int] = {}
-        placed: list[_Placed] = []
+        placed: list[PlacedCharacter] = []
         for w in done:
             local = []
             for sk in w.skeletons:
