@@ -66,6 +66,16 @@ character-minute) + write 255 s = 1,008 s (target 300: not met); peak 4.56 GiB, 
 write); compose per character-minute 115 / 123 / 138 ms at 100 / 1,000 / 10,000 (spread 20 %: met, at the
 limit); 2 workers against 1 on 1,000 characters in 4 tiles: compose x1.81 (met), write x1.53 (not met, was
 x1.84: the tiles' share shrank against the parent's serial part); 100,000 on 32 workers projected at 910 s.
+
+The whole run again at 3b54b2c (the compose x1.27-1.34 cheaper, above; the whole-scene layers built on a
+thread while the tiles' workers write; 18 min, idle machine, load average 0.7): compose 448 s wall (83.0 ms CPU
+per character-minute, 116,554 events, 69 % in interactions) + write 207 s = 655 s (target 300: not met; was
+1,008 s on the same machine at 854507f); peak 4.69 GiB, 492 KiB per character-minute (met); write x0.83 the
+bare-Sdf floor (met; x0.47 without playback planning, 44 % of the tiles' write); compose per character-minute
+76.5 / 80.2 / 83.0 ms at 100 / 1,000 / 10,000 (spread 9 %: met); 2 workers against 1 on 1,000 characters in 4
+tiles: compose x2.03, write x1.71 (both met; the write's ratio swings x1.53-1.79 run to run under load);
+100,000 on 32 workers projected at 480 s (compose 292 + write 122 + the parent's serial 66: its main thread's
+CPU, the whole-scene layers' thread runs beside the workers).
 """
 
 from __future__ import annotations
