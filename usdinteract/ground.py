@@ -26,11 +26,16 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), TWO_PI)
 
 
-def wrap_angle_fast(a: np.ndarray) -> np.ndarray:
-    """:func:`wrap_angle` without the float64 conversion, for hot paths that already pass float arrays."""
+def wrap_angle_fast(a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`wrap_angle` without the float64 conversion, for hot paths that already pass float arrays (into
+    ``out`` when given, which may be ``a`` itself)."""
     if type(a) in _SCALARS:
         return np.float64(math.pi - (math.pi - float(a)) % TWO_PI)
-    return np.pi - np.mod(np.pi - a, TWO_PI)
+    if out is None:
+        return np.pi - np.mod(np.pi - a, TWO_PI)
+    np.subtract(np.pi, a, out=out)
+    np.mod(out, TWO_PI, out=out)
+    return np.subtract(np.pi, out, out=out)
 
 
 def rotate_xz(x: np.ndarray, z: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -77,8 +82,7 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
             # one pose: Python floats (the same IEEE operations as the arrays', without their per-call cost)
             mx, mz, myaw = m.tolist()
             lx, lz, lh = local.tolist()
-            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz,
-                             math.pi - (math.pi - (lh + myaw)) % TWO_PI])
+            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz, wrap_angle_fast(lh + myaw)])
         mx, mz, myaw = m.tolist()
         lx, lz = local[..., 0], local[..., 1]
         out = np.empty(local.shape)
@@ -91,9 +95,7 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
         z -= s * lx
         z += mz
         np.add(local[..., 2], myaw, out=h)
-        np.subtract(np.pi, h, out=h)
-        np.mod(h, TWO_PI, out=h)
-        np.subtract(np.pi, h, out=h)
+        wrap_angle_fast(h, out=h)
         return out
     x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
     out = np.empty(local.shape if m.shape == local.shape else np.broadcast_shapes(m.shape, local.shape))
@@ -138,10 +140,9 @@ def fit_pose_pair(world: np.ndarray, local: np.ndarray) -> np.ndarray:
     return np.concatenate([off.mean(axis=-2), yaw[..., None]], axis=-1)
 
 
-try:
-    _clip = np._core.umath.clip     # what np.clip calls, without its argument checks (microseconds a call)
-except AttributeError:              # pragma: no cover - another numpy layout
-    _clip = np.clip
+def _unit_clip(a: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """np.clip's values (NaN kept) without its Python-level argument checks, which cost microseconds a call."""
+    return np.minimum(np.maximum(a, lo), hi)
 
 
 def segment_distance(p1, q1, p2, q2) -> np.ndarray:
@@ -156,11 +157,11 @@ def segment_distance(p1, q1, p2, q2) -> np.ndarray:
     b = add(d1 * d2, -1)
     denom = a * e - b * b
     eps = 1e-12
-    s = np.where(denom > eps, _clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
+    s = np.where(denom > eps, _unit_clip((b * f - c * e) / np.maximum(denom, eps), 0.0, 1.0), 0.0)
     t = (b * s + f) / np.maximum(e, eps)
-    t_cl = _clip(t, 0.0, 1.0)
-    s = np.where(t < 0.0, _clip(-c / np.maximum(a, eps), 0.0, 1.0),
-                 np.where(t > 1.0, _clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
+    t_cl = _unit_clip(t, 0.0, 1.0)
+    s = np.where(t < 0.0, _unit_clip(-c / np.maximum(a, eps), 0.0, 1.0),
+                 np.where(t > 1.0, _unit_clip((b - c) / np.maximum(a, eps), 0.0, 1.0), s))
     c1 = p1 + d1 * s[..., None]
     c2 = p2 + d2 * t_cl[..., None]
     gap = c1 - c2

@@ -107,12 +107,11 @@ class Moves:
         ``LOOKAHEAD``, each fewest frames first (for :meth:`arrives_within`)."""
         xs, zs, hs, fs = [np.zeros(1)], [np.zeros(1)], [np.zeros(1)], [np.zeros(1)]
         for _ in range(LOOKAHEAD):
-            x, z, h, f = xs[-1], zs[-1], hs[-1], fs[-1]
-            c, s = np.cos(h)[:, None], np.sin(h)[:, None]
-            xs.append((x[:, None] + c * self.dx + s * self.dz).ravel())
-            zs.append((z[:, None] - s * self.dx + c * self.dz).ravel())
-            hs.append(wrap_angle_fast(h[:, None] + self.dh).ravel())
-            fs.append((f[:, None] + self.frames).ravel())
+            _c, _s, x, z, h = _expand(xs[-1], zs[-1], hs[-1], self)
+            xs.append(x)
+            zs.append(z)
+            hs.append(h)
+            fs.append((fs[-1][:, None] + self.frames).ravel())
         out = []
         for depths in (slice(1, LOOKAHEAD), slice(LOOKAHEAD, None)):
             x, z, h, f = (np.concatenate(v[depths]) for v in (xs, zs, hs, fs))
@@ -143,7 +142,7 @@ class Moves:
         c, s = math.cos(start[2]), math.sin(start[2])
         dx, dz = target[0] - start[0], target[1] - start[1]
         lx, lz = c * dx - s * dz, s * dx + c * dz            # the target in the start's frame
-        dh = math.remainder(target[2] - start[2], math.tau)  # in [-pi, pi], as every chain's heading
+        dh = float(wrap_angle(float(target[2]) - float(start[2])))   # in (-pi, pi], as every chain's heading
         k = bisect_right(short.frames, max_frames + 1e-6)
         if k:
             ex, ez = lx - short.x[:k], lz - short.z[:k]
@@ -243,6 +242,14 @@ def _least_frames(dist, turn, moves: Moves, tol_pos: float, tol_heading: float):
                       np.maximum(turn - tol_heading, 0.0) / moves.fastest_turn) - 1.0
 
 
+def _expand(x: np.ndarray, z: np.ndarray, h: np.ndarray, moves: Moves) -> tuple[np.ndarray, ...]:
+    """Every unit of ``moves`` placed after each state (x, z, heading): cos and sin of the states' headings
+    (B, 1), and the (B * U) end x, z and heading, state by state."""
+    c, s = np.cos(h)[:, None], np.sin(h)[:, None]
+    return (c, s, (x[:, None] + c * moves.dx + s * moves.dz).ravel(), (z[:, None] - s * moves.dx + c * moves.dz).ravel(),
+            wrap_angle_fast(h[:, None] + moves.dh).ravel())
+
+
 def there(start: Sequence[float], target: Sequence[float], tol_pos: float = POSITION_TOLERANCE,
           tol_heading: float = HEADING_TOLERANCE) -> bool:
     """Is ground pose ``start`` within the planner's tolerance of ``target`` (no walk needed)?"""
@@ -297,13 +304,9 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     u = len(moves)
     c2 = clearance * clearance
     best_to_go, stalled = np.inf, 0
-    mdx, mdz, mdh, mframes = moves.dx, moves.dz, moves.dh, moves.frames
     for it in range(max_units):
-        c, s = np.cos(h)[:, None], np.sin(h)[:, None]
-        nx = (x[:, None] + c * mdx + s * mdz).ravel()
-        nz = (z[:, None] - s * mdx + c * mdz).ravel()
-        nh = wrap_angle_fast(h[:, None] + mdh).ravel()
-        nf = (frames[:, None] + mframes).ravel()
+        c, s, nx, nz, nh = _expand(x, z, h, moves)
+        nf = (frames[:, None] + moves.frames).ravel()
         ex, ez = tx - nx, tz - nz
         dist = np.hypot(ex, ez)
         blocked = np.repeat(pen, u)
@@ -544,14 +547,14 @@ class Locomotion:
                                   self.shortest_unit))
         d = np.hypot(g[..., 0] - s[..., 0], g[..., 1] - s[..., 1])
         turn = np.abs(wrap_angle_fast(g[..., 2] - s[..., 2]))
-        there = (d <= POSITION_TOLERANCE) & (turn <= HEADING_TOLERANCE)
+        arrived = (d <= POSITION_TOLERANCE) & (turn <= HEADING_TOLERANCE)
         least = np.maximum(np.maximum(d / (self.fastest * stride), (turn - HEADING_TOLERANCE) / self.turn_rate),
                            self.shortest_unit)
         moves = self.moves_for(pose, stride) if pose is not None else None
         if moves is not None:
             est = _to_go(s[..., 0], s[..., 1], s[..., 2], g[..., 0], g[..., 1], g[..., 2], moves) / self.fps
             least = np.maximum(least, LOW_ESTIMATE * est)
-        return np.where(there, 0.0, least)
+        return np.where(arrived, 0.0, least)
 
     def travel_time(self, start: np.ndarray, target: np.ndarray, stride: float = 1.0) -> np.ndarray:
         """Seconds a planned walk from ``start`` to ``target`` (..., 3) takes, about.
