@@ -196,11 +196,41 @@ def test_settings_are_the_tunables(world):
     kw = dict(characters=16, seconds=6.0, arena=(9.0, 9.0), seed=1, tracks=tracks)
     assert Composer(lib, pats, table, **kw).settings == ComposerSettings() == DEFAULT_SETTINGS
     assert DEFAULT_SETTINGS.hero.challengers == 8 and DEFAULT_SETTINGS.max_checks == 10
+    assert 0 < DEFAULT_SETTINGS.retry_checks < DEFAULT_SETTINGS.max_checks
     with pytest.raises(dataclasses.FrozenInstanceError):
         DEFAULT_SETTINGS.max_wait = 1.0
     stats = compose(lib, pats, table, settings=dataclasses.replace(DEFAULT_SETTINGS, max_checks=1), **kw).meta["stats"]
     # one candidate tried per decision at most, and per recruiting after a commit (joins onto the new patch)
     assert 0 < stats["checks"] <= stats["decisions"] + stats["recruits"]
+
+
+def test_a_character_that_found_nothing_tries_only_its_best_few(world):
+    """After a decision that committed nothing, the next decision of that character plans at most retry_checks
+    candidates (its own, not counting those a commit's recruiting tries); the first decisions plan up to
+    max_checks."""
+    lib, pats, table, tracks = world
+    settings = dataclasses.replace(DEFAULT_SETTINGS, max_checks=6, retry_checks=1)
+    tries: dict[str, list] = {"first": [], "retry": []}
+
+    class Counting(Composer):
+        def _decide(self, c, t):
+            self._depth, self._tries = 0, 0
+            kind = "retry" if self._fails[c] else "first"
+            super()._decide(c, t)
+            tries[kind].append(self._tries)
+
+        def try_candidate(self, cand, t):
+            self._tries += self._depth == 0
+            self._depth += 1
+            try:
+                return super().try_candidate(cand, t)
+            finally:
+                self._depth -= 1
+
+    Counting(lib, pats, table, characters=24, seconds=12.0, arena=(9.0, 9.0), seed=2, tracks=tracks,
+             settings=settings).run()
+    assert tries["retry"] and max(tries["retry"]) == 1
+    assert max(tries["first"]) > 1 and max(tries["first"]) <= 6
 
 
 def test_default_arena_scales_with_the_crowd():

@@ -351,8 +351,14 @@ class Composer:
         ahead = t < tl.busy_until[c]
         blocks = self.search.for_character(c, t)
         if blocks and sum(len(k) for k in blocks):
-            order, ranked, scores = self.search.rank(blocks, c, t, top=self.settings.max_checks)
-            for i in order[:self.settings.max_checks]:
+            # after a decision that found nothing, only the best few: its neighbourhood changes at the pace of
+            # patches, and what failed a moment ago mostly fails again (a busy tile's failed decisions were 40 %
+            # of its compose, trying all max_checks)
+            top = self.settings.max_checks
+            if self._fails[c]:
+                top = min(top, self.settings.retry_checks)
+            order, ranked, scores = self.search.rank(blocks, c, t, top=top)
+            for i in order[:top]:
                 if self.try_candidate(ranked.candidate(i, scores[i]), t):
                     return
         if ahead:

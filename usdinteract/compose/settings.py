@@ -47,6 +47,7 @@ class ComposerSettings:
     max_movers: int = 3               # nearest free characters tried per partner slot
     new_patches: int = 12             # patches tried (nearest configurations, Eq. 3) for a new pair
     max_checks: int = 10              # candidates fully planned and collision-tested per decision
+    retry_checks: int = 2             # ... per decision of a character whose last one found nothing
     mover_radius: float = 6.0         # m: free characters this close can be brought to a patch
     meet_distance: float = 0.0        # m: two further apart than this may both walk to meet halfway
 
