@@ -17,8 +17,8 @@ after composing, after writing and at the end (the floor bakes
 its characters in memory), the bytes of both forms, and the floor.
 
 The floor is the same baked joint samples written with bare Sdf calls (one
-SkelAnimation spec per character, one ``layer.SetTimeSample`` per attribute
-and frame, then ``Export`` to a .usdc), measured in the same run on up to 100
+SkelAnimation spec per character, one ``layer.SetTimeSample`` per animated attribute
+and frame, the constant joint scales one default value as the writer authors them, then ``Export`` to a .usdc), measured in the same run on up to 100
 characters (best of ``FLOOR_REPEATS`` runs) and scaled linearly to N: the
 least it costs to get the crowd's baked motion on disk through Sdf. ``write_over_floor`` < 1 means writing the
 whole reused stage is cheaper than merely dumping the baked samples.
@@ -112,12 +112,12 @@ def floor_seconds(lib, scene, n_chars: int, folder: Path, with_cpu: bool = False
             a_t = Sdf.AttributeSpec(spec, "translations", Sdf.ValueTypeNames.Float3Array)
             a_r = Sdf.AttributeSpec(spec, "rotations", Sdf.ValueTypeNames.QuatfArray)
             a_s = Sdf.AttributeSpec(spec, "scales", Sdf.ValueTypeNames.Half3Array)
-            ones = Vt.Vec3hArray.FromNumpy(np.ones((rot.shape[1], 3), dtype=np.float16))
+            # the joints' scales are constant: one default value, as the writer authors them
+            a_s.default = Vt.Vec3hArray.FromNumpy(np.ones((rot.shape[1], 3), dtype=np.float16))
             tr32, rot32 = tr.astype(np.float32), rot.astype(np.float32)
             for f in range(rot.shape[0]):
                 layer.SetTimeSample(a_t.path, float(f), Vt.Vec3fArray.FromNumpy(tr32[f]))
                 layer.SetTimeSample(a_r.path, float(f), Vt.QuatfArray.FromNumpy(rot32[f]))
-                layer.SetTimeSample(a_s.path, float(f), ones)
     t_author = time.perf_counter() - t0
     t0 = time.perf_counter()
     layer.Export(str(folder / "floor.usdc"))
