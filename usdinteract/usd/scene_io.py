@@ -49,8 +49,9 @@ bone offsets in its joint translations), and every character's
 SkelAnimation sequences it with value clips (one asset; ``clipTimes`` maps
 scene frames to the unit's frames, holds are flat runs, unit changes are
 jump discontinuities so sub-frame samples never pass through other units).
-``joints`` stays on the anchoring SkelAnimation; the clips carry only the
-translations/rotations/scales samples (``SCENE_units_manifest.usda`` says so).
+``joints`` and the constant identity ``scales`` (a default value) stay on the
+anchoring SkelAnimation; the clips carry only the translations/rotations
+samples (``SCENE_units_manifest.usda`` says so).
 Junctions whose pose jump exceeds ``blend_tolerance`` (real mocap; the
 built-in units meet in identical poses) get a short baked blend clip: the
 next unit's first frames plus a smoothstep-decaying offset to the previous

@@ -338,12 +338,14 @@ def _anim_layer_reused(root: Path, scene: Scene, plan: PlaybackPlan, tile: str =
     units = Sdf.AssetPathArray([Sdf.AssetPath(f"./{scene_layer_path(root, _tiled('units', tile)).name}")])
     manifest = Sdf.AssetPath(f"./{scene_layer_path(root, _tiled('units_manifest', tile)).name}")
     tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
+    scales = [_identity_scales(len(tl.skeleton.joint_names)) for tl in plan.timelines]
     active = Vt.Vec2dArray.FromNumpy(np.zeros((1, 2)))
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
         define_prim(layer, ANIMATIONS, "Scope")
         for cp in plan.characters:
             spec = _anim_spec(layer, cp, tokens[cp.timeline])
+            attr(spec, "scales", VT.Half3Array, scales[cp.timeline])   # constant: not sequenced by the clips
             spec.SetInfo("clips", {"default": {
                 "assetPaths": units, "primPath": f"{UNITS}/Anim_{cp.timeline}", "active": active,
                 "times": Vt.Vec2dArray.FromNumpy(cp.clip_times()), "manifestAssetPath": manifest,
@@ -351,19 +353,24 @@ def _anim_layer_reused(root: Path, scene: Scene, plan: PlaybackPlan, tile: str =
     return layer
 
 
+def _identity_scales(joints: int) -> Vt.Vec3hArray:
+    """The joints' scales: always ones (a body of another size is scaled at its SkelRoot)."""
+    return Vt.Vec3hArray.FromNumpy(np.ones((joints, 3), dtype=np.float16))
+
+
 def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: np.ndarray, start: int = 0) -> None:
+    """Translations and rotations, one time sample per frame (scales are constant: the caller authors them
+    once, as a default value)."""
     t_spec = attr(spec, "translations", VT.Float3Array)
     r_spec = attr(spec, "rotations", VT.QuatfArray)
-    s_spec = attr(spec, "scales", VT.Half3Array)
     trans = np.ascontiguousarray(tr, dtype=np.float32)
     rots = np.ascontiguousarray(rot, dtype=np.float32)
-    ones = Vt.Vec3hArray.FromNumpy(np.ones((rot.shape[1], 3), dtype=np.float16))
     n = rot.shape[0]
     times = np.arange(start, start + n, dtype=np.float64).tolist()
     # One sample per frame is inherent to USD time samples; each one is a bulk numpy copy, and the loops over
     # frames run in map (an attribute's samples in a row: the same layer as frame by frame, a sixth cheaper)
     for path, values in ((t_spec.path, map(Vt.Vec3fArray.FromNumpy, trans)),
-                         (r_spec.path, map(Vt.QuatfArray.FromNumpy, rots)), (s_spec.path, repeat(ones, n))):
+                         (r_spec.path, map(Vt.QuatfArray.FromNumpy, rots))):
         deque(map(layer.SetTimeSample, repeat(path, n), times, values), maxlen=0)
 
 
@@ -372,6 +379,7 @@ def _anim_layer_baked(root: Path, scene: Scene, plan: PlaybackPlan,
     layer = _new_layer("usdc", scene.fps, "Scene", scene.frames,
                        "usdinteract scene: SkelAnimation per character, fully baked")
     tokens = [Vt.TokenArray(joint_tokens(tl.skeleton)) for tl in plan.timelines]
+    scales = [_identity_scales(len(tl.skeleton.joint_names)) for tl in plan.timelines]
     arrays = [tl.arrays() for tl in plan.timelines] if arrays is None else arrays
     with Sdf.ChangeBlock():
         define_prim(layer, SCENE, "Xform")
@@ -380,6 +388,7 @@ def _anim_layer_baked(root: Path, scene: Scene, plan: PlaybackPlan,
             spec = _anim_spec(layer, cp, tokens[cp.timeline])
             rot, tr = bake_character(cp, plan.timelines[cp.timeline], scene.frames, arrays[cp.timeline])
             _author_samples(layer, spec, rot, tr)
+            attr(spec, "scales", VT.Half3Array, scales[cp.timeline])
     return layer
 
 
@@ -406,8 +415,7 @@ def _units_layers(root: Path, scene: Scene, plan: PlaybackPlan, arrays: list | N
                  custom=True, uniform=True)
             m = define_prim(manifest, path, "SkelAnimation")
             attr(m, "translations", VT.Float3Array)
-            attr(m, "rotations", VT.QuatfArray)
-            attr(m, "scales", VT.Half3Array)
+            attr(m, "rotations", VT.QuatfArray)   # scales: constant, a default in the animation layer
     return layer, manifest
 
 

@@ -94,7 +94,8 @@ def scene_character_errors(stage: Usd.Stage, prim: Usd.Prim, cache: UsdSkel.Cach
         for where, times in sites:
             if times is None:
                 out.append(_err("AnimationSamples", stage, srcs[0], f"value clip {where} cannot be opened"))
-            elif len(set(times.values())) != 1:
+            # scales may be constant instead (a default value, no samples: the scene writer's identity scales)
+            elif len({t for n, t in times.items() if t or n != "scales"}) != 1:
                 out.append(_err("AnimationSamples", stage, srcs[0], f"translations, rotations and scales must all "
                                 f"be authored with the same time samples (they differ in {where})"))
     return out
