@@ -94,29 +94,40 @@ class UnitsTimeline:
 
     def drop_unused(self, characters: Sequence[CharacterPlayback]) -> None:
         """Remove planner runs no piece of ``characters`` (the ones playing this timeline) shows; pieces follow."""
+        pieces = [p for c in characters for p in c.pieces]
+        frame = np.fromiter((p.frame for p in pieces), dtype=np.int64, count=len(pieces))
+        count = np.fromiter((p.count for p in pieces), dtype=np.int64, count=len(pieces))
         shown = np.zeros(self.length + 1, dtype=np.int64)
-        for c in characters:
-            for p in c.pieces:
-                shown[p.frame] += 1
-                shown[p.frame + p.count] -= 1
+        np.add.at(shown, frame, 1)
+        np.add.at(shown, frame + count, -1)
         used = np.cumsum(shown)[:-1] > 0
-        keep = [r for r in self.runs if not r.blend or used[r.offset:r.offset + r.num_frames].any()]
-        if len(keep) == len(self.runs):
+        starts = np.array([r.offset for r in self.runs], dtype=np.int64)
+        sizes = np.array([r.num_frames for r in self.runs], dtype=np.int64)
+        # a run is shown when any of its frames is: the shown frames counted per run at once
+        upto = np.concatenate([[0], np.cumsum(used, dtype=np.int64)])
+        hits = upto[starts + sizes] - upto[starts]
+        blend = np.fromiter((r.blend for r in self.runs), dtype=bool, count=len(self.runs))
+        kept = ~blend | (hits > 0)
+        if kept.all():
             return
-        starts = np.array([r.offset for r in self.runs])
-        shift = {}
-        at = 0
-        for r in keep:
-            shift[r.offset] = at - r.offset
-            at += r.num_frames
-        for c in characters:
-            for p in c.pieces:
-                p.frame += shift[int(starts[np.searchsorted(starts, p.frame, side="right") - 1])]
+        keep = [r for r, k in zip(self.runs, kept.tolist(), strict=True) if k]
+        # each kept run's shift to its new offset (a dropped run's is never looked up: nothing shows it or is
+        # made over it)
+        new_start = np.cumsum(np.where(kept, sizes, 0)) - np.where(kept, sizes, 0)
+        shift = new_start - starts
+
+        def moved(frames: np.ndarray) -> np.ndarray:
+            run = np.searchsorted(starts, frames, side="right") - 1
+            if not kept[run].all():
+                raise KeyError("a frame of a dropped run is still referenced")
+            return shift[run]
+
+        for p, d in zip(pieces, moved(frame).tolist(), strict=True):
+            p.frame += d
         self.runs, self.by_name, self.length = [], {}, 0
         for r in keep:
             if r.source is not None:
-                r.source = r.source + np.array([shift[int(starts[i])] for i in
-                                                np.searchsorted(starts, r.source, side="right") - 1])
+                r.source = r.source + moved(r.source)
             self.add(r)
 
 
@@ -148,6 +159,27 @@ class CharacterPlayback:
 
     def frame_map(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
         """Timeline frame and piece index shown at each of scene frames 0..frames-1 (holds included)."""
+        pieces = self.pieces
+        n = len(pieces)
+        start = np.fromiter((p.start for p in pieces), dtype=np.int64, count=n)
+        until = np.fromiter((p.until for p in pieces), dtype=np.int64, count=n)
+        first = int(start[0])
+        if (0 <= first and until[-1] == frames - 1 and np.array_equal(start[1:], until[:-1] + 1)
+                and bool(np.all(until >= start - 1))):
+            # pieces tiling the scene from their first frame on, in order (what the planner makes): every
+            # piece's frames in one pass; before the first piece, its first frame held
+            frame = np.fromiter((p.frame for p in pieces), dtype=np.int64, count=n)
+            count = np.fromiter((p.count for p in pieces), dtype=np.int64, count=n)
+            which = np.repeat(np.arange(n, dtype=np.int64), until - start + 1)
+            idx = frame[which] + np.minimum(np.arange(first, frames, dtype=np.int64) - start[which], count[which] - 1)
+            if first == 0:
+                return idx, which
+            return (np.concatenate([np.full(first, frame[0], dtype=np.int64), idx]),
+                    np.concatenate([np.zeros(first, dtype=np.int64), which]))
+        return self._frame_map_loop(frames)
+
+    def _frame_map_loop(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`frame_map` piece by piece (any pieces: a later one overrides an earlier one's frames)."""
         pieces = self.pieces
         idx = np.empty(frames, dtype=np.int64)
         which = np.empty(frames, dtype=np.int64)
