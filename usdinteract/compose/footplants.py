@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..motion.plants import plant_intervals
-from ..motion.quat import qmul, qrotate
+from ..motion.quat import qmul, qrotate, vnorm
 
 FADE_FRAMES = 8      # frames a foot's correction fades out over after its plant ends, at least ...
 FADE_STEP = 0.01     # m per frame on average (and 0.03 rad): ... longer for a larger correction
@@ -93,7 +93,7 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
     planted, lifted, cont = planted.reshape(total, sides), lifted.reshape(total, sides), cont.reshape(total)
     out_p, out_q = cp.copy(), cq.copy()
     _chain_plants(planted, lifted, cont, n, (cp, cq, sp, sq), out_p, out_q)
-    moved = np.linalg.norm(out_p - cp, axis=-1) > TOLERANCE
+    moved = vnorm(out_p - cp) > TOLERANCE
     dots = np.abs(np.sum(out_q * cq, axis=-1))
     turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
     shape = (n, sides) if single else (rows, n, sides)
@@ -184,7 +184,7 @@ def _chain_plants(planted: np.ndarray, lifted: np.ndarray, cont: np.ndarray, n: 
         dp = fp[fbb[k0:k1]] - cp_b[k0:k1]
         dq = qmul(fq[fbb[k0:k1]], inv_cq_b[k0:k1])
         angle = 2.0 * np.arccos(np.clip(np.abs(dq[:, 3]), 0.0, 1.0))
-        m = np.clip(np.ceil(np.maximum(np.linalg.norm(dp, axis=-1) / FADE_STEP, angle / (3 * FADE_STEP))),
+        m = np.clip(np.ceil(np.maximum(vnorm(dp) / FADE_STEP, angle / (3 * FADE_STEP))),
                     FADE_FRAMES, MAX_FADE_FRAMES).astype(np.int64)
         g0, g1 = g_at[r], g_at[r + 1]
         if g0 == g1:
@@ -201,7 +201,7 @@ def _chain_plants(planted: np.ndarray, lifted: np.ndarray, cont: np.ndarray, n: 
 def _within_reach(target: np.ndarray, played: np.ndarray) -> np.ndarray:
     """``target`` (n, 3) moved toward ``played`` until at most MAX_CORRECTION from it."""
     d = target - played
-    dist = np.linalg.norm(d, axis=-1, keepdims=True)
+    dist = vnorm(d)[..., None]
     return played + d * np.minimum(1.0, MAX_CORRECTION / np.maximum(dist, 1e-12))
 
 

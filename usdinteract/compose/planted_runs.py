@@ -17,7 +17,7 @@ import numpy as np
 from ..motion.fk import qmul_components, qrotate_components
 from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides
-from ..motion.quat import qmul, qrotate
+from ..motion.quat import qmul, qrotate, vnorm
 from .footplants import MERGE_GAP, TOLERANCE, planted_targets
 from .playback_data import (
     CharacterPlayback,
@@ -170,7 +170,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     bones = {}
     for side in sides:
         _, knee, foot = chains[side]
-        bone = [np.bincount(rng, weights=np.linalg.norm(arrays[1][idx[kr, kt], j], axis=-1)) / np.bincount(rng)
+        bone = [np.bincount(rng, weights=vnorm(arrays[1][idx[kr, kt], j])) / np.bincount(rng)
                 for j in (knee, foot)]
         bones[side] = (bone[0][rng], bone[1][rng])
     home = own[row, first]

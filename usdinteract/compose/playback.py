@@ -41,7 +41,7 @@ from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.ik import leg_chains
 from ..motion.plants import foot_sides, plant_mask
-from ..motion.quat import qconj, qmul, qrotate, quat_of, qyaw, rotvec_of
+from ..motion.quat import qconj, qmul, qrotate, quat_of, qyaw, rotvec_of, vnorm
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
 from .planted_runs import plant_characters
@@ -81,7 +81,7 @@ class _BlendAsk:
 
 def _unit(q: np.ndarray) -> np.ndarray:
     """Quaternions normalized (as scipy's from_quat does before composing)."""
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / vnorm(q)[..., None]
 
 
 def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.ndarray]) -> None:
@@ -109,7 +109,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     # raw quaternion arithmetic (motion.quat): scipy Rotation objects cost a tenth of a tile's write here
     ry_rel, ry_inv, ry_prev = qyaw(p_yaw - yaw), qyaw(-yaw), qyaw(p_yaw)
     for r in root_joints(sk):
-        pq[:, r] = qmul(ry_rel, pq[:, r] / np.linalg.norm(pq[:, r], axis=-1, keepdims=True))
+        pq[:, r] = qmul(ry_rel, pq[:, r] / vnorm(pq[:, r])[..., None])
         pt[:, r] = qrotate(ry_inv, qrotate(ry_prev, pt[:, r]) + p_off - off)
     m = np.array([a.m for a in asks])
     ask = np.repeat(np.arange(len(asks)), m)
@@ -134,7 +134,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     _, bw = forward_kinematics(sk, rot[bounds[:-1]], tr[bounds[:-1]])
     p_world = turn_and_move(np.stack([world[u][f] for u, f in (a.prev_frame for a in asks)]), p_yaw[:, None],
                             p_off[:, None])
-    left = np.linalg.norm(turn_and_move(bw, yaw[:, None], off[:, None]) - p_world, axis=-1).max(axis=-1)
+    left = vnorm(turn_and_move(bw, yaw[:, None], off[:, None]) - p_world).max(axis=-1)
     for a, j in zip(asks, left.tolist(), strict=True):
         a.plan.jumps_blended[a.jump] = j
 
@@ -274,7 +274,7 @@ def _placements_and_jumps(rows: list[tuple[int, list[tuple]]], timelines: list[U
         after = np.array([base[flat[i][1][1].name] + flat[i][1][3] for i in at])
         p_world = turn_and_move(poses[before], yaws[at - 1][:, None], offs[at - 1][:, None])
         n_world = turn_and_move(poses[after], yaws[at][:, None], offs[at][:, None])
-        jump[at] = np.linalg.norm(n_world - p_world, axis=-1).max(axis=-1)
+        jump[at] = vnorm(n_world - p_world).max(axis=-1)
     places = [[(float(y), o) for y, o in zip(yaws[e - c:e], offs[e - c:e], strict=True)]
               for c, e in zip(counts, ends, strict=True)]
     return places, [jump[e - c:e] for c, e in zip(counts, ends, strict=True)]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quat import qmul, qrotate
+from .quat import qmul, qrotate, vnorm
 from .skeleton import Skeleton
 
 
@@ -20,7 +20,7 @@ def forward_kinematics(
     rotations = np.asarray(rotations, dtype=np.float64)
     translations = np.asarray(translations, dtype=np.float64)
     nf, nj = rotations.shape[:2]
-    local = rotations / np.linalg.norm(rotations, axis=-1, keepdims=True)
+    local = rotations / vnorm(rotations)[..., None]
     gq = np.empty((nf, nj, 4))
     gp = np.empty((nf, nj, 3))
     for j in range(nj):

@@ -8,12 +8,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .fk import chain_components
-from .quat import qmul, qrotate
+from .quat import qmul, qrotate, vnorm
 from .skeleton import Skeleton
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = vnorm(v)[..., None]
     return v / np.maximum(n, 1e-12)
 
 
@@ -66,17 +66,17 @@ def _two_bone_points(start: np.ndarray, target: np.ndarray, pole: np.ndarray, up
     pole = np.atleast_2d(np.asarray(pole, dtype=np.float64))
     a, b = np.asarray(upper_len, dtype=np.float64), np.asarray(lower_len, dtype=np.float64)
     span = target - start
-    dist = np.linalg.norm(span, axis=-1)
+    dist = vnorm(span)
     u = _unit(span)
     d = np.clip(dist, np.abs(a - b) + 1e-6, (a + b) * max_stretch)
     along = (a * a - b * b + d * d) / (2.0 * d)
     height = np.sqrt(np.maximum(a * a - along * along, 0.0))
     # pole component perpendicular to the limb line; fall back to any perpendicular
     p = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
-    bad = np.linalg.norm(p, axis=-1) < 1e-6
+    bad = vnorm(p) < 1e-6
     if np.any(bad):
         alt = np.cross(u[bad], [1.0, 0.0, 0.0])
-        alt[np.linalg.norm(alt, axis=-1) < 1e-6] = [0.0, 0.0, 1.0]
+        alt[vnorm(alt) < 1e-6] = [0.0, 0.0, 1.0]
         p[bad] = alt
     p = _unit(p)
     mid = start + u * along[:, None] + p * height[:, None]
@@ -94,7 +94,7 @@ def shortest_arc(a: np.ndarray, b: np.ndarray) -> Rotation:
     """The least rotations (F,) taking directions ``a`` (F, 3) onto ``b`` (F, 3)."""
     a, b = _unit(a), _unit(b)
     axis = np.cross(a, b)
-    s = np.linalg.norm(axis, axis=-1)
+    s = vnorm(axis)
     angle = np.arctan2(s, np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
     return Rotation.from_rotvec(axis / np.maximum(s, 1e-12)[:, None] * angle[:, None])
 
@@ -164,7 +164,7 @@ def _soft_reach(h: np.ndarray, target: np.ndarray, soft: np.ndarray, straight: n
     """``target`` (F, 3) pulled toward ``h`` where it lies beyond ``soft`` (F,): the distance eases toward
     ``straight`` instead of reaching it, so the knee never snaps as a leg straightens."""
     d = target - h
-    dist = np.linalg.norm(d, axis=-1)
+    dist = vnorm(d)
     room = np.maximum(straight - soft, 1e-9)
     beyond = np.maximum(dist - soft, 0.0)
     # beyond / room overflows for a target far out of reach of a leg with no room left: the ease is then 1
@@ -190,9 +190,9 @@ def _leg_reach(chains: dict[str, tuple[int, int, int]], position, translations: 
     """:func:`leg_reach` of ``chains``, joint j's world positions (F, 3) given by ``position(j)``."""
     out = {}
     for side, (h, k, f) in chains.items():
-        length = np.linalg.norm(translations[:, k], axis=-1) + np.linalg.norm(translations[:, f], axis=-1)
+        length = vnorm(translations[:, k]) + vnorm(translations[:, f])
         out[side] = (position(h), length,
-                     np.minimum(np.linalg.norm(position(f) - position(h), axis=-1), STRAIGHT * length))
+                     np.minimum(vnorm(position(f) - position(h)), STRAIGHT * length))
     return out
 
 
@@ -296,7 +296,7 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
         if bones is not None and side in bones:
             upper, lower = bones[side]
         else:
-            upper, lower = np.linalg.norm(tr[:, knee], axis=-1).mean(), np.linalg.norm(tr[:, foot], axis=-1).mean()
+            upper, lower = vnorm(tr[:, knee]).mean(), vnorm(tr[:, foot]).mean()
         new_k, new_f, _ = _two_bone_points(h, pos, k - 0.5 * (h + f), upper, lower)
         # raw quaternion products (motion.quat): a scipy Rotation product costs more than its arithmetic
         r1 = shortest_arc(k - h, new_k - h).as_quat()
@@ -307,5 +307,5 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
         rot[:, hip] = qmul(_conj(gq(parent)), thigh) if parent >= 0 else thigh
         rot[:, knee] = qmul(_conj(thigh), shin)
         foot_rot = np.asarray(foot_rot, dtype=np.float64)
-        rot[:, foot] = qmul(_conj(shin), foot_rot / np.linalg.norm(foot_rot, axis=-1, keepdims=True))
+        rot[:, foot] = qmul(_conj(shin), foot_rot / vnorm(foot_rot)[..., None])
     return rot, tr

@@ -25,6 +25,18 @@ def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def vnorm(v: np.ndarray) -> np.ndarray:
+    """Lengths (...) of short vectors ``v`` (..., 2 to 4): ``np.linalg.norm(v, axis=-1)`` bit for bit.
+
+    numpy's reduction over a last axis shorter than 8 sums the squares in order, as here; but it runs a
+    loop of a few elements per row, an eighth of the speed of these whole-array products.
+    """
+    s = v[..., 0] * v[..., 0]
+    for k in range(1, v.shape[-1]):
+        s = s + v[..., k] * v[..., k]
+    return np.sqrt(s)
+
+
 def qconj(q: np.ndarray) -> np.ndarray:
     """Conjugates (the inverses of unit quaternions) ``q`` (..., 4)."""
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
@@ -41,7 +53,7 @@ def rotvec_of(q: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) of unit quaternions ``q`` (..., 4), angles in [0, pi] (as scipy's as_rotvec)."""
     q = np.where(q[..., 3:] < 0.0, -q, q)
     v = q[..., :3]
-    s = np.linalg.norm(v, axis=-1)
+    s = vnorm(v)
     angle = 2.0 * np.arctan2(s, q[..., 3])
     small = angle <= 1e-3
     # angle / sin(angle / 2), its series where the angle is small
@@ -52,7 +64,7 @@ def rotvec_of(q: np.ndarray) -> np.ndarray:
 
 def quat_of(rotvec: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) of rotation vectors ``rotvec`` (..., 3) (as scipy's from_rotvec)."""
-    angle = np.linalg.norm(rotvec, axis=-1)
+    angle = vnorm(rotvec)
     small = angle <= 1e-3
     a2 = angle * angle
     # sin(angle / 2) / angle, its series where the angle is small
