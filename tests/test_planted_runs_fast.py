@@ -34,3 +34,14 @@ def test_placed_is_the_quaternion_products_and_a_subset_of_rows_places_the_same(
     at = [0, 2]
     sub_q, sub_p = PR._placed(turn_c, o_c, idx[rows], kq[:, at], kp[:, at], rows)
     assert np.array_equal(sub_q, got_q[rows][:, at]) and np.array_equal(sub_p, got_p[rows][:, at])
+
+
+def test_placed_rotations_and_positions_of_different_joints():
+    q, p, yaws, offs, idx = _case(seed=2, frames=3000)
+    turn = _yaw_quats(yaws)
+    turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(offs.T)[:, None]
+    kq, kp = (np.ascontiguousarray(a.transpose(2, 1, 0)) for a in (q, p))
+    all_q, all_p = PR._placed(turn_c, o_c, idx, kq, kp)
+    feet_q, all_p2 = PR._placed(turn_c, o_c, idx, np.ascontiguousarray(kq[:, [1, 3]]), kp)
+    assert feet_q.shape == (3000, 2, 4) and all_p2.shape == (3000, 4, 3)
+    assert np.array_equal(feet_q, all_q[:, [1, 3]]) and np.array_equal(all_p2, all_p)

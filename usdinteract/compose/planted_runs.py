@@ -64,8 +64,12 @@ def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: 
     # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
     # kinematics once, each scene frame's the rigid placement of its timeline frame's
     kin = limb_kinematics(sk, *arrays, [*(j for c in chains.values() for j in c), *toes])
-    # the contact joints' world components, frames last, once for every group (what each group places)
-    contact = tuple(np.ascontiguousarray(k[:, toes].transpose(2, 1, 0)) for k in kin)
+    # the feet's world rotations and the contact joints' positions, components first and frames last, once for
+    # every group (what each group places; the toes' rotations are never read)
+    at = [toes.index(chains[side][2]) for side in foot_sides(sk) if side in chains]
+    contact = (np.ascontiguousarray(kin[0][:, [toes[k] for k in at]].transpose(2, 1, 0)),
+               np.ascontiguousarray(kin[1][:, toes].transpose(2, 1, 0)))
+    contact += (np.ascontiguousarray(contact[1][:, at]),)
     rows = max(1, PLANT_GROUP // max(int(frames), 1))
     for g in range(0, len(todo), rows):
         _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, kin, contact)
@@ -73,15 +77,14 @@ def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: 
 
 def _placed(turn: np.ndarray, offset: np.ndarray, frames: np.ndarray, kq: np.ndarray, kp: np.ndarray,
             rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """World rotations (N, K, 4) and positions (N, K, 3) of timeline ``frames`` (N,) placed by scene frames
+    """World rotations (N, K, 4) and positions (N, M, 3) of timeline ``frames`` (N,) placed by scene frames
     ``rows`` (N,; default 0..N-1): turns ``turn`` (4, 1, R) then ``offset`` (3, 1, R) applied to the timeline's
-    world components ``kq`` (4, K, L), ``kp`` (3, K, L).
+    world components ``kq`` (4, K, L) (K joints' rotations), ``kp`` (3, M, L) (M joints' positions).
 
     Components first, frames last (the same products as quat.qmul / qrotate on (frames, joints, 4), bit for
     bit), in chunks of frames whose temporaries the allocator reuses, into the (frames, joints) results.
     """
-    nj = kq.shape[1]
-    q, p = np.empty((len(frames), nj, 4)), np.empty((len(frames), nj, 3))
+    q, p = np.empty((len(frames), kq.shape[1], 4)), np.empty((len(frames), kp.shape[1], 3))
     for c in range(0, len(frames), PLACE_CHUNK):
         fc, at = frames[c:c + PLACE_CHUNK], slice(c, c + PLACE_CHUNK)
         w = at if rows is None else rows[at]
@@ -93,10 +96,11 @@ def _placed(turn: np.ndarray, offset: np.ndarray, frames: np.ndarray, kq: np.nda
 def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
                  arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
                  strikes: np.ndarray | None, kin: tuple[np.ndarray, np.ndarray],
-                 contact: tuple[np.ndarray, np.ndarray]) -> None:
+                 contact: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     """:func:`plant_characters` for the characters ``todo``, all at once; ``kin`` is the timeline's
-    :func:`limb_kinematics` (world rotations, positions) of the legs, ``contact`` its foot and toe joints'
-    (in :func:`foot_sides` order), components first and frames last ((4, T, L), (3, T, L))."""
+    :func:`limb_kinematics` (world rotations, positions) of the legs, ``contact`` its feet's rotations, its
+    foot and toe joints' positions (in :func:`foot_sides` order) and its feet's, components first and frames
+    last ((4, S, L), (3, T, L), (3, S, L))."""
     sk = tl.skeleton
     chains = leg_chains(sk)
     cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
@@ -123,12 +127,12 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     # the source's contact joints placed once; the feet as played are the source's own where a frame plays its
     # source frame (the same products of the same values), placed anew only where it does not
     at = [toes.index(j) for j in feet]
-    src_toes_q, spos = _placed(turn_c, o_c, src.ravel(), *contact)
-    src_q, src_p = src_toes_q[:, at], spos[:, at]
+    src_q, spos = _placed(turn_c, o_c, src.ravel(), *contact[:2])
+    src_p = spos[:, at]
     foot_q, foot_p = src_q.copy(), src_p.copy()
     other = np.nonzero(idx.ravel() != src.ravel())[0]
     if len(other):
-        foot_q[other], foot_p[other] = _placed(turn_c, o_c, idx.ravel()[other], *(k[:, at] for k in contact), other)
+        foot_q[other], foot_p[other] = _placed(turn_c, o_c, idx.ravel()[other], contact[0], contact[2], other)
     legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
             for side, (hip, length, stretch) in reach.items()}
     low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
