@@ -257,6 +257,41 @@ def there(start: Sequence[float], target: Sequence[float], tol_pos: float = POSI
                 and abs(float(wrap_angle(float(target[2]) - float(start[2])))) <= tol_heading)
 
 
+class _Beam(NamedTuple):
+    """A Moves' constants as :func:`plan_path` steps with them, every unit once per state of a full beam (float64:
+    the same bits as the originals' in the same operations), so that each step works on flat contiguous arrays."""
+
+    steps: np.ndarray    # (6, beam * U): dx, -dx, dz, dz, dh, frames, the units over and over
+    units: np.ndarray    # (beam * U,) the unit of each
+    sx: np.ndarray       # (2, S, U) clearance samples' x and -x (None without samples)
+    sz: np.ndarray       # (2, S, U) their z, twice
+
+
+def _beam_constants(moves: Moves, beam: int) -> _Beam:
+    """The moves' :class:`_Beam` for a beam of ``beam`` states, cached on them."""
+    cache = moves.__dict__.setdefault("_plan_beam", {})
+    got = cache.get(beam)
+    if got is None:
+        dx, dz = np.asarray(moves.dx, np.float64), np.asarray(moves.dz, np.float64)
+        steps = np.array([dx, -dx, dz, dz, moves.dh, moves.frames], np.float64)
+        sx = sz = None
+        if moves.samples is not None:
+            x, z = (np.asarray(moves.samples[..., i].T, np.float64) for i in (0, 1))
+            sx, sz = np.array([x, -x]), np.array([z, z])
+        got = cache[beam] = _Beam(np.tile(steps, (1, beam)), np.tile(np.arange(len(moves)), beam), sx, sz)
+    return got
+
+
+_min = np.minimum.reduce          # ndarray.min and .any without their Python wrappers
+_any = np.logical_or.reduce
+_CELL_KEY = np.array([100003 * 97, 97, 1], np.int64)   # (x * 100003 + z) * 97 + h, as one product (int64 wraps alike)
+
+
+def _nan_max(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN propagates), in Python."""
+    return a if a >= b or a != a else b
+
+
 def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: float = POSITION_TOLERANCE,
               tol_heading: float = HEADING_TOLERANCE, beam: int = 24, max_units: int = 24,
               obstacles: np.ndarray | None = None, clearance: float = CLEARANCE,
@@ -277,93 +312,169 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     sx, sz, sh = (float(v) for v in start)
     tx, tz, th = (float(v) for v in target)
     dist0 = np.hypot(tx - sx, tz - sz)
-    if there(start, target, tol_pos, tol_heading):
+    turn0 = abs(float(wrap_angle(th - sh)))
+    if dist0 <= tol_pos and turn0 <= tol_heading:          # there()
         return []
-    if len(moves) == 0:
+    u = len(moves)
+    if u == 0:
         return None
     step = moves.step
     if dist0 > step * max_units:
         return None
-    budget = np.isfinite(max_frames)
-    if budget and _least_frames(dist0, abs(float(wrap_angle(th - sh))), moves, tol_pos, tol_heading) > max_frames:
+    budget = math.isfinite(max_frames)
+    if budget and _least_frames(dist0, turn0, moves, tol_pos, tol_heading) > max_frames:
         return None
-    obs = None
-    if obstacles is not None and moves.samples is not None and len(obstacles):
+    k = _beam_constants(moves, max(beam, 1))
+    fastest, fastest_turn = moves.fastest, moves.fastest_turn
+    w, speed, step_speed = moves.turn_rate, moves.speed, moves.step_speed
+    ob = None
+    if obstacles is not None and k.sx is not None and len(obstacles):
         obs = np.asarray(obstacles, float).reshape(-1, 2)
         # obstacles the walk starts next to (or the target is next to) cannot be kept clear of; those off
         # the way (further from both ends than the two are apart) never come into play
         ds = np.hypot(obs[:, 0] - sx, obs[:, 1] - sz)
         dt = np.hypot(obs[:, 0] - tx, obs[:, 1] - tz)
         keep = (ds > clearance) & (dt > clearance) & (np.minimum(ds, dt) < dist0 + step)
-        obs = obs[keep] if keep.any() else None
-    reach = moves.sample_reach + clearance if obs is not None else 0.0
-    x, z, h = np.array([sx]), np.array([sz]), np.array([sh])
-    frames = np.zeros(1)
-    pen = np.zeros(1)              # units of the path so far that came too close to an obstacle
+        if _any(keep, None):
+            obs = obs[keep]
+            if len(obs) > 1:
+                # an obstacle listed again right after itself (the same point at several times) tests the same
+                v = obs.view(np.complex128)[:, 0]
+                again = v[1:] == v[:-1]
+                if _any(again, None):
+                    obs = obs[np.concatenate(([True], ~again))]
+            ob = np.ascontiguousarray(obs.T)[:, :, None]   # (2, K, 1)
+            reach = moves.sample_reach + clearance
+    target_xz = np.array([[tx], [tz]])
+    # the beam's states (7, B): x, z, heading, bearing (scratch), frames so far, cos and sin of the heading
+    state = np.array([[sx], [sz], [sh], [0.0], [0.0], [0.0], [0.0]])
+    pen = None                     # units of the path so far that came too close to an obstacle (None: none)
     parents: list[np.ndarray] = []  # per depth, the (beam index, unit) each kept state came from
-    u = len(moves)
     c2 = clearance * clearance
+    width = 3 * beam
     best_to_go, stalled = np.inf, 0
     for it in range(max_units):
-        c, s, nx, nz, nh = _expand(x, z, h, moves)
-        nf = (frames[:, None] + moves.frames).ravel()
-        ex, ez = tx - nx, tz - nz
-        dist = np.hypot(ex, ez)
-        blocked = np.repeat(pen, u)
-        arrive = dist <= tol_pos
-        turn = np.abs(wrap_angle_fast(th - nh))
-        if budget:
-            least = nf + _least_frames(dist, turn, moves, tol_pos, tol_heading)
-            if least.min() > max_frames:
-                return None        # (the beam's paths only grow longer)
-        arrive &= turn <= tol_heading
-        done = np.nonzero(arrive)[0]
-        if dist.min() > step * (max_units - it - 1) + tol_pos:
+        # every unit after every state, flat (B * U), as _expand places them: x + c dx + s dz, z + s (-dx) + c dz
+        # (s (-dx) is -(s dx) to the bit), wrap(h + dh), and the frames so far
+        m = state.shape[1] * u
+        np.cos(state[2], out=state[5])
+        np.sin(state[2], out=state[6])
+        rep = state.repeat(u, axis=1)
+        steps = k.steps[:, :m]
+        new = np.empty((7, m))
+        xz, nh, bearing, nf = new[:2], new[2], new[3], new[4]
+        np.multiply(rep[5:7], steps[:2], out=xz)
+        xz += rep[:2]
+        xz += rep[6:4:-1] * steps[2:4]
+        np.add(rep[2], steps[4], out=nh)
+        wrap_angle_fast(nh, out=nh)
+        np.add(rep[4], steps[5], out=nf)
+        e = target_xz - xz
+        dist = np.hypot(e[0], e[1])
+        near_i = int(dist.argmin())
+        dmin = dist.item(near_i)
+        if dmin > step * (max_units - it - 1) + tol_pos:
             return None
-        to_go = _estimate(ex, ez, dist, nh, th, turn, moves)
+        # the turn left to the target's heading, and _estimate's two (to the target, then to its heading)
+        np.arctan2(e[0], e[1], out=bearing)
+        turns = np.empty((3, m))
+        np.subtract(th, new[2:4], out=turns[::2])
+        np.subtract(bearing, nh, out=turns[1])
+        wrap_angle_fast(turns, out=turns)
+        np.abs(turns, out=turns)
+        turn = turns[0]
+        if budget:
+            # the closest state's bound (_least_frames in Python floats) mostly tells the beam goes on
+            least = nf.item(near_i) + (_nan_max(_nan_max(dmin - tol_pos, 0.0) / fastest,
+                                                _nan_max(turn.item(near_i) - tol_heading, 0.0) / fastest_turn) - 1.0)
+            if not least <= max_frames:
+                least = _least_frames(dist, turn, moves, tol_pos, tol_heading)
+                least += nf
+                if _min(least) > max_frames:
+                    return None        # (the beam's paths only grow longer)
+        done = None
+        if not dmin > tol_pos:
+            done = ((dist <= tol_pos) & (turn <= tol_heading)).nonzero()[0]
+            if not done.size:
+                done = None
+        # _estimate, in place
+        walk = np.add(turns[1], turns[2], out=turns[1])
+        walk /= w
+        walk += dist / speed
+        if not dmin >= 0.6:
+            alt = turn / w
+            alt += dist / step_speed
+            np.minimum(walk, alt, out=walk, where=dist < 0.6)
         # no unit brings the target any closer for a while: it is out of this unit set's reach
-        best = float(to_go.min())
+        best = float(_min(walk))
         if best < best_to_go - 0.5:
             best_to_go, stalled = best, 0
         else:
             stalled += 1
             if stalled >= STALL_UNITS:
                 return None
-        cost = nf + to_go + BLOCKED_FRAMES * blocked
+        cost = nf + walk
+        blocked = None
+        if pen is not None:
+            blocked = pen.repeat(u)
+            cost += BLOCKED_FRAMES * blocked
         # clearance is only tested on the states that could make the beam (and those that arrive)
-        pre = np.argsort(cost, kind="stable")[:3 * beam]
+        pre = cost.argsort(kind="stable")[:width]
         resort = False             # (pre is in cost order until a clearance test adds to some)
-        if obs is not None:
-            test = np.concatenate([pre, done]) if done.size else pre
-            par, unit = test // u, test % u
+        if ob is not None:
+            test = np.concatenate([pre, done]) if done is not None else pre
             # obstacles out of reach of every state of the beam cannot come within clearance of a unit from one
-            near = (np.abs(obs[:, 0, None] - x) < reach) & (np.abs(obs[:, 1, None] - z) < reach)
-            o = obs[near.any(axis=1)]
-            if len(o):
-                cp, sp = c[par], s[par]                                                     # (P, 1)
-                px = x[par, None] + cp * moves.samples[unit, :, 0] + sp * moves.samples[unit, :, 1]
-                pz = z[par, None] - sp * moves.samples[unit, :, 0] + cp * moves.samples[unit, :, 1]
-                d2 = (px[..., None] - o[:, 0]) ** 2 + (pz[..., None] - o[:, 1]) ** 2      # (P, S, K)
-                hit = (d2 < c2).any(axis=(1, 2))
-                if hit.any():
+            off = np.abs(ob - state[:2, None, :])                                          # (2, K, B)
+            o = ob[:, _any(np.maximum(off[0], off[1]) < reach, 1)]                          # (2, K', 1)
+            if o.shape[1]:
+                # the units' clearance samples placed after their states (2, S, P), as _expand places the ends
+                at = rep.take(test, axis=1)
+                unit = k.units[test]
+                pos = at[:2, None, :] + at[5:7, None, :] * k.sx.take(unit, axis=2)
+                pos += at[6:4:-1, None, :] * k.sz.take(unit, axis=2)
+                gap = pos.reshape(2, 1, -1) - o                                             # (2, K', S * P)
+                np.square(gap, out=gap)
+                d2 = np.add(gap[0], gap[1], out=gap[0])
+                hit = _any(d2.reshape(-1, len(test)) < c2, 0)
+                if _any(hit):
+                    if blocked is None:
+                        blocked = np.zeros(m)
                     blocked[test] += hit
                     cost[test] += BLOCKED_FRAMES * hit
                     resort = True
-        if done.size:
-            best = int(done[np.lexsort((nf[done], blocked[done]))[0]])
+        if done is not None:
+            nfd = nf[done]
+            if blocked is None:
+                best = int(done[int(nfd.argmin())])
+            else:
+                best = int(done[np.lexsort((nfd, blocked[done]))[0]])
             seq = [best % u]
-            k = best // u
-            for back in reversed(parents):
-                seq.append(int(back[k] % u))
-                k = int(back[k] // u)
+            j = best // u
+            for link in reversed(parents):
+                seq.append(int(link[j] % u))
+                j = int(link[j] // u)
             return seq[::-1]
-        order = pre[np.argsort(cost[pre], kind="stable")] if resort else pre
+        order = pre[cost[pre].argsort(kind="stable")] if resort else pre
         # one state per cell (a few cm, a few degrees): the cheapest path there
-        key = (np.rint(nx[order] * 20.0).astype(np.int64) * 100003 + np.rint(nz[order] * 20.0).astype(np.int64)) \
-            * 97 + np.rint(nh[order] / 0.09).astype(np.int64)
-        _, first = np.unique(key, return_index=True)
-        keep = order[np.sort(first)[:beam]]
-        x, z, h, frames, pen = nx[keep], nz[keep], nh[keep], nf[keep], blocked[keep]
+        got = new.take(order, axis=1)
+        cell = np.empty((3, len(order)))
+        np.multiply(got[:2], 20.0, out=cell[:2])
+        np.divide(got[2], 0.09, out=cell[2])
+        np.rint(cell, out=cell)
+        seen: set[int] = set()
+        first: list[int] = []
+        for i, c in enumerate((_CELL_KEY @ cell.astype(np.int64)).tolist()):
+            if c not in seen:
+                seen.add(c)
+                first.append(i)
+                if len(first) == beam:
+                    break
+        state = got.take(first, axis=1)
+        keep = order[first]
+        if blocked is not None:
+            pen = blocked[keep]
+            if not _any(pen):
+                pen = None
         parents.append(keep)
     return None
 
