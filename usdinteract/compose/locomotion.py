@@ -309,8 +309,8 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     arrive (a lower bound: the fastest unit's speed and turning rate), so a
     walk too long for its caller costs a unit or two, not a whole search.
     """
-    sx, sz, sh = (float(v) for v in start)
-    tx, tz, th = (float(v) for v in target)
+    sx, sz, sh = map(float, start)
+    tx, tz, th = map(float, target)
     dist0 = np.hypot(tx - sx, tz - sz)
     turn0 = abs(float(wrap_angle(th - sh)))
     if dist0 <= tol_pos and turn0 <= tol_heading:          # there()
@@ -322,19 +322,22 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
     if dist0 > step * max_units:
         return None
     budget = math.isfinite(max_frames)
-    if budget and _least_frames(dist0, turn0, moves, tol_pos, tol_heading) > max_frames:
+    fastest, fastest_turn = moves.fastest, moves.fastest_turn
+    # _least_frames of the start, in Python floats
+    if budget and _nan_max(_nan_max(dist0 - tol_pos, 0.0) / fastest,
+                           _nan_max(turn0 - tol_heading, 0.0) / fastest_turn) - 1.0 > max_frames:
         return None
     k = _beam_constants(moves, max(beam, 1))
-    fastest, fastest_turn = moves.fastest, moves.fastest_turn
     w, speed, step_speed = moves.turn_rate, moves.speed, moves.step_speed
     ob = None
     if obstacles is not None and k.sx is not None and len(obstacles):
         obs = np.asarray(obstacles, float).reshape(-1, 2)
         # obstacles the walk starts next to (or the target is next to) cannot be kept clear of; those off
         # the way (further from both ends than the two are apart) never come into play
-        ds = np.hypot(obs[:, 0] - sx, obs[:, 1] - sz)
-        dt = np.hypot(obs[:, 0] - tx, obs[:, 1] - tz)
-        keep = (ds > clearance) & (dt > clearance) & (np.minimum(ds, dt) < dist0 + step)
+        off = obs - np.array([[[sx, sz]], [[tx, tz]]])
+        ends = np.hypot(off[..., 0], off[..., 1])                   # (2, K): from the start, from the target
+        ends = np.minimum(ends[0], ends[1])
+        keep = (ends > clearance) & (ends < dist0 + step)
         if _any(keep, None):
             obs = obs[keep]
             if len(obs) > 1:
@@ -439,7 +442,9 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
                 if _any(hit):
                     if blocked is None:
                         blocked = np.zeros(m)
-                    blocked[test] += hit
+                        blocked[test] = hit          # (+= on zeros; a state tested twice has one hit)
+                    else:
+                        blocked[test] += hit
                     cost[test] += BLOCKED_FRAMES * hit
                     resort = True
         if done is not None:
