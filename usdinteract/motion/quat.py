@@ -14,15 +14,13 @@ def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b over leading axes (apply b first, then a)."""
     ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        (
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        axis=-1,
-    )
+    # each component written into the result (np.stack's values, without its extra pass)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
 
 
 def vnorm(v: np.ndarray) -> np.ndarray:
@@ -69,7 +67,11 @@ def quat_of(rotvec: np.ndarray) -> np.ndarray:
     a2 = angle * angle
     # sin(angle / 2) / angle, its series where the angle is small
     scale = np.where(small, 0.5 - a2 / 48.0 + a2 * a2 / 3840.0, np.sin(0.5 * angle) / np.where(small, 1.0, angle))
-    return np.concatenate([rotvec * scale[..., None], np.cos(0.5 * angle)[..., None]], axis=-1)
+    # written into the result (the concatenation's values, without its passes over the parts)
+    out = np.empty((*np.shape(angle), 4), dtype=np.result_type(rotvec, scale))
+    np.multiply(rotvec, scale[..., None], out=out[..., :3])
+    out[..., 3] = np.cos(0.5 * angle)
+    return out
 
 
 def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -80,11 +82,8 @@ def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     tx = 2.0 * (qy * vz - qz * vy)
     ty = 2.0 * (qz * vx - qx * vz)
     tz = 2.0 * (qx * vy - qy * vx)
-    return np.stack(
-        (
-            vx + qw * tx + (qy * tz - qz * ty),
-            vy + qw * ty + (qz * tx - qx * tz),
-            vz + qw * tz + (qx * ty - qy * tx),
-        ),
-        axis=-1,
-    )
+    out = np.empty((*np.broadcast_shapes(q.shape[:-1], v.shape[:-1]), 3), dtype=np.result_type(q, v))
+    out[..., 0] = vx + qw * tx + (qy * tz - qz * ty)
+    out[..., 1] = vy + qw * ty + (qz * tx - qx * tz)
+    out[..., 2] = vz + qw * tz + (qx * ty - qy * tx)
+    return out
