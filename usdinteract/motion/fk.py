@@ -116,10 +116,13 @@ def qmul_components(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     components broadcast, each a contiguous row when the caller lays frames last)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.stack((aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz))
+    # each component written into the result (np.stack's values, without its extra pass)
+    out = np.empty((4, *np.broadcast_shapes(ax.shape, bx.shape)), dtype=np.result_type(a, b))
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
 
 
 def qrotate_components(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -129,6 +132,8 @@ def qrotate_components(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     tx = 2.0 * (qy * vz - qz * vy)
     ty = 2.0 * (qz * vx - qx * vz)
     tz = 2.0 * (qx * vy - qy * vx)
-    return np.stack((vx + qw * tx + (qy * tz - qz * ty),
-                     vy + qw * ty + (qz * tx - qx * tz),
-                     vz + qw * tz + (qx * ty - qy * tx)))
+    out = np.empty((3, *np.broadcast_shapes(qx.shape, vx.shape)), dtype=np.result_type(q, v))
+    out[0] = vx + qw * tx + (qy * tz - qz * ty)
+    out[1] = vy + qw * ty + (qz * tx - qx * tz)
+    out[2] = vz + qw * tz + (qx * ty - qy * tx)
+    return out
