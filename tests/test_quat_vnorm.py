@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from usdinteract.motion.quat import qmul, qrotate, quat_of, vnorm
+from usdinteract.motion.quat import cross3, qmul, qrotate, quat_of, vdot, vnorm
 
 
 @pytest.mark.parametrize("k", [2, 3, 4])
@@ -55,3 +55,11 @@ def test_products_written_in_place_are_the_stacked_ones():
     for rv in (v * 0.1, v[:, 0] * 1e-4, v[0, 0], v.astype(np.float32)):
         got, ref = quat_of(rv), _concatenated_quat_of(rv)
         assert got.shape == ref.shape and got.dtype == ref.dtype and np.array_equal(got, ref)
+
+
+def test_vdot_and_cross3_are_numpys():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(20000, 3)) * 5, rng.normal(size=(20000, 3))
+    for x, y in ((a, b), (a[::2], b[1::2]), (a[:, None], b[None, :50]), (a.astype(np.float32), b.astype(np.float32))):
+        for got, ref in ((vdot(x, y), np.sum(x * y, axis=-1)), (cross3(x, y), np.cross(x, y))):
+            assert got.shape == ref.shape and got.dtype == ref.dtype and np.array_equal(got, ref)

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .fk import chain_components
-from .quat import qmul, qrotate, vnorm
+from .quat import cross3, qmul, qrotate, vdot, vnorm
 from .skeleton import Skeleton
 
 
@@ -72,7 +72,7 @@ def _two_bone_points(start: np.ndarray, target: np.ndarray, pole: np.ndarray, up
     along = (a * a - b * b + d * d) / (2.0 * d)
     height = np.sqrt(np.maximum(a * a - along * along, 0.0))
     # pole component perpendicular to the limb line; fall back to any perpendicular
-    p = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
+    p = pole - vdot(pole, u)[:, None] * u
     bad = vnorm(p) < 1e-6
     if np.any(bad):
         alt = np.cross(u[bad], [1.0, 0.0, 0.0])
@@ -93,9 +93,9 @@ STRAIGHT = 0.9995     # pose itself has it straighter; never straighter than thi
 def shortest_arc(a: np.ndarray, b: np.ndarray) -> Rotation:
     """The least rotations (F,) taking directions ``a`` (F, 3) onto ``b`` (F, 3)."""
     a, b = _unit(a), _unit(b)
-    axis = np.cross(a, b)
+    axis = cross3(a, b)
     s = vnorm(axis)
-    angle = np.arctan2(s, np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
+    angle = np.arctan2(s, np.clip(vdot(a, b), -1.0, 1.0))
     return Rotation.from_rotvec(axis / np.maximum(s, 1e-12)[:, None] * angle[:, None])
 
 

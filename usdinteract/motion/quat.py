@@ -35,6 +35,26 @@ def vnorm(v: np.ndarray) -> np.ndarray:
     return np.sqrt(s)
 
 
+def vdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products (...) of short vectors ``a``, ``b`` (..., 2 to 4): ``np.sum(a * b, axis=-1)`` bit for bit
+    (the products summed in order, as :func:`vnorm`)."""
+    s = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        s = s + a[..., k] * b[..., k]
+    return s
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` of 3-vectors (..., 3) bit for bit (its products and differences), written in place."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out
+
+
 def qconj(q: np.ndarray) -> np.ndarray:
     """Conjugates (the inverses of unit quaternions) ``q`` (..., 4)."""
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
