@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..motion.plants import plant_intervals
-from ..motion.quat import qmul, qrotate, vnorm
+from ..motion.quat import qmul, qrotate, vdot, vnorm
 
 FADE_FRAMES = 8      # frames a foot's correction fades out over after its plant ends, at least ...
 FADE_STEP = 0.01     # m per frame on average (and 0.03 rad): ... longer for a larger correction
@@ -94,7 +94,7 @@ def planted_targets(played: tuple[np.ndarray, np.ndarray], source: tuple[np.ndar
     out_p, out_q = cp.copy(), cq.copy()
     _chain_plants(planted, lifted, cont, n, (cp, cq, sp, sq), out_p, out_q)
     moved = vnorm(out_p - cp) > TOLERANCE
-    dots = np.abs(np.sum(out_q * cq, axis=-1))
+    dots = np.abs(vdot(out_q, cq))
     turned = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0)) > TURN_TOLERANCE
     shape = (n, sides) if single else (rows, n, sides)
     return out_p.reshape(*shape, 3), out_q.reshape(*shape, 4), (moved | turned).reshape(shape)
