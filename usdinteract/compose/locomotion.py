@@ -51,6 +51,10 @@ def relative_configuration(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([np.hypot(dx, dz), wrap_angle(line - a[..., 2]), wrap_angle(line + np.pi - b[..., 2])], axis=-1)
 
 
+_min = np.minimum.reduce          # ndarray.min and .any without their Python wrappers
+_any = np.logical_or.reduce
+
+
 class Chains(NamedTuple):
     """Chains of locomotion units from the origin facing +z, fewest frames first (float32: a bound, with margins)."""
 
@@ -147,7 +151,7 @@ class Moves:
         if k:
             ex, ez = lx - short.x[:k], lz - short.z[:k]
             left = np.pi - np.abs(np.pi - np.abs(dh - short.h[:k]))   # the heading left to turn, wrapped
-            if ((ex * ex + ez * ez <= (tol_pos + 2e-3) ** 2) & (left <= tol_heading + 4e-3)).any():
+            if _any((ex * ex + ez * ez <= (tol_pos + 2e-3) ** 2) & (left <= tol_heading + 4e-3), None):
                 return True
         k = bisect_right(deep.frames, max_frames + 1.0 + 1e-6)
         # what is left after a chain of LOOKAHEAD is walked at the fastest speed and turned at the fastest rate
@@ -159,7 +163,7 @@ class Moves:
             ex, ez = lx - deep.x[b], lz - deep.z[b]
             reach = speed - deep.speed_used[b]
             left = np.pi - np.abs(np.pi - np.abs(dh - deep.h[b]))
-            if ((ex * ex + ez * ez <= reach * reach) & (left <= rate - deep.turn_used[b])).any():
+            if _any((ex * ex + ez * ez <= reach * reach) & (left <= rate - deep.turn_used[b]), None):
                 return True
         return False
 
@@ -282,8 +286,6 @@ def _beam_constants(moves: Moves, beam: int) -> _Beam:
     return got
 
 
-_min = np.minimum.reduce          # ndarray.min and .any without their Python wrappers
-_any = np.logical_or.reduce
 _CELL_KEY = np.array([100003 * 97, 97, 1], np.int64)   # (x * 100003 + z) * 97 + h, as one product (int64 wraps alike)
 
 
