@@ -106,3 +106,30 @@ def test_unit_run_lengths_are_kept():
     cp = CharacterPlayback("c", "c", 0, [PlaybackPiece(0, 0, 3, 9, 0.0, np.zeros(3))])
     tl.drop_unused([cp])
     assert [r.name for r in tl.runs] == ["a"] and tl.length == 3
+
+
+def _key(pieces):
+    return [(p.start, p.frame, p.count, p.until, p.yaw) for p in pieces]
+
+
+def test_split_pieces_many_is_one_split_after_the_other():
+    from usdinteract.compose.playback_data import split_pieces, split_pieces_many
+
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        frames = int(rng.integers(20, 200))
+        pieces = _pieces(rng, frames, 0)
+        ranges, at = [], int(rng.integers(0, 10))
+        while at < frames - 2 and len(ranges) < 5:
+            a = at
+            b = min(frames - 1, a + int(rng.integers(0, 30)))
+            cut = int(rng.integers(a, b + 1))
+            new = [PlaybackPiece(a, 900 + k, 3, cut, 1.0, np.ones(3))]
+            if cut < b:
+                new.append(PlaybackPiece(cut + 1, 950 + k, 2, b, 1.0, np.ones(3)))
+            ranges.append((a, b, new))
+            at = b + 1 + int(rng.integers(1, 12)) if k % 3 else b + 1   # apart, or touching (the general loop)
+        ref = pieces
+        for a, b, new in ranges:
+            ref = split_pieces(ref, a, b, new)
+        assert _key(split_pieces_many(pieces, ranges)) == _key(ref)

@@ -26,7 +26,7 @@ from .playback_data import (
     UnitsTimeline,
     _yaw_quats,
     root_joints,
-    split_pieces,
+    split_pieces_many,
 )
 from .strikes import release_strikes
 
@@ -200,6 +200,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         tr[:, r] = qrotate(back, tr[:, r] - off_all[home][rng])
     bounds = np.searchsorted(rng, np.arange(len(row) + 1))
     number = np.arange(len(row)) - np.searchsorted(row, row)
+    splits: dict[int, list[tuple[int, int, list[PlaybackPiece]]]] = {}
     for g, (ci, a, b) in enumerate(zip(row.tolist(), first.tolist(), last.tolist(), strict=True)):
         cp = todo[ci]
         lo, hi = bounds[g], bounds[g + 1]
@@ -214,7 +215,10 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         counts = np.diff(np.append(stored, len(keep)))
         new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), yaw, off)
                for f, k, c, e in zip(begin, stored, counts, stops, strict=True)]
-        cp.pieces[:] = split_pieces(cp.pieces, a, b, new)
+        splits.setdefault(ci, []).append((a, b, new))
+    # each character's ranges (in order, apart: _row_ranges) split in at once
+    for ci, ranges in splits.items():
+        todo[ci].pieces[:] = split_pieces_many(todo[ci].pieces, ranges)
 
 
 __all__ = ["HIPS_RATE", "plant_characters"]

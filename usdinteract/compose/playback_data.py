@@ -338,5 +338,26 @@ def split_pieces(pieces: list[PlaybackPiece], a: int, b: int, new: list[Playback
     return [*before, *new, *after]
 
 
+def split_pieces_many(pieces: list[PlaybackPiece], ranges: Sequence[tuple[int, int, list[PlaybackPiece]]]
+                      ) -> list[PlaybackPiece]:
+    """:func:`split_pieces` of each (a, b, new) of ``ranges`` one after the other, in one pass when the ranges
+    are in order and apart (each range's ``new`` within its frames): the pieces before a range are final then,
+    so each split goes over the pieces after the one before only."""
+    if any(r[0] <= q[1] for q, r in zip(ranges, ranges[1:], strict=False)) or any(
+            p.start < a or p.until > b for a, b, new in ranges for p in new):
+        for a, b, new in ranges:
+            pieces = split_pieces(pieces, a, b, new)
+        return pieces
+    out: list[PlaybackPiece] = []
+    for a, b, new in ranges:
+        # the pieces left after the previous range: those before this one are final, then its new ones
+        head = [p for p in pieces if p.start < a]
+        pieces = split_pieces(pieces, a, b, [])
+        out += pieces[:len(head)]
+        out += new
+        pieces = pieces[len(head):]
+    return out + pieces
+
+
 __all__ = ["CharacterPlayback", "PlaybackPiece", "PlaybackPlan", "UnitRun", "UnitsTimeline", "pieces_placed",
-           "placed_frames", "root_joints", "skeleton_key", "split_pieces"]
+           "placed_frames", "root_joints", "skeleton_key", "split_pieces", "split_pieces_many"]
