@@ -598,13 +598,14 @@ class Locomotion:
         chain is the library's scaled about its start on the ground.
         """
         yaws = yaws or [0.0] * len(names)
-        px, pz, ph = (np.float64(v) for v in np.asarray(start3, float))
+        # Python floats: the same IEEE operations as numpy's scalars, without their per-operation cost
+        px, pz, ph = np.asarray(start3, float).tolist()
         rs, qs, placed, at = [], [], [], []
         offset = 0
         for k, (name, trim) in enumerate(zip(names, yaws, strict=True)):
             r, q = self._unit_strided(name, stride)
-            ph = np.float64(wrap_angle(float(ph + trim)))
-            c, s = np.cos(ph), np.sin(ph)
+            ph = float(wrap_angle(float(ph + trim)))
+            c, s = float(np.cos(ph)), float(np.sin(ph))
             placed.append((name, offset, np.array([px, pz, ph]), r.shape[0]))
             if k:
                 r, q = r[1:], q[1:]        # consecutive units share their junction frame
@@ -613,18 +614,24 @@ class Locomotion:
             at.append((c, s, px, pz, ph))
             offset += placed[-1][3] - 1
             # where the unit ends, as the placed frames below compute it (the same operations, so the same bits)
-            ex, ez, eh = r[-1]
-            px, pz, ph = c * ex + s * ez + px, -s * ex + c * ez + pz, wrap_angle_fast(eh + ph)
+            ex, ez, eh = r[-1].tolist()
+            px, pz, ph = c * ex + s * ez + px, -s * ex + c * ez + pz, float(wrap_angle_fast(eh + ph))
         # every unit's frames placed at once: each frame's placement repeated from its unit's
-        counts = [r.shape[0] for r in rs]
-        c, s, x0, z0, h0 = (np.repeat(v, counts) for v in np.array(at).T)
+        c, s, x0, z0, h0 = np.array(at).T.repeat([r.shape[0] for r in rs], axis=1)
         r, q = np.concatenate(rs), np.concatenate(qs)
-        root = np.stack([c * r[:, 0] + s * r[:, 1] + x0, -s * r[:, 0] + c * r[:, 1] + z0,
-                         wrap_angle_fast(r[:, 2] + h0)], -1)
+        rx, rz = r[:, 0], r[:, 1]
+        root = np.empty(r.shape)
+        np.add(c * rx + s * rz, x0, out=root[:, 0])
+        np.add(-s * rx + c * rz, z0, out=root[:, 1])
+        np.add(r[:, 2], h0, out=root[:, 2])
+        wrap_angle_fast(root[:, 2], out=root[:, 2])
         cq, sq = c[:, None], s[:, None]
-        torso = np.stack([cq * q[..., 0] + sq * q[..., 2] + x0[:, None], q[..., 1],
-                          -sq * q[..., 0] + cq * q[..., 2] + z0[:, None]], -1)
-        return root, torso.astype(np.float32), placed
+        qx, qz = q[..., 0], q[..., 2]
+        torso = np.empty(q.shape, np.float32)      # (assigned float64: rounded as astype rounds)
+        torso[..., 0] = cq * qx + sq * qz + x0[:, None]
+        torso[..., 1] = q[..., 1]
+        torso[..., 2] = -sq * qx + cq * qz + z0[:, None]
+        return root, torso, placed
 
     def _unit_strided(self, name: str, stride: float) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`unit_local` for a body of strides ``stride``: every ground displacement scaled about the start."""
