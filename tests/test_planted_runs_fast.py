@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdinteract.compose import planted_runs as PR
-from usdinteract.compose.playback_data import _yaw_quats
-from usdinteract.motion.quat import qmul, qrotate
+from usdinteract.motion.quat import qmul, qrotate, qyaw
 
 
 def _case(seed: int = 0, frames: int = 40_000, timeline: int = 900, joints: int = 4):
@@ -21,7 +20,7 @@ def _case(seed: int = 0, frames: int = 40_000, timeline: int = 900, joints: int 
 
 def test_placed_is_the_quaternion_products_and_a_subset_of_rows_places_the_same():
     q, p, yaws, offs, idx = _case()
-    turn = _yaw_quats(yaws)
+    turn = qyaw(yaws)
     turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(offs.T)[:, None]
     kq, kp = (np.ascontiguousarray(a.transpose(2, 1, 0)) for a in (q, p))
     got_q, got_p = PR._placed(turn_c, o_c, idx, kq, kp)       # more frames than PLACE_CHUNK: several chunks
@@ -38,7 +37,7 @@ def test_placed_is_the_quaternion_products_and_a_subset_of_rows_places_the_same(
 
 def test_placed_rotations_and_positions_of_different_joints():
     q, p, yaws, offs, idx = _case(seed=2, frames=3000)
-    turn = _yaw_quats(yaws)
+    turn = qyaw(yaws)
     turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(offs.T)[:, None]
     kq, kp = (np.ascontiguousarray(a.transpose(2, 1, 0)) for a in (q, p))
     all_q, all_p = PR._placed(turn_c, o_c, idx, kq, kp)
