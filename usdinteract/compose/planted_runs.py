@@ -17,7 +17,7 @@ import numpy as np
 from ..motion.fk import qmul_components, qrotate_components
 from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides
-from ..motion.quat import qmul, qrotate
+from ..motion.quat import qmul, qrotate, vnorm
 from .footplants import MERGE_GAP, TOLERANCE, planted_targets
 from .playback_data import (
     CharacterPlayback,
@@ -26,7 +26,7 @@ from .playback_data import (
     UnitsTimeline,
     _yaw_quats,
     root_joints,
-    split_pieces,
+    split_pieces_many,
 )
 from .strikes import release_strikes
 
@@ -64,16 +64,43 @@ def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: 
     # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
     # kinematics once, each scene frame's the rigid placement of its timeline frame's
     kin = limb_kinematics(sk, *arrays, [*(j for c in chains.values() for j in c), *toes])
+    # the feet's world rotations and the contact joints' positions, components first and frames last, once for
+    # every group (what each group places; the toes' rotations are never read)
+    at = [toes.index(chains[side][2]) for side in foot_sides(sk) if side in chains]
+    contact = (np.ascontiguousarray(kin[0][:, [toes[k] for k in at]].transpose(2, 1, 0)),
+               np.ascontiguousarray(kin[1][:, toes].transpose(2, 1, 0)))
+    contact += (np.ascontiguousarray(contact[1][:, at]),)
     rows = max(1, PLANT_GROUP // max(int(frames), 1))
     for g in range(0, len(todo), rows):
-        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, kin)
+        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, kin, contact)
+
+
+def _placed(turn: np.ndarray, offset: np.ndarray, frames: np.ndarray, kq: np.ndarray, kp: np.ndarray,
+            rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (N, K, 4) and positions (N, M, 3) of timeline ``frames`` (N,) placed by scene frames
+    ``rows`` (N,; default 0..N-1): turns ``turn`` (4, 1, R) then ``offset`` (3, 1, R) applied to the timeline's
+    world components ``kq`` (4, K, L) (K joints' rotations), ``kp`` (3, M, L) (M joints' positions).
+
+    Components first, frames last (the same products as quat.qmul / qrotate on (frames, joints, 4), bit for
+    bit), in chunks of frames whose temporaries the allocator reuses, into the (frames, joints) results.
+    """
+    q, p = np.empty((len(frames), kq.shape[1], 4)), np.empty((len(frames), kp.shape[1], 3))
+    for c in range(0, len(frames), PLACE_CHUNK):
+        fc, at = frames[c:c + PLACE_CHUNK], slice(c, c + PLACE_CHUNK)
+        w = at if rows is None else rows[at]
+        q[at] = qmul_components(turn[..., w], kq[:, :, fc]).transpose(2, 1, 0)
+        p[at] = (qrotate_components(turn[..., w], kp[:, :, fc]) + offset[..., w]).transpose(2, 1, 0)
+    return q, p
 
 
 def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
                  arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
-                 strikes: np.ndarray | None, kin: tuple[np.ndarray, np.ndarray]) -> None:
+                 strikes: np.ndarray | None, kin: tuple[np.ndarray, np.ndarray],
+                 contact: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     """:func:`plant_characters` for the characters ``todo``, all at once; ``kin`` is the timeline's
-    :func:`limb_kinematics` (world rotations, positions) of the legs."""
+    :func:`limb_kinematics` (world rotations, positions) of the legs, ``contact`` its feet's rotations, its
+    foot and toe joints' positions (in :func:`foot_sides` order) and its feet's, components first and frames
+    last ((4, S, L), (3, T, L), (3, S, L))."""
     sk = tl.skeleton
     chains = leg_chains(sk)
     cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
@@ -93,29 +120,19 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
                                  & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
                                 axis=1)
-    tq_all, tp_all = kin
-    reach = leg_reach(sk, tp_all, arrays[1])
+    reach = leg_reach(sk, kin[1], arrays[1])
     o = offs.reshape(-1, 3)
     turn = _yaw_quats(yaws.ravel())
     turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(o.T)[:, None]
-
-    def placed(frames_idx: np.ndarray, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        # components first, frames last (the same products as quat.qmul / qrotate on (frames, joints, 4)), in
-        # chunks of frames whose temporaries the allocator reuses, into the (frames, joints) results
-        kq = np.ascontiguousarray(tq_all[:, joints].transpose(2, 1, 0))
-        kp = np.ascontiguousarray(tp_all[:, joints].transpose(2, 1, 0))
-        q, p = np.empty((len(frames_idx), len(joints), 4)), np.empty((len(frames_idx), len(joints), 3))
-        for c in range(0, len(frames_idx), PLACE_CHUNK):
-            fc, at = frames_idx[c:c + PLACE_CHUNK], slice(c, c + PLACE_CHUNK)
-            q[at] = qmul_components(turn_c[..., at], kq[:, :, fc]).transpose(2, 1, 0)
-            p[at] = (qrotate_components(turn_c[..., at], kp[:, :, fc]) + o_c[..., at]).transpose(2, 1, 0)
-        return q, p
-
-    foot_q, foot_p = placed(idx.ravel(), feet)
-    # the source's feet are among its contact joints: placed once
-    src_toes_q, spos = placed(src.ravel(), toes)
+    # the source's contact joints placed once; the feet as played are the source's own where a frame plays its
+    # source frame (the same products of the same values), placed anew only where it does not
     at = [toes.index(j) for j in feet]
-    src_q, src_p = src_toes_q[:, at], spos[:, at]
+    src_q, spos = _placed(turn_c, o_c, src.ravel(), *contact[:2])
+    src_p = spos[:, at]
+    foot_q, foot_p = src_q.copy(), src_p.copy()
+    other = np.nonzero(idx.ravel() != src.ravel())[0]
+    if len(other):
+        foot_q[other], foot_p[other] = _placed(turn_c, o_c, idx.ravel()[other], contact[0], contact[2], other)
     legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
             for side, (hip, length, stretch) in reach.items()}
     low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
@@ -157,7 +174,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     bones = {}
     for side in sides:
         _, knee, foot = chains[side]
-        bone = [np.bincount(rng, weights=np.linalg.norm(arrays[1][idx[kr, kt], j], axis=-1)) / np.bincount(rng)
+        bone = [np.bincount(rng, weights=vnorm(arrays[1][idx[kr, kt], j])) / np.bincount(rng)
                 for j in (knee, foot)]
         bones[side] = (bone[0][rng], bone[1][rng])
     home = own[row, first]
@@ -183,6 +200,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         tr[:, r] = qrotate(back, tr[:, r] - off_all[home][rng])
     bounds = np.searchsorted(rng, np.arange(len(row) + 1))
     number = np.arange(len(row)) - np.searchsorted(row, row)
+    splits: dict[int, list[tuple[int, int, list[PlaybackPiece]]]] = {}
     for g, (ci, a, b) in enumerate(zip(row.tolist(), first.tolist(), last.tolist(), strict=True)):
         cp = todo[ci]
         lo, hi = bounds[g], bounds[g + 1]
@@ -197,7 +215,10 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         counts = np.diff(np.append(stored, len(keep)))
         new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), yaw, off)
                for f, k, c, e in zip(begin, stored, counts, stops, strict=True)]
-        cp.pieces[:] = split_pieces(cp.pieces, a, b, new)
+        splits.setdefault(ci, []).append((a, b, new))
+    # each character's ranges (in order, apart: _row_ranges) split in at once
+    for ci, ranges in splits.items():
+        todo[ci].pieces[:] = split_pieces_many(todo[ci].pieces, ranges)
 
 
 __all__ = ["HIPS_RATE", "plant_characters"]
