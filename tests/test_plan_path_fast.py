@@ -11,14 +11,33 @@ from usdinteract.compose.locomotion import (
     HEADING_TOLERANCE,
     POSITION_TOLERANCE,
     STALL_UNITS,
-    _estimate,
-    _expand,
-    _least_frames,
     locomotion_moves,
     plan_path,
     there,
 )
 from usdinteract.ground import wrap_angle, wrap_angle_fast
+
+
+# the search's helpers as they were written with it (a reference of its own: the module's may be sped up too)
+def _estimate(dx, dz, d, h, th, turn, moves):
+    bearing = np.arctan2(dx, dz)
+    w = moves.turn_rate
+    walk = (np.abs(wrap_angle_fast(bearing - h)) + np.abs(wrap_angle_fast(th - bearing))) / w + d / moves.speed
+    close = d < 0.6
+    if not np.any(close):
+        return walk
+    return np.where(close, np.minimum(walk, turn / w + d / moves.step_speed), walk)
+
+
+def _least_frames(dist, turn, moves, tol_pos, tol_heading):
+    return np.maximum(np.maximum(dist - tol_pos, 0.0) / moves.fastest,
+                      np.maximum(turn - tol_heading, 0.0) / moves.fastest_turn) - 1.0
+
+
+def _expand(x, z, h, moves):
+    c, s = np.cos(h)[:, None], np.sin(h)[:, None]
+    return (c, s, (x[:, None] + c * moves.dx + s * moves.dz).ravel(), (z[:, None] - s * moves.dx + c * moves.dz).ravel(),
+            wrap_angle_fast(h[:, None] + moves.dh).ravel())
 
 
 def _plan_path_reference(start, target, moves, *, tol_pos=POSITION_TOLERANCE, tol_heading=HEADING_TOLERANCE,
