@@ -16,6 +16,7 @@ TORSO_RADIUS = 0.11  # m; two torso capsules closer than 2 radii penetrate
 
 
 TWO_PI = 2 * math.pi
+_PI = math.pi
 _SCALARS = (float, np.float64)   # wrapped in Python floats: float % is np.mod (fmod, then the divisor's sign)
 
 
@@ -48,9 +49,19 @@ def place_points(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """3-D points (..., 3) of a local frame placed on the ground by one placement ``m`` (x, z, yaw)."""
     c, s = math.cos(m[2]), math.sin(m[2])
     out = np.empty(pts.shape, np.result_type(pts.dtype, np.float64))
-    out[..., 0] = c * pts[..., 0] + s * pts[..., 2] + m[0]
-    out[..., 1] = pts[..., 1]
-    out[..., 2] = c * pts[..., 2] - s * pts[..., 0] + m[1]
+    # flat column views: 1-D strided loops (a (..., 3) column of a 4-D array iterates row by row); the same
+    # operations as c x + s z + m[0] and c z - s x + m[1] in pts' dtype, m[0] and m[1] adding as they would
+    px, py, pz = pts.reshape(-1, 3).T
+    ox, oy, oz = out.reshape(-1, 3).T
+    t = px * c
+    u = pz * s
+    t += u
+    np.add(t, m[0], out=ox)
+    oy[...] = py
+    np.multiply(pz, c, out=t)
+    np.multiply(px, s, out=u)
+    t -= u
+    np.add(t, m[1], out=oz)
     return out
 
 
@@ -58,9 +69,18 @@ def place_discs(m: np.ndarray, disc: np.ndarray) -> np.ndarray:
     """Ground discs (..., 3: x, z, radius) placed by one placement ``m``, as float32."""
     c, s = math.cos(m[2]), math.sin(m[2])
     out = np.empty(disc.shape, np.float32)
-    out[..., 0] = c * disc[..., 0] + s * disc[..., 1] + m[0]
-    out[..., 1] = c * disc[..., 1] - s * disc[..., 0] + m[1]
-    out[..., 2] = disc[..., 2]
+    # as place_points: flat column views, the same operations (the sums rounded to float32 as assigned)
+    dx, dz, dr = disc.reshape(-1, 3).T
+    ox, oz, orad = out.reshape(-1, 3).T
+    t = dx * c
+    u = dz * s
+    t += u
+    np.add(t, m[0], out=ox, casting="unsafe")
+    np.multiply(dz, c, out=t)
+    np.multiply(dx, s, out=u)
+    t -= u
+    np.add(t, m[1], out=oz, casting="unsafe")
+    orad[...] = dr
     return out
 
 
@@ -77,25 +97,30 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
     local = np.asarray(local, float)
     if m.ndim == 1:
         # one placement (the common case): scalar trigonometry, no temporaries for the rotation
-        c, s = math.cos(m[2]), math.sin(m[2])
-        if local.ndim == 1:
-            # one pose: Python floats (the same IEEE operations as the arrays', without their per-call cost)
-            mx, mz, myaw = m.tolist()
-            lx, lz, lh = local.tolist()
-            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz, wrap_angle_fast(lh + myaw)])
         mx, mz, myaw = m.tolist()
-        lx, lz = local[..., 0], local[..., 1]
+        c, s = math.cos(myaw), math.sin(myaw)
+        if local.ndim == 1:
+            # one pose: Python floats (the same IEEE operations as the arrays', without their per-call cost;
+            # float % is np.mod, so the heading is wrap_angle_fast's)
+            lx, lz, lh = local.tolist()
+            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz, _PI - (_PI - (lh + myaw)) % TWO_PI])
         out = np.empty(local.shape)
-        # c x + s z + mx, c z - s x + mz, wrap(h + yaw): the same operations in the same order, into ``out``
-        x, z, h = out[..., 0], out[..., 1], out[..., 2]
+        # c x + s z + mx, c z - s x + mz, wrap(h + yaw): the same operations in the same order, into ``out``,
+        # on flat column views (a column of a (T, n, 3) array iterates row by row, a flat one at once)
+        lx, lz, lh = local.reshape(-1, 3).T
+        x, z, h = out.reshape(-1, 3).T
+        t = lz * s
         np.multiply(lx, c, out=x)
-        x += s * lz
+        x += t
         x += mx
+        np.multiply(lx, s, out=t)
         np.multiply(lz, c, out=z)
-        z -= s * lx
+        z -= t
         z += mz
-        np.add(local[..., 2], myaw, out=h)
-        wrap_angle_fast(h, out=h)
+        np.add(lh, myaw, out=h)
+        np.subtract(_PI, h, out=h)
+        np.mod(h, TWO_PI, out=h)
+        np.subtract(_PI, h, out=h)
         return out
     x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
     out = np.empty(local.shape if m.shape == local.shape else np.broadcast_shapes(m.shape, local.shape))
