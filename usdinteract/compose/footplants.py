@@ -148,9 +148,9 @@ def _chain_plants(planted: np.ndarray, lifted: np.ndarray, cont: np.ndarray, n: 
     fr, which = _spans(s, e)
     ffr = fr * sides + side[which]
     span_at = np.searchsorted(which, seg_at)
-    inv_s = _inv(sq[fs])
-    sq_fr, cp_fr = sq[ffr], cp[ffr]
-    moves = sp[ffr] - sp[fs[which]]
+    inv_s = _inv(_take(sq, fs))
+    sq_fr, cp_fr = _take(sq, ffr), _take(cp, ffr)
+    moves = _take(sp, ffr) - _take(sp, _take(fs, which))
     f_rank, f_side, bb, stop = (np.concatenate(v) for v in (fade_rank, fade_side, fade_b, fade_stop))
     order = np.argsort(f_rank, kind="stable")
     f_rank, f_side, bb, stop = f_rank[order], f_side[order], bb[order], stop[order]
@@ -162,27 +162,27 @@ def _chain_plants(planted: np.ndarray, lifted: np.ndarray, cont: np.ndarray, n: 
     run = np.cumsum(lifted.reshape(-1)[fgr])
     size = np.maximum(stop - bb - 1, 0)
     aloft = run - np.concatenate([[0], run])[np.cumsum(size) - size][g_which]   # lifted frames into each fade
-    cp_b, inv_cq_b, cp_gr, cq_gr = cp[fbb], _inv(cq[fbb]), cp[fgr], cq[fgr]
+    cp_b, inv_cq_b, cp_gr, cq_gr = _take(cp, fbb), _inv(_take(cq, fbb)), _take(cp, fgr), _take(cq, fgr)
     for r in range(steps):
         i0, i1 = seg_at[r], seg_at[r + 1]
         j0, j1 = span_at[r], span_at[r + 1]
         w = which[j0:j1] - i0
-        turn = qmul(fq[fa[i0:i1]], inv_s[i0:i1])
-        p0 = fp[fa[i0:i1]]
-        tw = turn[w]
-        fq[ffr[j0:j1]] = qmul(tw, sq_fr[j0:j1])
+        turn = qmul(_take(fq, fa[i0:i1]), inv_s[i0:i1])
+        p0 = _take(fp, fa[i0:i1])
+        tw = _take(turn, w)
+        _put(fq, ffr[j0:j1], qmul(tw, sq_fr[j0:j1]))
         # the source foot's move since the segment began, turned about +Y by the segment's heading change
         z = qrotate(turn, np.array([0.0, 0.0, 1.0]))
         yaw = np.arctan2(z[:, 0], z[:, 2])
-        c, sn = np.cos(yaw)[w], np.sin(yaw)[w]
+        c, sn = np.take(np.cos(yaw), w), np.take(np.sin(yaw), w)
         v = moves[j0:j1]
-        fp[ffr[j0:j1]] = _within_reach(p0[w] + np.stack([c * v[:, 0] + sn * v[:, 2], v[:, 1], -sn * v[:, 0] + c * v[:, 2]],
-                                                        axis=1), cp_fr[j0:j1])
+        _put(fp, ffr[j0:j1], _within_reach(_take(p0, w) + np.stack([c * v[:, 0] + sn * v[:, 2], v[:, 1], -sn * v[:, 0] + c * v[:, 2]],
+                                                                   axis=1), cp_fr[j0:j1]))
         k0, k1 = fade_at[r], fade_at[r + 1]
         if k0 == k1:
             continue
-        dp = fp[fbb[k0:k1]] - cp_b[k0:k1]
-        dq = qmul(fq[fbb[k0:k1]], inv_cq_b[k0:k1])
+        dp = _take(fp, fbb[k0:k1]) - cp_b[k0:k1]
+        dq = qmul(_take(fq, fbb[k0:k1]), inv_cq_b[k0:k1])
         angle = 2.0 * np.arccos(np.clip(np.abs(dq[:, 3]), 0.0, 1.0))
         m = np.clip(np.ceil(np.maximum(vnorm(dp) / FADE_STEP, angle / (3 * FADE_STEP))),
                     FADE_FRAMES, MAX_FADE_FRAMES).astype(np.int64)
@@ -190,12 +190,24 @@ def _chain_plants(planted: np.ndarray, lifted: np.ndarray, cont: np.ndarray, n: 
         if g0 == g1:
             continue
         gw = g_which[g0:g1] - k0
-        t = aloft[g0:g1] / (m[gw] + 1.0)
+        t = aloft[g0:g1] / (np.take(m, gw) + 1.0)
         wt = 1.0 - t * t * (3.0 - 2.0 * t)
         wt[t >= 1.0] = 0.0
-        fp[fgr[g0:g1]] = cp_gr[g0:g1] + wt[:, None] * dp[gw]
+        _put(fp, fgr[g0:g1], cp_gr[g0:g1] + wt[:, None] * _take(dp, gw))
         half, axis = _arc(dq)
-        fq[fgr[g0:g1]] = qmul(_power((half[gw], axis[gw]), wt), cq_gr[g0:g1])
+        _put(fq, fgr[g0:g1], qmul(_power((np.take(half, gw), _take(axis, gw)), wt), cq_gr[g0:g1]))
+
+
+def _take(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[idx]`` (rows of ``a``; np.take's copy, several times faster than fancy indexing's for short rows)."""
+    return np.take(a, idx, axis=0)
+
+
+def _put(a: np.ndarray, idx: np.ndarray, rows: np.ndarray) -> None:
+    """``a[idx] = rows`` for a C-contiguous float64 ``a`` (n, k) and distinct ``idx``: each row moved as one
+    k * 8-byte item (np.put on void views, a memory copy, several times faster than fancy assignment)."""
+    item = np.dtype((np.void, 8 * a.shape[1]))
+    np.put(a.view(item)[:, 0], idx, np.ascontiguousarray(rows, dtype=np.float64).view(item)[:, 0])
 
 
 def _within_reach(target: np.ndarray, played: np.ndarray) -> np.ndarray:
