@@ -68,9 +68,12 @@ def chain_components(parents: list[int], rotations: np.ndarray, translations: np
     at = {j: k for k, j in enumerate(joints)}
     local_parents = [at[parents[j]] if parents[j] >= 0 else -1 for j in joints]
     nf, nj = rotations.shape[0], len(joints)
-    pick = slice(None) if nj == rotations.shape[1] else joints
-    lq = np.ascontiguousarray(rotations[:, pick].transpose(2, 1, 0))
-    lt = np.ascontiguousarray(translations[:, pick].transpose(2, 1, 0))
+    # components first, frames last, copied joint by joint (a (F, 4) -> (4, F) transpose each: numpy's copy of
+    # the whole (F, K, 4) -> (4, K, F) transpose runs several times slower)
+    lq, lt = np.empty((4, nj, nf)), np.empty((3, nj, nf))
+    for k, j in enumerate(joints):
+        lq[:, k] = rotations[:, j].T
+        lt[:, k] = translations[:, j].T
     # normalized as forward_kinematics does: np.linalg.norm over the last axis sums the squares in order
     norm = np.multiply(lq[0], lq[0])
     t, u = np.empty((nj, nf)), np.empty(nf)
