@@ -165,25 +165,32 @@ class CandidateRanking:
             if not pool.size:
                 return weight * out
         where = tl.root[pool, np.minimum(free, tl.length - 1)]
-        slots = compose_pose(block.placement[k[vk]], rows.newcomer_slot[rid])                         # (V, 3)
+        wx, wz = where[:, 0].copy(), where[:, 1].copy()
+        place = block.placement[k[vk]]
+        local = rows.newcomer_slot[rid]
+        sx, sz = compose_xz(place, local)          # the slots' x, z (compose_pose's), (V,) each
         fastest = self.locomotion.fastest
         # the walking speed alone rules most out: first a box test no pair that passes the exact one fails (the
         # furthest any mover could walk to each slot, with a margin for rounding), then the exact test on the
         # pairs left, then the estimate only for the rest
-        dx = slots[:, None, 0] - where[None, :, 0]                                                 # (V, M)
-        dz = slots[:, None, 1] - where[None, :, 1]
         reach = np.maximum((begin - np.minimum.reduce(free)) * fastest / fps, 0.15) * (1.0 + 1e-6) + 1e-9
-        cv, cm = (dx * dx + dz * dz <= (reach * reach)[:, None]).nonzero()
+        d2 = sx[:, None] - wx                                                                      # (V, M)
+        np.multiply(d2, d2, out=d2)
+        dz2 = sz[:, None] - wz
+        np.multiply(dz2, dz2, out=dz2)
+        d2 += dz2
+        cv, cm = (d2 <= (reach * reach)[:, None]).nonzero()
         if not cv.size:
             return weight * out
         lead = begin[cv] - free[cm]
-        dist = np.hypot(dx[cv, cm], dz[cv, cm])
+        dist = np.hypot(sx[cv] - wx[cm], sz[cv] - wz[cm])       # the same differences as the box test's
         cand = k[vk[cv]]
         ok = (lead > 0) & ((lead * fastest >= dist * fps) | (dist <= 0.15)) & (need_code[cv] == codes[cm]) \
             & (pool[cm] != block.role1[cand]) & (pool[cm] != block.role2[cand])
         vv, mm = cv[ok], cm[ok]
         if vv.size:
-            need = self.locomotion.walk_lower_bound(where[mm], slots[vv], self.walk_pose) * fps
+            slots = compose_pose(place[vv], local[vv])        # the whole poses of those slots alone
+            need = self.locomotion.walk_lower_bound(where[mm], slots, self.walk_pose) * fps
             out[pos[vk[cv]][ok][lead[ok] >= need]] = True
         return weight * out
 
