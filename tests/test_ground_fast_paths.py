@@ -8,7 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from usdinteract.ground import compose_pose, place_discs, place_points, rotate_xz, wrap_angle_fast
+from usdinteract.ground import (
+    align_pose,
+    compose_pose,
+    compose_xz,
+    place_discs,
+    place_points,
+    rotate_xz,
+    wrap_angle,
+    wrap_angle_fast,
+)
 
 
 def ref_compose_pose(m, local):
@@ -42,6 +51,25 @@ def ref_compose_pose(m, local):
     return out
 
 
+def ref_compose_xz(m, local):
+    m, local = np.asarray(m, float), np.asarray(local, float)
+    x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
+    x += m[..., 0]
+    z += m[..., 1]
+    return x, z
+
+
+def ref_align_pose(world, local):
+    world, local = np.asarray(world, float), np.asarray(local, float)
+    yaw = wrap_angle(world[..., 2] - local[..., 2])
+    x, z = rotate_xz(local[..., 0], local[..., 1], yaw)
+    out = np.empty(np.broadcast_shapes(world.shape, local.shape))
+    np.subtract(world[..., 0], x, out=out[..., 0])
+    np.subtract(world[..., 1], z, out=out[..., 1])
+    out[..., 2] = yaw
+    return out
+
+
 def ref_place_points(m, pts):
     c, s = math.cos(m[2]), math.sin(m[2])
     out = np.empty(pts.shape, np.result_type(pts.dtype, np.float64))
@@ -60,7 +88,7 @@ def ref_place_discs(m, disc):
     return out
 
 
-SHAPES = [(3,), (0, 3), (1, 3), (2, 3), (7, 3), (300, 3), (1, 2, 3), (63, 2, 3), (5, 3, 3), (4, 1, 2, 3),
+SHAPES = [(3,), (0, 3), (1, 3), (2, 3), (7, 3), (12, 3), (13, 3), (300, 3), (1, 2, 3), (63, 2, 3), (5, 3, 3), (4, 1, 2, 3),
           (61, 2, 2, 3), (2, 0, 3)]
 
 
@@ -102,12 +130,33 @@ def test_compose_pose_one_placement(shape, dtype):
                 _same(compose_pose(m.tolist(), local.tolist()), ref_compose_pose(m.tolist(), local.tolist()))
 
 
+@pytest.mark.parametrize("k", [0, 1, 2, 3, 7, 64, 301])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_pose_by_pose(k, dtype):
+    """compose_pose, compose_xz and align_pose of K placements and K poses (K, 3)."""
+    rng = np.random.default_rng(k + 7)
+    for _ in range(6):
+        for m in _arrays(rng, (k, 3), dtype):
+            for local in _arrays(rng, (k, 3), dtype):
+                _same(compose_pose(m, local), ref_compose_pose(m, local))
+                _same(align_pose(m, local), ref_align_pose(m, local))
+                for a, b in zip(compose_xz(m, local), ref_compose_xz(m, local), strict=True):
+                    _same(a, b)
+                if k:
+                    _same(compose_pose(m.tolist(), local.tolist()), ref_compose_pose(m.tolist(), local.tolist()))
+                    _same(align_pose(m.tolist(), local), ref_align_pose(m.tolist(), local))
+
+
 def test_compose_pose_broadcasts_unchanged():
     rng = np.random.default_rng(5)
     m = rng.uniform(-5, 5, (7, 3))
     local = rng.uniform(-5, 5, (7, 3))
     _same(compose_pose(m, local), ref_compose_pose(m, local))
     _same(compose_pose(m[:, None], local[None]), ref_compose_pose(m[:, None], local[None]))
+    _same(align_pose(m[0], local[0]), ref_align_pose(m[0], local[0]))
+    _same(align_pose(m[:, None], local[None]), ref_align_pose(m[:, None], local[None]))
+    _same(compose_pose(m[:4].reshape(2, 2, 3), local[:4].reshape(2, 2, 3)),
+          ref_compose_pose(m[:4].reshape(2, 2, 3), local[:4].reshape(2, 2, 3)))
 
 
 @pytest.mark.parametrize("shape", SHAPES)
@@ -121,8 +170,22 @@ def test_place_points_and_discs(shape, dtype):
                 _same(place_discs(ms, pts), ref_place_discs(ms, pts))
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_non_finite_values():
+    """NaN and infinities come out as before (the sign and payload of a NaN included)."""
+    odd = np.array([np.nan, -np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, 5e300, -5e300])
+    rng = np.random.default_rng(3)
+    for k in (1, 5, 12, 40):
+        local = rng.choice(odd, (k, 3))
+        for m in (np.array([1.0, 2.0, 0.3]), np.array([np.nan, np.inf, np.nan]), np.array([0.0, -0.0, -0.0])):
+            _same(compose_pose(m, local), ref_compose_pose(m, local))
+            _same(compose_pose(m, local[None]), ref_compose_pose(m, local[None]))
+            _same(place_points(m, local[None, None]), ref_place_points(m, local[None, None]))
+
+
 def test_results_are_fresh_arrays():
     """Callers write into the results: never a view of the inputs."""
     m, pts = np.array([1.0, 2.0, 0.5]), np.ones((4, 2, 3))
-    for out in (compose_pose(m, pts), place_points(m, pts), place_discs(m, pts)):
+    k = np.ones((4, 3))
+    for out in (compose_pose(m, pts), place_points(m, pts), place_discs(m, pts), compose_pose(k, k), align_pose(k, k)):
         assert out.base is None and out.flags.c_contiguous and out.flags.writeable

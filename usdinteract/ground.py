@@ -17,6 +17,7 @@ TORSO_RADIUS = 0.11  # m; two torso capsules closer than 2 radii penetrate
 
 TWO_PI = 2 * math.pi
 _PI = math.pi
+_FEW = 12          # compose_pose composes up to this many poses in Python floats
 _SCALARS = (float, np.float64)   # wrapped in Python floats: float % is np.mod (fmod, then the divisor's sign)
 
 
@@ -49,17 +50,22 @@ def place_points(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """3-D points (..., 3) of a local frame placed on the ground by one placement ``m`` (x, z, yaw)."""
     c, s = math.cos(m[2]), math.sin(m[2])
     out = np.empty(pts.shape, np.result_type(pts.dtype, np.float64))
-    # flat column views: 1-D strided loops (a (..., 3) column of a 4-D array iterates row by row); the same
-    # operations as c x + s z + m[0] and c z - s x + m[1] in pts' dtype, m[0] and m[1] adding as they would
+    if pts.ndim <= 2:
+        out[..., 0] = c * pts[..., 0] + s * pts[..., 2] + m[0]
+        out[..., 1] = pts[..., 1]
+        out[..., 2] = c * pts[..., 2] - s * pts[..., 0] + m[1]
+        return out
+    # (T, n, 2, 3) torsos: flat column views, 1-D strided loops (a column of a 4-D array iterates row by row);
+    # the same operations in pts' dtype, m[0] and m[1] added as above (a float64 m's promote float32 pts)
     px, py, pz = pts.reshape(-1, 3).T
     ox, oy, oz = out.reshape(-1, 3).T
-    t = px * c
-    u = pz * s
+    t = c * px
+    u = s * pz
     t += u
     np.add(t, m[0], out=ox)
     oy[...] = py
-    np.multiply(pz, c, out=t)
-    np.multiply(px, s, out=u)
+    np.multiply(c, pz, out=t)
+    np.multiply(s, px, out=u)
     t -= u
     np.add(t, m[1], out=oz)
     return out
@@ -69,18 +75,9 @@ def place_discs(m: np.ndarray, disc: np.ndarray) -> np.ndarray:
     """Ground discs (..., 3: x, z, radius) placed by one placement ``m``, as float32."""
     c, s = math.cos(m[2]), math.sin(m[2])
     out = np.empty(disc.shape, np.float32)
-    # as place_points: flat column views, the same operations (the sums rounded to float32 as assigned)
-    dx, dz, dr = disc.reshape(-1, 3).T
-    ox, oz, orad = out.reshape(-1, 3).T
-    t = dx * c
-    u = dz * s
-    t += u
-    np.add(t, m[0], out=ox, casting="unsafe")
-    np.multiply(dz, c, out=t)
-    np.multiply(dx, s, out=u)
-    t -= u
-    np.add(t, m[1], out=oz, casting="unsafe")
-    orad[...] = dr
+    out[..., 0] = c * disc[..., 0] + s * disc[..., 1] + m[0]
+    out[..., 1] = c * disc[..., 1] - s * disc[..., 0] + m[1]
+    out[..., 2] = disc[..., 2]
     return out
 
 
@@ -104,12 +101,24 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
             # float % is np.mod, so the heading is wrap_angle_fast's)
             lx, lz, lh = local.tolist()
             return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz, _PI - (_PI - (lh + myaw)) % TWO_PI])
+        if local.ndim == 2 and 0 < len(local) <= _FEW:
+            # a few poses: as one, row by row (a dozen ufunc calls cost more than the rows' float arithmetic)
+            rows = [[c * lx + s * lz + mx, c * lz - s * lx + mz, _PI - (_PI - (lh + myaw)) % TWO_PI]
+                    for lx, lz, lh in local.tolist()]
+            total = sum(map(sum, rows))
+            if total - total == 0.0:
+                return np.array(rows)
+            # a NaN or infinity met: the arrays' operations below, whose NaNs keep numpy's signs
         out = np.empty(local.shape)
         # c x + s z + mx, c z - s x + mz, wrap(h + yaw): the same operations in the same order, into ``out``,
         # on flat column views (a column of a (T, n, 3) array iterates row by row, a flat one at once)
-        lx, lz, lh = local.reshape(-1, 3).T
-        x, z, h = out.reshape(-1, 3).T
-        t = lz * s
+        if local.ndim > 2:
+            local, flat = local.reshape(-1, 3), out.reshape(-1, 3)
+        else:
+            flat = out
+        lx, lz, lh = local[:, 0], local[:, 1], local[:, 2]
+        x, z, h = flat[:, 0], flat[:, 1], flat[:, 2]
+        t = s * lz
         np.multiply(lx, c, out=x)
         x += t
         x += mx
