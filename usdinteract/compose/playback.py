@@ -58,6 +58,8 @@ from .playback_data import (
 from .scene import Scene, SceneCharacter
 from .strikes import strike_key_frames
 
+BLEND_CHUNK = 8_192   # blend frames x joints computed at once (see _add_blends)
+
 
 @dataclass
 class _BlendAsk:
@@ -121,8 +123,15 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     first = src[pos == 0]
     delta = rotvec_of(qmul(_unit(pq), qconj(_unit(rot_all[first]))))
     dt = pt - tr_all[first]
-    rot = qmul(quat_of(fade[:, None, None] * delta[ask]), _unit(rot_all[src]))
-    tr = tr_all[src] + fade[:, None, None] * dt[ask]
+    # in chunks of blend frames (elementwise, the same values): temporaries a few hundred kB, reused, instead
+    # of a dozen passes over arrays of every blend frame's every joint
+    rot, tr = np.empty((len(src), *rot_all.shape[1:])), np.empty((len(src), *tr_all.shape[1:]))
+    step = max(1, BLEND_CHUNK // max(rot_all.shape[1], 1))
+    for c in range(0, len(src), step):
+        at = slice(c, c + step)
+        fc, ac, sc = fade[at, None, None], ask[at], src[at]
+        rot[at] = qmul(quat_of(fc * np.take(delta, ac, axis=0)), _unit(np.take(rot_all, sc, axis=0)))
+        tr[at] = np.take(tr_all, sc, axis=0) + fc * np.take(dt, ac, axis=0)
     bounds = np.append(np.cumsum(m) - m, len(src))
     for k, a in enumerate(asks):
         fr = slice(bounds[k], bounds[k + 1])
