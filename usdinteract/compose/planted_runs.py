@@ -88,8 +88,8 @@ def _placed(turn: np.ndarray, offset: np.ndarray, frames: np.ndarray, kq: np.nda
     for c in range(0, len(frames), PLACE_CHUNK):
         fc, at = frames[c:c + PLACE_CHUNK], slice(c, c + PLACE_CHUNK)
         w = at if rows is None else rows[at]
-        q[at] = qmul_components(turn[..., w], kq[:, :, fc]).transpose(2, 1, 0)
-        p[at] = (qrotate_components(turn[..., w], kp[:, :, fc]) + offset[..., w]).transpose(2, 1, 0)
+        q[at] = qmul_components(turn[..., w], np.take(kq, fc, axis=2)).transpose(2, 1, 0)
+        p[at] = (qrotate_components(turn[..., w], np.take(kp, fc, axis=2)) + offset[..., w]).transpose(2, 1, 0)
     return q, p
 
 
@@ -114,8 +114,9 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     own = which + (np.cumsum(counts) - counts)[:, None]          # each frame's piece among all characters'
     yaw_all = np.array([p.yaw for c in todo for p in c.pieces])
     off_all = np.array([p.translation for c in todo for p in c.pieces], dtype=np.float64)
-    yaws, offs = yaw_all[own], off_all[own]
-    src = source[idx]
+    # np.take rather than fancy indexing (the same copies, several times faster for rows of a few values)
+    yaws, offs = np.take(yaw_all, own), np.take(off_all, own, axis=0)
+    src = np.take(source, idx)
     step = np.diff(src, axis=1)
     continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
                                  & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
@@ -133,7 +134,8 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     other = np.nonzero(idx.ravel() != src.ravel())[0]
     if len(other):
         foot_q[other], foot_p[other] = _placed(turn_c, o_c, idx.ravel()[other], contact[0], contact[2], other)
-    legs = {side: (qrotate(turn, hip[idx.ravel()]) + o, length[idx.ravel()], stretch[idx.ravel()])
+    ir = idx.ravel()
+    legs = {side: (qrotate(turn, np.take(hip, ir, axis=0)) + o, np.take(length, ir, axis=0), np.take(stretch, ir, axis=0))
             for side, (hip, length, stretch) in reach.items()}
     low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
                     strict=True)
@@ -144,7 +146,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     foot_p, foot_q, src_p, src_q = (a.reshape(*shape, -1) for a in (foot_p, foot_q, src_p, src_q))
     # a foot on the ground and slow (planted, or slow and low in the source) moves as the source moves it;
     # a correction fades only where the source foot is in the air or fast already, so it adds no skating
-    grounded = flags[src][..., cols] | ((low < CONTACT_HEIGHT) & (slow * fps < SKATE_SPEED))
+    grounded = np.take(flags, src, axis=0)[..., cols] | ((low < CONTACT_HEIGHT) & (slow * fps < SKATE_SPEED))
     grounded &= (np.arange(nf)[None] >= np.array([c.pieces[0].start for c in todo])[:, None])[..., None]
     tp, tq, corrected = planted_targets((foot_p, foot_q), (src_p, src_q), grounded, continuous)
     # the hips go down where a leg cannot reach, and come up again, at most HIPS_RATE a frame
@@ -152,7 +154,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     drop = smooth_drop(np.where(corrected.any(axis=2), need.reshape(n, nf), 0.0), HIPS_RATE)
     corrected = corrected | (drop < -TOLERANCE)[..., None]
     if strikes is not None:
-        keys = strikes[src][..., [sorted(chains).index(side) for side in sides]]
+        keys = np.take(strikes, src, axis=0)[..., [sorted(chains).index(side) for side in sides]]
         tp, tq, corrected = release_strikes((tp, tq), (foot_p, foot_q), corrected, keys, grounded)
     # a held frame with the same targets solves the same: such frames are held, not stored
     same = np.concatenate([np.zeros((n, 1), dtype=bool),
