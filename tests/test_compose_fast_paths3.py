@@ -69,3 +69,39 @@ def test_join_bonus_is_the_reference(builtin_lib, builtin_patches, builtin_table
         compared += 1
         joined += int(np.count_nonzero(want[block.join != SPATIAL_JOIN]))
     assert compared > 10 and joined
+
+
+def _density_ref(search, block: CandidateBlock) -> np.ndarray:
+    tl, radius = search.timelines, search.settings.density_radius
+    cx, cz = ground.compose_xz(block.placement, search.prepared.centres[block.patch])
+    near = tl.nearby(np.array([cx.min() - radius, cz.min() - radius]), np.array([cx.max() + radius, cz.max() + radius]))
+    if not near.size:
+        return np.zeros(len(block))
+    where = tl.root[near[None, :], np.minimum(block.start, tl.length - 1)[:, None]]
+    dist = np.hypot(where[..., 0] - cx[:, None], where[..., 1] - cz[:, None])
+    own = (near == block.roles()[:, :, None]).any(axis=0)
+    return np.count_nonzero((dist <= radius) & ~own, axis=1).astype(float)
+
+
+def test_opponent_bonus_and_density_are_the_reference(builtin_lib, builtin_patches, builtin_table, builtin_tracks):
+    comp = Composer(builtin_lib, builtin_patches, builtin_table, characters=60, seconds=12.0, seed=2,
+                    tracks=builtin_tracks)
+    comp.step(6.0)
+    search, t, compared, crowded = comp.search, comp.now, 0, 0
+    weight = search.settings.switching * search.settings.opponent_weight
+    met = comp.timelines.met
+    for c in range(comp.n):
+        if comp.timelines.enter[c] < 0 or comp.timelines.exit[c] >= 0:
+            continue
+        blocks = search.for_character(c, t)
+        if not blocks or not sum(len(k) for k in blocks):
+            continue
+        block = CandidateBlock.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+        pairs = zip(block.role1.tolist(), block.role2.tolist(), strict=True)
+        want = weight * np.array([b not in met[a] for a, b in pairs], bool)
+        assert search.opponent_bonus(block).tobytes() == want.tobytes()
+        want = _density_ref(search, block)
+        assert search.density(block).tobytes() == want.tobytes()
+        compared += 1
+        crowded += int(np.count_nonzero(want))
+    assert compared > 10 and crowded

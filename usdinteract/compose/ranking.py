@@ -4,6 +4,7 @@ strategy's, a new opponent's, a spatial join's and a group's bonuses (see :mod:`
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -109,9 +110,10 @@ class CandidateRanking:
         weight = self.settings.switching * self.settings.opponent_weight
         if weight <= 0.0:
             return 0.0
+        # whether each has met the other, by map in C (a generator's frame per candidate costs more), then negated
         met = self.timelines.met
-        return weight * np.fromiter((b not in met[a] for a, b in zip(block.role1.tolist(), block.role2.tolist(),
-                                                                     strict=True)), bool, len(block))
+        return weight * ~np.fromiter(map(operator.contains, map(met.__getitem__, block.role1.tolist()),
+                                         block.role2.tolist()), bool, len(block))
 
     def join_bonus(self, block: CandidateBlock, c: int, t: int,
                    only: np.ndarray | None = None) -> np.ndarray | float:
@@ -209,4 +211,5 @@ class CandidateRanking:
         where = tl.root.reshape(-1, 3).take(flat, axis=0)                                        # (K, M, 3)
         dist = np.hypot(where[..., 0] - cx[:, None], where[..., 1] - cz[:, None])
         own = np.logical_or.reduce(near == block.roles()[:, :, None], axis=0)              # (K, M)
-        return np.count_nonzero((dist <= radius) & ~own, axis=1).astype(float)
+        # np.count_nonzero's count along an axis (its Python wrapper sums the mask as ints: so does add.reduce)
+        return np.add.reduce((dist <= radius) & ~own, axis=1).astype(float)
