@@ -121,8 +121,8 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     # Weight just below 1 on the first frame: the previous pose is not repeated.
     fade = 1.0 - smoothstep((pos + 1.0) / (m[ask] + 1.0))
     first = src[pos == 0]
-    delta = rotvec_of(qmul(_unit(pq), qconj(_unit(rot_all[first]))))
-    dt = pt - tr_all[first]
+    delta = rotvec_of(qmul(_unit(pq), qconj(_unit(np.take(rot_all, first, axis=0)))))
+    dt = pt - np.take(tr_all, first, axis=0)
     # in chunks of blend frames (elementwise, the same values): temporaries a few hundred kB, reused, instead
     # of a dozen passes over arrays of every blend frame's every joint
     rot, tr = np.empty((len(src), *rot_all.shape[1:])), np.empty((len(src), *tr_all.shape[1:]))
@@ -140,7 +140,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
                              source=src[fr]))
         a.plan.pieces[a.piece].frame = run.offset
     # the jump left after blending: every blend's first frame in one FK pass
-    _, bw = forward_kinematics(sk, rot[bounds[:-1]], tr[bounds[:-1]])
+    _, bw = forward_kinematics(sk, np.take(rot, bounds[:-1], axis=0), np.take(tr, bounds[:-1], axis=0))
     p_world = turn_and_move(np.stack([world[u][f] for u, f in (a.prev_frame for a in asks)]), p_yaw[:, None],
                             p_off[:, None])
     left = vnorm(turn_and_move(bw, yaw[:, None], off[:, None]) - p_world).max(axis=-1)
