@@ -16,6 +16,8 @@ TORSO_RADIUS = 0.11  # m; two torso capsules closer than 2 radii penetrate
 
 
 TWO_PI = 2 * math.pi
+_PI = math.pi
+_FEW = 12          # compose_pose composes up to this many poses in Python floats
 _SCALARS = (float, np.float64)   # wrapped in Python floats: float % is np.mod (fmod, then the divisor's sign)
 
 
@@ -48,9 +50,24 @@ def place_points(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """3-D points (..., 3) of a local frame placed on the ground by one placement ``m`` (x, z, yaw)."""
     c, s = math.cos(m[2]), math.sin(m[2])
     out = np.empty(pts.shape, np.result_type(pts.dtype, np.float64))
-    out[..., 0] = c * pts[..., 0] + s * pts[..., 2] + m[0]
-    out[..., 1] = pts[..., 1]
-    out[..., 2] = c * pts[..., 2] - s * pts[..., 0] + m[1]
+    if pts.ndim <= 2:
+        out[..., 0] = c * pts[..., 0] + s * pts[..., 2] + m[0]
+        out[..., 1] = pts[..., 1]
+        out[..., 2] = c * pts[..., 2] - s * pts[..., 0] + m[1]
+        return out
+    # (T, n, 2, 3) torsos: flat column views, 1-D strided loops (a column of a 4-D array iterates row by row);
+    # the same operations in pts' dtype, m[0] and m[1] added as above (a float64 m's promote float32 pts)
+    px, py, pz = pts.reshape(-1, 3).T
+    ox, oy, oz = out.reshape(-1, 3).T
+    t = c * px
+    u = s * pz
+    t += u
+    np.add(t, m[0], out=ox)
+    oy[...] = py
+    np.multiply(c, pz, out=t)
+    np.multiply(s, px, out=u)
+    t -= u
+    np.add(t, m[1], out=oz)
     return out
 
 
@@ -77,25 +94,42 @@ def compose_pose(m: np.ndarray, local: np.ndarray) -> np.ndarray:
     local = np.asarray(local, float)
     if m.ndim == 1:
         # one placement (the common case): scalar trigonometry, no temporaries for the rotation
-        c, s = math.cos(m[2]), math.sin(m[2])
-        if local.ndim == 1:
-            # one pose: Python floats (the same IEEE operations as the arrays', without their per-call cost)
-            mx, mz, myaw = m.tolist()
-            lx, lz, lh = local.tolist()
-            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz, wrap_angle_fast(lh + myaw)])
         mx, mz, myaw = m.tolist()
-        lx, lz = local[..., 0], local[..., 1]
+        c, s = math.cos(myaw), math.sin(myaw)
+        if local.ndim == 1:
+            # one pose: Python floats (the same IEEE operations as the arrays', without their per-call cost;
+            # float % is np.mod, so the heading is wrap_angle_fast's)
+            lx, lz, lh = local.tolist()
+            return np.array([c * lx + s * lz + mx, c * lz - s * lx + mz, _PI - (_PI - (lh + myaw)) % TWO_PI])
+        if local.ndim == 2 and 0 < len(local) <= _FEW:
+            # a few poses: as one, row by row (a dozen ufunc calls cost more than the rows' float arithmetic)
+            rows = [[c * lx + s * lz + mx, c * lz - s * lx + mz, _PI - (_PI - (lh + myaw)) % TWO_PI]
+                    for lx, lz, lh in local.tolist()]
+            total = sum(map(sum, rows))
+            if total - total == 0.0:
+                return np.array(rows)
+            # a NaN or infinity met: the arrays' operations below, whose NaNs keep numpy's signs
         out = np.empty(local.shape)
-        # c x + s z + mx, c z - s x + mz, wrap(h + yaw): the same operations in the same order, into ``out``
-        x, z, h = out[..., 0], out[..., 1], out[..., 2]
+        # c x + s z + mx, c z - s x + mz, wrap(h + yaw): the same operations in the same order, into ``out``,
+        # on flat column views (a column of a (T, n, 3) array iterates row by row, a flat one at once)
+        if local.ndim > 2:
+            local, flat = local.reshape(-1, 3), out.reshape(-1, 3)
+        else:
+            flat = out
+        lx, lz, lh = local[:, 0], local[:, 1], local[:, 2]
+        x, z, h = flat[:, 0], flat[:, 1], flat[:, 2]
+        t = s * lz
         np.multiply(lx, c, out=x)
-        x += s * lz
+        x += t
         x += mx
+        np.multiply(lx, s, out=t)
         np.multiply(lz, c, out=z)
-        z -= s * lx
+        z -= t
         z += mz
-        np.add(local[..., 2], myaw, out=h)
-        wrap_angle_fast(h, out=h)
+        np.add(lh, myaw, out=h)
+        np.subtract(_PI, h, out=h)
+        np.mod(h, TWO_PI, out=h)
+        np.subtract(_PI, h, out=h)
         return out
     x, z = rotate_xz(local[..., 0], local[..., 1], m[..., 2])
     out = np.empty(local.shape if m.shape == local.shape else np.broadcast_shapes(m.shape, local.shape))

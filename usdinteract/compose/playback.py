@@ -58,6 +58,8 @@ from .playback_data import (
 from .scene import Scene, SceneCharacter
 from .strikes import strike_key_frames
 
+BLEND_CHUNK = 8_192   # blend frames x joints computed at once (see _add_blends)
+
 
 @dataclass
 class _BlendAsk:
@@ -119,10 +121,17 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     # Weight just below 1 on the first frame: the previous pose is not repeated.
     fade = 1.0 - smoothstep((pos + 1.0) / (m[ask] + 1.0))
     first = src[pos == 0]
-    delta = rotvec_of(qmul(_unit(pq), qconj(_unit(rot_all[first]))))
-    dt = pt - tr_all[first]
-    rot = qmul(quat_of(fade[:, None, None] * delta[ask]), _unit(rot_all[src]))
-    tr = tr_all[src] + fade[:, None, None] * dt[ask]
+    delta = rotvec_of(qmul(_unit(pq), qconj(_unit(np.take(rot_all, first, axis=0)))))
+    dt = pt - np.take(tr_all, first, axis=0)
+    # in chunks of blend frames (elementwise, the same values): temporaries a few hundred kB, reused, instead
+    # of a dozen passes over arrays of every blend frame's every joint
+    rot, tr = np.empty((len(src), *rot_all.shape[1:])), np.empty((len(src), *tr_all.shape[1:]))
+    step = max(1, BLEND_CHUNK // max(rot_all.shape[1], 1))
+    for c in range(0, len(src), step):
+        at = slice(c, c + step)
+        fc, ac, sc = fade[at, None, None], ask[at], src[at]
+        rot[at] = qmul(quat_of(fc * np.take(delta, ac, axis=0)), _unit(np.take(rot_all, sc, axis=0)))
+        tr[at] = np.take(tr_all, sc, axis=0) + fc * np.take(dt, ac, axis=0)
     bounds = np.append(np.cumsum(m) - m, len(src))
     for k, a in enumerate(asks):
         fr = slice(bounds[k], bounds[k + 1])
@@ -131,7 +140,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
                              source=src[fr]))
         a.plan.pieces[a.piece].frame = run.offset
     # the jump left after blending: every blend's first frame in one FK pass
-    _, bw = forward_kinematics(sk, rot[bounds[:-1]], tr[bounds[:-1]])
+    _, bw = forward_kinematics(sk, np.take(rot, bounds[:-1], axis=0), np.take(tr, bounds[:-1], axis=0))
     p_world = turn_and_move(np.stack([world[u][f] for u, f in (a.prev_frame for a in asks)]), p_yaw[:, None],
                             p_off[:, None])
     left = vnorm(turn_and_move(bw, yaw[:, None], off[:, None]) - p_world).max(axis=-1)
