@@ -76,6 +76,18 @@ bare-Sdf floor (met; x0.47 without playback planning, 44 % of the tiles' write);
 tiles: compose x2.03, write x1.71 (both met; the write's ratio swings x1.53-1.79 run to run under load);
 100,000 on 32 workers projected at 480 s (compose 292 + write 122 + the parent's serial 66: its main thread's
 CPU, the whole-scene layers' thread runs beside the workers).
+The whole run again at 7722223 (a character whose last decision found nothing plans only its best
+``retry_checks`` = 2 candidates; walk planning, the ground helpers, ranking and playback planning cheaper to the
+bit; the joints' constant scales one default value, and the floor likewise; 15 min, load average 1.9 falling
+after a test run): compose 376 s wall (69.4 ms CPU per character-minute, 116,448 events, 68.9 % in
+interactions) + write 181 s = 556 s (target 300: not met; was 655 s); peak 4.72 GiB, 495 KiB per
+character-minute (met); write x0.90 the bare-Sdf floor (met; x0.57 without playback planning, 36 % of the
+tiles' write); compose per character-minute 63.6 / 71.5 / 69.4 ms at 100 / 1,000 / 10,000 (spread 12 %: met);
+2 workers against 1 on 1,000 characters in 4 tiles: compose x1.96 (met), write x1.38 (not met: 28.0 against
+20.4 s; the same write in one process after its compose gave x1.64-1.75, 25.6-29.6 s against 14.7-17.1 s, and
+the bench's own ``run_one`` in one process 16.0-22.0 s for the 2-worker write: this machine's speed swings by a
+third between runs, and the tiles' share shrank against the workers' start and the parent's part); 100,000 on
+32 workers projected at 415 s (compose 244 + write 103 + the parent's serial 67).
 """
 
 from __future__ import annotations
