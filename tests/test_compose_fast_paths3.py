@@ -47,19 +47,23 @@ def _join_ref(search, block: CandidateBlock, c: int, t: int) -> np.ndarray:
     return weight * out
 
 
+def _decision_blocks(comp: Composer):
+    """(character, its candidates as one block) for every character in play with candidates at ``comp.now``."""
+    for c in range(comp.n):
+        if comp.timelines.enter[c] < 0 or comp.timelines.exit[c] >= 0:
+            continue
+        blocks = comp.search.for_character(c, comp.now)
+        if blocks and sum(len(k) for k in blocks):
+            yield c, CandidateBlock.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+
+
 def test_join_bonus_is_the_reference(builtin_lib, builtin_patches, builtin_table, builtin_tracks):
     comp = Composer(builtin_lib, builtin_patches, builtin_table, characters=60, seconds=12.0, seed=2,
                     tracks=builtin_tracks)
     comp.step(6.0)
     search, t, compared, joined = comp.search, comp.now, 0, 0
     rng = np.random.default_rng(3)
-    for c in range(comp.n):
-        if comp.timelines.enter[c] < 0 or comp.timelines.exit[c] >= 0:
-            continue
-        blocks = search.for_character(c, t)
-        if not blocks or not sum(len(k) for k in blocks):
-            continue
-        block = CandidateBlock.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+    for c, block in _decision_blocks(comp):
         want = np.broadcast_to(_join_ref(search, block, c, t), len(block))
         got = np.broadcast_to(search.join_bonus(block, c, t), len(block))
         assert got.tobytes() == want.tobytes()
@@ -87,16 +91,10 @@ def test_opponent_bonus_and_density_are_the_reference(builtin_lib, builtin_patch
     comp = Composer(builtin_lib, builtin_patches, builtin_table, characters=60, seconds=12.0, seed=2,
                     tracks=builtin_tracks)
     comp.step(6.0)
-    search, t, compared, crowded = comp.search, comp.now, 0, 0
+    search, compared, crowded = comp.search, 0, 0
     weight = search.settings.switching * search.settings.opponent_weight
     met = comp.timelines.met
-    for c in range(comp.n):
-        if comp.timelines.enter[c] < 0 or comp.timelines.exit[c] >= 0:
-            continue
-        blocks = search.for_character(c, t)
-        if not blocks or not sum(len(k) for k in blocks):
-            continue
-        block = CandidateBlock.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+    for _c, block in _decision_blocks(comp):
         pairs = zip(block.role1.tolist(), block.role2.tolist(), strict=True)
         want = weight * np.array([b not in met[a] for a, b in pairs], bool)
         assert search.opponent_bonus(block).tobytes() == want.tobytes()
