@@ -29,10 +29,7 @@ def vnorm(v: np.ndarray) -> np.ndarray:
     numpy's reduction over a last axis shorter than 8 sums the squares in order, as here; but it runs a
     loop of a few elements per row, an eighth of the speed of these whole-array products.
     """
-    s = v[..., 0] * v[..., 0]
-    for k in range(1, v.shape[-1]):
-        s = s + v[..., k] * v[..., k]
-    return np.sqrt(s)
+    return np.sqrt(vdot(v, v))
 
 
 def vdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
