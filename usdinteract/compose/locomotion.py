@@ -294,6 +294,12 @@ def _nan_max(a: float, b: float) -> float:
     return a if a >= b or a != a else b
 
 
+def _least_frames_float(dist: float, turn: float, fastest: float, fastest_turn: float, tol_pos: float,
+                        tol_heading: float) -> float:
+    """:func:`_least_frames` of one state, in Python floats (the same operations; NaN propagates)."""
+    return _nan_max(_nan_max(dist - tol_pos, 0.0) / fastest, _nan_max(turn - tol_heading, 0.0) / fastest_turn) - 1.0
+
+
 def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: float = POSITION_TOLERANCE,
               tol_heading: float = HEADING_TOLERANCE, beam: int = 24, max_units: int = 24,
               obstacles: np.ndarray | None = None, clearance: float = CLEARANCE,
@@ -325,9 +331,7 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         return None
     budget = math.isfinite(max_frames)
     fastest, fastest_turn = moves.fastest, moves.fastest_turn
-    # _least_frames of the start, in Python floats
-    if budget and _nan_max(_nan_max(dist0 - tol_pos, 0.0) / fastest,
-                           _nan_max(turn0 - tol_heading, 0.0) / fastest_turn) - 1.0 > max_frames:
+    if budget and _least_frames_float(dist0, turn0, fastest, fastest_turn, tol_pos, tol_heading) > max_frames:
         return None
     k = _beam_constants(moves, max(beam, 1))
     w, speed, step_speed = moves.turn_rate, moves.speed, moves.step_speed
@@ -390,8 +394,8 @@ def plan_path(start: np.ndarray, target: np.ndarray, moves: Moves, *, tol_pos: f
         turn = turns[0]
         if budget:
             # the closest state's bound (_least_frames in Python floats) mostly tells the beam goes on
-            least = nf.item(near_i) + (_nan_max(_nan_max(dmin - tol_pos, 0.0) / fastest,
-                                                _nan_max(turn.item(near_i) - tol_heading, 0.0) / fastest_turn) - 1.0)
+            least = nf.item(near_i) + _least_frames_float(dmin, turn.item(near_i), fastest, fastest_turn, tol_pos,
+                                                          tol_heading)
             if not least <= max_frames:
                 least = _least_frames(dist, turn, moves, tol_pos, tol_heading)
                 least += nf
