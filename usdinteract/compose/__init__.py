@@ -20,11 +20,12 @@ from .scene import Scene, SceneCharacter, SceneEvent, Segment
 
 if TYPE_CHECKING:
     from .candidate_data import Candidate
-    from .composer import Composer, compose, default_arena, segment_points
+    from .composer import Composer, compose, default_arena
+    from .scene_points import segment_points
     from .settings import DEFAULT_SETTINGS, ComposerSettings, HeroSettings
     from .strategy import CrowdStrategy, HeroStrategy
 
-_LAZY = {"Composer": "composer", "compose": "composer", "default_arena": "settings", "segment_points": "composer",
+_LAZY = {"Composer": "composer", "compose": "composer", "default_arena": "settings", "segment_points": "scene_points",
          "ComposerSettings": "settings", "HeroSettings": "settings", "DEFAULT_SETTINGS": "settings",
          "Candidate": "candidates", "CrowdStrategy": "strategy", "HeroStrategy": "strategy"}
 
