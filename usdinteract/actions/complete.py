@@ -32,6 +32,7 @@ import numpy as np
 
 from ..motion.clip import MotionClip, yaw_rotation
 from ..motion.fk import forward_kinematics
+from ..motion.quat import qunit
 from ..motion.skeleton import Skeleton
 from .layering import concatenate_placed, layered_clip, legs, place
 from .legs import leg_chain, pin_feet
@@ -91,7 +92,7 @@ def _slerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
     wa = np.where(small, 1.0 - w[:, None], np.sin((1.0 - w[:, None]) * omega) / s)
     wb = np.where(small, w[:, None], np.sin(w[:, None] * omega) / s)
     q = wa[..., None] * a + wb[..., None] * b
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return qunit(q)
 
 
 def _smoothstep(t: np.ndarray) -> np.ndarray:

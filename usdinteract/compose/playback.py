@@ -41,7 +41,7 @@ from ..motion.clip import yaw_rotation
 from ..motion.fk import forward_kinematics
 from ..motion.ik import leg_chains
 from ..motion.plants import foot_sides, plant_mask
-from ..motion.quat import qconj, qmul, qrotate, quat_of, qyaw, rotvec_of, vnorm
+from ..motion.quat import qconj, qmul, qrotate, quat_of, qunit, qyaw, rotvec_of, vnorm
 from ..motion.skeleton import Skeleton
 from ..patches.bake import place_clip
 from .planted_runs import plant_characters
@@ -81,11 +81,6 @@ class _BlendAsk:
     prev_frame: tuple[str, int]     # (unit, frame) of the previous pose, for the jump left after blending
 
 
-def _unit(q: np.ndarray) -> np.ndarray:
-    """Quaternions normalized (as scipy's from_quat does before composing)."""
-    return q / vnorm(q)[..., None]
-
-
 def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.ndarray]) -> None:
     """Append the blend runs of ``asks`` (junctions of characters playing ``tl``, in order) to ``tl``, all at once.
 
@@ -111,7 +106,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     # raw quaternion arithmetic (motion.quat): scipy Rotation objects cost a tenth of a tile's write here
     ry_rel, ry_inv, ry_prev = qyaw(p_yaw - yaw), qyaw(-yaw), qyaw(p_yaw)
     for r in root_joints(sk):
-        pq[:, r] = qmul(ry_rel, pq[:, r] / vnorm(pq[:, r])[..., None])
+        pq[:, r] = qmul(ry_rel, qunit(pq[:, r]))
         pt[:, r] = qrotate(ry_inv, qrotate(ry_prev, pt[:, r]) + p_off - off)
     m = np.array([a.m for a in asks])
     ask = np.repeat(np.arange(len(asks)), m)
@@ -121,7 +116,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     # Weight just below 1 on the first frame: the previous pose is not repeated.
     fade = 1.0 - smoothstep((pos + 1.0) / (m[ask] + 1.0))
     first = src[pos == 0]
-    delta = rotvec_of(qmul(_unit(pq), qconj(_unit(np.take(rot_all, first, axis=0)))))
+    delta = rotvec_of(qmul(qunit(pq), qconj(qunit(np.take(rot_all, first, axis=0)))))
     dt = pt - np.take(tr_all, first, axis=0)
     # in chunks of blend frames (elementwise, the same values): temporaries a few hundred kB, reused, instead
     # of a dozen passes over arrays of every blend frame's every joint
@@ -130,7 +125,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     for c in range(0, len(src), step):
         at = slice(c, c + step)
         fc, ac, sc = fade[at, None, None], ask[at], src[at]
-        rot[at] = qmul(quat_of(fc * np.take(delta, ac, axis=0)), _unit(np.take(rot_all, sc, axis=0)))
+        rot[at] = qmul(quat_of(fc * np.take(delta, ac, axis=0)), qunit(np.take(rot_all, sc, axis=0)))
         tr[at] = np.take(tr_all, sc, axis=0) + fc * np.take(dt, ac, axis=0)
     bounds = np.append(np.cumsum(m) - m, len(src))
     for k, a in enumerate(asks):

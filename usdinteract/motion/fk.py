@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quat import qmul, qrotate, vnorm
+from .quat import qmul, qrotate, qunit
 from .skeleton import Skeleton
 
 
@@ -20,7 +20,7 @@ def forward_kinematics(
     rotations = np.asarray(rotations, dtype=np.float64)
     translations = np.asarray(translations, dtype=np.float64)
     nf, nj = rotations.shape[:2]
-    local = rotations / vnorm(rotations)[..., None]
+    local = qunit(rotations)
     gq = np.empty((nf, nj, 4))
     gp = np.empty((nf, nj, 3))
     for j in range(nj):

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .fk import chain_components
-from .quat import cross3, qmul, qrotate, vdot, vnorm
+from .quat import cross3, qmul, qrotate, qunit, vdot, vnorm
 from .skeleton import Skeleton
 
 
@@ -307,5 +307,5 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
         rot[:, hip] = qmul(_conj(gq(parent)), thigh) if parent >= 0 else thigh
         rot[:, knee] = qmul(_conj(thigh), shin)
         foot_rot = np.asarray(foot_rot, dtype=np.float64)
-        rot[:, foot] = qmul(_conj(shin), foot_rot / vnorm(foot_rot)[..., None])
+        rot[:, foot] = qmul(_conj(shin), qunit(foot_rot))
     return rot, tr

@@ -32,6 +32,11 @@ def vnorm(v: np.ndarray) -> np.ndarray:
     return np.sqrt(vdot(v, v))
 
 
+def qunit(q: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) scaled to unit length (as scipy's from_quat normalizes; :func:`vnorm`'s lengths)."""
+    return q / vnorm(q)[..., None]
+
+
 def vdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot products (...) of short vectors ``a``, ``b`` (..., 2 to 4): ``np.sum(a * b, axis=-1)`` bit for bit
     (the products summed in order, as :func:`vnorm`)."""

@@ -16,7 +16,7 @@ import numpy as np
 from ..actions.skating import CONTACT_HEIGHT
 from ..motion.fk import forward_kinematics
 from ..motion.ik import two_bone_ik
-from ..motion.quat import qmul, qrotate
+from ..motion.quat import qmul, qrotate, qunit
 from ..motion.skeleton import Skeleton
 
 PLANT_LIFT = 0.1  # m above the contact height where a foot's plant weight has faded out
@@ -43,7 +43,7 @@ def swing_quaternions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         weak = np.linalg.norm(perp, axis=-1) < 1e-6
         perp[weak] = np.cross(a[opposite][weak], [0.0, 0.0, 1.0])
         q[opposite] = np.concatenate([perp, np.zeros(perp.shape[:-1] + (1,))], axis=-1)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return qunit(q)
 
 
 def _chain_parent(sk: Skeleton, j: int) -> int:
