@@ -157,7 +157,8 @@ def pool_dies_on_sigterm() -> Iterator[None]:
 def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[int], Sequence[Any]],
               shared: Any = None, *, workers: int | None = 1, scheduler: str | None = None, progress: bool = False,
               desc: str = "tasks", unit: str = "task", what: str = "the output", start_method: str | None = None,
-              weight: Callable[[Any], int] | None = None) -> list[Any]:
+              weight: Callable[[Any], int] | None = None,
+              then: Callable[[int, Any], tuple[Callable[[Any, Any], Any], Any] | None] | None = None) -> list[Any]:
     """``[fn(task, shared) for task in tasks]``, run by ``workers`` local processes or the Dask ``scheduler``.
 
     ``fn`` must be a module-level function (it is pickled by name). One
@@ -168,6 +169,12 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
     the pool's multiprocessing context (None: the platform's default).
     Failures are one-line :class:`UsdInteractError` s; ``what`` names what
     is left untouched ("the scene").
+
+    ``then(i, result)`` (called here, as each result arrives) may return a
+    follow-up ``(fn2, task2)``: it runs on the same workers, ``fn2(task2,
+    shared)``, after the tasks already queued, and task ``i``'s result is
+    then the pair ``(result, fn2's result)``. A tiled scene's write so starts
+    on a worker that the compose's last tiles leave idle.
     """
     n_workers = check_workers(workers)
     plan = tasks if callable(tasks) else (lambda _n, given=list(tasks): given)
@@ -178,17 +185,28 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
     def bar_for(planned: list) -> tqdm:
         return tqdm(total=sum(step(t) for t in planned), desc=desc, unit=unit, disable=not progress)
 
+    def grow(bar: tqdm, t: Any) -> None:   # a follow-up counts as much as its task
+        bar.total += step(t)
+        bar.refresh()
+
     if scheduler is None:
         tasks = list(plan(n_workers))
         if n_workers <= 1 or len(tasks) <= 1:
             with bar_for(tasks) as bar:
                 out = []
-                for t in tasks:
+                for i, t in enumerate(tasks):
                     out.append(fn(t, shared))
                     bar.update(step(t))
+                    follow = then(i, out[-1]) if then else None
+                    if follow is not None:
+                        grow(bar, t)
+                        out[-1] = (out[-1], follow[0](follow[1], shared))
+                        bar.update(step(t))
             return out
 
     results: dict[int, Any] = {}
+    firsts: dict[int, Any] = {}   # a task's own result while its follow-up runs
+    follow_ups: dict[int, tuple] = {}
     client = None
     try:
         executor: Executor
@@ -198,16 +216,18 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
             remote = scatter_shared(client, shared)
             executor = client.get_executor()
 
-            def submit(i: int):
-                return executor.submit(fn, tasks[i], remote)
+            def submit(i: int, call: tuple | None = None):
+                f, task = call if call is not None else (fn, tasks[i])
+                return executor.submit(f, task, remote)
         else:
             ctx = multiprocessing.get_context(start_method)
             parent = os.getpid() if ctx.get_start_method() == "fork" else None
             executor = ProcessPoolExecutor(max_workers=min(n_workers, len(tasks)), mp_context=ctx,
                                            initializer=_install, initargs=(shared, parent))
 
-            def submit(i: int):
-                return executor.submit(_run_installed, fn, tasks[i])
+            def submit(i: int, call: tuple | None = None):
+                f, task = call if call is not None else (fn, tasks[i])
+                return executor.submit(_run_installed, f, task)
         with shut_down_on_error(executor), pool_dies_on_sigterm():
             pending = {submit(i): (i, 0) for i in range(len(tasks))}
             # the bar (and its monitor thread) only after the pool has forked its workers
@@ -218,7 +238,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
                     for fut in done:
                         i, tries = pending.pop(fut)
                         try:
-                            results[i] = fut.result()
+                            result = fut.result()
                         except BrokenProcessPool:
                             raise UsdInteractError(f"a worker process died (out of memory or killed) on task {i} of "
                                                    f"{desc}; {what} is untouched; try fewer --workers") from None
@@ -232,9 +252,19 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
                                                        f"{tries + 1} times ({type(err).__name__}: {one_line(err)}); {what} "
                                                        "is untouched") from None
                             remote = scatter_shared(client, shared)
-                            pending[submit(i)] = (i, tries + 1)
+                            pending[submit(i, follow_ups.get(i))] = (i, tries + 1)
                             continue
                         bar.update(step(tasks[i]))
+                        if i in follow_ups:
+                            results[i] = (firsts.pop(i), result)
+                            continue
+                        follow = then(i, result) if then else None
+                        if follow is None:
+                            results[i] = result
+                            continue
+                        grow(bar, tasks[i])
+                        firsts[i], follow_ups[i] = result, follow
+                        pending[submit(i, follow)] = (i, 0)
                     if client is not None:
                         if client.nthreads():
                             idle_since = time.monotonic()

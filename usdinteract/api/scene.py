@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,7 @@ class ComposeResult:
     scene: Any
     report: Any
     retarget: Any = None  # a RetargetResult when characters were given
+    tile_compose_seconds: dict | None = None  # a tiled scene's: each tile's compose CPU seconds
 
 
 def compose(
@@ -209,12 +211,17 @@ def compose(
     # each character's asset and height are known before composing: the composer sizes its collisions and
     # patch distances to them (each tile composes with its own characters' slice)
     cast = _cast(library, assets, characters, seed, hr) if assets else None
+    controls = dict(weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
+                    hero=hero, arrivals=arrivals, departures=departures, switching=switching, eliminate=eliminate,
+                    remove_after=remove_after, density=density,
+                    **({"body_scale": cast[2]} if cast is not None else {}))
+    if not assets and not grid.single:
+        return compose_written(library, found, table, grid, output, seconds=seconds, seed=seed, tracks=tracks,
+                               workers=n_workers, scheduler=scheduler, progress=progress, reuse=reuse,
+                               library_path=library_path, instanceable=instanceable, plant_feet=plant_feet,
+                               **controls)
     scene = compose_tiles(library, found, table, grid, seconds=seconds, seed=seed, tracks=tracks,
-                          workers=n_workers, scheduler=scheduler, progress=progress,
-                          weights=tuple(weights) if weights is not None else DEFAULT_WEIGHTS, prefer=prefer or None,
-                          hero=hero, arrivals=arrivals, departures=departures, switching=switching,
-                          eliminate=eliminate, remove_after=remove_after, density=density,
-                          **({"body_scale": cast[2]} if cast is not None else {}))
+                          workers=n_workers, scheduler=scheduler, progress=progress, **controls)
     if not assets:
         report = write_scene(scene, library, output, reuse=reuse, library_path=library_path,
                              instanceable=instanceable, workers=n_workers, scheduler=scheduler,
@@ -231,6 +238,62 @@ def compose(
     done = _retarget_composed(scene, library, library_path, assets, output, seed, hr, cast, stale, plant_feet,
                               reuse)
     return ComposeResult(scene, done.report, done)
+
+
+def compose_written(library, patches, table, grid, output: str | Path, *, seconds: float, seed: int,
+                    tracks=None, workers: int | None = None, scheduler: str | None = None, progress: bool = False,
+                    reuse: bool = True, library_path: str | Path | None = None, instanceable: bool = False,
+                    plant_feet: bool = True, **controls):
+    """A grid of several tiles (:func:`usdinteract.compose.tiles.plan_tiles`)
+    composed and written at ``output`` as one run on the same workers, each tile's layers written as soon as
+    it is composed (while the last tiles compose), the whole-scene layers once every tile is in.
+
+    The scene and the layers are those of ``compose_tiles`` then ``write_scene`` with the same arguments
+    (byte for byte); the result's ``tile_compose_seconds`` holds each tile's compose CPU seconds.
+    """
+    from ..compose.tiles import compose_tiles_then
+    from ..usd.scene_io import scene_keys, scene_tiles, tiled_write
+    from ..usd.scene_tiles import preload_workers
+    from ..usd.stage import unique_names
+
+    names = [t.name for t in grid.tiles if t.characters > 0]
+    # the pool on leaving waits for its thread, which saves into the write's temporary folder
+    with tiled_write(output, names, reuse=reuse, library_path=library_path, instanceable=instanceable,
+                     plant_feet=plant_feet) as tw, ThreadPoolExecutor(1, thread_name_prefix="usdinteract-write") as pool:
+        def then(tile, in_scene):
+            keys = unique_names([c.name for c in in_scene.characters])
+            return write_composed_tile, tw.task(tile.name, in_scene, keys)
+
+        early = []
+
+        def composed(scene):
+            # the whole-scene layers (events, root, the layout's scene-only part) on a thread while the
+            # workers write the last tiles
+            key_of = scene_keys(scene)
+            tiles = [(t, who) for t, who in scene_tiles(scene) or [] if who]
+            if [t for t, _ in tiles] != names:
+                raise UsdInteractError(f"composed tiles {[t for t, _ in tiles]} differ from the grid's {names}",
+                                       where=Path(output))
+            order = [(key_of[n], n) for _, who in tiles for n in who]
+            early.append((order, pool.submit(tw.whole_scene, scene, key_of, order)))
+
+        run = compose_tiles_then(library, patches, table, grid, seconds=seconds, seed=seed, tracks=tracks,
+                                 workers=workers, scheduler=scheduler, progress=progress, then=then,
+                                 start_method=preload_workers(), composed=composed, **controls)
+        order, draft = early[0]
+        done = [run.followed[t] for t in names]
+        if [k for k, _ in order] != [p.key for w in done for p in w.placed]:
+            raise UsdInteractError("the tiles' prim names differ from the scene's", where=Path(output))
+        tw.finish(run.scene, draft.result(), done)
+    return ComposeResult(run.scene, tw.report(run.scene, done), tile_compose_seconds=dict(run.seconds))
+
+
+def write_composed_tile(task, shared):
+    """A pool worker's follow-up of a tile it composed: the tile's layers (``shared``: the compose's tuple,
+    library first)."""
+    from ..usd.scene_tiles import write_tile
+
+    return write_tile(task, shared[0])
 
 
 def _retarget_composed(scene, library, library_path: Path, assets, output: Path, seed: int, height_range, cast,

@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -189,6 +190,33 @@ def _add_stats(into: dict, more: dict) -> None:
             into[k] = into.get(k, 0) + v
 
 
+def _name_width(grid: TileGrid) -> int:
+    return max(4, len(str(max(sum(t.characters for t in grid.tiles) - 1, 0))))
+
+
+def _scene_names(t: Tile, sc: Scene, width: int) -> dict[str, str]:
+    """Tile ``t``'s composer names -> scene names (``char_<scene index>``, else prefixed with the tile's name)."""
+    rename = {}
+    for c in sc.characters:
+        m = _LOCAL.match(c.name)
+        rename[c.name] = f"char_{t.first + int(m.group(1)):0{width}d}" if m else f"{t.name}_{c.name}"
+    return rename
+
+
+def _in_scene(t: Tile, sc: Scene, rename: dict[str, str]) -> list[SceneCharacter]:
+    ox, oz = t.origin
+    return [SceneCharacter(rename[c.name], [replace(s, x=s.x + ox, z=s.z + oz) for s in c.segments], c.enter,
+                           c.exit, c.eliminated, c.stride) for c in sc.characters]
+
+
+def tile_in_scene(grid: TileGrid, t: Tile, sc: Scene, seed: int) -> Scene:
+    """Tile ``t``'s composed characters as :func:`merge_tiles` puts them in the scene (scene names and
+    coordinates, the scene's arena and seed), without events: what a tile's layers are written from before
+    every tile is merged."""
+    return Scene(sc.fps, sc.frames, _in_scene(t, sc, _scene_names(t, sc, _name_width(grid))), [], grid.arena,
+                 int(seed), sc.library)
+
+
 def merge_tiles(grid: TileGrid, scenes: Sequence[Scene], seed: int) -> Scene:
     """One scene from the tiles' (``grid`` order): segments moved to scene coordinates, names made unique.
 
@@ -200,8 +228,7 @@ def merge_tiles(grid: TileGrid, scenes: Sequence[Scene], seed: int) -> Scene:
     """
     if grid.single:
         return scenes[0]
-    total = sum(t.characters for t in grid.tiles)
-    width = max(4, len(str(max(total - 1, 0))))
+    width = _name_width(grid)
     chars: list[SceneCharacter] = []
     events: list[tuple[int, int, int, SceneEvent]] = []
     stats: dict = {}
@@ -211,16 +238,11 @@ def merge_tiles(grid: TileGrid, scenes: Sequence[Scene], seed: int) -> Scene:
     for t, sc in zip(grid.tiles, scenes, strict=True):
         names: list[str] = []
         if sc is not None:
-            rename = {}
-            for c in sc.characters:
-                m = _LOCAL.match(c.name)
-                rename[c.name] = (f"char_{t.first + int(m.group(1)):0{width}d}" if m
-                                  else f"{t.name}_{c.name}")
+            rename = _scene_names(t, sc, width)
             ox, oz = t.origin
-            for c in sc.characters:
-                segs = [replace(s, x=s.x + ox, z=s.z + oz) for s in c.segments]
-                chars.append(SceneCharacter(rename[c.name], segs, c.enter, c.exit, c.eliminated, c.stride))
-                names.append(rename[c.name])
+            moved = _in_scene(t, sc, rename)
+            chars.extend(moved)
+            names.extend(c.name for c in moved)
             for k, e in enumerate(sc.events):
                 events.append((e.start, t.index, k, SceneEvent(e.patch, tuple(rename[n] for n in e.characters),
                                                                e.start, e.end, e.join)))
@@ -253,6 +275,31 @@ def _tile_controls(controls: dict, t: Tile) -> dict:
     return {**controls, "body_scale": body.part(t.first, t.characters)} if body is not None else dict(controls)
 
 
+@dataclass
+class ComposedTile:
+    """A tile's scene (its own coordinates and names) and the CPU seconds its worker took to compose it."""
+
+    scene: Scene
+    seconds: float
+
+
+def compose_tile_timed(task: TileTask, shared: tuple) -> ComposedTile:
+    """:func:`compose_tile`, with its CPU seconds (a tile's cost, for reports and projections)."""
+    t0 = time.process_time()
+    scene = compose_tile(task, shared)
+    return ComposedTile(scene, time.process_time() - t0)
+
+
+@dataclass
+class TiledCompose:
+    """:func:`compose_tiles_then`'s result: the merged scene, each tile's compose CPU seconds and what each
+    tile's follow-up returned (by tile name)."""
+
+    scene: Scene
+    seconds: dict[str, float]
+    followed: dict[str, Any]
+
+
 def compose_tiles(library: Any, patches: Sequence[InteractionPatch], table: Any, grid: TileGrid, *,
                   seconds: float, seed: int, tracks: dict[str, UnitTrack] | None = None,
                   workers: int | None = 1, scheduler: str | None = None, progress: bool = False,
@@ -273,16 +320,56 @@ def compose_tiles(library: Any, patches: Sequence[InteractionPatch], table: Any,
         comp = Composer(library, patches, table, characters=t.characters, seconds=seconds, arena=t.size,
                         seed=t.seed, tracks=tracks, **controls)
         return comp.run(progress=progress)
+    return compose_tiles_then(library, patches, table, grid, seconds=seconds, seed=seed, tracks=tracks,
+                              workers=workers, scheduler=scheduler, progress=progress, **controls).scene
+
+
+def compose_tiles_then(library: Any, patches: Sequence[InteractionPatch], table: Any, grid: TileGrid, *,
+                       seconds: float, seed: int, tracks: dict[str, UnitTrack] | None = None,
+                       workers: int | None = 1, scheduler: str | None = None, progress: bool = False,
+                       then: Callable[[Tile, Scene], tuple[Callable, Any] | None] | None = None,
+                       start_method: str | None = None, composed: Callable[[Scene], None] | None = None,
+                       **controls) -> TiledCompose:
+    """:func:`compose_tiles` of a grid of several tiles, and for each tile as it is composed, ``then(tile, its
+    characters in the scene)`` (:func:`tile_in_scene`): a follow-up ``(fn, task)`` that the same workers run
+    as ``fn(task, (library, patches, table, tracks))`` after the tiles already queued (its tile's layers
+    written while the last tiles compose), or None. ``start_method``: the local pool's (None: the platform's;
+    "forkserver" where the follow-ups need pxr, whose threads do not survive a fork). ``composed(scene)`` is
+    called with the merged scene as soon as the last tile is composed, while follow-ups may still run."""
+    from ..patches.tracks import library_tracks
+
+    tracks = tracks if tracks is not None else library_tracks(library)
     busy = [t for t in grid.tiles if t.characters > 0]
     # big tiles first: the pool's last task is a short one
     order = sorted(busy, key=lambda t: (-t.characters, t.index))
     tasks = [TileTask(t, float(seconds), _tile_controls(controls, t)) for t in order]
-    done = run_tasks(compose_tile, tasks, (library, patches, table, tracks), workers=workers, scheduler=scheduler,
-                     progress=progress, desc="compose tiles", unit="tile", what="the scene")
+
     by_index: dict[int, Scene | None] = {t.index: None for t in grid.tiles}
-    for task, sc in zip(tasks, done, strict=True):
-        by_index[task.tile.index] = sc
-    return merge_tiles(grid, [by_index[t.index] for t in grid.tiles], seed)
+    timed: dict[str, float] = {}
+    merged: list[Scene] = []
+
+    def merge() -> Scene:
+        merged.append(merge_tiles(grid, [by_index[t.index] for t in grid.tiles], seed))
+        if composed is not None:
+            composed(merged[0])
+        return merged[0]
+
+    def follow(i: int, done: ComposedTile):
+        t = tasks[i].tile
+        by_index[t.index] = done.scene
+        timed[t.name] = done.seconds
+        if len(timed) == len(tasks):
+            merge()
+        return then(t, tile_in_scene(grid, t, done.scene, seed)) if then is not None else None
+
+    done = run_tasks(compose_tile_timed, tasks, (library, patches, table, tracks), workers=workers,
+                     scheduler=scheduler, progress=progress,
+                     desc="compose tiles" if then is None else "compose + write tiles",
+                     unit="tile" if then is None else "step", what="the scene", start_method=start_method,
+                     then=follow)
+    followed = {task.tile.name: out[1] if isinstance(out, tuple) else None for task, out in zip(tasks, done,
+                                                                                                 strict=True)}
+    return TiledCompose(merged[0] if merged else merge(), dict(timed), followed)
 
 
 def check_tile(tile: float | None, lane: float) -> None:
@@ -293,5 +380,6 @@ def check_tile(tile: float | None, lane: float) -> None:
         raise UsdInteractError(str(err)) from None
 
 
-__all__ = ["DEFAULT_TILE", "WALKING_MARGIN", "Tile", "TileGrid", "TileTask", "check_tile", "compose_tile",
-           "compose_tiles", "interaction_width", "merge_tiles", "plan_tiles", "tile_seed"]
+__all__ = ["DEFAULT_TILE", "WALKING_MARGIN", "ComposedTile", "Tile", "TileGrid", "TileTask", "TiledCompose",
+           "check_tile", "compose_tile", "compose_tile_timed", "compose_tiles", "compose_tiles_then",
+           "interaction_width", "merge_tiles", "plan_tiles", "tile_in_scene", "tile_seed"]

@@ -71,6 +71,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -100,7 +101,7 @@ from .scene_layers import (
     scene_layer_path,
     tile_layer_paths,
 )
-from .scene_tiles import scene_tiles, write_tiled
+from .scene_tiles import TiledWrite, scene_tiles, write_tiled
 from .stage import (
     save_layer_as,
     unique_names,
@@ -254,6 +255,24 @@ def write_scene(
 
 
 
+def tiled_write(path: str | Path, tiles: Sequence[str], *, reuse: bool = True,
+                library_path: str | Path | None = None, blend_frames: int = 6, blend_tolerance: float = 0.01,
+                instanceable: bool = False, plant_feet: bool = True) -> TiledWrite:
+    """A tiled scene's write (:class:`~.scene_tiles.TiledWrite`, ``with``: atomic) whose tiles' layers are
+    written as each tile is composed, before the scene is merged: the layers and bytes of :func:`write_scene`
+    for the same scene and arguments. ``tiles``: the names of the tiles with characters, in grid order."""
+    t_start = time.perf_counter()
+    root = Path(path)
+    if root.suffix != ".usda":
+        raise UsdInteractError("the scene root layer must be a .usda file", where=root)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    lib_file = Path(library_path) if library_path is not None else None
+    if lib_file is not None and not lib_file.is_file():
+        raise UsdInteractError("no such library stage", where=lib_file)
+    return TiledWrite(root, list(tiles), reuse, lib_file, blend_frames, blend_tolerance, instanceable, plant_feet,
+                      t_start)
+
+
 # --- reading (tests, tools) --------------------------------------------------------
 def read_scene_characters(path: str | Path, frames: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Character name -> joint world positions (F, J, 3) over the stage's frames, through UsdSkel only."""
@@ -347,4 +366,4 @@ def layer_files(root: str | Path) -> list[Path]:
 
 
 __all__ = ["TILE_KINDS", "SceneWriteReport", "layer_files", "read_scene_characters", "read_scene_timeline",
-           "scene_layer_path", "tile_layer_paths", "write_scene"]
+           "scene_layer_path", "tile_layer_paths", "tiled_write", "write_scene"]

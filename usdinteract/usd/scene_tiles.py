@@ -52,7 +52,7 @@ from .stage import (
 
 
 @dataclass
-class _TileTask:
+class TileWriteTask:
     """One tile's share of the write: its characters (a scene of them), prim keys, where its layers go."""
 
     root: Path
@@ -72,7 +72,7 @@ _PRELOAD = ("numpy", "scipy.spatial.transform", "scipy.sparse", "networkx",
 
 
 @dataclass
-class _TileWritten:
+class TileWritten:
     """What the whole-scene layers need back from a tile: skeletons, its characters' layout, counts."""
 
     skeletons: list[Skeleton]
@@ -86,7 +86,7 @@ class _TileWritten:
     plan_seconds: float
 
 
-def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
+def write_tile(task: TileWriteTask, library: MotionLibrary) -> TileWritten:
     """Plan a tile's playback and save its animation layers (and its clip asset) where ``task.out`` says."""
     t0 = time.process_time()
     plan = plan_playback(task.scene, library, task.blend_frames, task.blend_tolerance, keys=task.keys,
@@ -105,7 +105,7 @@ def _write_tile(task: _TileTask, library: MotionLibrary) -> _TileWritten:
     del layers
     units = {r.name for tl in plan.timelines for r in tl.runs if not r.blend}
     placed = _placed(task.scene, plan, task.reuse, arrays=arrays)
-    return _TileWritten(_skeletons(plan), placed, units, plan.segment_count, plan.blend_count, plan.max_jump(),
+    return TileWritten(_skeletons(plan), placed, units, plan.segment_count, plan.blend_count, plan.max_jump(),
                         plan.max_jump(blended=True), time.process_time() - t0, planned)
 
 
@@ -115,6 +115,100 @@ def scene_tiles(scene: Scene) -> list[tuple[str, list[str]]] | None:
     if not tiles or len(tiles) < 2:
         return None
     return [(str(t["name"]), list(t["characters"])) for t in tiles]
+
+
+class TiledWrite:
+    """A tiled scene's write at ``root``, atomic (``with``: every layer is committed on leaving, or none): the
+    layers' targets, each tile's task (:func:`write_tile`, run by any worker, saves into the temporary
+    folder), then the whole-scene layers and the report. ``tiles``: the names of the tiles with characters,
+    in the scene's order (their animation layers are sublayered in that order)."""
+
+    def __init__(self, root: Path, tiles: list[str], reuse: bool, lib_file: Path | None, blend_frames: int,
+                 blend_tolerance: float, instanceable: bool, plant_feet: bool, t_start: float) -> None:
+        self.root, self.tiles, self.reuse, self.lib_file = root, list(tiles), reuse, lib_file
+        self.blend_frames, self.blend_tolerance, self.instanceable, self.plant_feet = \
+            blend_frames, blend_tolerance, instanceable, plant_feet
+        self.t_start = t_start
+        self.kinds = ["anim", "units", "units_manifest"] if reuse else ["anim"]
+        self.targets = {kind: _target(root, kind) for kind in ("root", "character", "layout", "events")}
+        self.targets.update({_tiled(k, t): scene_layer_path(root, _tiled(k, t)) for t in self.tiles
+                             for k in self.kinds})
+        self.tmp: dict[Path, Path] = {}
+
+    def __enter__(self) -> TiledWrite:
+        self._atomic = atomic_dir_outputs(list(self.targets.values()))
+        self.tmp = self._atomic.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> bool | None:
+        return self._atomic.__exit__(*exc)
+
+    def task(self, tile: str, scene: Scene, keys: list[str]) -> TileWriteTask:
+        """Tile ``tile``'s share: ``scene`` holds its characters (scene names and coordinates), ``keys`` their
+        prim names."""
+        return TileWriteTask(self.root, tile, scene, keys, self.reuse, self.blend_frames, self.blend_tolerance,
+                         {k: self.tmp[self.targets[_tiled(k, tile)]] for k in self.kinds}, self.plant_feet)
+
+    def whole_scene(self, scene: Scene, key_of: dict[str, str], order: list[tuple[str, str]]) -> LayoutDraft:
+        """What needs no tile: the events and root layers saved, the layout's scene-only part authored
+        (``order``: (prim key, name) of the tiles' characters, as the tiles come back)."""
+        sublayers = ["events", "layout", *(_tiled("anim", t) for t in self.tiles)]
+        for kind, layer in (("events", _events_layer(self.root, scene, key_of, self.lib_file)),
+                            ("root", _root_layer(self.root, scene, sublayers))):
+            save_layer_as(layer, self.tmp[self.targets[kind]])
+        return LayoutDraft(self.root, scene, order, self.instanceable)
+
+    def finish(self, scene: Scene, draft: LayoutDraft, done: list[TileWritten]) -> None:
+        """The layout and the body assets saved, from the tiles' results (in :attr:`tiles` order)."""
+        skeletons: list[Skeleton] = []
+        asset_of: dict[tuple, int] = {}
+        placed: list[PlacedCharacter] = []
+        for w in done:
+            local = []
+            for sk in w.skeletons:
+                local.append(asset_of.setdefault(skeleton_key(sk), len(skeletons)))
+                if local[-1] == len(skeletons):
+                    skeletons.append(sk)
+            for p in w.placed:
+                p.asset = local[p.asset]
+                placed.append(p)
+        self.characters = len(placed)
+        for kind, layer in (("layout", draft.finish(placed)),
+                            ("character", _character_layer(self.root, scene, skeletons))):
+            save_layer_as(layer, self.tmp[self.targets[kind]])
+
+    def report(self, scene: Scene, done: list[TileWritten]) -> SceneWriteReport:
+        """After the commit: an earlier write's layers that this one does not list removed, and the report."""
+        # single-tile animation, other tiles
+        for stale in [scene_layer_path(self.root, k) for k in TILE_KINDS] + \
+                _stale_tile_layers(self.root, self.targets.values()):
+            if stale.exists():
+                os.remove(stale)
+        sizes = {kind: p.stat().st_size for kind, p in self.targets.items()}
+        units = set().union(*(w.units for w in done))
+        reuse = self.reuse
+        return SceneWriteReport(
+            root=self.root, layers=self.targets, reuse=reuse, characters=self.characters, frames=int(scene.frames),
+            segments=sum(w.segments for w in done), units=len(units), blends=sum(w.blends for w in done),
+            events=len(scene.events), bytes_reused=sum(sizes.values()) if reuse else None,
+            bytes_baked=None if reuse else sum(sizes.values()), baked_size_method=None if reuse else "written",
+            max_junction_jump=max(w.jump for w in done), max_junction_jump_blended=max(w.jump_blended for w in done),
+            seconds=time.perf_counter() - self.t_start, layer_bytes=sizes, instanceable=self.instanceable,
+            tile_seconds={t: w.seconds for t, w in zip(self.tiles, done, strict=True)},
+            tile_plan_seconds={t: w.plan_seconds for t, w in zip(self.tiles, done, strict=True)},
+        )
+
+
+def preload_workers() -> str:
+    """The start method of a pool whose workers write layers ("forkserver"), its server preloaded with
+    numpy, scipy and pxr's modules.
+
+    pxr's thread pool does not survive a fork: the write's workers start from a clean process, forked by a
+    server that has imported numpy, scipy and pxr's modules once (fork-safe: importing them starts no
+    thread; the schema's plug-ins, which do, are registered in each worker).
+    """
+    multiprocessing.get_context("forkserver").set_forkserver_preload(list(_PRELOAD))
+    return "forkserver"
 
 
 def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tuple[str, list[str]]],
@@ -129,73 +223,27 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
     key_of = dict(zip(names, unique_names(names), strict=True))
     by_name = {c.name: c for c in scene.characters}
     tiles = [(t, who) for t, who in tiles if who]
-    kinds = ["anim", "units", "units_manifest"] if reuse else ["anim"]
-    targets = {kind: _target(root, kind) for kind in ("root", "character", "layout", "events")}
-    targets.update({_tiled(k, t): scene_layer_path(root, _tiled(k, t)) for t, _ in tiles for k in kinds})
-    with atomic_dir_outputs(list(targets.values())) as tmp:
-        tasks = [_TileTask(root, t, Scene(scene.fps, scene.frames, [by_name[n] for n in who], [], scene.arena,
-                                          scene.seed, scene.library), [key_of[n] for n in who], reuse, blend_frames,
-                           blend_tolerance, {k: tmp[targets[_tiled(k, t)]] for k in kinds}, plant_feet)
-                 for t, who in tiles]
-        sublayers = ["events", "layout", *(_tiled("anim", t) for t, _ in tiles)]
+    with TiledWrite(root, [t for t, _ in tiles], reuse, lib_file, blend_frames, blend_tolerance, instanceable,
+                    plant_feet, t_start) as tw:
+        tasks = [tw.task(t, Scene(scene.fps, scene.frames, [by_name[n] for n in who], [], scene.arena, scene.seed,
+                                  scene.library), [key_of[n] for n in who]) for t, who in tiles]
         order = [(key_of[n], n) for _, who in tiles for n in who]   # the tiles' characters, as they come back
-
-        def first() -> LayoutDraft:
-            # what needs no tile: the events and root layers saved, the layout's scene-only part authored
-            for kind, layer in (("events", _events_layer(root, scene, key_of, lib_file)),
-                                ("root", _root_layer(root, scene, sublayers))):
-                save_layer_as(layer, tmp[targets[kind]])
-            return LayoutDraft(root, scene, order, instanceable)
-
-        # pxr's thread pool does not survive a fork: the write's workers start from a clean process, forked by
-        # a server that has imported numpy, scipy and pxr's modules once (fork-safe: importing them starts no
-        # thread; the schema's plug-ins, which do, are registered in each worker)
-        multiprocessing.get_context("forkserver").set_forkserver_preload(list(_PRELOAD))
-        run = partial(run_tasks, _write_tile, tasks, library, workers=workers, scheduler=scheduler,
-                      progress=progress, desc="write tiles", unit="tile", what="the scene", start_method="forkserver")
+        run = partial(run_tasks, write_tile, tasks, library, workers=workers, scheduler=scheduler,
+                      progress=progress, desc="write tiles", unit="tile", what="the scene",
+                      start_method=preload_workers())
         if scheduler is None and (check_workers(workers) <= 1 or len(tasks) <= 1):
-            draft, done = first(), run()   # the tiles run here: one after the other
+            draft, done = tw.whole_scene(scene, key_of, order), run()   # the tiles run here: one after the other
         else:
             # the tiles run elsewhere: this process's share meanwhile, on a thread (the workers' start leaves a
             # core idle; after them only the layers that need their results are left), waited for on leaving the
             # pool: it writes in the temporary folder
             with ThreadPoolExecutor(1, thread_name_prefix="usdinteract-write") as pool:
-                early = pool.submit(first)
+                early = pool.submit(tw.whole_scene, scene, key_of, order)
                 done = run()
                 draft = early.result()
-        skeletons: list[Skeleton] = []
-        asset_of: dict[tuple, int] = {}
-        placed: list[PlacedCharacter] = []
-        for w in done:
-            local = []
-            for sk in w.skeletons:
-                local.append(asset_of.setdefault(skeleton_key(sk), len(skeletons)))
-                if local[-1] == len(skeletons):
-                    skeletons.append(sk)
-            for p in w.placed:
-                p.asset = local[p.asset]
-                placed.append(p)
-        for kind, layer in (("layout", draft.finish(placed)), ("character", _character_layer(root, scene, skeletons))):
-            save_layer_as(layer, tmp[targets[kind]])
+        tw.finish(scene, draft, done)
         del draft
-    # an earlier write's layers that this one does not list: single-tile animation, other tiles
-    for stale in [scene_layer_path(root, k) for k in TILE_KINDS] + _stale_tile_layers(root, targets.values()):
-        if stale.exists():
-            os.remove(stale)
-    sizes = {kind: p.stat().st_size for kind, p in targets.items()}
-    units = set().union(*(w.units for w in done))
-    return SceneWriteReport(
-        root=root, layers=targets, reuse=reuse, characters=len(placed), frames=int(scene.frames),
-        segments=sum(w.segments for w in done), units=len(units), blends=sum(w.blends for w in done),
-        events=len(scene.events), bytes_reused=sum(sizes.values()) if reuse else None,
-        bytes_baked=None if reuse else sum(sizes.values()), baked_size_method=None if reuse else "written",
-        max_junction_jump=max(w.jump for w in done), max_junction_jump_blended=max(w.jump_blended for w in done),
-        seconds=time.perf_counter() - t_start, layer_bytes=sizes, instanceable=instanceable,
-        tile_seconds={t: w.seconds for (t, _), w in zip(tiles, done, strict=True)},
-        tile_plan_seconds={t: w.plan_seconds for (t, _), w in zip(tiles, done, strict=True)},
-    )
+    return tw.report(scene, done)
 
 
-
-
-__all__ = ["scene_tiles", "write_tiled"]
+__all__ = ["TileWriteTask", "TileWritten", "TiledWrite", "preload_workers", "scene_tiles", "write_tile", "write_tiled"]
