@@ -9,12 +9,16 @@ Every measurement runs in a fresh subprocess (peak memory per run), from the bui
 and connectivity table (as ``bench_scene_write``), seed 0, the default arena (4 m² per character) and the
 default tile size (``compose.tiles.DEFAULT_TILE``):
 
-- **battle**: N characters composed in tiles by W worker processes (each tile's compose seconds measured in
-  the worker), merged, and written (``write_scene(workers=W)``: each tile's layers planned and saved by a
-  worker). Wall seconds of each phase, peak memory of the whole process tree (the parent and its workers,
-  sampled every 0.1 s with psutil) per character-minute, and the bare-Sdf floor: the same characters' baked
+- **battle**: N characters composed and written as ``usdinteract compose`` does it: one run on W worker
+  processes (``api.scene.compose_written``), each tile's layers written by the pool as soon as the tile is
+  composed, while the last tiles still compose, the whole-scene layers once the last tile is in. The run's
+  wall seconds, each tile's compose and write CPU seconds (measured in the worker), how busy the workers were
+  (their CPU over W x the wall), peak memory of the whole process tree (the parent and its workers, PSS,
+  sampled every 0.25 s with psutil) per character-minute, and the bare-Sdf floor: the same characters' baked
   joint samples written with bare Sdf calls (``bench_scene_write.floor_seconds``, on up to 100 characters,
-  scaled to N, one process). Targets: 5 min wall, 8 GiB peak, write <= 1.0 x floor.
+  scaled to N, one process). Targets: 5 min wall, 8 GiB peak, write <= 1.0 x floor, CPU seconds against CPU
+  seconds (the tiles' write, planning included, against the floor's; until 7722223 this compared the
+  parallel write's wall with the floor's one-process seconds, which flattered the write by its speed-up).
 - **scale**: compose CPU seconds per character-minute (the tiles' seconds summed) at 100, 1,000 characters
   (one process, one tile each) and at N (the battle run's): flat within 20 %.
 - **speed-up**: the same scene of 1,000 characters in 2 x 2 tiles (30 m) composed and written with one worker
@@ -46,9 +50,10 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   compose 446 -> 332 s. Walk planning is now about 37 % of a tile's compose (plan_path's beam steps, a
   hundred small numpy calls each), the candidates' search and ranking about 40 %.
 - **projection**: 100,000 characters on a 32-worker Dask cluster: the default grid of that crowd, each tile's
-  compose + write CPU seconds from the battle run's per-character rates, tiles longest first on 32 workers
-  (LPT), plus the parent's serial share (its own CPU seconds: merging, the whole-scene layers, sending the
-  tasks) scaled linearly from the battle run; no network or scatter time.
+  compose + write CPU seconds from the battle run's per-character rates as one task (as the battle runs
+  them), tiles longest first on 32 workers (LPT), plus the parent's serial share (its main thread's CPU
+  seconds: merging, the whole-scene layers, sending the tasks) scaled linearly from the battle run; no network
+  or scatter time.
 
 Measured on the idle 2-core machine (load average 0.8), the whole run (17 min), at 03c1161: 10,000 x 60 s
 in 25 tiles on 2 workers, compose 423 s wall (78.3 ms CPU per character-minute) + write 262 s = 685 s (target
@@ -88,6 +93,15 @@ tiles' write); compose per character-minute 63.6 / 71.5 / 69.4 ms at 100 / 1,000
 the bench's own ``run_one`` in one process 16.0-22.0 s for the 2-worker write: this machine's speed swings by a
 third between runs, and the tiles' share shrank against the workers' start and the parent's part); 100,000 on
 32 workers projected at 415 s (compose 244 + write 103 + the parent's serial 67).
+
+Composing and writing as one run (each tile's write queued on the compose's workers as soon as it is composed;
+``--one battle 10000 60 0 2 0`` at this revision, then the same at fa4541a, the two-step route, one after the
+other on the idle machine, load average about 1; this session's machine is much slower than the last one's:
+the floor's 100 characters cost 355 s scaled where they cost 201): 10,000 x 60 s in 734.8 s (compose 492.5 s
+wall, 903.5 CPU s in the tiles, + write 242.3 s) -> 651.7 s in one run (x1.13; compose 864.2 CPU s, write
+306.0 CPU s, the workers busy 90 % of the wall), the same layers byte for byte (checked on 400 x 20 s and
+1,000 x 60 s with 1 and 2 workers); peak 4.66 GiB; the write 1.07 x the floor in CPU seconds (0.68 without
+playback planning, 37 % of the tiles' write).
 """
 
 from __future__ import annotations
@@ -143,6 +157,10 @@ class TreeMemory:
         mine = self._size(self._me)
         return mine + sum(self._size(p) for p in self._me.children(recursive=True)), mine
 
+    def sample(self) -> None:
+        """Take a sample now (the peaks so far, before what comes next)."""
+        self._update()
+
     def _update(self) -> None:
         tree, mine = self._sample()
         self.peak, self.parent_peak = max(self.peak, tree), max(self.parent_peak, mine)
@@ -190,11 +208,66 @@ def compose_timed(lib, patches, table, n: int, seconds: float, tile: float | Non
     return scene, grid, time.perf_counter() - t0, per_tile
 
 
-def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int) -> dict:
+def run_battle(n: int, seconds: float, tile: float | None, workers: int) -> dict:
+    """The battle as ``usdinteract compose`` runs it: every tile composed and written on ``workers`` processes in
+    one run (``api.scene.compose_written``: a tile's layers written as soon as it is composed), then the
+    bare-Sdf floor of the same characters' baked samples (one process, CPU seconds)."""
     from bench_scene_write import floor_seconds, prepare
+
+    from usdinteract.api.scene import compose_written
+    from usdinteract.compose.settings import default_arena
+    from usdinteract.compose.tiles import interaction_width, plan_tiles
+    from usdinteract.patches.tracks import library_tracks
+
+    lib, patches, table = prepare()
+    minutes = n * seconds / 60.0
+    out: dict = {"kind": "battle", "characters": n, "seconds": seconds, "workers": workers}
+    with TreeMemory() as mem, tempfile.TemporaryDirectory(dir=os.environ.get("USDINTERACT_BENCH_TMP")) as d:
+        t0, cpu0 = time.perf_counter(), time.thread_time()
+        tracks = library_tracks(lib)
+        grid = plan_tiles(n, default_arena(n), SEED, tile, interaction_width(patches, tracks))
+        res = compose_written(lib, patches, table, grid, Path(d) / "SCENE.usda", seconds=seconds, seed=SEED,
+                              tracks=tracks, workers=workers)
+        wall = time.perf_counter() - t0
+        mem.sample()
+        peak, parent_peak = mem.peak, mem.parent_peak   # before the floor bakes its characters here
+        scene, rep = res.scene, res.report
+        per_tile, per_write = res.tile_compose_seconds, rep.tile_seconds
+        compose_cpu, write_cpu = sum(per_tile.values()), sum(per_write.values())
+        out.update(parent_cpu_s=round(time.thread_time() - cpu0, 2), tiles=len(grid.tiles),
+                   grid=[grid.columns, grid.rows], arena_m=list(grid.arena), lane_m=round(grid.lane, 2),
+                   wall_s=round(wall, 2), compose_cpu_s=round(compose_cpu, 2),
+                   compose_ms_per_char_min=round(1000 * compose_cpu / minutes, 2),
+                   tile_characters={t.name: t.characters for t in grid.tiles},
+                   tile_compose_s={k: round(v, 3) for k, v in per_tile.items()},
+                   events=len(scene.events), interaction_share=round(scene.interaction_share(), 3),
+                   write_cpu_s=round(write_cpu, 2), bytes=rep.bytes_written, layers=len(rep.layers),
+                   tile_write_s={k: round(v, 3) for k, v in per_write.items()},
+                   plan_share=round(sum(rep.tile_plan_seconds.values()) / max(write_cpu, 1e-9), 3),
+                   # how well the workers were kept busy: their CPU over what the wall allowed
+                   busy_share=round((compose_cpu + write_cpu) / (wall * workers), 3))
+        k = min(len(scene.characters), FLOOR_CHARS)
+        *_, f_cpu = floor_seconds(lib, scene, k, Path(d), with_cpu=True)
+        floor = f_cpu * len(scene.characters) / k
+        out.update(floor_cpu_s=round(floor, 2), floor_measured_on=k,
+                   write_cpu_over_floor=round(write_cpu / floor, 3),
+                   # what the writer's own authoring costs beside the playback planning it calls
+                   write_cpu_without_planning_over_floor=round(write_cpu * (1 - out["plan_share"]) / floor, 3))
+    out.update(peak_mib=round(peak / 2**20, 1), baseline_mib=round(mem.baseline / 2**20, 1),
+               kib_per_char_min=round(peak / 1024 / minutes, 1),
+               growth_kib_per_char_min=round((peak - mem.baseline) / 1024 / minutes, 1),
+               parent_peak_mib=round(parent_peak / 2**20, 1),
+               parent_baseline_mib=round(mem.parent_baseline / 2**20, 1))
+    return out
+
+
+def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int) -> dict:
+    from bench_scene_write import prepare
 
     from usdinteract.usd.scene_io import write_scene
 
+    if kind == "battle":
+        return run_battle(n, seconds, tile, workers)
     lib, patches, table = prepare()
     minutes = n * seconds / 60.0
     out: dict = {"kind": kind, "characters": n, "seconds": seconds, "workers": workers}
@@ -224,13 +297,6 @@ def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int)
                        plan_share=round(sum(rep.tile_plan_seconds.values()) / max(sum(rep.tile_seconds.values()),
                                                                                    1e-9), 3))
             peak_write = mem.peak
-            if kind == "battle":
-                k = min(len(scene.characters), FLOOR_CHARS)
-                f_author, f_save = floor_seconds(lib, scene, k, Path(d))
-                floor = (f_author + f_save) * len(scene.characters) / k
-                out.update(floor_s=round(floor, 2), floor_measured_on=k, write_over_floor=round(t_write / floor, 3),
-                           # what the writer's own authoring costs beside the playback planning it calls
-                           write_without_planning_over_floor=round(t_write * (1 - out["plan_share"]) / floor, 3))
     out.update(wall_s=round(t_compose + t_write, 2), peak_mib=round(peak_write / 2**20, 1),
                peak_compose_mib=round(peak_compose / 2**20, 1), baseline_mib=round(mem.baseline / 2**20, 1),
                kib_per_char_min=round(peak_write / 1024 / minutes, 1),
@@ -354,30 +420,28 @@ def lpt_makespan(times: list[float], workers: int) -> float:
 
 
 def project(battle: dict, characters: int = PROJECT_CHARACTERS, workers: int = PROJECT_WORKERS) -> dict:
-    """Wall seconds of ``characters`` on a ``workers`` Dask cluster, from the battle run's per-tile rates."""
+    """Wall seconds of ``characters`` on a ``workers`` Dask cluster, from the battle run's per-tile rates: each
+    tile's compose + write as one task (as the battle runs them), longest first, then the parent's share."""
     from usdinteract.compose.settings import default_arena
     from usdinteract.compose.tiles import plan_tiles
 
     counts = battle["tile_characters"]
-    busy = [k for k in battle["tile_compose_s"]]
-    c_rate = sum(battle["tile_compose_s"][k] for k in busy) / sum(counts[k] for k in busy)   # s per character
-    w_rate = (sum(battle["tile_write_s"].values()) / sum(counts[k] for k in battle["tile_write_s"])
-              if battle["tile_write_s"] else battle["write_s"] / battle["characters"])   # one tile: its whole write
+    c_rate = sum(battle["tile_compose_s"].values()) / sum(counts[k] for k in battle["tile_compose_s"])
+    w_rate = sum(battle["tile_write_s"].values()) / sum(counts[k] for k in battle["tile_write_s"])
     # the parent's serial share (merging, the whole-scene layers, sending the tasks): its own CPU seconds
-    serial_per_char = (battle["parent_cpu_compose_s"] + battle["parent_cpu_write_s"]) / battle["characters"]
+    serial_per_char = battle["parent_cpu_s"] / battle["characters"]
     grid = plan_tiles(characters, default_arena(characters), SEED, None, battle["lane_m"])
-    tiles = [t.characters * battle["seconds"] / 60.0 for t in grid.tiles]   # character-minutes per tile
-    per_min = 60.0 / battle["seconds"]
-    compose = lpt_makespan([m * c_rate * per_min for m in tiles], workers)
-    write = lpt_makespan([m * w_rate * per_min for m in tiles], workers)
+    # the same seconds as the battle run: the rates are CPU seconds per character
+    compose = lpt_makespan([t.characters * c_rate for t in grid.tiles], workers)
+    both = lpt_makespan([t.characters * (c_rate + w_rate) for t in grid.tiles], workers)
     serial = serial_per_char * characters
     # CPU seconds throughout: what a loaded machine's walls would blur
     return {"characters": characters, "workers": workers, "tiles": len(grid.tiles), "grid": [grid.columns, grid.rows],
-            "compose_s": round(compose, 1), "write_s": round(write, 1), "serial_s": round(serial, 1),
-            "wall_s": round(compose + write + serial, 1),
+            "compose_s": round(compose, 1), "write_s": round(both - compose, 1), "serial_s": round(serial, 1),
+            "wall_s": round(both + serial, 1),
             # the parent holds the merged scene and the whole-scene layers: it grows with the crowd
             "peak_parent_gib_estimate": round((battle["parent_baseline_mib"] + (
-                battle["parent_write_peak_mib"] - battle["parent_baseline_mib"]) / battle["characters"] * characters)
+                battle["parent_peak_mib"] - battle["parent_baseline_mib"]) / battle["characters"] * characters)
                 / 1024, 2)}
 
 
@@ -408,7 +472,8 @@ def main(quick: bool | None = None, characters: int | None = None, seconds: floa
     report["targets"] = {
         "wall_s": [battle["wall_s"], TARGET_WALL_S, battle["wall_s"] <= TARGET_WALL_S],
         "peak_gib": [round(battle["peak_mib"] / 1024, 2), TARGET_PEAK_GIB, battle["peak_mib"] / 1024 <= TARGET_PEAK_GIB],
-        "write_over_floor": [battle["write_over_floor"], TARGET_FLOOR, battle["write_over_floor"] <= TARGET_FLOOR],
+        "write_over_floor": [battle["write_cpu_over_floor"], TARGET_FLOOR,
+                             battle["write_cpu_over_floor"] <= TARGET_FLOOR],
         "compose_flat": [report["scale_spread"], TARGET_FLAT, report["scale_spread"] <= TARGET_FLAT],
         "speedup_compose": [report["speedup"]["compose"], TARGET_SPEEDUP, report["speedup"]["compose"] >= TARGET_SPEEDUP],
         "speedup_write": [report["speedup"]["write"], TARGET_SPEEDUP, report["speedup"]["write"] >= TARGET_SPEEDUP],
@@ -427,16 +492,17 @@ def format_report(r: dict) -> str:
         f"battle{' (quick)' if r['quick'] else ''}: {b['characters']} characters x {b['seconds']:g} s on "
         f"{b['arena_m'][0]:g} m square, {b['tiles']} tiles ({b['grid'][0]}x{b['grid'][1]}, lanes {b['lane_m']} m), "
         f"{b['workers']} workers; load average {r['load_average'][0]:.1f} on {r['machine_cpus']} CPUs",
-        f"  compose {b['compose_s']:.1f} s wall ({b['compose_cpu_s']:.1f} CPU s in the tiles, "
-        f"{b['compose_ms_per_char_min']:.1f} ms per character-minute), write {b['write_s']:.1f} s, "
-        f"total {b['wall_s']:.1f} s (target {TARGET_WALL_S:g})",
+        f"  composed and written in one run: {b['wall_s']:.1f} s wall (target {TARGET_WALL_S:g}); in the workers "
+        f"compose {b['compose_cpu_s']:.1f} CPU s ({b['compose_ms_per_char_min']:.1f} ms per character-minute), "
+        f"write {b['write_cpu_s']:.1f} CPU s, busy {b['busy_share']:.0%} of the wall; {b['events']:,} events, "
+        f"{b['interaction_share']:.1%} in interactions",
         f"  peak memory {b['peak_mib'] / 1024:.2f} GiB over the process tree (PSS; target {TARGET_PEAK_GIB:g} GiB): "
         f"{b['kib_per_char_min']:.0f} KiB per character-minute, {b['growth_kib_per_char_min']:.0f} KiB above the "
         f"{b['baseline_mib']:.0f} MiB before composing (issue 13 measured ~1,000 before); the parent "
-        f"{b['parent_write_peak_mib']:.0f} MiB while writing",
-        f"  write {b['write_s']:.1f} s vs bare-Sdf floor {b['floor_s']:.1f} s (x{b['write_over_floor']:.2f}, target "
-        f"<= {TARGET_FLOOR:g}); {b['plan_share']:.0%} of the tiles' write time is playback planning "
-        f"(compose.playback), without it x{b['write_without_planning_over_floor']:.2f}; "
+        f"{b['parent_peak_mib']:.0f} MiB at most",
+        f"  write {b['write_cpu_s']:.1f} CPU s vs bare-Sdf floor {b['floor_cpu_s']:.1f} CPU s "
+        f"(x{b['write_cpu_over_floor']:.2f}, target <= {TARGET_FLOOR:g}); {b['plan_share']:.0%} of the tiles' "
+        f"write is playback planning (compose.playback), without it x{b['write_cpu_without_planning_over_floor']:.2f}; "
         f"{b['bytes'] / 2**20:.1f} MiB in {b['layers']} layers",
         "  compose per character-minute: " + ", ".join(f"{k}: {v['compose_ms_per_char_min']:.1f} ms"
                                                       for k, v in r["scale"].items())
@@ -444,7 +510,8 @@ def format_report(r: dict) -> str:
         f"  {sp['workers']} workers vs 1 on {sp['characters']} characters ({sp['tiles']} tiles): compose "
         f"x{sp['compose']:.2f}, write x{sp['write']:.2f} (target >= {TARGET_SPEEDUP:g})",
         f"  projection: {p['characters']:,} characters on {p['workers']} Dask workers, {p['tiles']} tiles: compose "
-        f"{p['compose_s']:.0f} s + write {p['write_s']:.0f} s + parent {p['serial_s']:.0f} s = {p['wall_s']:.0f} s; "
+        f"{p['compose_s']:.0f} s + the writes after it {p['write_s']:.0f} s + parent {p['serial_s']:.0f} s = "
+        f"{p['wall_s']:.0f} s; "
         f"parent memory at most ~{p['peak_parent_gib_estimate']:.1f} GiB (this run's growth, fixed costs included, "
         "scaled with the crowd)",
         "  targets met: " + ", ".join(f"{k} {'yes' if v[2] else 'NO'}" for k, v in r["targets"].items()),

@@ -9,6 +9,11 @@ process builds and saves the whole-scene layers that need no tile (events,
 root, the layout's scene-only part, on a thread), then finishes the layout and
 the body assets from what the workers send back. The bytes are the same
 whichever executor runs the tiles.
+
+:class:`TiledWrite` holds those steps, so that a scene still being composed
+can be written the same way (``api.scene.compose_written``: each tile's
+:func:`write_tile` queued on the compose's own workers as soon as the tile is
+composed, the whole-scene layers once the last one is in).
 """
 
 from __future__ import annotations
