@@ -200,24 +200,32 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     for r in root_joints(sk):
         rot[:, r] = qmul(back, rot[:, r])
         tr[:, r] = qrotate(back, tr[:, r] - off_all[home][rng])
-    bounds = np.searchsorted(rng, np.arange(len(row) + 1))
-    number = np.arange(len(row)) - np.searchsorted(row, row)
+    bounds = np.searchsorted(rng, np.arange(len(row) + 1)).tolist()
+    number = (np.arange(len(row)) - np.searchsorted(row, row) + 1).tolist()
+    # a piece plays stored frames then holds its last one: one starts at each range's first stored frame and
+    # at each stored frame after a hold; all ranges' pieces at once (the runs' offsets follow one another, so
+    # a stored frame's timeline frame is the first run's offset plus its place among the stored frames)
+    begin = np.ones(len(kept), dtype=bool)
+    begin[1:] = (np.diff(kt) > 1) | (rng[1:] != rng[:-1])
+    at = np.nonzero(begin)[0]
+    of = rng[at]
+    last_piece = np.append(of[1:] != of[:-1], True)
+    stops = np.where(last_piece, np.take(last, of), np.append(np.take(kt, at[1:]) - 1, 0))
+    counts = np.diff(np.append(at, len(kept)))
+    yaw_r, off_r = np.take(yaw_all, home).tolist(), [off_all[h] for h in home.tolist()]
+    base = tl.length
+    new = [PlaybackPiece(f, base + k, c, e, yaw_r[g], off_r[g])
+           for f, k, c, e, g in zip(np.take(kt, at).tolist(), at.tolist(), counts.tolist(), stops.tolist(),
+                                    of.tolist(), strict=True)]
+    piece_at = np.searchsorted(of, np.arange(len(row) + 1)).tolist()
+    source_k = src[kr, kt]
+    plants_k = np.take(flags, source_k, axis=0)
     splits: dict[int, list[tuple[int, int, list[PlaybackPiece]]]] = {}
     for g, (ci, a, b) in enumerate(zip(row.tolist(), first.tolist(), last.tolist(), strict=True)):
-        cp = todo[ci]
         lo, hi = bounds[g], bounds[g + 1]
-        keep = kt[lo:hi]
-        yaw, off = float(yaw_all[home[g]]), off_all[home[g]]
-        run = tl.add(UnitRun(f"feet_{cp.key}_{number[g] + 1}", rot[lo:hi], tr[lo:hi], blend=True,
-                             plants=flags[src[ci, keep]], source=src[ci, keep], feet=True))
-        # a piece plays stored frames then holds its last one: one starts at each stored frame after a hold
-        begin = keep[np.concatenate([[True], np.diff(keep) > 1])]
-        stops = np.append(begin[1:] - 1, b)
-        stored = np.searchsorted(keep, begin)
-        counts = np.diff(np.append(stored, len(keep)))
-        new = [PlaybackPiece(int(f), run.offset + int(k), int(c), int(e), yaw, off)
-               for f, k, c, e in zip(begin, stored, counts, stops, strict=True)]
-        splits.setdefault(ci, []).append((a, b, new))
+        tl.add(UnitRun(f"feet_{todo[ci].key}_{number[g]}", rot[lo:hi], tr[lo:hi], blend=True,
+                       plants=plants_k[lo:hi], source=source_k[lo:hi], feet=True))
+        splits.setdefault(ci, []).append((a, b, new[piece_at[g]:piece_at[g + 1]]))
     # each character's ranges (in order, apart: _row_ranges) split in at once
     for ci, ranges in splits.items():
         todo[ci].pieces[:] = split_pieces_many(todo[ci].pieces, ranges)
