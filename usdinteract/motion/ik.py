@@ -7,8 +7,8 @@ from collections.abc import Iterable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .fk import chain_components
-from .quat import cross3, qmul, qrotate, qunit, vdot, vnorm
+from .fk import chain_components, qmul_components, qrotate_components
+from .quat import cross3, qrotate, vdot, vnorm
 from .skeleton import Skeleton
 
 
@@ -227,6 +227,66 @@ def smooth_drop(drop: np.ndarray, rate: float) -> np.ndarray:
     return np.minimum(np.minimum(ahead, behind), 0.0)
 
 
+_CONJ = np.array([-1.0, -1.0, -1.0, 1.0])[:, None]   # conjugates of quaternions (4, F) (as _conj)
+
+
+def _dot_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`usdinteract.motion.quat.vdot` of vectors components first (C, F): the products summed in order."""
+    s = a[0] * b[0]
+    for c in range(1, len(a)):
+        s = s + a[c] * b[c]
+    return s
+
+
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    """:func:`_unit` of vectors (3, F) components first (bit for bit)."""
+    return v / np.maximum(np.sqrt(_dot_rows(v, v)), 1e-12)
+
+
+def _soft_reach_rows(h: np.ndarray, target: np.ndarray, soft: np.ndarray, straight: np.ndarray) -> np.ndarray:
+    """:func:`_soft_reach` of points (3, F) components first (bit for bit)."""
+    d = target - h
+    dist = np.sqrt(_dot_rows(d, d))
+    room = np.maximum(straight - soft, 1e-9)
+    beyond = np.maximum(dist - soft, 0.0)
+    eased = np.where(dist > soft, soft + room * -np.expm1(-np.minimum(beyond / room, 700.0)),
+                     dist)
+    return h + d * (eased / np.maximum(dist, 1e-12))
+
+
+def _two_bone_rows(start: np.ndarray, target: np.ndarray, pole: np.ndarray, upper_len: float | np.ndarray,
+                   lower_len: float | np.ndarray, max_stretch: float = 0.9995) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_two_bone_points`' middle and end joint positions of points (3, F) components first (bit for
+    bit)."""
+    a, b = np.asarray(upper_len, dtype=np.float64), np.asarray(lower_len, dtype=np.float64)
+    span = target - start
+    dist = np.sqrt(_dot_rows(span, span))
+    u = span / np.maximum(dist, 1e-12)
+    d = np.clip(dist, np.abs(a - b) + 1e-6, (a + b) * max_stretch)
+    along = (a * a - b * b + d * d) / (2.0 * d)
+    height = np.sqrt(np.maximum(a * a - along * along, 0.0))
+    p = pole - _dot_rows(pole, u) * u
+    bad = np.sqrt(_dot_rows(p, p)) < 1e-6
+    if np.any(bad):
+        alt = np.cross(u[:, bad].T, [1.0, 0.0, 0.0])
+        alt[vnorm(alt) < 1e-6] = [0.0, 0.0, 1.0]
+        p[:, bad] = alt.T
+    p = _unit_rows(p)
+    return start + u * along + p * height, start + u * d
+
+
+def _arc_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`shortest_arc`'s quaternions (4, F) of directions (3, F) components first (bit for bit)."""
+    a, b = _unit_rows(a), _unit_rows(b)
+    axis = np.empty_like(a)
+    axis[0] = a[1] * b[2] - a[2] * b[1]
+    axis[1] = a[2] * b[0] - a[0] * b[2]
+    axis[2] = a[0] * b[1] - a[1] * b[0]
+    s = np.sqrt(_dot_rows(axis, axis))
+    angle = np.arctan2(s, np.clip(_dot_rows(a, b), -1.0, 1.0))
+    return np.ascontiguousarray(Rotation.from_rotvec((axis / np.maximum(s, 1e-12) * angle).T).as_quat().T)
+
+
 def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
                targets: dict[str, tuple[np.ndarray, np.ndarray]], *, max_drop: float = MAX_HIPS_DROP,
                drop: np.ndarray | None = None, bones: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
@@ -286,26 +346,32 @@ def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarr
         if parent >= 0:
             down = qrotate(_conj(gq(parent)), down)
         tr[:, pelvis] += down
-        # only the lowered frames move
-        cq[:, :, low], cp[:, :, low] = chain_components(parents, rot[low], tr[low], order)
+        # only the lowered frames move: their chains' joints gathered alone (not whole frames), solved as the
+        # chains of a skeleton of those joints (the same products)
+        at, sub = np.nonzero(low)[0][:, None], [order.index(parents[j]) if parents[j] >= 0 else -1 for j in order]
+        cq[:, :, low], cp[:, :, low] = chain_components(sub, rot[at, order], tr[at, order])
+    # each leg solved components first (rows of frames, the world pose's own layout): the same products and
+    # sums as on (F, 3) / (F, 4) rows, each a pass over one contiguous row instead of a strided column
     for side, (pos, foot_rot) in goals.items():
         hip, knee, foot = chains[side]
-        h, k, f = gp(hip), gp(knee), gp(foot)
+        h, k, f = cp[:, col[hip]], cp[:, col[knee]], cp[:, col[foot]]
         _, length, own = reach[side]
-        pos = _soft_reach(h, pos, np.maximum(SOFT * length, own), STRAIGHT * length)
+        pos = _soft_reach_rows(h, np.asarray(pos, dtype=np.float64).T, np.maximum(SOFT * length, own),
+                               STRAIGHT * length)
         if bones is not None and side in bones:
             upper, lower = bones[side]
         else:
             upper, lower = vnorm(tr[:, knee]).mean(), vnorm(tr[:, foot]).mean()
-        new_k, new_f, _ = _two_bone_points(h, pos, k - 0.5 * (h + f), upper, lower)
-        # raw quaternion products (motion.quat): a scipy Rotation product costs more than its arithmetic
-        r1 = shortest_arc(k - h, new_k - h).as_quat()
-        r2 = shortest_arc(qrotate(r1, f - k), new_f - new_k).as_quat()
-        thigh = qmul(r1, gq(hip))
-        shin = qmul(qmul(r2, r1), gq(knee))
+        new_k, new_f = _two_bone_rows(h, pos, k - 0.5 * (h + f), upper, lower)
+        # raw quaternion products (motion.fk's components-first motion.quat): a scipy Rotation product costs
+        # more than its arithmetic
+        r1 = _arc_rows(k - h, new_k - h)
+        r2 = _arc_rows(qrotate_components(r1, f - k), new_f - new_k)
+        thigh = qmul_components(r1, cq[:, col[hip]])
+        shin = qmul_components(qmul_components(r2, r1), cq[:, col[knee]])
         parent = skeleton.parents[hip]
-        rot[:, hip] = qmul(_conj(gq(parent)), thigh) if parent >= 0 else thigh
-        rot[:, knee] = qmul(_conj(thigh), shin)
-        foot_rot = np.asarray(foot_rot, dtype=np.float64)
-        rot[:, foot] = qmul(_conj(shin), qunit(foot_rot))
+        rot[:, hip] = (qmul_components(cq[:, col[parent]] * _CONJ, thigh) if parent >= 0 else thigh).T
+        rot[:, knee] = qmul_components(thigh * _CONJ, shin).T
+        foot_rot = np.asarray(foot_rot, dtype=np.float64).T
+        rot[:, foot] = qmul_components(shin * _CONJ, foot_rot / np.sqrt(_dot_rows(foot_rot, foot_rot))).T
     return rot, tr
