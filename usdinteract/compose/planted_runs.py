@@ -17,7 +17,7 @@ import numpy as np
 from ..motion.fk import qmul_components, qrotate_components
 from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides
-from ..motion.quat import qmul, qrotate, vnorm
+from ..motion.quat import qrotate, vnorm
 from .footplants import MERGE_GAP, TOLERANCE, planted_targets
 from .playback_data import (
     CharacterPlayback,
@@ -70,9 +70,12 @@ def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: 
     contact = (np.ascontiguousarray(kin[0][:, [toes[k] for k in at]].transpose(2, 1, 0)),
                np.ascontiguousarray(kin[1][:, toes].transpose(2, 1, 0)))
     contact += (np.ascontiguousarray(contact[1][:, at]),)
+    # the legs' reach and their bones' lengths at every timeline frame, once for every group (what each gathers)
+    reach = leg_reach(sk, kin[1], arrays[1])
+    bones = {j: vnorm(arrays[1][:, j]) for c in chains.values() for j in c[1:]}
     rows = max(1, PLANT_GROUP // max(int(frames), 1))
     for g in range(0, len(todo), rows):
-        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, kin, contact)
+        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, (reach, bones), contact)
 
 
 def _placed(turn: np.ndarray, offset: np.ndarray, frames: np.ndarray, kq: np.ndarray, kp: np.ndarray,
@@ -93,12 +96,30 @@ def _placed(turn: np.ndarray, offset: np.ndarray, frames: np.ndarray, kq: np.nda
     return q, p
 
 
+def _turn_roots(sk, frames: tuple[np.ndarray, np.ndarray], turn: np.ndarray, offset: np.ndarray,
+                back: bool = False) -> None:
+    """The root joints of ``frames`` (rotations (F, J, 4), translations (F, J, 3)) turned by ``turn`` (F, 4),
+    then moved by ``offset`` (F, 3) (``back``: moved by minus it before the turn), in place.
+
+    Components first (quat.qmul / qrotate's products as motion.fk's components, bit for bit): each root's
+    strided columns gathered once into rows of frames rather than read a dozen times.
+    """
+    turn = np.ascontiguousarray(turn.T)
+    for r in root_joints(sk):
+        frames[0][:, r] = qmul_components(turn, np.ascontiguousarray(frames[0][:, r].T)).T
+        if back:
+            frames[1][:, r] = qrotate_components(turn, np.ascontiguousarray((frames[1][:, r] - offset).T)).T
+        else:
+            frames[1][:, r] = (qrotate_components(turn, np.ascontiguousarray(frames[1][:, r].T)) + offset.T).T
+
+
 def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
                  arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
-                 strikes: np.ndarray | None, kin: tuple[np.ndarray, np.ndarray],
+                 strikes: np.ndarray | None, legs_at: tuple[dict, dict[int, np.ndarray]],
                  contact: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
-    """:func:`plant_characters` for the characters ``todo``, all at once; ``kin`` is the timeline's
-    :func:`limb_kinematics` (world rotations, positions) of the legs, ``contact`` its feet's rotations, its
+    """:func:`plant_characters` for the characters ``todo``, all at once; ``legs_at`` is the timeline's
+    :func:`leg_reach` of the legs and its knee and foot joints' bone lengths per frame, ``contact`` its feet's
+    rotations, its
     foot and toe joints' positions (in :func:`foot_sides` order) and its feet's, components first and frames
     last ((4, S, L), (3, T, L), (3, S, L))."""
     sk = tl.skeleton
@@ -121,7 +142,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     continuous = np.concatenate([np.zeros((n, 1), dtype=bool), (step >= 0) & (step <= 1)
                                  & (np.diff(yaws, axis=1) == 0) & np.all(np.diff(offs, axis=1) == 0, axis=2)],
                                 axis=1)
-    reach = leg_reach(sk, kin[1], arrays[1])
+    reach, bone_len = legs_at
     o = offs.reshape(-1, 3)
     turn = _yaw_quats(yaws.ravel())
     turn_c, o_c = np.ascontiguousarray(turn.T)[:, None], np.ascontiguousarray(o.T)[:, None]
@@ -172,12 +193,12 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     kept = np.nonzero(((np.cumsum(cover, axis=1)[:, :nf] > 0) & (~same | starts)).ravel())[0]
     rng = np.searchsorted(row * nf + first, kept, side="right") - 1      # the range of each stored frame
     kr, kt = kept // nf, kept % nf
+    shown = idx[kr, kt]
     # frames of a range share its bones' mean lengths, as one solve of the range would take them
     bones = {}
     for side in sides:
         _, knee, foot = chains[side]
-        bone = [np.bincount(rng, weights=vnorm(arrays[1][idx[kr, kt], j])) / np.bincount(rng)
-                for j in (knee, foot)]
+        bone = [np.bincount(rng, weights=np.take(bone_len[j], shown)) / np.bincount(rng) for j in (knee, foot)]
         bones[side] = (bone[0][rng], bone[1][rng])
     home = own[row, first]
     rot = np.empty((len(kept), *arrays[0].shape[1:]))
@@ -187,19 +208,13 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         r_, t_ = kr[ks], kt[ks]
         # the frames as played (playback_data.placed_frames), gathered straight into the rows solved in place
         played = (rot[ks], tr[ks])
-        np.take(arrays[0], idx[r_, t_], axis=0, out=played[0], mode="clip")   # valid frames: clip skips the buffer
-        np.take(arrays[1], idx[r_, t_], axis=0, out=played[1], mode="clip")
-        turn_k = _yaw_quats(yaws[r_, t_])
-        for r in root_joints(sk):
-            played[0][:, r] = qmul(turn_k, played[0][:, r])
-            played[1][:, r] = qrotate(turn_k, played[1][:, r]) + offs[r_, t_]
+        np.take(arrays[0], shown[ks], axis=0, out=played[0], mode="clip")   # valid frames: clip skips the buffer
+        np.take(arrays[1], shown[ks], axis=0, out=played[1], mode="clip")
+        _turn_roots(sk, played, _yaw_quats(yaws[r_, t_]), offs[r_, t_])
         place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
                    drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()}, in_place=True)
     # stored in the placement of the piece each range starts in
-    back = _yaw_quats(-yaw_all[home][rng])
-    for r in root_joints(sk):
-        rot[:, r] = qmul(back, rot[:, r])
-        tr[:, r] = qrotate(back, tr[:, r] - off_all[home][rng])
+    _turn_roots(sk, (rot, tr), _yaw_quats(-yaw_all[home][rng]), off_all[home][rng], back=True)
     bounds = np.searchsorted(rng, np.arange(len(row) + 1)).tolist()
     number = (np.arange(len(row)) - np.searchsorted(row, row) + 1).tolist()
     # a piece plays stored frames then holds its last one: one starts at each range's first stored frame and
