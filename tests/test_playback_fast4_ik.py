@@ -174,3 +174,21 @@ def test_place_feet_rows_is_the_reference_to_the_bit(builtin_lib, seed, degenera
                 place_feet(sk, r, t, tg, drop=drop, bones=b, in_place=True)
                 for w, g, i in zip(want, got, (r, t), strict=True):
                     assert w.tobytes() == g.tobytes() == i.tobytes()
+
+
+def test_rotvec_quaternions_rows_are_scipys_to_the_bit():
+    from scipy.spatial.transform import Rotation
+
+    from usdinteract.motion import ik
+
+    rng = np.random.default_rng(7)
+    axis = rng.normal(size=(200_000, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    # angles about the series' 1e-3 rad edge, tiny, zero, up to pi and beyond (unwrapped vectors)
+    angle = np.concatenate([rng.uniform(0.0, np.pi, 80_000), 1e-3 * (1.0 + rng.normal(0.0, 1e-6, 40_000)),
+                            10.0 ** rng.uniform(-12, -2, 40_000), np.zeros(1_000), rng.uniform(np.pi, 20.0, 39_000)])
+    rv = axis * angle[:, None]
+    rv[:10] = 0.0
+    want = Rotation.from_rotvec(rv).as_quat()
+    got = ik._quat_rows(np.ascontiguousarray(rv.T)).T
+    assert want.tobytes() == np.ascontiguousarray(got).tobytes()

@@ -284,7 +284,21 @@ def _arc_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     axis[2] = a[0] * b[1] - a[1] * b[0]
     s = np.sqrt(_dot_rows(axis, axis))
     angle = np.arctan2(s, np.clip(_dot_rows(a, b), -1.0, 1.0))
-    return np.ascontiguousarray(Rotation.from_rotvec((axis / np.maximum(s, 1e-12) * angle).T).as_quat().T)
+    return _quat_rows(axis / np.maximum(s, 1e-12) * angle)
+
+
+def _quat_rows(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternions (4, F) of rotation vectors (3, F) components first: scipy's ``Rotation.from_rotvec``
+    (its norm, series below 1e-3 rad, sine and cosine of the half angle) to the bit, without its per-call
+    object costs (:func:`usdinteract.motion.quat.quat_of`'s formula)."""
+    angle = np.sqrt(_dot_rows(rotvec, rotvec))
+    small = angle <= 1e-3
+    a2 = angle * angle
+    scale = np.where(small, 0.5 - a2 / 48.0 + a2 * a2 / 3840.0, np.sin(0.5 * angle) / np.where(small, 1.0, angle))
+    out = np.empty((4, *angle.shape))
+    np.multiply(rotvec, scale, out=out[:3])
+    np.cos(0.5 * angle, out=out[3])
+    return out
 
 
 def place_feet(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
