@@ -9,6 +9,8 @@ writer authors as ``extentsHint``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -172,9 +174,38 @@ class SkinnedBounds:
         bj = self.box_joints
         local = np.concatenate([(centre - rest_p[0, bj])[:, None], half], axis=1)  # (B, 4, 3)
         self.box_local = np.einsum("bkj,bji->bki", local, rest[bj])
+        # the joints with boxes, each box's row among their rotation columns (made once per joint); None: all
+        # of the skeleton's joints, in order (the columns are made from the world rotations as they are)
+        box_set, self._box_row = np.unique(bj, return_inverse=True)
+        self._column_joints = None if box_set.tolist() == list(range(skeleton.num_joints)) else box_set
         self.loose_joints = np.unique(joints[loose])
         # the other vertices' offsets in their joint's bind frame, R_bind^T (p - t_bind), as rows
         self.loose_offsets = [(points[loose & (joints == j)] - rest_p[0, j]) @ rest[j] for j in self.loose_joints]
+
+    def _box_extremes(self, wq: np.ndarray, wp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The boxes' per-frame min and max, (3, F) each, at world rotations ``wq`` (4, J, F) / positions ``wp``
+        (3, J, F).
+
+        Box by box, in their order, so every temporary is a few rows of frames (one box's centre and half edges
+        turned, one product each): the same operations in the same order as all boxes at once, and the running
+        min / max over the boxes is the reduction over them in the same order.
+        """
+        nf = wq.shape[2]
+        cols = _rotation_columns(wq if self._column_joints is None else wq[:, self._column_joints])  # (U, 3, 3 F)
+        lo = np.full((3, nf), np.inf)
+        hi = np.full((3, nf), -np.inf)
+        moved = np.empty((4, 3 * nf))
+        mid, r1, r2, r3 = moved.reshape(4, 3, nf)
+        t = np.empty((3, nf))
+        for b, (j, row) in enumerate(zip(self.box_joints.tolist(), self._box_row.tolist(), strict=True)):
+            np.matmul(self.box_local[b], cols[row], out=moved)   # turned centre and half edges
+            mid += wp[:, j]
+            np.abs(r1, out=r1)   # the half edges' reach: |R e_1| + |R e_2| + |R e_3|
+            r1 += np.abs(r2, out=r2)
+            r1 += np.abs(r3, out=r3)
+            np.minimum(lo, np.subtract(mid, r1, out=t), out=lo)
+            np.maximum(hi, np.add(mid, r1, out=t), out=hi)
+        return lo, hi
 
     def __call__(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
         """(F, 2, 3) per-frame (min, max) of the body at local joint motion ``rotations`` (F, J, 4) /
@@ -183,16 +214,8 @@ class SkinnedBounds:
         nf = wq.shape[2]
         lo = np.full((nf, 3), np.inf)
         hi = np.full((nf, 3), -np.inf)
-        bj = self.box_joints
-        if len(bj):
-            # one product for every box and frame, frames last so every step runs over long contiguous rows
-            moved = (self.box_local @ _rotation_columns(wq[:, bj])).reshape(len(bj), 4, 3, nf)  # (B, 4, 3, F)
-            mid = moved[:, 0] + wp[:, bj].transpose(1, 0, 2)
-            reach = np.abs(moved[:, 1])
-            reach += np.abs(moved[:, 2])
-            reach += np.abs(moved[:, 3])
-            lo = np.minimum(lo, (mid - reach).min(axis=0).T)
-            hi = np.maximum(hi, (mid + reach).max(axis=0).T)
+        if len(self.box_joints):
+            lo, hi = (m.T for m in self._box_extremes(wq, wp))
         if len(self.loose_joints):
             # one pass per joint (not per frame): its vertices turned by its world rotation at every frame at once
             mats = _quat_matrices(wq[:, self.loose_joints].transpose(2, 1, 0))  # (F, J', 3, 3)
@@ -223,16 +246,90 @@ def union_bounds(bounds: np.ndarray, yaw: np.ndarray | None = None, translation:
 
     With ``yaw`` (F,) radians about +Y and ``translation`` (F, 3), each
     frame's box is first placed on the ground (its eight corners turned and
-    moved), so the union holds the placed body: conservative, never smaller.
+    moved), so the union holds the placed body: conservative, never smaller
+    (:func:`segment_unions` of one segment, the yaws' rotation matrices).
     """
     bounds = np.asarray(bounds, dtype=np.float64)
     if yaw is None:
         return np.stack([bounds[:, 0].min(axis=0), bounds[:, 1].max(axis=0)])
-    pick = np.array([[i >> k & 1 for k in range(3)] for i in range(8)])  # corner i takes max on axis k if bit k
-    corners = np.where(pick[None], bounds[:, 1][:, None], bounds[:, 0][:, None])  # (F, 8, 3)
-    placed = yaw_rotation(np.asarray(yaw, dtype=np.float64)).as_matrix()[:, None] @ corners[..., None]
-    placed = placed[..., 0] + np.asarray(translation, dtype=np.float64)[:, None]
-    return np.stack([placed.min(axis=(0, 1)), placed.max(axis=(0, 1))])
+    return segment_unions(bounds, [0], yaw_rotation(np.asarray(yaw, dtype=np.float64)).as_matrix(), translation)[0]
 
 
-__all__ = ["SkinnedBounds", "body_mesh", "half_width", "skinned_bounds", "union_bounds", "vertex_normals"]
+_PICK = np.array([[i >> k & 1 for k in range(3)] for i in range(8)], dtype=bool)  # corner i: max on axis k if bit k
+# A placed corner's rounding error is under 1e-15 of its coordinates' size (three products summed, then the
+# translation added), and so is the estimate's: frames estimated this close (relative, plus a floor under any
+# subnormal's error) to a segment's extreme are placed exactly.
+_PLACE_MARGIN = 1e-13
+_PLACE_FLOOR = 1e-300
+
+
+def _placed_extremes(bounds: np.ndarray, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """(F, 2, 3): each frame's min and max over the eight corners of its box turned by its matrix and moved by
+    its translation (the products :func:`union_bounds` has always placed the corners with)."""
+    corners = np.where(_PICK[None], bounds[:, 1][:, None], bounds[:, 0][:, None])  # (F, 8, 3)
+    placed = rotations[:, None] @ corners[..., None]
+    placed = placed[..., 0] + translations[:, None]
+    return np.stack([placed.min(axis=1), placed.max(axis=1)], axis=1)
+
+
+def _extreme_frames(bounds: np.ndarray, rotations: np.ndarray, translations: np.ndarray, starts: np.ndarray,
+                    sizes: np.ndarray) -> np.ndarray | None:
+    """(F,) bool: the frames whose placed box may hold their segment's min or max on some axis (all that do,
+    and maybe a few more); None when a value is not finite (every frame is then placed).
+
+    On each axis a turned box spans sum_k min / max(R_ik lo_k, R_ik hi_k) (the extreme corner of a box is the
+    extreme on each axis apart): estimated so, with a bound ``size`` on the estimate's and the placing's
+    rounding, a frame can hold an extreme only if its estimate is within both bounds of the best frame's.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):   # a value not finite: every frame is placed, as before
+        a = rotations * bounds[:, 0, None]   # (F, 3, 3): R_ik lo_k
+        b = rotations * bounds[:, 1, None]
+        low = np.minimum(a, b)
+        high = np.maximum(a, b, out=b)
+        size = np.maximum(high, np.negative(low, out=a), out=a)   # max(|R_ik lo_k|, |R_ik hi_k|)
+        size = size[..., 0] + size[..., 1] + size[..., 2] + np.abs(translations)
+        size *= _PLACE_MARGIN
+        size += _PLACE_FLOOR
+        low = low[..., 0] + low[..., 1] + low[..., 2] + translations
+        high = high[..., 0] + high[..., 1] + high[..., 2] + translations
+        least = np.minimum.reduceat(low + size, starts, axis=0)   # (S, 3): the best frame's worst case
+        most = np.maximum.reduceat(high - size, starts, axis=0)
+        if not (np.isfinite(size).all() and np.isfinite(least).all() and np.isfinite(most).all()):
+            return None
+    low -= size
+    high += size
+    return (low <= np.repeat(least, sizes, axis=0)).any(axis=1) | (high >= np.repeat(most, sizes, axis=0)).any(axis=1)
+
+
+def segment_unions(bounds: np.ndarray, starts: Sequence[int] | np.ndarray, rotations: np.ndarray | None = None,
+                   translations: np.ndarray | None = None) -> np.ndarray:
+    """(S, 2, 3): per segment of frames (``starts`` (S,) increasing from 0, each up to the next or the end), the
+    box holding its per-frame boxes of ``bounds`` (F, 2, 3), each first placed (its eight corners turned by
+    the frame's ``rotations`` (F, 3, 3), column vectors, and moved by ``translations`` (F, 3)) when given.
+
+    The same values as :func:`union_bounds` of every segment on its own (the union of a segment's placed
+    boxes bit for bit as placing every frame's corners: only the frames that can hold an extreme, estimated
+    from each axis's extreme corner within a bound on the rounding, are placed).
+    """
+    bounds = np.asarray(bounds, dtype=np.float64)
+    n = len(bounds)
+    starts = np.asarray(starts, dtype=np.int64).reshape(-1)
+    sizes = np.diff(starts, append=n)
+    if not len(starts) or starts[0] != 0 or (sizes <= 0).any():
+        raise ValueError("segments must start at frame 0, in order, and each hold a frame")
+    if rotations is None:
+        return np.stack([np.minimum.reduceat(bounds[:, 0], starts), np.maximum.reduceat(bounds[:, 1], starts)],
+                        axis=1)
+    rotations = np.broadcast_to(np.asarray(rotations, dtype=np.float64), (n, 3, 3))
+    translations = np.broadcast_to(np.asarray(translations, dtype=np.float64), (n, 3))
+    keep = _extreme_frames(bounds, rotations, translations, starts, sizes) if n > len(starts) else None
+    if keep is not None:
+        bounds, rotations, translations = bounds[keep], rotations[keep], translations[keep]
+        kept = np.add.reduceat(keep, starts, dtype=np.int64)   # every segment keeps its best frame
+        starts = np.cumsum(kept) - kept
+    placed = _placed_extremes(bounds, rotations, translations)
+    return np.stack([np.minimum.reduceat(placed[:, 0], starts), np.maximum.reduceat(placed[:, 1], starts)], axis=1)
+
+
+__all__ = ["SkinnedBounds", "body_mesh", "half_width", "segment_unions", "skinned_bounds", "union_bounds",
+           "vertex_normals"]

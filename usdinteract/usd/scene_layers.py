@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, UsdGeom, Vt
 
-from ..compose.body import SkinnedBounds, body_mesh, union_bounds
+from ..compose.body import SkinnedBounds, body_mesh, segment_unions
 from ..compose.playback import CharacterPlayback, PlaybackPlan, bake_character
 from ..compose.scene import Scene
 from ..errors import UsdInteractError
+from ..motion.clip import yaw_rotation
 from ..motion.skeleton import Skeleton
 from . import names as N
 from . import schema as S
@@ -197,20 +198,35 @@ def _character_extents(scene: Scene, plan: PlaybackPlan, reuse: bool, arrays: li
     Each timeline's per-frame body boxes are computed once; a character's box
     is the union over the timeline frames it shows (reused: the SkelRoot's
     transform places them) or over those frames placed on the ground (baked:
-    the placement is in the animation).
+    the placement is in the animation), every character's in one pass
+    (:func:`usdinteract.compose.body.segment_unions`, one segment each).
     """
     boxes = [_timeline_bounds(tl, None if arrays is None else arrays[i]) for i, tl in enumerate(plan.timelines)]
-    out = []
+    if not plan.characters:
+        return []
+    frames, pieces, yaws, offsets = [], [], [], []
+    first = 0   # the character's first piece among all characters' pieces
     for cp in plan.characters:
         idx, which = cp.frame_map(scene.frames)
-        frames = boxes[cp.timeline][idx]
-        if reuse:
-            out.append(padded(union_bounds(frames)))
-        else:
-            yaw = np.array([p.yaw for p in cp.pieces])[which]
-            off = np.array([p.translation for p in cp.pieces], dtype=np.float64)[which]
-            out.append(padded(union_bounds(frames, yaw, off)))
-    return out
+        # a held frame shows the same box placed the same way: once is enough for the union
+        new = np.ones(len(idx), dtype=bool)
+        np.not_equal(idx[1:], idx[:-1], out=new[1:])
+        new[1:] |= which[1:] != which[:-1]
+        frames.append(boxes[cp.timeline][idx[new]])
+        if not reuse:
+            pieces.append(which[new] + first)
+            first += len(cp.pieces)
+            yaws.extend(p.yaw for p in cp.pieces)
+            offsets.extend(p.translation for p in cp.pieces)
+    starts = np.concatenate([[0], np.cumsum([len(f) for f in frames[:-1]])])
+    if reuse:
+        unions = segment_unions(np.concatenate(frames), starts)
+    else:
+        piece = np.concatenate(pieces)
+        turns = yaw_rotation(np.array(yaws, dtype=np.float64)).as_matrix()   # (pieces, 3, 3), row by row
+        unions = segment_unions(np.concatenate(frames), starts, turns[piece],
+                                np.array(offsets, dtype=np.float64)[piece])
+    return list(padded(unions))
 
 
 @dataclass
