@@ -46,14 +46,19 @@ def contact_points(positions: np.ndarray, joints: list[int]) -> tuple[np.ndarray
     The speed of frame ``t`` is the move of frame ``t``'s lower joint from
     ``t - 1`` (the first frame repeats the second's), on the same joint.
     """
-    p = positions[:, joints]                                   # (F, k, 3)
-    low = np.argmin(p[..., 1], axis=1)
-    n = len(p)
-    height = p[np.arange(n), low, 1]
+    positions = np.ascontiguousarray(positions)
+    n, m = positions.shape[:2]
+    joints = np.asarray(joints, dtype=np.int64)
+    low = np.argmin(positions[:, joints, 1], axis=1)
+    # the lower joint's own coordinates gathered from the flat positions (not every joint's, nor every joint's
+    # step): the same values, the same differences
+    flat = positions.reshape(-1)
+    at = (np.arange(n) * m + np.take(joints, low)) * 3
+    height = np.take(flat, at + 1)
     if n < 2:
         return height, np.zeros(n)
-    step = (p[1:] - p[:-1])[np.arange(n - 1), low[1:]]
-    speed = np.hypot(step[:, 0], step[:, 2])
+    now, before = at[1:], at[1:] - 3 * m
+    speed = np.hypot(np.take(flat, now) - np.take(flat, before), np.take(flat, now + 2) - np.take(flat, before + 2))
     return height, np.concatenate([speed[:1], speed])
 
 
