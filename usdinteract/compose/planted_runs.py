@@ -17,7 +17,7 @@ import numpy as np
 from ..motion.fk import qmul_components, qrotate_components
 from ..motion.ik import drop_for_targets, leg_chains, leg_reach, limb_kinematics, place_feet, smooth_drop
 from ..motion.plants import CONTACT_HEIGHT, SKATE_SPEED, contact_points, foot_sides
-from ..motion.quat import qrotate, vnorm
+from ..motion.quat import vnorm
 from .footplants import MERGE_GAP, TOLERANCE, planted_targets
 from .playback_data import (
     CharacterPlayback,
@@ -72,6 +72,8 @@ def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: 
     contact += (np.ascontiguousarray(contact[1][:, at]),)
     # the legs' reach and their bones' lengths at every timeline frame, once for every group (what each gathers)
     reach = leg_reach(sk, kin[1], arrays[1])
+    # the hips' positions components first (rows of frames: what each group places, turned as _placed turns)
+    reach = {side: (np.ascontiguousarray(hip.T), length, stretch) for side, (hip, length, stretch) in reach.items()}
     bones = {j: vnorm(arrays[1][:, j]) for c in chains.values() for j in c[1:]}
     rows = max(1, PLANT_GROUP // max(int(frames), 1))
     for g in range(0, len(todo), rows):
@@ -118,7 +120,8 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
                  strikes: np.ndarray | None, legs_at: tuple[dict, dict[int, np.ndarray]],
                  contact: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     """:func:`plant_characters` for the characters ``todo``, all at once; ``legs_at`` is the timeline's
-    :func:`leg_reach` of the legs and its knee and foot joints' bone lengths per frame, ``contact`` its feet's
+    :func:`leg_reach` of the legs (the hips' positions components first, (3, L)) and its knee and foot joints'
+    bone lengths per frame, ``contact`` its feet's
     rotations, its
     foot and toe joints' positions (in :func:`foot_sides` order) and its feet's, components first and frames
     last ((4, S, L), (3, T, L), (3, S, L))."""
@@ -156,7 +159,8 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     if len(other):
         foot_q[other], foot_p[other] = _placed(turn_c, o_c, idx.ravel()[other], contact[0], contact[2], other)
     ir = idx.ravel()
-    legs = {side: (qrotate(turn, np.take(hip, ir, axis=0)) + o, np.take(length, ir, axis=0), np.take(stretch, ir, axis=0))
+    legs = {side: ((qrotate_components(turn_c[:, 0], np.take(hip, ir, axis=1)) + o_c[:, 0]).T,
+                   np.take(length, ir, axis=0), np.take(stretch, ir, axis=0))
             for side, (hip, length, stretch) in reach.items()}
     low, slow = zip(*(contact_points(spos, [toes.index(j) for j in foot_sides(sk)[side]]) for side in sides),
                     strict=True)
