@@ -74,7 +74,7 @@ class _BlendAsk:
     first: int
     count: int
     m: int
-    prev: tuple[np.ndarray, np.ndarray]
+    prev: int                       # the timeline frame of the previous local pose (a unit's)
     prev_place: tuple[float, np.ndarray]
     place: tuple[float, np.ndarray]
     name: str
@@ -97,8 +97,9 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     sk = tl.skeleton
     rot_all, tr_all = tl.arrays()
     flags = tl.plant_flags()
-    pq = np.stack([a.prev[0] for a in asks])
-    pt = np.stack([a.prev[1] for a in asks])
+    # the previous poses' rows of the units' frames, gathered at once (the same rows as the units' own arrays)
+    prev = np.fromiter((a.prev for a in asks), dtype=np.int64, count=len(asks))
+    pq, pt = np.take(rot_all, prev, axis=0), np.take(tr_all, prev, axis=0)
     p_yaw = np.array([a.prev_place[0] for a in asks])
     yaw = np.array([a.place[0] for a in asks])
     p_off = np.array([a.prev_place[1] for a in asks], dtype=np.float64)
@@ -299,7 +300,7 @@ def _plan_character(ch: SceneCharacter, key: str, ti: int, tl: UnitsTimeline, ro
             if blend_frames > 0 and jump > tol:
                 m = min(int(blend_frames), until - s + 1)  # over the frames shown: played, then held
                 asks.append(_BlendAsk(plan, len(pieces), len(plan.jumps) - 1, run, f, n, m,
-                                      (p_run.rotations[p_local], p_run.translations[p_local]), (p_yaw, p_off),
+                                      p_run.offset + p_local, (p_yaw, p_off),
                                       (yaw, off), f"blend_{key}_{len(plan.jumps)}", (p_run.name, p_local)))
                 pieces.append(PlaybackPiece(s, -1, m, until if m >= n else s + m - 1, yaw, off))
                 if n > m:
