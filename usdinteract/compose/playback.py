@@ -129,11 +129,12 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
         rot[at] = qmul(quat_of(fc * np.take(delta, ac, axis=0)), qunit(np.take(rot_all, sc, axis=0)))
         tr[at] = np.take(tr_all, sc, axis=0) + fc * np.take(dt, ac, axis=0)
     bounds = np.append(np.cumsum(m) - m, len(src))
+    plants = np.take(flags, src, axis=0)
+    at = bounds.tolist()
     for k, a in enumerate(asks):
-        fr = slice(bounds[k], bounds[k + 1])
+        fr = slice(at[k], at[k + 1])
         # copies: a blend no character shows once feet are planted is dropped, and frees its frames
-        run = tl.add(UnitRun(a.name, rot[fr].copy(), tr[fr].copy(), blend=True, plants=flags[src[fr]],
-                             source=src[fr]))
+        run = tl.add(UnitRun(a.name, rot[fr].copy(), tr[fr].copy(), blend=True, plants=plants[fr], source=src[fr]))
         a.plan.pieces[a.piece].frame = run.offset
     # the jump left after blending: every blend's first frame in one FK pass
     _, bw = forward_kinematics(sk, np.take(rot, bounds[:-1], axis=0), np.take(tr, bounds[:-1], axis=0))
