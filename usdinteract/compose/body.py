@@ -112,8 +112,10 @@ def _rotation_columns(q: np.ndarray) -> np.ndarray:
     """(B, 3, 3 F): the rotation matrices of unit quaternions ``q`` (4, B, F) (components first, frames last);
     ``[b, c, r F + f]`` is element (r, c) of box b's matrix at frame f (the entries of :func:`_quat_matrices`)."""
     x, y, z, w = q
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz, xw, yw, zw = x * y, x * z, y * z, x * w, y * w, z * w
+    prod = np.empty((9, *x.shape))   # the nine products in one buffer
+    for o, (a, b) in zip(prod, ((x, x), (y, y), (z, z), (x, y), (x, z), (y, z), (x, w), (y, w), (z, w)), strict=True):
+        np.multiply(a, b, out=o)
+    xx, yy, zz, xy, xz, yz, xw, yw, zw = prod
     out = np.empty((q.shape[1], 9, q.shape[2]))
     # each entry as 1 - 2 (a + b) or 2 (a +- b), written in place
     for k, (a, b, op) in enumerate(((yy, zz, 1), (xy, zw, 2), (xz, yw, -2), (xy, zw, -2), (xx, zz, 1), (yz, xw, 2),
