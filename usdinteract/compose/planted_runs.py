@@ -207,16 +207,19 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     home = own[row, first]
     rot = np.empty((len(kept), *arrays[0].shape[1:]))
     tr = np.empty((len(kept), *arrays[1].shape[1:]))
+    # the stored frames' rows of the (characters, frames) arrays gathered flat (np.take: the same copies)
+    tp, tq, offs = tp.reshape(n * nf, ns, 3), tq.reshape(n * nf, ns, 4), offs.reshape(n * nf, 3)
     for c0 in range(0, len(kept), PLANT_CHUNK):
         ks = slice(c0, c0 + PLANT_CHUNK)
-        r_, t_ = kr[ks], kt[ks]
+        at = kept[ks]
         # the frames as played (playback_data.placed_frames), gathered straight into the rows solved in place
         played = (rot[ks], tr[ks])
         np.take(arrays[0], shown[ks], axis=0, out=played[0], mode="clip")   # valid frames: clip skips the buffer
         np.take(arrays[1], shown[ks], axis=0, out=played[1], mode="clip")
-        _turn_roots(sk, played, _yaw_quats(yaws[r_, t_]), offs[r_, t_])
-        place_feet(sk, *played, {side: (tp[r_, t_, k], tq[r_, t_, k]) for k, side in enumerate(sides)},
-                   drop=drop[r_, t_], bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()}, in_place=True)
+        _turn_roots(sk, played, _yaw_quats(np.take(yaws, at)), np.take(offs, at, axis=0))
+        tp_k, tq_k = np.take(tp, at, axis=0), np.take(tq, at, axis=0)
+        place_feet(sk, *played, {side: (tp_k[:, k], tq_k[:, k]) for k, side in enumerate(sides)},
+                   drop=np.take(drop, at), bones={s: (u[ks], w[ks]) for s, (u, w) in bones.items()}, in_place=True)
     # stored in the placement of the piece each range starts in
     _turn_roots(sk, (rot, tr), _yaw_quats(-yaw_all[home][rng]), off_all[home][rng], back=True)
     bounds = np.searchsorted(rng, np.arange(len(row) + 1)).tolist()
