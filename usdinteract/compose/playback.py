@@ -281,8 +281,8 @@ def _placements_and_jumps(rows: list[tuple[int, list[tuple]]], timelines: list[U
         p_world = turn_and_move(poses[before], yaws[at - 1][:, None], offs[at - 1][:, None])
         n_world = turn_and_move(poses[after], yaws[at][:, None], offs[at][:, None])
         jump[at] = vnorm(n_world - p_world).max(axis=-1)
-    places = [[(float(y), o) for y, o in zip(yaws[e - c:e], offs[e - c:e], strict=True)]
-              for c, e in zip(counts, ends, strict=True)]
+    ys = yaws.tolist()
+    places = [list(zip(ys[e - c:e], offs[e - c:e], strict=True)) for c, e in zip(counts, ends, strict=True)]
     return places, [jump[e - c:e] for c, e in zip(counts, ends, strict=True)]
 
 
