@@ -115,6 +115,31 @@ def _turn_roots(sk, frames: tuple[np.ndarray, np.ndarray], turn: np.ndarray, off
             frames[1][:, r] = (qrotate_components(turn, np.ascontiguousarray(frames[1][:, r].T)) + offset.T).T
 
 
+def _range_pieces(kt: np.ndarray, rng: np.ndarray, last: np.ndarray, yaw_all: np.ndarray, off_all: np.ndarray,
+                  home: np.ndarray, base: int) -> tuple[list[PlaybackPiece], list[int]]:
+    """The pieces that show stored frames ``kt`` (K,; scene frames, increasing within a range) of ranges ``rng``
+    (K,, non-decreasing) ending at scene frames ``last`` (R,), placed as the pieces ``home`` (R,) of
+    ``yaw_all`` / ``off_all``, the ranges' runs stored one after the other from timeline frame ``base``: the
+    pieces in order, and where each range's begin (R + 1,).
+
+    A piece plays stored frames then holds its last one: one starts at each range's first stored frame and at
+    each stored frame after a hold. All ranges' pieces at once (a stored frame's timeline frame is ``base``
+    plus its place among the stored frames).
+    """
+    begin = np.ones(len(kt), dtype=bool)
+    begin[1:] = (np.diff(kt) > 1) | (rng[1:] != rng[:-1])
+    at = np.nonzero(begin)[0]
+    of = rng[at]
+    last_piece = np.append(of[1:] != of[:-1], True)
+    stops = np.where(last_piece, np.take(last, of), np.append(np.take(kt, at[1:]) - 1, 0))
+    counts = np.diff(np.append(at, len(kt)))
+    yaw_r, off_r = np.take(yaw_all, home).tolist(), [off_all[h] for h in home.tolist()]
+    new = [PlaybackPiece(f, base + k, c, e, yaw_r[g], off_r[g])
+           for f, k, c, e, g in zip(np.take(kt, at).tolist(), at.tolist(), counts.tolist(), stops.tolist(),
+                                    of.tolist(), strict=True)]
+    return new, np.searchsorted(of, np.arange(len(last) + 1)).tolist()
+
+
 def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
                  arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
                  strikes: np.ndarray | None, legs_at: tuple[dict, dict[int, np.ndarray]],
@@ -224,22 +249,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     _turn_roots(sk, (rot, tr), _yaw_quats(-yaw_all[home][rng]), off_all[home][rng], back=True)
     bounds = np.searchsorted(rng, np.arange(len(row) + 1)).tolist()
     number = (np.arange(len(row)) - np.searchsorted(row, row) + 1).tolist()
-    # a piece plays stored frames then holds its last one: one starts at each range's first stored frame and
-    # at each stored frame after a hold; all ranges' pieces at once (the runs' offsets follow one another, so
-    # a stored frame's timeline frame is the first run's offset plus its place among the stored frames)
-    begin = np.ones(len(kept), dtype=bool)
-    begin[1:] = (np.diff(kt) > 1) | (rng[1:] != rng[:-1])
-    at = np.nonzero(begin)[0]
-    of = rng[at]
-    last_piece = np.append(of[1:] != of[:-1], True)
-    stops = np.where(last_piece, np.take(last, of), np.append(np.take(kt, at[1:]) - 1, 0))
-    counts = np.diff(np.append(at, len(kept)))
-    yaw_r, off_r = np.take(yaw_all, home).tolist(), [off_all[h] for h in home.tolist()]
-    base = tl.length
-    new = [PlaybackPiece(f, base + k, c, e, yaw_r[g], off_r[g])
-           for f, k, c, e, g in zip(np.take(kt, at).tolist(), at.tolist(), counts.tolist(), stops.tolist(),
-                                    of.tolist(), strict=True)]
-    piece_at = np.searchsorted(of, np.arange(len(row) + 1)).tolist()
+    new, piece_at = _range_pieces(kt, rng, last, yaw_all, off_all, home, tl.length)
     source_k = src[kr, kt]
     plants_k = np.take(flags, source_k, axis=0)
     splits: dict[int, list[tuple[int, int, list[PlaybackPiece]]]] = {}
