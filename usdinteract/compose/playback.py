@@ -58,7 +58,7 @@ from .playback_data import (
 from .scene import Scene, SceneCharacter
 from .strikes import strike_key_frames
 
-BLEND_CHUNK = 8_192   # blend frames x joints computed at once (see _add_blends)
+BLEND_CHUNK = 32_768  # blend frames x joints computed at once (see _add_blends): temporaries of about 1 MB
 
 
 @dataclass
@@ -119,7 +119,7 @@ def _add_blends(tl: UnitsTimeline, asks: list[_BlendAsk], world: dict[str, np.nd
     first = src[pos == 0]
     delta = rotvec_of(qmul(qunit(pq), qconj(qunit(np.take(rot_all, first, axis=0)))))
     dt = pt - np.take(tr_all, first, axis=0)
-    # in chunks of blend frames (elementwise, the same values): temporaries a few hundred kB, reused, instead
+    # in chunks of blend frames (elementwise, the same values): temporaries of about 1 MB, reused, instead
     # of a dozen passes over arrays of every blend frame's every joint
     rot, tr = np.empty((len(src), *rot_all.shape[1:])), np.empty((len(src), *tr_all.shape[1:]))
     step = max(1, BLEND_CHUNK // max(rot_all.shape[1], 1))
