@@ -95,13 +95,24 @@ third between runs, and the tiles' share shrank against the workers' start and t
 32 workers projected at 415 s (compose 244 + write 103 + the parent's serial 67).
 
 Composing and writing as one run (each tile's write queued on the compose's workers as soon as it is composed;
-``--one battle 10000 60 0 2 0`` at this revision, then the same at fa4541a, the two-step route, one after the
-other on the idle machine, load average about 1; this session's machine is much slower than the last one's:
-the floor's 100 characters cost 355 s scaled where they cost 201): 10,000 x 60 s in 734.8 s (compose 492.5 s
-wall, 903.5 CPU s in the tiles, + write 242.3 s) -> 651.7 s in one run (x1.13; compose 864.2 CPU s, write
-306.0 CPU s, the workers busy 90 % of the wall), the same layers byte for byte (checked on 400 x 20 s and
-1,000 x 60 s with 1 and 2 workers); peak 4.66 GiB; the write 1.07 x the floor in CPU seconds (0.68 without
-playback planning, 37 % of the tiles' write).
+``--one battle 10000 60 0 2 0`` at cfe298c, then the same at fa4541a, the two-step route, one after the other on
+the idle machine, load average about 1): 10,000 x 60 s in 734.8 s (compose 492.5 s wall, 903.5 CPU s in the
+tiles, + write 242.3 s, 385.7 CPU s) -> 651.7 s in one run (compose 864.2 CPU s, write 306.0 CPU s, the workers
+busy 90 % of the wall), the same layers byte for byte (checked on 400 x 20 s and 1,000 x 60 s with 1 and 2
+workers). Most of that difference is the machine, not the route: the same tiles cost the two-step run 4.5 %
+more compose CPU and 26 % more write CPU. Scheduling the measured tile times of either run both ways (LPT per
+phase against one FIFO run) gives the one run 17-19 s (3 %) less: the compose's last tile no longer leaves a
+worker idle. This session's machine is much slower than the last one's and drifts by a fifth within the hour
+(the floor's 100 characters cost 201 CPU s scaled last time, 287 s at 04:29 and 348 s at 05:45), so compare
+ratios from one run only.
+
+The whole run again at 0f5d728 (the one run; the write's playback planning 14-16 % and its extents 25-35 %
+cheaper, byte-identical; 19 min, idle machine, load average 0.6, at the slowest this session measured):
+764.8 s wall (target 300: not met) for 990.8 CPU s of compose (99.1 ms per character-minute) and 369.7 CPU s of
+write, the workers busy 89 % of the wall; peak 4.81 GiB (met); the write 1.06 x the floor in CPU seconds (not
+met; planning 32 % of the tiles' write, without it x0.72); compose per character-minute 95.4 / 95.4 / 99.1 ms
+at 100 / 1,000 / 10,000 (spread 4 %: met); 2 workers against 1 on 1,000 characters in 4 tiles: compose x1.81
+(met), write x1.62 (not met); 100,000 on 32 workers projected at 616 s.
 """
 
 from __future__ import annotations
