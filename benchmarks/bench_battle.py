@@ -191,32 +191,18 @@ class TreeMemory:
         self._update()
 
 
-def timed_tile(task, shared):
-    """compose.tiles.compose_tile, and its CPU seconds (this thread's: robust to other load and to the sampler)."""
-    from usdinteract.compose.tiles import compose_tile
-
-    t0 = time.thread_time()
-    scene = compose_tile(task, shared)
-    return scene, time.thread_time() - t0
-
-
 def compose_timed(lib, patches, table, n: int, seconds: float, tile: float | None, workers: int):
-    """(scene, grid, wall s, {tile: compose CPU s}): ``n`` characters' tiles composed by ``workers`` processes."""
+    """(scene, grid, wall s, {tile: compose CPU s}): ``n`` characters' tiles composed by ``workers`` processes
+    (``compose_tiles_then``: each tile's CPU seconds measured where it ran, on its thread)."""
     from usdinteract.compose.settings import default_arena
-    from usdinteract.compose.tiles import TileTask, interaction_width, merge_tiles, plan_tiles
-    from usdinteract.executors import run_tasks
+    from usdinteract.compose.tiles import compose_tiles_then, interaction_width, plan_tiles
     from usdinteract.patches.tracks import library_tracks
 
     t0 = time.perf_counter()
     tracks = library_tracks(lib)
     grid = plan_tiles(n, default_arena(n), SEED, tile, interaction_width(patches, tracks))
-    busy = sorted((t for t in grid.tiles if t.characters), key=lambda t: (-t.characters, t.index))
-    tasks = [TileTask(t, seconds, {}) for t in busy]
-    done = run_tasks(timed_tile, tasks, (lib, patches, table, tracks), workers=workers, desc="compose tiles")
-    by_index = {task.tile.index: sc for task, (sc, _s) in zip(tasks, done, strict=True)}
-    scene = merge_tiles(grid, [by_index.get(t.index) for t in grid.tiles], SEED)
-    per_tile = {task.tile.name: s for task, (_sc, s) in zip(tasks, done, strict=True)}
-    return scene, grid, time.perf_counter() - t0, per_tile
+    run = compose_tiles_then(lib, patches, table, grid, seconds=seconds, seed=SEED, tracks=tracks, workers=workers)
+    return run.scene, grid, time.perf_counter() - t0, run.seconds
 
 
 def run_battle(n: int, seconds: float, tile: float | None, workers: int) -> dict:
@@ -322,7 +308,7 @@ def compose_only(n: int, seconds: float, tile: float | None, tiles: int | None) 
     from bench_scene_write import prepare
 
     from usdinteract.compose.settings import default_arena
-    from usdinteract.compose.tiles import TileTask, interaction_width, plan_tiles
+    from usdinteract.compose.tiles import TileTask, compose_tile_timed, interaction_width, plan_tiles
     from usdinteract.patches.tracks import library_tracks
 
     lib, patches, table = prepare()
@@ -331,8 +317,9 @@ def compose_only(n: int, seconds: float, tile: float | None, tiles: int | None) 
     busy = sorted((t for t in grid.tiles if t.characters), key=lambda t: (-t.characters, t.index))[:tiles]
     per_tile, events, inside = {}, 0, 0.0
     for t in busy:
-        scene, cpu = timed_tile(TileTask(t, seconds, {}), (lib, patches, table, tracks))
-        per_tile[t.name] = round(cpu, 3)
+        done = compose_tile_timed(TileTask(t, seconds, {}), (lib, patches, table, tracks))
+        scene = done.scene
+        per_tile[t.name] = round(done.seconds, 3)
         events += len(scene.events)
         inside += scene.interaction_share() * t.characters
     chars = sum(t.characters for t in busy)

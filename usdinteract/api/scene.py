@@ -252,8 +252,8 @@ def compose_written(library, patches, table, grid, output: str | Path, *, second
     (byte for byte); the result's ``tile_compose_seconds`` holds each tile's compose CPU seconds.
     """
     from ..compose.tiles import compose_tiles_then
-    from ..usd.scene_io import scene_keys, scene_tiles, tiled_write
-    from ..usd.scene_tiles import preload_workers
+    from ..usd.scene_io import scene_tiles, tiled_write
+    from ..usd.scene_tiles import preload_workers, tile_order
     from ..usd.stage import unique_names
 
     names = [t.name for t in grid.tiles if t.characters > 0]
@@ -269,12 +269,11 @@ def compose_written(library, patches, table, grid, output: str | Path, *, second
         def composed(scene):
             # the whole-scene layers (events, root, the layout's scene-only part) on a thread while the
             # workers write the last tiles
-            key_of = scene_keys(scene)
             tiles = [(t, who) for t, who in scene_tiles(scene) or [] if who]
             if [t for t, _ in tiles] != names:
                 raise UsdInteractError(f"composed tiles {[t for t, _ in tiles]} differ from the grid's {names}",
                                        where=Path(output))
-            order = [(key_of[n], n) for _, who in tiles for n in who]
+            key_of, order = tile_order(scene, tiles)
             early.append((order, pool.submit(tw.whole_scene, scene, key_of, order)))
 
         run = compose_tiles_then(library, patches, table, grid, seconds=seconds, seed=seed, tracks=tracks,

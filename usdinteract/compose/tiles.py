@@ -284,10 +284,12 @@ class ComposedTile:
 
 
 def compose_tile_timed(task: TileTask, shared: tuple) -> ComposedTile:
-    """:func:`compose_tile`, with its CPU seconds (a tile's cost, for reports and projections)."""
-    t0 = time.process_time()
+    """:func:`compose_tile`, with its CPU seconds (a tile's cost, for reports and projections): this thread's,
+    so that a tile composed in this process does not count the threads beside it (a progress bar, the
+    whole-scene layers, a memory sampler); the composer runs on one thread."""
+    t0 = time.thread_time()
     scene = compose_tile(task, shared)
-    return ComposedTile(scene, time.process_time() - t0)
+    return ComposedTile(scene, time.thread_time() - t0)
 
 
 @dataclass

@@ -122,6 +122,14 @@ def scene_tiles(scene: Scene) -> list[tuple[str, list[str]]] | None:
     return [(str(t["name"]), list(t["characters"])) for t in tiles]
 
 
+def tile_order(scene: Scene, tiles: list[tuple[str, list[str]]]) -> tuple[dict[str, str], list[tuple[str, str]]]:
+    """Each character's prim key (its name made a unique valid identifier), and (key, name) of ``tiles``'
+    characters in tile order: the order the tiles' layout comes back in."""
+    names = [c.name for c in scene.characters]
+    key_of = dict(zip(names, unique_names(names), strict=True))
+    return key_of, [(key_of[n], n) for _, who in tiles for n in who]
+
+
 class TiledWrite:
     """A tiled scene's write at ``root``, atomic (``with``: every layer is committed on leaving, or none): the
     layers' targets, each tile's task (:func:`write_tile`, run by any worker, saves into the temporary
@@ -177,7 +185,6 @@ class TiledWrite:
             for p in w.placed:
                 p.asset = local[p.asset]
                 placed.append(p)
-        self.characters = len(placed)
         for kind, layer in (("layout", draft.finish(placed)),
                             ("character", _character_layer(self.root, scene, skeletons))):
             save_layer_as(layer, self.tmp[self.targets[kind]])
@@ -193,7 +200,8 @@ class TiledWrite:
         units = set().union(*(w.units for w in done))
         reuse = self.reuse
         return SceneWriteReport(
-            root=self.root, layers=self.targets, reuse=reuse, characters=self.characters, frames=int(scene.frames),
+            root=self.root, layers=self.targets, reuse=reuse, characters=sum(len(w.placed) for w in done),
+            frames=int(scene.frames),
             segments=sum(w.segments for w in done), units=len(units), blends=sum(w.blends for w in done),
             events=len(scene.events), bytes_reused=sum(sizes.values()) if reuse else None,
             bytes_baked=None if reuse else sum(sizes.values()), baked_size_method=None if reuse else "written",
@@ -224,15 +232,13 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
     planned and saved by ``workers`` processes or the Dask ``scheduler``, the whole-scene layers here (those
     that need no tile while the workers run) (:func:`usdinteract.usd.scene_io.write_scene` checks the arguments
     and calls this)."""
-    names = [c.name for c in scene.characters]
-    key_of = dict(zip(names, unique_names(names), strict=True))
     by_name = {c.name: c for c in scene.characters}
     tiles = [(t, who) for t, who in tiles if who]
+    key_of, order = tile_order(scene, tiles)   # order: the tiles' characters, as they come back
     with TiledWrite(root, [t for t, _ in tiles], reuse, lib_file, blend_frames, blend_tolerance, instanceable,
                     plant_feet, t_start) as tw:
         tasks = [tw.task(t, Scene(scene.fps, scene.frames, [by_name[n] for n in who], [], scene.arena, scene.seed,
                                   scene.library), [key_of[n] for n in who]) for t, who in tiles]
-        order = [(key_of[n], n) for _, who in tiles for n in who]   # the tiles' characters, as they come back
         run = partial(run_tasks, write_tile, tasks, library, workers=workers, scheduler=scheduler,
                       progress=progress, desc="write tiles", unit="tile", what="the scene",
                       start_method=preload_workers())
@@ -251,4 +257,5 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
     return tw.report(scene, done)
 
 
-__all__ = ["TileWriteTask", "TileWritten", "TiledWrite", "preload_workers", "scene_tiles", "write_tile", "write_tiled"]
+__all__ = ["TileWriteTask", "TileWritten", "TiledWrite", "preload_workers", "scene_tiles", "tile_order", "write_tile",
+           "write_tiled"]
