@@ -34,6 +34,7 @@ HIPS_RATE = 0.01  # m a frame the hips may go down or up to let a leg reach a pl
 PLANT_CHUNK = 8_192  # frames whose legs are re-solved at once: the IK's temporaries stay tens of MB
 PLACE_CHUNK = 16_384  # scene frames placed at once: temporaries of a few hundred kB, reused rather than mapped anew
 PLANT_GROUP = 131_072  # scene frames (characters x frames) planned at once: about 1 kB each while they are
+STORE_BYTES = 2**31   # at most this much room reserved for the stored frames' rotations (untouched room is free)
 
 
 def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -51,15 +52,22 @@ def _row_ranges(mask: np.ndarray, gap: int = MERGE_GAP) -> tuple[np.ndarray, np.
 
 def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: int, fps: float,
                       arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
-                      strikes: np.ndarray | None = None) -> None:
+                      strikes: np.ndarray | None = None) -> tuple[tuple[np.ndarray, np.ndarray], int] | None:
     """Re-solve the legs of ``chars`` (all playing ``tl``) where junction blends and placement changes move a
     planted foot, many characters at once (``PLANT_GROUP`` scene frames of them; their legs re-solved
-    ``PLANT_CHUNK`` frames at a time)."""
+    ``PLANT_CHUNK`` frames at a time).
+
+    The new runs are stored one after the other in rows of one pair of arrays, after room for the timeline's
+    runs before them: (those arrays, the row after the last run stored), for
+    :meth:`~usdinteract.compose.playback_data.UnitsTimeline.store_runs` to lay the runs before them out in
+    front once the planner has dropped the ones no longer shown (the timeline's arrays are then views, not a
+    copy of every frame); None when nothing was planted.
+    """
     sk = tl.skeleton
     chains = leg_chains(sk)
     todo = [c for c in chars if len(c.pieces) >= 2]
     if not chains or not todo:
-        return
+        return None
     toes = [j for side, js in foot_sides(sk).items() if side in chains for j in js]
     # the feet as played and as the source units place them, and the legs' reach: the timeline's own frames'
     # kinematics once, each scene frame's the rigid placement of its timeline frame's
@@ -76,8 +84,15 @@ def plant_characters(chars: list[CharacterPlayback], tl: UnitsTimeline, frames: 
     reach = {side: (np.ascontiguousarray(hip.T), length, stretch) for side, (hip, length, stretch) in reach.items()}
     bones = {j: vnorm(arrays[1][:, j]) for c in chains.values() for j in c[1:]}
     rows = max(1, PLANT_GROUP // max(int(frames), 1))
+    # room for every frame the groups may store (their characters x frames; only the rows written are ever
+    # touched) after the timeline's own frames, up to STORE_BYTES (the frames past it get arrays of their own)
+    end = begin = tl.length
+    cap = min(end + len(todo) * int(frames), max(STORE_BYTES // max(arrays[0][0].nbytes, 1), end))
+    store = (np.empty((cap, *arrays[0].shape[1:])), np.empty((cap, *arrays[1].shape[1:])))
     for g in range(0, len(todo), rows):
-        _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, (reach, bones), contact)
+        end = _plant_group(todo[g:g + rows], tl, int(frames), fps, arrays, source, flags, strikes, (reach, bones),
+                           contact, (store, end))
+    return (store, end) if begin < end <= cap else None
 
 
 def _placed(turn: np.ndarray, offset: np.ndarray, frames: np.ndarray, kq: np.ndarray, kp: np.ndarray,
@@ -143,13 +158,16 @@ def _range_pieces(kt: np.ndarray, rng: np.ndarray, last: np.ndarray, yaw_all: np
 def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps: float,
                  arrays: tuple[np.ndarray, np.ndarray], source: np.ndarray, flags: np.ndarray,
                  strikes: np.ndarray | None, legs_at: tuple[dict, dict[int, np.ndarray]],
-                 contact: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+                 contact: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 out: tuple[tuple[np.ndarray, np.ndarray], int]) -> int:
     """:func:`plant_characters` for the characters ``todo``, all at once; ``legs_at`` is the timeline's
     :func:`leg_reach` of the legs (the hips' positions components first, (3, L)) and its knee and foot joints'
     bone lengths per frame, ``contact`` its feet's
     rotations, its
     foot and toe joints' positions (in :func:`foot_sides` order) and its feet's, components first and frames
-    last ((4, S, L), (3, T, L), (3, S, L))."""
+    last ((4, S, L), (3, T, L), (3, S, L)); the frames stored go to rows ``out[1]`` on of the arrays ``out[0]``
+    (the row after them returned; when they do not fit, to arrays of their own, and a row past the arrays)."""
+    (store_q, store_t), row0 = out
     sk = tl.skeleton
     chains = leg_chains(sk)
     cols = [k for k, side in enumerate(foot_sides(sk)) if side in chains]
@@ -213,7 +231,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
                            & np.all(np.diff(tq, axis=1) == 0, axis=(2, 3))], axis=1)
     row, first, last = _row_ranges(corrected.any(axis=2))
     if not len(row):
-        return
+        return row0
     cover = np.zeros((n, nf + 1), dtype=np.int64)
     np.add.at(cover, (row, first), 1)
     np.add.at(cover, (row, last + 1), -1)
@@ -230,8 +248,11 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
         bone = [np.bincount(rng, weights=np.take(bone_len[j], shown)) / np.bincount(rng) for j in (knee, foot)]
         bones[side] = (bone[0][rng], bone[1][rng])
     home = own[row, first]
-    rot = np.empty((len(kept), *arrays[0].shape[1:]))
-    tr = np.empty((len(kept), *arrays[1].shape[1:]))
+    fits = row0 + len(kept) <= len(store_q)
+    if fits:
+        rot, tr = store_q[row0:row0 + len(kept)], store_t[row0:row0 + len(kept)]
+    else:
+        rot, tr = np.empty((len(kept), *arrays[0].shape[1:])), np.empty((len(kept), *arrays[1].shape[1:]))
     # the stored frames' rows of the (characters, frames) arrays gathered flat (np.take: the same copies)
     tp, tq, offs = tp.reshape(n * nf, ns, 3), tq.reshape(n * nf, ns, 4), offs.reshape(n * nf, 3)
     for c0 in range(0, len(kept), PLANT_CHUNK):
@@ -261,6 +282,7 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
     # each character's ranges (in order, apart: _row_ranges) split in at once
     for ci, ranges in splits.items():
         todo[ci].pieces[:] = split_pieces_many(todo[ci].pieces, ranges)
+    return row0 + len(kept) if fits else len(store_q) + 1
 
 
 __all__ = ["HIPS_RATE", "plant_characters"]

@@ -203,8 +203,10 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
             shown = (tl.arrays(), tl.source_frames(), tl.plant_flags())
             # kicks strike where their patch put them (compose.strikes)
             strikes = strike_key_frames(tl.runs, tl.skeleton, library, sorted(leg_chains(tl.skeleton)))
-            plant_characters(mine, tl, frames, float(scene.fps), *shown, strikes=strikes)
+            stored = plant_characters(mine, tl, frames, float(scene.fps), *shown, strikes=strikes)
             tl.drop_unused(mine)
+            if stored is not None:
+                tl.store_runs(*stored)   # the timeline's arrays one view of its runs' rows, for the writers
     return PlaybackPlan(frames, timelines, chars)
 
 

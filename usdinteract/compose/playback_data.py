@@ -57,6 +57,36 @@ class PlaybackPiece:
     translation: np.ndarray
 
 
+def _address(a: np.ndarray) -> int:
+    return a.__array_interface__["data"][0]
+
+
+def _rows_of_one(runs: Sequence[UnitRun], name: str) -> np.ndarray | None:
+    """The runs' arrays ``name`` as one read-only view when they are consecutive rows of one C-contiguous
+    array, in order; None otherwise."""
+    if not runs:
+        return None
+    arrays = [getattr(r, name) for r in runs]
+    base = arrays[0].base
+    if not isinstance(base, np.ndarray) or base.ndim != arrays[0].ndim or not base.flags.c_contiguous:
+        return None
+    row = base.strides[0] if base.ndim else 0
+    at = _address(arrays[0])
+    first, rest = divmod(at - _address(base), row) if row else (0, 1)
+    if rest or first < 0:
+        return None
+    n = 0
+    for a in arrays:
+        if (a.base is not base or _address(a) != at or a.dtype != base.dtype or a.shape[1:] != base.shape[1:]
+                or not a.flags.c_contiguous):
+            return None
+        at += a.shape[0] * row
+        n += a.shape[0]
+    view = base[first:first + n]
+    view.flags.writeable = False
+    return view
+
+
 @dataclass
 class UnitsTimeline:
     """The runs of one skeleton topology, concatenated along time (a writer stores it once).
@@ -79,9 +109,40 @@ class UnitsTimeline:
         return run
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """The whole timeline: (rotations (L, J, 4), translations (L, J, 3))."""
+        """The whole timeline: (rotations (L, J, 4), translations (L, J, 3)).
+
+        When the runs are consecutive rows of one array each (a planted timeline:
+        :func:`usdinteract.compose.planted_runs.plant_characters` stores its runs so), read-only views of those
+        rows; otherwise the runs concatenated (the same values either way).
+        """
+        rot, tr = _rows_of_one(self.runs, "rotations"), _rows_of_one(self.runs, "translations")
+        if rot is not None and tr is not None:
+            return rot, tr
         return (np.concatenate([r.rotations for r in self.runs]),
                 np.concatenate([r.translations for r in self.runs]))
+
+    def store_runs(self, rows: tuple[np.ndarray, np.ndarray], end: int) -> bool:
+        """Lay the runs out as consecutive rows of ``rows`` (rotations (N, J, 4), translations (N, J, 3)) ending
+        just before row ``end``, so :meth:`arrays` is a view of them: runs already in ``rows`` must be at their
+        place (:func:`usdinteract.compose.planted_runs.plant_characters` writes its runs there), the others are
+        copied in and their arrays become views of their rows. False (nothing changed) when they do not fit."""
+        start = end - self.length
+        if start < 0 or end > min(len(rows[0]), len(rows[1])):
+            return False
+        moves = []
+        for r in self.runs:
+            at = slice(start + r.offset, start + r.offset + r.num_frames)
+            for name, store in zip(("rotations", "translations"), rows, strict=True):
+                own, view = getattr(r, name), store[at]
+                if np.may_share_memory(own, store):
+                    if own.shape != view.shape or _address(own) != _address(view) or own.strides != view.strides:
+                        return False
+                else:
+                    moves.append((r, name, view))
+        for r, name, view in moves:
+            view[...] = getattr(r, name)
+            setattr(r, name, view)
+        return True
 
     def source_frames(self) -> np.ndarray:
         """Per timeline frame (L,), the timeline frame of the unit pose it is made over (its own for units)."""
