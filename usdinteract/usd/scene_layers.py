@@ -374,13 +374,20 @@ def _identity_scales(joints: int) -> Vt.Vec3hArray:
     return Vt.Vec3hArray.FromNumpy(np.ones((joints, 3), dtype=np.float16))
 
 
+def _float_rows(a: np.ndarray) -> np.ndarray:
+    """``a`` with C-contiguous rows of floats or doubles (as it is when it has them), what Vt reads per frame."""
+    a = np.asarray(a)
+    return np.ascontiguousarray(a, dtype=a.dtype if a.dtype in (np.float32, np.float64) else np.float32)
+
+
 def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: np.ndarray, start: int = 0) -> None:
     """Translations and rotations, one time sample per frame (scales are constant: the caller authors them
     once, as a default value)."""
     t_spec = attr(spec, "translations", VT.Float3Array)
     r_spec = attr(spec, "rotations", VT.QuatfArray)
-    trans = np.ascontiguousarray(tr, dtype=np.float32)
-    rots = np.ascontiguousarray(rot, dtype=np.float32)
+    # doubles as they are: Vt rounds each to a float as numpy's astype does (the same bits), without a float
+    # copy of every frame
+    trans, rots = _float_rows(tr), _float_rows(rot)
     n = rot.shape[0]
     times = np.arange(start, start + n, dtype=np.float64).tolist()
     # One sample per frame is inherent to USD time samples; each one is a bulk numpy copy, and the loops over
