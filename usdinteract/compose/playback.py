@@ -28,7 +28,9 @@ re-exported here. Every step runs over all characters of a timeline at once.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import gc
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -160,6 +162,26 @@ def plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int = 6, t
     character names, mixed skeletons in one character and segments outside
     their unit or the scene.
     """
+    with _gc_paused():
+        return _plan_playback(scene, library, blend_frames, tolerance, keys, plant_feet)
+
+
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Python's cycle collector paused (then as it was): the planner makes tens of thousands of small objects
+    (pieces, runs, rows) that form no cycles, and the full collections they set off, over every object of the
+    process, cost a tenth of a busy tile's planning."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def _plan_playback(scene: Scene, library: MotionLibrary, blend_frames: int, tolerance: float,
+                   keys: Sequence[str] | None, plant_feet: bool) -> PlaybackPlan:
     used = sorted({sg.unit for c in scene.characters for sg in c.segments})
     timelines: list[UnitsTimeline] = []
     timeline_of_key: dict[tuple, int] = {}
