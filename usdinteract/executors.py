@@ -21,9 +21,18 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    Executor,
+    Future,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    wait,
+)
 from concurrent.futures.process import BrokenProcessPool
+from functools import partial
 from typing import Any
 
 from tqdm import tqdm
@@ -158,7 +167,8 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
               shared: Any = None, *, workers: int | None = 1, scheduler: str | None = None, progress: bool = False,
               desc: str = "tasks", unit: str = "task", what: str = "the output", start_method: str | None = None,
               weight: Callable[[Any], int] | None = None,
-              then: Callable[[int, Any], tuple[Callable[[Any, Any], Any], Any] | None] | None = None) -> list[Any]:
+              then: Callable[[int, Any], tuple[Callable[[Any, Any], Any], Any] | None] | None = None,
+              here: bool = False, first_here: Callable[[], Any] | None = None) -> list[Any]:
     """``[fn(task, shared) for task in tasks]``, run by ``workers`` local processes or the Dask ``scheduler``.
 
     ``fn`` must be a module-level function (it is pickled by name). One
@@ -175,6 +185,13 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
     shared)``, after the tasks already queued, and task ``i``'s result is
     then the pair ``(result, fn2's result)``. A tiled scene's write so starts
     on a worker that the compose's last tiles leave idle.
+
+    ``here`` (a local pool, no ``then``): this process is one of the
+    ``workers``, beside a pool of one fewer. It runs tasks on a thread from
+    the start, while the pool's workers start (a second or two of a short
+    run), each task going to whichever is free first; ``first_here()`` runs
+    on that thread before it takes any (in one process: before the tasks).
+    A failure waits for this process's task at hand before it is raised.
     """
     n_workers = check_workers(workers)
     plan = tasks if callable(tasks) else (lambda _n, given=list(tasks): given)
@@ -189,9 +206,13 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
         bar.total += step(t)
         bar.refresh()
 
+    if here and then is not None:
+        raise ValueError("run_tasks: here= takes no then= follow-ups")
     if scheduler is None:
         tasks = list(plan(n_workers))
         if n_workers <= 1 or len(tasks) <= 1:
+            if first_here is not None:
+                first_here()
             with bar_for(tasks) as bar:
                 out = []
                 for i, t in enumerate(tasks):
@@ -203,6 +224,9 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
                         out[-1] = (out[-1], follow[0](follow[1], shared))
                         bar.update(step(t))
             return out
+        if here:
+            return _run_here_and_pooled(fn, tasks, shared, n_workers, partial(bar_for, tasks), step, what, desc,
+                                        start_method, first_here)
 
     results: dict[int, Any] = {}
     firsts: dict[int, Any] = {}   # a task's own result while its follow-up runs
@@ -227,7 +251,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
 
             def submit(i: int, call: tuple | None = None):
                 f, task = call if call is not None else (fn, tasks[i])
-                return executor.submit(_run_installed, f, task)
+                return _submit_local(executor, i, desc, what, f, task)
         with shut_down_on_error(executor), pool_dies_on_sigterm():
             pending = {submit(i): (i, 0) for i in range(len(tasks))}
             # the bar (and its monitor thread) only after the pool has forked its workers
@@ -240,8 +264,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
                         try:
                             result = fut.result()
                         except BrokenProcessPool:
-                            raise UsdInteractError(f"a worker process died (out of memory or killed) on task {i} of "
-                                                   f"{desc}; {what} is untouched; try fewer --workers") from None
+                            raise _died(i, desc, what) from None
                         except UsdInteractError:
                             raise
                         except Exception as err:  # noqa: BLE001 - a Dask worker lost with the task's data
@@ -281,6 +304,93 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
     finally:
         if client is not None:
             client.close()
+    return [results[i] for i in range(len(tasks))]
+
+
+def _died(i: int, desc: str, what: str) -> UsdInteractError:
+    return UsdInteractError(f"a worker process died (out of memory or killed) on task {i} of {desc}; {what} is "
+                            "untouched; try fewer --workers")
+
+
+def _submit_local(executor: ProcessPoolExecutor, i: int, desc: str, what: str, fn: Callable[[Any, Any], Any],
+                  task: Any) -> Future:
+    """Task ``i`` handed to a local pool; a worker that dies as it starts (the pipe its task goes down broken) is
+    the same one-line error as one that dies running a task."""
+    try:
+        return executor.submit(_run_installed, fn, task)
+    except (BrokenProcessPool, OSError):
+        raise _died(i, desc, what) from None
+
+
+def _run_here_and_pooled(fn: Callable[[Any, Any], Any], tasks: list[Any], shared: Any, n_workers: int,
+                         new_bar: Callable[[], tqdm],
+                         step: Callable[[Any], int], what: str, desc: str, start_method: str | None,
+                         first_here: Callable[[], Any] | None) -> list[Any]:
+    """:func:`run_tasks` with ``here``: this process's thread and a pool of ``n_workers - 1`` take the tasks in
+    order, each the next one when it is free (the pool is handed one per worker at a time, so none waits in its
+    queue while this process could run it)."""
+    left = deque(range(len(tasks)))
+    results: dict[int, Any] = {}
+    stop = threading.Event()
+    bar: tqdm | None = None
+
+    def take() -> int | None:
+        try:
+            return None if stop.is_set() else left.popleft()   # popleft is atomic: the thread and this loop share it
+        except IndexError:
+            return None
+
+    def run_here() -> None:
+        if first_here is not None:
+            first_here()
+        while (i := take()) is not None:
+            results[i] = fn(tasks[i], shared)
+            if bar is not None:
+                bar.update(step(tasks[i]))
+
+    ctx = multiprocessing.get_context(start_method)
+    parent = os.getpid() if ctx.get_start_method() == "fork" else None
+    size = min(n_workers - 1, len(tasks) - 1)
+    executor = ProcessPoolExecutor(max_workers=size, mp_context=ctx, initializer=_install, initargs=(shared, parent))
+    mine = ThreadPoolExecutor(1, thread_name_prefix="usdinteract-here")
+    local: Future | None = None
+    try:
+        with shut_down_on_error(executor), pool_dies_on_sigterm():
+            # a pool that forks does so on its first task: this process's thread (and the bar's monitor) after it;
+            # else the thread first, as a worker's start blocks the first submit until the workers' server is up
+            if parent is None:
+                bar = new_bar()
+                local = mine.submit(run_here)
+            pending: dict[Future, int] = {}
+            for _ in range(size):
+                if (i := take()) is not None:
+                    pending[_submit_local(executor, i, desc, what, fn, tasks[i])] = i
+            if local is None:
+                bar = new_bar()
+                local = mine.submit(run_here)
+            while pending or local is not None:
+                done, _ = wait([*pending, *([local] if local is not None else [])], timeout=1.0,
+                               return_when=FIRST_COMPLETED)
+                for fut in done:
+                    if fut is local:
+                        local.result()   # this process's error, raised as it is
+                        local = None
+                        continue
+                    i = pending.pop(fut)
+                    try:
+                        results[i] = fut.result()
+                    except BrokenProcessPool:
+                        raise _died(i, desc, what) from None
+                    bar.update(step(tasks[i]))
+                    if (j := take()) is not None:
+                        pending[_submit_local(executor, j, desc, what, fn, tasks[j])] = j
+    except BaseException:
+        stop.set()   # this process's thread takes no more, and its task at hand ends before the error is raised
+        raise
+    finally:
+        mine.shutdown(wait=True)
+        if bar is not None:
+            bar.close()
     return [results[i] for i in range(len(tasks))]
 
 

@@ -191,9 +191,10 @@ def write_scene(
     in its own layer, ``SCENE_anim_t00.usdc``... (and, reused, its own clip
     asset ``SCENE_units_t00.usdc``), sublayered by the root after the events
     and layout, so muting one freezes that region and a viewer loads only the
-    tiles it shows. ``workers`` processes (None: the machine's cores) or the
-    Dask ``scheduler`` (whose workers see the output folder) plan and write
-    the tiles' layers; the bytes are the same whichever does.
+    tiles it shows. ``workers`` processes (None: the machine's cores; this
+    one among them, beside a pool of one fewer) or the Dask ``scheduler``
+    (whose workers see the output folder) plan and write the tiles' layers;
+    the bytes are the same whichever does.
     ``plant_feet`` (default) keeps feet planted in the source fixed through
     junction blends and placement changes (:func:`plan_playback`); False
     plays the units' legs as they are: smaller clip files, more foot skating.

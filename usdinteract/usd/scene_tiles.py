@@ -4,11 +4,13 @@ A scene composed in tiles (:mod:`usdinteract.compose.tiles`) names its
 tiles in ``scene.meta["tiles"]``; each tile's characters get their own
 ``SCENE_anim_tNN.usdc`` (reused: ``SCENE_units_tNN.usdc`` + manifest),
 sublayered by the root after the events and layout. Workers plan and save
-their tile's layers into the atomic write's temporary folder; meanwhile this
-process builds and saves the whole-scene layers that need no tile (events,
-root, the layout's scene-only part, on a thread), then finishes the layout and
-the body assets from what the workers send back. The bytes are the same
-whichever executor runs the tiles.
+their tile's layers into the atomic write's temporary folder. With local
+workers this process is one of them: it builds and saves the whole-scene
+layers that need no tile (events, root, the layout's scene-only part) while
+the pool's workers start, then takes tiles as they do (``run_tasks(here=)``);
+with Dask it builds those layers on a thread meanwhile. Then it finishes the
+layout and the body assets from what the tiles' tasks return. The bytes are
+the same whichever executor runs the tiles.
 
 :class:`TiledWrite` holds those steps, so that a scene still being composed
 can be written the same way (``api.scene.compose_written``: each tile's
@@ -30,7 +32,7 @@ from ..actions.library import MotionLibrary
 from ..atomic import atomic_dir_outputs
 from ..compose.playback import plan_playback, skeleton_key
 from ..compose.scene import Scene
-from ..executors import check_workers, run_tasks
+from ..executors import run_tasks
 from ..motion.skeleton import Skeleton
 from .scene_layers import (
     TILE_KINDS,
@@ -224,14 +226,23 @@ def preload_workers() -> str:
     return "forkserver"
 
 
+def _run_big_first(order: list[int], fn, tasks: list, shared, **kw) -> list:
+    """:func:`run_tasks` of ``tasks`` taken in ``order`` (indices), the results in the tasks' own order."""
+    out = run_tasks(fn, [tasks[k] for k in order], shared, **kw)
+    back: list = [None] * len(tasks)
+    for k, result in zip(order, out, strict=True):
+        back[k] = result
+    return back
+
+
 def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tuple[str, list[str]]],
                 reuse: bool, lib_file: Path | None, blend_frames: int, blend_tolerance: float, instanceable: bool,
                 workers: int | None, scheduler: str | None, progress: bool,
                 t_start: float, plant_feet: bool = True) -> SceneWriteReport:
     """Write ``scene`` in ``tiles`` (:func:`scene_tiles`) at ``root``, atomically: each tile's animation layers
-    planned and saved by ``workers`` processes or the Dask ``scheduler``, the whole-scene layers here (those
-    that need no tile while the workers run) (:func:`usdinteract.usd.scene_io.write_scene` checks the arguments
-    and calls this)."""
+    planned and saved by ``workers`` processes (this one and a pool of one fewer) or the Dask ``scheduler``, the
+    whole-scene layers here (those that need no tile first, while the pool starts)
+    (:func:`usdinteract.usd.scene_io.write_scene` checks the arguments and calls this)."""
     by_name = {c.name: c for c in scene.characters}
     tiles = [(t, who) for t, who in tiles if who]
     key_of, order = tile_order(scene, tiles)   # order: the tiles' characters, as they come back
@@ -239,14 +250,19 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
                     plant_feet, t_start) as tw:
         tasks = [tw.task(t, Scene(scene.fps, scene.frames, [by_name[n] for n in who], [], scene.arena, scene.seed,
                                   scene.library), [key_of[n] for n in who]) for t, who in tiles]
-        run = partial(run_tasks, write_tile, tasks, library, workers=workers, scheduler=scheduler,
+        # the biggest tiles first, so that the last task to end is a small one; the results back in tile order
+        big_first = sorted(range(len(tasks)), key=lambda k: (-len(tiles[k][1]), k))
+        run = partial(_run_big_first, big_first, write_tile, tasks, library, workers=workers, scheduler=scheduler,
                       progress=progress, desc="write tiles", unit="tile", what="the scene",
                       start_method=preload_workers())
-        if scheduler is None and (check_workers(workers) <= 1 or len(tasks) <= 1):
-            draft, done = tw.whole_scene(scene, key_of, order), run()   # the tiles run here: one after the other
+        if scheduler is None:
+            # this process is one of the workers: the whole-scene layers that need no tile first, while the pool's
+            # workers start (a second or two), then tiles as the pool does, whichever is free taking the next
+            drafts = []
+            done = run(here=True, first_here=lambda: drafts.append(tw.whole_scene(scene, key_of, order)))
+            draft = drafts[0]
         else:
-            # the tiles run elsewhere: this process's share meanwhile, on a thread (the workers' start leaves a
-            # core idle; after them only the layers that need their results are left), waited for on leaving the
+            # the tiles run elsewhere: this process's share meanwhile, on a thread, waited for on leaving the
             # pool: it writes in the temporary folder
             with ThreadPoolExecutor(1, thread_name_prefix="usdinteract-write") as pool:
                 early = pool.submit(tw.whole_scene, scene, key_of, order)
