@@ -172,7 +172,7 @@ def _edge_values(rng, n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.parametrize("kind", ["doubles", "floats", "strided", "view"])
+@pytest.mark.parametrize("kind", ["doubles", "floats", "strided", "view", "ints", "empty"])
 def test_samples_from_doubles_are_the_float_copy(tmp_path, seed, kind):
     rng = np.random.default_rng(seed)
     n, joints = 300, 5
@@ -185,6 +185,10 @@ def test_samples_from_doubles_are_the_float_copy(tmp_path, seed, kind):
         rot, tr = np.repeat(rot, 2, axis=0)[::2], np.repeat(tr, 2, axis=1)[:, ::2]
     elif kind == "view":
         rot.flags.writeable = False
+    elif kind == "ints":
+        rot, tr = (np.clip(rot, -1e6, 1e6) * 1000).astype(np.int64), (np.clip(tr, -1e6, 1e6) * 1000).astype(np.int32)
+    elif kind == "empty":
+        rot, tr = rot[:0], tr[:0]
     files = []
     for k, author in enumerate((_author_samples_before, SL._author_samples)):
         layer = Sdf.Layer.CreateAnonymous(".usdc")

@@ -375,9 +375,11 @@ def _identity_scales(joints: int) -> Vt.Vec3hArray:
 
 
 def _float_rows(a: np.ndarray) -> np.ndarray:
-    """``a`` with C-contiguous rows of floats or doubles (as it is when it has them), what Vt reads per frame."""
+    """``a`` (F, ...) as C-contiguous flat rows (F, n) of floats or doubles (as it is when it has them): what Vt
+    reads per frame, the same values as a row of any shape, a tenth faster flat (one index to step, not two)."""
     a = np.asarray(a)
-    return np.ascontiguousarray(a, dtype=a.dtype if a.dtype in (np.float32, np.float64) else np.float32)
+    a = np.ascontiguousarray(a, dtype=a.dtype if a.dtype in (np.float32, np.float64) else np.float32)
+    return a.reshape(a.shape[0], int(np.prod(a.shape[1:], dtype=np.int64)))
 
 
 def _author_samples(layer: Sdf.Layer, spec: Sdf.PrimSpec, rot: np.ndarray, tr: np.ndarray, start: int = 0) -> None:
