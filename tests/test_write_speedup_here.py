@@ -141,3 +141,10 @@ def test_a_pool_worker_killed_while_a_tiled_scene_is_written_leaves_no_partial_s
     finally:
         stop.set()
         killer.join()
+
+
+def test_first_here_needs_here_on_a_local_pool():
+    with pytest.raises(ValueError, match="first_here"):
+        run_tasks(where, [(0, 0.0), (1, 0.0)], 0, workers=2, first_here=lambda: None)
+    with pytest.raises(ValueError, match="first_here"):
+        run_tasks(where, [(0, 0.0)], 0, scheduler="tcp://127.0.0.1:1", here=True, first_here=lambda: None)

@@ -186,12 +186,13 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
     then the pair ``(result, fn2's result)``. A tiled scene's write so starts
     on a worker that the compose's last tiles leave idle.
 
-    ``here`` (a local pool, no ``then``): this process is one of the
-    ``workers``, beside a pool of one fewer. It runs tasks on a thread from
-    the start, while the pool's workers start (a second or two of a short
-    run), each task going to whichever is free first; ``first_here()`` runs
-    on that thread before it takes any (in one process: before the tasks).
-    A failure waits for this process's task at hand before it is raised.
+    ``here`` (a local pool, no ``then``; not used with a ``scheduler``):
+    this process is one of the ``workers``, beside a pool of one fewer. It
+    runs tasks on a thread from the start, while the pool's workers start (a
+    second or two of a short run), each task going to whichever is free
+    first; ``first_here()`` (only with ``here``, no ``scheduler``) runs on
+    that thread before it takes any (in one process: before the tasks). A
+    failure waits for this process's task at hand before it is raised.
     """
     n_workers = check_workers(workers)
     plan = tasks if callable(tasks) else (lambda _n, given=list(tasks): given)
@@ -208,6 +209,8 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
 
     if here and then is not None:
         raise ValueError("run_tasks: here= takes no then= follow-ups")
+    if first_here is not None and (not here or scheduler is not None):
+        raise ValueError("run_tasks: first_here= needs here= and a local pool")
     if scheduler is None:
         tasks = list(plan(n_workers))
         if n_workers <= 1 or len(tasks) <= 1:
