@@ -106,6 +106,30 @@ def test_fight_crowd_interacts(fight, tmp_path):
     assert played[0] / played[1] <= SKATING_RATIO * source[0] / source[1]
 
 
+def test_fight_crowd_changes_partners(fight):
+    """Real-mocap pairs end each patch standing ready for another (a step back, a walk in), so without the
+    composer's repeat term (settings.repeat_weight) every pair re-formed for the whole scene: 1.0 distinct
+    opponents per character in 20 x 30 s. Now long duels give way to new partners, still mostly fighting."""
+    from usdinteract.compose.settings import DEFAULT_SETTINGS
+
+    lib, patches, table, _lib_path, tracks = fight
+
+    def crowd(seed: int, **kw):
+        scene = compose(lib, patches, table, characters=20, seconds=30.0, seed=seed, tracks=tracks, **kw)
+        opp = [len(v) for v in scene.opponents().values() if v]
+        return float(np.mean(opp)), scene.interaction_share(), scene
+
+    for seed in (0, 1):
+        opponents, share, scene = crowd(seed)
+        locked, locked_share, _ = crowd(seed, settings=dataclasses.replace(DEFAULT_SETTINGS, repeat_weight=0.0))
+        print(f"bandai seed {seed}: {opponents:.2f} opponents, share {share:.1%}; without the repeat term "
+              f"{locked:.2f}, {locked_share:.1%}")
+        assert opponents >= 2.0 and locked < 1.5
+        assert share >= 0.6
+        pairs = {tuple(sorted(e.characters)) for e in scene.events}
+        assert len(pairs) >= 15          # 20 characters: more pairs than the 10 duels of a locked crowd
+
+
 def test_fight_crowd_on_studio_rigs(fight, tmp_path):
     """The real actor's fight composed onto two studio rigs built from its own skeleton (Mixamo names, 0.95x with
     1.1x legs, Z up in centimetres; Unreal names 1.1x) with heights 0.92-1.08: a valid stage of value clips per

@@ -92,14 +92,19 @@ def test_opponent_bonus_and_density_are_the_reference(builtin_lib, builtin_patch
                     tracks=builtin_tracks)
     comp.step(6.0)
     search, compared, crowded = comp.search, 0, 0
-    weight = search.settings.switching * search.settings.opponent_weight
-    met = comp.timelines.met
+    s = search.settings
+    weight, repeat = s.switching * s.opponent_weight, s.switching * s.repeat_weight
+    tl = comp.timelines
+    met, repeated = tl.met, 0
     for _c, block in _decision_blocks(comp):
-        pairs = zip(block.role1.tolist(), block.role2.tolist(), strict=True)
-        want = weight * np.array([b not in met[a] for a, b in pairs], bool)
+        pairs = zip(block.role1.tolist(), block.role2.tolist(), block.role3.tolist(), strict=True)
+        want = np.array([weight * (b not in met[a]) - (repeat * max(int(tl.streak[a]) - s.repeat_free, 0)
+                                                       if tl.partner[a] == b and r3 < 0 else 0.0)
+                         for a, b, r3 in pairs])
+        repeated += int(np.count_nonzero(want < 0))
         assert search.opponent_bonus(block).tobytes() == want.tobytes()
         want = _density_ref(search, block)
         assert search.density(block).tobytes() == want.tobytes()
         compared += 1
         crowded += int(np.count_nonzero(want))
-    assert compared > 10 and crowded
+    assert compared > 10 and crowded and repeated

@@ -576,8 +576,16 @@ class Composer:
         for role, ch in cand.roles.items():
             self._commit_role(cand, inst, role, new[ch], walks.get(ch), patch)
             self._push(ch, max(t, self._next_look(ch, cand.patch, role, end)))
+        tl = self.timelines
         for a in inst.characters:
-            self.timelines.met[a].update(b for b in inst.characters if b != a)
+            tl.met[a].update(b for b in inst.characters if b != a)
+        if len(inst.characters) == 2:
+            for a, b in (inst.characters, inst.characters[::-1]):
+                tl.streak[a] = tl.streak[a] + 1 if tl.partner[a] == b else 1
+                tl.partner[a] = b
+        else:
+            tl.partner[list(inst.characters)] = -1
+            tl.streak[list(inst.characters)] = 0
         self.strategy.committed(inst)
         self.instances.append(inst)
         self.events.append(SceneEvent(self.prepared.names[cand.patch], inst.characters, launch, end, cand.join))

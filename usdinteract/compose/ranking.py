@@ -106,14 +106,27 @@ class CandidateRanking:
         return None if chance.size == k else chance
 
     def opponent_bonus(self, block: CandidateBlock) -> np.ndarray | float:
-        """``switching`` x ``opponent_weight`` for each candidate whose two characters have not fought yet."""
+        """``switching`` x ``opponent_weight`` for each candidate whose two characters have not fought yet, less
+        ``switching`` x ``repeat_weight`` for each patch beyond ``repeat_free`` that its pair has fought in a
+        row (not in hero mode)."""
         weight = self.settings.switching * self.settings.opponent_weight
         if weight <= 0.0:
             return 0.0
         # whether each has met the other, by map in C (a generator's frame per candidate costs more), then negated
         met = self.timelines.met
-        return weight * ~np.fromiter(map(operator.contains, map(met.__getitem__, block.role1.tolist()),
-                                         block.role2.tolist()), bool, len(block))
+        bonus = weight * ~np.fromiter(map(operator.contains, map(met.__getitem__, block.role1.tolist()),
+                                          block.role2.tolist()), bool, len(block))
+        repeat = self.settings.switching * self.settings.repeat_weight
+        # hero mode's challengers fight the hero until one is down: its strategy picks the opponents
+        if repeat > 0.0 and not self.strategy.hero:
+            # real mocap's pairs end a patch standing ready for another (a step back, a walk in, a row both play
+            # on), so they re-formed however much a new partner scored: one opponent a minute. The longer a duel
+            # runs, the more a change is worth.
+            tl = self.timelines
+            same = (tl.partner[block.role1] == block.role2) & (block.role3 < 0)
+            bonus = bonus - repeat * np.where(same, np.maximum(tl.streak[block.role1] - self.settings.repeat_free, 0),
+                                              0)
+        return bonus
 
     def join_bonus(self, block: CandidateBlock, c: int, t: int,
                    only: np.ndarray | None = None) -> np.ndarray | float:

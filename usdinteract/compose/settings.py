@@ -61,6 +61,8 @@ class ComposerSettings:
 
     # partner switching
     opponent_weight: float = 3000.0   # score (times ``switching``) of a partner a character has not fought yet
+    repeat_weight: float = 3000.0     # score lost (times ``switching``) per patch beyond repeat_free a pair fights in a row
+    repeat_free: int = 3              # patches a pair fights in a row before carrying on loses score
     join_weight: float = 10000.0      # score (times ``switching``) of a patch a free character nearby can join
     join_delay: float = 8.0           # s: ... when it would not wait longer than this to launch (walks included)
     group_weight: float = 30000.0     # score (times ``switching``) of a patch of three or four characters (a new group)

@@ -104,6 +104,10 @@ class Timelines:
         self.last: list[Any] = [None] * n        # the patch use (candidate_data.Instance) it ends with
         self.joinable = np.full(n, -1, np.int64)  # the latest frame a spatial join onto last[c] could start
         self.met: list[set[int]] = [set() for _ in range(n)]   # whom each has fought (committed patches)
+        # the duel each is in: its partner in its last two-character patch (-1: none) and how many patches in a
+        # row it has fought that partner
+        self.partner = np.full(n, -1, np.int64)
+        self.streak = np.zeros(n, np.int64)
         # leaving play: when each may walk off (departures), when it was knocked out for good, when it is gone
         self.departs = np.full(n, -1, np.int64)      # from this frame on it walks off once its fight is over
         self.eliminated = np.full(n, -1, np.int64)   # the frame its knockdown ends (it stays down)
