@@ -100,7 +100,7 @@ def write_tile(task: TileWriteTask, library: MotionLibrary) -> TileWritten:
                          plant_feet=task.plant_feet)
     planned = time.process_time() - t0
     anim = _tiled("anim", task.tile)
-    arrays = [tl.arrays() for tl in plan.timelines]   # each timeline's frames concatenated once for all layers
+    arrays = [tl.arrays() for tl in plan.timelines]   # each timeline's frames, read-only views shared by all layers
     if task.reuse:
         layers = {anim: _anim_layer_reused(task.root, task.scene, plan, task.tile)}
         layers[_tiled("units", task.tile)], layers[_tiled("units_manifest", task.tile)] = \
