@@ -16,7 +16,8 @@ default tile size (``compose.tiles.DEFAULT_TILE``):
   (their CPU over W x the wall), peak memory of the whole process tree (the parent and its workers, PSS,
   sampled every 0.25 s with psutil) per character-minute, and the bare-Sdf floor: the same characters' baked
   joint samples written with bare Sdf calls (``bench_scene_write.floor_seconds``, on up to 100 characters,
-  scaled to N, one process). Targets: 5 min wall, 8 GiB peak, write <= 1.0 x floor, CPU seconds against CPU
+  scaled to N; the median of 3 fresh processes, since 9c685c1: in the battle's parent after the run it cost
+  about 1.7 times as much). Targets: 5 min wall, 8 GiB peak, write <= 1.0 x floor, CPU seconds against CPU
   seconds (the tiles' write, planning included, against the floor's; until 7722223 this compared the
   parallel write's wall with the floor's one-process seconds, which flattered the write by its speed-up).
 - **scale**: compose CPU seconds per character-minute (the tiles' seconds summed) at 100, 1,000 characters
@@ -113,6 +114,19 @@ write, the workers busy 89 % of the wall; peak 4.81 GiB (met); the write 1.06 x 
 met; planning 32 % of the tiles' write, without it x0.72); compose per character-minute 95.4 / 95.4 / 99.1 ms
 at 100 / 1,000 / 10,000 (spread 4 %: met); 2 workers against 1 on 1,000 characters in 4 tiles: compose x1.81
 (met), write x1.62 (not met); 100,000 on 32 workers projected at 616 s.
+
+The whole run again at 9c685c1 (the composer's repeat term, which breaks fixed duels: 111,673 events, 66.0 % in
+interactions, was 68.9 %; the write's timelines as views, samples handed to Vt as they are, planning without
+the cycle collector; a tiled write_scene's parent one of its workers; 17 min, idle machine, load average 1.6;
+the machine about a fifth faster than at 0f5d728 by the compose's own rate): 567.8 s wall (target 300: not met)
+for 798.6 CPU s of compose (79.9 ms per character-minute) and 228.5 CPU s of write (was 369.7), busy 90 %; peak
+3.51 GiB (met); compose per character-minute 80.9 / 78.4 / 79.9 ms at 100 / 1,000 / 10,000 (spread 3 %: met); 2
+workers against 1 on 1,000 characters in 4 tiles: compose x1.92 (met), write x1.60 (not met); 100,000 on 32
+workers projected at 464 s. Its floor, measured in the battle's parent, came out 416.6 CPU s (x0.55): far above
+the 2.1-2.7 s per 100 characters the same floor costs in a fresh process, so the floor now runs in fresh
+processes. ``--one battle 10000 60 0 2 0`` right after, with that floor: 533.0 s wall, compose 741.5 CPU s (74.2
+ms per character-minute), write 230.1 CPU s against a floor of 254.9 (median of 2.38 / 2.55 / 2.56 s per 100
+characters): **x0.90 (met)**, x0.59 without playback planning (35 % of the tiles' write); peak 3.51 GiB.
 """
 
 from __future__ import annotations
@@ -120,6 +134,7 @@ from __future__ import annotations
 import heapq
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -185,9 +200,13 @@ class TreeMemory:
         self._thread.start()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def stop(self) -> None:
+        """Stop sampling: this process's CPU seconds from here on are not the sampler's too."""
         self._stop.set()
         self._thread.join()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
         self._update()
 
 
@@ -209,7 +228,7 @@ def run_battle(n: int, seconds: float, tile: float | None, workers: int) -> dict
     """The battle as ``usdinteract compose`` runs it: every tile composed and written on ``workers`` processes in
     one run (``api.scene.compose_written``: a tile's layers written as soon as it is composed), then the
     bare-Sdf floor of the same characters' baked samples (one process, CPU seconds)."""
-    from bench_scene_write import floor_seconds, prepare
+    from bench_scene_write import prepare
 
     from usdinteract.api.scene import compose_written
     from usdinteract.compose.settings import default_arena
@@ -228,6 +247,7 @@ def run_battle(n: int, seconds: float, tile: float | None, workers: int) -> dict
         wall = time.perf_counter() - t0
         mem.sample()
         peak, parent_peak = mem.peak, mem.parent_peak   # before the floor bakes its characters here
+        mem.stop()
         scene, rep = res.scene, res.report
         per_tile, per_write = res.tile_compose_seconds, rep.tile_seconds
         compose_cpu, write_cpu = sum(per_tile.values()), sum(per_write.values())
@@ -244,9 +264,9 @@ def run_battle(n: int, seconds: float, tile: float | None, workers: int) -> dict
                    # how well the workers were kept busy: their CPU over what the wall allowed
                    busy_share=round((compose_cpu + write_cpu) / (wall * workers), 3))
         k = min(len(scene.characters), FLOOR_CHARS)
-        *_, f_cpu = floor_seconds(lib, scene, k, Path(d), with_cpu=True)
+        f_cpu, f_runs = fresh_floor(scene, k, Path(d))
         floor = f_cpu * len(scene.characters) / k
-        out.update(floor_cpu_s=round(floor, 2), floor_measured_on=k,
+        out.update(floor_cpu_s=round(floor, 2), floor_measured_on=k, floor_runs_s=f_runs,
                    write_cpu_over_floor=round(write_cpu / floor, 3),
                    # what the writer's own authoring costs beside the playback planning it calls
                    write_cpu_without_planning_over_floor=round(write_cpu * (1 - out["plan_share"]) / floor, 3))
@@ -256,6 +276,43 @@ def run_battle(n: int, seconds: float, tile: float | None, workers: int) -> dict
                parent_peak_mib=round(parent_peak / 2**20, 1),
                parent_baseline_mib=round(mem.parent_baseline / 2**20, 1))
     return out
+
+
+FLOOR_RUNS = 3     # fresh processes the floor is measured in (the median counts)
+
+
+def fresh_floor(scene, k: int, folder: Path) -> tuple[float, list[float]]:
+    """(median, each) CPU seconds of the bare-Sdf floor of ``scene``'s first ``k`` characters, each measured in a
+    fresh process of its own (``--floor``). Measured in the battle's parent after the run, the same floor took
+    about 1.7 times as long as in a fresh process (4.17 against 2.1-2.7 s per 100 characters, at 9c685c1) and
+    flattered the write's ratio."""
+    import pickle
+
+    sub = type(scene)(fps=scene.fps, frames=scene.frames, characters=scene.characters[:k], events=[])
+    path = folder / "floor_scene.pkl"
+    path.write_bytes(pickle.dumps(sub))
+    runs = []
+    for _ in range(FLOOR_RUNS):
+        res = subprocess.run([sys.executable, __file__, "--floor", str(path)], capture_output=True, text=True,
+                             cwd=ROOT)
+        if res.returncode:
+            raise RuntimeError(f"floor failed:\n{res.stderr[-3000:]}")
+        runs.append(round(float(res.stdout.strip().splitlines()[-1]), 3))
+    return float(statistics.median(runs)), runs
+
+
+def _floor_here(path: str) -> float:
+    """The floor's CPU seconds of the pickled scene at ``path``, in this process."""
+    import pickle
+    import tempfile
+
+    from bench_scene_write import floor_seconds, prepare
+
+    lib = prepare()[0]
+    sub = pickle.loads(Path(path).read_bytes())
+    with tempfile.TemporaryDirectory(dir=os.environ.get("USDINTERACT_BENCH_TMP")) as d:
+        *_, cpu = floor_seconds(lib, sub, len(sub.characters), Path(d), with_cpu=True)
+    return cpu
 
 
 def run_one(kind: str, n: int, seconds: float, tile: float | None, workers: int) -> dict:
@@ -498,7 +555,8 @@ def format_report(r: dict) -> str:
         f"{b['kib_per_char_min']:.0f} KiB per character-minute, {b['growth_kib_per_char_min']:.0f} KiB above the "
         f"{b['baseline_mib']:.0f} MiB before composing (issue 13 measured ~1,000 before); the parent "
         f"{b['parent_peak_mib']:.0f} MiB at most",
-        f"  write {b['write_cpu_s']:.1f} CPU s vs bare-Sdf floor {b['floor_cpu_s']:.1f} CPU s "
+        f"  write {b['write_cpu_s']:.1f} CPU s vs bare-Sdf floor {b['floor_cpu_s']:.1f} CPU s (median of "
+        f"{len(b.get('floor_runs_s', [0]))} fresh processes) "
         f"(x{b['write_cpu_over_floor']:.2f}, target <= {TARGET_FLOOR:g}); {b['plan_share']:.0%} of the tiles' "
         f"write is playback planning (compose.playback), without it x{b['write_cpu_without_planning_over_floor']:.2f}; "
         f"{b['bytes'] / 2**20:.1f} MiB in {b['layers']} layers",
@@ -519,7 +577,9 @@ def format_report(r: dict) -> str:
 
 if __name__ == "__main__":
     argv = sys.argv[1:]
-    if argv[:1] == ["--one"]:
+    if argv[:1] == ["--floor"]:
+        print(_floor_here(argv[1]))
+    elif argv[:1] == ["--one"]:
         kind, n, s, tile, w, k = argv[1:7]
         if kind == "compose":
             print(json.dumps(compose_only(int(n), float(s), float(tile) or None, int(k) or None)))
