@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -355,3 +358,31 @@ def assert_one_line_error(result, *needles: str, code: int = 1) -> str:
     for n in needles:
         assert n in lines[0], (n, lines[0])
     return lines[0]
+
+
+def child_pids(pid: int) -> list[int]:
+    """Linux: the processes ``pid`` started (none once it, or one of its threads, is gone)."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out += [int(k) for k in (task / "children").read_text().split()]
+        except FileNotFoundError:
+            continue
+    return out
+
+
+def kill_pool_once_a_tile_is_written(folder: Path, killed: list, stop: threading.Event,
+                                     until_killed: bool = False) -> None:
+    """SIGKILL this process's pool workers (the forkserver's children) once a tile's first layer has appeared in
+    ``folder`` (the write's temporary folder), recording their pids in ``killed``; ``until_killed``: sweep again
+    until one was found (else one sweep, and the run may complete first)."""
+    while not stop.is_set():
+        if any(folder.rglob("SCENE_anim_t*.usdc")):
+            for server in child_pids(os.getpid()):
+                if "forkserver" in Path(f"/proc/{server}/cmdline").read_text(errors="replace"):
+                    for pid in child_pids(server):
+                        os.kill(pid, signal.SIGKILL)
+                        killed.append(pid)
+            if killed or not until_killed:
+                return
+        time.sleep(0.005)

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import ROOT, assert_one_line_error, copy_stage
+from helpers import ROOT, assert_one_line_error, child_pids, copy_stage
 
 from usdinteract import api
 from usdinteract.atomic import TEMP_PREFIX, atomic_dir_outputs, recover_folder
@@ -111,14 +111,6 @@ def test_exception_before_commit_touches_nothing(tmp_path):
     assert not _temp_dirs(tmp_path)
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        with open(task / "children") as f:
-            out += [int(c) for c in f.read().split()]
-    return out
-
-
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -139,7 +131,7 @@ def test_pool_workers_die_with_parent(tmp_path, builtin_library, sig):
         kids: list[int] = []
         while time.monotonic() < deadline and len(kids) < 2:
             time.sleep(0.2)
-            kids = [k for k in _children(proc.pid) if _alive(k)]
+            kids = [k for k in child_pids(proc.pid) if _alive(k)]
         assert len(kids) >= 2, "the pool never started"
         proc.send_signal(sig)
         proc.wait(timeout=30)

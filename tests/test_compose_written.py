@@ -4,13 +4,11 @@ the scene; a worker killed while tiles are written ends in the whole scene or a 
 
 from __future__ import annotations
 
-import os
-import signal
 import threading
-import time
 from pathlib import Path
 
 import pytest
+from helpers import kill_pool_once_a_tile_is_written
 from test_tiles import TILED, layer_bytes
 
 from usdinteract import api
@@ -50,33 +48,13 @@ def test_one_run_writes_the_bytes_of_compose_then_write(tmp_path, builtin_connec
     assert res.report.characters == TILED["characters"] == len(res.scene.characters)
 
 
-def _children(pid: int) -> list[int]:
-    """Linux: the processes ``pid`` started."""
-    return [int(k) for t in os.listdir(f"/proc/{pid}/task")
-            for k in Path(f"/proc/{pid}/task/{t}/children").read_text().split()]
-
-
-def _kill_a_writing_worker(folder: Path, killed: list, stop: threading.Event) -> None:
-    """SIGKILL the pool's workers (the forkserver's children) once a tile's first layer has appeared in the
-    write's temporary folder."""
-    while not stop.is_set():
-        if any(folder.rglob("SCENE_anim_t*.usdc")):
-            for server in _children(os.getpid()):
-                if "forkserver" in Path(f"/proc/{server}/cmdline").read_text(errors="replace"):
-                    for pid in _children(server):
-                        os.kill(pid, signal.SIGKILL)
-                        killed.append(pid)
-            return
-        time.sleep(0.005)
-
-
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="finds the pool's workers through Linux's /proc")
 def test_a_worker_killed_while_tiles_are_written_leaves_no_partial_scene(tmp_path, builtin_connected):
     root = tmp_path / "out" / "SCENE.usda"
     root.parent.mkdir()
     killed: list[int] = []
     stop = threading.Event()
-    killer = threading.Thread(target=_kill_a_writing_worker, args=(root.parent, killed, stop))
+    killer = threading.Thread(target=kill_pool_once_a_tile_is_written, args=(root.parent, killed, stop))
     killer.start()
     try:
         api.compose(builtin_connected, root, workers=2, progress=False, **KILLED)

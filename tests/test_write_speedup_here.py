@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import kill_pool_once_a_tile_is_written
 
 from usdinteract.errors import UsdInteractError
 from usdinteract.executors import run_tasks
@@ -95,24 +96,6 @@ def test_here_takes_no_follow_ups():
 KILLED = dict(characters=60, seconds=8.0, seed=2, arena=(30.0, 14.0), tile=14.0)   # 2 x 1 tiles
 
 
-def _children(pid: int) -> list[int]:
-    return [int(k) for t in os.listdir(f"/proc/{pid}/task")
-            for k in Path(f"/proc/{pid}/task/{t}/children").read_text().split()]
-
-
-def _kill_the_pool_once_a_tile_is_written(folder: Path, killed: list, stop: threading.Event) -> None:
-    while not stop.is_set():
-        if any(folder.rglob("SCENE_anim_t*.usdc")):
-            for server in _children(os.getpid()):
-                if "forkserver" in Path(f"/proc/{server}/cmdline").read_text(errors="replace"):
-                    for pid in _children(server):
-                        os.kill(pid, signal.SIGKILL)
-                        killed.append(pid)
-            if killed:
-                return
-        time.sleep(0.005)
-
-
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="finds the pool's workers through Linux's /proc")
 def test_a_pool_worker_killed_while_a_tiled_scene_is_written_leaves_no_partial_scene(tmp_path, builtin_connected):
     from usdinteract import api
@@ -126,7 +109,8 @@ def test_a_pool_worker_killed_while_a_tiled_scene_is_written_leaves_no_partial_s
     root.parent.mkdir()
     killed: list[int] = []
     stop = threading.Event()
-    killer = threading.Thread(target=_kill_the_pool_once_a_tile_is_written, args=(root.parent, killed, stop))
+    killer = threading.Thread(target=kill_pool_once_a_tile_is_written,
+                              args=(root.parent, killed, stop, True))
     killer.start()
     try:
         write_scene(scene, lib, root, library_path=builtin_connected, workers=2)
