@@ -227,7 +227,7 @@ def compose_timed(lib, patches, table, n: int, seconds: float, tile: float | Non
 def run_battle(n: int, seconds: float, tile: float | None, workers: int) -> dict:
     """The battle as ``usdinteract compose`` runs it: every tile composed and written on ``workers`` processes in
     one run (``api.scene.compose_written``: a tile's layers written as soon as it is composed), then the
-    bare-Sdf floor of the same characters' baked samples (one process, CPU seconds)."""
+    bare-Sdf floor of the same characters' baked samples (CPU seconds, :func:`fresh_floor`)."""
     from bench_scene_write import prepare
 
     from usdinteract.api.scene import compose_written

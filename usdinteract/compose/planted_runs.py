@@ -162,11 +162,10 @@ def _plant_group(todo: list[CharacterPlayback], tl: UnitsTimeline, nf: int, fps:
                  out: tuple[tuple[np.ndarray, np.ndarray], int]) -> int:
     """:func:`plant_characters` for the characters ``todo``, all at once; ``legs_at`` is the timeline's
     :func:`leg_reach` of the legs (the hips' positions components first, (3, L)) and its knee and foot joints'
-    bone lengths per frame, ``contact`` its feet's
-    rotations, its
-    foot and toe joints' positions (in :func:`foot_sides` order) and its feet's, components first and frames
-    last ((4, S, L), (3, T, L), (3, S, L)); the frames stored go to rows ``out[1]`` on of the arrays ``out[0]``
-    (the row after them returned; when they do not fit, to arrays of their own, and a row past the arrays)."""
+    bone lengths per frame, ``contact`` its feet's rotations, its foot and toe joints' positions (in
+    :func:`foot_sides` order) and its feet's, components first and frames last ((4, S, L), (3, T, L),
+    (3, S, L)); the frames stored go to rows ``out[1]`` on of the arrays ``out[0]`` (the row after them
+    returned; when they do not fit, to arrays of their own, and a row past the arrays)."""
     (store_q, store_t), row0 = out
     sk = tl.skeleton
     chains = leg_chains(sk)
