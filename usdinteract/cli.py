@@ -189,8 +189,10 @@ def _print_scene_info(data: dict) -> None:
     click.echo(f"character-time inside an interaction: {100 * data['interaction_share']:.1f} %")
     if data.get("skating"):
         sk = data["skating"]
+        sample = f", read on {sk['poses_read']:,} of {sk['poses']:,} poses" if sk["poses_read"] < sk["poses"] else ""
         click.echo(f"foot skating: {100 * sk['scene']:.1f} % of contact frames, library's own clips "
-                   f"{100 * sk['library']:.1f} %" + (f" ({sk['ratio']:.2f} times)" if sk["ratio"] is not None else ""))
+                   f"{100 * sk['library']:.1f} %" + (f" ({sk['ratio']:.2f} times)" if sk["ratio"] is not None else "")
+                   + sample)
     _print_hits_info(data)
     for name, n in list(data["events_by_patch"].items())[:10]:
         click.echo(f"  {name:<32} {n}")
@@ -210,10 +212,13 @@ def _print_scene_info(data: dict) -> None:
 @main.command("info")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+@click.option("--skating-poses", type=click.IntRange(min=0), default=api.SKATING_POSES, show_default=True,
+              help="A scene's foot skating is read through UsdSkel on about this many poses, frame pairs spread over "
+                   "every character (about 20,000 a second); 0: every frame of every character.")
 @_user_errors
-def info_cmd(file: Path, as_json: bool) -> None:
+def info_cmd(file: Path, as_json: bool, skating_poses: int) -> None:
     """What a stage holds: a library's clips, units, poses, graph, patches and connectivity; or a scene's."""
-    data = api.info(file)
+    data = api.info(file, skating_poses=skating_poses or None)
     if as_json:
         click.echo(json.dumps(data, indent=2))
     elif data.get("kind") == "scene":

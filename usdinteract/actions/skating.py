@@ -28,8 +28,10 @@ def foot_joints(skeleton: Skeleton) -> list[list[int]]:
     return out
 
 
-def skating_counts(positions: np.ndarray, fps: float, feet: list[list[int]]) -> tuple[int, int]:
-    """(skating frames, contact frames) over feet of world positions (F, J, 3), Y up, ground at 0."""
+def skating_counts(positions: np.ndarray, fps: float, feet: list[list[int]], steps: np.ndarray | None = None
+                   ) -> tuple[int, int]:
+    """(skating frames, contact frames) over feet of world positions (F, J, 3), Y up, ground at 0; ``steps``
+    (F - 1,) bool: which rows and their next are a frame and the next frame, to be counted (default: all)."""
     if len(positions) < 2:
         return 0, 0
     skate = contact = 0
@@ -42,6 +44,8 @@ def skating_counts(positions: np.ndarray, fps: float, feet: list[list[int]]) -> 
         step = same[np.arange(len(same)), low[:-1]]
         speed = np.hypot(step[:, 0], step[:, 2]) * fps
         on = (q[:-1, 1] < CONTACT_HEIGHT) & (q[1:, 1] < CONTACT_HEIGHT)
+        if steps is not None:
+            on &= steps
         contact += int(on.sum())
         skate += int((on & (speed > SKATE_SPEED)).sum())
     return skate, contact

@@ -8,7 +8,7 @@ One module per verb group, in the data's order: ``library``, ``patches`` (patche
 
 from .assets import RetargetResult, parse_height_range, retarget
 from .builtin_demo import EXAMPLES, demo
-from .inspection import check, format_issues, info, scene_info
+from .inspection import SKATING_POSES, check, format_issues, info, scene_info
 from .library import build_library, library_info, library_outputs, require_library_valid
 from .outputs import PREVIEW_FILES, package, preview
 from .patches import build_patches, connect, export_patch
@@ -22,7 +22,7 @@ from .scene import (
 
 __all__ = [
     "EXAMPLES", "MIN_ARENA_SIDE", "PREVIEW_FILES", "SCENE_BYTES_PER_CHARACTER_SECOND", "ComposeResult",
-    "RetargetResult", "build_library", "build_patches", "check", "compose", "connect", "demo", "export_patch",
+    "RetargetResult", "SKATING_POSES", "build_library", "build_patches", "check", "compose", "connect", "demo", "export_patch",
     "format_issues", "info", "library_info", "library_outputs", "package", "parse_height_range",
     "parse_preferences", "preview", "require_library_valid", "retarget", "scene_info",
 ]

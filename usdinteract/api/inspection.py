@@ -6,11 +6,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..usd.scene_quality import SKATING_POSES
 from .library import _library_findings, library_info
 
 
-def info(path: str | Path) -> dict[str, Any]:
-    """What a library stage (with its patches and connectivity) or a composed scene stage holds."""
+def info(path: str | Path, skating_poses: int | None = SKATING_POSES) -> dict[str, Any]:
+    """What a library stage (with its patches and connectivity) or a composed scene stage holds; a scene's foot
+    skating read through UsdSkel on about ``skating_poses`` poses, frame pairs spread over every character (None:
+    every frame; see usd.scene_quality)."""
     from ..usd.library_io import read_library
     from ..usd.names import CHARACTERS
     from ..usd.stage import open_stage
@@ -18,7 +21,7 @@ def info(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     stage = open_stage(path)
     if stage.GetPrimAtPath(CHARACTERS):
-        return {**scene_info(stage, path), "hits": _hits_info(stage)}
+        return {**scene_info(stage, path, skating_poses), "hits": _hits_info(stage)}
     library = read_library(path)
     data = library_info(library)
     findings = _library_findings(library)
@@ -72,16 +75,17 @@ def _connectivity_info(path: Path) -> dict[str, Any] | None:
     return analyze(read_connectivity(path))
 
 
-def _skating_info(stage) -> dict[str, Any] | None:
+def _skating_info(stage, poses: int | None) -> dict[str, Any] | None:
     """Foot skating of the scene against its library's own clips (usd.scene_quality; None without a library)."""
     from ..usd.scene_quality import scene_skating
 
-    m = scene_skating(stage)
+    m = scene_skating(stage, poses)
     return None if m is None else {"scene": m.scene_share, "library": m.library_share, "ratio": m.ratio,
-                                   "scene_frames": list(m.scene), "library_frames": list(m.library)}
+                                   "scene_frames": list(m.scene), "library_frames": list(m.library),
+                                   "characters": m.characters, "poses_read": m.poses, "poses": m.of}
 
 
-def scene_info(stage, path: Path) -> dict[str, Any]:
+def scene_info(stage, path: Path, skating_poses: int | None = SKATING_POSES) -> dict[str, Any]:
     """Characters, frame range, events by join kind, patch and character count, the share of character-time in events, distinct
     opponents per character, arrivals, departures and eliminations."""
     from ..usd.scene_io import read_scene_timeline
@@ -102,7 +106,7 @@ def scene_info(stage, path: Path) -> dict[str, Any]:
         "patches_used": len(by_patch),
         "events_by_patch": dict(sorted(by_patch.items(), key=lambda kv: (-kv[1], kv[0]))),
         "interaction_share": scene.interaction_share(),
-        "skating": _skating_info(stage),
+        "skating": _skating_info(stage, skating_poses),
         **_crowd_info(scene),
         "layers": [lay.identifier for lay in stage.GetLayerStack(includeSessionLayers=False)],
     }

@@ -101,13 +101,18 @@ def _site_path(site) -> str:
 def check_stage(path: str | Path) -> list[Issue]:
     """Validate a stage file: USD's validators and the project's invariants, sorted by severity and site."""
     stage = open_stage(path)
-    errors = V.ValidationContext(all_validators()).Validate(stage)
+    ours = {name: _guard(name, fn) for name, _, fn in _PROJECT}
+    usd = [v for v in all_validators() if v.GetMetadata().name not in ours]
+    found = [(None, e) for e in V.ValidationContext(usd).Validate(stage)]
+    # the project's rules one after another on this thread: run by UsdValidation they all start at once on its
+    # threads and, being Python, take turns on the GIL (a 2,000-character scene's check took twice as long)
+    found += [(name, e) for name, rule in ours.items() for e in rule(stage)]
     issues = []
-    for e in errors:
+    for name, e in found:
         if e.HasNoError():
             continue
         v = e.GetValidator()
-        vname = v.GetMetadata().name if v else e.GetName()
+        vname = name or (v.GetMetadata().name if v else e.GetName())
         sites = [s for s in e.GetSites()]
         site = _site_path(sites[0]) if sites else ""
         issues.append(Issue(_SEVERITY.get(e.GetType(), "error"), vname, e.GetMessage(), site))

@@ -24,15 +24,24 @@ _SAMPLED = ("translations", "rotations", "scales")
 
 
 
-def _sample_sites(anim: Usd.Prim, clip_layers: dict) -> list[tuple[str, dict[str, tuple] | None]]:
-    """(where, {attr: sample times}) for every layer that can hold ``anim``'s joint samples.
+def _same_times(times: dict[str, tuple]) -> bool:
+    """Are translations, rotations and scales authored at the same times (scales may be constant instead: a
+    default value, no samples, as the scene writer's identity scales)?"""
+    return len({t for n, t in times.items() if t or n != "scales"}) == 1
+
+
+def _sample_sites(anim: Usd.Prim, clip_layers: dict) -> list[tuple[str, bool | None]]:
+    """(where, whether its joint samples agree in time: :func:`_same_times`) for every layer that can hold
+    ``anim``'s joint samples.
 
     The anchoring prim stack plus, when the prim is sequenced by value clips,
     each clip asset at its clip prim path (opened once per asset and path, so
     a crowd sharing one units layer costs one read). Comparing per layer is
     what the rule means ("authored with the same time samples") and avoids
     ``UsdAttribute.GetTimeSamples``, which expands every clip's samples into
-    scene time (seconds per character on long shots). ``None``: a clip asset
+    scene time (seconds per character on long shots). The verdict is cached
+    with the asset, as hashing a tile's units layer's sample times again for
+    each of its characters took 20 ms a character. ``None``: a clip asset
     that does not open.
     """
     out: list[tuple[str, dict[str, tuple] | None]] = []
@@ -40,7 +49,7 @@ def _sample_sites(anim: Usd.Prim, clip_layers: dict) -> list[tuple[str, dict[str
         layer = spec.layer
         times = {n: tuple(layer.ListTimeSamplesForPath(spec.path.AppendProperty(n))) for n in _SAMPLED}
         if any(times.values()):
-            out.append((f"{layer.identifier}<{spec.path}>", times))
+            out.append((f"{layer.identifier}<{spec.path}>", _same_times(times)))
     clips = Usd.ClipsAPI(anim).GetClips()  # NB: ClipsAPI.GetClipSets() aborts usd-core 26.11 on some prims
     api = Usd.ClipsAPI(anim)
     for set_name in sorted(clips):
@@ -52,8 +61,8 @@ def _sample_sites(anim: Usd.Prim, clip_layers: dict) -> list[tuple[str, dict[str
             key = (asset.resolvedPath or asset.path, str(path))
             if key not in clip_layers:
                 layer = Sdf.Layer.FindOrOpen(asset.resolvedPath) if asset.resolvedPath else None
-                clip_layers[key] = None if layer is None else {
-                    n: tuple(layer.ListTimeSamplesForPath(path.AppendProperty(n))) for n in _SAMPLED}
+                clip_layers[key] = None if layer is None else _same_times({
+                    n: tuple(layer.ListTimeSamplesForPath(path.AppendProperty(n))) for n in _SAMPLED})
             out.append((f"{asset.path}<{path}>", clip_layers[key]))
     return out
 
@@ -91,11 +100,10 @@ def scene_character_errors(stage: Usd.Stage, prim: Usd.Prim, cache: UsdSkel.Cach
         if not sites:
             out.append(_err("AnimationSamples", stage, srcs[0], "no joint time samples (translations, rotations, "
                             "scales) in any layer or value clip"))
-        for where, times in sites:
-            if times is None:
+        for where, agree in sites:
+            if agree is None:
                 out.append(_err("AnimationSamples", stage, srcs[0], f"value clip {where} cannot be opened"))
-            # scales may be constant instead (a default value, no samples: the scene writer's identity scales)
-            elif len({t for n, t in times.items() if t or n != "scales"}) != 1:
+            elif not agree:
                 out.append(_err("AnimationSamples", stage, srcs[0], f"translations, rotations and scales must all "
                                 f"be authored with the same time samples (they differ in {where})"))
     return out
