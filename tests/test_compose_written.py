@@ -70,3 +70,23 @@ def test_a_worker_killed_while_tiles_are_written_leaves_no_partial_scene(tmp_pat
         stop.set()
         killer.join()
     assert killed, "no worker was seen writing a tile"
+
+
+def test_a_one_tile_grid_is_composed_then_written(tmp_path, builtin_connected):
+    """compose_written of a grid of one tile (which the CLI routes to compose then write itself): the scene and
+    bytes of the two steps, not an error about the tiles."""
+    from usdinteract.api.scene import compose_written
+    from usdinteract.patches.tracks import library_tracks
+
+    stage = builtin_connected
+    lib, patches, table = read_library(stage), read_patches(stage), read_current_connectivity(stage)
+    kw = dict(characters=8, seconds=3.0, seed=1, arena=(10.0, 10.0))
+    grid = plan_tiles(kw["characters"], kw["arena"], kw["seed"], None, interaction_width(patches, library_tracks(lib)))
+    assert grid.single
+    one, two = tmp_path / "one" / "SCENE.usda", tmp_path / "two" / "SCENE.usda"
+    res = compose_written(lib, patches, table, grid, one, seconds=kw["seconds"], seed=kw["seed"], workers=2,
+                          library_path=stage)
+    scene = compose_tiles(lib, patches, table, grid, seconds=kw["seconds"], seed=kw["seed"])
+    write_scene(scene, lib, two, library_path=stage)
+    assert layer_bytes(one) == layer_bytes(two) and "SCENE_anim.usdc" in layer_bytes(one)
+    assert len(res.scene.events) == len(scene.events) > 0 and list(res.tile_compose_seconds) == [grid.tiles[0].name]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -249,12 +250,22 @@ def compose_written(library, patches, table, grid, output: str | Path, *, second
     it is composed (while the last tiles compose), the whole-scene layers once every tile is in.
 
     The scene and the layers are those of ``compose_tiles`` then ``write_scene`` with the same arguments
-    (byte for byte); the result's ``tile_compose_seconds`` holds each tile's compose CPU seconds.
+    (byte for byte); the result's ``tile_compose_seconds`` holds each tile's compose CPU seconds. A grid of
+    one tile is exactly that: composed here, then written (there is nothing to overlap).
     """
-    from ..compose.tiles import compose_tiles_then
-    from ..usd.scene_io import scene_tiles, tiled_write
+    from ..compose.tiles import compose_tiles, compose_tiles_then
+    from ..usd.scene_io import scene_tiles, tiled_write, write_scene
     from ..usd.scene_tiles import preload_workers, tile_order
     from ..usd.stage import unique_names
+
+    if grid.single:
+        t0 = time.process_time()
+        scene = compose_tiles(library, patches, table, grid, seconds=seconds, seed=seed, tracks=tracks,
+                              progress=progress, **controls)
+        took = {grid.tiles[0].name: time.process_time() - t0}
+        report = write_scene(scene, library, output, reuse=reuse, library_path=library_path,
+                             instanceable=instanceable, workers=workers, scheduler=scheduler, plant_feet=plant_feet)
+        return ComposeResult(scene, report, tile_compose_seconds=took)
 
     names = [t.name for t in grid.tiles if t.characters > 0]
     # the pool on leaving waits for its thread, which saves into the write's temporary folder
