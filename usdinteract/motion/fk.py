@@ -2,10 +2,26 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .quat import qmul, qrotate, qunit
 from .skeleton import Skeleton
+
+FEW_FRAMES = 256   # up to this many frames, forward_kinematics goes depth by depth (measured: 1.2-2.3x at
+#                    1-200 frames of a 21- or 29-joint skeleton, 0.8x at 1,800)
+
+
+@lru_cache(maxsize=64)
+def _depth_levels(parents: tuple[int, ...]) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """The roots of a hierarchy, and per depth below them (its joints, their parents)."""
+    depth = np.zeros(len(parents), np.int64)
+    for j, p in enumerate(parents):
+        depth[j] = 0 if p < 0 else depth[p] + 1
+    par = np.array(parents, np.int64)
+    return np.nonzero(depth == 0)[0], [(np.nonzero(depth == d)[0], par[depth == d])
+                                       for d in range(1, int(depth.max(initial=0)) + 1)]
 
 
 def forward_kinematics(
@@ -23,6 +39,17 @@ def forward_kinematics(
     local = qunit(rotations)
     gq = np.empty((nf, nj, 4))
     gp = np.empty((nf, nj, 3))
+    if nf <= FEW_FRAMES:
+        # a few frames: the fixed cost of each product is what counts, so the joints of one depth go together
+        # (the same products, element by element: the same bits)
+        roots, levels = _depth_levels(tuple(int(p) for p in skeleton.parents))
+        gq[:, roots] = local[:, roots]
+        gp[:, roots] = translations[:, roots]
+        for js, ps in levels:
+            pq = gq[:, ps]
+            gq[:, js] = qmul(pq, local[:, js])
+            gp[:, js] = gp[:, ps] + qrotate(pq, translations[:, js])
+        return gq, gp
     for j in range(nj):
         p = skeleton.parents[j]
         if p < 0:

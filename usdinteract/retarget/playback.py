@@ -161,9 +161,14 @@ def _shown(pieces: list[PlaybackPiece], f: int) -> tuple[int, int]:
 def _world_at(skeleton: Skeleton, arrays_of, cp: CharacterPlayback, f: int) -> np.ndarray:
     """World joint positions (J, 3) of ``cp`` at scene frame ``f``: its timeline frame (``arrays_of(idx)``: the
     local frames of timeline indices) placed by its piece, scaled by its size."""
-    frame, i = _shown(cp.pieces, f)
-    rot, tr = _placed(skeleton, *arrays_of(np.array([frame])), cp.pieces, np.array([i]))
-    return forward_kinematics(skeleton, rot, tr)[1][0] * cp.scale
+    return _worlds_at(skeleton, arrays_of, cp, [f])[0]
+
+
+def _worlds_at(skeleton: Skeleton, arrays_of, cp: CharacterPlayback, frames: Sequence[int]) -> np.ndarray:
+    """:func:`_world_at` of each of scene ``frames`` (K, J, 3), in one pass (each frame's the same bits)."""
+    shown = [_shown(cp.pieces, f) for f in frames]
+    rot, tr = _placed(skeleton, *arrays_of(np.array([s[0] for s in shown])), cp.pieces, np.array([s[1] for s in shown]))
+    return forward_kinematics(skeleton, rot, tr)[1] * cp.scale
 
 
 def retarget_playback(plan: PlaybackPlan, records: dict[str, list[tuple[int, int, int, str]]],
@@ -223,10 +228,18 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
     source_arrays = [tl.arrays() for tl in plan.timelines]
 
     def source_at(i: int, f: int) -> np.ndarray:
-        """Character i's library-skeleton world joints at scene frame f (as the plain scene plays them)."""
-        cp = plan.characters[i]
-        rot, tr = source_arrays[cp.timeline]
-        return _world_at(plan.timelines[cp.timeline].skeleton, lambda idx: (rot[idx], tr[idx]), cp, f)
+        """Character i's library-skeleton world joints at scene frame f (as the plain scene plays them): the
+        plain scene does not change, so every frame the strikes ask of i is computed at its first."""
+        got = source.get((i, f))
+        if got is None:
+            cp = plan.characters[i]
+            rot, tr = source_arrays[cp.timeline]
+            at = sorted(asked[i])
+            for g, pos in zip(at, _worlds_at(plan.timelines[cp.timeline].skeleton, lambda idx: (rot[idx], tr[idx]),
+                                             cp, at), strict=True):
+                source[(i, g)] = pos
+            got = source[(i, f)]
+        return got
 
     def target_at(i: int, f: int) -> np.ndarray:
         clip = clips[chars[i].clip]
@@ -239,6 +252,12 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
     plans: dict[str, list] = {}
     for k, others in match_opponents(keys, events):
         plans.setdefault(k.character, []).append((k, [o for o in others if o in by_name]))
+    source: dict[tuple[int, int], np.ndarray] = {}
+    asked: dict[int, set[int]] = {}        # per character, the key frames source_at is asked for
+    for name, items in plans.items():
+        for k, others in items:
+            for who in [name, *others] if others else []:
+                asked.setdefault(by_name[who], set()).add(k.frame)
     for name, items in plans.items():
         i = by_name[name]
         c = chars[i]
@@ -273,10 +292,11 @@ def _land_strikes(plan: PlaybackPlan, records: dict, clips: list[AssetClip], cha
             rot, tr = clip.take(idx[a:b + 1])
             # the IK in the character's own space, placed: a goal in the scene is its size smaller there
             pr, pt = _placed(sk, rot, tr, c.pieces, which[a:b + 1])
-            before = forward_kinematics(sk, pr, pt)[1]
+            world = forward_kinematics(sk, pr, pt)
+            before = world[1]
             kf = k.frame - a
             goals = before[:, eff] + (goal / c.scale - before[kf, eff])
-            solved = reach_targets(sk, pr, pt, side, limb, goals, w_all[a:b + 1])
+            solved = reach_targets(sk, pr, pt, side, limb, goals, w_all[a:b + 1], world)
             new_rot = rot.copy()
             roots = sk.parents < 0
             new_rot[:, ~roots] = solved[:, ~roots]     # the limb's joints; the roots keep the clip's own placement

@@ -131,12 +131,14 @@ def plant_feet(target: Skeleton, rotations: np.ndarray, translations: np.ndarray
 
 
 def reach_targets(target: Skeleton, rotations: np.ndarray, translations: np.ndarray, side: str, limb: str,
-                  goals: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Local rotations with ``side`` ('l'/'r') ``limb`` ('arm'/'leg') reaching ``goals`` (F, 3) by ``weights``."""
+                  goals: np.ndarray, weights: np.ndarray,
+                  world: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Local rotations with ``side`` ('l'/'r') ``limb`` ('arm'/'leg') reaching ``goals`` (F, 3) by ``weights``
+    (``world``: the motion's forward kinematics when the caller has it, as for :func:`solve_limb`)."""
     r = target.roles
     names = ("shoulder", "elbow", "hand") if limb == "arm" else ("hip", "knee", "foot")
     chain = tuple(r[f"{side}_{n}"] for n in names)
-    return solve_limb(target, rotations, translations, chain, goals, weights)
+    return solve_limb(target, rotations, translations, chain, goals, weights, world)
 
 
 __all__ = ["plant_feet", "plant_weights", "qinv", "reach_targets", "solve_limb", "swing_quaternions"]
