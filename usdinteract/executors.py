@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-import queue
 import signal
 import sys
 import threading
@@ -169,8 +168,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
               desc: str = "tasks", unit: str = "task", what: str = "the output", start_method: str | None = None,
               weight: Callable[[Any], int] | None = None,
               then: Callable[[int, Any], tuple[Callable[[Any, Any], Any], Any] | None] | None = None,
-              here: bool = False, first_here: Callable[[], Any] | None = None,
-              arrived: Callable[[int, Any], None] | None = None) -> list[Any]:
+              here: bool = False, first_here: Callable[[], Any] | None = None) -> list[Any]:
     """``[fn(task, shared) for task in tasks]``, run by ``workers`` local processes or the Dask ``scheduler``.
 
     ``fn`` must be a module-level function (it is pickled by name). One
@@ -194,11 +192,8 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
     workers start (a second or two of a short run; a thread feeds the pool),
     each task going to whichever is free first; ``first_here()`` (only with
     ``here``, no ``scheduler``) runs before this process takes any (in one
-    process: before the tasks). ``arrived(i, result)`` (likewise) is called
-    on the calling thread with each task's result, as it is free: after each
-    task it runs and while it waits for the pool's last ones (in one process:
-    after each task). A failure waits for this process's task at hand before
-    it is raised.
+    process: before the tasks). A failure waits for this process's task at
+    hand before it is raised.
     """
     n_workers = check_workers(workers)
     plan = tasks if callable(tasks) else (lambda _n, given=list(tasks): given)
@@ -217,8 +212,6 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
         raise ValueError("run_tasks: here= takes no then= follow-ups")
     if first_here is not None and (not here or scheduler is not None):
         raise ValueError("run_tasks: first_here= needs here= and a local pool")
-    if arrived is not None and (not here or scheduler is not None):
-        raise ValueError("run_tasks: arrived= needs here= and a local pool")
     if scheduler is None:
         tasks = list(plan(n_workers))
         if n_workers <= 1 or len(tasks) <= 1:
@@ -229,8 +222,6 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
                 for i, t in enumerate(tasks):
                     out.append(fn(t, shared))
                     bar.update(step(t))
-                    if arrived is not None:
-                        arrived(i, out[-1])
                     follow = then(i, out[-1]) if then else None
                     if follow is not None:
                         grow(bar, t)
@@ -239,7 +230,7 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
             return out
         if here:
             return _run_here_and_pooled(fn, tasks, shared, n_workers, partial(bar_for, tasks), step, what, desc,
-                                        start_method, first_here, arrived)
+                                        start_method, first_here)
 
     results: dict[int, Any] = {}
     firsts: dict[int, Any] = {}   # a task's own result while its follow-up runs
@@ -338,8 +329,7 @@ def _submit_local(executor: ProcessPoolExecutor, i: int, desc: str, what: str, f
 def _run_here_and_pooled(fn: Callable[[Any, Any], Any], tasks: list[Any], shared: Any, n_workers: int,
                          new_bar: Callable[[], tqdm],
                          step: Callable[[Any], int], what: str, desc: str, start_method: str | None,
-                         first_here: Callable[[], Any] | None,
-                         arrived: Callable[[int, Any], None] | None = None) -> list[Any]:
+                         first_here: Callable[[], Any] | None) -> list[Any]:
     """:func:`run_tasks` with ``here``: this process and a pool of ``n_workers - 1`` take the tasks in order, each
     the next one when it is free (the pool is handed one per worker at a time, so none waits in its queue while
     this process could run it).
@@ -353,7 +343,6 @@ def _run_here_and_pooled(fn: Callable[[Any, Any], Any], tasks: list[Any], shared
     results: dict[int, Any] = {}
     stop = threading.Event()
     bar: tqdm | None = None
-    came: queue.SimpleQueue[int | None] = queue.SimpleQueue()   # the pool's results as they come; None: no more
 
     def take() -> int | None:
         try:
@@ -384,27 +373,10 @@ def _run_here_and_pooled(fn: Callable[[Any, Any], Any], tasks: list[Any], shared
                     except BrokenProcessPool:
                         raise _died(i, desc, what) from None
                     bar.update(step(tasks[i]))
-                    came.put(i)
                 hand_out()
         except BaseException:
             stop.set()   # this process takes no more: its task at hand ends, then the error is raised
             raise
-        finally:
-            came.put(None)
-
-    def hand_on(block: bool) -> bool:
-        """``arrived`` for the pool's results that have come (``block``: waiting for the next); False: no more."""
-        while True:
-            try:
-                i = came.get(timeout=1.0) if block else came.get_nowait()
-            except queue.Empty:
-                if block:
-                    continue
-                return True
-            if i is None:
-                return False
-            if arrived is not None:
-                arrived(i, results[i])
 
     feeder = ThreadPoolExecutor(1, thread_name_prefix="usdinteract-pool")
     try:
@@ -419,15 +391,9 @@ def _run_here_and_pooled(fn: Callable[[Any, Any], Any], tasks: list[Any], shared
                 fed = feeder.submit(feed)
                 if first_here is not None:
                     first_here()
-                more = True
                 while (i := take()) is not None:
                     results[i] = fn(tasks[i], shared)
                     bar.update(step(tasks[i]))
-                    if arrived is not None:
-                        arrived(i, results[i])
-                    more = more and hand_on(block=False)
-                while more:
-                    more = hand_on(block=True)
                 fed.result()   # the pool's error, raised as it is
             except BaseException:
                 stop.set()   # the feeder hands out no more before the pool is shut down

@@ -267,7 +267,6 @@ class LayoutDraft:
                                         "usdinteract scene: characters, placement, asset references, looks")
         by_name = {c.name: c for c in scene.characters}
         self.specs: list[Sdf.PrimSpec] = []
-        self.added = 0   # the characters whose playback is authored (the first ones of the order)
         with Sdf.ChangeBlock():
             define_prim(layer, SCENE, "Xform")
             looks = author_palette(layer, SCENE_LOOKS, len(self.order))
@@ -297,16 +296,13 @@ class LayoutDraft:
                         layer.SetTimeSample(v.path, t, val)
                 self.specs.append(spec)
 
-    def add(self, placed: Sequence[PlacedCharacter]) -> None:
-        """The playback of the draft's next ``len(placed)`` characters authored from ``placed`` (in the draft's
-        order): a tile's as soon as it is written. Each character's specs are authored as in one go, so the
-        layer is the same however its characters come."""
-        start = self.added
-        if [(cp.key, cp.name) for cp in placed] != self.order[start:start + len(placed)]:
+    def finish(self, placed: list[PlacedCharacter]) -> Sdf.Layer:
+        """The layer, each character's playback authored from ``placed`` (in the draft's order)."""
+        if [(cp.key, cp.name) for cp in placed] != self.order:
             raise ValueError("the layout's characters are not the draft's, in its order")
         layer = self.layer
         with Sdf.ChangeBlock():
-            for spec, cp in zip(self.specs[start:start + len(placed)], placed, strict=True):
+            for spec, cp in zip(self.specs, placed, strict=True):
                 spec.referenceList.prependedItems = [Sdf.Reference(self.asset_file,
                                                                    Sdf.Path(f"/{ASSET_PREFIX}{cp.asset}"))]
                 author_extents_hint(spec, cp.extent)   # GeomModelAPI after the draft's API schemas, as in one go
@@ -315,15 +311,7 @@ class LayoutDraft:
                 elif cp.scale != 1.0:
                     attr(spec, "xformOp:scale", VT.Double3, Gf.Vec3d(cp.scale, cp.scale, cp.scale))
                     attr(spec, "xformOpOrder", VT.TokenArray, Vt.TokenArray(["xformOp:scale"]), uniform=True)
-        self.added += len(placed)
-
-    def finish(self, placed: Sequence[PlacedCharacter] = ()) -> Sdf.Layer:
-        """The layer, the playback of the characters not :meth:`add` ed yet authored from ``placed`` (the rest
-        of the draft's order: all of it when none was added)."""
-        self.add(placed)
-        if self.added != len(self.order):
-            raise ValueError("the layout's characters are not the draft's, in its order")
-        return self.layer
+        return layer
 
 
 def author_placement(layer: Sdf.Layer, spec: Sdf.PrimSpec, times: np.ndarray, degrees: np.ndarray,

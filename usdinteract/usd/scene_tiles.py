@@ -23,9 +23,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
@@ -150,9 +149,6 @@ class TiledWrite:
         self.targets.update({_tiled(k, t): scene_layer_path(root, _tiled(k, t)) for t in self.tiles
                              for k in self.kinds})
         self.tmp: dict[Path, Path] = {}
-        self.skeletons: list[Skeleton] = []   # the body assets, numbered as they first appear in tile order
-        self._asset_of: dict[tuple, int] = {}
-        self._laid_out = 0   # the tiles (first ones, in tile order) whose characters' layout is authored
 
     def __enter__(self) -> TiledWrite:
         self._atomic = atomic_dir_outputs(list(self.targets.values()))
@@ -177,25 +173,22 @@ class TiledWrite:
             save_layer_as(layer, self.tmp[self.targets[kind]])
         return LayoutDraft(self.root, scene, order, self.instanceable)
 
-    def lay_out(self, draft: LayoutDraft, done: Sequence[TileWritten | None]) -> None:
-        """The layout's playback of the tiles written so far (``done``, in :attr:`tiles` order; None: not yet)
-        authored, up to the first one not written: while the last tiles are written, not all after them. In
-        tile order, so that the body assets are numbered as in one go."""
-        while self._laid_out < len(done) and (w := done[self._laid_out]) is not None:
+    def finish(self, scene: Scene, draft: LayoutDraft, done: list[TileWritten]) -> None:
+        """The layout and the body assets saved, from the tiles' results (in :attr:`tiles` order)."""
+        skeletons: list[Skeleton] = []
+        asset_of: dict[tuple, int] = {}
+        placed: list[PlacedCharacter] = []
+        for w in done:
             local = []
             for sk in w.skeletons:
-                local.append(self._asset_of.setdefault(skeleton_key(sk), len(self.skeletons)))
-                if local[-1] == len(self.skeletons):
-                    self.skeletons.append(sk)
-            draft.add([replace(p, asset=local[p.asset]) for p in w.placed])
-            self._laid_out += 1
-
-    def finish(self, scene: Scene, draft: LayoutDraft, done: list[TileWritten]) -> None:
-        """The layout and the body assets saved, from the tiles' results (in :attr:`tiles` order; those not
-        :meth:`lay_out` yet authored first)."""
-        self.lay_out(draft, done)
-        for kind, layer in (("layout", draft.finish()),
-                            ("character", _character_layer(self.root, scene, self.skeletons))):
+                local.append(asset_of.setdefault(skeleton_key(sk), len(skeletons)))
+                if local[-1] == len(skeletons):
+                    skeletons.append(sk)
+            for p in w.placed:
+                p.asset = local[p.asset]
+                placed.append(p)
+        for kind, layer in (("layout", draft.finish(placed)),
+                            ("character", _character_layer(self.root, scene, skeletons))):
             save_layer_as(layer, self.tmp[self.targets[kind]])
 
     def report(self, scene: Scene, done: list[TileWritten]) -> SceneWriteReport:
@@ -233,11 +226,8 @@ def preload_workers() -> str:
     return "forkserver"
 
 
-def _run_big_first(order: list[int], fn, tasks: list, shared, arrived=None, **kw) -> list:
-    """:func:`run_tasks` of ``tasks`` taken in ``order`` (indices), the results in the tasks' own order (and
-    ``arrived``'s indices)."""
-    if arrived is not None:
-        kw["arrived"] = lambda j, result: arrived(order[j], result)
+def _run_big_first(order: list[int], fn, tasks: list, shared, **kw) -> list:
+    """:func:`run_tasks` of ``tasks`` taken in ``order`` (indices), the results in the tasks' own order."""
     out = run_tasks(fn, [tasks[k] for k in order], shared, **kw)
     back: list = [None] * len(tasks)
     for k, result in zip(order, out, strict=True):
@@ -268,16 +258,8 @@ def write_tiled(root: Path, scene: Scene, library: MotionLibrary, tiles: list[tu
         if scheduler is None:
             # this process is one of the workers: the whole-scene layers that need no tile first, while the pool's
             # workers start (a second or two), then tiles as the pool does, whichever is free taking the next
-            # (and the layout of each tile written, as this process is free, in tile order)
             drafts = []
-            got: list[TileWritten | None] = [None] * len(tasks)
-
-            def arrived(k: int, written: TileWritten) -> None:
-                got[k] = written
-                tw.lay_out(drafts[0], got)
-
-            done = run(here=True, first_here=lambda: drafts.append(tw.whole_scene(scene, key_of, order)),
-                       arrived=arrived)
+            done = run(here=True, first_here=lambda: drafts.append(tw.whole_scene(scene, key_of, order)))
             draft = drafts[0]
         else:
             # the tiles run elsewhere: this process's share meanwhile, on a thread, waited for on leaving the
