@@ -188,12 +188,11 @@ def run_tasks(fn: Callable[[Any, Any], Any], tasks: Sequence[Any] | Callable[[in
 
     ``here`` (a local pool, no ``then``; not used with a ``scheduler``):
     this process is one of the ``workers``, beside a pool of one fewer. It
-    runs tasks on the calling thread from the start, while the pool's
-    workers start (a second or two of a short run; a thread feeds the pool),
-    each task going to whichever is free first; ``first_here()`` (only with
-    ``here``, no ``scheduler``) runs before this process takes any (in one
-    process: before the tasks). A failure waits for this process's task at
-    hand before it is raised.
+    runs tasks on a thread from the start, while the pool's workers start (a
+    second or two of a short run), each task going to whichever is free
+    first; ``first_here()`` (only with ``here``, no ``scheduler``) runs on
+    that thread before it takes any (in one process: before the tasks). A
+    failure waits for this process's task at hand before it is raised.
     """
     n_workers = check_workers(workers)
     plan = tasks if callable(tasks) else (lambda _n, given=list(tasks): given)
@@ -330,15 +329,9 @@ def _run_here_and_pooled(fn: Callable[[Any, Any], Any], tasks: list[Any], shared
                          new_bar: Callable[[], tqdm],
                          step: Callable[[Any], int], what: str, desc: str, start_method: str | None,
                          first_here: Callable[[], Any] | None) -> list[Any]:
-    """:func:`run_tasks` with ``here``: this process and a pool of ``n_workers - 1`` take the tasks in order, each
-    the next one when it is free (the pool is handed one per worker at a time, so none waits in its queue while
-    this process could run it).
-
-    This process's share runs on the calling thread, the pool is fed from a thread: a task run here then
-    allocates from the memory the process already holds (glibc's main arena), as in a run of one, where a new
-    thread's arena starts empty and its first task pays for every page it touches (about 0.3 s a tile of 250
-    characters: a third more page faults).
-    """
+    """:func:`run_tasks` with ``here``: this process's thread and a pool of ``n_workers - 1`` take the tasks in
+    order, each the next one when it is free (the pool is handed one per worker at a time, so none waits in its
+    queue while this process could run it)."""
     left = deque(range(len(tasks)))
     results: dict[int, Any] = {}
     stop = threading.Event()
@@ -346,60 +339,59 @@ def _run_here_and_pooled(fn: Callable[[Any, Any], Any], tasks: list[Any], shared
 
     def take() -> int | None:
         try:
-            return None if stop.is_set() else left.popleft()   # popleft is atomic: both threads share it
+            return None if stop.is_set() else left.popleft()   # popleft is atomic: the thread and this loop share it
         except IndexError:
             return None
+
+    def run_here() -> None:
+        if first_here is not None:
+            first_here()
+        while (i := take()) is not None:
+            results[i] = fn(tasks[i], shared)
+            if bar is not None:
+                bar.update(step(tasks[i]))
 
     ctx = multiprocessing.get_context(start_method)
     parent = os.getpid() if ctx.get_start_method() == "fork" else None
     size = min(n_workers - 1, len(tasks) - 1)
     executor = ProcessPoolExecutor(max_workers=size, mp_context=ctx, initializer=_install, initargs=(shared, parent))
-    pending: dict[Future, int] = {}
-
-    def hand_out() -> None:
-        while len(pending) < size and (i := take()) is not None:
-            pending[_submit_local(executor, i, desc, what, fn, tasks[i])] = i
-
-    def feed() -> None:
-        """On a thread: the pool's tasks handed out and their results collected until none is left."""
-        try:
-            hand_out()
-            while pending:
-                done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+    mine = ThreadPoolExecutor(1, thread_name_prefix="usdinteract-here")
+    local: Future | None = None
+    try:
+        with shut_down_on_error(executor), pool_dies_on_sigterm():
+            # a pool that forks does so on its first task: this process's thread (and the bar's monitor) after it;
+            # else the thread first, as a worker's start blocks the first submit until the workers' server is up
+            if parent is None:
+                bar = new_bar()
+                local = mine.submit(run_here)
+            pending: dict[Future, int] = {}
+            for _ in range(size):
+                if (i := take()) is not None:
+                    pending[_submit_local(executor, i, desc, what, fn, tasks[i])] = i
+            if local is None:
+                bar = new_bar()
+                local = mine.submit(run_here)
+            while pending or local is not None:
+                done, _ = wait([*pending, *([local] if local is not None else [])], timeout=1.0,
+                               return_when=FIRST_COMPLETED)
                 for fut in done:
+                    if fut is local:
+                        local.result()   # this process's error, raised as it is
+                        local = None
+                        continue
                     i = pending.pop(fut)
                     try:
                         results[i] = fut.result()
                     except BrokenProcessPool:
                         raise _died(i, desc, what) from None
                     bar.update(step(tasks[i]))
-                hand_out()
-        except BaseException:
-            stop.set()   # this process takes no more: its task at hand ends, then the error is raised
-            raise
-
-    feeder = ThreadPoolExecutor(1, thread_name_prefix="usdinteract-pool")
-    try:
-        with shut_down_on_error(executor), pool_dies_on_sigterm():
-            # a pool that forks does so on its first task: before this process starts a thread (the feeder, the
-            # bar's monitor); else the feeder first, as a worker's start blocks the first submit until the workers'
-            # server is up
-            try:
-                if parent is not None:
-                    hand_out()
-                bar = new_bar()
-                fed = feeder.submit(feed)
-                if first_here is not None:
-                    first_here()
-                while (i := take()) is not None:
-                    results[i] = fn(tasks[i], shared)
-                    bar.update(step(tasks[i]))
-                fed.result()   # the pool's error, raised as it is
-            except BaseException:
-                stop.set()   # the feeder hands out no more before the pool is shut down
-                raise
+                    if (j := take()) is not None:
+                        pending[_submit_local(executor, j, desc, what, fn, tasks[j])] = j
+    except BaseException:
+        stop.set()   # this process's thread takes no more, and its task at hand ends before the error is raised
+        raise
     finally:
-        feeder.shutdown(wait=True)
+        mine.shutdown(wait=True)
         if bar is not None:
             bar.close()
     return [results[i] for i in range(len(tasks))]
