@@ -259,10 +259,10 @@ def compose_written(library, patches, table, grid, output: str | Path, *, second
     from ..usd.stage import unique_names
 
     if grid.single:
-        t0 = time.process_time()
+        t0 = time.thread_time()   # as compose.tiles measures a tile: this thread's CPU seconds
         scene = compose_tiles(library, patches, table, grid, seconds=seconds, seed=seed, tracks=tracks,
                               progress=progress, **controls)
-        took = {grid.tiles[0].name: time.process_time() - t0}
+        took = {grid.tiles[0].name: time.thread_time() - t0}
         report = write_scene(scene, library, output, reuse=reuse, library_path=library_path,
                              instanceable=instanceable, workers=workers, scheduler=scheduler, plant_feet=plant_feet)
         return ComposeResult(scene, report, tile_compose_seconds=took)

@@ -44,7 +44,7 @@ def _sample_sites(anim: Usd.Prim, clip_layers: dict) -> list[tuple[str, bool | N
     each of its characters took 20 ms a character. ``None``: a clip asset
     that does not open.
     """
-    out: list[tuple[str, dict[str, tuple] | None]] = []
+    out: list[tuple[str, bool | None]] = []
     for spec in anim.GetPrimStack():
         layer = spec.layer
         times = {n: tuple(layer.ListTimeSamplesForPath(spec.path.AppendProperty(n))) for n in _SAMPLED}
